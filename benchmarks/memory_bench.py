@@ -1,0 +1,293 @@
+"""Memory service benchmark: query latency and throughput, store throughput, and a peer (Chroma).
+
+    .venv/bin/python benchmarks/memory_bench.py                 # full run, prints markdown tables
+    .venv/bin/python benchmarks/memory_bench.py --quick         # fewer sizes and repetitions
+    .venv/bin/python benchmarks/memory_bench.py --chroma-venv .venv-chroma   # add the peer
+
+Everything runs side by side in one run on this machine, on the same keys and queries:
+(a) numpy brute force, the floor: unit keys precomputed, one matmul, argpartition, softmax;
+(b) the embedded backend (MemoryClient("memory://")); (c) the SDK over HTTP on loopback;
+(d) a raw http.client request with a pre-encoded msgpack body to the same server;
+(e) Chroma (`chroma run` + its HttpClient, in its own venv: scripts/setup-bench.sh).
+Latencies are per request (a batch of 1 or 64 queries); medians and 99th percentiles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import http.client
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from scorecard.client import AsyncMemoryClient, MemoryClient
+from scorecard.service import codec
+from scorecard.service.engine.blas import limit_blas_threads
+
+DIM, K, ACTIONS = 128, 5, 29
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def percentiles(samples: list[float]) -> tuple[float, float]:
+    a = np.asarray(samples)
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+
+
+def time_calls(fn: Callable[[], object], min_iters: int, budget_s: float) -> dict[str, float]:
+    for _ in range(min(50, min_iters)):  # warm-up
+        fn()
+    samples = []
+    start = time.perf_counter()
+    while len(samples) < min_iters or time.perf_counter() - start < budget_s:
+        t = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - t)
+        if len(samples) >= 20 * min_iters:
+            break
+    p50, p99 = percentiles(samples)
+    return {"p50_ms": p50 * 1e3, "p99_ms": p99 * 1e3, "req_per_s": len(samples) / sum(samples)}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_http(url: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url, timeout=1).status_code < 500:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(f"{url} did not come up")
+
+
+def start_server(data_dir: Path, durability: str = "full") -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(port), "--data-dir", str(data_dir),
+         "--durability", durability, "--log-level", "warning"],
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    wait_http(url + "/readyz")
+    return proc, url
+
+
+def floor_search(unit: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    def search(queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        qn = queries / np.linalg.norm(queries, axis=1, keepdims=True)
+        sims = qn @ unit.T
+        part = np.argpartition(-sims, K - 1, axis=1)[:, :K]
+        top = np.take_along_axis(sims, part, axis=1)
+        e = np.exp(top - top.max(axis=1, keepdims=True))
+        return part, e / e.sum(axis=1, keepdims=True)
+
+    return search
+
+
+class RawHTTP:
+    """http.client with a body encoded once: the floor for one HTTP round trip to our server."""
+
+    def __init__(self, url: str, path: str, body: bytes) -> None:
+        host, port = url.removeprefix("http://").split(":")
+        self.conn = http.client.HTTPConnection(host, int(port))
+        self.path, self.body = path, body
+        self.headers = {"content-type": codec.MSGPACK, "accept": codec.MSGPACK}
+
+    def __call__(self) -> object:
+        self.conn.request("POST", self.path, body=self.body, headers=self.headers)
+        response = self.conn.getresponse()
+        data = response.read()
+        if response.status != 200:
+            raise RuntimeError(data[:200])
+        return codec.unpackb(data)
+
+
+def concurrent_throughput(url: str, name: str, batch: int, clients: int, seconds: float) -> float:
+    """Queries per second answered for `clients` concurrent async SDK clients (one process)."""
+    rng = np.random.default_rng(5)
+    queries = rng.normal(size=(batch, DIM)).astype(np.float32)
+
+    async def run() -> int:
+        done = 0
+        stop_at = time.perf_counter() + seconds
+
+        async def worker() -> None:
+            nonlocal done
+            async with AsyncMemoryClient(url) as mem:
+                while time.perf_counter() < stop_at:
+                    await mem.query(name, queries, k=K)
+                    done += 1
+
+        await asyncio.gather(*[worker() for _ in range(clients)])
+        return done
+
+    start = time.perf_counter()
+    requests = asyncio.run(run())
+    return requests * batch / (time.perf_counter() - start)
+
+
+def store_throughput(mem: MemoryClient, name: str, batch: int, batches: int) -> float:
+    rng = np.random.default_rng(7)
+    keys = rng.normal(size=(batch, DIM)).astype(np.float32)
+    actions = rng.integers(0, ACTIONS, batch)
+    q = rng.uniform(-1, 1, batch)
+    mem.store(name, keys, actions, q)  # warm-up
+    start = time.perf_counter()
+    for _ in range(batches):
+        mem.store(name, keys, actions, q)
+    return batch * batches / (time.perf_counter() - start)
+
+
+def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path) -> dict[str, dict]:
+    """Start `chroma run` and measure its own HTTP client from its own venv (a subprocess)."""
+    chroma = venv / "bin" / "chroma"
+    port = free_port()
+    env = {**os.environ, "ANONYMIZED_TELEMETRY": "False"}
+    server = subprocess.Popen([str(chroma), "run", "--path", str(workdir / "chroma"), "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)  # fmt: skip
+    try:
+        wait_http(f"http://127.0.0.1:{port}/api/v2/heartbeat")
+        out = subprocess.run(
+            [str(venv / "bin" / "python"), str(ROOT / "benchmarks" / "_chroma_worker.py"), str(port),
+             json.dumps(sizes), str(budget), str(workdir)],
+            capture_output=True, text=True, check=True, env=env,
+        )  # fmt: skip
+        return json.loads(out.stdout.strip().splitlines()[-1])
+    finally:
+        server.terminate()
+        server.wait(20)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="smaller sizes and time budgets")
+    parser.add_argument("--chroma-venv", type=Path, default=None, help="venv with chromadb (peer benchmark)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the raw figures here")
+    args = parser.parse_args()
+    sizes = [512, 4096] if args.quick else [512, 4096, 65536]
+    budget = 0.5 if args.quick else 2.0
+    limit_blas_threads(1)
+    rng = np.random.default_rng(0)
+    results: dict[str, object] = {"sizes": sizes, "dim": DIM, "k": K, "cpu_count": os.cpu_count()}
+    latency: dict[str, dict] = {}
+    workdir = Path(tempfile.mkdtemp(prefix="scorecard-bench-"))
+    proc, url = start_server(workdir / "server")
+    try:
+        embedded = MemoryClient("memory://")
+        sdk = MemoryClient(url)
+        for n in sizes:
+            name = f"n{n}"
+            keys = rng.normal(size=(n, DIM)).astype(np.float32)
+            actions = rng.integers(0, ACTIONS, n)
+            q = np.tanh(rng.normal(size=n))
+            for mem in (embedded, sdk):
+                mem.create_buffer(name, dim=DIM, num_actions=ACTIONS, capacity=n)
+                for chunk in np.array_split(np.arange(n), max(1, n // 4096)):
+                    mem.store(name, keys[chunk], actions[chunk], q[chunk])
+            np.save(workdir / f"keys_{n}.npy", keys)  # the peer gets the very same data
+            floor = floor_search(keys / np.linalg.norm(keys, axis=1, keepdims=True))
+            for batch in (1, 64):
+                queries = rng.normal(size=(batch, DIM)).astype(np.float32)
+                np.save(workdir / f"queries_{n}_{batch}.npy", queries)
+                iters = 300 if batch == 1 else 100
+                body = codec.packb({"queries": queries, "k": K, "tau": 1.0})
+                raw = RawHTTP(url, f"/v1/buffers/{name}/query", body)
+                row = {
+                    "numpy floor": time_calls(lambda: floor(queries), iters, budget),
+                    "embedded": time_calls(lambda: embedded.query(name, queries, k=K), iters, budget),
+                    "SDK over HTTP": time_calls(lambda: sdk.query(name, queries, k=K), iters, budget),
+                    "raw http.client": time_calls(raw, iters, budget),
+                }
+                latency[f"N={n} batch={batch}"] = row
+                print(f"N={n:>6} batch={batch:>2}: " + ", ".join(
+                    f"{k} {v['p50_ms']:.3f} ms" for k, v in row.items()), flush=True)  # fmt: skip
+        results["latency"] = latency
+
+        conc = {}
+        for batch, clients in ((1, 16), (64, 8)):
+            conc[f"batch={batch}"] = concurrent_throughput(url, f"n{4096}", batch, clients, 2.0 if args.quick else 5.0)
+            print(f"concurrent SDK clients, N=4096, batch {batch}: {conc[f'batch={batch}']:.0f} queries/s", flush=True)
+        results["concurrent_queries_per_s"] = conc
+
+        stores = {}
+        sdk.create_buffer("store", dim=DIM, num_actions=ACTIONS, capacity=100_000)
+        embedded_durable_dir = workdir / "embedded"
+        with MemoryClient(f"embedded:{embedded_durable_dir}") as durable:
+            durable.create_buffer("store", dim=DIM, num_actions=ACTIONS, capacity=100_000)
+            for batch in (100, 1000):
+                batches = 20 if args.quick else 50
+                stores[f"SDK over HTTP, batch {batch}"] = store_throughput(sdk, "store", batch, batches)
+                stores[f"embedded, batch {batch}"] = store_throughput(durable, "store", batch, batches)
+        results["durable_store_entries_per_s"] = stores
+        for key, value in stores.items():
+            print(f"durable store ({key}): {value:.0f} entries/s", flush=True)
+        embedded.close()
+        sdk.close()
+    finally:
+        proc.terminate()
+        proc.wait(20)
+
+    if args.chroma_venv is not None:
+        results["chroma"] = chroma_bench(args.chroma_venv, sizes, budget, workdir)
+        for key, row in results["chroma"].items():
+            print(f"chroma {key}: p50 {row['p50_ms']:.3f} ms, {row['req_per_s']:.0f} req/s", flush=True)
+    shutil.rmtree(workdir, ignore_errors=True)
+    print()
+    print(markdown(results))
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+
+
+def markdown(results: dict) -> str:
+    lines = ["| case | backend | p50 ms | p99 ms | requests/s | queries/s |", "|---|---|---:|---:|---:|---:|"]
+    chroma = results.get("chroma", {})
+    for case, row in results["latency"].items():
+        batch = int(case.split("batch=")[1])
+        merged = dict(row)
+        if case in chroma:
+            merged["Chroma (HTTP)"] = chroma[case]
+        for backend, r in merged.items():
+            lines.append(f"| {case} | {backend} | {r['p50_ms']:.3f} | {r['p99_ms']:.3f} | {r['req_per_s']:.0f} | "
+                         f"{r['req_per_s'] * batch:.0f} |")  # fmt: skip
+    lat = results["latency"]
+    lines += ["", "| ratio | value |", "|---|---:|"]
+    if "N=4096 batch=1" in lat:
+        row = lat["N=4096 batch=1"]
+        lines.append(f"| embedded / numpy floor, N=4096 batch 1 (p50) | "
+                     f"{row['embedded']['p50_ms'] / row['numpy floor']['p50_ms']:.2f} |")  # fmt: skip
+        lines.append(f"| SDK / raw HTTP, N=4096 batch 1 (p50) | "
+                     f"{row['SDK over HTTP']['p50_ms'] / row['raw http.client']['p50_ms']:.2f} |")  # fmt: skip
+        small = lat["N=512 batch=1"]["embedded"]["p50_ms"]
+        lines.append(f"| embedded latency growth N=512 -> 4096 (p50) | {row['embedded']['p50_ms'] / small:.2f} |")
+        if "N=4096 batch=1" in chroma:
+            ours = lat["N=4096 batch=1"]["SDK over HTTP"]["req_per_s"]
+            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 1 | {ours / chroma['N=4096 batch=1']['req_per_s']:.2f} |")
+        if "N=4096 batch=64" in chroma:
+            ours = lat["N=4096 batch=64"]["SDK over HTTP"]["req_per_s"]
+            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 64 | {ours / chroma['N=4096 batch=64']['req_per_s']:.2f} |")
+    for key, value in results["concurrent_queries_per_s"].items():
+        lines.append(f"| concurrent SDK clients, N=4096, {key}: queries/s | {value:.0f} |")
+    for key, value in results["durable_store_entries_per_s"].items():
+        lines.append(f"| durable store, {key}: entries/s | {value:.0f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""`scorecard`: one entry point for the service, the demo and (as they land) simulator and trainer."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from scorecard.service.config import DEFAULT_PORT
+
+app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.", no_args_is_help=True)
+
+
+@app.command()
+def serve(
+    host: Annotated[str, typer.Option(help="Address to bind; beyond loopback needs API keys.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="TCP port.")] = DEFAULT_PORT,
+    data_dir: Annotated[Optional[Path], typer.Option(help="SQLite store directory.")] = Path("data"),
+    in_memory: Annotated[bool, typer.Option("--in-memory", help="Keep nothing on disk.")] = False,
+    keys_file: Annotated[Optional[Path], typer.Option(help="YAML file of API keys with roles.")] = None,
+    insecure: Annotated[bool, typer.Option(help="Allow a non-loopback bind without keys.")] = False,
+    durability: Annotated[str, typer.Option(help="SQLite sync: full (fsync each commit), normal, off.")] = "full",
+    log_level: Annotated[str, typer.Option(help="Log level.")] = "info",
+    access_log: Annotated[bool, typer.Option(help="Log every request.")] = False,
+) -> None:
+    """Run the memory service (FastAPI under uvicorn)."""
+    from scorecard.service.config import Settings
+    from scorecard.service.server import UnsafeBindError, serve as run_server
+
+    settings = Settings(
+        host=host, port=port, data_dir=None if in_memory else data_dir, keys_file=keys_file, insecure=insecure,
+        durability=durability, log_level=log_level, access_log=access_log,
+    )  # fmt: skip
+    try:
+        run_server(settings)
+    except UnsafeBindError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+@app.command("demo")
+def demo(
+    memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
+                                        "embedded:PATH, memory://")] = "serve",  # fmt: skip
+    entries: Annotated[int, typer.Option(help="Entries to store.")] = 2000,
+) -> None:
+    """The main demo: start the memory service, fill a buffer, query it, relabel an entry, print stats."""
+    from scorecard.cli.demo import run_memory_demo
+
+    run_memory_demo(memory, entries)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

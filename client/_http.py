@@ -1,0 +1,192 @@
+"""HTTP backends (sync and async) over httpx: one request description, two ways to send it.
+
+Each operation is described once as a `Call` plus a parser of the decoded answer; the sync and
+async transports differ only in how they wait. Retries: a failure to connect is always retried
+(nothing was sent); a broken or timed-out exchange, 429 and 502-504 are retried only for calls
+that are safe to repeat (reads, queries, and stores, which always carry an idempotency key).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+import orjson
+
+from scorecard.service import codec
+
+from ._exceptions import APIConnectionError, APITimeoutError, error_for_status
+
+RETRY_STATUSES = frozenset({429, 502, 503, 504})
+_CONNECT_ERRORS = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
+_EXCHANGE_ERRORS = (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError, httpx.ReadTimeout,
+                    httpx.WriteTimeout)  # fmt: skip
+
+
+@dataclass
+class Call:
+    method: str
+    path: str
+    payload: Any = None  # encoded as msgpack or JSON
+    content: bytes | None = None  # sent as is (snapshot import)
+    params: dict[str, Any] | None = None
+    safe: bool = False  # may be repeated after a broken exchange
+    raw: bool = False  # return the response bytes undecoded
+    parse: Callable[[Any], Any] = field(default=lambda data: data)
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    max_retries: int = 2
+    base_delay: float = 0.25
+    max_delay: float = 8.0
+
+    def delay(self, attempt: int, response: httpx.Response | None = None) -> float:
+        if response is not None:
+            retry_after = response.headers.get("retry-after")
+            if retry_after:
+                try:
+                    return min(float(retry_after), 60.0)
+                except ValueError:
+                    pass
+        backoff = min(self.max_delay, self.base_delay * 2**attempt)
+        return backoff * (0.5 + random.random() / 2)  # jitter so a fleet does not retry in lockstep
+
+
+class _Encoding:
+    def __init__(self, binary: bool) -> None:
+        self.binary = binary
+        self.accept = codec.MSGPACK if binary else codec.JSON
+
+    def request(self, call: Call) -> tuple[bytes | None, dict[str, str]]:
+        if call.content is not None:
+            return call.content, {"content-type": "application/octet-stream", "accept": self.accept}
+        if call.payload is None:
+            return None, {"accept": self.accept}
+        if self.binary:
+            return codec.packb(call.payload), {"content-type": codec.MSGPACK, "accept": self.accept}
+        body = orjson.dumps(call.payload, option=orjson.OPT_SERIALIZE_NUMPY)
+        return body, {"content-type": codec.JSON, "accept": self.accept}
+
+    @staticmethod
+    def response(call: Call, response: httpx.Response) -> Any:
+        if response.status_code >= 400:
+            raise _status_error(response)
+        if call.raw:
+            return response.content
+        if response.status_code == 204 or not response.content:
+            return call.parse(None)
+        media = response.headers.get("content-type", "").split(";")[0].strip()
+        data = codec.unpackb(response.content) if media in codec.MSGPACK_TYPES else orjson.loads(response.content)
+        return call.parse(data)
+
+
+def _status_error(response: httpx.Response) -> Exception:
+    body: Any = None
+    code, message, field_name = "", response.reason_phrase or "error", None
+    try:
+        media = response.headers.get("content-type", "").split(";")[0].strip()
+        body = codec.unpackb(response.content) if media in codec.MSGPACK_TYPES else response.json()
+        detail = body.get("error", {}) if isinstance(body, dict) else {}
+        code = detail.get("code", "") or ""
+        message = detail.get("message", message) or message
+        field_name = detail.get("field")
+    except Exception:  # a proxy's HTML error page, say: keep the status and the text
+        message = response.text[:500] or message
+    return error_for_status(response.status_code, code, message, field_name, body)
+
+
+def _headers(api_key: str | None) -> dict[str, str]:
+    headers = {"user-agent": "scorecard-client"}
+    if api_key:
+        headers["authorization"] = f"Bearer {api_key}"
+    return headers
+
+
+class HTTPTransport:
+    """Synchronous transport with a pooled httpx.Client."""
+
+    def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
+        self._client = httpx.Client(
+            base_url=base_url, headers=_headers(api_key), timeout=timeout,
+            limits=httpx.Limits(max_connections=32, max_keepalive_connections=16),
+        )  # fmt: skip
+        self._retry = retry
+        self._encoding = _Encoding(binary)
+
+    def send(self, call: Call) -> Any:
+        body, headers = self._encoding.request(call)
+        attempt = 0
+        while True:
+            try:
+                response = self._client.request(call.method, call.path, content=body, headers=headers,
+                                                params=call.params)  # fmt: skip
+            except _CONNECT_ERRORS as exc:
+                if attempt < self._retry.max_retries:
+                    time.sleep(self._retry.delay(attempt))
+                    attempt += 1
+                    continue
+                raise APIConnectionError(f"cannot reach the memory service at {self._client.base_url}: {exc}") from exc
+            except _EXCHANGE_ERRORS as exc:
+                if call.safe and attempt < self._retry.max_retries:
+                    time.sleep(self._retry.delay(attempt))
+                    attempt += 1
+                    continue
+                if isinstance(exc, httpx.TimeoutException):
+                    raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
+                raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
+            if response.status_code in RETRY_STATUSES and call.safe and attempt < self._retry.max_retries:
+                time.sleep(self._retry.delay(attempt, response))
+                attempt += 1
+                continue
+            return self._encoding.response(call, response)
+
+    def close(self) -> None:
+        self._client.close()
+
+
+class AsyncHTTPTransport:
+    """The same over httpx.AsyncClient."""
+
+    def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
+        self._client = httpx.AsyncClient(
+            base_url=base_url, headers=_headers(api_key), timeout=timeout,
+            limits=httpx.Limits(max_connections=64, max_keepalive_connections=32),
+        )  # fmt: skip
+        self._retry = retry
+        self._encoding = _Encoding(binary)
+
+    async def send(self, call: Call) -> Any:
+        body, headers = self._encoding.request(call)
+        attempt = 0
+        while True:
+            try:
+                response = await self._client.request(call.method, call.path, content=body, headers=headers,
+                                                      params=call.params)  # fmt: skip
+            except _CONNECT_ERRORS as exc:
+                if attempt < self._retry.max_retries:
+                    await asyncio.sleep(self._retry.delay(attempt))
+                    attempt += 1
+                    continue
+                raise APIConnectionError(f"cannot reach the memory service at {self._client.base_url}: {exc}") from exc
+            except _EXCHANGE_ERRORS as exc:
+                if call.safe and attempt < self._retry.max_retries:
+                    await asyncio.sleep(self._retry.delay(attempt))
+                    attempt += 1
+                    continue
+                if isinstance(exc, httpx.TimeoutException):
+                    raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
+                raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
+            if response.status_code in RETRY_STATUSES and call.safe and attempt < self._retry.max_retries:
+                await asyncio.sleep(self._retry.delay(attempt, response))
+                attempt += 1
+                continue
+            return self._encoding.response(call, response)
+
+    async def close(self) -> None:
+        await self._client.aclose()

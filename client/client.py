@@ -1,0 +1,352 @@
+"""`MemoryClient` and `AsyncMemoryClient`: one interface, two backends chosen by address.
+
+    http://host:port         the memory service over HTTP (msgpack by default)
+    embedded:PATH            the same engine in this process, persistent under PATH
+    memory://                the same engine in this process, in memory only
+
+Code that uses memory does not change between them. The address and API key default to the
+SCORECARD_MEMORY and SCORECARD_API_KEY environment variables.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import uuid
+from collections.abc import AsyncIterator, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scorecard.service.config import DEFAULT_PORT
+from scorecard.service.schemas import BufferConfig, BufferStats, Entry, EntryIn, EntryPage, RekeyResponse, StoreResponse
+
+from ._arrays import to_numpy, to_numpy_or_none
+from ._http import AsyncHTTPTransport, HTTPTransport, RetryPolicy
+from ._ops import Columns, EmbeddedOps, HTTPOps, open_engine, release_engine
+from .types import Retrieval
+
+DEFAULT_ADDRESS = f"http://127.0.0.1:{DEFAULT_PORT}"
+ENV_ADDRESS = "SCORECARD_MEMORY"
+ENV_API_KEY = "SCORECARD_API_KEY"
+_INLINE_ASYNC_OPS = frozenset({"query", "health", "ready", "get_buffer", "list_buffers", "get_entry"})
+
+
+def parse_address(address: str | os.PathLike[str] | None) -> tuple[str, Any]:
+    """-> ("http", base_url) or ("embedded", Path | None)."""
+    text = os.fspath(address) if address is not None else os.environ.get(ENV_ADDRESS, DEFAULT_ADDRESS)
+    if text.startswith(("http://", "https://")):
+        return "http", text.rstrip("/")
+    if text in ("memory://", "memory:", ":memory:", "embedded::memory:"):
+        return "embedded", None
+    for prefix in ("embedded://", "embedded:"):
+        if text.startswith(prefix):
+            path = text[len(prefix) :]
+            if not path:
+                raise ValueError(f"memory address {text!r} names no directory (use memory:// for in-memory)")
+            return "embedded", Path(path)
+    raise ValueError(f"memory address {text!r}: expected http(s)://host:port, embedded:PATH or memory://")
+
+
+def _store_columns(
+    keys: Any, actions: Any, q: Any, advantages: Any, sources: Sequence[str] | str,
+    agent_ids: Sequence[str | None] | str | None, episode_ids: Sequence[str | None] | str | None,
+    steps: Any, states: Any, metas: Sequence[dict[str, Any] | None] | None,
+) -> Columns:  # fmt: skip
+    keys_arr = to_numpy(keys)
+    if keys_arr.ndim == 1:
+        keys_arr = keys_arr[None, :]
+    actions_arr = np.asarray(to_numpy(actions, None)).reshape(-1)
+    q_arr = to_numpy(q, np.float64).reshape(-1)
+    states_arr = to_numpy_or_none(states)
+    if states_arr is not None and states_arr.ndim == 1:
+        states_arr = states_arr[None, :]
+    adv = None if advantages is None else to_numpy(advantages, np.float64).reshape(-1).tolist()
+    step_list = None if steps is None else [None if s is None else int(s) for s in np.asarray(steps).reshape(-1)]
+    return {
+        "keys": keys_arr, "actions": actions_arr, "q": q_arr, "advantages": adv, "sources": sources,
+        "agent_ids": agent_ids, "episode_ids": episode_ids, "steps": step_list,
+        "states": None if states_arr is None else list(states_arr), "metas": metas,
+    }  # fmt: skip
+
+
+def _columns_from_entries(entries: Sequence[EntryIn | dict[str, Any]]) -> Columns:
+    models = [e if isinstance(e, EntryIn) else EntryIn.model_validate(e) for e in entries]
+    if not models:
+        raise ValueError("store_entries needs at least one entry")
+    dims = {m.key.shape[0] for m in models}
+    if len(dims) > 1:
+        raise ValueError(f"entries have keys of different sizes: {sorted(dims)}")
+    return {
+        "keys": np.stack([m.key for m in models]), "actions": np.asarray([m.action for m in models]),
+        "q": np.asarray([m.q for m in models], np.float64), "advantages": [m.advantage for m in models],
+        "sources": [m.source for m in models], "agent_ids": [m.agent_id for m in models],
+        "episode_ids": [m.episode_id for m in models], "steps": [m.step for m in models],
+        "states": [m.state for m in models], "metas": [m.meta for m in models],
+    }  # fmt: skip
+
+
+def _query_matrix(queries: Any) -> np.ndarray:
+    array = to_numpy(queries)
+    return array[None, :] if array.ndim == 1 else array
+
+
+def _entry_params(after: int | None, limit: int, source: str | None, agent_id: str | None, episode_id: str | None,
+                  q_min: float | None, q_max: float | None) -> dict[str, Any]:  # fmt: skip
+    return {"after": after, "limit": limit, "source": source, "agent_id": agent_id, "episode_id": episode_id,
+            "q_min": q_min, "q_max": q_max}  # fmt: skip
+
+
+class _Base:
+    def __init__(self, address: str | os.PathLike[str] | None, api_key: str | None, timeout: float,
+                 max_retries: int, binary: bool, durability: str, blas_threads: int | None,
+                 actor: str) -> None:  # fmt: skip
+        self.kind, target = parse_address(address)
+        self.address = target if self.kind == "http" else (f"embedded:{target}" if target else "memory://")
+        self._api_key = api_key if api_key is not None else os.environ.get(ENV_API_KEY)
+        self._timeout, self._retry, self._binary = timeout, RetryPolicy(max_retries=max_retries), binary
+        self._embedded: EmbeddedOps | None = None
+        if self.kind == "embedded":
+            self._embedded = EmbeddedOps(open_engine(target, durability, blas_threads), actor)
+        self._target = target
+
+    @property
+    def is_embedded(self) -> bool:
+        return self._embedded is not None
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.address!r})"
+
+
+class MemoryClient(_Base):
+    """Synchronous client. Use as a context manager, or call close()."""
+
+    def __init__(self, address: str | os.PathLike[str] | None = None, *, api_key: str | None = None,
+                 timeout: float = 10.0, max_retries: int = 2, binary: bool = True, durability: str = "full",
+                 blas_threads: int | None = 1, actor: str = "local") -> None:  # fmt: skip
+        super().__init__(address, api_key, timeout, max_retries, binary, durability, blas_threads, actor)
+        self._transport = None
+        if self.kind == "http":
+            self._transport = HTTPTransport(self._target, self._api_key, timeout, self._retry, binary)
+
+    def _do(self, op: str, *args: Any) -> Any:
+        if self._embedded is not None:
+            return self._embedded.run(op, *args)
+        assert self._transport is not None
+        return self._transport.send(getattr(HTTPOps, op)(*args))
+
+    # -- service ---------------------------------------------------------------------------------
+
+    def health(self) -> dict[str, Any]:
+        return self._do("health")
+
+    def ready(self) -> dict[str, Any]:
+        return self._do("ready")
+
+    # -- buffers ---------------------------------------------------------------------------------
+
+    def create_buffer(self, name: str, dim: int, num_actions: int, capacity: int = 512,
+                      state_dim: int | None = None) -> BufferStats:  # fmt: skip
+        """Create a buffer, or return the existing one if its config is identical (ConflictError if not)."""
+        config = BufferConfig(name=name, dim=dim, num_actions=num_actions, capacity=capacity, state_dim=state_dim)
+        return self._do("create_buffer", config)
+
+    def list_buffers(self) -> list[BufferStats]:
+        return self._do("list_buffers")
+
+    def get_buffer(self, name: str) -> BufferStats:
+        return self._do("get_buffer", name)
+
+    def delete_buffer(self, name: str) -> None:
+        self._do("delete_buffer", name)
+
+    # -- entries ---------------------------------------------------------------------------------
+
+    def store(self, name: str, keys: Any, actions: Any, q: Any, *, advantages: Any = None,
+              sources: Sequence[str] | str = "train", agent_ids: Sequence[str | None] | str | None = None,
+              episode_ids: Sequence[str | None] | str | None = None, steps: Any = None, states: Any = None,
+              metas: Sequence[dict[str, Any] | None] | None = None,
+              idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
+        """Store a batch atomically (columns: one row per entry; a str broadcasts to all rows).
+
+        A retry of the same call (same idempotency key, generated when not given) never
+        inserts twice, so it is retried safely after a lost answer.
+        """
+        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
+        return self._do("store", name, cols, idempotency_key or uuid.uuid4().hex)
+
+    def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
+                      idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
+        return self._do("store", name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
+
+    def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
+              include_states: bool = False) -> Retrieval:  # fmt: skip
+        """Top-K cosine retrieval for a batch of queries (B, dim) or one query (dim,)."""
+        return self._do("query", name, _query_matrix(queries), k, tau, include_keys, include_states)
+
+    def list_entries(self, name: str, *, after: int | None = None, limit: int = 100, source: str | None = None,
+                     agent_id: str | None = None, episode_id: str | None = None, q_min: float | None = None,
+                     q_max: float | None = None) -> EntryPage:  # fmt: skip
+        return self._do("list_entries", name, _entry_params(after, limit, source, agent_id, episode_id, q_min, q_max))
+
+    def iter_entries(self, name: str, *, page_size: int = 500, **filters: Any) -> Iterator[Entry]:
+        after = None
+        while True:
+            page = self.list_entries(name, after=after, limit=page_size, **filters)
+            yield from page.entries
+            if page.next_cursor is None:
+                return
+            after = page.next_cursor
+
+    def get_entry(self, name: str, entry_id: int) -> Entry:
+        return self._do("get_entry", name, entry_id)
+
+    def delete_entry(self, name: str, entry_id: int) -> None:
+        self._do("delete_entry", name, entry_id)
+
+    def relabel(self, name: str, entry_id: int, q: float, reason: str = "") -> Entry:
+        """Override an entry's label (curator); the next query sees it."""
+        return self._do("relabel", name, entry_id, float(q), reason)
+
+    def rekey(self, name: str, ids: Sequence[int], keys: Any) -> RekeyResponse:
+        """Replace the keys of `ids` in one atomic batch (after the projection f_c changed)."""
+        return self._do("rekey", name, [int(i) for i in ids], _query_matrix(keys))
+
+    # -- snapshots -------------------------------------------------------------------------------
+
+    def export_buffer(self, name: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        data = self._do("export_buffer", name)
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    def import_buffer(self, source: bytes | str | os.PathLike[str], name: str | None = None,
+                      replace: bool = False) -> BufferStats:  # fmt: skip
+        data = source if isinstance(source, bytes) else Path(source).read_bytes()
+        return self._do("import_buffer", data, name, replace)
+
+    # -- lifecycle -------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        if self._embedded is not None:
+            release_engine(self._embedded.engine)
+            self._embedded = None
+
+    def __enter__(self) -> MemoryClient:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class AsyncMemoryClient(_Base):
+    """Asynchronous client with the same methods as MemoryClient (awaitable)."""
+
+    def __init__(self, address: str | os.PathLike[str] | None = None, *, api_key: str | None = None,
+                 timeout: float = 10.0, max_retries: int = 2, binary: bool = True, durability: str = "full",
+                 blas_threads: int | None = 1, actor: str = "local") -> None:  # fmt: skip
+        super().__init__(address, api_key, timeout, max_retries, binary, durability, blas_threads, actor)
+        self._transport = None
+        if self.kind == "http":
+            self._transport = AsyncHTTPTransport(self._target, self._api_key, timeout, self._retry, binary)
+
+    async def _do(self, op: str, *args: Any) -> Any:
+        if self._embedded is not None:
+            if op in _INLINE_ASYNC_OPS:  # sub-millisecond: a thread hop would cost more
+                return self._embedded.run(op, *args)
+            return await asyncio.to_thread(self._embedded.run, op, *args)  # writes wait for fsync
+        assert self._transport is not None
+        return await self._transport.send(getattr(HTTPOps, op)(*args))
+
+    async def health(self) -> dict[str, Any]:
+        return await self._do("health")
+
+    async def ready(self) -> dict[str, Any]:
+        return await self._do("ready")
+
+    async def create_buffer(self, name: str, dim: int, num_actions: int, capacity: int = 512,
+                            state_dim: int | None = None) -> BufferStats:  # fmt: skip
+        config = BufferConfig(name=name, dim=dim, num_actions=num_actions, capacity=capacity, state_dim=state_dim)
+        return await self._do("create_buffer", config)
+
+    async def list_buffers(self) -> list[BufferStats]:
+        return await self._do("list_buffers")
+
+    async def get_buffer(self, name: str) -> BufferStats:
+        return await self._do("get_buffer", name)
+
+    async def delete_buffer(self, name: str) -> None:
+        await self._do("delete_buffer", name)
+
+    async def store(self, name: str, keys: Any, actions: Any, q: Any, *, advantages: Any = None,
+                    sources: Sequence[str] | str = "train", agent_ids: Sequence[str | None] | str | None = None,
+                    episode_ids: Sequence[str | None] | str | None = None, steps: Any = None, states: Any = None,
+                    metas: Sequence[dict[str, Any] | None] | None = None,
+                    idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
+        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
+        return await self._do("store", name, cols, idempotency_key or uuid.uuid4().hex)
+
+    async def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
+                            idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
+        return await self._do("store", name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
+
+    async def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
+                    include_states: bool = False) -> Retrieval:  # fmt: skip
+        return await self._do("query", name, _query_matrix(queries), k, tau, include_keys, include_states)
+
+    async def list_entries(self, name: str, *, after: int | None = None, limit: int = 100,
+                           source: str | None = None, agent_id: str | None = None, episode_id: str | None = None,
+                           q_min: float | None = None, q_max: float | None = None) -> EntryPage:  # fmt: skip
+        params = _entry_params(after, limit, source, agent_id, episode_id, q_min, q_max)
+        return await self._do("list_entries", name, params)
+
+    async def iter_entries(self, name: str, *, page_size: int = 500, **filters: Any) -> AsyncIterator[Entry]:
+        after = None
+        while True:
+            page = await self.list_entries(name, after=after, limit=page_size, **filters)
+            for entry in page.entries:
+                yield entry
+            if page.next_cursor is None:
+                return
+            after = page.next_cursor
+
+    async def get_entry(self, name: str, entry_id: int) -> Entry:
+        return await self._do("get_entry", name, entry_id)
+
+    async def delete_entry(self, name: str, entry_id: int) -> None:
+        await self._do("delete_entry", name, entry_id)
+
+    async def relabel(self, name: str, entry_id: int, q: float, reason: str = "") -> Entry:
+        return await self._do("relabel", name, entry_id, float(q), reason)
+
+    async def rekey(self, name: str, ids: Sequence[int], keys: Any) -> RekeyResponse:
+        return await self._do("rekey", name, [int(i) for i in ids], _query_matrix(keys))
+
+    async def export_buffer(self, name: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        data = await self._do("export_buffer", name)
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    async def import_buffer(self, source: bytes | str | os.PathLike[str], name: str | None = None,
+                            replace: bool = False) -> BufferStats:  # fmt: skip
+        data = source if isinstance(source, bytes) else Path(source).read_bytes()
+        return await self._do("import_buffer", data, name, replace)
+
+    async def close(self) -> None:
+        if self._transport is not None:
+            await self._transport.close()
+            self._transport = None
+        if self._embedded is not None:
+            release_engine(self._embedded.engine)
+            self._embedded = None
+
+    async def __aenter__(self) -> AsyncMemoryClient:
+        return self
+
+    async def __aexit__(self, *exc: Any) -> None:
+        await self.close()

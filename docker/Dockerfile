@@ -1,0 +1,33 @@
+# The Scorecard memory service. Build from the repository root:
+#   docker build -f docker/Dockerfile -t scorecard-memory .
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    SCORECARD_DATA_DIR=/data
+
+RUN useradd --create-home --uid 10001 scorecard \
+    && mkdir -p /data && chown scorecard:scorecard /data
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY service ./service
+COPY client ./client
+COPY simulator ./simulator
+COPY trainer ./trainer
+COPY cli ./cli
+# torch==2.13.0 from the CPU index keeps the image small (the service itself never imports torch)
+RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0 \
+    && pip install .
+
+USER scorecard
+VOLUME ["/data"]
+EXPOSE 8750
+
+# Without API keys the server refuses a non-loopback bind: mount a keys file and pass
+# --keys-file, or set SCORECARD_API_KEYS.
+HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
+    CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8750/healthz', timeout=2).status == 200 else 1)"
+
+ENTRYPOINT ["scorecard", "serve", "--host", "0.0.0.0", "--port", "8750", "--data-dir", "/data"]

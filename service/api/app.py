@@ -1,0 +1,107 @@
+"""The FastAPI application: routes, health probes, metrics, errors, lifespan of the engine."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.metadata import PackageNotFoundError, version
+
+from fastapi import FastAPI, Request, Response
+from fastapi.responses import JSONResponse
+from prometheus_client import CONTENT_TYPE_LATEST, disable_created_metrics, generate_latest
+
+from ..auth import Keyring
+from ..config import Settings
+from ..engine import MemoryEngine
+from ..schemas import (
+    BufferConfig,
+    EntryPage,
+    Health,
+    QueryRequest,
+    Ready,
+    RekeyRequest,
+    RelabelRequest,
+    StoreRequest,
+)
+from .errors import install_error_handlers
+from .metrics import Metrics, MetricsMiddleware
+from .routes import router
+
+disable_created_metrics()  # the *_created series only add noise to every scrape
+
+try:
+    __version__ = version("scorecard")
+except PackageNotFoundError:  # running from a source tree without installing
+    __version__ = "0.0.0"
+
+
+def create_app(settings: Settings | None = None, engine: MemoryEngine | None = None) -> FastAPI:
+    """Build the app; the engine is opened at startup (or taken as given, e.g. in tests)."""
+    settings = settings or Settings()
+    keyring = Keyring.load(settings.keys_file, settings.api_keys)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        owned = app.state.engine is None
+        if owned:
+            app.state.engine = MemoryEngine(settings.data_dir, settings.durability, settings.blas_threads)
+        try:
+            yield
+        finally:
+            if owned:
+                app.state.engine.close()
+                app.state.engine = None
+
+    app = FastAPI(
+        title="Scorecard memory service",
+        version=__version__,
+        description="FIFO scorecard buffers shared by a fleet of agents: store, batched top-K cosine "
+        "retrieval with softmax weights and pooled features, curator relabelling, snapshots.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.keyring = keyring
+    app.state.engine = engine
+    metrics = Metrics(lambda: app.state.engine)
+    app.state.metrics = metrics
+    install_error_handlers(app)
+    app.include_router(router)
+
+    @app.get("/healthz", response_model=Health, tags=["health"], summary="Liveness (no auth)")
+    async def healthz() -> dict[str, str]:
+        return {"status": "ok", "version": __version__}
+
+    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded")
+    async def readyz() -> Response:
+        current = app.state.engine
+        ready = current is not None and current.ready
+        body = {"status": "ready" if ready else "loading", "buffers": len(current.buffers()) if ready else 0}
+        return JSONResponse(body, status_code=200 if ready else 503)
+
+    @app.get("/metrics", tags=["health"], summary="Prometheus metrics", response_class=Response)
+    async def prometheus(_: Request) -> Response:
+        return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    # Request models read by hand (JSON or msgpack) still belong in the OpenAPI components.
+    _register_schemas(app, [BufferConfig, StoreRequest, QueryRequest, RelabelRequest, RekeyRequest, EntryPage])
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
+    return app
+
+
+def _register_schemas(app: FastAPI, models: list[type]) -> None:
+    original = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = original()
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        for model in models:
+            doc = model.model_json_schema(ref_template="#/components/schemas/{model}", mode="validation")
+            for name, sub in doc.pop("$defs", {}).items():
+                components.setdefault(name, sub)
+            components.setdefault(model.__name__, doc)
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]

@@ -1,0 +1,199 @@
+"""REST routes under /v1. Each route decodes, calls the engine, encodes; nothing more."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from ..codec import JSON, MSGPACK
+from ..engine import EntryBatch, QueryOutcome
+from ..schemas import (
+    MAX_PAGE_LIMIT,
+    NAME_PATTERN,
+    BufferConfig,
+    BufferList,
+    BufferStats,
+    Entry,
+    EntryPage,
+    ErrorResponse,
+    QueryRequest,
+    QueryResponse,
+    RekeyRequest,
+    RekeyResponse,
+    RelabelRequest,
+    StoreRequest,
+    StoreResponse,
+)
+from .deps import Context, context
+from .encoding import read_body, read_model, respond
+
+
+def _body_doc(model: type) -> dict[str, Any]:
+    """OpenAPI request body for routes that read the body themselves (JSON or msgpack)."""
+    ref = {"$ref": f"#/components/schemas/{model.__name__}"}
+    return {"requestBody": {"required": True, "content": {JSON: {"schema": ref}, MSGPACK: {"schema": ref}}}}
+
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorResponse} for code in (400, 401, 403, 404, 409, 413, 415, 422)
+}
+
+router = APIRouter(prefix="/v1", responses=ERRORS)
+BufferName = Annotated[str, Path(pattern=NAME_PATTERN)]
+Agent = Annotated[Context, Depends(context("agent"))]
+Curator = Annotated[Context, Depends(context("curator"))]
+Admin = Annotated[Context, Depends(context("admin"))]
+
+# Hot routes first: the router tries routes in order.
+
+# -- query ----------------------------------------------------------------------------------------
+
+
+@router.post("/buffers/{name}/query", response_model=QueryResponse, openapi_extra=_body_doc(QueryRequest),
+             tags=["query"], summary="Batched top-K cosine retrieval with softmax weights and pooled features")  # fmt: skip
+async def query(request: Request, name: BufferName, ctx: Agent) -> Response:
+    buffer = ctx.engine.buffer(name)
+    body = await read_model(request, QueryRequest, ctx.settings.max_body_bytes)
+    args = (body.queries, body.k, body.tau, body.include_keys, body.include_states)
+    # Small searches run inline (a thread hop costs more than they do); big ones must not stall the loop.
+    if body.queries.shape[0] * buffer.index.size <= ctx.settings.inline_query_work:
+        outcome = buffer.query(*args)
+    else:
+        outcome = await run_in_threadpool(buffer.query, *args)
+    return respond(request, query_payload(outcome))
+
+
+def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
+    r = outcome.result
+    results = []
+    for i in range(r.ids.shape[0]):
+        item: dict[str, Any] = {
+            "ids": r.ids[i].tolist(),
+            "similarities": r.similarities[i],
+            "weights": r.weights[i],
+            "actions": r.actions[i].tolist(),
+            "q": r.q[i],
+        }
+        if outcome.keys is not None:
+            item["keys"] = outcome.keys[i]
+        if outcome.states is not None:
+            item["states"] = outcome.states[i]
+        results.append(item)
+    return {
+        "results": results,
+        "pooled": {"key": r.pooled_key, "action_hist": r.pooled_action_hist, "q": r.pooled_q},
+    }
+
+
+
+
+@router.post("/buffers/{name}/entries", response_model=StoreResponse, openapi_extra=_body_doc(StoreRequest),
+             tags=["entries"], summary="Store a batch atomically; returns new ids and FIFO-evicted ids")  # fmt: skip
+async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Response:  # fmt: skip
+    buffer = ctx.engine.buffer(name)
+    body = await read_model(request, StoreRequest, ctx.settings.max_body_bytes)
+    batch = EntryBatch.from_entries(body.entries, buffer.row.dim)
+    outcome = await run_in_threadpool(buffer.store_batch, batch, body.idempotency_key)
+    return respond(request, {"ids": outcome.ids, "evicted": outcome.evicted, "replayed": outcome.replayed})
+
+
+# -- buffers --------------------------------------------------------------------------------------
+
+
+@router.post("/buffers", response_model=BufferStats, openapi_extra=_body_doc(BufferConfig), tags=["buffers"],
+             summary="Create a buffer (idempotent for an identical config; 409 otherwise)")  # fmt: skip
+async def create_buffer(request: Request, ctx: Admin) -> Response:
+    config = await read_model(request, BufferConfig, ctx.settings.max_body_bytes)
+    buffer, created = await run_in_threadpool(ctx.engine.create_buffer, config)
+    return respond(request, buffer.stats(), status=201 if created else 200)
+
+
+@router.get("/buffers", response_model=BufferList, tags=["buffers"])
+async def list_buffers(request: Request, ctx: Agent) -> Response:
+    return respond(request, {"buffers": [b.stats() for b in ctx.engine.buffers()]})
+
+
+@router.get("/buffers/{name}", response_model=BufferStats, tags=["buffers"], summary="Buffer config and statistics")
+async def buffer_stats(request: Request, name: BufferName, ctx: Agent) -> Response:
+    return respond(request, ctx.engine.buffer(name).stats())
+
+
+@router.delete("/buffers/{name}", status_code=204, tags=["buffers"])
+async def delete_buffer(name: BufferName, ctx: Admin) -> Response:
+    await run_in_threadpool(ctx.engine.delete_buffer, name)
+    return Response(status_code=204)
+
+
+# -- entries --------------------------------------------------------------------------------------
+
+
+@router.get("/buffers/{name}/entries", response_model=EntryPage, tags=["entries"], summary="Page through entries")
+async def list_entries(
+    request: Request,
+    name: BufferName,
+    ctx: Curator,
+    after: Annotated[int | None, Query(description="Cursor: entries with a larger id")] = None,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAGE_LIMIT)] = 100,
+    source: str | None = None,
+    agent_id: str | None = None,
+    episode_id: str | None = None,
+    q_min: Annotated[float | None, Query(ge=-1.0, le=1.0)] = None,
+    q_max: Annotated[float | None, Query(ge=-1.0, le=1.0)] = None,
+) -> Response:
+    entries, cursor = await run_in_threadpool(
+        ctx.engine.buffer(name).list_entries, after, limit, source, agent_id, episode_id, q_min, q_max
+    )
+    return respond(request, {"entries": entries, "next_cursor": cursor})
+
+
+@router.get("/buffers/{name}/entries/{entry_id}", response_model=Entry, tags=["entries"])
+async def get_entry(request: Request, name: BufferName, entry_id: int, ctx: Curator) -> Response:
+    return respond(request, ctx.engine.buffer(name).entry(entry_id))
+
+
+@router.delete("/buffers/{name}/entries/{entry_id}", status_code=204, tags=["entries"])
+async def delete_entry(name: BufferName, entry_id: int, ctx: Curator) -> Response:
+    await run_in_threadpool(ctx.engine.buffer(name).delete_entry, entry_id)
+    return Response(status_code=204)
+
+
+@router.patch("/buffers/{name}/entries/{entry_id}", response_model=Entry, openapi_extra=_body_doc(RelabelRequest),
+              tags=["entries"], summary="Relabel an entry (curator override); kept in its audit history")  # fmt: skip
+async def relabel_entry(request: Request, name: BufferName, entry_id: int, ctx: Curator) -> Response:  # fmt: skip
+    body = await read_model(request, RelabelRequest, ctx.settings.max_body_bytes)
+    entry = await run_in_threadpool(ctx.engine.buffer(name).relabel, entry_id, body.q, body.reason, ctx.principal.name)
+    return respond(request, entry)
+
+
+@router.post("/buffers/{name}/rekey", response_model=RekeyResponse, openapi_extra=_body_doc(RekeyRequest),
+             tags=["entries"], summary="Replace the keys of given entries in one atomic batch")  # fmt: skip
+async def rekey(request: Request, name: BufferName, ctx: Agent) -> Response:
+    body = await read_model(request, RekeyRequest, ctx.settings.max_body_bytes)
+    updated = await run_in_threadpool(ctx.engine.buffer(name).rekey, body.ids, body.keys)
+    return respond(request, {"updated": updated})
+
+
+# -- snapshots ------------------------------------------------------------------------------------
+
+
+@router.get("/buffers/{name}/export", tags=["snapshots"], summary="Export a buffer to one snapshot file",
+            response_class=Response, responses={200: {"content": {"application/octet-stream": {}}}})  # fmt: skip
+async def export_buffer(name: BufferName, ctx: Admin) -> Response:
+    data = await run_in_threadpool(ctx.engine.export_buffer, name)
+    return Response(data, media_type="application/octet-stream",
+                    headers={"Content-Disposition": f'attachment; filename="{name}.scorecard"'})  # fmt: skip
+
+
+@router.post("/buffers/import", response_model=BufferStats, tags=["snapshots"], summary="Import a snapshot file",
+             openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {}}}})  # fmt: skip
+async def import_buffer(
+    request: Request,
+    ctx: Admin,
+    name: Annotated[str | None, Query(pattern=NAME_PATTERN, description="Import under this name")] = None,
+    replace: Annotated[bool, Query(description="Overwrite an existing buffer of that name")] = False,
+) -> Response:
+    data = await read_body(request, ctx.settings.max_body_bytes)
+    buffer = await run_in_threadpool(ctx.engine.import_buffer, data, name, replace)
+    return respond(request, buffer.stats(), status=201)

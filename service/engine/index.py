@@ -1,0 +1,205 @@
+"""Exact cosine top-K over an in-memory matrix: the retrieval of the paper's Eq. (sigma, alpha).
+
+Rows live in fixed slots of preallocated arrays (capacity x dim), so an insert or a FIFO eviction
+is a row write, never a reallocation. A query batch is one matrix product against the unit-norm
+keys, a partial sort, and the softmax over the top-K only (the paper masks the rest to -inf).
+Ties are broken by entry id, so a restart (which renumbers slots) returns the same ids.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+_EPS = 1e-12  # a zero vector gets unit-norm zero: similarity 0 to everything
+
+
+def unit_rows(x: np.ndarray) -> np.ndarray:
+    norms = np.sqrt(np.einsum("ij,ij->i", x, x))
+    return x / np.maximum(norms, _EPS)[:, None]
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Top-K per query (k_eff = min(k, size) columns, best first) and pooled features."""
+
+    ids: np.ndarray  # (B, k_eff) int64
+    similarities: np.ndarray  # (B, k_eff) float32
+    weights: np.ndarray  # (B, k_eff) float32, softmax(sim / tau) over the top-K
+    actions: np.ndarray  # (B, k_eff) int64
+    q: np.ndarray  # (B, k_eff) float32
+    slots: np.ndarray  # (B, k_eff) int64, to gather keys or states
+    pooled_key: np.ndarray  # (B, dim)
+    pooled_action_hist: np.ndarray  # (B, num_actions)
+    pooled_q: np.ndarray  # (B,)
+
+
+class VectorIndex:
+    """Slots of keys, actions and labels with FIFO order by id."""
+
+    def __init__(self, dim: int, num_actions: int, capacity: int) -> None:
+        self.dim = dim
+        self.num_actions = num_actions
+        self.capacity = capacity
+        self.keys = np.zeros((capacity, dim), np.float32)
+        self.unit = np.zeros((capacity, dim), np.float32)
+        self.actions = np.zeros(capacity, np.int64)
+        self.q = np.zeros(capacity, np.float32)
+        self.ids = np.full(capacity, -1, np.int64)
+        # 0 for a live slot, -inf for a free one; added to similarities only while holes exist.
+        self._penalty = np.full(capacity, -np.inf, np.float32)
+        self._order: OrderedDict[int, int] = OrderedDict()  # id -> slot, oldest first
+        self._free: list[int] = []  # freed slots below the high-water mark
+        self._high = 0  # slots [0, _high) have been used
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+
+    @property
+    def size(self) -> int:
+        return len(self._order)
+
+    def __contains__(self, entry_id: int) -> bool:
+        return entry_id in self._order
+
+    def slot(self, entry_id: int) -> int:
+        return self._order[entry_id]
+
+    def slots_of(self, entry_ids: list[int]) -> np.ndarray:
+        return np.fromiter((self._order[i] for i in entry_ids), np.int64, len(entry_ids))
+
+    def ids_in_order(self) -> list[int]:
+        return list(self._order)
+
+    def oldest(self) -> int | None:
+        return next(iter(self._order), None)
+
+    def newest(self) -> int | None:
+        return next(reversed(self._order), None) if self._order else None
+
+    def eviction_plan(self, incoming: int) -> list[int]:
+        """Ids that FIFO must evict to make room for `incoming` new entries (oldest first)."""
+        overflow = self.size + incoming - self.capacity
+        if overflow <= 0:
+            return []
+        out = []
+        for entry_id in self._order:
+            if len(out) == overflow:
+                break
+            out.append(entry_id)
+        return out
+
+    # -- mutation (callers hold the buffer's lock) ---------------------------------------------
+
+    def remove(self, entry_ids: list[int]) -> np.ndarray:
+        slots = np.fromiter((self._order.pop(i) for i in entry_ids), np.int64, len(entry_ids))
+        self.ids[slots] = -1
+        self.keys[slots] = 0.0
+        self.unit[slots] = 0.0
+        self._penalty[slots] = -np.inf
+        self._free.extend(slots.tolist())
+        return slots
+
+    def add(self, entry_ids: np.ndarray, keys: np.ndarray, actions: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Place new rows; the caller has already removed what FIFO evicts."""
+        n = len(entry_ids)
+        if self.size + n > self.capacity:
+            raise RuntimeError("index overflow: evict before adding")
+        self._free.sort(reverse=True)  # reuse the lowest free slots first
+        reuse = [self._free.pop() for _ in range(min(n, len(self._free)))]
+        fresh = list(range(self._high, self._high + n - len(reuse)))
+        self._high += len(fresh)
+        slots = np.asarray(reuse + fresh, np.int64)
+        self.keys[slots] = keys
+        self.unit[slots] = unit_rows(keys)
+        self.actions[slots] = actions
+        self.q[slots] = q
+        self.ids[slots] = entry_ids
+        self._penalty[slots] = 0.0
+        for entry_id, slot in zip(entry_ids.tolist(), slots.tolist()):
+            self._order[entry_id] = slot
+        return slots
+
+    def set_q(self, entry_id: int, q: float) -> None:
+        self.q[self._order[entry_id]] = q
+
+    def set_keys(self, slots: np.ndarray, keys: np.ndarray) -> None:
+        self.keys[slots] = keys
+        self.unit[slots] = unit_rows(keys)
+
+    # -- search --------------------------------------------------------------------------------
+
+    def search(self, queries: np.ndarray, k: int, tau: float) -> SearchResult:
+        b = queries.shape[0]
+        size = self.size
+        k_eff = min(k, size)
+        if k_eff == 0:
+            return self._empty(b)
+        high = self._high
+        sims = unit_rows(queries) @ self.unit[:high].T  # (B, high)
+        has_holes = high > size
+        if has_holes:
+            sims += self._penalty[:high]
+        if k_eff < high:
+            part = np.argpartition(-sims, k_eff - 1, axis=1)[:, :k_eff]
+        else:
+            part = np.broadcast_to(np.arange(high), (b, high))
+        top = np.take_along_axis(sims, part, axis=1)
+        ids = self.ids[part]
+        # Best first; equal similarities by ascending id (np.lexsort: last key is primary).
+        order = np.lexsort((ids, -top), axis=1)
+        slots = np.take_along_axis(part, order, axis=1)
+        top = np.take_along_axis(top, order, axis=1)
+        ids = np.take_along_axis(ids, order, axis=1)
+        if k_eff < size:
+            slots, top, ids = self._settle_boundary_ties(sims, slots, top, ids, k_eff)
+        z = (top - top[:, :1]) / np.float32(tau)  # top[:, 0] is the row maximum
+        e = np.exp(z)
+        weights = (e / e.sum(axis=1, keepdims=True)).astype(np.float32)
+        actions = self.actions[slots]
+        q = self.q[slots]
+        pooled_key = np.einsum("bk,bkd->bd", weights, self.keys[slots])
+        flat = (np.arange(b)[:, None] * self.num_actions + actions).ravel()
+        hist = np.bincount(flat, weights=weights.ravel(), minlength=b * self.num_actions)
+        return SearchResult(
+            ids=ids,
+            similarities=top.astype(np.float32),
+            weights=weights,
+            actions=actions,
+            q=q,
+            slots=slots,
+            pooled_key=pooled_key.astype(np.float32),
+            pooled_action_hist=hist.reshape(b, self.num_actions).astype(np.float32),
+            pooled_q=(weights * q).sum(axis=1).astype(np.float32),
+        )
+
+    def _settle_boundary_ties(
+        self, sims: np.ndarray, slots: np.ndarray, top: np.ndarray, ids: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """argpartition picks arbitrarily among rows tied with the k-th value; pick by id instead."""
+        kth = top[:, -1:]
+        tied_rows = np.flatnonzero((sims >= kth).sum(axis=1) > k)
+        if tied_rows.size == 0:
+            return slots, top, ids
+        slots, top, ids = slots.copy(), top.copy(), ids.copy()
+        for r in tied_rows:
+            cand = np.flatnonzero(sims[r] >= kth[r, 0])
+            pick = cand[np.lexsort((self.ids[cand], -sims[r, cand]))[:k]]
+            slots[r], top[r], ids[r] = pick, sims[r, pick], self.ids[pick]
+        return slots, top, ids
+
+    def _empty(self, b: int) -> SearchResult:
+        z2 = np.zeros((b, 0), np.float32)
+        zi = np.zeros((b, 0), np.int64)
+        return SearchResult(
+            ids=zi,
+            similarities=z2,
+            weights=z2,
+            actions=zi,
+            q=z2,
+            slots=zi,
+            pooled_key=np.zeros((b, self.dim), np.float32),
+            pooled_action_hist=np.zeros((b, self.num_actions), np.float32),
+            pooled_q=np.zeros(b, np.float32),
+        )

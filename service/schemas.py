@@ -1,0 +1,263 @@
+"""Wire schemas of the memory service: the one contract shared by the server and the client SDK.
+
+Vectors travel as JSON lists or, in the binary encoding (see ``codec``), as raw little-endian
+float32 arrays; either way they validate into numpy arrays, so the engine only sees numpy.
+Everything here is plain pydantic: no FastAPI, so the client can import it cheaply.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    WithJsonSchema,
+)
+
+# Documented limits (also in the README): they bound memory per request and keep latency flat.
+MAX_DIM = 4096
+MAX_NUM_ACTIONS = 4096
+MAX_CAPACITY = 1_000_000
+MAX_STORE_BATCH = 8192
+MAX_QUERY_BATCH = 1024
+MAX_K = 256
+MAX_PAGE_LIMIT = 1000
+MAX_META_BYTES = 8192
+MAX_LABEL_LENGTH = 128
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
+LABEL_PATTERN = r"^[A-Za-z0-9_.:\-/@]{1,128}$"
+Q_HISTOGRAM_BINS = 10
+
+Role = Literal["agent", "curator", "admin"]
+
+
+def _as_float_array(ndim: int) -> Any:
+    def convert(value: Any) -> np.ndarray:
+        if isinstance(value, (str, bytes, dict)):
+            raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
+        try:
+            array = np.asarray(value, dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            if "inhomogeneous" in str(exc):
+                raise ValueError("rows have different lengths") from None
+            raise ValueError(f"expected an array of numbers ({exc})") from None
+        if array.ndim != ndim:
+            shape = "a list of numbers" if ndim == 1 else "a list of equal-length lists of numbers"
+            raise ValueError(f"expected {shape}, got an array of shape {array.shape}")
+        if array.size and not np.isfinite(array).all():
+            raise ValueError("contains NaN or infinite values (after float32 conversion)")
+        return array
+
+    return convert
+
+
+def _to_list(array: np.ndarray) -> list[Any]:
+    return array.tolist()
+
+
+Vector = Annotated[
+    np.ndarray,
+    BeforeValidator(_as_float_array(1)),
+    PlainSerializer(_to_list, when_used="json"),
+    WithJsonSchema({"type": "array", "items": {"type": "number"}}),
+]
+"""A finite float32 vector; JSON list in, numpy out."""
+
+Matrix = Annotated[
+    np.ndarray,
+    BeforeValidator(_as_float_array(2)),
+    PlainSerializer(_to_list, when_used="json"),
+    WithJsonSchema({"type": "array", "items": {"type": "array", "items": {"type": "number"}}}),
+]
+"""A finite float32 matrix (rows of equal length); JSON list of lists in, numpy out."""
+
+BufferName = Annotated[str, Field(pattern=NAME_PATTERN, description="Letters, digits, '_', '.', '-'; 1-64 chars.")]
+Label = Annotated[str, Field(pattern=LABEL_PATTERN, max_length=MAX_LABEL_LENGTH)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, allow_inf_nan=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Buffers
+
+
+class BufferConfig(_Model):
+    """A named FIFO memory: the paper's buffer M with N = capacity entries."""
+
+    name: BufferName
+    dim: int = Field(ge=1, le=MAX_DIM, description="Key size: the output size of the projection f_c.")
+    num_actions: int = Field(ge=1, le=MAX_NUM_ACTIONS, description="Size of the discrete action set.")
+    capacity: int = Field(default=512, ge=1, le=MAX_CAPACITY, description="FIFO size N (paper: 512).")
+    state_dim: int | None = Field(
+        default=None, ge=1, le=MAX_DIM, description="Size of the optional raw hidden state; None: not fixed."
+    )
+
+
+class BufferStats(BufferConfig):
+    size: int
+    inserted_total: int
+    evicted_total: int
+    relabeled_total: int
+    queries_total: int
+    oldest_id: int | None
+    newest_id: int | None
+    q_histogram: QHistogram
+    by_source: dict[str, int]
+    by_agent: dict[str, int]
+
+
+class QHistogram(_Model):
+    edges: list[float] = Field(description=f"{Q_HISTOGRAM_BINS + 1} bin edges over [-1, 1].")
+    counts: list[int]
+
+
+class BufferList(_Model):
+    buffers: list[BufferStats]
+
+
+# ---------------------------------------------------------------------------------------------
+# Entries
+
+
+class EntryIn(_Model):
+    """One scorecard: key f_c(h_{t_n-k}), action a_{t_n-k} and the saturated value Q_bar_{t_n}."""
+
+    key: Vector
+    action: int = Field(ge=0)
+    q: float = Field(ge=-1.0, le=1.0)
+    advantage: float | None = None
+    source: Label = "train"
+    agent_id: Label | None = None
+    episode_id: Label | None = None
+    step: int | None = Field(default=None, ge=0)
+    state: Vector | None = Field(default=None, description="Raw hidden state h, for re-keying.")
+    meta: dict[str, Any] | None = Field(default=None, description=f"Free-form JSON, at most {MAX_META_BYTES} bytes.")
+
+
+class StoreRequest(_Model):
+    entries: list[EntryIn] = Field(min_length=1, max_length=MAX_STORE_BATCH)
+    idempotency_key: Label | None = Field(
+        default=None, description="Retrying with the same key returns the first answer instead of storing twice."
+    )
+
+
+class StoreResponse(_Model):
+    ids: list[int]
+    evicted: list[int]
+    replayed: bool = Field(default=False, description="True when answered from the idempotency record.")
+
+
+class Relabel(_Model):
+    """One label change, as kept in an entry's audit history."""
+
+    old_q: float
+    new_q: float
+    who: str
+    at: float = Field(description="Unix time in seconds.")
+    reason: str
+
+
+class Entry(_Model):
+    id: int
+    key: Vector
+    action: int
+    q: float
+    advantage: float | None
+    source: str
+    agent_id: str | None
+    episode_id: str | None
+    step: int | None
+    state: Vector | None
+    meta: dict[str, Any] | None
+    created_at: float
+    history: list[Relabel] = Field(default_factory=list)
+
+
+class EntryPage(_Model):
+    entries: list[Entry]
+    next_cursor: int | None = Field(description="Pass as `after` to get the next page; None at the end.")
+
+
+class RelabelRequest(_Model):
+    q: float = Field(ge=-1.0, le=1.0)
+    reason: str = Field(default="", max_length=1000)
+
+
+class RekeyRequest(_Model):
+    ids: list[int] = Field(min_length=1, max_length=MAX_STORE_BATCH)
+    keys: Matrix
+
+
+class RekeyResponse(_Model):
+    updated: int
+
+
+# ---------------------------------------------------------------------------------------------
+# Queries
+
+
+class QueryRequest(_Model):
+    queries: Matrix = Field(description="One row per query, each of the buffer's `dim`.")
+    k: int = Field(default=5, ge=1, le=MAX_K, description="Top-K (paper: 5).")
+    tau: float = Field(default=1.0, gt=0.0, le=1e6, description="Softmax temperature (paper: 1.0).")
+    include_keys: bool = False
+    include_states: bool = False
+
+
+class QueryResult(_Model):
+    """Top-K entries for one query, best first; `weights` is the paper's alpha over the top-K."""
+
+    ids: list[int]
+    similarities: Vector
+    weights: Vector
+    actions: list[int]
+    q: Vector
+    keys: Matrix | None = None
+    states: Matrix | None = None
+
+
+class Pooled(_Model):
+    """Alpha-weighted pooled features, one row per query; all zeros for an empty buffer."""
+
+    key: Matrix
+    action_hist: Matrix
+    q: Vector
+
+
+class QueryResponse(_Model):
+    results: list[QueryResult]
+    pooled: Pooled
+
+
+# ---------------------------------------------------------------------------------------------
+# Errors and health
+
+
+class ErrorDetail(_Model):
+    code: str
+    message: str
+    field: str | None = None
+
+
+class ErrorResponse(_Model):
+    error: ErrorDetail
+
+
+class Health(_Model):
+    status: Literal["ok"]
+    version: str
+
+
+class Ready(_Model):
+    status: Literal["ready", "loading"]
+    buffers: int
+
+
+BufferStats.model_rebuild()

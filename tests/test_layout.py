@@ -1,0 +1,91 @@
+"""The folder layout is the architecture: these import rules keep it so."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+FORBIDDEN = {
+    "service": ("scorecard.trainer", "scorecard.simulator", "scorecard.client", "torch"),
+    "client": ("scorecard.trainer", "scorecard.simulator", "fastapi", "uvicorn", "starlette", "scorecard.service.api"),
+    "simulator": ("scorecard.trainer", "scorecard.service", "scorecard.client", "torch"),
+    "trainer": ("scorecard.service",),  # memory only through scorecard.client
+}
+
+
+def imports_of(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("folder", sorted(FORBIDDEN))
+def test_forbidden_imports(folder: str) -> None:
+    bad = []
+    for path in sorted((ROOT / folder).rglob("*.py")):
+        for name in imports_of(path):
+            if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
+                bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not bad, "\n".join(bad)
+
+
+def test_client_import_does_not_pull_the_web_stack() -> None:
+    code = "import sys, scorecard.client; print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_every_package_folder_is_installed() -> None:
+    """pyproject lists subpackages by hand (package-dir renames); a new one must be added there."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    mapping = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    for package, folder in mapping.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder)
+            name = ".".join([package, *rel.parts]) if rel.parts else package
+            assert name in listed, f"{name} ({init.parent}) is missing from [tool.setuptools] packages"
+
+
+def test_dockerfile_and_compose() -> None:
+    dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
+    instructions = [line.split(None, 1) for line in dockerfile.splitlines() if line and not line.startswith(("#", " "))]
+    keywords = [i[0] for i in instructions]
+    user = [rest for kw, rest in instructions if kw == "USER"]
+    assert user and user[-1].strip() not in ("root", "0"), "the service must not run as root"
+    assert "HEALTHCHECK" in keywords and "/healthz" in dockerfile
+    assert 'VOLUME ["/data"]' in dockerfile and "--data-dir\", \"/data\"" in dockerfile
+    for kw, rest in instructions:
+        if kw == "COPY":
+            for src in rest.split()[:-1]:
+                assert (ROOT / src).exists(), f"COPY source {src} does not exist"
+    # the healthcheck's inline Python must at least compile
+    health_line = next(line for line in dockerfile.splitlines() if 'CMD python -c "' in line)
+    health = health_line.split('CMD python -c "', 1)[1].rsplit('"', 1)[0]
+    compile(health, "healthcheck", "exec")
+
+    compose = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
+    service = compose["services"]["memory"]
+    assert any(v.endswith(":/data") for v in service["volumes"])
+    assert service["volumes"][0].split(":")[0] in compose["volumes"]
+    assert service["build"]["dockerfile"] == "docker/Dockerfile"
+
+
+def test_serve_accepts_the_docker_entrypoint_flags() -> None:
+    out = subprocess.run([sys.executable, "-m", "scorecard.cli.main", "serve", "--help"], capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    for flag in ("--host", "--port", "--data-dir", "--keys-file", "--insecure"):
+        assert flag in out.stdout, flag
