@@ -9,7 +9,10 @@ import typer
 
 from scorecard.service.config import DEFAULT_PORT
 
+from scorecard.cli.memory import app as memory_app
+
 app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.", no_args_is_help=True)
+app.add_typer(memory_app, name="memory")
 
 
 @app.command()

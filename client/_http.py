@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import random
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ import orjson
 
 from scorecard.service import codec
 
+from ._corked import AsyncCorkedHTTPTransport, CorkedHTTPTransport
 from ._exceptions import APIConnectionError, APITimeoutError, error_for_status
 
 RETRY_STATUSES = frozenset({429, 502, 503, 504})
@@ -101,6 +103,10 @@ def _status_error(response: httpx.Response) -> Exception:
     return error_for_status(response.status_code, code, message, field_name, body)
 
 
+# With Nagle's algorithm on, a small write waits for the ACK of the previous one.
+_SOCKET_OPTIONS = [(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)]
+
+
 def _headers(api_key: str | None) -> dict[str, str]:
     headers = {"user-agent": "scorecard-client"}
     if api_key:
@@ -112,9 +118,10 @@ class HTTPTransport:
     """Synchronous transport with a pooled httpx.Client."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
+        limits = httpx.Limits(max_connections=32, max_keepalive_connections=16)
         self._client = httpx.Client(
             base_url=base_url, headers=_headers(api_key), timeout=timeout,
-            limits=httpx.Limits(max_connections=32, max_keepalive_connections=16),
+            transport=CorkedHTTPTransport(limits, _SOCKET_OPTIONS),
         )  # fmt: skip
         self._retry = retry
         self._encoding = _Encoding(binary)
@@ -154,9 +161,10 @@ class AsyncHTTPTransport:
     """The same over httpx.AsyncClient."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
+        limits = httpx.Limits(max_connections=64, max_keepalive_connections=32)
         self._client = httpx.AsyncClient(
             base_url=base_url, headers=_headers(api_key), timeout=timeout,
-            limits=httpx.Limits(max_connections=64, max_keepalive_connections=32),
+            transport=AsyncCorkedHTTPTransport(limits, _SOCKET_OPTIONS),
         )  # fmt: skip
         self._retry = retry
         self._encoding = _Encoding(binary)

@@ -30,6 +30,7 @@ class Settings(BaseSettings):
         default=1_000_000,
         description="Queries with batch x buffer size above this run in a worker thread, not the event loop.",
     )
+    keep_alive_s: int = Field(default=75, ge=1, description="Idle HTTP keep-alive before the server closes.")
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
     access_log: bool = False
 

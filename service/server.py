@@ -34,4 +34,6 @@ def serve(settings: Settings) -> None:
         log_level=settings.log_level,
         access_log=settings.access_log,
         timeout_graceful_shutdown=10,
+        # agents query at a few Hz for hours: keep their connections instead of re-dialling
+        timeout_keep_alive=settings.keep_alive_s,
     )

@@ -29,6 +29,7 @@ class ServerProcess:
     data_dir: Path | None
     keys_file: Path | None = None
     extra_args: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
     port: int = field(default_factory=free_port)
     proc: subprocess.Popen | None = None
     log_path: Path | None = None
@@ -43,7 +44,7 @@ class ServerProcess:
         if self.keys_file is not None:
             args += ["--keys-file", str(self.keys_file)]
         args += self.extra_args
-        env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")}
+        env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")} | self.env
         log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL
         self.proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env)
         deadline = time.monotonic() + timeout

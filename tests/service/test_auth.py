@@ -93,3 +93,24 @@ def test_no_keys_refuses_public_bind(tmp_path: Path) -> None:
     )  # fmt: skip
     assert out.returncode == 2
     assert "refusing to listen" in out.stderr and "--insecure" in out.stderr
+
+
+def test_memory_cli_against_a_server(server, tmp_path: Path) -> None:
+    with MemoryClient(server.url) as mem:
+        mem.create_buffer("cli", dim=2, num_actions=2)
+        mem.store("cli", [[1, 0], [0, 1]], [0, 1], [0.1, 0.2])
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")}
+
+    def scorecard(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "scorecard.cli.main", "memory", *args, "--memory", server.url],
+                              capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
+
+    assert "cli" in scorecard("stats").stdout
+    out = scorecard("relabel", "cli", "2", "--q", "-1", "--reason", "bad")
+    assert out.returncode == 0 and "-1.000" in out.stdout
+    snap = tmp_path / "cli.scorecard"
+    assert scorecard("export", "cli", str(snap)).returncode == 0 and snap.stat().st_size > 0
+    out = scorecard("import", str(snap), "--name", "cli-copy")
+    assert out.returncode == 0 and "2 entries" in out.stdout
+    bad = scorecard("relabel", "cli", "99", "--q", "0")
+    assert bad.returncode == 1 and "no entry 99" in bad.stdout

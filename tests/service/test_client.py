@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import socket
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -221,3 +222,25 @@ def test_address_parsing() -> None:
         parse_address("ftp://x")
     with pytest.raises(ValueError, match="no directory"):
         parse_address("embedded:")
+
+
+def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The corked transport hands each request to the socket as one write (client/_corked.py)."""
+    import httpcore._backends.sync as sync_backend
+
+    writes: list[bytes] = []
+    original = sync_backend.SyncStream.write
+
+    def counting_write(self, buffer: bytes, timeout: float | None = None) -> None:
+        writes.append(buffer)
+        original(self, buffer, timeout)
+
+    monkeypatch.setattr(sync_backend.SyncStream, "write", counting_write)
+    with MemoryClient(shared_server.url) as mem:
+        assert mem._transport._client._transport.corked
+        mem.create_buffer("corked", dim=2, num_actions=2)
+        writes.clear()
+        mem.store("corked", [[1, 0]], [0], [0.5])  # stock httpcore: two writes (head, then body)
+    assert len(writes) == 1
+    head, _, body = writes[0].partition(b"\r\n\r\n")
+    assert head.startswith(b"POST /v1/buffers/corked/entries") and len(body) > 0
