@@ -9,6 +9,7 @@ that are safe to repeat (reads, queries, and stores, which always carry an idemp
 from __future__ import annotations
 
 import asyncio
+import itertools
 import random
 import socket
 import time
@@ -28,6 +29,7 @@ RETRY_STATUSES = frozenset({429, 502, 503, 504})
 _CONNECT_ERRORS = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
 _EXCHANGE_ERRORS = (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError, httpx.ReadTimeout,
                     httpx.WriteTimeout)  # fmt: skip
+_TRANSPORT_ERRORS = _CONNECT_ERRORS + _EXCHANGE_ERRORS
 
 
 @dataclass
@@ -114,6 +116,25 @@ def _headers(api_key: str | None) -> dict[str, str]:
     return headers
 
 
+def _retry_delay(call: Call, policy: RetryPolicy, attempt: int, base_url: Any,
+                 exc: Exception | None = None, response: httpx.Response | None = None) -> float | None:  # fmt: skip
+    """Seconds to wait before trying `call` again, or None to answer now (raising for an `exc`)."""
+    exhausted = attempt >= policy.max_retries
+    if exc is None:
+        if response is not None and response.status_code in RETRY_STATUSES and call.safe and not exhausted:
+            return policy.delay(attempt, response)
+        return None
+    if isinstance(exc, _CONNECT_ERRORS):  # nothing was sent: always safe to try again
+        if not exhausted:
+            return policy.delay(attempt)
+        raise APIConnectionError(f"cannot reach the memory service at {base_url}: {exc}") from exc
+    if call.safe and not exhausted:
+        return policy.delay(attempt)
+    if isinstance(exc, httpx.TimeoutException):
+        raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
+    raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
+
+
 class HTTPTransport:
     """Synchronous transport with a pooled httpx.Client."""
 
@@ -128,30 +149,17 @@ class HTTPTransport:
 
     def send(self, call: Call) -> Any:
         body, headers = self._encoding.request(call)
-        attempt = 0
-        while True:
+        for attempt in itertools.count():
+            response = None
             try:
                 response = self._client.request(call.method, call.path, content=body, headers=headers,
                                                 params=call.params)  # fmt: skip
-            except _CONNECT_ERRORS as exc:
-                if attempt < self._retry.max_retries:
-                    time.sleep(self._retry.delay(attempt))
-                    attempt += 1
-                    continue
-                raise APIConnectionError(f"cannot reach the memory service at {self._client.base_url}: {exc}") from exc
-            except _EXCHANGE_ERRORS as exc:
-                if call.safe and attempt < self._retry.max_retries:
-                    time.sleep(self._retry.delay(attempt))
-                    attempt += 1
-                    continue
-                if isinstance(exc, httpx.TimeoutException):
-                    raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
-                raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
-            if response.status_code in RETRY_STATUSES and call.safe and attempt < self._retry.max_retries:
-                time.sleep(self._retry.delay(attempt, response))
-                attempt += 1
-                continue
-            return self._encoding.response(call, response)
+                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, response=response)
+            except _TRANSPORT_ERRORS as exc:
+                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, exc=exc)
+            if delay is None:
+                return self._encoding.response(call, response)
+            time.sleep(delay)
 
     def close(self) -> None:
         self._client.close()
@@ -171,30 +179,17 @@ class AsyncHTTPTransport:
 
     async def send(self, call: Call) -> Any:
         body, headers = self._encoding.request(call)
-        attempt = 0
-        while True:
+        for attempt in itertools.count():
+            response = None
             try:
                 response = await self._client.request(call.method, call.path, content=body, headers=headers,
                                                       params=call.params)  # fmt: skip
-            except _CONNECT_ERRORS as exc:
-                if attempt < self._retry.max_retries:
-                    await asyncio.sleep(self._retry.delay(attempt))
-                    attempt += 1
-                    continue
-                raise APIConnectionError(f"cannot reach the memory service at {self._client.base_url}: {exc}") from exc
-            except _EXCHANGE_ERRORS as exc:
-                if call.safe and attempt < self._retry.max_retries:
-                    await asyncio.sleep(self._retry.delay(attempt))
-                    attempt += 1
-                    continue
-                if isinstance(exc, httpx.TimeoutException):
-                    raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
-                raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
-            if response.status_code in RETRY_STATUSES and call.safe and attempt < self._retry.max_retries:
-                await asyncio.sleep(self._retry.delay(attempt, response))
-                attempt += 1
-                continue
-            return self._encoding.response(call, response)
+                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, response=response)
+            except _TRANSPORT_ERRORS as exc:
+                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, exc=exc)
+            if delay is None:
+                return self._encoding.response(call, response)
+            await asyncio.sleep(delay)
 
     async def close(self) -> None:
         await self._client.aclose()

@@ -71,7 +71,7 @@ class EntryBatch:
         states: Sequence[np.ndarray | None] | np.ndarray | None = None,
         metas: Sequence[dict[str, Any] | None] | None = None,
     ) -> EntryBatch:
-        keys = _float_matrix(keys, "keys")
+        keys = float_matrix(keys, "keys")
         n = keys.shape[0]
         if n == 0:
             raise InvalidInput("a store batch needs at least one entry", field="entries")
@@ -131,7 +131,8 @@ class EntryBatch:
             raise InvalidInput(f"states in one batch differ in length: {sorted(lengths)}", "entries.state")
 
 
-def _float_matrix(value: Any, field: str) -> np.ndarray:
+def float_matrix(value: Any, field: str) -> np.ndarray:
+    """A 2-D float32 array (one vector becomes one row), or InvalidInput naming `field`."""
     try:
         array = np.asarray(value, dtype=np.float32)
     except (TypeError, ValueError) as exc:

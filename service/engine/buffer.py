@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..schemas import MAX_K, MAX_PAGE_LIMIT, MAX_QUERY_BATCH, MAX_STORE_BATCH, Q_HISTOGRAM_BINS
-from .batch import EntryBatch
+from .batch import EntryBatch, float_matrix
 from .errors import InvalidInput, NotFound
 from .index import SearchResult, VectorIndex
 from .store import BufferRow, EntryRow, SqliteStore, from_blob, to_blob
@@ -386,13 +386,8 @@ def _decrement(counter: Counter[str], key: str) -> None:
 
 
 def _query_matrix(value: Any, dim: int, field: str = "queries") -> np.ndarray:
-    try:
-        array = np.asarray(value, dtype=np.float32)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"expected a matrix of numbers ({exc})", field=field) from None
-    if array.ndim == 1:
-        array = array[None, :]
-    if array.ndim != 2 or array.shape[0] == 0:
+    array = float_matrix(value, field)
+    if array.shape[0] == 0:
         raise InvalidInput(f"expected a non-empty list of vectors, got shape {array.shape}", field=field)
     if array.shape[0] > MAX_QUERY_BATCH and field == "queries":
         raise InvalidInput(f"{array.shape[0]} queries in one batch; the limit is {MAX_QUERY_BATCH}", field=field)
