@@ -28,8 +28,9 @@ def serve(
     access_log: Annotated[bool, typer.Option(help="Log every request.")] = False,
 ) -> None:
     """Run the memory service (FastAPI under uvicorn)."""
+    from scorecard.service.auth import KeyringError
     from scorecard.service.config import Settings
-    from scorecard.service.server import UnsafeBindError, serve as run_server
+    from scorecard.service.server import StoreOpenError, UnsafeBindError, serve as run_server
 
     settings = Settings(
         host=host, port=port, data_dir=None if in_memory else data_dir, keys_file=keys_file, insecure=insecure,
@@ -37,9 +38,12 @@ def serve(
     )  # fmt: skip
     try:
         run_server(settings)
-    except UnsafeBindError as exc:
+    except (UnsafeBindError, KeyringError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    except StoreOpenError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
 
 
 @app.command("demo")

@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import sqlite3
+
 import uvicorn
 
 from .api import create_app
 from .auth import Keyring
 from .config import Settings, is_loopback
+from .engine import MemoryEngine
+from .engine.store import StoreLockedError
+
+
+class StoreOpenError(RuntimeError):
+    """The data directory could not be opened (locked by another process, corrupt, unreadable)."""
 
 
 class UnsafeBindError(RuntimeError):
@@ -24,7 +32,11 @@ def check_bind(settings: Settings, keyring: Keyring) -> None:
 def serve(settings: Settings) -> None:
     keyring = Keyring.load(settings.keys_file, settings.api_keys)
     check_bind(settings, keyring)
-    app = create_app(settings)
+    try:  # open and lock the store before listening; its indexes load in the background
+        engine = MemoryEngine(settings.data_dir, settings.durability, settings.blas_threads, load=False)
+    except (StoreLockedError, sqlite3.Error, OSError, RuntimeError) as exc:
+        raise StoreOpenError(str(exc)) from None
+    app = create_app(settings, engine=engine)
     uvicorn.run(
         app,
         host=settings.host,
@@ -37,3 +49,6 @@ def serve(settings: Settings) -> None:
         # agents query at a few Hz for hours: keep their connections instead of re-dialling
         timeout_keep_alive=settings.keep_alive_s,
     )
+    engine.close()
+    if app.state.load_error is not None:
+        raise StoreOpenError(f"cannot load the store: {app.state.load_error}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -27,6 +29,7 @@ from .errors import install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
 from .routes import router
 
+log = logging.getLogger("scorecard.service")
 disable_created_metrics()  # the *_created series only add noise to every scrape
 
 try:
@@ -45,9 +48,24 @@ def create_app(settings: Settings | None = None, engine: MemoryEngine | None = N
         owned = app.state.engine is None
         if owned:
             app.state.engine = MemoryEngine(settings.data_dir, settings.durability, settings.blas_threads)
+        loader = None
+        if not app.state.engine.ready:
+            # Rebuild the indexes in the background: /healthz answers at once, /readyz says 503
+            # until every buffer is back in memory (a large store takes a while).
+            def load() -> None:
+                try:
+                    app.state.engine.load()
+                except Exception as exc:  # noqa: BLE001 - surfaced by /readyz and the log
+                    app.state.load_error = exc
+                    log.exception("cannot load the store")
+
+            loader = threading.Thread(target=load, name="scorecard-load", daemon=True)
+            loader.start()
         try:
             yield
         finally:
+            if loader is not None:
+                loader.join()
             if owned:
                 app.state.engine.close()
                 app.state.engine = None
@@ -62,6 +80,7 @@ def create_app(settings: Settings | None = None, engine: MemoryEngine | None = N
     app.state.settings = settings
     app.state.keyring = keyring
     app.state.engine = engine
+    app.state.load_error = None
     metrics = Metrics(lambda: app.state.engine)
     app.state.metrics = metrics
     install_error_handlers(app)
@@ -73,6 +92,9 @@ def create_app(settings: Settings | None = None, engine: MemoryEngine | None = N
 
     @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded")
     async def readyz() -> Response:
+        if app.state.load_error is not None:
+            message = f"the store failed to open: {app.state.load_error}"
+            return JSONResponse({"error": {"code": "store_failed", "message": message, "field": None}}, 503)
         current = app.state.engine
         ready = current is not None and current.ready
         body = {"status": "ready" if ready else "loading", "buffers": len(current.buffers()) if ready else 0}

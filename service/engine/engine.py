@@ -23,8 +23,13 @@ class MemoryEngine:
     """Opens (or creates) the store under `data_dir`, or a purely in-memory one when None."""
 
     def __init__(
-        self, data_dir: str | Path | None = None, durability: Durability = "full", blas_threads: int | None = 1
+        self,
+        data_dir: str | Path | None = None,
+        durability: Durability = "full",
+        blas_threads: int | None = 1,
+        load: bool = True,
     ) -> None:
+        """Open (and lock) the store at once; rebuild the indexes now, or later with `load()`."""
         if blas_threads is not None:
             limit_blas_threads(blas_threads)
         self.data_dir = None if data_dir is None else Path(data_dir)
@@ -32,10 +37,18 @@ class MemoryEngine:
         self._buffers: dict[str, Buffer] = {}
         self._lock = threading.Lock()
         self.ready = False
+        if load:
+            self.load()
+
+    def load(self) -> None:
+        """Read every buffer into memory; the engine serves nothing until this is done."""
+        buffers = {}
         for row in self.store.load_buffers():
             buffer = Buffer(row, self.store)
             buffer.load()
-            self._buffers[row.name] = buffer
+            buffers[row.name] = buffer
+        with self._lock:
+            self._buffers = buffers
         self.ready = True
 
     # -- buffers -------------------------------------------------------------------------------

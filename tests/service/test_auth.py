@@ -114,3 +114,12 @@ def test_memory_cli_against_a_server(server, tmp_path: Path) -> None:
     assert out.returncode == 0 and "2 entries" in out.stdout
     bad = scorecard("relabel", "cli", "99", "--q", "0")
     assert bad.returncode == 1 and "no entry 99" in bad.stdout
+
+
+def test_malformed_keys_file_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "keys.yaml"
+    bad.write_text("keys:\n  - {name: x, role: wizard, key: s}\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")}
+    out = subprocess.run([sys.executable, "-m", "scorecard.cli.main", "serve", "--in-memory", "--keys-file", str(bad)],
+                         capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
+    assert out.returncode == 2 and "unknown role 'wizard'" in out.stderr

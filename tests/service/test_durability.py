@@ -137,3 +137,18 @@ def test_restart_replays_identical_answers(server_factory, tmp_path) -> None:
     np.testing.assert_allclose(after.keys, before.keys)
     assert (stats_after.size, stats_after.oldest_id, stats_after.newest_id, stats_after.evicted_total) == (
         stats_before.size, stats_before.oldest_id, stats_before.newest_id, stats_before.evicted_total)
+
+
+def test_second_server_on_the_same_data_dir_exits(server, tmp_path) -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", "0", "--data-dir", str(server.data_dir),
+         "--log-level", "warning"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "in use by another process" in out.stderr
+    with MemoryClient(server.url) as mem:  # the first one is unaffected
+        assert mem.ready()["status"] == "ready"
