@@ -1,9 +1,9 @@
 """One named FIFO scorecard buffer: validation, durable writes, in-memory reads.
 
 Write path: validate -> SQLite transaction (commit = acknowledged) -> apply to memory.
-Writers are serialised by ``_write_lock``; readers take only ``_read_lock``, which a writer holds
-just for the in-memory apply, never across a disk sync. So a query never waits for an fsync and
-never sees half a batch.
+Writers are serialised by ``_write_lock``; readers share ``_rw`` (a readers-writer lock), which
+a writer takes exclusively just for the in-memory apply, never across a disk sync. So a query
+never waits for an fsync, never sees half a batch, and queries run in parallel.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from ..schemas import MAX_K, MAX_PAGE_LIMIT, MAX_QUERY_BATCH, MAX_STORE_BATCH, Q
 from .batch import EntryBatch, float_matrix
 from .errors import InvalidInput, NotFound
 from .index import SearchResult, VectorIndex
+from .rwlock import RWLock
 from .store import BufferRow, EntryRow, SqliteStore, from_blob, to_blob
 
 IDEMPOTENCY_KEEP = 10_000  # remembered store answers per buffer
@@ -75,8 +76,9 @@ class Buffer:
         self.queries_total = row.queries_total
         self.deleted = False
         self._idempotency: OrderedDict[str, StoreOutcome] = OrderedDict()
-        self._read_lock = threading.Lock()
+        self._rw = RWLock()
         self._write_lock = threading.Lock()
+        self._count_lock = threading.Lock()
 
     # -- loading -------------------------------------------------------------------------------
 
@@ -157,7 +159,7 @@ class Buffer:
                     if len(self._idempotency) >= IDEMPOTENCY_KEEP:
                         SqliteStore.prune_idempotency(conn, self.name, IDEMPOTENCY_KEEP - 1)
             # Committed: from here on nothing may fail.
-            with self._read_lock:
+            with self._rw.write():
                 if evict_old:
                     self._apply_remove(evict_old)
                 self._apply_insert(rows, keys=batch.keys[skip:], states=batch.states[skip:])
@@ -205,12 +207,13 @@ class Buffer:
             raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}", field="k")
         if not (np.isfinite(tau) and tau > 0):
             raise InvalidInput(f"tau must be a positive finite number, got {tau!r}", field="tau")
-        with self._read_lock:
+        with self._rw.read():
             self._check_alive()
             result = self.index.search(q, int(k), float(tau))
-            self.queries_total += q.shape[0]
             keys = self.index.keys[result.slots] if include_keys else None
             states = self._gather_states(result.ids) if include_states else None
+        with self._count_lock:
+            self.queries_total += q.shape[0]
         return QueryOutcome(result, keys, states)
 
     def _gather_states(self, ids: np.ndarray) -> np.ndarray | None:
@@ -227,7 +230,7 @@ class Buffer:
     # -- curation ------------------------------------------------------------------------------
 
     def entry(self, entry_id: int) -> dict[str, Any]:
-        with self._read_lock:
+        with self._rw.read():
             self._check_alive()
             if entry_id not in self.records:
                 raise NotFound(f"no entry {entry_id} in buffer {self.name!r}", field="id")
@@ -272,7 +275,7 @@ class Buffer:
                 raise InvalidInput(f"{name} must be finite", field=name)
         out: list[dict[str, Any]] = []
         next_cursor = None
-        with self._read_lock:
+        with self._rw.read():
             self._check_alive()
             for entry_id in self.index.ids_in_order():
                 if after is not None and entry_id <= after:
@@ -306,7 +309,7 @@ class Buffer:
             with self.store.transaction() as conn:
                 SqliteStore.relabel(conn, self.name, entry_id, old_q, float(q), who, at, reason)
                 SqliteStore.save_counters(conn, counters)
-            with self._read_lock:
+            with self._rw.write():
                 self.index.set_q(entry_id, float(q))
                 self.records[entry_id].history.append(RelabelRecord(old_q, float(q), who, at, reason))
                 self.row = counters
@@ -319,7 +322,7 @@ class Buffer:
                 raise NotFound(f"no entry {entry_id} in buffer {self.name!r}", field="id")
             with self.store.transaction() as conn:
                 SqliteStore.delete_entries(conn, self.name, [entry_id])
-            with self._read_lock:
+            with self._rw.write():
                 self._apply_remove([entry_id])
 
     def rekey(self, ids: list[int], keys: Any) -> int:
@@ -340,14 +343,14 @@ class Buffer:
                 raise NotFound(f"no entries {missing[:10]} in buffer {self.name!r}; nothing was re-keyed", "ids")
             with self.store.transaction() as conn:
                 SqliteStore.update_keys(conn, self.name, ids, matrix)
-            with self._read_lock:
+            with self._rw.write():
                 self.index.set_keys(self.index.slots_of(ids), matrix)
         return len(ids)
 
     # -- stats ---------------------------------------------------------------------------------
 
     def stats(self) -> dict[str, Any]:
-        with self._read_lock:
+        with self._rw.read():
             live = self.index.q[self.index.ids >= 0]
             counts, edges = np.histogram(live.astype(np.float64), bins=Q_HISTOGRAM_BINS, range=(-1.0, 1.0))
             return {

@@ -141,17 +141,16 @@ class VectorIndex:
         has_holes = high > size
         if has_holes:
             sims += self._penalty[:high]
+        rows = np.arange(b)[:, None]  # fancy indexing beats take_along_axis for small k
         if k_eff < high:
             part = np.argpartition(-sims, k_eff - 1, axis=1)[:, :k_eff]
         else:
             part = np.broadcast_to(np.arange(high), (b, high))
-        top = np.take_along_axis(sims, part, axis=1)
+        top = sims[rows, part]
         ids = self.ids[part]
         # Best first; equal similarities by ascending id (np.lexsort: last key is primary).
         order = np.lexsort((ids, -top), axis=1)
-        slots = np.take_along_axis(part, order, axis=1)
-        top = np.take_along_axis(top, order, axis=1)
-        ids = np.take_along_axis(ids, order, axis=1)
+        slots, top, ids = part[rows, order], top[rows, order], ids[rows, order]
         if k_eff < size:
             slots, top, ids = self._settle_boundary_ties(sims, slots, top, ids, k_eff)
         z = (top - top[:, :1]) / np.float32(tau)  # top[:, 0] is the row maximum
