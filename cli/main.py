@@ -10,9 +10,13 @@ import typer
 from scorecard.service.config import DEFAULT_PORT
 
 from scorecard.cli.memory import app as memory_app
+from scorecard.trainer.cli import app as trainer_app
 
 app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.", no_args_is_help=True)
 app.add_typer(memory_app, name="memory")
+# The trainer's commands (train, eval, plot, ...) sit at the top level: `scorecard train ...`.
+for command in trainer_app.registered_commands:
+    app.registered_commands.append(command)
 
 
 @app.command()
@@ -56,6 +60,18 @@ def demo(
     from scorecard.cli.demo import run_memory_demo
 
     run_memory_demo(memory, entries)
+
+
+@app.command(
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    add_help_option=False,
+)
+def sim(ctx: typer.Context) -> None:
+    """The crowd navigation simulator: episode sets, rendering, baselines (`scorecard sim --help`)."""
+    # Imported on use: the simulator pulls pymunk and gymnasium, which `serve` has no need of.
+    from scorecard.simulator.cli import app as sim_app
+
+    sim_app(ctx.args, prog_name="scorecard sim")
 
 
 def main() -> None:

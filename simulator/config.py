@@ -1,0 +1,130 @@
+"""One configuration object for the crowd-navigation simulator (pydantic, YAML/dict round trip)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Dynamics = Literal["second_order", "instant"]
+MapFamily = Literal["rooms", "corridors", "open", "mixed"]
+
+
+class CrowdConfig(BaseModel):
+    """How the crowd of a training episode is drawn (evaluation sets store these per episode)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    behaviour: str = "random_waypoints"
+    # Training samples density ~ U[density_min, rho_max] per episode (paper: curriculum 0.05 -> 0.2).
+    rho_max: float = Field(0.2, ge=0.0, le=1.0)
+    density_min: float = Field(0.0, ge=0.0)
+    # A fixed density overrides the uniform draw (OOD: 0.2 for every episode).
+    density: float | None = Field(None, ge=0.0, le=1.0)
+    max_people: int = Field(64, ge=0, description="hard cap so large maps stay tractable")
+    params: dict[str, Any] = Field(default_factory=dict, description="behaviour-specific knobs")
+
+
+class SimConfig(BaseModel):
+    """Everything that defines the task; serialisable so a run records exactly what it trained on."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    # --- maps -------------------------------------------------------------------------------
+    map_family: MapFamily = "mixed"
+    map_size: tuple[float, float] = (10.0, 20.0)  # side length range in metres (8..30 supported)
+    map_pool_size: int = Field(256, ge=1, description="training maps are drawn from this many seeds")
+    grid_resolution: float = Field(0.1, gt=0.0, description="navigable grid / geodesic cell, m")
+    geodesic_range: tuple[float, float] = (2.0, 12.0)
+    min_geodesic_ratio: float = 1.1  # geodesic / Euclidean below this is "trivially straight"
+    straight_keep_prob: float = 0.1  # ...and such pairs are kept with this probability only
+    start_goal_margin: float = 0.1  # start/goal keep this much clearance beyond the robot radius
+
+    # --- robot ------------------------------------------------------------------------------
+    robot_radius: float = 0.3
+    dynamics: Dynamics = "second_order"
+    decision_substeps: int = Field(10, ge=1)  # model steps per decision (3 Hz at dt = 1/30 s)
+    physics_dt: float = 1.0 / 30.0
+    v_max: float = 0.996
+    w_max: float = 2.914
+
+    # --- task -------------------------------------------------------------------------------
+    max_steps: int = Field(500, ge=1, description="decision budget per episode (truncation)")
+    success_radius: float = 0.3
+    end_on_collision: bool = False
+    reward_success: float = 2.5
+    reward_distance: float = 1.0
+    collision_cost: float = 0.1
+    slack_cost: float = 0.01
+    # "contact": penalise every decision with any contact (pushing along a wall is not free);
+    # "start": only decisions where a new contact starts.
+    collision_penalty: Literal["contact", "start"] = "contact"
+
+    # --- sensors ----------------------------------------------------------------------------
+    lidar_beams: int = Field(72, ge=4)
+    lidar_max_range: float = 8.0
+    lidar_noise_std: float = 0.0  # metres, Gaussian, applied to hits below max range
+    odom_noise_std: tuple[float, float] = (0.0, 0.0)  # (m per m travelled, rad per rad turned)
+    human_slots: int = Field(8, ge=1)  # M nearest visible people
+    human_history: int = Field(4, ge=1)  # T positions, one per decision, oldest first
+    human_fov_deg: float = Field(360.0, gt=0.0, le=360.0)
+    human_max_range: float = 8.0
+
+    # --- crowd ------------------------------------------------------------------------------
+    crowd: CrowdConfig = Field(default_factory=CrowdConfig)
+    # The crowd integrates at 9 Hz (3 steps per decision); the physics interpolates between them.
+    crowd_substeps: int = Field(3, ge=1)
+    crowd_waypoints: int = Field(8, ge=2, description="waypoint distance fields per map")
+    person_radius: tuple[float, float] = (0.2, 0.3)
+
+    @model_validator(mode="after")
+    def _check(self) -> "SimConfig":
+        if self.map_size[0] > self.map_size[1] or self.map_size[0] < 4.0:
+            raise ValueError("map_size must be an increasing range with sides >= 4 m")
+        if self.geodesic_range[0] >= self.geodesic_range[1]:
+            raise ValueError("geodesic_range must be increasing")
+        return self
+
+    @property
+    def decision_dt(self) -> float:
+        return self.physics_dt * self.decision_substeps
+
+    @property
+    def crowd_dt(self) -> float:
+        return self.decision_dt / self.crowd_substeps
+
+    # --- serialisation ----------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "SimConfig":
+        return cls.model_validate(data)
+
+    def to_yaml(self, path: str | Path | None = None) -> str:
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_yaml(cls, source: str | Path) -> "SimConfig":
+        """Load from a YAML file path or a YAML string."""
+        text = str(source)
+        if isinstance(source, Path) or ("\n" not in text and len(text) < 1024 and Path(text).is_file()):
+            text = Path(source).read_text()
+        return cls.from_dict(yaml.safe_load(text) or {})
+
+    def with_overrides(self, **overrides: Any) -> "SimConfig":
+        """Copy with top-level overrides; `crowd` may be a dict merged into the current one."""
+        data = self.to_dict()
+        for key, value in overrides.items():
+            if key == "crowd" and isinstance(value, dict):
+                data["crowd"].update(value)
+            elif isinstance(value, BaseModel):
+                data[key] = value.model_dump(mode="json")
+            else:
+                data[key] = value
+        return SimConfig.from_dict(data)

@@ -1,0 +1,231 @@
+"""Episodes (map, start, goal, crowd) and fixed evaluation sets saved as JSON, like Habitat datasets.
+
+An Episode fully determines what an agent faces: the map (family, seed, size range), the start
+pose and goal, and the crowd (behaviour, density, parameters, seed). Every agent evaluated on a
+set therefore sees the same episodes. Sets:
+
+- ``id``: random waypoints, density ~ U[0, 0.2] per episode (the end of the training curriculum);
+- ``ood``: density 0.2, the ``ood_mix`` crowd (grouping + idling + wild speeds/accelerations);
+- ``nocrowd``: the same kind of maps and start/goal pairs, no people.
+
+Evaluation maps are drawn from seeds >= 1_000_000, disjoint from the training pool [0, pool).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from .config import SimConfig
+from .geodesic import GeodesicField, distance_field
+from .maps import Map, cached_map, mixed_family, open_map
+from .trajectories import EXAMPLE_FILE, load_trajectories
+
+EVAL_SEED_BASE = 1_000_000
+SET_NAMES = ("id", "ood", "nocrowd")
+
+
+class Episode(BaseModel):
+    episode_id: str
+    scenario: str = "train"
+    map_family: str
+    map_seed: int
+    map_size: tuple[float, float]
+    start: tuple[float, float, float]  # x, y, heading (map frame)
+    goal: tuple[float, float]
+    geodesic_distance: float
+    crowd_behaviour: str = "random_waypoints"
+    crowd_density: float = 0.0
+    crowd_seed: int = 0
+    crowd_params: dict[str, Any] = Field(default_factory=dict)
+    replay_file: str | None = None  # crowd replay: trajectories file (frame, id, x, y)
+    replay_fps: float = 25.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Maps and goal fields for an episode (cached: both are pure functions of their keys)
+# ---------------------------------------------------------------------------------------------
+
+_FIELDS: "OrderedDict[tuple, GeodesicField]" = OrderedDict()
+_FIELD_CACHE = 256
+
+
+def episode_map(ep: Episode, cfg: SimConfig) -> Map:
+    if ep.replay_file is not None:
+        return replay_map(ep.replay_file, ep.replay_fps, cfg.grid_resolution)
+    return cached_map(ep.map_family, ep.map_seed, tuple(ep.map_size), cfg.grid_resolution, cfg.robot_radius)
+
+
+_REPLAY_MAPS: dict[tuple, Map] = {}
+
+
+def replay_map(path: str, fps: float, resolution: float) -> Map:
+    key = (str(path), fps, resolution)
+    if key not in _REPLAY_MAPS:
+        traj = load_trajectories(path, fps)
+        m = open_map(*traj.extent, resolution=resolution)
+        m.__dict__["_trajectories"] = traj
+        _REPLAY_MAPS[key] = m
+    return _REPLAY_MAPS[key]
+
+
+def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
+    """Fast-marching field for a goal on the robot's navigable grid, LRU-cached."""
+    key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    f = _FIELDS.get(key)
+    if f is None:
+        f = distance_field(m.navigable(robot_radius), np.asarray(goal, float), m.resolution)
+        _FIELDS[key] = f
+        if len(_FIELDS) > _FIELD_CACHE:
+            _FIELDS.popitem(last=False)
+    else:
+        _FIELDS.move_to_end(key)
+    return f
+
+
+# ---------------------------------------------------------------------------------------------
+# Sampling
+# ---------------------------------------------------------------------------------------------
+
+
+def sample_start_goal(
+    m: Map, cfg: SimConfig, rng: np.random.Generator, tries: int = 30
+) -> tuple[tuple[float, float, float], tuple[float, float], float]:
+    """Start/goal with geodesic distance in cfg.geodesic_range; straight pairs mostly rejected."""
+    nav = m.navigable(cfg.robot_radius)
+    roomy = nav & (m.clearance >= cfg.robot_radius + cfg.start_goal_margin)
+    rows, cols = np.nonzero(roomy if roomy.any() else nav)  # never start or end touching a wall
+    lo, hi = cfg.geodesic_range
+    best = None
+    for _ in range(tries):
+        g = int(rng.integers(len(rows)))
+        goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
+        f = goal_field(m, goal, cfg.robot_radius)
+        d = f.distance[rows, cols]
+        ok = (d >= lo) & (d <= hi)
+        if not ok.any():
+            if best is None:
+                far = int(np.argmax(np.where(d < np.inf, d, -1)))
+                best = (far, goal, f)
+            continue
+        cand = np.nonzero(ok)[0]
+        for s in rng.permutation(cand)[:20]:
+            sx, sy = (cols[s] + 0.5) * m.resolution, (rows[s] + 0.5) * m.resolution
+            euclid = float(np.hypot(sx - goal[0], sy - goal[1]))
+            ratio = d[s] / max(euclid, 1e-6)
+            if ratio >= cfg.min_geodesic_ratio or rng.random() < cfg.straight_keep_prob:
+                return (float(sx), float(sy), float(rng.uniform(-np.pi, np.pi))), goal, float(d[s])
+    # Small maps may not reach the range: fall back to the farthest reachable start found.
+    if best is None:  # every goal had in-range starts, but all were rejected as straight
+        g = int(rng.integers(len(rows)))
+        goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
+        f = goal_field(m, goal, cfg.robot_radius)
+        d = f.distance[rows, cols]
+        best = (int(np.argmax(np.where(d < np.inf, d, -1))), goal, f)
+    s, goal, f = best
+    sx, sy = (cols[s] + 0.5) * m.resolution, (rows[s] + 0.5) * m.resolution
+    return (float(sx), float(sy), float(rng.uniform(-np.pi, np.pi))), goal, float(f.distance[rows[s], cols[s]])
+
+
+def sample_episode(
+    cfg: SimConfig,
+    rng: np.random.Generator,
+    episode_id: str,
+    scenario: str = "train",
+    map_seed: int | None = None,
+    behaviour: str | None = None,
+    density: float | None = None,
+    crowd_params: dict[str, Any] | None = None,
+) -> Episode:
+    """Draw one episode. Training: map from the pool, density ~ U[density_min, rho_max]."""
+    cc = cfg.crowd
+    if map_seed is None:
+        map_seed = int(rng.integers(cfg.map_pool_size))
+    family = cfg.map_family if cfg.map_family != "mixed" else mixed_family(map_seed)
+    if behaviour is None:
+        behaviour = cc.behaviour
+    params = dict(cc.params if crowd_params is None else crowd_params)
+    if behaviour == "replay":
+        path = str(params.pop("file", EXAMPLE_FILE))
+        fps = float(params.pop("fps", 25.0))
+        m = replay_map(path, fps, cfg.grid_resolution)
+        start, goal, geo = sample_start_goal(m, cfg, rng)
+        traj = m.__dict__["_trajectories"]
+        params["t0"] = float(rng.uniform(0, max(traj.duration - 30.0, 0.0)))
+        return Episode(
+            episode_id=episode_id, scenario=scenario, map_family="replay", map_seed=-1,
+            map_size=(m.width, m.height), start=start, goal=goal, geodesic_distance=geo,
+            crowd_behaviour="replay", crowd_seed=int(rng.integers(2**31)), crowd_params=params,
+            replay_file=path, replay_fps=fps,
+        )
+    m = cached_map(family, map_seed, tuple(cfg.map_size), cfg.grid_resolution, cfg.robot_radius)
+    start, goal, geo = sample_start_goal(m, cfg, rng)
+    if density is None:
+        density = cc.density if cc.density is not None else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min)))
+    return Episode(
+        episode_id=episode_id, scenario=scenario, map_family=family, map_seed=map_seed,
+        map_size=tuple(cfg.map_size), start=start, goal=goal, geodesic_distance=geo,
+        crowd_behaviour=behaviour, crowd_density=float(density), crowd_seed=int(rng.integers(2**31)),
+        crowd_params=params,
+    )
+
+
+def generate_set(
+    name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, episodes_per_map: int = 5
+) -> list[Episode]:
+    """Fixed evaluation set `id`, `ood` or `nocrowd` (deterministic in name, n, seed, config)."""
+    if name not in SET_NAMES:
+        raise ValueError(f"unknown set {name!r}; choose from {SET_NAMES}")
+    cfg = cfg or SimConfig()
+    # Same maps and start/goal pairs for all three sets (same rng stream for geometry).
+    rng_geo = np.random.default_rng([seed, 4242])
+    rng_crowd = np.random.default_rng([seed, 99, SET_NAMES.index(name)])
+    out = []
+    for k in range(n):
+        map_seed = EVAL_SEED_BASE + seed * 10_000 + k // episodes_per_map
+        if name == "id":
+            beh, dens, params = "random_waypoints", float(rng_crowd.uniform(0.0, 0.2)), {}
+        elif name == "ood":
+            beh, dens, params = "ood_mix", 0.2, {}
+        else:
+            beh, dens, params = "random_waypoints", 0.0, {}
+        ep = sample_episode(cfg, rng_geo, f"{name}-{seed}-{k:05d}", name, map_seed, beh, dens, params)
+        ep.crowd_seed = int(rng_crowd.integers(2**31))
+        out.append(ep)
+    return out
+
+
+_SETS: dict[tuple, list[Episode]] = {}
+
+
+def get_episode_set(name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None) -> list[Episode]:
+    """The default set by name and size (memoised in-process; save it to share across runs)."""
+    cfg = cfg or SimConfig()
+    key = (name, n, seed, cfg.model_dump_json())
+    if key not in _SETS:
+        _SETS[key] = generate_set(name, n, seed, cfg)
+    return [e.model_copy() for e in _SETS[key]]
+
+
+def save_episodes(path: str | Path, episodes: list[Episode], cfg: SimConfig | None = None, name: str = "") -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {
+        "format": "scorecard-episodes/1",
+        "name": name,
+        "config": (cfg or SimConfig()).to_dict(),
+        "episodes": [e.model_dump(mode="json") for e in episodes],
+    }
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+def load_episodes(path: str | Path) -> tuple[list[Episode], SimConfig]:
+    """Episodes and the config they were generated with (map resolution, robot radius...)."""
+    doc = json.loads(Path(path).read_text())
+    return [Episode.model_validate(e) for e in doc["episodes"]], SimConfig.from_dict(doc["config"])

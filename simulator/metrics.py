@@ -1,0 +1,144 @@
+"""Per-episode navigation metrics (SR, SPL, SCT, collisions) and aggregates with 95% intervals.
+
+SPL (Anderson et al. 2018): S * l / max(p, l), l = geodesic start distance, p = path length.
+SCT (Yokoyama et al. 2021): S * T* / max(C, T*), C = completion time. Our T* is the fastest time
+the robot's *kinematic limits* allow along the geodesic path: pivot in place at w_max to face the
+first segment, straight segments at v_max, and each corner either as an arc at (v_max, w_max)
+(radius v_max / w_max, cutting the corner) when both adjacent segments can hold the arc's tangents,
+or as a pivot in place otherwise. It ignores acceleration, so it is a lower bound for the
+second-order dynamics; SCT values are only comparable under the same T* definition.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Iterable
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass
+class EpisodeRecord:
+    episode_id: str
+    success: bool
+    spl: float
+    sct: float
+    human_collisions: int
+    env_collisions: int
+    path_length: float
+    time_s: float
+    steps: int
+    min_person_distance: float
+    geodesic_start_distance: float
+    optimal_time_s: float
+    final_geodesic_distance: float
+    stopped: bool
+    truncated: bool
+    scenario: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "EpisodeRecord":
+        return cls(**d)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def spl(success: bool, shortest: float, path_length: float) -> float:
+    if not success:
+        return 0.0
+    return float(shortest / max(path_length, shortest)) if shortest > 0 else 1.0
+
+
+def sct(success: bool, optimal_time: float, completion_time: float) -> float:
+    if not success:
+        return 0.0
+    return float(optimal_time / max(completion_time, optimal_time)) if optimal_time > 0 else 1.0
+
+
+def fastest_time(path: np.ndarray, start_heading: float, v_max: float, w_max: float) -> float:
+    """T*: pivot + straight segments at v_max + arcs (or pivots) at corners. See module doc."""
+    path = np.asarray(path, float)
+    seg = np.diff(path, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    keep = lengths > 1e-9
+    seg, lengths = seg[keep], lengths[keep]
+    if len(seg) == 0:
+        return 0.0
+    heads = np.arctan2(seg[:, 1], seg[:, 0])
+    t = abs(_wrap(heads[0] - start_heading)) / w_max + lengths.sum() / v_max
+    radius = v_max / w_max
+    for j in range(1, len(seg)):
+        phi = abs(_wrap(heads[j] - heads[j - 1]))
+        tangent = radius * math.tan(phi / 2) if phi < math.pi - 1e-6 else math.inf
+        if tangent <= 0.5 * min(lengths[j - 1], lengths[j]):
+            t += phi / w_max - 2 * tangent / v_max  # arc at full speed replaces two tangent lengths
+        else:
+            t += phi / w_max  # pivot in place
+    return float(t)
+
+
+def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a proportion (well behaved near 0 and 1)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (centre - half, centre + half)
+
+
+def t_interval(values: np.ndarray) -> tuple[float, float]:
+    """Student-t 95% interval of the mean."""
+    n = len(values)
+    if n < 2:
+        m = float(values.mean()) if n else float("nan")
+        return (m, m)
+    m, se = float(values.mean()), float(values.std(ddof=1) / math.sqrt(n))
+    h = float(stats.t.ppf(0.975, n - 1)) * se
+    return (m - h, m + h)
+
+
+AGGREGATED = (
+    "spl", "sct", "human_collisions", "env_collisions", "path_length", "time_s", "min_person_distance",
+    "geodesic_start_distance",
+)
+
+
+def aggregate(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
+    """Means with 95% CIs: Wilson for the success rate, Student-t for every other metric.
+
+    min_person_distance ignores episodes without people (inf).
+    """
+    recs = list(records)
+    n = len(recs)
+    out: dict[str, Any] = {"n": n}
+    s = sum(bool(r.success) for r in recs)
+    out["success"] = {"mean": s / n if n else float("nan"), "ci95": wilson(s, n)}
+    for key in AGGREGATED:
+        v = np.array([float(getattr(r, key)) for r in recs])
+        v = v[np.isfinite(v)]
+        out[key] = {"mean": float(v.mean()) if len(v) else float("nan"), "ci95": t_interval(v)}
+    return out
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """Markdown table: rows = runs, columns = SR/SPL/SCT (%), HC, EC (mean [CI])."""
+    cols = [("success", "SR %", 100), ("spl", "SPL %", 100), ("sct", "SCT %", 100),
+            ("human_collisions", "HC", 1), ("env_collisions", "EC", 1)]
+    lines = ["| run | n | " + " | ".join(c[1] for c in cols) + " |", "|---|---|" + "---|" * len(cols)]
+    for name, agg in results.items():
+        cells = []
+        for key, _, scale in cols:
+            m, (lo, hi) = agg[key]["mean"], agg[key]["ci95"]
+            cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100 else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
+        lines.append(f"| {name} | {agg['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,180 @@
+"""Batched vector env: one process steps all worlds together (gymnasium VectorEnv, SAME_STEP autoreset).
+
+On a step where world i ends, the returned observation is the first one of its next episode;
+the last observation is in ``infos["final_obs"][i]`` and the final info (with the per-episode
+metrics under ``"episode"``) in ``infos["final_info"]``, masked by ``infos["_final_obs"]`` /
+``infos["_final_info"]`` (gymnasium 1.x conventions).
+
+Fixed evaluation sets (``episodes=``): worlds take episodes from the list in order, each world
+pulling the next unplayed episode when it finishes one. Once the list is exhausted, a world that
+finishes becomes *idle*: it keeps returning its last observation, reward 0, terminated = truncated
+= False, and ``infos["active"][i] = False``; its actions are ignored. Exactly len(episodes) final
+infos are produced; ``records`` collects their EpisodeRecords and ``all_done`` turns True once
+every episode has finished. See `run_episodes` for the evaluator's loop.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .config import SimConfig
+from .env import observation_space, split_obs
+from .episodes import Episode, sample_episode
+from .metrics import EpisodeRecord
+from .robot import NUM_ACTIONS, WAIT
+from .world import BatchedWorld
+
+_INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions")
+
+
+class CrowdNavVectorEnv(VectorEnv):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 3, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: SimConfig | None = None,
+        seed: int | None = None,
+        episodes: list[Episode] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.cfg = cfg = config or SimConfig()
+        self.num_envs = num_envs
+        self.world = BatchedWorld(num_envs, cfg)
+        self.single_observation_space = observation_space(cfg)
+        self.single_action_space = spaces.Discrete(NUM_ACTIONS)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.render_mode = render_mode
+        self._fixed = list(episodes) if episodes is not None else None
+        self._next = 0
+        self._seed = seed
+        self._counts = np.zeros(num_envs, np.int64)
+        self.active = np.ones(num_envs, bool)
+        self.records: list[EpisodeRecord] = []
+        self._obs: dict[str, np.ndarray] | None = None
+
+    # -- episode supply ------------------------------------------------------------------------
+    def _episode_for(self, i: int) -> Episode | None:
+        if self._fixed is not None:
+            if self._next >= len(self._fixed):
+                return None
+            ep = self._fixed[self._next]
+            self._next += 1
+            return ep
+        # Training: world i's k-th episode depends only on (seed, i, k): reproducible and
+        # independent of how fast other worlds finish.
+        rng = np.random.default_rng([0 if self._seed is None else self._seed, i, int(self._counts[i])])
+        ep = sample_episode(self.cfg, rng, f"train-{self._seed}-{i}-{self._counts[i]}")
+        self._counts[i] += 1
+        return ep
+
+    def _start(self, i: int) -> bool:
+        ep = self._episode_for(i)
+        if ep is None:
+            self.active[i] = False
+            return False
+        self.world.reset_world(i, ep)
+        return True
+
+    @property
+    def all_done(self) -> bool:
+        return not self.active.any()
+
+    # -- gymnasium API ---------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            self._seed = seed
+        self._counts[:] = 0
+        self._next = 0
+        self.records = []
+        self.active[:] = True
+        if options and "episodes" in options:
+            self._fixed = list(options["episodes"])
+        for i in range(self.num_envs):
+            self._start(i)
+        self._obs = self.world.observe()
+        return self._copy(self._obs), {"active": self.active.copy(), "_active": np.ones(self.num_envs, bool)}
+
+    def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        acts = np.asarray(actions, np.int64).reshape(self.num_envs).copy()
+        idle = ~self.active
+        acts[idle] = WAIT
+        r = self.world.step(acts)
+        obs = self.world.observe()
+        reward = r["reward"].astype(np.float64)
+        term, trunc = r["terminated"].copy(), r["truncated"].copy()
+        reward[idle] = 0.0
+        term[idle] = False
+        trunc[idle] = False
+        infos: dict[str, Any] = {}
+        for k in _INFO_KEYS:
+            infos[k] = r[k].copy()
+            infos[f"_{k}"] = np.ones(self.num_envs, bool)
+        done = np.nonzero(term | trunc)[0]
+        if len(done):
+            final = []
+            for i in done:
+                rec = self.world.record(int(i), bool(r["success"][i]), bool(r["stopped"][i]), bool(trunc[i]))
+                self.records.append(rec)
+                fi = {k: (r[k][i].item()) for k in _INFO_KEYS}
+                fi["episode"] = rec.to_dict()
+                final.append((int(i), split_obs(obs, int(i)), fi))
+                self._start(int(i))
+            obs = self.world.observe()
+            for i, fo, fi in final:
+                infos = self._add_info(infos, {"final_obs": fo, "final_info": fi}, i)
+        if self._obs is not None and idle.any():
+            for k in obs:
+                obs[k][idle] = self._obs[k][idle]
+        self._obs = obs
+        infos["active"] = self.active.copy()
+        infos["_active"] = np.ones(self.num_envs, bool)
+        return self._copy(obs), reward, term, trunc, infos
+
+    @staticmethod
+    def _copy(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: v.copy() for k, v in obs.items()}
+
+    def render(self) -> np.ndarray | None:
+        from .render import render_world
+
+        return render_world(self.world, 0)
+
+    def geodesic_field(self, i: int):  # noqa: ANN201
+        """Privileged accessor for scripted baselines: world i's current goal field."""
+        return self.world.fields[i]
+
+
+def make_vector_env(
+    num_envs: int, config: SimConfig | None = None, seed: int | None = None, episodes: list[Episode] | None = None
+) -> CrowdNavVectorEnv:
+    return CrowdNavVectorEnv(num_envs, config, seed, episodes)
+
+
+Policy = Callable[[dict[str, np.ndarray], CrowdNavVectorEnv], np.ndarray]
+
+
+def run_episodes(
+    policy: Policy, episodes: list[Episode], num_envs: int = 16, config: SimConfig | None = None,
+    reset_fn: Callable[[np.ndarray], None] | None = None,
+) -> list[EpisodeRecord]:
+    """Play a fixed set over `num_envs` worlds; returns exactly len(episodes) records (set order).
+
+    `policy(obs, env) -> actions`; `reset_fn(mask)` is called with the worlds that started a new
+    episode (e.g. to zero recurrent state).
+    """
+    env = make_vector_env(min(num_envs, len(episodes)), config, episodes=episodes)
+    obs, _ = env.reset()
+    while not env.all_done:
+        obs, _, term, trunc, _ = env.step(policy(obs, env))
+        if reset_fn is not None and (term | trunc).any():
+            reset_fn(term | trunc)
+    order = {e.episode_id: k for k, e in enumerate(episodes)}
+    return sorted(env.records, key=lambda r: order.get(r.episode_id, 0))

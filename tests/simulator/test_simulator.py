@@ -1,0 +1,411 @@
+"""Unit tests of the crowd-navigation simulator (fast; the whole file runs in well under a minute)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import scorecard.simulator as sim
+import scorecard.simulator.kernels  # noqa: F401
+from scorecard.simulator.config import SimConfig
+from scorecard.simulator.episodes import Episode, generate_set, load_episodes, save_episodes
+from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
+from scorecard.simulator.lidar import scan
+from scorecard.simulator.maps import FAMILIES, Map, generate_map
+from scorecard.simulator.metrics import EpisodeRecord, aggregate, fastest_time, sct, spl, wilson
+from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
+from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
+from scorecard.simulator.world import BatchedWorld
+
+
+def _ep(start, goal, geo, density=0.0, family="open", seed=0, size=(10.0, 12.0)) -> Episode:
+    return Episode(episode_id="t", map_family=family, map_seed=seed, map_size=size, start=start, goal=goal,
+                   geodesic_distance=geo, crowd_density=density, crowd_seed=1)
+
+
+# --- maps -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_map_connected_and_navigable(family: str, seed: int) -> None:
+    from scipy import ndimage
+
+    m = generate_map(family, seed, (8.0, 14.0))
+    nav = m.navigable(0.3)
+    assert nav.sum() * m.resolution**2 > 10.0
+    _, n = ndimage.label(nav, structure=np.ones((3, 3)))
+    assert n == 1
+    cfg = SimConfig(map_family=family, map_size=(8.0, 14.0))
+    ep = sim.episodes.sample_episode(cfg, np.random.default_rng(seed), "x", map_seed=seed)
+    for p in (ep.start[:2], ep.goal):
+        r, c = m.world_to_cell(np.array(p))
+        assert nav[r, c]
+    assert math.isfinite(ep.geodesic_distance) and ep.geodesic_distance > 0
+
+
+def test_map_deterministic() -> None:
+    a, b = generate_map("rooms", 5), generate_map("rooms", 5)
+    assert np.array_equal(a.boxes, b.boxes) and np.array_equal(a.circles, b.circles)
+
+
+# --- geodesic ---------------------------------------------------------------------------------
+def test_geodesic_open_is_euclidean_and_beats_dijkstra() -> None:
+    nav = np.ones((60, 60), bool)
+    f = distance_field(nav, np.array([0.55, 0.55]), 0.1)
+    p = np.array([5.25, 3.15])
+    truth = np.hypot(*(p - [0.55, 0.55]))
+    assert abs(f(p) - truth) < 0.03
+    dj = dijkstra_distance(nav, (5, 5), 0.1)[31, 52]
+    assert dj > truth * 1.03  # the 8-connected bias fast marching avoids
+
+
+def test_geodesic_around_wall_matches_analytic() -> None:
+    # 8 x 8 m, wall x in [3.9, 4.1], y < 6 (cells blocked). Path from (2, 2) to (6, 2) passes the
+    # corner region near (4, 6): reference = two straight legs via the wall tip.
+    res = 0.05
+    n = 160
+    nav = np.ones((n, n), bool)
+    xs = (np.arange(n) + 0.5) * res
+    wall = (np.abs(xs[None, :] - 4.0) < 0.1) & (xs[:, None] < 6.0)
+    nav[wall] = False
+    f = distance_field(nav, np.array([6.0, 2.0]), res)
+    tip = np.array([4.0, 6.05])
+    ref = np.hypot(*(np.array([2.0, 2.0]) - tip)) + np.hypot(*(np.array([6.0, 2.0]) - tip))
+    assert abs(f(np.array([2.0, 2.0])) - ref) / ref < 0.02
+    poly = f.path(np.array([2.0, 2.0]))
+    assert abs(path_length(poly) - ref) / ref < 0.03
+
+
+# --- lidar ------------------------------------------------------------------------------------
+def test_lidar_analytic_hits() -> None:
+    boxes = np.array([[[5.0, -10.0, 6.0, 10.0]]])  # wall at x = 5
+    circles = np.zeros((1, 0, 3))
+    people = np.array([[[0.0, 3.0, 0.5]]])  # person centred 3 m to the left
+    full, walls = scan(np.zeros((1, 2)), np.zeros(1), 72, 8.0, boxes, circles, people)
+    assert abs(full[0, 0] - 5.0) < 1e-6  # beam 0 straight ahead
+    assert abs(full[0, 18] - 2.5) < 1e-6  # beam 18 = +90 deg (counter-clockwise)
+    assert walls[0, 18] == 8.0
+    ang = np.deg2rad(30)
+    assert abs(full[0, 6] - 5.0 / math.cos(ang)) < 1e-6
+    assert full[0, 36] == 8.0  # nothing behind: max range
+
+
+# --- robot dynamics ---------------------------------------------------------------------------
+def test_second_order_converges_and_respects_limits() -> None:
+    vel, acc = np.zeros((1, 2)), np.zeros((1, 2))
+    cmd = np.array([[0.996, 2.914]])
+    amax = 0.0
+    for _ in range(90):
+        v0 = vel.copy()
+        vel, acc = second_order_step(cmd, vel, acc, 1 / 30, 0.996, 2.914)
+        amax = max(amax, abs((vel - v0)[0, 0]) * 30)
+    assert np.allclose(vel, cmd, atol=2e-2)
+    assert amax <= 2.058 + 1e-6
+    assert ACTIONS.shape == (29, 2) and (ACTIONS[STOP] == 0).all() and (ACTIONS[WAIT] == 0).all()
+    assert np.allclose(ACTIONS[7 * 3 + 5], [0.996, 2.914])
+
+
+# --- world: collisions and reward -------------------------------------------------------------
+def _world(density=0.0, **kw) -> BatchedWorld:
+    return BatchedWorld(1, SimConfig(map_size=(10.0, 12.0), **kw))
+
+
+def test_wall_collision_counted_once_and_no_tunnelling() -> None:
+    w = _world(dynamics="instant")
+    m = sim.episodes.cached_map("open", 0, (10.0, 12.0), 0.1, 0.3)
+    y = m.height / 2
+    w.reset_world(0, _ep((1.5, y, math.pi), (5.0, y), 3.5))
+    w.crowd.active[:] = False
+    w.crowd.pos[:] = -50
+    events = 0
+    for _ in range(12):  # drive into the west wall (x = 0.15) and keep pushing
+        r = w.step(np.array([21]))
+        events += int(r["collision_env"][0])
+        assert w.pos[0, 0] >= 0.15 + 0.3 - 0.02  # never through the wall
+    assert events == 1 and w.env_collisions[0] == 1
+    assert r["in_contact"][0]
+
+
+def test_reward_terms() -> None:
+    cfg = SimConfig(map_size=(10.0, 12.0), dynamics="instant")
+    w = BatchedWorld(1, cfg)
+    m = sim.episodes.cached_map("open", 0, (10.0, 12.0), 0.1, 0.3)
+    y = m.height / 2
+    w.reset_world(0, _ep((3.0, y, 0.0), (6.0, y), 3.0))
+    w.crowd.active[:] = False
+    w.crowd.pos[:] = -50
+    d0 = w.geo_prev[0]
+    r = w.step(np.array([21]))  # full speed straight at the goal, 1/3 s
+    dd = w.geo_prev[0] - d0
+    assert dd < -0.28  # 9 of 10 model steps move: the drive lags one 1/30 s step
+    assert r["reward"][0] == pytest.approx(-1.0 * dd - 0.01, abs=1e-9)
+    while w.geo_prev[0] > 0.25:
+        w.step(np.array([7 if w.geo_prev[0] < 0.6 else 21]))
+    r = w.step(np.array([STOP]))
+    assert r["success"][0] and r["terminated"][0]
+    assert r["reward"][0] == pytest.approx(2.5 - 0.01)
+
+
+def test_human_collision_counted() -> None:
+    w = _world(dynamics="instant")
+    m = sim.episodes.cached_map("open", 0, (10.0, 12.0), 0.1, 0.3)
+    y = m.height / 2
+    w.reset_world(0, _ep((4.0, y, 0.0), (8.0, y), 4.0, density=0.05))
+    cr = w.crowd
+    cr.active[0] = False
+    cr.active[0, 0] = True
+    cr.pos[0, 0] = (5.5, y)  # a person standing 1.5 m ahead
+    cr.mode[0, 0] = 1
+    cr.idle_timer[0, 0] = 1e9
+    cr._nbr = None
+    hits = 0
+    for _ in range(6):
+        hits += int(w.step(np.array([21]))["collision_human"][0])
+    assert hits == 1 and w.human_collisions[0] == 1
+    assert w.min_person[0] <= 0.011
+
+
+# --- metrics ----------------------------------------------------------------------------------
+def test_spl_sct_hand_computed() -> None:
+    assert spl(True, 5.0, 10.0) == 0.5 and spl(True, 5.0, 4.0) == 1.0 and spl(False, 5.0, 5.0) == 0.0
+    assert sct(True, 4.0, 8.0) == 0.5 and sct(False, 4.0, 4.0) == 0.0
+    # Straight 3 m, facing away: pivot pi at w_max, then 3 m at v_max.
+    t = fastest_time(np.array([[0, 0], [3, 0]]), math.pi, 1.0, 2.0)
+    assert t == pytest.approx(math.pi / 2 + 3.0)
+    # L-shape 4 m + 4 m with a 90 deg corner: arc radius 0.5 replaces 2 * 0.5 of straight line.
+    t = fastest_time(np.array([[0, 0], [4, 0], [4, 4]]), 0.0, 1.0, 2.0)
+    assert t == pytest.approx(8.0 - 1.0 + (math.pi / 2) / 2.0)
+
+
+def test_aggregate_wilson() -> None:
+    lo, hi = wilson(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+    recs = [EpisodeRecord("e", i % 2 == 0, 0.5, 0.25, 1, 2, 3.0, 4.0, 5, 0.5, 3.0, 2.0, 0.1, True, False)
+            for i in range(10)]
+    a = aggregate(recs)
+    assert a["n"] == 10 and a["success"]["mean"] == 0.5 and a["spl"]["mean"] == 0.5
+    assert a["spl"]["ci95"][0] == pytest.approx(0.5)
+
+
+# --- env API ----------------------------------------------------------------------------------
+def test_check_env_and_registry() -> None:
+    env = gym.make(sim.ENV_ID, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=3)
+    assert obs["prev_action"] == WAIT
+    assert env.observation_space.contains(obs)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3
+
+
+def test_determinism_under_seed() -> None:
+    def roll(seed: int) -> list:
+        env = sim.make_env(crowd={"density": 0.1})
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(15):
+            obs, r, te, tr, _ = env.step(int(rng.integers(1, 29)))
+            out.append((obs["scan"].copy(), r))
+            if te or tr:
+                break
+        return out
+
+    a, b = roll(7), roll(7)
+    assert all(np.array_equal(x[0], y[0]) and x[1] == y[1] for x, y in zip(a, b))
+
+
+def test_vector_env_autoreset_final_obs() -> None:
+    v = sim.make_vector_env(3, SimConfig(map_size=(8.0, 10.0)), seed=0)
+    obs, _ = v.reset()
+    acts = np.array([STOP, 1, STOP])
+    obs, rew, term, trunc, infos = v.step(acts)
+    assert term.tolist() == [True, False, True]
+    assert infos["_final_obs"].tolist() == [True, False, True]
+    assert infos["final_obs"][0]["scan"].shape == (72,)
+    assert infos["final_info"]["_episode"].tolist() == [True, False, True]
+    assert obs["prev_action"][0] == WAIT  # already the next episode's first observation
+    assert "success" in infos["final_info"]["episode"]
+
+
+def test_vector_env_fixed_set_exact_count() -> None:
+    eps = generate_set("nocrowd", 5, seed=1, cfg=SimConfig(map_size=(8.0, 10.0)))
+    v = sim.make_vector_env(2, SimConfig(map_size=(8.0, 10.0)), episodes=eps)
+    v.reset()
+    finals = 0
+    for _ in range(50):
+        _, _, term, trunc, infos = v.step(np.full(2, STOP))
+        finals += int((term | trunc).sum())
+        if v.all_done:
+            break
+    assert finals == 5 and len(v.records) == 5 and v.all_done
+    _, rew, term, _, infos = v.step(np.full(2, STOP))  # idle: done-free no-ops
+    assert not term.any() and (rew == 0).all() and not infos["active"].any()
+
+
+# --- episode sets, config, replay ----------------------------------------------------------------
+def test_episode_set_save_load(tmp_path) -> None:
+    cfg = SimConfig(map_size=(8.0, 10.0))
+    eps = generate_set("ood", 4, seed=2, cfg=cfg)
+    assert all(e.crowd_density == 0.2 and e.crowd_behaviour == "ood_mix" for e in eps)
+    p = save_episodes(tmp_path / "ood.json", eps, cfg, "ood")
+    back, cfg2 = load_episodes(p)
+    assert back == eps and cfg2 == cfg
+    assert generate_set("ood", 4, seed=2, cfg=cfg) == eps  # deterministic
+    ids = generate_set("id", 4, seed=2, cfg=cfg)
+    assert [e.start for e in ids] == [e.start for e in eps]  # same geometry across sets
+
+
+def test_config_yaml_roundtrip() -> None:
+    cfg = SimConfig(dynamics="instant", crowd={"rho_max": 0.05})
+    assert SimConfig.from_yaml(cfg.to_yaml()) == cfg
+    assert SimConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_replay_loader_and_crowd() -> None:
+    t = load_trajectories(EXAMPLE_FILE)
+    assert t.positions.shape[1] == 24 and abs(t.dt - 0.4) < 1e-9
+    pos, present = t.at(10.0)
+    assert present.any() and (pos[present] >= 0).all()
+    env = sim.make_env(crowd={"behaviour": "replay"})
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(28)
+    assert env.world.crowd.active[0].any()
+
+
+@pytest.mark.parametrize("behaviour", ["grouping", "idling", "wild", "ood_mix"])
+def test_behaviours_run(behaviour: str) -> None:
+    env = sim.make_env(crowd={"behaviour": behaviour, "density": 0.15}, map_size=(8.0, 10.0))
+    env.reset(seed=1)
+    for _ in range(10):
+        obs, *_ = env.step(28)
+    cr = env.world.crowd
+    assert np.isfinite(cr.pos).all()
+    # People never end up inside walls.
+    m = env.world.fields[0]
+    from scorecard.simulator.maps import signed_distance
+    act = cr.active[0]
+    d = signed_distance(cr.pos[0, act], env.world.boxes[0], env.world.circles[0][env.world.circles[0, :, 2] > 0])
+    assert (d > 0.05).all()
+
+
+# --- numba kernels agree with their numpy twins ---------------------------------------------------
+@pytest.mark.skipif(not sim.kernels.HAVE_NUMBA, reason="numba not installed")
+def test_kernels_match_numpy() -> None:
+    from scorecard.simulator import crowd as crowd_mod
+
+    env = sim.make_env(crowd={"behaviour": "ood_mix", "density": 0.2}, map_size=(8.0, 10.0))
+    env.reset(seed=4)
+    w = env.world
+    cr = w.crowd
+    cr._refresh_neighbours()
+    state = {k: getattr(cr, k).copy() for k in ("pos", "vel", "v_pref", "v_max", "mode", "waypoint", "err_angle", "idle_timer")}
+    res = {}
+    for use in (True, False):
+        for k, v in state.items():
+            getattr(cr, k)[:] = v
+        cr._nbr_age = 0
+        cr.use_numba = use
+        frames = cr.advance(3, 1 / 9)
+        res[use] = frames
+    assert np.allclose(res[True], res[False], atol=1e-9)
+    people = np.concatenate([cr.pos, np.where(cr.active, cr.radius, -1.0)[..., None]], -1)
+    a = scan(w.pos, w.theta, 72, 8.0, w.boxes, w.circles, people, use_numba=True)
+    b = scan(w.pos, w.theta, 72, 8.0, w.boxes, w.circles, people, use_numba=False)
+    assert np.allclose(a[0], b[0], atol=1e-9) and np.allclose(a[1], b[1], atol=1e-9)
+
+
+def test_slides_along_wall() -> None:
+    w = _world(dynamics="instant")
+    m = sim.episodes.cached_map("open", 0, (10.0, 12.0), 0.1, 0.3)
+    y = m.height / 2
+    # Heading 170 deg: mostly into the west wall, a little along it (+y after contact).
+    w.reset_world(0, _ep((0.8, y, math.radians(170)), (5.0, y), 4.0))
+    w.crowd.active[:] = False
+    w.crowd.pos[:] = -50
+    for _ in range(6):
+        w.step(np.array([21]))
+    assert w.pos[0, 0] > 0.15 + 0.3 - 0.02
+    assert w.pos[0, 1] > y + 0.1  # the tangential component survives the contact
+
+
+def test_vector_env_reproducible() -> None:
+    def roll() -> np.ndarray:
+        v = sim.make_vector_env(2, SimConfig(map_size=(8.0, 10.0), crowd={"density": 0.1}), seed=5)
+        obs, _ = v.reset()
+        rng = np.random.default_rng(1)
+        for _ in range(8):
+            obs, *_ = v.step(rng.integers(1, 29, 2))
+        return obs["scan"]
+
+    assert np.array_equal(roll(), roll())
+
+
+def test_observation_frames() -> None:
+    env = sim.make_env(map_size=(10.0, 12.0))
+    ep = _ep((3.0, 6.0, math.pi / 2), (3.0, 9.0), 3.0)
+    obs, _ = env.reset(options={"episode": ep})
+    # Goal 3 m straight ahead; odometry at the origin with heading 0.
+    assert obs["goal"] == pytest.approx(np.array([3.0, 1.0, 0.0], np.float32), abs=1e-5)
+    assert obs["odom"] == pytest.approx(np.array([0.0, 0.0, 1.0, 0.0], np.float32), abs=1e-6)
+    obs, *_ = env.step(7 * 3 + 0)  # full speed ahead, 1/3 s
+    assert obs["odom"][0] > 0.03 and abs(obs["odom"][1]) < 1e-6  # second-order: slow start
+
+
+def test_cli_episodes(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from scorecard.simulator.cli import app
+
+    r = CliRunner().invoke(app, ["episodes", "--out", str(tmp_path), "--n", "3", "--sets", "nocrowd"])
+    assert r.exit_code == 0, r.output
+    eps, _ = load_episodes(tmp_path / "nocrowd_3_s0.json")
+    assert len(eps) == 3
+
+
+@pytest.mark.slow
+def test_large_maps() -> None:
+    for fam in FAMILIES:
+        m = generate_map(fam, 3, (28.0, 30.0))
+        assert m.navigable_area(0.3) > 200.0
+
+
+def test_odometry_noise_drifts() -> None:
+    clean = sim.make_env(map_size=(10.0, 12.0), dynamics="instant")
+    noisy = sim.make_env(map_size=(10.0, 12.0), dynamics="instant", odom_noise_std=(0.05, 0.05))
+    ep = _ep((3.0, 6.0, 0.0), (7.0, 6.0), 4.0)
+    a, _ = clean.reset(options={"episode": ep})
+    b, _ = noisy.reset(options={"episode": ep})
+    for _ in range(6):
+        a, *_ = clean.step(21)
+        b, *_ = noisy.step(21)
+    assert np.array_equal(a["scan"], b["scan"])  # noise never touches the world
+    assert not np.allclose(a["odom"], b["odom"]) and np.allclose(a["odom"], b["odom"], atol=0.3)
+
+
+def test_grouping_and_idling_semantics() -> None:
+    from scorecard.simulator.crowd import FOLLOW, IDLE
+
+    env = sim.make_env(crowd={"behaviour": "grouping", "density": 0.1}, map_family="open", map_size=(12.0, 14.0))
+    env.reset(seed=2)
+    for _ in range(15):
+        env.step(28)
+    cr = env.world.crowd
+    f = np.nonzero(cr.active[0] & (cr.mode[0] == FOLLOW))[0]
+    assert len(f) > 0
+    gap = np.hypot(*(cr.pos[0, f] - cr.pos[0, cr.leader[0, f]]).T)
+    assert np.median(gap) < 2.0  # members stay with their leader
+
+    env = sim.make_env(crowd={"behaviour": "idling", "density": 0.1, "params": {"idle_range": [100.0, 200.0]}},
+                       map_size=(10.0, 12.0))
+    env.reset(seed=2)
+    cr = env.world.crowd
+    idle = np.nonzero(cr.active[0] & (cr.mode[0] == IDLE))[0]
+    p0 = cr.pos[0, idle].copy()
+    for _ in range(6):
+        env.step(28)
+    assert len(idle) > 0 and np.abs(cr.pos[0, idle] - p0).max() < 0.05  # standing still
