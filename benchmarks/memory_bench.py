@@ -18,6 +18,7 @@ import argparse
 import asyncio
 import http.client
 import json
+import multiprocessing
 import os
 import shutil
 import socket
@@ -28,6 +29,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -119,28 +121,49 @@ class RawHTTP:
         return codec.unpackb(data)
 
 
-def concurrent_throughput(url: str, name: str, batch: int, clients: int, seconds: float) -> float:
-    """Queries per second answered for `clients` concurrent async SDK clients (one process)."""
+def _client_process(url: str, name: str, batch: int, clients: int, seconds: float, ready: Any, go: Any,
+                    out: Any) -> None:  # fmt: skip
     rng = np.random.default_rng(5)
     queries = rng.normal(size=(batch, DIM)).astype(np.float32)
 
     async def run() -> int:
+        mems = [AsyncMemoryClient(url) for _ in range(clients)]
+        await asyncio.gather(*[m.query(name, queries, k=K) for m in mems])  # connect and warm up
+        ready.release()
+        await asyncio.to_thread(go.wait)
         done = 0
         stop_at = time.perf_counter() + seconds
 
-        async def worker() -> None:
+        async def worker(mem: AsyncMemoryClient) -> None:
             nonlocal done
-            async with AsyncMemoryClient(url) as mem:
-                while time.perf_counter() < stop_at:
-                    await mem.query(name, queries, k=K)
-                    done += 1
+            while time.perf_counter() < stop_at:
+                await mem.query(name, queries, k=K)
+                done += 1
 
-        await asyncio.gather(*[worker() for _ in range(clients)])
+        await asyncio.gather(*[worker(m) for m in mems])
+        for m in mems:
+            await m.close()
         return done
 
-    start = time.perf_counter()
-    requests = asyncio.run(run())
-    return requests * batch / (time.perf_counter() - start)
+    out.put(asyncio.run(run()))
+
+
+def concurrent_throughput(url: str, name: str, batch: int, processes: int, clients: int, seconds: float) -> float:
+    """Queries per second answered for `processes` x `clients` concurrent async SDK clients, as in a
+    fleet; all clients connect first, then run for the same `seconds` window."""
+    ctx = multiprocessing.get_context("spawn")
+    out, ready, go = ctx.Queue(), ctx.Semaphore(0), ctx.Event()
+    procs = [ctx.Process(target=_client_process, args=(url, name, batch, clients, seconds, ready, go, out))
+             for _ in range(processes)]  # fmt: skip
+    for p in procs:
+        p.start()
+    for _ in procs:
+        ready.acquire(timeout=120)
+    go.set()
+    requests = sum(out.get(timeout=seconds + 60) for _ in procs)
+    for p in procs:
+        p.join()
+    return requests * batch / seconds
 
 
 def store_throughput(mem: MemoryClient, name: str, batch: int, batches: int) -> float:
@@ -221,9 +244,10 @@ def main() -> None:
         results["latency"] = latency
 
         conc = {}
-        for batch, clients in ((1, 16), (64, 8)):
-            conc[f"batch={batch}"] = concurrent_throughput(url, f"n{4096}", batch, clients, 2.0 if args.quick else 5.0)
-            print(f"concurrent SDK clients, N=4096, batch {batch}: {conc[f'batch={batch}']:.0f} queries/s", flush=True)
+        for batch, procs, clients in ((1, 1, 16), (1, 3, 8), (64, 1, 8), (64, 3, 4)):
+            key = f"batch={batch}, {procs} process(es) x {clients} clients"
+            conc[key] = concurrent_throughput(url, f"n{4096}", batch, procs, clients, 2.0 if args.quick else 5.0)
+            print(f"concurrent SDK clients, N=4096, {key}: {conc[key]:.0f} queries/s", flush=True)
         results["concurrent_queries_per_s"] = conc
 
         stores = {}

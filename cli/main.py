@@ -10,9 +10,13 @@ import typer
 from scorecard.service.config import DEFAULT_PORT
 
 from scorecard.cli.memory import app as memory_app
+from scorecard.trainer.cli import app as trainer_app
 
 app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.", no_args_is_help=True)
 app.add_typer(memory_app, name="memory")
+# The trainer's commands (train, eval, plot, ...) sit at the top level: `scorecard train ...`.
+for command in trainer_app.registered_commands:
+    app.registered_commands.append(command)
 
 
 @app.command()

@@ -1,0 +1,62 @@
+import torch
+
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.config import AgentConfig
+
+from test_encoders import _obs
+
+
+def _step_loop(agent, obs, h0, starts, extra=None):
+    h, hs, values = h0, [], []
+    for t in range(starts.shape[0]):
+        o = {k: v[t] for k, v in obs.items()}
+        out = agent.step(o, h, starts[t], None if extra is None else extra[t])
+        h = out.hidden
+        hs.append(h)
+        values.append(out.value)
+    return torch.stack(hs), torch.stack(values)
+
+
+def test_unroll_matches_step_loop_with_resets_inside_sequence():
+    torch.manual_seed(0)
+    agent = Agent(AgentConfig(hidden_size=32, extra_features=5))
+    T, B = 12, 4
+    obs = _obs(T, B)
+    starts = torch.zeros(T, B, dtype=torch.bool)
+    starts[0, 1] = True          # column 1 begins with a new episode: h0 ignored
+    starts[4, 0] = True          # resets inside the sequence
+    starts[5, 2] = True
+    starts[6, 2] = True          # a one-step episode
+    starts[11, 3] = True         # reset on the last step
+    h0 = torch.randn(B, 32)
+    extra = torch.randn(T, B, 5)
+    hs_ref, v_ref = _step_loop(agent, obs, h0, starts, extra)
+    out = agent.unroll(obs, h0, starts, extra)
+    torch.testing.assert_close(out.hidden, hs_ref, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out.value, v_ref, atol=1e-5, rtol=1e-5)
+
+
+def test_reset_cuts_dependence_on_the_past():
+    torch.manual_seed(1)
+    agent = Agent(AgentConfig(hidden_size=16))
+    T, B = 6, 2
+    obs = _obs(T, B)
+    starts = torch.zeros(T, B, dtype=torch.bool)
+    starts[3] = True
+    a = agent.unroll(obs, torch.randn(B, 16), starts).hidden
+    obs2 = {k: v.clone() for k, v in obs.items()}
+    obs2["goal"][:3] = torch.randn(3, B, 3)  # change the previous episode only
+    b = agent.unroll(obs2, torch.randn(B, 16), starts).hidden
+    assert not torch.allclose(a[:3], b[:3])
+    torch.testing.assert_close(a[3:], b[3:])
+
+
+def test_gradients_flow_through_unroll():
+    agent = Agent(AgentConfig(hidden_size=16))
+    T, B = 5, 3
+    starts = torch.zeros(T, B, dtype=torch.bool)
+    starts[2, 1] = True
+    out = agent.unroll(_obs(T, B), torch.zeros(B, 16), starts)
+    (out.value.sum() + out.logits.sum()).backward()
+    assert agent.gru.weight_hh_l0.grad is not None
+    assert agent.encoder.humans.crowd_token.grad is not None

@@ -1,0 +1,23 @@
+from typer.testing import CliRunner
+
+from scorecard.trainer.cli import app
+from scorecard.trainer.scalars import ScalarLogger, read_scalars
+
+
+def test_plot_command_writes_png(tmp_path):
+    run = tmp_path / "run"
+    log = ScalarLogger(run)
+    for step in range(1, 6):
+        log.log(step * 100, {"train/return": float(step), "train/success": step / 10})
+    log.close()
+    assert read_scalars(run / "scalars.csv")["train/return"] == ([100, 200, 300, 400, 500],
+                                                                 [1.0, 2.0, 3.0, 4.0, 5.0])
+    out = tmp_path / "curves.png"
+    res = CliRunner().invoke(app, ["plot", str(run), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_commands_are_registered():
+    names = {c.name or c.callback.__name__ for c in app.registered_commands}
+    assert {"train", "eval", "plot", "table1"} <= names

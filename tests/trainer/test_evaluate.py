@@ -1,0 +1,56 @@
+"""Evaluation harness on a handful of real simulator episodes (skipped without the simulator)."""
+
+import json
+
+import pytest
+import torch
+
+pytest.importorskip("scorecard.simulator.vector_env")
+
+from scorecard.trainer.agent import Agent  # noqa: E402
+from scorecard.trainer.checkpoint import save_checkpoint  # noqa: E402
+from scorecard.trainer.config import TrainConfig  # noqa: E402
+from scorecard.trainer.evaluate import evaluate_checkpoint, markdown_table  # noqa: E402
+
+SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
+
+
+def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
+    torch.manual_seed(0)
+    cfg = TrainConfig.model_validate({"agent": {"hidden_size": 16}, "env": {"sim": SMALL_SIM}})
+    ckpt = save_checkpoint(tmp_path / "model.pt", Agent(cfg.agent), cfg, global_step=0)
+    table = evaluate_checkpoint(ckpt, "id", num_episodes=4, num_envs=2, deterministic=False,
+                                seed=1, out_dir=tmp_path / "eval")
+    data = json.loads((tmp_path / "eval" / "id.json").read_text())
+    assert data["summary"]["n"] == 4 and len(data["records"]) == 4
+    ids = [r["episode_id"] for r in data["records"]]
+    assert len(set(ids)) == 4  # every episode of the set played exactly once
+    assert all(r["steps"] <= 30 for r in data["records"])
+    assert "SR (%)" in table and "#HC" in table
+    assert (tmp_path / "eval" / "id.md").read_text() == table
+
+
+def test_markdown_table_layout():
+    s = {"n": 10, "success": {"mean": 0.5, "ci95": (0.2, 0.8)},
+         "spl": {"mean": 0.4, "ci95": (0.1, 0.6)}, "sct": {"mean": 0.3, "ci95": (0.1, 0.5)},
+         "human_collisions": {"mean": 2.0, "ci95": (1.0, 3.0)},
+         "env_collisions": {"mean": 1.0, "ci95": (0.5, 1.5)}}
+    t = markdown_table({"a": s, "b": s}, blank={"a": {"human_collisions"}})
+    rows = t.strip().splitlines()
+    assert rows[2] == "| SR (%) ↑ | 50.00 [20.00, 80.00] | 50.00 [20.00, 80.00] |"
+    assert rows[5].startswith("| #HC ↓ | n.a. | 2.00")
+    assert rows[-1] == "| episodes | 10 | 10 |"
+
+
+def test_table_one_and_gif(tmp_path):
+    from scorecard.trainer.evaluate import AgentPolicy, render_gifs, table_one
+
+    cfg = TrainConfig.model_validate({"agent": {"hidden_size": 16}, "env": {"sim": SMALL_SIM}})
+    agent = Agent(cfg.agent)
+    ckpt = save_checkpoint(tmp_path / "model.pt", agent, cfg, global_step=0)
+    table = table_one(ckpt, num_episodes=2, num_envs=2, out_dir=tmp_path / "t1")
+    head = table.splitlines()[2]
+    assert "agent, eval w/o crowd" in head and "follower, w/ crowd" in head
+    assert (tmp_path / "t1" / "table1.json").exists()
+    gifs = render_gifs(AgentPolicy(agent), "nocrowd", 1, SMALL_SIM, tmp_path / "gifs")
+    assert len(gifs) == 1 and gifs[0].stat().st_size > 0

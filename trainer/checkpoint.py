@@ -1,0 +1,81 @@
+"""Checkpoints: weights (+ optimizer and progress for resume) with the resolved config,
+git revision, seed and command written beside them, so every file says how it was made."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .agent import Agent
+from .config import TrainConfig, dump_config
+
+
+def git_revision(cwd: str | Path | None = None) -> str:
+    """Commit hash (+ "-dirty" when the tree has changes), or "unknown" outside git."""
+    try:
+        res = subprocess.run(["git", "rev-parse", "--verify", "HEAD"], cwd=cwd,
+                             capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    rev = res.stdout.strip() if res.returncode == 0 else ""  # no commit yet: unknown
+    return (rev or "unknown") + ("-dirty" if rev and dirty else "")
+
+
+def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None
+                       ) -> None:
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dump_config(cfg, run_dir / "config.yaml")
+    argv = list(sys.argv)
+    if argv:  # never record this machine's paths: name the entry point, not where it lives
+        if argv[0].endswith("trainer/cli.py"):
+            argv[0] = "python -m scorecard.trainer.cli"
+        elif argv[0].endswith(("cli/main.py", "scorecard")):
+            argv[0] = "scorecard"
+        else:
+            argv[0] = Path(argv[0]).name
+    meta = {"git_revision": git_revision(Path(__file__).parent), "seed": cfg.run.seed,
+            "command": " ".join(argv), "python": sys.version.split()[0],
+            "torch": torch.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    meta.update(extra or {})
+    (run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
+
+
+def save_checkpoint(path: str | Path, agent: Agent, cfg: TrainConfig, global_step: int,
+                    optimizer: torch.optim.Optimizer | None = None,
+                    extra: dict[str, Any] | None = None) -> Path:
+    """Save to `path`; without optimizer the file is weights-only (small, for shipping)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": "scorecard-ppo-gru-v1", "agent": agent.state_dict(),
+               "config": cfg.model_dump(mode="json"), "global_step": global_step,
+               "git_revision": git_revision(Path(__file__).parent), "seed": cfg.run.seed,
+               "extra": extra or {}}
+    if optimizer is not None:
+        payload["optimizer"] = optimizer.state_dict()
+        payload["rng"] = torch.get_rng_state()
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)  # atomic: a crash mid-save never leaves a truncated checkpoint
+    return path
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    return torch.load(Path(path), map_location="cpu", weights_only=False)
+
+
+def load_agent(path: str | Path) -> tuple[Agent, TrainConfig, dict[str, Any]]:
+    """Rebuild the agent a checkpoint was trained with and load its weights."""
+    ckpt = load_checkpoint(path)
+    cfg = TrainConfig.model_validate(ckpt["config"])
+    agent = Agent(cfg.agent, **ckpt.get("extra", {}).get("obs_dims", {}))
+    agent.load_state_dict(ckpt["agent"])
+    return agent, cfg, ckpt

@@ -1,0 +1,54 @@
+"""The one place the trainer touches the simulator: build vector envs for a given crowd density.
+
+An `EnvFactory` is any callable (num_envs, rho_max, seed) -> gymnasium VectorEnv with autoreset
+mode SAME_STEP; tests pass a fake one, training uses `SimulatorFactory`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+EnvFactory = Callable[[int, float | None, int], Any]
+
+
+def sim_config(overrides: dict[str, Any], rho_max: float | None = None) -> Any:
+    """The simulator's SimConfig from config-file overrides, with the curriculum's rho_max."""
+    from scorecard.simulator import SimConfig  # imported lazily: the trainer's tests do not need it
+
+    cfg = SimConfig.model_validate(overrides)
+    if rho_max is not None:
+        cfg = cfg.with_overrides(crowd={"rho_max": float(rho_max)})
+    return cfg
+
+
+class SimulatorFactory:
+    """Vector envs of the project's simulator (one process, batched worlds)."""
+
+    def __init__(self, overrides: dict[str, Any]):
+        self.overrides = overrides
+
+    def __call__(self, num_envs: int, rho_max: float | None, seed: int) -> Any:
+        from scorecard.simulator import make_vector_env
+
+        return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed)
+
+
+def obs_dims(envs: Any) -> dict[str, int]:
+    """Agent sizes that depend on the observation space (beams, human trace length)."""
+    space = envs.single_observation_space
+    return {"num_beams": int(space["scan"].shape[-1]), "trace_len": int(space["humans"].shape[-2])}
+
+
+def obs_layout(envs: Any) -> dict[str, tuple[tuple[int, ...], Any]]:
+    """(shape, torch dtype) per observation key, for preallocating rollout storage."""
+    import numpy as np
+    import torch
+
+    out = {}
+    for key, sp in envs.single_observation_space.spaces.items():
+        if sp.shape == () or np.issubdtype(sp.dtype, np.integer):
+            out[key] = (tuple(sp.shape), torch.long)
+        else:
+            out[key] = (tuple(sp.shape), torch.float32)
+    return out

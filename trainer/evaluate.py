@@ -1,0 +1,215 @@
+"""Evaluation harness: run a policy on a fixed episode set in parallel worlds, aggregate
+SR / SPL / SCT / #HC / #EC with 95% confidence intervals, write JSON and a markdown table.
+
+A policy is anything with `reset(num_envs)` and `act(obs, episode_start) -> actions`; the
+trained agent (`AgentPolicy`) and the simulator's scripted baselines both fit.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from .agent import Agent
+from .rollout import ExtraFn, obs_to_torch
+
+# Columns of the paper's tables: (record key, label, scale, "higher is better").
+METRICS = (("success", "SR (%)", 100.0, True), ("spl", "SPL (%)", 100.0, True),
+           ("sct", "SCT (%)", 100.0, True), ("human_collisions", "#HC", 1.0, False),
+           ("env_collisions", "#EC", 1.0, False))
+
+
+class Policy(Protocol):
+    def reset(self, num_envs: int) -> None: ...
+
+    def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray: ...
+
+
+class AgentPolicy:
+    """The PPO-GRU agent as an evaluation policy (greedy or sampled actions)."""
+
+    def __init__(self, agent: Agent, deterministic: bool = True, extra_fn: ExtraFn | None = None,
+                 seed: int = 0):
+        self.agent = agent.eval()
+        self.deterministic = deterministic
+        self.extra_fn = extra_fn
+        self.generator = torch.Generator().manual_seed(seed)
+        self.hidden = torch.zeros(0)
+
+    def reset(self, num_envs: int) -> None:
+        self.hidden = self.agent.initial_state(num_envs)
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
+        o = obs_to_torch(obs)
+        start = torch.as_tensor(episode_start, dtype=torch.bool)
+        h_in = self.hidden * (~start).float()[:, None]
+        extra = self.extra_fn(h_in, o) if self.extra_fn is not None else None
+        out = self.agent.step(o, h_in, start, extra)
+        self.hidden = out.hidden
+        if self.deterministic:
+            return out.logits.argmax(-1).numpy()
+        probs = torch.softmax(out.logits, -1)
+        return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1).numpy()
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
+    from scorecard.simulator.metrics import EpisodeRecord, aggregate
+
+    known = set(EpisodeRecord.__dataclass_fields__)
+    return aggregate(EpisodeRecord.from_dict({k: v for k, v in r.items() if k in known})
+                     for r in records)
+
+
+def markdown_table(columns: dict[str, dict[str, Any]],
+                   blank: dict[str, set[str]] | None = None) -> str:
+    """Paper-style table: one row per metric, one column per evaluated setting, each cell
+    "mean [95% CI]". `blank` names metrics printed "n.a." per column (#HC without crowd)."""
+    blank = blank or {}
+    names = list(columns)
+    lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label, scale, better in METRICS:
+        cells = []
+        for name in names:
+            s = columns[name].get(key)
+            if s is None or key in blank.get(name, set()):
+                cells.append("n.a.")
+            else:
+                lo, hi = s["ci95"]
+                cells.append(f"{s['mean'] * scale:.2f} [{lo * scale:.2f}, {hi * scale:.2f}]")
+        arrow = "↑" if better else "↓"
+        lines.append(f"| {label} {arrow} | " + " | ".join(cells) + " |")
+    lines.append("| episodes | " + " | ".join(str(columns[n]["n"]) for n in names) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out_dir: str | Path, name: str, payload: dict[str, Any], table: str) -> None:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(payload, indent=2))
+    (out / f"{name}.md").write_text(table)
+
+
+# --- on the project's simulator -----------------------------------------------------------------
+
+def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
+    """Adapt AgentPolicy to the simulator's run_episodes(policy(obs, env), reset_fn(mask))."""
+    state: dict[str, np.ndarray] = {}
+
+    def act(obs: dict[str, np.ndarray], env: Any) -> np.ndarray:
+        if "start" not in state:
+            policy.reset(env.num_envs)
+            state["start"] = np.ones(env.num_envs, bool)
+        actions = policy.act(obs, state["start"])
+        state["start"] = np.zeros(env.num_envs, bool)
+        return actions
+
+    def reset(mask: np.ndarray) -> None:
+        state["start"] = state.get("start", np.zeros(len(mask), bool)) | mask
+
+    return act, reset
+
+
+def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,
+                           sim_overrides: dict[str, Any], set_seed: int = 0) -> list[Any]:
+    """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set."""
+    from scorecard.simulator import get_episode_set, run_episodes
+
+    from .envs import sim_config
+
+    cfg = sim_config(sim_overrides)
+    episodes = get_episode_set(episode_set, num_episodes, set_seed, cfg)
+    if isinstance(policy, AgentPolicy):
+        act, reset = _agent_runner(policy)
+        return run_episodes(act, episodes, num_envs, cfg, reset_fn=reset)
+    return run_episodes(policy, episodes, num_envs, cfg)
+
+
+def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides: dict[str, Any],
+                out_dir: Path, set_seed: int = 0, fps: int = 6) -> list[Path]:
+    """GIFs of the first `count` episodes of the set, through the simulator's renderer."""
+    from scorecard.simulator import get_episode_set, make_vector_env
+    from scorecard.simulator.render import render_world, write_animation
+
+    from .envs import sim_config
+
+    cfg = sim_config(sim_overrides)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ep in get_episode_set(episode_set, count, set_seed, cfg)[:count]:
+        env = make_vector_env(1, cfg, episodes=[ep])
+        obs, _ = env.reset()
+        policy.reset(1)
+        start = np.ones(1, bool)
+        frames, trail = [], [env.world.pos[0].copy()]
+        while not env.all_done:
+            frames.append(render_world(env.world, 0, np.asarray(trail)))
+            obs, _, term, trunc, _ = env.step(policy.act(obs, start))
+            start = np.zeros(1, bool)
+            trail.append(env.world.pos[0].copy())
+        paths.append(write_animation(frames, out_dir / f"{ep.episode_id}.gif", fps))
+    return paths
+
+
+def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
+                        num_episodes: int | None = None, num_envs: int = 8,
+                        deterministic: bool = True, seed: int = 0,
+                        out_dir: str | Path = "results/eval", gifs: int = 0) -> str:
+    """`scorecard eval`: write <set>.json (summary + per-episode records) and <set>.md."""
+    from .checkpoint import load_agent
+
+    torch.set_num_threads(1)
+    agent, cfg, ckpt = load_agent(checkpoint)
+    n = num_episodes or 200
+    policy = AgentPolicy(agent, deterministic, seed=seed)
+    records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
+    summary = summarize([r.to_dict() for r in records])
+    name = f"{Path(checkpoint).stem}@{episode_set}"
+    table = markdown_table({name: summary},
+                           blank={name: {"human_collisions"}} if episode_set == "nocrowd" else None)
+    payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
+               "episode_set": episode_set, "episodes": n, "deterministic": deterministic,
+               "seed": seed, "summary": summary, "records": [r.to_dict() for r in records]}
+    out = Path(out_dir)
+    write_results(out, episode_set, payload, table)
+    if gifs:
+        render_gifs(AgentPolicy(agent, deterministic, seed=seed), episode_set, gifs, cfg.env.sim,
+                    out / "gifs")
+    return table
+
+
+def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs: int = 8,
+              seed: int = 0, out_dir: str | Path = "results/table1",
+              with_baseline: bool = True) -> str:
+    """Paper Table I: the crowd-trained agent without crowd (`nocrowd`) vs with crowd (`id`),
+    beside the scripted geodesic follower on the same episodes for scale."""
+    from scorecard.simulator.baselines import GeodesicFollower
+
+    from .checkpoint import load_agent
+
+    torch.set_num_threads(1)
+    agent, cfg, ckpt = load_agent(checkpoint)
+    n = num_episodes or 200
+    columns: dict[str, Any] = {}
+    runs = [("agent, eval w/o crowd", "nocrowd"), ("agent, eval w/ crowd", "id")]
+    if with_baseline:
+        runs += [("follower, w/o crowd", "nocrowd"), ("follower, w/ crowd", "id")]
+    for label, episode_set in runs:
+        policy: Any = (AgentPolicy(agent, True, seed=seed) if label.startswith("agent")
+                       else GeodesicFollower())
+        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
+        columns[label] = summarize([r.to_dict() for r in records])
+    blank = {k: {"human_collisions"} for k in columns if "w/o" in k}
+    table = ("Table I (ours): PPO-GRU baseline trained with crowd, deterministic actions; "
+             "cells are mean [95% CI].\n\n" + markdown_table(columns, blank))
+    write_results(out_dir, "table1", {"checkpoint": str(checkpoint),
+                                      "global_step": ckpt.get("global_step"), "episodes": n,
+                                      "columns": columns}, table)
+    return table

@@ -1,0 +1,136 @@
+"""The PPO update with recurrent sequence replay.
+
+The rollout (T, B) is cut into sequences of `bptt_len` steps (truncated BPTT; the whole rollout
+by default). Each sequence starts from the hidden state the GRU actually had at that step during
+the rollout, and the hidden state is reset at every episode start inside it. Minibatches are
+groups of sequences (i.e. of environments), so a minibatch replays in one GRU call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from .agent import Agent, AgentOutput
+from .config import PPOConfig
+from .rollout import Obs, RolloutStorage, masked_logits
+
+
+@dataclass
+class Minibatch:
+    """A set of sequences, every field (L, S, ...) with S sequences of L steps."""
+
+    obs: Obs
+    actions: torch.Tensor
+    logprobs: torch.Tensor
+    values: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor
+    episode_starts: torch.Tensor
+    extras: torch.Tensor
+    hiddens_in: torch.Tensor
+    h0: torch.Tensor  # (S, H) state at the first step of each sequence
+
+
+# Hooks for the memory module: recompute the extra GRU input differentiably, add a loss term.
+ExtraProvider = Callable[[Minibatch], torch.Tensor]
+AuxLoss = Callable[[Minibatch, AgentOutput], torch.Tensor]
+
+
+def _to_sequences(x: torch.Tensor, chunks: int) -> torch.Tensor:
+    """(T, B, ...) -> (L, B * chunks, ...), sequence index s = b * chunks + c."""
+    t, b, *rest = x.shape
+    length = t // chunks
+    return x.reshape(chunks, length, b, *rest).transpose(0, 1).transpose(1, 2).reshape(
+        length, b * chunks, *rest)
+
+
+def make_sequences(storage: RolloutStorage, bptt_len: int | None) -> Minibatch:
+    length = bptt_len or storage.num_steps
+    chunks = storage.num_steps // length
+    seq = lambda x: _to_sequences(x, chunks)  # noqa: E731
+    hiddens_in = seq(storage.hiddens_in)
+    return Minibatch(
+        obs={k: seq(v) for k, v in storage.obs.items()},
+        actions=seq(storage.actions), logprobs=seq(storage.logprobs), values=seq(storage.values),
+        advantages=seq(storage.advantages), returns=seq(storage.returns),
+        episode_starts=seq(storage.episode_starts), extras=seq(storage.extras),
+        hiddens_in=hiddens_in, h0=hiddens_in[0],
+    )
+
+
+def _select(mb: Minibatch, idx: torch.Tensor) -> Minibatch:
+    pick = lambda x: x[:, idx]  # noqa: E731
+    return Minibatch(
+        obs={k: pick(v) for k, v in mb.obs.items()}, actions=pick(mb.actions),
+        logprobs=pick(mb.logprobs), values=pick(mb.values), advantages=pick(mb.advantages),
+        returns=pick(mb.returns), episode_starts=pick(mb.episode_starts), extras=pick(mb.extras),
+        hiddens_in=pick(mb.hiddens_in), h0=mb.h0[idx],
+    )
+
+
+def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
+    var = target.var()
+    return float("nan") if var == 0 else float(1 - (target - pred).var() / var)
+
+
+def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutStorage,
+               cfg: PPOConfig, extra_provider: ExtraProvider | None = None,
+               aux_loss: AuxLoss | None = None,
+               action_mask: torch.Tensor | None = None) -> dict[str, float]:
+    """Run `update_epochs` epochs over `num_minibatches` minibatches; return diagnostics."""
+    data = make_sequences(storage, cfg.bptt_len)
+    num_seq = data.actions.shape[1]
+    per_mb = max(1, num_seq // cfg.num_minibatches)
+    stats: dict[str, list[float]] = {k: [] for k in
+                                     ("policy_loss", "value_loss", "entropy", "approx_kl",
+                                      "clipfrac", "aux_loss")}
+    for _ in range(cfg.update_epochs):
+        order = torch.randperm(num_seq)
+        for start in range(0, num_seq, per_mb):
+            mb = _select(data, order[start:start + per_mb])
+            extra = extra_provider(mb) if extra_provider is not None else (
+                mb.extras if agent.cfg.extra_features else None)
+            out = agent.unroll(mb.obs, mb.h0, mb.episode_starts, extra)
+            dist = agent.distribution(masked_logits(out.logits, action_mask))
+            logp = dist.log_prob(mb.actions)
+            entropy = dist.entropy().mean()
+            logratio = logp - mb.logprobs
+            ratio = logratio.exp()
+            with torch.no_grad():
+                approx_kl = ((ratio - 1) - logratio).mean()  # low-variance KL estimator
+                clipfrac = ((ratio - 1).abs() > cfg.clip_coef).float().mean()
+
+            adv = mb.advantages
+            if cfg.norm_adv:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            pg_loss = torch.max(-adv * ratio,
+                                -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+
+            if cfg.clip_vloss:
+                v_clipped = mb.values + (out.value - mb.values).clamp(-cfg.clip_coef,
+                                                                      cfg.clip_coef)
+                v_loss = 0.5 * torch.max((out.value - mb.returns) ** 2,
+                                         (v_clipped - mb.returns) ** 2).mean()
+            else:
+                v_loss = 0.5 * ((out.value - mb.returns) ** 2).mean()
+
+            loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+            aux = aux_loss(mb, out) if aux_loss is not None else torch.zeros(())
+            loss = loss + aux
+
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+
+            for k, v in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy),
+                         ("approx_kl", approx_kl), ("clipfrac", clipfrac), ("aux_loss", aux)):
+                stats[k].append(float(v.detach()))
+    out_stats = {k: float(np.mean(v)) for k, v in stats.items()}
+    out_stats["explained_variance"] = explained_variance(storage.values, storage.returns)
+    return out_stats

@@ -1,0 +1,205 @@
+"""Rollout collection from a gymnasium vector env (autoreset SAME_STEP) into preallocated storage.
+
+Per step t and world b the storage keeps what PPO needs and what the memory module will need:
+obs, actions, logprobs, rewards, terminated / truncated / dones, values, advantages, returns,
+the GRU input state `hiddens_in` (h_{t-1} after the episode-start reset: what the GRU actually
+read, also the memory query) and output state `hiddens` (h_t), plus `hidden_history`: the last
+few h_t of the previous rollout, so that h_{t-k} exists for the first k steps of a rollout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from .agent import Agent
+
+Obs = dict[str, torch.Tensor]
+# (h_prev (B, H) after reset, obs) -> extra GRU input (B, E); the memory module plugs in here.
+ExtraFn = Callable[[torch.Tensor, Obs], torch.Tensor]
+
+
+def obs_to_torch(obs: dict[str, np.ndarray]) -> Obs:
+    return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
+
+
+def index_obs(obs: Obs, idx: Any) -> Obs:
+    return {k: v[idx] for k, v in obs.items()}
+
+
+@dataclass
+class RolloutStorage:
+    num_steps: int
+    num_envs: int
+    obs_space: dict[str, tuple[tuple[int, ...], torch.dtype]]
+    hidden_size: int
+    extra_features: int = 0
+    history: int = 8
+
+    def __post_init__(self) -> None:
+        t, b, h = self.num_steps, self.num_envs, self.hidden_size
+        self.obs: Obs = {k: torch.zeros((t, b, *shape), dtype=dt)
+                         for k, (shape, dt) in self.obs_space.items()}
+        self.actions = torch.zeros(t, b, dtype=torch.long)
+        self.logprobs = torch.zeros(t, b)
+        self.rewards = torch.zeros(t, b)
+        self.terminated = torch.zeros(t, b, dtype=torch.bool)
+        self.truncated = torch.zeros(t, b, dtype=torch.bool)
+        self.dones = torch.zeros(t, b, dtype=torch.bool)
+        self.successes = torch.zeros(t, b, dtype=torch.bool)  # info["success"] of the step
+        self.episode_starts = torch.zeros(t, b, dtype=torch.bool)
+        self.episode_step = torch.zeros(t, b, dtype=torch.long)  # steps since episode start
+        self.values = torch.zeros(t, b)
+        self.final_values = torch.zeros(t, b)  # V(final obs) on truncated steps
+        self.advantages = torch.zeros(t, b)
+        self.returns = torch.zeros(t, b)
+        self.hiddens_in = torch.zeros(t, b, h)
+        self.hiddens = torch.zeros(t, b, h)
+        self.extras = torch.zeros(t, b, self.extra_features)
+        self.next_value = torch.zeros(b)
+        # Last `history` h_t / a_t of the previous rollout, oldest first.
+        self.hidden_history = torch.zeros(self.history, b, h)
+        self.action_history = torch.zeros(self.history, b, dtype=torch.long)
+
+    def roll_history(self) -> None:
+        """Call after using a rollout: its tail becomes the next rollout's history."""
+        k = min(self.history, self.num_steps)
+        self.hidden_history = torch.cat([self.hidden_history, self.hiddens[-k:]])[-self.history:]
+        self.action_history = torch.cat([self.action_history, self.actions[-k:]])[-self.history:]
+
+    def lookback(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(h_{t-k}, a_{t-k}) for every (t, b), clamped to the first step of the episode."""
+        if k > self.history:
+            raise ValueError(f"lookback {k} exceeds kept history {self.history}")
+        h = torch.cat([self.hidden_history, self.hiddens])
+        a = torch.cat([self.action_history, self.actions])
+        t = torch.arange(self.num_steps)[:, None]
+        idx = self.history + t - torch.clamp(self.episode_step, max=k)
+        cols = torch.arange(self.num_envs)[None, :].expand_as(idx)
+        return h[idx, cols], a[idx, cols]
+
+
+@dataclass
+class RolloutState:
+    """What carries over from one rollout to the next."""
+
+    obs: Obs
+    episode_start: torch.Tensor      # (B,) bool: obs is the first of an episode
+    hidden: torch.Tensor             # (B, H) h_{t-1} before the reset
+    episode_step: torch.Tensor       # (B,) long
+    episode_return: torch.Tensor = field(default_factory=lambda: torch.zeros(0))
+
+    @classmethod
+    def initial(cls, obs: dict[str, np.ndarray], agent: Agent) -> "RolloutState":
+        o = obs_to_torch(obs)
+        b = next(iter(o.values())).shape[0]
+        return cls(o, torch.ones(b, dtype=torch.bool), agent.initial_state(b),
+                   torch.zeros(b, dtype=torch.long), torch.zeros(b))
+
+
+def masked_logits(logits: torch.Tensor, action_mask: torch.Tensor | None) -> torch.Tensor:
+    return logits if action_mask is None else logits.masked_fill(~action_mask, -1e9)
+
+
+def episode_records(infos: dict[str, Any], done: np.ndarray) -> list[dict[str, Any]]:
+    """Per-episode metric dicts of the worlds whose episode ended this step.
+
+    gymnasium 1.x vector layout: infos["final_info"]["episode"] is a dict of per-world arrays
+    and infos["final_info"]["_episode"] says which worlds have one.
+    """
+    final = infos.get("final_info") or {}
+    ep = final.get("episode") or {}
+    mask = np.asarray(final.get("_episode", np.ones(len(done), bool)), bool)
+    # Numbers become floats, strings (episode id, scenario) stay; nested dicts are dropped.
+    cols = {k: np.asarray(v) for k, v in ep.items()
+            if not k.startswith("_") and not isinstance(v, dict)}
+    out = []
+    for i in np.nonzero(done)[0]:
+        rec: dict[str, Any] = {}
+        if mask[i]:
+            for k, v in cols.items():
+                rec[k] = float(v[i]) if v.dtype != object else v[i]
+        out.append(rec)
+    return out
+
+
+def final_obs(infos: dict[str, Any], idx: np.ndarray) -> dict[str, np.ndarray]:
+    """Stack infos["final_obs"] for worlds idx (object array of dicts, or a batched dict)."""
+    fo = infos["final_obs"]
+    if isinstance(fo, dict):
+        return {k: np.asarray(v)[idx] for k, v in fo.items()}
+    items = [fo[i] for i in idx]
+    return {k: np.stack([np.asarray(it[k]) for it in items]) for k in items[0]}
+
+
+@torch.no_grad()
+def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: RolloutState,
+                    extra_fn: ExtraFn | None = None, deterministic: bool = False,
+                    action_mask: torch.Tensor | None = None,
+                    ) -> tuple[RolloutState, list[dict[str, Any]]]:
+    """Fill `storage` with num_steps steps of every world; return new state and ended episodes.
+
+    `action_mask` (A,) bool, False = forbidden: used by curriculum stages without STOP; the
+    PPO update must apply the same mask so log-probabilities match."""
+    storage.roll_history()
+    storage.final_values.zero_()  # only truncated steps get one; no stale values from before
+    storage.successes.zero_()
+    finished: list[dict[str, Any]] = []
+    obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
+                                      state.episode_step, state.episode_return)
+    for t in range(storage.num_steps):
+        for k, v in obs.items():
+            storage.obs[k][t] = v
+        storage.episode_starts[t] = start
+        storage.episode_step[t] = ep_step
+        h_in = h * (~start).float()[:, None]
+        extra = extra_fn(h_in, obs) if extra_fn is not None else None
+        out = agent.step(obs, h_in, start, extra)
+        logp_all = torch.log_softmax(masked_logits(out.logits, action_mask), dim=-1)
+        # Gumbel-max sampling: same distribution as Categorical.sample, a fraction of the cost.
+        noise = 0.0 if deterministic else -torch.log(-torch.log(torch.rand_like(logp_all)))
+        action = (logp_all + noise).argmax(-1)
+        storage.hiddens_in[t] = h_in
+        storage.hiddens[t] = out.hidden
+        storage.values[t] = out.value
+        storage.actions[t] = action
+        storage.logprobs[t] = logp_all.gather(-1, action[:, None]).squeeze(-1)
+        if extra is not None:
+            storage.extras[t] = extra
+
+        next_obs, reward, term, trunc, infos = envs.step(action.numpy())
+        term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)
+        done = term | trunc
+        storage.rewards[t] = torch.as_tensor(reward, dtype=torch.float32)
+        storage.terminated[t] = torch.as_tensor(term)
+        storage.truncated[t] = torch.as_tensor(trunc)
+        storage.dones[t] = torch.as_tensor(done)
+        if "success" in infos:
+            storage.successes[t] = torch.as_tensor(np.asarray(infos["success"], bool))
+
+        cut = np.nonzero(trunc & ~term)[0]
+        if len(cut):  # value of the state the time limit cut us off in (see gae.py)
+            fo = obs_to_torch(final_obs(infos, cut))
+            h_cut = out.hidden[cut]
+            x_cut = extra_fn(h_cut, fo) if extra_fn is not None else None
+            v = agent.step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
+            storage.final_values[t, torch.as_tensor(cut)] = v
+
+        ep_ret = ep_ret + storage.rewards[t]
+        if done.any():
+            for i, rec in zip(np.nonzero(done)[0], episode_records(infos, done)):
+                rec.setdefault("return", float(ep_ret[i]))
+                rec.setdefault("length", float(ep_step[i] + 1))
+                finished.append(rec)
+        done_t = torch.as_tensor(done)
+        ep_ret = ep_ret * (~done_t).float()
+        ep_step = torch.where(done_t, 0, ep_step + 1)
+        obs, start, h = obs_to_torch(next_obs), done_t, out.hidden
+
+    extra = extra_fn(h * (~start).float()[:, None], obs) if extra_fn is not None else None
+    storage.next_value = agent.step(obs, h, start, extra).value
+    return RolloutState(obs, start, h, ep_step, ep_ret), finished

@@ -1,0 +1,178 @@
+"""The training loop, top to bottom: envs -> agent -> [rollout -> GAE -> PPO update -> log]*.
+
+Everything a run writes goes to `run.run_dir`: config.yaml + meta.json (resolved config, git
+revision, seed, command), scalars.csv, last.pt (resume), model.pt (weights only, final).
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+import numpy as np
+import torch
+
+from .agent import Agent
+from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
+from .config import TrainConfig
+from .curriculum import Curriculum
+from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout
+from .gae import compute_gae
+from .ppo import ppo_update
+from .progress import TrainProgress
+from .rollout import RolloutState, RolloutStorage, collect_rollout
+from .scalars import ScalarLogger
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    global_step: int
+    episodes: list[dict[str, float]]  # every finished training episode, in order
+    wall_time: float
+
+
+def load_pretrained(agent: Agent, state: dict[str, torch.Tensor]) -> None:
+    """Load weights for fine-tuning. A GRU input grown by extra (memory) features keeps the
+    pretrained columns and starts the new ones at zero, so the agent starts out unchanged."""
+    own = agent.state_dict()
+    for name, value in state.items():
+        if name not in own:
+            continue
+        if own[name].shape == value.shape:
+            own[name] = value
+        elif name == "gru.weight_ih_l0" and own[name].shape[1] > value.shape[1]:
+            grown = torch.zeros_like(own[name])
+            grown[:, : value.shape[1]] = value
+            own[name] = grown
+        else:
+            raise ValueError(f"cannot load {name}: {tuple(value.shape)} vs {tuple(own[name].shape)}")
+    agent.load_state_dict(own)
+
+
+def apply_failed_stop_penalty(storage: RolloutStorage, penalty: float) -> None:
+    """Training-only shaping: STOP without success costs `penalty`. Applied after the rollout
+    has logged its episode returns, so logged returns stay the simulator's."""
+    if penalty:
+        failed = storage.terminated & ~storage.successes
+        storage.rewards -= penalty * failed.float()
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def _window_stats(window: deque) -> dict[str, float]:
+    """Means over the recent episodes of every numeric, finite metric."""
+    values: dict[str, list[float]] = {}
+    for ep in window:
+        for k, v in ep.items():
+            if isinstance(v, (int, float)) and np.isfinite(v):
+                values.setdefault(k, []).append(float(v))
+    return {f"train/{k}": float(np.mean(v)) for k, v in values.items()}
+
+
+def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool = False,
+          show_progress: bool = True) -> TrainResult:
+    torch.set_num_threads(cfg.run.torch_threads)
+    seed_everything(cfg.run.seed)
+    run_dir = Path(cfg.run.run_dir)
+    env_factory = env_factory or SimulatorFactory(cfg.env.sim)
+    curriculum = Curriculum(cfg.env.curriculum)
+    p = cfg.ppo
+
+    # --- resume or start ---------------------------------------------------------------------
+    global_step, ckpt = 0, None
+    if resume and (run_dir / "last.pt").exists():
+        ckpt = load_checkpoint(run_dir / "last.pt")
+        global_step = int(ckpt["global_step"])
+    write_run_metadata(run_dir, cfg, {"resumed_from_step": global_step} if ckpt else None)
+
+    rho = curriculum.rho_max_at(global_step)
+    envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
+    obs, _ = envs.reset(seed=cfg.run.seed + global_step)
+    dims = obs_dims(envs)
+    agent = Agent(cfg.agent, **dims)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=p.learning_rate, eps=1e-5)
+    if ckpt is not None:
+        # Weights, optimizer moments and torch RNG come back; the worlds restart with a seed
+        # derived from the step, so a resumed run is equivalent, not bit-identical.
+        agent.load_state_dict(ckpt["agent"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        if "rng" in ckpt:
+            torch.set_rng_state(ckpt["rng"])
+    elif cfg.run.init_from:
+        load_pretrained(agent, load_checkpoint(cfg.run.init_from)["agent"])
+
+    storage = RolloutStorage(p.num_steps, p.num_envs, obs_layout(envs), cfg.agent.hidden_size,
+                             cfg.agent.extra_features, p.hidden_history)
+    state = RolloutState.initial(obs, agent)
+    logger = ScalarLogger(run_dir)
+    window: deque = deque(maxlen=100)
+    episodes: list[dict[str, float]] = []
+    steps_per_rollout = p.num_steps * p.num_envs
+    next_ckpt = (global_step // cfg.run.checkpoint_every + 1) * cfg.run.checkpoint_every
+    start_time = time.time()
+    ckpt_extra = {"obs_dims": dims}
+
+    progress = TrainProgress(p.total_steps, global_step, enabled=show_progress)
+    with progress:
+        while global_step < p.total_steps:
+            # Curriculum: a new density means new worlds; every episode restarts (h reset).
+            new_rho = curriculum.rho_max_at(global_step)
+            if new_rho != rho:
+                rho = new_rho
+                envs.close()
+                envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
+                obs, _ = envs.reset(seed=cfg.run.seed + global_step)
+                state = RolloutState.initial(obs, agent)
+            if p.anneal_lr:
+                frac = 1.0 - global_step / p.total_steps
+                optimizer.param_groups[0]["lr"] = frac * p.learning_rate
+
+            mask = None
+            if not curriculum.allow_stop_at(global_step):
+                mask = torch.ones(cfg.agent.num_actions, dtype=torch.bool)
+                mask[cfg.agent.stop_action] = False
+
+            t0 = time.perf_counter()
+            state, finished = collect_rollout(envs, agent, storage, state, action_mask=mask)
+            t1 = time.perf_counter()
+            apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty)
+            storage.advantages, storage.returns = compute_gae(
+                storage.rewards, storage.values, storage.terminated, storage.truncated,
+                storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
+            stats = ppo_update(agent, optimizer, storage, p, action_mask=mask)
+            t2 = time.perf_counter()
+            global_step += steps_per_rollout
+
+            window.extend(finished)
+            episodes.extend(finished)
+            scalars = {f"loss/{k}": v for k, v in stats.items()}
+            scalars.update(_window_stats(window))
+            scalars.update({
+                "perf/sps_rollout": steps_per_rollout / (t1 - t0),
+                "perf/sps_update": steps_per_rollout / (t2 - t1),
+                "perf/sps": steps_per_rollout / (t2 - t0),
+                "curriculum/rho_max": -1.0 if rho is None else rho,
+                "curriculum/allow_stop": float(mask is None),
+                "charts/learning_rate": optimizer.param_groups[0]["lr"],
+                "charts/episodes": len(episodes),
+            })
+            logger.log(global_step, scalars)
+            progress.update(global_step, scalars)
+
+            if global_step >= next_ckpt or global_step >= p.total_steps:
+                save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
+                                ckpt_extra)
+                next_ckpt += cfg.run.checkpoint_every
+
+    save_checkpoint(run_dir / "model.pt", agent, cfg, global_step, extra=ckpt_extra)
+    logger.close()
+    envs.close()
+    return TrainResult(run_dir, global_step, episodes, time.time() - start_time)
+
