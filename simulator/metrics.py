@@ -126,7 +126,10 @@ def aggregate(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
     for key in AGGREGATED:
         v = np.array([float(getattr(r, key)) for r in recs])
         v = v[np.isfinite(v)]
-        out[key] = {"mean": float(v.mean()) if len(v) else float("nan"), "ci95": t_interval(v)}
+        lo, hi = t_interval(v)
+        if key != "min_person_distance":  # counts, lengths, times and ratios cannot go below 0
+            lo = max(lo, 0.0) if np.isfinite(lo) else lo
+        out[key] = {"mean": float(v.mean()) if len(v) else float("nan"), "ci95": (lo, hi)}
     return out
 
 
