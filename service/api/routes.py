@@ -48,6 +48,7 @@ Admin = Annotated[Context, Depends(context("admin"))]
 
 # Hot routes first: the router tries routes in order.
 
+
 # -- query ----------------------------------------------------------------------------------------
 
 
@@ -87,6 +88,7 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
     }
 
 
+# -- store ----------------------------------------------------------------------------------------
 
 
 @router.post("/buffers/{name}/entries", response_model=StoreResponse, openapi_extra=_body_doc(StoreRequest),
