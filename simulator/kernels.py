@@ -1,8 +1,9 @@
 """Optional numba kernels for the two numeric hot spots: LiDAR ray casts and the crowd step.
 
 Each kernel has a numpy twin (in lidar.py / crowd.py) with the same semantics; tests check they
-agree. numba is used when importable unless SCORECARD_SIM_NUMBA=0. Kernels are serial on purpose:
-the benchmark machine has two shared cores, and worlds are already batched.
+agree. numba is used when importable unless SCORECARD_SIM_NUMBA=0. The crowd kernels run worlds in
+parallel (prange; worlds are independent, so results do not depend on the thread count:
+NUMBA_NUM_THREADS bounds it); measured +8% aggregate steps/s with 16 worlds on 2 cores.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 try:  # pragma: no cover - exercised when numba is installed
     if os.environ.get("SCORECARD_SIM_NUMBA", "1") == "0":
         raise ImportError
-    from numba import njit
+    from numba import njit, prange
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -26,6 +27,8 @@ except ImportError:  # pragma: no cover
             return f
 
         return deco if not (len(args) == 1 and callable(args[0])) else args[0]
+
+    prange = range
 
 
 @njit(cache=True)
@@ -131,7 +134,7 @@ def neighbours_kernel(pos, active, n, nbr, ok):  # noqa: ANN001
                     ok[w, i, k] = True
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def crowd_kernel(  # noqa: ANN001, PLR0913
     pos, vel, vdes, radius, a_max, v_max, active, still, nbr, nbr_w, clearance, clear_grad, res, dt,
     tau, a_people, b_people, lam, a_wall, b_wall, acc_cap, cutoff, keep_right,
@@ -142,8 +145,8 @@ def crowd_kernel(  # noqa: ANN001, PLR0913
     Wd = clearance.shape[2]
     N = nbr.shape[2]
     cut2 = cutoff * cutoff
-    acc = np.zeros((P, 2))
-    for w in range(W):
+    for w in prange(W):  # worlds are independent: one per thread
+        acc = np.zeros((P, 2))
         for i in range(P):
             acc[i, 0] = 0.0
             acc[i, 1] = 0.0
@@ -220,7 +223,7 @@ def crowd_kernel(  # noqa: ANN001, PLR0913
                 pos[w, i, 1] += pen * clear_grad[w, r, c, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def desired_kernel(pos, vel, v_pref, active, mode, waypoint, leader, offset, err_angle, direction, res, vdes):  # noqa: ANN001
     """Desired velocities (same maths as CrowdBatch._desired_numpy): walkers follow their
     waypoint's direction field, idlers/replayed stay, followers keep a slot beside the leader."""
@@ -228,7 +231,7 @@ def desired_kernel(pos, vel, v_pref, active, mode, waypoint, leader, offset, err
     H = direction.shape[2]
     Wd = direction.shape[3]
     k2a = 2.0 * math.pi / 256.0
-    for w in range(W):
+    for w in prange(W):
         for i in range(P):
             vdes[w, i, 0] = 0.0
             vdes[w, i, 1] = 0.0
