@@ -19,8 +19,10 @@ MSGPACK_TYPES = frozenset({MSGPACK, "application/msgpack", "application/vnd.msgp
 JSON = "application/json"
 
 _ARRAY_EXT = 1
-_DTYPES = {b"f": np.dtype("<f4"), b"i": np.dtype("<i8")}
-_CODES = {np.dtype("<f4"): b"f", np.dtype("<i8"): b"i"}
+_F4, _I8 = np.dtype("<f4"), np.dtype("<i8")
+_DTYPE_BY_CODE = {ord("f"): _F4, ord("i"): _I8}
+# Precompiled headers: a query answer carries hundreds of small arrays, so per-array overhead counts.
+_HEADERS = {ndim: struct.Struct(f"<cB{ndim}I") for ndim in range(0, 9)}
 
 
 class DecodeError(ValueError):
@@ -29,14 +31,17 @@ class DecodeError(ValueError):
 
 def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
-        if obj.dtype.kind == "f":
-            array = np.ascontiguousarray(obj, dtype="<f4")
-        elif obj.dtype.kind in "iub":
-            array = np.ascontiguousarray(obj, dtype="<i8")
+        kind = obj.dtype.kind
+        if kind == "f":
+            array, code = (obj if obj.dtype == _F4 else obj.astype(_F4)), b"f"
+        elif kind in "iub":
+            array, code = (obj if obj.dtype == _I8 else obj.astype(_I8)), b"i"
         else:
             raise TypeError(f"cannot encode an array of dtype {obj.dtype}")
-        header = _CODES[array.dtype] + struct.pack(f"<B{array.ndim}I", array.ndim, *array.shape)
-        return msgpack.ExtType(_ARRAY_EXT, header + array.tobytes())
+        header = _HEADERS.get(array.ndim)
+        if header is None:
+            raise TypeError(f"cannot encode an array of {array.ndim} dimensions")
+        return msgpack.ExtType(_ARRAY_EXT, header.pack(code, array.ndim, *array.shape) + array.tobytes())
     if isinstance(obj, np.generic):
         return obj.item()
     raise TypeError(f"cannot encode {type(obj).__name__}")
@@ -45,19 +50,22 @@ def _default(obj: Any) -> Any:
 def _ext_hook(code: int, data: bytes) -> Any:
     if code != _ARRAY_EXT:
         raise DecodeError(f"unknown msgpack extension type {code}")
-    if len(data) < 2 or data[:1] not in _DTYPES:
+    if len(data) < 2 or data[0] not in _DTYPE_BY_CODE:
         raise DecodeError("malformed array extension")
-    dtype = _DTYPES[data[:1]]
+    dtype = _DTYPE_BY_CODE[data[0]]
     ndim = data[1]
-    offset = 2 + 4 * ndim
-    if len(data) < offset:
-        raise DecodeError("malformed array extension: truncated shape")
-    shape = struct.unpack_from(f"<{ndim}I", data, 2)
-    count = int(np.prod(shape)) if ndim else 1
-    if len(data) - offset != count * dtype.itemsize:
-        raise DecodeError(f"array of shape {shape} does not match its {len(data) - offset} data bytes")
-    array = np.frombuffer(data, dtype=dtype, offset=offset, count=count).reshape(shape)
-    return array.astype(np.float32 if dtype.kind == "f" else np.int64)
+    header = _HEADERS.get(ndim)
+    if header is None or len(data) < header.size:
+        raise DecodeError("malformed array extension: bad or truncated shape")
+    shape = header.unpack_from(data)[2:]
+    count = 1
+    for n in shape:
+        count *= n
+    if len(data) - header.size != count * dtype.itemsize:
+        raise DecodeError(f"array of shape {shape} does not match its {len(data) - header.size} data bytes")
+    # copy(): frombuffer would give a read-only view into the message
+    array = np.frombuffer(data, dtype=dtype, offset=header.size, count=count).copy()
+    return array if ndim == 1 else array.reshape(shape)
 
 
 def packb(obj: Any) -> bytes:
