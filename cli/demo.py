@@ -70,7 +70,8 @@ def _exercise(mem: MemoryClient, n: int, console: Console) -> None:
                       np.tanh(rng.normal(size=len(chunk))), agent_ids=[f"robot-{i % 4}" for i in chunk],
                       sources="train")  # fmt: skip
         store_s = time.perf_counter() - start
-        console.print(f"stored {n} entries in {store_s * 1e3:.0f} ms (FIFO keeps the newest 512)")
+        kept = " (FIFO keeps the newest 512)" if n > 512 else ""
+        console.print(f"stored {n} entries in {store_s * 1e3:.0f} ms{kept}")
 
         queries = rng.normal(size=(8, DIM))
         start = time.perf_counter()
