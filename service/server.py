@@ -10,7 +10,6 @@ from .api import create_app
 from .auth import Keyring
 from .config import Settings, is_loopback
 from .engine import MemoryEngine
-from .engine.store import StoreLockedError
 
 
 class StoreOpenError(RuntimeError):
@@ -34,21 +33,23 @@ def serve(settings: Settings) -> None:
     check_bind(settings, keyring)
     try:  # open and lock the store before listening; its indexes load in the background
         engine = MemoryEngine(settings.data_dir, settings.durability, settings.blas_threads, load=False)
-    except (StoreLockedError, sqlite3.Error, OSError, RuntimeError) as exc:
+    except (sqlite3.Error, OSError, RuntimeError) as exc:  # RuntimeError covers StoreLockedError
         raise StoreOpenError(str(exc)) from None
-    app = create_app(settings, engine=engine)
-    uvicorn.run(
-        app,
-        host=settings.host,
-        port=settings.port,
-        loop="uvloop",
-        http="httptools",
-        log_level=settings.log_level,
-        access_log=settings.access_log,
-        timeout_graceful_shutdown=10,
-        # agents query at a few Hz for hours: keep their connections instead of re-dialling
-        timeout_keep_alive=settings.keep_alive_s,
-    )
-    engine.close()
+    app = create_app(settings, engine=engine, keyring=keyring)
+    try:
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            loop="uvloop",
+            http="httptools",
+            log_level=settings.log_level,
+            access_log=settings.access_log,
+            timeout_graceful_shutdown=10,
+            # agents query at a few Hz for hours: keep their connections instead of re-dialling
+            timeout_keep_alive=settings.keep_alive_s,
+        )
+    finally:
+        engine.close()
     if app.state.load_error is not None:
         raise StoreOpenError(f"cannot load the store: {app.state.load_error}")

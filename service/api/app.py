@@ -38,10 +38,13 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0.0.0"
 
 
-def create_app(settings: Settings | None = None, engine: MemoryEngine | None = None) -> FastAPI:
-    """Build the app; the engine is opened at startup (or taken as given, e.g. in tests)."""
+def create_app(
+    settings: Settings | None = None, engine: MemoryEngine | None = None, keyring: Keyring | None = None
+) -> FastAPI:
+    """Build the app; the engine is opened at startup (or taken as given, e.g. in tests), and the
+    keyring is read from the settings unless the caller has already loaded it."""
     settings = settings or Settings()
-    keyring = Keyring.load(settings.keys_file, settings.api_keys)
+    keyring = keyring if keyring is not None else Keyring.load(settings.keys_file, settings.api_keys)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -93,7 +96,7 @@ def create_app(settings: Settings | None = None, engine: MemoryEngine | None = N
     @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded")
     async def readyz() -> Response:
         if app.state.load_error is not None:
-            message = f"the store failed to open: {app.state.load_error}"
+            message = f"the store failed to load: {app.state.load_error}"
             return JSONResponse({"error": {"code": "store_failed", "message": message, "field": None}}, 503)
         current = app.state.engine
         ready = current is not None and current.ready
