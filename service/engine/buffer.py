@@ -73,6 +73,7 @@ class Buffer:
         self.records: dict[int, EntryRecord] = {}
         self.by_source: Counter[str] = Counter()
         self.by_agent: Counter[str] = Counter()
+        self._state_lengths: Counter[int] = Counter()  # entries per stored state length
         self.queries_total = row.queries_total
         self.deleted = False
         self._idempotency: OrderedDict[str, StoreOutcome] = OrderedDict()
@@ -102,10 +103,9 @@ class Buffer:
     def state_dim(self) -> int | None:
         if self.row.state_dim is not None:
             return self.row.state_dim
-        for record in self.records.values():
-            if record.state is not None:
-                return int(record.state.shape[0])
-        return None
+        # Stored states all share one length (store_batch enforces it); counted, not scanned,
+        # since every store asks.
+        return next(iter(self._state_lengths), None)
 
     def _check_alive(self) -> None:
         if self.deleted:
@@ -186,6 +186,8 @@ class Buffer:
                 state=state, meta=r[10], created_at=r[11],
             )  # fmt: skip
             self.by_source[r[5]] += 1
+            if state is not None:
+                self._state_lengths[int(state.shape[0])] += 1
             if r[6] is not None:
                 self.by_agent[r[6]] += 1
 
@@ -194,6 +196,8 @@ class Buffer:
         for entry_id in ids:
             record = self.records.pop(entry_id)
             _decrement(self.by_source, record.source)
+            if record.state is not None:
+                _decrement(self._state_lengths, int(record.state.shape[0]))
             if record.agent_id is not None:
                 _decrement(self.by_agent, record.agent_id)
 
@@ -382,7 +386,7 @@ class Buffer:
             self.row = counters
 
 
-def _decrement(counter: Counter[str], key: str) -> None:
+def _decrement(counter: Counter[Any], key: Any) -> None:
     counter[key] -= 1
     if counter[key] <= 0:
         del counter[key]

@@ -205,3 +205,14 @@ def test_labels_are_validated() -> None:
         EntryBatch.from_columns(np.ones((1, DIM)), [0], [0.0], metas=[{"big": "x" * 10_000}])
     with pytest.raises(InvalidInput, match="step"):
         EntryBatch.from_columns(np.ones((1, DIM)), [0], [0.0], steps=[-1])
+
+
+def test_state_length_follows_what_is_stored(engine: MemoryEngine) -> None:
+    buffer = make(engine, capacity=2)  # no state_dim: the stored states set the length
+    buffer.store_batch(batch(2, states=np.ones((2, 3))))
+    with pytest.raises(InvalidInput, match="stored states have 3"):
+        buffer.store_batch(batch(1, states=np.ones((1, 4))))
+    buffer.store_batch(batch(2))  # state-less entries evict both stateful ones
+    assert buffer.state_dim is None
+    buffer.store_batch(batch(1, states=np.ones((1, 4))))  # so a new length is accepted
+    assert buffer.state_dim == 4
