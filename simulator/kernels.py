@@ -32,6 +32,26 @@ except ImportError:  # pragma: no cover
 
 
 @njit(cache=True)
+def _ray_circle(ox, oy, dx, dy, cx, cy, rad, best):  # noqa: ANN001, PLR0913
+    """min(best, distance along the unit ray (dx, dy) from (ox, oy) to the circle); 0 from inside.
+    A radius <= 0 marks an empty slot."""
+    if rad <= 0.0:
+        return best
+    cx -= ox
+    cy -= oy
+    bp = cx * dx + cy * dy
+    c2 = cx * cx + cy * cy - rad * rad
+    disc = bp * bp - c2
+    if disc >= 0.0:
+        sq = math.sqrt(disc)
+        if bp + sq >= 0.0:
+            t = 0.0 if c2 < 0.0 else bp - sq
+            if t < best:
+                return t
+    return best
+
+
+@njit(cache=True)
 def lidar_kernel(origin, heading, n_beams, max_range, boxes, circles, people, full, walls):  # noqa: ANN001
     """Fill full/walls (W, R) with ranges; boxes (W,B,4), circles/people (W,C,3) with r<=0 = none."""
     W = origin.shape[0]
@@ -72,36 +92,10 @@ def lidar_kernel(origin, heading, n_beams, max_range, boxes, circles, people, fu
                     if t < best:
                         best = t
             for c in range(C):
-                rad = circles[w, c, 2]
-                if rad <= 0.0:
-                    continue
-                cx = circles[w, c, 0] - ox
-                cy = circles[w, c, 1] - oy
-                bp = cx * dx + cy * dy
-                c2 = cx * cx + cy * cy - rad * rad
-                disc = bp * bp - c2
-                if disc >= 0.0:
-                    sq = math.sqrt(disc)
-                    if bp + sq >= 0.0:
-                        t = 0.0 if c2 < 0.0 else bp - sq
-                        if t < best:
-                            best = t
+                best = _ray_circle(ox, oy, dx, dy, circles[w, c, 0], circles[w, c, 1], circles[w, c, 2], best)
             walls[w, r] = best
             for c in range(P):
-                rad = people[w, c, 2]
-                if rad <= 0.0:
-                    continue
-                cx = people[w, c, 0] - ox
-                cy = people[w, c, 1] - oy
-                bp = cx * dx + cy * dy
-                c2 = cx * cx + cy * cy - rad * rad
-                disc = bp * bp - c2
-                if disc >= 0.0:
-                    sq = math.sqrt(disc)
-                    if bp + sq >= 0.0:
-                        t = 0.0 if c2 < 0.0 else bp - sq
-                        if t < best:
-                            best = t
+                best = _ray_circle(ox, oy, dx, dy, people[w, c, 0], people[w, c, 1], people[w, c, 2], best)
             full[w, r] = best
 
 
