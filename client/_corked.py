@@ -112,36 +112,26 @@ class _AsyncCorkedBackend(httpcore.AsyncNetworkBackend):
         await self._inner.sleep(seconds)
 
 
-def _pool_kwargs(limits: httpx.Limits, socket_options: list[typing.Any]) -> dict[str, typing.Any]:
-    return {
-        "max_connections": limits.max_connections,
-        "max_keepalive_connections": limits.max_keepalive_connections,
-        "keepalive_expiry": limits.keepalive_expiry,
-        "socket_options": socket_options,
-    }
+def _corked_pool(transport: typing.Any, pool_type: type, backend: typing.Any, limits: httpx.Limits,
+                 socket_options: list[typing.Any]) -> bool:  # fmt: skip
+    """Swap the transport's stock pool for one on the corked backend; False if httpx has changed."""
+    if not isinstance(getattr(transport, "_pool", None), pool_type):
+        return False
+    transport._pool = pool_type(
+        ssl_context=httpx.create_ssl_context(), network_backend=backend,
+        max_connections=limits.max_connections, max_keepalive_connections=limits.max_keepalive_connections,
+        keepalive_expiry=limits.keepalive_expiry, socket_options=socket_options,
+    )  # fmt: skip
+    return True
 
 
 class CorkedHTTPTransport(httpx.HTTPTransport):
     def __init__(self, limits: httpx.Limits, socket_options: list[typing.Any]) -> None:
         super().__init__(limits=limits, socket_options=socket_options)
-        if isinstance(getattr(self, "_pool", None), httpcore.ConnectionPool):
-            self._pool = httpcore.ConnectionPool(
-                ssl_context=httpx.create_ssl_context(), network_backend=_CorkedBackend(),
-                **_pool_kwargs(limits, socket_options),
-            )  # fmt: skip
-            self.corked = True
-        else:
-            self.corked = False
+        self.corked = _corked_pool(self, httpcore.ConnectionPool, _CorkedBackend(), limits, socket_options)
 
 
 class AsyncCorkedHTTPTransport(httpx.AsyncHTTPTransport):
     def __init__(self, limits: httpx.Limits, socket_options: list[typing.Any]) -> None:
         super().__init__(limits=limits, socket_options=socket_options)
-        if isinstance(getattr(self, "_pool", None), httpcore.AsyncConnectionPool):
-            self._pool = httpcore.AsyncConnectionPool(
-                ssl_context=httpx.create_ssl_context(), network_backend=_AsyncCorkedBackend(),
-                **_pool_kwargs(limits, socket_options),
-            )  # fmt: skip
-            self.corked = True
-        else:
-            self.corked = False
+        self.corked = _corked_pool(self, httpcore.AsyncConnectionPool, _AsyncCorkedBackend(), limits, socket_options)
