@@ -17,7 +17,6 @@ import skfmm
 from scipy import ndimage
 
 from . import kernels
-from .geodesic import distance_field
 from .maps import Map, largest_component
 from .trajectories import Trajectories
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv

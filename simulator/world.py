@@ -380,7 +380,7 @@ class BatchedWorld:
     # Observations
     # ------------------------------------------------------------------------------------------
     def observe(self) -> dict[str, np.ndarray]:
-        cfg, W = self.cfg, self.W
+        cfg = self.cfg
         t0 = time.perf_counter()
         cr = self.crowd
         people = np.concatenate([cr.pos, np.where(cr.active, cr.radius, -1.0)[..., None]], -1)

@@ -15,7 +15,7 @@ from scorecard.simulator.config import SimConfig
 from scorecard.simulator.episodes import Episode, generate_set, load_episodes, save_episodes
 from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
 from scorecard.simulator.lidar import scan
-from scorecard.simulator.maps import FAMILIES, Map, generate_map
+from scorecard.simulator.maps import FAMILIES, generate_map
 from scorecard.simulator.metrics import EpisodeRecord, aggregate, fastest_time, sct, spl, wilson
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
@@ -286,7 +286,6 @@ def test_behaviours_run(behaviour: str) -> None:
     cr = env.world.crowd
     assert np.isfinite(cr.pos).all()
     # People never end up inside walls.
-    m = env.world.fields[0]
     from scorecard.simulator.maps import signed_distance
     act = cr.active[0]
     d = signed_distance(cr.pos[0, act], env.world.boxes[0], env.world.circles[0][env.world.circles[0, :, 2] > 0])
@@ -296,8 +295,6 @@ def test_behaviours_run(behaviour: str) -> None:
 # --- numba kernels agree with their numpy twins ---------------------------------------------------
 @pytest.mark.skipif(not sim.kernels.HAVE_NUMBA, reason="numba not installed")
 def test_kernels_match_numpy() -> None:
-    from scorecard.simulator import crowd as crowd_mod
-
     env = sim.make_env(crowd={"behaviour": "ood_mix", "density": 0.2}, map_size=(8.0, 10.0))
     env.reset(seed=4)
     w = env.world
