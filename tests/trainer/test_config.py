@@ -27,8 +27,10 @@ def test_shipped_configs_validate():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2] / "configs"
-    for path in sorted(root.glob("*.yaml")):
-        load_config(path)
+    paths = sorted(root.glob("*.yaml"))
+    assert {p.name for p in paths} >= {"baseline.yaml", "baseline_finetune.yaml", "smoke.yaml"}
+    for path in paths:
+        load_config(path)  # raises on any invalid field
 
 
 def test_curriculum_stages_and_ramp():
