@@ -2,57 +2,25 @@
 
 from __future__ import annotations
 
-import socket
-import subprocess
-import sys
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-import httpx
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from scorecard.client import MemoryClient
+from scorecard.client.local import local_service
 
 DIM, ACTIONS = 128, 29  # the agent's f_c output size and the 29 actions of the paper
-
-
-@contextmanager
-def local_server(data_dir: Path) -> Iterator[str]:
-    """`scorecard serve` on a free loopback port, stopped on exit."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(port), "--data-dir", str(data_dir),
-         "--log-level", "warning"],
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        else:
-            raise RuntimeError("the memory service did not start")
-        yield url
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 def run_memory_demo(memory: str, entries: int, console: Console | None = None) -> None:
     console = console or Console()
     with tempfile.TemporaryDirectory(prefix="scorecard-demo-") as tmp:
         if memory == "serve":
-            with local_server(Path(tmp) / "data") as url:
+            with local_service(Path(tmp) / "data") as url:
                 console.print(f"[bold]memory service[/] started at {url}")
                 _exercise(MemoryClient(url), entries, console)
         else:

@@ -129,6 +129,8 @@ def aggregate(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
         lo, hi = t_interval(v)
         if key != "min_person_distance":  # counts, lengths, times and ratios cannot go below 0
             lo = max(lo, 0.0) if np.isfinite(lo) else lo
+        if key in ("spl", "sct"):  # nor can SPL and SCT exceed 1
+            hi = min(hi, 1.0) if np.isfinite(hi) else hi
         out[key] = {"mean": float(v.mean()) if len(v) else float("nan"), "ci95": (lo, hi)}
     return out
 

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from .config import AgentConfig
+from .config import AgentConfig, MemoryConfig
 from .encoders import ObservationEncoder, layer_init
 
 
@@ -29,10 +29,19 @@ class AgentOutput:
 
 
 class Agent(nn.Module):
-    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4):
+    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4,
+                 memory: MemoryConfig | None = None):
         super().__init__()
         self.cfg = cfg
         self.encoder = ObservationEncoder(cfg, num_beams, trace_len)
+        # The memory's learned heads live in the agent: one state dict, one optimizer.
+        self.memory = None
+        if memory is not None and memory.enabled:
+            from .memory.heads import MemoryHeads
+
+            if cfg.extra_features != memory.feature_dim:
+                raise ValueError("agent.extra_features must equal memory.feature_dim")
+            self.memory = MemoryHeads(memory, self.query_dim(memory.query), cfg.num_actions)
         self.gru = nn.GRU(self.encoder.out_features + cfg.extra_features, cfg.hidden_size)
         for name, p in self.gru.named_parameters():
             if "weight" in name:
@@ -48,6 +57,22 @@ class Agent(nn.Module):
     @property
     def hidden_size(self) -> int:
         return self.cfg.hidden_size
+
+    def query_dim(self, query: str) -> int:
+        return {"hidden": self.cfg.hidden_size, "obs": self.encoder.out_features,
+                "human": self.cfg.human_features}[query]
+
+    @torch.no_grad()
+    def query_features(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """What the memory is queried with: h_{t-1} (the paper), or for the Table IV ablations
+        all observation embeddings enc(o_t) or the crowd feature of the human encoder."""
+        assert self.memory is not None, "agent has no memory"
+        query = self.memory.cfg.query
+        if query == "hidden":
+            return h_prev
+        if query == "obs":
+            return self.encoder(obs)
+        return self.encoder.humans(obs["humans"], obs["humans_mask"])
 
     def initial_state(self, batch: int) -> torch.Tensor:
         return torch.zeros(batch, self.cfg.hidden_size)

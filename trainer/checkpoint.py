@@ -76,6 +76,6 @@ def load_agent(path: str | Path) -> tuple[Agent, TrainConfig, dict[str, Any]]:
     """Rebuild the agent a checkpoint was trained with and load its weights."""
     ckpt = load_checkpoint(path)
     cfg = TrainConfig.model_validate(ckpt["config"])
-    agent = Agent(cfg.agent, **ckpt.get("extra", {}).get("obs_dims", {}))
+    agent = Agent(cfg.agent, **ckpt.get("extra", {}).get("obs_dims", {}), memory=cfg.memory)
     agent.load_state_dict(ckpt["agent"])
     return agent, cfg, ckpt

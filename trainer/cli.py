@@ -46,12 +46,33 @@ def eval_(
     seed: int = typer.Option(0),
     out: Path = typer.Option(Path("results/eval"), help="output directory"),
     gifs: int = typer.Option(0, help="render the first N episodes to GIF"),
+    setting: str | None = typer.Option(None, help="memory agents: context0, trained, online "
+                                       "or both (default trained)"),
+    memory: str = typer.Option("memory://", "--memory", "-m", envvar="SCORECARD_MEMORY",
+                               help="memory address for the memory settings"),
+    labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
 ) -> None:
     """Evaluate a checkpoint on a fixed episode set; JSON + markdown with 95% CIs."""
-    from .evaluate import evaluate_checkpoint
+    from .checkpoint import load_checkpoint
+    from .evaluate import evaluate_checkpoint, markdown_table, write_results
 
-    table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic, seed,
-                                out, gifs)
+    has_memory = bool(load_checkpoint(checkpoint)["config"].get("memory", {}).get("enabled"))
+    if not has_memory and setting not in (None, "baseline"):
+        raise typer.BadParameter("this checkpoint has no memory", param_hint="--setting")
+    if has_memory:
+        from .memory.evaluate import EvalJob, run_job
+        from .memory.online import OnlineConfig
+
+        job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
+                      episode_set=episode_set, episodes=episodes or 200, envs=envs,
+                      memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
+        res = run_job(job)
+        name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
+        table = markdown_table({name: res["summary"]})
+        write_results(out, f"{episode_set}-{job.setting}", res, table)
+    else:
+        table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic, seed,
+                                    out, gifs)
     typer.echo(table)
 
 
@@ -80,6 +101,63 @@ def table1(
     from .evaluate import table_one
 
     typer.echo(table_one(checkpoint, episodes, envs, seed, out, baseline))
+
+
+MemoryAddress = typer.Option("serve", "--memory", "-m", envvar="SCORECARD_MEMORY",
+                             help="serve (start a local memory service), http://host:port, "
+                             "embedded:PATH or memory://")
+
+
+@app.command()
+def reproduce(
+    mode: str = typer.Option("quick", help="quick (README demo, minutes) or full (all tables)"),
+    memory: str = MemoryAddress,
+    episodes: int | None = typer.Option(None, help="episodes per seed and column "
+                                        "(default: quick 40, full 200)"),
+    seeds: str | None = typer.Option(None, help="comma-separated seeds (default: quick 1, full 1,2,3)"),
+    workers: int = typer.Option(2, help="evaluation processes side by side"),
+    out: Path | None = typer.Option(None, help="output directory (default results/<mode>)"),
+    checkpoints: Path = typer.Option(Path("checkpoints"), help="where the shipped runs are"),
+    progress: bool = typer.Option(True),
+) -> None:
+    """The paper's Tables II-V and the latency figure on our simulator, from the shipped
+    checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/."""
+    from .reproduce import MODES, reproduce as run
+
+    if mode not in MODES:
+        raise typer.BadParameter(f"mode must be one of {sorted(MODES)}", param_hint="--mode")
+    seed_tuple = tuple(int(x) for x in seeds.split(",")) if seeds else None
+    tables = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
+                 echo=typer.echo)
+    for text in tables.values():
+        typer.echo(text)
+
+
+@app.command()
+def fleet(
+    checkpoint: Path = typer.Argument(Path("checkpoints/memory/seed1/model.pt"), exists=True,
+                                      help="a memory agent checkpoint"),
+    agents: int = typer.Option(2, min=1, help="agents (robots) sharing one buffer"),
+    episodes: int = typer.Option(40, min=1, help="episodes in all, split across the agents"),
+    episode_set: str = typer.Option("ood", "--episode-set", "-e"),
+    memory: str = MemoryAddress,
+    buffer_mode: str = typer.Option("online", help="online (start empty) or both (start from "
+                                    "the checkpoint's trained buffer)"),
+    labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
+    envs: int = typer.Option(8, help="parallel worlds per agent"),
+) -> None:
+    """Several agents filling and reading one online buffer; per-agent and fleet metrics."""
+    from .memory.fleet import run_fleet
+
+    if buffer_mode not in ("online", "both"):
+        raise typer.BadParameter("online or both", param_hint="--buffer-mode")
+    res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
+                    labels, envs)
+    b = res["buffer"]
+    typer.echo(f"fleet of {agents} on {res['address']}, {res['wall_s']:.0f} s\n")
+    typer.echo(res["table"])
+    typer.echo(f"shared buffer: {b['size']} entries, {b['inserted_total']} inserted, "
+               f"{b['queries_total']} queries; by agent: {b['by_agent']}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -100,10 +100,46 @@ class EnvConfig(_Strict):
 class RunConfig(_Strict):
     seed: int = 1
     torch_threads: int = Field(1, ge=1, description="2 shared cores: 1 thread avoids contention")
+    sim_threads: int = Field(
+        1, ge=1, description="threads of the simulator's parallel crowd kernels; more than one "
+        "per process only pays on an otherwise idle machine (spinning threads of two processes "
+        "on 2 cores measured a 10x slowdown)")
     run_dir: str = "runs/baseline"
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")
     eval_episodes: int = Field(0, description="episodes of the `id` set after training (0: none)")
+
+
+class MemoryConfig(_Strict):
+    """The scorecard memory (paper, "Memory Augmentation" to "Memory Maintenance"; issue 5).
+
+    Off by default: the baseline agent. On, the agent queries a buffer through the client SDK
+    (`address`), pools the top-K scorecards into m_hat_t and feeds it to the GRU.
+    """
+
+    enabled: bool = False
+    address: str = Field("memory://", description="client address: memory://, embedded:PATH, "
+                         "http://host:port (a shared memory service)")
+    buffer: str = Field("train", description="buffer name (a run's seed is appended in training)")
+    capacity: int = Field(512, ge=1, description="N, FIFO capacity")
+    top_k: int = Field(5, ge=1, description="K retrieved scorecards")
+    tau: float = Field(1.0, gt=0, description="softmax temperature over the top-K similarities")
+    lookahead: int = Field(6, ge=0, description="k: an event at t_n stores h and a of t_n - k")
+    top_p: float = Field(0.05, gt=0, le=1, description="fraction of rollout steps stored, by |A|")
+    query: Literal["hidden", "obs", "human"] = Field(
+        "hidden", description="query feature: h_{t-1} (paper), all observation embeddings "
+        "enc(o_t), or the human encoder's crowd feature (Table IV ablations)")
+    proj_hidden: int = Field(128, ge=1, description="f_c hidden width (two-layer MLP)")
+    proj_dim: int = Field(64, ge=1, description="f_c output: the retrieval space and key size")
+    action_embed: int = Field(16, ge=1, description="E: action embedding size")
+    value_embed: int = Field(8, ge=1, description="f_v output size")
+    feature_dim: int = Field(32, ge=1, description="m_n size: the GRU's extra input")
+    orth_coef: float = Field(0.01, ge=0, description="weight of the orthogonality loss (0: off)")
+    orth_samples: int = Field(256, ge=2, description="rollout states per minibatch in L_orth")
+    rekey: bool = Field(False, description="re-key the buffer with the new f_c after every "
+                        "update (beyond the paper; an ablation row)")
+    learning_rate: float | None = Field(
+        None, gt=0, description="learning rate of f_c, f_m, f_v, E (None: the PPO rate)")
 
 
 class TrainConfig(_Strict):
@@ -111,6 +147,20 @@ class TrainConfig(_Strict):
     ppo: PPOConfig = Field(default_factory=PPOConfig)
     env: EnvConfig = Field(default_factory=EnvConfig)
     run: RunConfig = Field(default_factory=RunConfig)
+    memory: MemoryConfig = Field(default_factory=MemoryConfig)
+
+    @model_validator(mode="after")
+    def _memory_input(self) -> "TrainConfig":
+        # The memory feature is the GRU's extra input: its size follows the memory config.
+        if self.memory.enabled:
+            extra = self.agent.extra_features
+            if extra not in (0, self.memory.feature_dim):
+                raise ValueError(f"agent.extra_features={extra} but memory.feature_dim="
+                                 f"{self.memory.feature_dim}: leave extra_features at 0")
+            self.agent.extra_features = self.memory.feature_dim
+            if self.memory.lookahead > self.ppo.hidden_history:
+                raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
+        return self
 
 
 def load_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:

@@ -34,6 +34,16 @@ class SimulatorFactory:
         return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed)
 
 
+def set_sim_threads(threads: int) -> None:
+    """Bound the simulator's numba thread pool (no-op without numba)."""
+    from scorecard.simulator import kernels
+
+    if kernels.HAVE_NUMBA:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
 def obs_dims(envs: Any) -> dict[str, int]:
     """Agent sizes that depend on the observation space (beams, human trace length)."""
     space = envs.single_observation_space

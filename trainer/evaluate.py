@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from .agent import Agent
+from .agent import Agent, AgentOutput
 from .rollout import ExtraFn, obs_to_torch
 
 # Columns of the paper's tables: (record key, label, scale, "higher is better").
@@ -40,6 +40,8 @@ class AgentPolicy:
         self.extra_fn = extra_fn
         self.generator = torch.Generator().manual_seed(seed)
         self.hidden = torch.zeros(0)
+        self.last: AgentOutput | None = None  # the latest decision (value, h_t): online memory
+        self.last_h_in = torch.zeros(0)
 
     def reset(self, num_envs: int) -> None:
         self.hidden = self.agent.initial_state(num_envs)
@@ -49,9 +51,9 @@ class AgentPolicy:
         o = obs_to_torch(obs)
         start = torch.as_tensor(episode_start, dtype=torch.bool)
         h_in = self.hidden * (~start).float()[:, None]
-        extra = self.extra_fn(h_in, o) if self.extra_fn is not None else None
+        extra = self.extra_fn(h_in, o, None) if self.extra_fn is not None else None
         out = self.agent.step(o, h_in, start, extra)
-        self.hidden = out.hidden
+        self.hidden, self.last, self.last_h_in = out.hidden, out, h_in
         if self.deterministic:
             return out.logits.argmax(-1).numpy()
         probs = torch.softmax(out.logits, -1)

@@ -34,6 +34,7 @@ class Minibatch:
     extras: torch.Tensor
     hiddens_in: torch.Tensor
     h0: torch.Tensor  # (S, H) state at the first step of each sequence
+    aux: dict[str, torch.Tensor]  # plug-ins' per-step tensors (RolloutStorage.aux)
 
 
 # Hooks for the memory module: recompute the extra GRU input differentiably, add a loss term.
@@ -59,7 +60,7 @@ def make_sequences(storage: RolloutStorage, bptt_len: int | None) -> Minibatch:
         actions=seq(storage.actions), logprobs=seq(storage.logprobs), values=seq(storage.values),
         advantages=seq(storage.advantages), returns=seq(storage.returns),
         episode_starts=seq(storage.episode_starts), extras=seq(storage.extras),
-        hiddens_in=hiddens_in, h0=hiddens_in[0],
+        hiddens_in=hiddens_in, h0=hiddens_in[0], aux={k: seq(v) for k, v in storage.aux.items()},
     )
 
 
@@ -69,7 +70,7 @@ def _select(mb: Minibatch, idx: torch.Tensor) -> Minibatch:
         obs={k: pick(v) for k, v in mb.obs.items()}, actions=pick(mb.actions),
         logprobs=pick(mb.logprobs), values=pick(mb.values), advantages=pick(mb.advantages),
         returns=pick(mb.returns), episode_starts=pick(mb.episode_starts), extras=pick(mb.extras),
-        hiddens_in=pick(mb.hiddens_in), h0=mb.h0[idx],
+        hiddens_in=pick(mb.hiddens_in), h0=mb.h0[idx], aux={k: pick(v) for k, v in mb.aux.items()},
     )
 
 

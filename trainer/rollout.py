@@ -19,8 +19,9 @@ import torch
 from .agent import Agent
 
 Obs = dict[str, torch.Tensor]
-# (h_prev (B, H) after reset, obs) -> extra GRU input (B, E); the memory module plugs in here.
-ExtraFn = Callable[[torch.Tensor, Obs], torch.Tensor]
+# (h_prev (B, H) after reset, obs, t) -> extra GRU input (B, E); the memory module plugs in here.
+# t is the rollout step being recorded, None for the extra calls (bootstrap values) that are not.
+ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
 def obs_to_torch(obs: dict[str, np.ndarray]) -> Obs:
@@ -39,6 +40,9 @@ class RolloutStorage:
     hidden_size: int
     extra_features: int = 0
     history: int = 8
+    # Per-step side tensors (T, B, ...) of plug-ins (the memory's retrievals); PPO cuts them
+    # into sequences along with everything else.
+    aux: dict[str, torch.Tensor] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         t, b, h = self.num_steps, self.num_envs, self.hidden_size
@@ -70,6 +74,13 @@ class RolloutStorage:
         k = min(self.history, self.num_steps)
         self.hidden_history = torch.cat([self.hidden_history, self.hiddens[-k:]])[-self.history:]
         self.action_history = torch.cat([self.action_history, self.actions[-k:]])[-self.history:]
+
+    def lookback_steps(self, k: int) -> torch.Tensor:
+        """(T, B) rollout index of step t - k, clamped to the episode start and to t = 0
+        (for per-step tensors that, unlike h and a, keep no history across rollouts)."""
+        t = torch.arange(self.num_steps)[:, None]
+        back = torch.minimum(torch.clamp(self.episode_step, max=k), t.expand_as(self.episode_step))
+        return t - back
 
     def lookback(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(h_{t-k}, a_{t-k}) for every (t, b), clamped to the first step of the episode."""
@@ -157,7 +168,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.episode_starts[t] = start
         storage.episode_step[t] = ep_step
         h_in = h * (~start).float()[:, None]
-        extra = extra_fn(h_in, obs) if extra_fn is not None else None
+        extra = extra_fn(h_in, obs, t) if extra_fn is not None else None
         out = agent.step(obs, h_in, start, extra)
         logp_all = torch.log_softmax(masked_logits(out.logits, action_mask), dim=-1)
         # Gumbel-max sampling: same distribution as Categorical.sample, a fraction of the cost.
@@ -185,7 +196,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         if len(cut):  # value of the state the time limit cut us off in (see gae.py)
             fo = obs_to_torch(final_obs(infos, cut))
             h_cut = out.hidden[cut]
-            x_cut = extra_fn(h_cut, fo) if extra_fn is not None else None
+            x_cut = extra_fn(h_cut, fo, None) if extra_fn is not None else None
             v = agent.step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
             storage.final_values[t, torch.as_tensor(cut)] = v
 
@@ -200,6 +211,6 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         ep_step = torch.where(done_t, 0, ep_step + 1)
         obs, start, h = obs_to_torch(next_obs), done_t, out.hidden
 
-    extra = extra_fn(h * (~start).float()[:, None], obs) if extra_fn is not None else None
+    extra = extra_fn(h * (~start).float()[:, None], obs, None) if extra_fn is not None else None
     storage.next_value = agent.step(obs, h, start, extra).value
     return RolloutState(obs, start, h, ep_step, ep_ret), finished

@@ -14,16 +14,23 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from scorecard.client import MemoryClient
+
 from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
 from .curriculum import Curriculum
-from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout
+from .memory.runtime import TrainingMemory
+from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
 from .gae import compute_gae
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutState, RolloutStorage, collect_rollout
 from .scalars import ScalarLogger
+
+
+TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
+RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
 
 
 @dataclass
@@ -60,6 +67,44 @@ def apply_failed_stop_penalty(storage: RolloutStorage, penalty: float) -> None:
         storage.rewards -= penalty * failed.float()
 
 
+def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
+    """One Adam group for the agent, one for the memory heads (their own learning rate);
+    `initial_lr` is what the linear annealing scales."""
+    lr = cfg.ppo.learning_rate
+    memory = [p for n, p in agent.named_parameters() if n.startswith("memory.")]
+    rest = [p for n, p in agent.named_parameters() if not n.startswith("memory.")]
+    groups = [{"params": rest, "lr": lr, "initial_lr": lr}]
+    if memory:
+        mlr = cfg.memory.learning_rate or lr
+        groups.append({"params": memory, "lr": mlr, "initial_lr": mlr})
+    return groups
+
+
+def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool
+                         ) -> TrainingMemory | None:
+    """The run's buffer through the client SDK; named after the seed so that runs sharing one
+    memory service do not mix. A resumed run gets its last exported buffer back."""
+    if not cfg.memory.enabled:
+        return None
+    client = MemoryClient(cfg.memory.address)
+    name = f"{cfg.memory.buffer}-seed{cfg.run.seed}"
+    saved = run_dir / RESUME_BUFFER
+    if resume and saved.exists():
+        client.import_buffer(saved, name=name, replace=True)
+    elif name in {b.name for b in client.list_buffers()}:
+        client.delete_buffer(name)  # a fresh run starts from an empty buffer
+    return TrainingMemory(agent, client, name, agent_id=f"seed{cfg.run.seed}")
+
+
+def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, float]:
+    valid = storage.aux["mem_valid"]
+    stats = memory.client.get_buffer(memory.buffer)
+    alpha = storage.aux["mem_alpha"]
+    top = alpha.max(-1).values[valid.any(-1)]
+    return {"size": float(stats.size), "top_alpha": float(top.mean()) if len(top) else 0.0,
+            "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -81,7 +126,9 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     torch.set_num_threads(cfg.run.torch_threads)
     seed_everything(cfg.run.seed)
     run_dir = Path(cfg.run.run_dir)
-    env_factory = env_factory or SimulatorFactory(cfg.env.sim)
+    if env_factory is None:
+        set_sim_threads(cfg.run.sim_threads)
+        env_factory = SimulatorFactory(cfg.env.sim)
     curriculum = Curriculum(cfg.env.curriculum)
     p = cfg.ppo
 
@@ -96,8 +143,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
     obs, _ = envs.reset(seed=cfg.run.seed + global_step)
     dims = obs_dims(envs)
-    agent = Agent(cfg.agent, **dims)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=p.learning_rate, eps=1e-5)
+    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
+    optimizer = torch.optim.Adam(param_groups(agent, cfg), lr=p.learning_rate, eps=1e-5)
     if ckpt is not None:
         # Weights, optimizer moments and torch RNG come back; the worlds restart with a seed
         # derived from the step, so a resumed run is equivalent, not bit-identical.
@@ -110,6 +157,9 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
 
     storage = RolloutStorage(p.num_steps, p.num_envs, obs_layout(envs), cfg.agent.hidden_size,
                              cfg.agent.extra_features, p.hidden_history)
+    memory = open_training_memory(agent, cfg, run_dir, resume=ckpt is not None)
+    if memory is not None:
+        memory.attach(storage)
     state = RolloutState.initial(obs, agent)
     logger = ScalarLogger(run_dir)
     window: deque = deque(maxlen=100)
@@ -132,7 +182,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 state = RolloutState.initial(obs, agent)
             if p.anneal_lr:
                 frac = 1.0 - global_step / p.total_steps
-                optimizer.param_groups[0]["lr"] = frac * p.learning_rate
+                for group in optimizer.param_groups:
+                    group["lr"] = frac * group["initial_lr"]
 
             mask = None
             if not curriculum.allow_stop_at(global_step):
@@ -140,13 +191,24 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 mask[cfg.agent.stop_action] = False
 
             t0 = time.perf_counter()
-            state, finished = collect_rollout(envs, agent, storage, state, action_mask=mask)
+            state, finished = collect_rollout(
+                envs, agent, storage, state, action_mask=mask,
+                extra_fn=memory.rollout_extra if memory is not None else None)
             t1 = time.perf_counter()
             apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty)
             storage.advantages, storage.returns = compute_gae(
                 storage.rewards, storage.values, storage.terminated, storage.truncated,
                 storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
-            stats = ppo_update(agent, optimizer, storage, p, action_mask=mask)
+            if memory is not None:  # the paper: fill after each rollout batch, then update
+                memory.fill_from_rollout(storage)
+            stats = ppo_update(
+                agent, optimizer, storage, p, action_mask=mask,
+                extra_provider=memory.update_extra if memory is not None else None,
+                aux_loss=memory.aux_loss if memory is not None else None)
+            mem_scalars = memory_stats(memory, storage) if memory is not None else {}
+            if memory is not None:
+                if cfg.memory.rekey:
+                    memory.rekey()
             t2 = time.perf_counter()
             global_step += steps_per_rollout
 
@@ -154,6 +216,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
             episodes.extend(finished)
             scalars = {f"loss/{k}": v for k, v in stats.items()}
             scalars.update(_window_stats(window))
+            scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
             scalars.update({
                 "perf/sps_rollout": steps_per_rollout / (t1 - t0),
                 "perf/sps_update": steps_per_rollout / (t2 - t1),
@@ -169,9 +232,17 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
             if global_step >= next_ckpt or global_step >= p.total_steps:
                 save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
                                 ckpt_extra)
+                if memory is not None:
+                    memory.export(run_dir / RESUME_BUFFER)
                 next_ckpt += cfg.run.checkpoint_every
 
     save_checkpoint(run_dir / "model.pt", agent, cfg, global_step, extra=ckpt_extra)
+    if memory is not None:
+        # The buffer that ships: keyed with the final f_c, so deployment retrieval (the
+        # service's own cosine top-K) matches what the shipped heads compute.
+        memory.rekey()
+        memory.export(run_dir / TRAINED_BUFFER)
+        memory.client.close()
     logger.close()
     envs.close()
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)

@@ -1,0 +1,55 @@
+"""Start a memory service on this machine for the length of a `with` block.
+
+For demos, fleets of local agents and tests: `scorecard serve` runs in a child process on a
+free loopback port (the client never imports the server; it only launches the command).
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+
+
+def free_loopback_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def local_service(data_dir: Path | None = None, timeout: float = 30.0) -> Iterator[str]:
+    """Yield the URL of a fresh `scorecard serve` (persistent under data_dir, else in memory)."""
+    port = free_loopback_port()
+    args = [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(port),
+            "--log-level", "warning"]
+    args += ["--data-dir", str(data_dir)] if data_dir is not None else ["--in-memory"]
+    proc = subprocess.Popen(args)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + timeout
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"the memory service exited with code {proc.returncode}")
+            try:
+                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the memory service did not become ready in {timeout:.0f} s")
+            time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)

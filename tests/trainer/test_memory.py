@@ -1,0 +1,358 @@
+"""The scorecard memory module of the agent (issue 5), on the embedded backend unless noted."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from scorecard.client import MemoryClient
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.config import AgentConfig, MemoryConfig, TrainConfig
+from scorecard.trainer.envs import obs_layout
+from scorecard.trainer.fake_env import make_fake_vector_env
+from scorecard.trainer.memory.heads import orthogonality_loss
+from scorecard.trainer.memory.online import EpisodeTrace, OnlineConfig, select_online
+from scorecard.trainer.memory.runtime import TrainingMemory, retrieve_pooled
+from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_fraction
+from scorecard.trainer.ppo import make_sequences
+from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
+from test_encoders import _obs
+
+SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
+
+
+def _agent(**memory) -> Agent:
+    torch.manual_seed(0)
+    mem = MemoryConfig(enabled=True, proj_dim=8, proj_hidden=16, feature_dim=6, **memory)
+    return Agent(AgentConfig(**SMALL, extra_features=6), memory=mem)
+
+
+def _filled(agent: Agent, client: MemoryClient, n: int = 12, name: str = "buf") -> TrainingMemory:
+    mem = TrainingMemory(agent, client, name)
+    gen = torch.Generator().manual_seed(1)
+    states = torch.randn(n, agent.memory.query_dim, generator=gen)
+    keys = agent.memory.project(states).detach().numpy()
+    client.store(name, keys, np.arange(n) % 29, np.linspace(-1, 1, n), states=states.numpy())
+    return mem
+
+
+# --- selection ---------------------------------------------------------------------------------
+
+def test_saturated_q_is_tanh_of_value_plus_advantage():
+    v, a = torch.tensor([0.0, 2.0, -3.0]), torch.tensor([0.5, 10.0, 1.0])
+    torch.testing.assert_close(saturated_q(v, a), torch.tanh(torch.tensor([0.5, 12.0, -2.0])))
+    assert saturated_q(torch.tensor([100.0]), torch.tensor([0.0])).item() == pytest.approx(1.0)
+
+
+def test_top_fraction_takes_ceil_p_largest_stably():
+    scores = torch.tensor([[0.1, 5.0], [3.0, 5.0], [0.0, 1.0]])
+    t, b = top_fraction(scores, 0.5)  # ceil(0.5 * 6) = 3: both 5.0s (index order), then 3.0
+    assert list(zip(t.tolist(), b.tolist())) == [(0, 1), (1, 1), (1, 0)]
+    (i,) = top_fraction(torch.tensor([1.0, 2.0, 3.0]), 0.05)  # at least one
+    assert i.tolist() == [2]
+    (i,) = top_fraction(torch.tensor([9.0, 2.0, 3.0]), 0.5, valid=torch.tensor([False, True, True]))
+    assert i.tolist() == [2]
+
+
+def test_fill_selects_top_p_by_abs_advantage_with_k_step_offset():
+    agent = _agent(lookahead=2, top_p=0.25)
+    storage = RolloutStorage(4, 2, {"goal": ((3,), torch.float32)}, 16, 6, history=8)
+    storage.hiddens = torch.arange(8.0)[:, None].repeat(1, 16).reshape(4, 2, 16)  # h = 2t + b
+    storage.actions = torch.arange(8).reshape(4, 2)                                # a = 2t + b
+    storage.episode_step = torch.tensor([[0, 5], [1, 6], [2, 0], [3, 1]])  # world 1 restarts at t=2
+    storage.advantages = torch.tensor([[0.0, 0.1], [0.2, -0.3], [0.0, 0.0], [-4.0, 3.0]])
+    storage.values = torch.full((4, 2), 0.5)
+    storage.hidden_history[:] = -1.0  # previous rollout's h
+    with MemoryClient("memory://") as client:
+        mem = TrainingMemory(agent, client, "buf")
+        assert mem.fill_from_rollout(storage) == 2  # ceil(0.25 * 8)
+        entries = list(client.iter_entries("buf"))
+    # Picks, largest |A| first: (t=3, b=0) then (t=3, b=1).
+    # (3, 0): h and a of t - 2 = 1, world 0 -> 2 * 1 + 0 = 2.
+    # (3, 1): the episode began at t = 2 (1 step ago), so t - 2 clamps to t = 2 -> 2 * 2 + 1 = 5.
+    assert [e.action for e in entries] == [2, 5]
+    assert [e.state[0] for e in entries] == [2.0, 5.0]
+    assert [e.q for e in entries] == pytest.approx([math.tanh(0.5 - 4.0), math.tanh(0.5 + 3.0)])
+    assert [e.advantage for e in entries] == pytest.approx([-4.0, 3.0])
+    # The stored key is f_c of the stored state.
+    key = agent.memory.project(torch.tensor(entries[0].state)[None]).detach().numpy()[0]
+    np.testing.assert_allclose(entries[0].key, key, rtol=1e-5, atol=1e-6)
+
+
+# --- retrieval and gradients --------------------------------------------------------------------
+
+def test_alpha_recomputed_in_update_equals_service_alpha_at_rollout():
+    agent = _agent(top_k=3)
+    with MemoryClient("memory://") as client:
+        mem = _filled(agent, client)
+        envs = make_fake_vector_env(3, budget=5, seed=2)
+        obs, _ = envs.reset(seed=2)
+        storage = RolloutStorage(6, 3, obs_layout(envs), 16, 6, history=8)
+        mem.attach(storage)
+        state = RolloutState.initial(obs, agent)
+        collect_rollout(envs, agent, storage, state, extra_fn=mem.rollout_extra)
+        aux = storage.aux
+        assert aux["mem_valid"].all()
+        # What the service says for the same queries with the same weights:
+        for t in (0, 3, 5):
+            keys = agent.memory.project(aux["mem_query"][t]).detach().numpy()
+            r = client.query("buf", keys, k=3)
+            np.testing.assert_allclose(aux["mem_alpha"][t].numpy(), r.weights, rtol=1e-4, atol=1e-6)
+            np.testing.assert_array_equal(aux["mem_actions"][t].numpy(), r.actions)
+            # ... and its pooled features give the same m_hat (f_m, f_v, E linear).
+            m_service, _ = retrieve_pooled(client, "buf", agent, aux["mem_query"][t], {})
+            torch.testing.assert_close(m_service, storage.extras[t], rtol=1e-4, atol=1e-5)
+        # The update's differentiable recompute gives back the rollout's m_hat.
+        mb = make_sequences(storage, None)
+        torch.testing.assert_close(mem.update_extra(mb), mb.extras, rtol=1e-5, atol=1e-6)
+
+
+def test_gradients_reach_f_c_f_m_f_v_and_action_embedding():
+    agent = _agent(top_k=3)
+    with MemoryClient("memory://") as client:
+        mem = _filled(agent, client)
+        envs = make_fake_vector_env(2, budget=5, seed=3)
+        obs, _ = envs.reset(seed=3)
+        storage = RolloutStorage(4, 2, obs_layout(envs), 16, 6, history=8)
+        mem.attach(storage)
+        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent),
+                        extra_fn=mem.rollout_extra)
+        mb = make_sequences(storage, None)
+        with torch.no_grad():  # as after some training: the GRU reads its memory columns
+            agent.gru.weight_ih_l0[:, -6:] = 0.5
+        out = agent.unroll(mb.obs, mb.h0, mb.episode_starts, mem.update_extra(mb))
+        loss = out.value.sum() + out.logits[..., 1].sum() + mem.aux_loss(mb, out)
+        loss.backward()
+    heads = agent.memory
+    for name, param in (("f_c", heads.f_c[0].weight), ("f_c out", heads.f_c[2].weight),
+                        ("f_m", heads.f_m.weight), ("f_v", heads.f_v.weight),
+                        ("E", heads.action_embedding.weight)):
+        assert param.grad is not None and param.grad.abs().sum() > 0, name
+
+
+def test_empty_buffer_gives_zero_context():
+    agent = _agent()
+    with MemoryClient("memory://") as client:
+        mem = TrainingMemory(agent, client, "empty")
+        m = mem.rollout_extra(torch.randn(4, 16), _obs(4), None)
+        assert m.shape == (4, 6) and m.abs().sum() == 0
+        m2, r = retrieve_pooled(client, "empty", agent, torch.randn(4, 16), _obs(4))
+        assert r.k == 0 and m2.abs().sum() == 0
+
+
+def test_orthogonality_loss_on_known_vectors():
+    eye = torch.eye(4)
+    assert orthogonality_loss(eye * 3.0).item() == pytest.approx(0.0)          # orthogonal
+    assert orthogonality_loss(torch.ones(5, 3)).item() == pytest.approx(1.0)  # all the same
+    v = torch.tensor([[1.0, 0.0], [1.0, 1.0]])  # cos 45 deg: off-diagonal entries 1/sqrt(2)
+    assert orthogonality_loss(v).item() == pytest.approx(0.5)
+    x = torch.randn(6, 3, requires_grad=True)
+    orthogonality_loss(x).backward()
+    assert x.grad.abs().sum() > 0
+
+
+def test_memory_config_sets_the_gru_extra_input():
+    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "feature_dim": 24}})
+    assert cfg.agent.extra_features == 24
+    with pytest.raises(ValueError, match="extra_features"):
+        TrainConfig.model_validate({"agent": {"extra_features": 5},
+                                    "memory": {"enabled": True, "feature_dim": 24}})
+    with pytest.raises(ValueError, match="lookahead"):
+        TrainConfig.model_validate({"memory": {"enabled": True, "lookahead": 9}})
+    assert TrainConfig().agent.extra_features == 0
+
+
+@pytest.mark.parametrize("query,dim", [("obs", None), ("human", 8)])
+def test_observation_query_ablations(query, dim):
+    agent = _agent(query=query, top_k=2)
+    d = agent.memory.query_dim
+    assert d == (dim or agent.encoder.out_features)
+    assert agent.query_features(torch.zeros(3, 16), _obs(3)).shape == (3, d)
+    with MemoryClient("memory://") as client:
+        mem = _filled(agent, client)
+        envs = make_fake_vector_env(2, budget=5, seed=4)
+        obs, _ = envs.reset(seed=4)
+        storage = RolloutStorage(5, 2, obs_layout(envs), 16, 6, history=8)
+        mem.attach(storage)
+        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent),
+                        extra_fn=mem.rollout_extra)
+        storage.advantages = torch.randn(5, 2)
+        assert mem.fill_from_rollout(storage) == 1
+        assert client.get_buffer("buf").size == 13
+
+
+# --- deployment: online labelling ----------------------------------------------------------------
+
+def _trace(n=10, collide_at=(), reward=0.1):
+    tr = EpisodeTrace()
+    for t in range(n):
+        tr.states.append(torch.full((4,), float(t)))
+        tr.actions.append(t)
+        tr.values.append(0.25 * t)  # exact in float32: equal |dV| everywhere
+        tr.human_collision.append(t in collide_at)
+        tr.rewards.append(reward)
+    return tr
+
+
+def test_sparse_gae_scores_the_end_of_an_episode():
+    adv = sparse_gae(torch.zeros(5), success=True, terminated=True)
+    # Zero critic: A_t = (gamma * lambda)^(T-1-t) * 1.
+    expected = torch.tensor([(0.99 * 0.95) ** (4 - t) for t in range(5)])
+    torch.testing.assert_close(adv, expected)
+    assert (sparse_gae(torch.zeros(5), success=False, terminated=True) < 0).all()
+
+
+def test_online_labelling_strategies_on_scripted_episodes():
+    cfg = OnlineConfig(top_p=0.2, lookahead=3, scoring="value_td")
+    # value_td with V_t = t / 4: every |dV| is 0.25 except the terminal step (|0 - 2.25|),
+    # so the top 2 are step 9 then step 0 (stable order).
+    rule = select_online(_trace(collide_at=(0,)), True, True, cfg)
+    assert rule.steps.tolist() == [9, 0]
+    assert rule.actions.tolist() == [6, 0]          # t_n - 3, clamped at the episode start
+    assert rule.states[:, 0].tolist() == [6.0, 0.0]
+    assert rule.q.tolist() == [1.0, -1.0]            # success, but a human collision at step 0
+    failed = select_online(_trace(), False, True, cfg)
+    assert failed.q.tolist() == [-1.0, -1.0]        # a failed episode: all -1
+    value = select_online(_trace(), True, True, cfg.model_copy(update={"labels": "value"}))
+    assert value.q.tolist() == pytest.approx([math.tanh(2.25), math.tanh(0.0)])
+    sign = select_online(_trace(reward=-0.5), True, True,
+                         cfg.model_copy(update={"labels": "sign_return"}))
+    assert sign.q.tolist() == [-1.0, -1.0]          # sgn(R) ignores success
+    gae = select_online(_trace(), True, False, cfg.model_copy(update={"scoring": "sparse_gae"}))
+    assert len(gae.q) == 2
+
+
+def test_context_zero_policy_matches_agent_without_memory_feature():
+    from scorecard.trainer.evaluate import AgentPolicy
+    from scorecard.trainer.memory.deploy import MemoryPolicy
+
+    agent = _agent()
+    obs = {k: v.numpy() for k, v in _obs(3).items()}
+    a = MemoryPolicy(agent, None, None)
+    b = AgentPolicy(agent)
+    a.reset(3)
+    b.reset(3)
+    start = np.ones(3, bool)
+    np.testing.assert_array_equal(a.act(obs, start), b.act(obs, start))
+    torch.testing.assert_close(a.hidden, b.hidden)
+
+
+# --- the real service ---------------------------------------------------------------------------
+
+def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
+    agent = _agent(top_k=3)
+    with torch.no_grad():  # give f_v a visible effect on m_hat
+        agent.memory.f_v.weight.fill_(1.0)
+    with MemoryClient(server.url) as client:
+        _filled(agent, client, name="curated")
+        h = torch.randn(1, 16)
+        before, r = retrieve_pooled(client, "curated", agent, h, {})
+        top = int(r.ids[0, 0])
+        old_q = float(r.q[0, 0])
+        client.relabel("curated", top, -old_q if old_q else 1.0, reason="curator: test")
+        after, r2 = retrieve_pooled(client, "curated", agent, h, {})
+    assert r2.ids[0, 0] == top and r2.q[0, 0] != pytest.approx(old_q)
+    assert not torch.allclose(before, after)
+    # Only the label moved: the change is f_m's response to alpha_top * delta q through f_v.
+    delta_q = float(r2.pooled_q[0] - r.pooled_q[0])
+    w_v = agent.memory.f_m.weight[:, -agent.memory.cfg.value_embed:] @ agent.memory.f_v.weight
+    torch.testing.assert_close(after - before, (w_v[:, 0] * delta_q)[None].detach(),
+                               rtol=1e-4, atol=1e-5)
+
+
+# --- end to end ----------------------------------------------------------------------------------
+
+def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
+    from scorecard.trainer.checkpoint import load_agent
+    from scorecard.trainer.train import RESUME_BUFFER, TRAINED_BUFFER, train
+
+    cfg = TrainConfig.model_validate({
+        "agent": SMALL,
+        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
+        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5},
+        "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
+    })
+    res = train(cfg, lambda n, r, s: make_fake_vector_env(n, 8, s), show_progress=False)
+    run = res.run_dir
+    assert (run / TRAINED_BUFFER).exists() and (run / RESUME_BUFFER).exists()
+    agent, loaded_cfg, _ = load_agent(run / "model.pt")
+    assert agent.memory is not None and loaded_cfg.agent.extra_features == 6
+    with MemoryClient("memory://") as client:
+        stats = client.import_buffer(run / TRAINED_BUFFER, name="shipped")
+        assert stats.size == 3 * math.ceil(0.1 * 64)
+        entry = next(client.iter_entries("shipped"))
+        key = agent.memory.project(torch.tensor(entry.state)[None]).detach().numpy()[0]
+        np.testing.assert_allclose(entry.key, key, rtol=1e-4, atol=1e-5)
+    # Resume brings the buffer back and carries on.
+    cfg2 = cfg.model_copy(deep=True)
+    cfg2.ppo.total_steps = 4 * 16 * 4
+    assert train(cfg2, lambda n, r, s: make_fake_vector_env(n, 8, s), resume=True,
+                 show_progress=False).global_step == 256
+
+
+def _sim_memory_checkpoint(tmp_path):
+    from scorecard.simulator import make_vector_env
+    from scorecard.trainer.checkpoint import save_checkpoint
+    from scorecard.trainer.envs import obs_dims
+
+    cfg = TrainConfig.model_validate({"agent": SMALL, "memory": {"enabled": True, "proj_dim": 8,
+                                                                 "feature_dim": 6}})
+    dims = obs_dims(make_vector_env(1))
+    torch.manual_seed(0)
+    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
+    with torch.no_grad():
+        agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
+    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+
+
+def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_path):
+    from scorecard.trainer.memory.fleet import run_fleet
+
+    ckpt = _sim_memory_checkpoint(tmp_path)
+    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
+                    envs=2)
+    assert res["address"] == server.url
+    by_agent = res["buffer"]["by_agent"]
+    assert set(by_agent) == {"robot-0", "robot-1"}
+    assert by_agent == res["per_agent_stored"] and all(v > 0 for v in by_agent.values())
+    assert res["buffer"]["by_source"] == {"online": sum(by_agent.values())}
+    assert "| episodes | 2 | 2 | 4 |" in res["table"]
+    # Every agent read the shared buffer at every step.
+    assert res["buffer"]["queries_total"] > 0
+
+
+def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
+    from scorecard.trainer.checkpoint import load_agent, save_checkpoint
+    from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
+    from scorecard.trainer.memory.runtime import ensure_buffer
+    from scorecard.trainer.reproduce import reproduce
+
+    root = tmp_path / "checkpoints"
+    mem_ckpt = _sim_memory_checkpoint(tmp_path)
+    (root / "memory" / "seed1").mkdir(parents=True)
+    mem_ckpt.rename(root / "memory" / "seed1" / "model.pt")
+    agent, cfg, ckpt = load_agent(root / "memory" / "seed1" / "model.pt")
+    with MemoryClient("memory://") as client:  # a small "trained" buffer
+        ensure_buffer(client, "t", agent)
+        states = torch.randn(20, agent.memory.query_dim)
+        client.store("t", agent.memory.project(states).detach().numpy(), np.arange(20) % 29,
+                     np.linspace(-1, 1, 20), states=states.numpy())
+        client.export_buffer("t", root / "memory" / "seed1" / TRAINED_BUFFER_FILE)
+    base_cfg = cfg.model_copy(deep=True)
+    base_cfg.memory.enabled = False
+    base_cfg.agent.extra_features = 0
+    save_checkpoint(root / "continue_baseline" / "seed1" / "model.pt", Agent(base_cfg.agent),
+                    base_cfg, 0, extra=ckpt["extra"])
+    tables = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, workers=2,
+                       checkpoints=root, progress=False, echo=lambda *_: None)
+    assert set(tables) == {"table2", "table3", "latency"}
+    for name in ("table2.md", "table3.md", "table2.png", "table3.png", "latency.md",
+                 "results.json", "README.md"):
+        assert (tmp_path / "out" / name).exists(), name
+    assert "| metric | baseline | context = 0 | context = m_hat (trained buffer) |" in tables["table2"]
+    assert "| episodes | 2 | 2 | 2 |" in tables["table3"]
+    assert "| 4096 |" in tables["latency"]
+    with pytest.raises(FileNotFoundError, match="missing checkpoints"):
+        reproduce("quick", tmp_path / "out2", memory="memory://", checkpoints=tmp_path / "none",
+                  progress=False, echo=lambda *_: None)

@@ -1,0 +1,135 @@
+"""The memory agent at evaluation / deployment time: a policy that reads a buffer through the
+client SDK, optionally fills an online buffer as episodes end, and the episode loop for it.
+
+Buffer modes (what the agent retrieves from):
+  trained   the buffer that shipped with the checkpoint, read-only
+  online    an empty buffer, filled during evaluation (training-free adaptation)
+  both      the trained buffer, with online entries added to it (FIFO evicts the old ones)
+and `context = 0`: the memory agent with its memory feature zeroed (no buffer at all).
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from scorecard.client import MemoryClient
+
+from ..agent import Agent
+from ..evaluate import AgentPolicy
+from ..rollout import obs_to_torch
+from .online import EpisodeTrace, OnlineConfig, select_online
+from .runtime import ensure_buffer, heads_of, retrieve_pooled
+
+BufferMode = Literal["trained", "online", "both"]
+
+
+def open_eval_buffer(client: MemoryClient, agent: Agent, mode: BufferMode,
+                     trained_buffer: str | Path | None, name: str | None = None) -> str:
+    """Create the buffer an evaluation reads (and, online, writes); returns its name."""
+    name = name or f"eval-{mode}-{uuid.uuid4().hex[:8]}"
+    if mode in ("trained", "both"):
+        if trained_buffer is None or not Path(trained_buffer).exists():
+            raise FileNotFoundError(f"buffer mode {mode!r} needs the trained buffer file, "
+                                    f"not found: {trained_buffer}")
+        client.import_buffer(trained_buffer, name=name, replace=True)
+    else:
+        existing = {b.name for b in client.list_buffers()}
+        if name not in existing:
+            ensure_buffer(client, name, agent)
+    return name
+
+
+class MemoryPolicy(AgentPolicy):
+    """AgentPolicy whose extra GRU input is m_hat_t from a buffer (or zero: context = 0).
+
+    With `online` set, each world keeps a trace of its episode and, when the episode ends,
+    the top p% of its steps go into `buffer` (call `observe` after every env step)."""
+
+    def __init__(self, agent: Agent, client: MemoryClient | None, buffer: str | None,
+                 deterministic: bool = True, seed: int = 0, online: OnlineConfig | None = None,
+                 agent_id: str = "agent-0"):
+        heads_of(agent)
+        self.client, self.buffer, self.online, self.agent_id = client, buffer, online, agent_id
+        extra_fn = None
+        if client is not None and buffer is not None:
+            extra_fn = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
+        super().__init__(agent, deterministic, extra_fn=extra_fn, seed=seed)
+        self.traces: list[EpisodeTrace] = []
+        self.stored = 0
+        self.episodes_seen = 0
+
+    def reset(self, num_envs: int) -> None:
+        super().reset(num_envs)
+        self.traces = [EpisodeTrace() for _ in range(num_envs)]
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
+        actions = super().act(obs, episode_start)
+        if self.online is not None:
+            assert self.last is not None
+            if self.agent.memory.cfg.query == "hidden":  # type: ignore[union-attr]
+                states = self.last.hidden
+            else:
+                states = self.agent.query_features(self.last_h_in, obs_to_torch(obs))
+            for i, trace in enumerate(self.traces):
+                trace.states.append(states[i].clone())
+                trace.actions.append(int(actions[i]))
+                trace.values.append(float(self.last.value[i]))
+        return actions
+
+    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                infos: dict[str, Any], active: np.ndarray) -> None:
+        """After env.step: extend the traces; at an episode end, store its online entries."""
+        if self.online is None:
+            return
+        hc = np.asarray(infos.get("collision_human", np.zeros(len(reward), bool)), bool)
+        success = np.asarray(infos.get("success", np.zeros(len(reward), bool)), bool)
+        for i, trace in enumerate(self.traces):
+            if not active[i]:
+                continue
+            trace.human_collision.append(bool(hc[i]))
+            trace.rewards.append(float(reward[i]))
+            if terminated[i] or truncated[i]:
+                self._store(trace, bool(success[i]), bool(terminated[i]))
+                self.traces[i] = EpisodeTrace()
+                self.episodes_seen += 1
+
+    def _store(self, trace: EpisodeTrace, success: bool, terminated: bool) -> None:
+        assert self.online is not None and self.client is not None and self.buffer is not None
+        picked = select_online(trace, success, terminated, self.online)
+        if picked is None:
+            return
+        heads = heads_of(self.agent)
+        with torch.no_grad():
+            keys = heads.project(picked.states).numpy()
+        episode = f"{self.agent_id}-ep{self.episodes_seen}"
+        self.client.store(
+            self.buffer, keys, picked.actions, picked.q, sources="online", agent_ids=self.agent_id,
+            episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
+            metas=[{"success": success, "human_collision": bool(c)} for c in picked.collided])
+        self.stored += len(picked.q)
+
+
+def run_policy_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any
+                        ) -> list[Any]:
+    """Play a fixed episode set like the simulator's `run_episodes`, and let a memory policy
+    see every step's outcome (rewards, collisions, episode ends) for online filling."""
+    from scorecard.simulator import make_vector_env
+
+    env = make_vector_env(min(num_envs, len(episodes)), sim_cfg, episodes=episodes)
+    obs, _ = env.reset()
+    policy.reset(env.num_envs)
+    start = np.ones(env.num_envs, bool)
+    while not env.all_done:
+        active = env.active.copy()
+        obs, reward, term, trunc, infos = env.step(policy.act(obs, start))
+        if isinstance(policy, MemoryPolicy):
+            policy.observe(reward, term, trunc, infos, active)
+        start = term | trunc
+    order = {e.episode_id: k for k, e in enumerate(episodes)}
+    return sorted(env.records, key=lambda r: order.get(r.episode_id, 0))

@@ -1,0 +1,98 @@
+"""Evaluate one agent in one memory setting on a fixed episode set.
+
+Settings (the columns of the paper's Tables II-V):
+  baseline   a checkpoint without memory (the control trained with the same budget)
+  context0   the memory agent with its memory feature zeroed
+  trained    the memory agent reading the buffer that shipped with its checkpoint
+  online     the memory agent with an empty buffer filled during evaluation (no gradients)
+  both       the trained buffer, with online entries added to it
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from scorecard.client import MemoryClient
+
+from ..checkpoint import load_agent
+from ..evaluate import AgentPolicy, summarize
+from .deploy import MemoryPolicy, open_eval_buffer, run_policy_episodes
+from .online import OnlineConfig
+
+Setting = Literal["baseline", "context0", "trained", "online", "both"]
+TRAINED_BUFFER_FILE = "buffer.scorecard"
+
+
+class EvalJob(BaseModel):
+    """One evaluation: picklable, so a process pool can run many side by side."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    checkpoint: str
+    setting: Setting
+    episode_set: str = "id"
+    episodes: int = Field(200, ge=1)
+    envs: int = Field(16, ge=1)
+    set_seed: int = 0
+    memory: str = Field("memory://", description="client address for the buffers")
+    online: OnlineConfig = Field(default_factory=OnlineConfig)
+    agent_id: str = "agent-0"
+    label: str = ""
+    buffer: str | None = Field(None, description="an existing buffer to use (a fleet's shared "
+                               "one); None: a fresh buffer for this job, deleted after it")
+    shard: tuple[int, int] = Field((0, 1), description="(i, n): play episodes i, i+n, ... only")
+
+
+def trained_buffer_of(checkpoint: str | Path) -> Path:
+    return Path(checkpoint).parent / TRAINED_BUFFER_FILE
+
+
+def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
+    """Play the job's episodes; returns summary (95% CIs), per-episode records, memory stats.
+
+    `client` shares an open client (agents of one process); by default the job opens its own
+    at `job.memory`."""
+    from scorecard.simulator import get_episode_set
+
+    from ..envs import set_sim_threads, sim_config
+
+    torch.set_num_threads(1)
+    set_sim_threads(1)
+    agent, cfg, ckpt = load_agent(job.checkpoint)
+    sim_cfg = sim_config(cfg.env.sim)
+    index, count = job.shard
+    episodes = get_episode_set(job.episode_set, job.episodes, job.set_seed, sim_cfg)[index::count]
+    memory_stats: dict[str, Any] = {}
+    if job.setting == "baseline":
+        policy: AgentPolicy = AgentPolicy(agent, deterministic=True)
+        records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+    elif job.setting == "context0":
+        policy = MemoryPolicy(agent, None, None)
+        records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+    else:
+        own = client is None
+        mem = MemoryClient(job.memory, actor=job.agent_id) if own else client
+        assert mem is not None
+        try:
+            buffer = job.buffer or open_eval_buffer(mem, agent, job.setting,
+                                                    trained_buffer_of(job.checkpoint))
+            online = job.online if job.setting in ("online", "both") else None
+            policy = MemoryPolicy(agent, mem, buffer, online=online, agent_id=job.agent_id)
+            try:
+                records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+                stats = mem.get_buffer(buffer)
+                memory_stats = {"buffer_size": stats.size, "online_stored": policy.stored,
+                                "queries": stats.queries_total}
+            finally:
+                if job.buffer is None:
+                    mem.delete_buffer(buffer)
+        finally:
+            if own:
+                mem.close()
+    dicts = [r.to_dict() for r in records]
+    return {"job": job.model_dump(), "summary": summarize(dicts), "records": dicts,
+            "memory": memory_stats, "global_step": ckpt.get("global_step")}

@@ -1,0 +1,61 @@
+"""A fleet: several agents (simulated robots) sharing one online buffer.
+
+Over HTTP every agent is its own process talking to one memory service (started here with
+`memory="serve"`, or an existing one at http://host:port); with an embedded address the
+agents are threads of this process sharing one in-process engine. Each agent plays its own
+shard of the episode set, stores its episodes' scorecards in the shared buffer and reads what
+every other agent stored.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from contextlib import nullcontext
+from multiprocessing import get_context
+from typing import Any
+
+from scorecard.client import MemoryClient, parse_address
+
+from ..checkpoint import load_agent
+from ..evaluate import markdown_table, summarize
+from .deploy import BufferMode, open_eval_buffer
+from .evaluate import EvalJob, run_job, trained_buffer_of
+from .online import OnlineConfig
+
+
+def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set: str = "ood",
+              memory: str = "serve", mode: BufferMode = "online", labels: str = "rule",
+              envs: int = 8) -> dict[str, Any]:
+    """Run `agents` agents on one shared buffer; per-agent and fleet metrics + buffer stats."""
+    from scorecard.client.local import local_service
+
+    if agents < 1:
+        raise ValueError("a fleet needs at least one agent")
+    start = time.time()
+    server = local_service() if memory == "serve" else nullcontext(memory)
+    with server as address:
+        kind, _ = parse_address(address)
+        agent, _, _ = load_agent(checkpoint)
+        buffer = f"fleet-{mode}-{uuid.uuid4().hex[:8]}"
+        with MemoryClient(address, actor="fleet") as mem:
+            open_eval_buffer(mem, agent, mode, trained_buffer_of(checkpoint), name=buffer)
+            jobs = [EvalJob(checkpoint=checkpoint, setting=mode, episode_set=episode_set,
+                            episodes=episodes, envs=envs, memory=address, buffer=buffer,
+                            online=OnlineConfig(labels=labels),  # type: ignore[arg-type]
+                            agent_id=f"robot-{i}", shard=(i, agents)) for i in range(agents)]
+            if kind == "http":
+                with ProcessPoolExecutor(agents, mp_context=get_context("spawn")) as pool:
+                    results = list(pool.map(run_job, jobs))
+            else:  # one process: the agents share this client's engine
+                with ThreadPoolExecutor(agents) as pool:
+                    results = list(pool.map(lambda j: run_job(j, mem), jobs))
+            stats = mem.get_buffer(buffer)
+            mem.delete_buffer(buffer)
+    columns = {j.agent_id: r["summary"] for j, r in zip(jobs, results)}
+    columns["fleet"] = summarize([rec for r in results for rec in r["records"]])
+    return {"table": markdown_table(columns), "buffer": stats.model_dump(mode="json"),
+            "address": address if kind == "http" else address, "wall_s": time.time() - start,
+            "per_agent_stored": {j.agent_id: r["memory"].get("online_stored", 0)
+                                 for j, r in zip(jobs, results)}}

@@ -1,0 +1,87 @@
+"""Training-free online adaptation (paper, "Deployment phase: Online Selection and Labeling").
+
+During evaluation episodes, with no gradient step: when an episode ends, its steps are scored
+by a surprise heuristic, the top p% are stored in the online buffer, labelled by one of three
+strategies. The scoring and labelling use only what a deployed robot knows (its critic, its
+own collisions, whether it reached the goal), never the simulator's training reward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from .selection import sparse_gae, top_fraction, value_surprise
+
+Scoring = Literal["sparse_gae", "value_td"]
+Labeling = Literal["rule", "value", "sign_return"]
+
+
+class OnlineConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    scoring: Scoring = Field("sparse_gae", description="sparse_gae: GAE with r' = +-1 at the "
+                             "end only; value_td: |V_{t+1} - V_t|")
+    labels: Labeling = Field("rule", description="rule: -1 for a human collision at t_n or a "
+                             "failed episode, +1 otherwise (the paper's choice); value: tanh(V_t); "
+                             "sign_return: sgn of the episode's return")
+    top_p: float = Field(0.05, gt=0, le=1)
+    lookahead: int = Field(6, ge=0, description="k, as in training")
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+
+
+@dataclass
+class EpisodeTrace:
+    """What one world's robot remembers of its current episode, step by step."""
+
+    states: list[torch.Tensor] = field(default_factory=list)  # entry state of step t (h_t)
+    actions: list[int] = field(default_factory=list)
+    values: list[float] = field(default_factory=list)
+    human_collision: list[bool] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+@dataclass
+class OnlineEntries:
+    states: torch.Tensor   # (n, D): state of step t_n - k
+    actions: np.ndarray    # (n,): action of step t_n - k
+    q: np.ndarray          # (n,)
+    steps: np.ndarray      # (n,): t_n
+    collided: np.ndarray   # (n,): human collision at t_n
+
+
+def label(trace: EpisodeTrace, picks: np.ndarray, success: bool, how: Labeling) -> np.ndarray:
+    if how == "rule":
+        bad = np.asarray(trace.human_collision)[picks] | (not success)
+        return np.where(bad, -1.0, 1.0)
+    if how == "value":
+        return np.tanh(np.asarray(trace.values)[picks])
+    return np.full(len(picks), float(np.sign(sum(trace.rewards))))
+
+
+def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: OnlineConfig
+                  ) -> OnlineEntries | None:
+    """Score a finished episode, keep the top p% of its steps, build their entries."""
+    n = len(trace)
+    if n == 0:
+        return None
+    values = torch.tensor(trace.values)
+    if cfg.scoring == "sparse_gae":
+        scores = sparse_gae(values, success, terminated, cfg.gamma, cfg.gae_lambda).abs()
+    else:
+        scores = value_surprise(values, terminated)
+    (picks,) = top_fraction(scores, cfg.top_p)
+    picks = picks.numpy()
+    back = np.maximum(picks - cfg.lookahead, 0)  # t_n - k, clamped to the episode's first step
+    states = torch.stack(trace.states)[torch.as_tensor(back)]
+    return OnlineEntries(states=states, actions=np.asarray(trace.actions)[back],
+                         q=label(trace, picks, success, cfg.labels), steps=picks,
+                         collided=np.asarray(trace.human_collision)[picks])

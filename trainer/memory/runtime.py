@@ -1,0 +1,194 @@
+"""The memory module at run time: the agent's side of the scorecard memory, talking to the
+buffer only through the client SDK (embedded by default, a shared service over HTTP).
+
+Training (`TrainingMemory`):
+  rollout  query with f_c(h_{t-1}); the service picks the top-K; m_hat_t is computed from the
+           retrieved raw states with the current heads (`pooled_from_entries`), and the
+           retrieval is kept in the rollout storage.
+  fill     after GAE, the top p% of the rollout's steps by |A| are stored: key f_c(h_{t_n-k}),
+           action a_{t_n-k}, label Q_bar_{t_n} = tanh(V + A), raw state h_{t_n-k}.
+  update   alpha and m_n are recomputed differentiably over the same retrieved entries, so
+           f_c, f_m, f_v and E learn; L_orth is added on the rollout's query features.
+  rekey    optional (off by default, beyond the paper): re-key the buffer with the new f_c.
+
+Deployment (`retrieve_pooled`): m_hat_t straight from the service's pooled features.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from scorecard.client import MemoryClient, Retrieval
+
+from ..agent import Agent, AgentOutput
+from ..config import MemoryConfig
+from ..rollout import Obs, RolloutStorage
+from .heads import MemoryHeads, orthogonality_loss
+from .selection import saturated_q, top_fraction
+
+
+def heads_of(agent: Agent) -> MemoryHeads:
+    if agent.memory is None:
+        raise ValueError("this agent has no memory heads (memory.enabled was false)")
+    return agent.memory
+
+
+def ensure_buffer(client: MemoryClient, name: str, agent: Agent) -> None:
+    """Create the buffer for this agent's heads (idempotent for an identical config)."""
+    heads = heads_of(agent)
+    client.create_buffer(name, dim=heads.cfg.proj_dim, num_actions=heads.num_actions,
+                         capacity=heads.cfg.capacity, state_dim=heads.query_dim)
+
+
+def retrieve_pooled(client: MemoryClient, buffer: str, agent: Agent, h_prev: torch.Tensor,
+                    obs: Obs) -> tuple[torch.Tensor, Retrieval]:
+    """Deployment path: m_hat_t (B, M) from the service's pooled features."""
+    heads = heads_of(agent)
+    with torch.no_grad():
+        query = heads.project(agent.query_features(h_prev, obs))
+        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.cfg.tau)
+        nonempty = torch.full((query.shape[0],), r.k > 0)
+        m_hat = heads.pooled_from_service(torch.as_tensor(r.pooled_key),
+                                          torch.as_tensor(r.pooled_action_hist),
+                                          torch.as_tensor(r.pooled_q), nonempty)
+    return m_hat, r
+
+
+def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(states (B, K, D), actions (B, K), q (B, K), valid (B, K)), padded to K."""
+    b, k = r.batch_size, r.k
+    states = torch.zeros(b, top_k, state_dim)
+    actions = torch.zeros(b, top_k, dtype=torch.long)
+    q = torch.zeros(b, top_k)
+    valid = torch.zeros(b, top_k, dtype=torch.bool)
+    if k:
+        if r.states is None or r.states.shape[-1] != state_dim:
+            raise ValueError("the buffer's entries carry no raw states of the query size; "
+                             "training recomputes keys from them")
+        states[:, :k] = torch.as_tensor(r.states)
+        actions[:, :k] = torch.as_tensor(r.actions)
+        q[:, :k] = torch.as_tensor(r.q)
+        valid[:, :k] = True
+    return states, actions, q, valid
+
+
+class TrainingMemory:
+    """One training run's buffer and the hooks that plug it into rollout, GAE and PPO."""
+
+    def __init__(self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer"):
+        self.agent = agent
+        self.heads = heads_of(agent)
+        self.cfg: MemoryConfig = self.heads.cfg
+        self.client = client
+        self.buffer = buffer
+        self.agent_id = agent_id
+        self.storage: RolloutStorage | None = None
+        self.stored_total = 0
+        ensure_buffer(client, buffer, agent)
+
+    # -- rollout -------------------------------------------------------------------------------
+
+    def attach(self, storage: RolloutStorage) -> None:
+        """Allocate the per-step retrieval tensors in the rollout storage."""
+        t, b, k, d = storage.num_steps, storage.num_envs, self.cfg.top_k, self.heads.query_dim
+        storage.aux.update({
+            "mem_query": torch.zeros(t, b, d), "mem_states": torch.zeros(t, b, k, d),
+            "mem_actions": torch.zeros(t, b, k, dtype=torch.long), "mem_q": torch.zeros(t, b, k),
+            "mem_valid": torch.zeros(t, b, k, dtype=torch.bool), "mem_alpha": torch.zeros(t, b, k),
+        })
+        self.storage = storage
+
+    @torch.no_grad()
+    def rollout_extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
+        """ExtraFn for `collect_rollout`: m_hat_t for every world; records step t's retrieval."""
+        feats = self.agent.query_features(h_prev, obs)
+        r = self.client.query(self.buffer, self.heads.project(feats).numpy(), k=self.cfg.top_k,
+                              tau=self.cfg.tau, include_states=True)
+        states, actions, q, valid = entries_from_retrieval(r, self.cfg.top_k, self.heads.query_dim)
+        m_hat, alpha = self.heads.pooled_from_entries(feats, states, actions, q, valid)
+        if t is not None and self.storage is not None:
+            aux = self.storage.aux
+            aux["mem_query"][t], aux["mem_states"][t] = feats, states
+            aux["mem_actions"][t], aux["mem_q"][t], aux["mem_valid"][t] = actions, q, valid
+            aux["mem_alpha"][t] = alpha
+        return m_hat
+
+    # -- update --------------------------------------------------------------------------------
+
+    def update_extra(self, mb: Any) -> torch.Tensor:
+        """ExtraProvider for `ppo_update`: m_hat recomputed with gradients over the entries
+        retrieved at rollout time (the top-K choice itself is not differentiated)."""
+        a = mb.aux
+        m_hat, _ = self.heads.pooled_from_entries(a["mem_query"], a["mem_states"],
+                                                  a["mem_actions"], a["mem_q"], a["mem_valid"])
+        return m_hat
+
+    def aux_loss(self, mb: Any, out: AgentOutput) -> torch.Tensor:
+        """AuxLoss for `ppo_update`: orth_coef * L_orth on a sample of the minibatch's queries."""
+        if not self.cfg.orth_coef:
+            return torch.zeros(())
+        feats = mb.aux["mem_query"].reshape(-1, self.heads.query_dim)
+        if feats.shape[0] > self.cfg.orth_samples:
+            feats = feats[torch.randperm(feats.shape[0])[: self.cfg.orth_samples]]
+        return self.cfg.orth_coef * orthogonality_loss(self.heads.project(feats))
+
+    # -- filling -------------------------------------------------------------------------------
+
+    def entry_states(self, storage: RolloutStorage) -> tuple[torch.Tensor, torch.Tensor]:
+        """(state, action) of step t - k for every (t, b), clamped to the episode's first step.
+
+        With the paper's hidden-state query the state is h_{t-k} (kept across rollouts); the
+        observation-feature ablations use the query feature of step t - k, clamped to the
+        rollout's first step as well (those features keep no history)."""
+        k = self.cfg.lookahead
+        if self.cfg.query == "hidden":
+            return storage.lookback(k)
+        idx = storage.lookback_steps(k)
+        cols = torch.arange(storage.num_envs)[None, :].expand_as(idx)
+        return storage.aux["mem_query"][idx, cols], storage.actions[idx, cols]
+
+    @torch.no_grad()
+    def fill_from_rollout(self, storage: RolloutStorage, step: int | None = None) -> int:
+        """Store the top p% of the rollout's steps by |A| (call after GAE). Returns the count."""
+        t_idx, b_idx = top_fraction(storage.advantages.abs(), self.cfg.top_p)
+        if len(t_idx) == 0:
+            return 0
+        states, actions = self.entry_states(storage)
+        s = states[t_idx, b_idx]
+        q = saturated_q(storage.values, storage.advantages)[t_idx, b_idx]
+        self.client.store(
+            self.buffer, self.heads.project(s).numpy(), actions[t_idx, b_idx].numpy(),
+            q.numpy().astype(np.float64), advantages=storage.advantages[t_idx, b_idx].numpy(),
+            sources="train", agent_ids=self.agent_id, steps=storage.episode_step[t_idx, b_idx].numpy(),
+            states=s.numpy())
+        self.stored_total += len(t_idx)
+        return len(t_idx)
+
+    # -- maintenance ---------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def rekey(self) -> int:
+        """Re-key every entry with the current f_c from its raw state (one atomic batch)."""
+        return rekey_buffer(self.client, self.buffer, self.heads)
+
+    def export(self, path: str | Path) -> Path:
+        self.client.export_buffer(self.buffer, path)
+        return Path(path)
+
+
+@torch.no_grad()
+def rekey_buffer(client: MemoryClient, buffer: str, heads: MemoryHeads) -> int:
+    ids, states = [], []
+    for entry in client.iter_entries(buffer):
+        if entry.state is not None:
+            ids.append(entry.id)
+            states.append(np.asarray(entry.state, np.float32))
+    if not ids:
+        return 0
+    keys = heads.project(torch.as_tensor(np.stack(states))).numpy()
+    return client.rekey(buffer, ids, keys).updated

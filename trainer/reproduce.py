@@ -1,0 +1,256 @@
+"""`scorecard reproduce`: the paper's Tables II-V and the query-latency figure, regenerated on
+our simulator from the shipped checkpoints, into results/<mode>/ as markdown, JSON and PNG.
+
+  quick  seed 1, Tables II and III only, few episodes: the README demo (minutes)
+  full   every seed and table, 200 episodes per seed and column (about an hour on 2 cores)
+
+Every cell pools the episodes of all seeds (same episode set for each seed) and shows mean
+[95% CI]; per-seed success rates are listed under each table. The evaluations are independent
+jobs run side by side in worker processes; they reach memory through the client SDK at one
+address (`--memory serve` starts a local memory service that all workers share).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import nullcontext
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from .evaluate import markdown_table, summarize
+from .memory.evaluate import EvalJob, Setting, run_job
+from .memory.online import OnlineConfig
+
+CHECKPOINTS = Path("checkpoints")
+
+
+@dataclass(frozen=True)
+class Column:
+    label: str
+    run: str                  # checkpoint folder under checkpoints/, "{seed}" filled in
+    setting: Setting
+    labels: str = "rule"      # online labelling strategy
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    name: str
+    title: str
+    episode_set: str
+    columns: tuple[Column, ...]
+    paper: str                # the paper's numbers, for the caption
+    full_only: bool = False
+    seeds: tuple[int, ...] | None = None  # None: every seed of the mode
+
+
+MEM = "memory/seed{seed}"
+BASE = "continue_baseline/seed{seed}"
+TABLES = (
+    TableSpec("table2", "Table II (in-distribution): explicit memory", "id", (
+        Column("baseline", BASE, "baseline"),
+        Column("context = 0", MEM, "context0"),
+        Column("context = m_hat (trained buffer)", MEM, "trained"),
+    ), "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; SCT 28.50 / 29.56 / 30.45; "
+       "#HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21"),
+    TableSpec("table3", "Table III (OOD: density 0.2, grouping, idling, wild): online adaptation",
+              "ood", (
+        Column("baseline", BASE, "baseline"),
+        Column("trained buffer", MEM, "trained"),
+        Column("online buffer", MEM, "online"),
+    ), "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; SCT 20.41 / 20.72 / 23.12; "
+       "#HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"),
+    TableSpec("table4", "Table IV (in-distribution): memory query features", "id", (
+        Column("hidden state + L_orth", MEM, "trained"),
+        Column("hidden state", "ablations/no_orth/seed{seed}", "trained"),
+        Column("all obs", "ablations/query_obs/seed{seed}", "trained"),
+        Column("human feats", "ablations/query_human/seed{seed}", "trained"),
+        Column("hidden + L_orth + rekey (ours)", "ablations/rekey/seed{seed}", "trained"),
+    ), "paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
+       "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61", full_only=True,
+       seeds=(1,)),
+    TableSpec("table5", "Table V (OOD): online labelling strategies", "ood", (
+        Column("trained buffer", MEM, "trained"),
+        Column("online: rule-based", MEM, "online", "rule"),
+        Column("online: predicted value", MEM, "online", "value"),
+        Column("online: sgn(R)", MEM, "online", "sign_return"),
+    ), "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
+       "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70", full_only=True),
+)
+
+MODES = {"quick": {"seeds": (1,), "episodes": 40}, "full": {"seeds": (1, 2, 3), "episodes": 200}}
+
+
+def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
+         checkpoints: Path = CHECKPOINTS) -> list[tuple[TableSpec, Column, int, EvalJob]]:
+    m = MODES[mode]
+    n = episodes or m["episodes"]
+    out = []
+    for table in TABLES:
+        if table.full_only and mode != "full":
+            continue
+        for col in table.columns:
+            for seed in table.seeds or seeds or m["seeds"]:
+                ckpt = checkpoints / col.run.format(seed=seed) / "model.pt"
+                job = EvalJob(checkpoint=str(ckpt), setting=col.setting,
+                              episode_set=table.episode_set, episodes=n, memory=memory,
+                              online=OnlineConfig(labels=col.labels),  # type: ignore[arg-type]
+                              agent_id=f"{table.name}-s{seed}", label=col.label)
+                out.append((table, col, seed, job))
+    return out
+
+
+def _run_all(jobs: list[EvalJob], workers: int, progress: bool) -> list[dict[str, Any]]:
+    from rich.progress import Progress
+
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    # Expensive jobs first, so the pool does not end on one long straggler.
+    order = sorted(range(len(jobs)), key=lambda i: jobs[i].episode_set != "ood")
+    ctx = get_context("spawn")  # torch and numba threads do not survive fork well
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, \
+            Progress(disable=not progress) as bar:
+        task = bar.add_task("evaluations", total=len(jobs))
+        futures = {pool.submit(run_job, jobs[i]): i for i in order}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            bar.advance(task)
+    return [r for r in results if r is not None]
+
+
+def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
+                 results: list[dict[str, Any]]) -> dict[str, str]:
+    """Pool each column's records over seeds; markdown per table."""
+    out: dict[str, str] = {}
+    for table in TABLES:
+        rows = [(c, s, r) for (t, c, s, _), r in zip(planned, results) if t.name == table.name]
+        if not rows:
+            continue
+        columns: dict[str, Any] = {}
+        per_seed: dict[str, list[str]] = {}
+        for col in table.columns:
+            mine = [(s, r) for c, s, r in rows if c == col]
+            records = [rec for _, r in mine for rec in r["records"]]
+            columns[col.label] = summarize(records)
+            per_seed[col.label] = [f"seed {s}: {100 * r['summary']['success']['mean']:.1f}"
+                                   for s, r in mine]
+        seeds = sorted({s for _, s, _ in rows})
+        n = rows[0][2]["job"]["episodes"]
+        text = (f"{table.title}; set `{table.episode_set}`, first {n} episodes per seed, "
+                f"seeds {seeds}, deterministic actions; cells are mean [95% CI] over the pooled "
+                f"episodes.\n\n" + markdown_table(columns)
+                + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
+                + f"\n\n({table.paper})\n")
+        out[table.name] = text
+    return out
+
+
+def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    labels = list(columns)
+    for ax, key, title, scale in ((axes[0], "success", "SR (%)", 100),
+                                  (axes[1], "human_collisions", "#HC per episode", 1)):
+        means = [columns[k][key]["mean"] * scale for k in labels]
+        lo = [m - columns[k][key]["ci95"][0] * scale for m, k in zip(means, labels)]
+        hi = [columns[k][key]["ci95"][1] * scale - m for m, k in zip(means, labels)]
+        ax.bar(range(len(labels)), means, yerr=[lo, hi], capsize=4, color="#6a9fd4")
+        ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
+        ax.set_title(title)
+    fig.suptitle(name)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries: int = 300
+                    ) -> dict[int, tuple[float, float]]:
+    """(median, p90) ms of single queries (batch 1, K = 5, the agent's key size) per size."""
+    import numpy as np
+
+    from scorecard.client import MemoryClient
+
+    rng = np.random.default_rng(0)
+    out = {}
+    with MemoryClient(address) as mem:
+        for n in sizes:
+            name = f"latency-{n}-{rng.integers(1 << 30)}"
+            mem.create_buffer(name, dim=dim, num_actions=29, capacity=n)
+            try:
+                for chunk in np.array_split(np.arange(n), max(1, n // 1024)):
+                    mem.store(name, rng.normal(size=(len(chunk), dim)),
+                              rng.integers(0, 29, len(chunk)), np.tanh(rng.normal(size=len(chunk))))
+                q = rng.normal(size=(queries, dim)).astype(np.float32)
+                times = []
+                for i in range(queries):
+                    t0 = time.perf_counter()
+                    mem.query(name, q[i], k=5)
+                    times.append((time.perf_counter() - t0) * 1e3)
+            finally:
+                mem.delete_buffer(name)
+            out[n] = (float(np.median(times)), float(np.percentile(times, 90)))
+    return out
+
+
+def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024, 2048, 4096)
+                  ) -> str:
+    """Query latency vs buffer size: embedded engine, and the service over HTTP if running."""
+    backends = {"embedded": query_latencies("memory://", sizes)}
+    if http_address:
+        backends["service over HTTP"] = query_latencies(http_address, sizes)
+    head = "| buffer size | " + " | ".join(f"{b}: median / p90 (ms)" for b in backends) + " |"
+    lines = [head, "|---|" + "---|" * len(backends)]
+    for n in sizes:
+        cells = [f"{v[n][0]:.3f} / {v[n][1]:.3f}" for v in backends.values()]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: str = "serve",
+              episodes: int | None = None, seeds: tuple[int, ...] | None = None,
+              workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
+              echo: Any = print) -> dict[str, str]:
+    from scorecard.client.local import local_service
+
+    out = Path(out_dir or f"results/{mode}")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.time()
+    server = local_service() if memory == "serve" else nullcontext(memory)
+    with server as address:
+        if memory == "serve":
+            echo(f"memory service started at {address}")
+        planned = plan(mode, episodes, seeds, address, checkpoints)
+        missing = sorted({j.checkpoint for *_, j in planned if not Path(j.checkpoint).exists()})
+        if missing:
+            raise FileNotFoundError("missing checkpoints: " + ", ".join(missing))
+        echo(f"{len(planned)} evaluations, {workers} workers")
+        results = _run_all([j for *_, j in planned], workers, progress)
+        latency = latency_table(address if address.startswith("http") else None)
+    tables = build_tables(planned, results)
+    for name, text in tables.items():
+        (out / f"{name}.md").write_text(text)
+        cols = {}
+        for (t, c, s, _), r in zip(planned, results):
+            if t.name == name:
+                cols.setdefault(c.label, []).extend(r["records"])
+        plot_table(name, {k: summarize(v) for k, v in cols.items()}, out / f"{name}.png")
+    latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
+               "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency)
+    (out / "latency.md").write_text(latency)
+    (out / "results.json").write_text(json.dumps(
+        [{"table": t.name, "column": c.label, "seed": s, **{k: r[k] for k in
+          ("job", "summary", "memory", "global_step")}} for (t, c, s, _), r in zip(planned, results)],
+        indent=1))
+    minutes = (time.time() - start) / 60
+    tables["latency"] = latency
+    (out / "README.md").write_text(
+        f"# `scorecard reproduce --mode {mode}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
+        + "\n".join(tables[k] for k in tables if k != "latency") + "\n## Query latency\n\n" + latency)
+    return tables
