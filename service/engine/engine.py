@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ..schemas import BufferConfig
-from . import snapshot
+from . import snapshot, topk
 from .blas import limit_blas_threads
 from .buffer import Buffer
 from .errors import Conflict, InvalidInput, NotFound
@@ -32,6 +32,7 @@ class MemoryEngine:
         """Open (and lock) the store at once; rebuild the indexes now, or later with `load()`."""
         if blas_threads is not None:
             limit_blas_threads(blas_threads)
+        topk.warm_up()  # compile the search kernel now, not in the first request
         self.data_dir = None if data_dir is None else Path(data_dir)
         self.store = SqliteStore(self.data_dir, durability)
         self._buffers: dict[str, Buffer] = {}

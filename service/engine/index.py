@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import topk
+
 _EPS = 1e-12  # a zero vector gets unit-norm zero: similarity 0 to everything
 
 
@@ -38,6 +40,8 @@ class SearchResult:
 
 class VectorIndex:
     """Slots of keys, actions and labels with FIFO order by id."""
+
+    use_kernel = True  # the compiled top-K (topk.py) when numba is there; tests run both paths
 
     def __init__(self, dim: int, num_actions: int, capacity: int) -> None:
         self.dim = dim
@@ -140,6 +144,13 @@ class VectorIndex:
             return self._empty(b)
         high = self._high
         sims = unit_rows(queries) @ self.unit_t[:, :high]  # (B, high)
+        if topk.search_kernel is not None and self.use_kernel:
+            ids, top, weights, actions, q, slots, pooled_key, hist, pooled_q = topk.search_kernel(
+                sims, self.ids[:high], self.actions, self.q, self.keys, k_eff, float(tau),
+                self.num_actions)
+            return SearchResult(ids=ids, similarities=top, weights=weights, actions=actions, q=q,
+                                slots=slots, pooled_key=pooled_key, pooled_action_hist=hist,
+                                pooled_q=pooled_q)
         has_holes = high > size
         if has_holes:
             sims += self._penalty[:high]
