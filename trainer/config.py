@@ -140,6 +140,10 @@ class MemoryConfig(_Strict):
                         "update (beyond the paper; an ablation row)")
     learning_rate: float | None = Field(
         None, gt=0, description="learning rate of f_c, f_m, f_v, E (None: the PPO rate)")
+    input_scale: float = Field(
+        1.0, gt=0, description="m_hat is multiplied by this at the GRU input. The GRU's memory "
+        "columns start at zero and gate every gradient the heads get; with Adam, a scale c "
+        "acts as a c-fold learning rate for those columns alone")
 
 
 class TrainConfig(_Strict):

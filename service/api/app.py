@@ -26,6 +26,7 @@ from ..schemas import (
     StoreRequest,
 )
 from .errors import install_error_handlers
+from .fastlane import QueryFastLane
 from .metrics import Metrics, MetricsMiddleware
 from .routes import router
 
@@ -109,6 +110,8 @@ def create_app(
 
     # Request models read by hand (JSON or msgpack) still belong in the OpenAPI components.
     _register_schemas(app, [BufferConfig, StoreRequest, QueryRequest, RelabelRequest, RekeyRequest, EntryPage])
+    query_route = next(r for r in router.routes if getattr(r, "path", "") == "/v1/buffers/{name}/query")
+    app.add_middleware(QueryFastLane, state=app.state, route=query_route)  # inside the metrics
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app
 
