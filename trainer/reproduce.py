@@ -1,7 +1,7 @@
 """`scorecard reproduce`: the paper's Tables II-V and the query-latency figure, regenerated on
 our simulator from the shipped checkpoints, into results/<mode>/ as markdown, JSON and PNG.
 
-  quick  seed 1, Tables II and III only, few episodes: the README demo (minutes)
+  quick  seed 1, Tables II and III only, 100 episodes: the README demo (a few minutes)
   full   every seed and table, 200 episodes per seed and column (about an hour on 2 cores)
 
 Every cell pools the episodes of all seeds (same episode set for each seed) and shows mean
@@ -49,6 +49,9 @@ class TableSpec:
 
 MEM = "memory/seed{seed}"
 BASE = "continue_baseline/seed{seed}"
+BOOST = "memory_boost/seed{seed}"
+BOOSTED = ("memory columns boosted: memory.input_scale 10 and memory.learning_rate 1e-3, "
+           "otherwise configs/memory.yaml")
 TABLES = (
     TableSpec("table2", "Table II (in-distribution): explicit memory", "id", (
         Column("baseline", BASE, "baseline"),
@@ -79,9 +82,21 @@ TABLES = (
         Column("online: sgn(R)", MEM, "online", "sign_return"),
     ), "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
        "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70", full_only=True),
+    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED, "id", (
+        Column("baseline", BASE, "baseline"),
+        Column("context = 0", BOOST, "context0"),
+        Column("context = m_hat (trained buffer)", BOOST, "trained"),
+    ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
+       full_only=True),
+    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED, "ood", (
+        Column("baseline", BASE, "baseline"),
+        Column("trained buffer", BOOST, "trained"),
+        Column("online buffer", BOOST, "online"),
+    ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
+       full_only=True),
 )
 
-MODES = {"quick": {"seeds": (1,), "episodes": 40}, "full": {"seeds": (1, 2, 3), "episodes": 200}}
+MODES = {"quick": {"seeds": (1,), "episodes": 100}, "full": {"seeds": (1, 2, 3), "episodes": 200}}
 
 
 def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
@@ -101,6 +116,10 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
                               agent_id=f"{table.name}-s{seed}", label=col.label)
                 out.append((table, col, seed, job))
     return out
+
+
+def _job_key(job: EvalJob) -> str:
+    return job.model_dump_json(exclude={"agent_id", "label"})
 
 
 def _run_all(jobs: list[EvalJob], workers: int, progress: bool) -> list[dict[str, Any]]:
@@ -230,8 +249,13 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         missing = sorted({j.checkpoint for *_, j in planned if not Path(j.checkpoint).exists()})
         if missing:
             raise FileNotFoundError("missing checkpoints: " + ", ".join(missing))
-        echo(f"{len(planned)} evaluations, {workers} workers")
-        results = _run_all([j for *_, j in planned], workers, progress)
+        # Tables share columns (Table V's first two are Table III's): run each job once.
+        unique: dict[str, EvalJob] = {}
+        for *_, job in planned:
+            unique.setdefault(_job_key(job), job)
+        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {workers} workers")
+        done = dict(zip(unique, _run_all(list(unique.values()), workers, progress)))
+        results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
     tables = build_tables(planned, results)
     for name, text in tables.items():

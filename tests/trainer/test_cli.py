@@ -20,4 +20,16 @@ def test_plot_command_writes_png(tmp_path):
 
 def test_commands_are_registered():
     names = {c.name or c.callback.__name__ for c in app.registered_commands}
-    assert {"train", "eval", "plot", "table1"} <= names
+    assert {"train", "eval", "plot", "table1", "reproduce", "fleet"} <= names
+
+
+def test_reproduce_and_fleet_reject_bad_options(tmp_path):
+    res = CliRunner().invoke(app, ["reproduce", "--mode", "fast"])
+    assert res.exit_code == 2 and "quick" in res.output
+    res = CliRunner().invoke(app, ["reproduce", "--memory", "memory://",
+                                   "--checkpoints", str(tmp_path), "--no-progress"])
+    assert res.exit_code != 0 and "missing checkpoints" in str(res.exception)
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"")
+    res = CliRunner().invoke(app, ["fleet", str(ckpt), "--buffer-mode", "trained"])
+    assert res.exit_code == 2 and "online or both" in res.output
