@@ -37,6 +37,16 @@ def _filled(agent: Agent, client: MemoryClient, n: int = 12, name: str = "buf") 
     return mem
 
 
+def _rollout(mem: TrainingMemory, agent: Agent, steps: int, envs: int, seed: int) -> RolloutStorage:
+    """One rollout of the fake env with the memory plugged in."""
+    vec = make_fake_vector_env(envs, budget=5, seed=seed)
+    obs, _ = vec.reset(seed=seed)
+    storage = RolloutStorage(steps, envs, obs_layout(vec), 16, 6, history=8)
+    mem.attach(storage)
+    collect_rollout(vec, agent, storage, RolloutState.initial(obs, agent), extra_fn=mem.rollout_extra)
+    return storage
+
+
 # --- selection ---------------------------------------------------------------------------------
 
 def test_saturated_q_is_tanh_of_value_plus_advantage():
@@ -86,12 +96,7 @@ def test_alpha_recomputed_in_update_equals_service_alpha_at_rollout():
     agent = _agent(top_k=3)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
-        envs = make_fake_vector_env(3, budget=5, seed=2)
-        obs, _ = envs.reset(seed=2)
-        storage = RolloutStorage(6, 3, obs_layout(envs), 16, 6, history=8)
-        mem.attach(storage)
-        state = RolloutState.initial(obs, agent)
-        collect_rollout(envs, agent, storage, state, extra_fn=mem.rollout_extra)
+        storage = _rollout(mem, agent, steps=6, envs=3, seed=2)
         aux = storage.aux
         assert aux["mem_valid"].all()
         # What the service says for the same queries with the same weights:
@@ -112,13 +117,7 @@ def test_gradients_reach_f_c_f_m_f_v_and_action_embedding():
     agent = _agent(top_k=3)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
-        envs = make_fake_vector_env(2, budget=5, seed=3)
-        obs, _ = envs.reset(seed=3)
-        storage = RolloutStorage(4, 2, obs_layout(envs), 16, 6, history=8)
-        mem.attach(storage)
-        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent),
-                        extra_fn=mem.rollout_extra)
-        mb = make_sequences(storage, None)
+        mb = make_sequences(_rollout(mem, agent, steps=4, envs=2, seed=3), None)
         with torch.no_grad():  # as after some training: the GRU reads its memory columns
             agent.gru.weight_ih_l0[:, -6:] = 0.5
         out = agent.unroll(mb.obs, mb.h0, mb.episode_starts, mem.update_extra(mb))
@@ -171,12 +170,7 @@ def test_observation_query_ablations(query, dim):
     assert agent.query_features(torch.zeros(3, 16), _obs(3)).shape == (3, d)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
-        envs = make_fake_vector_env(2, budget=5, seed=4)
-        obs, _ = envs.reset(seed=4)
-        storage = RolloutStorage(5, 2, obs_layout(envs), 16, 6, history=8)
-        mem.attach(storage)
-        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent),
-                        extra_fn=mem.rollout_extra)
+        storage = _rollout(mem, agent, steps=5, envs=2, seed=4)
         storage.advantages = torch.randn(5, 2)
         assert mem.fill_from_rollout(storage) == 1
         assert client.get_buffer("buf").size == 13
