@@ -189,6 +189,23 @@ def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
     return out
 
 
+def influence_table(checkpoints: list[str], episodes: int = 30) -> str:
+    """`memory_influence` of every memory checkpoint evaluated (first 30 `id` episodes)."""
+    from .memory.influence import memory_influence
+
+    lines = ["| run | decisions | greedy action changed by m_hat | mean KL(with, without) | "
+             "GRU memory / observation column norm |", "|---|---:|---:|---:|---:|"]
+    for ckpt in checkpoints:
+        d = memory_influence(ckpt, episodes=episodes)
+        run = "/".join(Path(ckpt).parts[-3:-1])
+        lines.append(f"| {run} | {d['decisions']:.0f} | {100 * d['greedy_action_changed']:.2f}% | "
+                     f"{d['mean_kl']:.2e} | {d['gru_memory_column_norm']:.3f} / "
+                     f"{d['gru_observation_column_norm']:.3f} |")
+    return ("Each decision of the memory agent with its trained buffer against the same decision "
+            f"with m_hat zeroed (first {episodes} `id` episodes, same h and o).\n\n"
+            + "\n".join(lines) + "\n")
+
+
 def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries: int = 300
                     ) -> dict[int, tuple[float, float]]:
     """(median, p90) ms of single queries (batch 1, K = 5, the agent's key size) per size."""
@@ -235,7 +252,7 @@ def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024,
 def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: str = "serve",
               episodes: int | None = None, seeds: tuple[int, ...] | None = None,
               workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
-              echo: Any = print) -> dict[str, str]:
+              echo: Any = print, influence_episodes: int = 30) -> dict[str, str]:
     from scorecard.client.local import local_service
 
     out = Path(out_dir or f"results/{mode}")
@@ -258,6 +275,8 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
     tables = build_tables(planned, results)
+    memory_runs = sorted({j.checkpoint for *_, j in planned if j.setting != "baseline"})
+    tables["influence"] = influence_table(memory_runs, influence_episodes)
     for name, text in tables.items():
         (out / f"{name}.md").write_text(text)
         cols = {}
@@ -268,6 +287,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
                "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency)
     (out / "latency.md").write_text(latency)
+    (out / "influence.md").write_text(tables["influence"])
     (out / "results.json").write_text(json.dumps(
         [{"table": t.name, "column": c.label, "seed": s, **{k: r[k] for k in
           ("job", "summary", "memory", "global_step")}} for (t, c, s, _), r in zip(planned, results)],
@@ -276,5 +296,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     tables["latency"] = latency
     (out / "README.md").write_text(
         f"# `scorecard reproduce --mode {mode}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
-        + "\n".join(tables[k] for k in tables if k != "latency") + "\n## Query latency\n\n" + latency)
+        + "\n".join(tables[k] for k in tables if k not in ("latency", "influence"))
+        + "\n## How much the memory moves the policy\n\n" + tables["influence"]
+        + "\n## Query latency\n\n" + latency)
     return tables

@@ -339,10 +339,12 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     save_checkpoint(root / "continue_baseline" / "seed1" / "model.pt", Agent(base_cfg.agent),
                     base_cfg, 0, extra=ckpt["extra"])
     tables = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, workers=2,
-                       checkpoints=root, progress=False, echo=lambda *_: None)
-    assert set(tables) == {"table2", "table3", "latency"}
+                       checkpoints=root, progress=False, echo=lambda *_: None,
+                       influence_episodes=2)
+    assert set(tables) == {"table2", "table3", "latency", "influence"}
+    assert "| memory/seed1 |" in tables["influence"]
     for name in ("table2.md", "table3.md", "table2.png", "table3.png", "latency.md",
-                 "results.json", "README.md"):
+                 "influence.md", "results.json", "README.md"):
         assert (tmp_path / "out" / name).exists(), name
     assert "| metric | baseline | context = 0 | context = m_hat (trained buffer) |" in tables["table2"]
     assert "| episodes | 2 | 2 | 2 |" in tables["table3"]
