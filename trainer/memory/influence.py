@@ -27,6 +27,7 @@ class _Probe(MemoryPolicy):
         self.kl: list[np.ndarray] = []
         self.flips: list[np.ndarray] = []
         self.m_norm: list[np.ndarray] = []
+        self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
@@ -37,10 +38,17 @@ class _Probe(MemoryPolicy):
         with_memory = self.last.logits
         without = self.agent.step(o, self.last_h_in, start, None).logits
         p, q = torch.log_softmax(with_memory, -1), torch.log_softmax(without, -1)
-        self.kl.append((p.exp() * (p - q)).sum(-1).numpy())
-        self.flips.append((with_memory.argmax(-1) != without.argmax(-1)).numpy())
-        self.m_norm.append(self.extra_fn(self.last_h_in, o, None).norm(dim=-1).numpy())
+        self._step = ((p.exp() * (p - q)).sum(-1).numpy(),
+                      (with_memory.argmax(-1) != without.argmax(-1)).numpy(),
+                      self.extra_fn(self.last_h_in, o, None).norm(dim=-1).numpy())
         return actions
+
+    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                infos: dict[str, Any], active: np.ndarray) -> None:
+        super().observe(reward, terminated, truncated, infos, active)
+        if self._step is not None:  # count the decisions of worlds still playing an episode
+            for out, values in zip((self.kl, self.flips, self.m_norm), self._step):
+                out.append(values[active])
 
 
 def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 50,
