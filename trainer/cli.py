@@ -113,7 +113,7 @@ def reproduce(
     mode: str = typer.Option("quick", help="quick (README demo, minutes) or full (all tables)"),
     memory: str = MemoryAddress,
     episodes: int | None = typer.Option(None, help="episodes per seed and column "
-                                        "(default: quick 100, full 200)"),
+                                        "(default: quick 200, full 500)"),
     seeds: str | None = typer.Option(None, help="comma-separated seeds (default: quick 1, full 1,2,3)"),
     workers: int = typer.Option(2, help="evaluation processes side by side"),
     out: Path | None = typer.Option(None, help="output directory (default results/<mode>)"),

@@ -1,8 +1,8 @@
 """`scorecard reproduce`: the paper's Tables II-V and the query-latency figure, regenerated on
 our simulator from the shipped checkpoints, into results/<mode>/ as markdown, JSON and PNG.
 
-  quick  seed 1, Tables II and III only, 100 episodes: the README demo (a few minutes)
-  full   every seed and table, 200 episodes per seed and column (about an hour on 2 cores)
+  quick  seed 1, Tables II and III only, 200 episodes: the README demo (a few minutes)
+  full   every seed and table, 500 episodes per seed and column (about ten minutes)
 
 Every cell pools the episodes of all seeds (same episode set for each seed) and shows mean
 [95% CI]; per-seed success rates are listed under each table. The evaluations are independent
@@ -96,7 +96,9 @@ TABLES = (
        full_only=True),
 )
 
-MODES = {"quick": {"seeds": (1,), "episodes": 100}, "full": {"seeds": (1, 2, 3), "episodes": 200}}
+# Evaluation is cheap next to training (the full mode's 40 evaluations of 200 episodes took
+# 3.5 min), so the full mode plays 500 episodes per seed: 1,500 per cell, SR CI about +-2.5.
+MODES = {"quick": {"seeds": (1,), "episodes": 200}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 
 def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
@@ -279,6 +281,8 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     tables["influence"] = influence_table(memory_runs, influence_episodes)
     for name, text in tables.items():
         (out / f"{name}.md").write_text(text)
+        if name == "influence":
+            continue
         cols = {}
         for (t, c, s, _), r in zip(planned, results):
             if t.name == name:
