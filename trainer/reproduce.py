@@ -94,6 +94,21 @@ TABLES = (
         Column("online buffer", BOOST, "online"),
     ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
        full_only=True),
+    TableSpec("table2_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
+              "columns, seed 1), in distribution", "id", (
+        Column("N 512, p 5%", BOOST, "trained"),
+        Column("N 2048, p 5%", "ablations/boost_n2048/seed{seed}", "trained"),
+        Column("N 512, p 20%", "ablations/boost_p20/seed{seed}", "trained"),
+    ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
+       full_only=True, seeds=(1,)),
+    TableSpec("table3_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
+              "columns, seed 1), out of distribution with the online buffer (online p stays 5%)",
+              "ood", (
+        Column("N 512, p 5%", BOOST, "online"),
+        Column("N 2048, p 5%", "ablations/boost_n2048/seed{seed}", "online"),
+        Column("N 512, p 20%", "ablations/boost_p20/seed{seed}", "online"),
+    ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
+       full_only=True, seeds=(1,)),
 )
 
 # Evaluation is cheap next to training (the full mode's 40 evaluations of 200 episodes took

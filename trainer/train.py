@@ -20,9 +20,9 @@ from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
 from .curriculum import Curriculum
-from .memory.runtime import TrainingMemory
 from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
 from .gae import compute_gae
+from .memory.runtime import TrainingMemory
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutState, RolloutStorage, collect_rollout
@@ -206,9 +206,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 extra_provider=memory.update_extra if memory is not None else None,
                 aux_loss=memory.aux_loss if memory is not None else None)
             mem_scalars = memory_stats(memory, storage) if memory is not None else {}
-            if memory is not None:
-                if cfg.memory.rekey:
-                    memory.rekey()
+            if memory is not None and cfg.memory.rekey:
+                memory.rekey()
             t2 = time.perf_counter()
             global_step += steps_per_rollout
 
