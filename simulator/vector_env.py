@@ -163,16 +163,22 @@ Policy = Callable[[dict[str, np.ndarray], CrowdNavVectorEnv], np.ndarray]
 def run_episodes(
     policy: Policy, episodes: list[Episode], num_envs: int = 16, config: SimConfig | None = None,
     reset_fn: Callable[[np.ndarray], None] | None = None,
+    on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict, np.ndarray], None] | None = None,
 ) -> list[EpisodeRecord]:
     """Play a fixed set over `num_envs` worlds; returns exactly len(episodes) records (set order).
 
     `policy(obs, env) -> actions`; `reset_fn(mask)` is called with the worlds that started a new
-    episode (e.g. to zero recurrent state).
+    episode (e.g. to zero recurrent state); `on_step(reward, terminated, truncated, infos,
+    active)` sees every step's outcome, `active` marking the worlds that were playing an episode
+    (not idle) when it was taken.
     """
     env = make_vector_env(min(num_envs, len(episodes)), config, episodes=episodes)
     obs, _ = env.reset()
     while not env.all_done:
-        obs, _, term, trunc, _ = env.step(policy(obs, env))
+        active = env.active.copy()
+        obs, reward, term, trunc, infos = env.step(policy(obs, env))
+        if on_step is not None:
+            on_step(reward, term, trunc, infos, active)
         if reset_fn is not None and (term | trunc).any():
             reset_fn(term | trunc)
     order = {e.episode_id: k for k, e in enumerate(episodes)}

@@ -42,9 +42,14 @@ class AgentPolicy:
         self.hidden = torch.zeros(0)
         self.last: AgentOutput | None = None  # the latest decision (value, h_t): online memory
         self.last_h_in = torch.zeros(0)
+        self.last_extra: torch.Tensor | None = None  # the extra GRU input of that decision
 
     def reset(self, num_envs: int) -> None:
         self.hidden = self.agent.initial_state(num_envs)
+
+    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                infos: dict[str, Any], active: np.ndarray) -> None:
+        """Every step's outcome (see `play_episodes`); the plain agent needs none of it."""
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
@@ -53,7 +58,7 @@ class AgentPolicy:
         h_in = self.hidden * (~start).float()[:, None]
         extra = self.extra_fn(h_in, o, None) if self.extra_fn is not None else None
         out = self.agent.step(o, h_in, start, extra)
-        self.hidden, self.last, self.last_h_in = out.hidden, out, h_in
+        self.hidden, self.last, self.last_h_in, self.last_extra = out.hidden, out, h_in, extra
         if self.deterministic:
             return out.logits.argmax(-1).numpy()
         probs = torch.softmax(out.logits, -1)
@@ -118,6 +123,16 @@ def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
     return act, reset
 
 
+def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any
+                  ) -> list[Any]:
+    """EpisodeRecords of an AgentPolicy on the given episodes; the policy's `observe` sees
+    every step's outcome (a memory policy fills its online buffer from it)."""
+    from scorecard.simulator import run_episodes
+
+    act, reset = _agent_runner(policy)
+    return run_episodes(act, episodes, num_envs, sim_cfg, reset_fn=reset, on_step=policy.observe)
+
+
 def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,
                            sim_overrides: dict[str, Any], set_seed: int = 0) -> list[Any]:
     """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set."""
@@ -128,8 +143,7 @@ def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num
     cfg = sim_config(sim_overrides)
     episodes = get_episode_set(episode_set, num_episodes, set_seed, cfg)
     if isinstance(policy, AgentPolicy):
-        act, reset = _agent_runner(policy)
-        return run_episodes(act, episodes, num_envs, cfg, reset_fn=reset)
+        return play_episodes(policy, episodes, num_envs, cfg)
     return run_episodes(policy, episodes, num_envs, cfg)
 
 

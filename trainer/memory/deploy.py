@@ -1,6 +1,9 @@
 """The memory agent at evaluation / deployment time: a policy that reads a buffer through the
 client SDK, optionally fills an online buffer as episodes end, and the episode loop for it.
 
+Episodes are played by `scorecard.trainer.evaluate.play_episodes`, which hands every step's
+outcome to `MemoryPolicy.observe`.
+
 Buffer modes (what the agent retrieves from):
   trained   the buffer that shipped with the checkpoint, read-only
   online    an empty buffer, filled during evaluation (training-free adaptation)
@@ -48,7 +51,7 @@ class MemoryPolicy(AgentPolicy):
     """AgentPolicy whose extra GRU input is m_hat_t from a buffer (or zero: context = 0).
 
     With `online` set, each world keeps a trace of its episode and, when the episode ends,
-    the top p% of its steps go into `buffer` (call `observe` after every env step)."""
+    the top p% of its steps go into `buffer` (`observe` is called after every env step)."""
 
     def __init__(self, agent: Agent, client: MemoryClient | None, buffer: str | None,
                  deterministic: bool = True, seed: int = 0, online: OnlineConfig | None = None,
@@ -113,23 +116,3 @@ class MemoryPolicy(AgentPolicy):
             episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
             metas=[{"success": success, "human_collision": bool(c)} for c in picked.collided])
         self.stored += len(picked.q)
-
-
-def run_policy_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any
-                        ) -> list[Any]:
-    """Play a fixed episode set like the simulator's `run_episodes`, and let a memory policy
-    see every step's outcome (rewards, collisions, episode ends) for online filling."""
-    from scorecard.simulator import make_vector_env
-
-    env = make_vector_env(min(num_envs, len(episodes)), sim_cfg, episodes=episodes)
-    obs, _ = env.reset()
-    policy.reset(env.num_envs)
-    start = np.ones(env.num_envs, bool)
-    while not env.all_done:
-        active = env.active.copy()
-        obs, reward, term, trunc, infos = env.step(policy.act(obs, start))
-        if isinstance(policy, MemoryPolicy):
-            policy.observe(reward, term, trunc, infos, active)
-        start = term | trunc
-    order = {e.episode_id: k for k, e in enumerate(episodes)}
-    return sorted(env.records, key=lambda r: order.get(r.episode_id, 0))

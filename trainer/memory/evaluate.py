@@ -19,8 +19,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from scorecard.client import MemoryClient
 
 from ..checkpoint import load_agent
-from ..evaluate import AgentPolicy, summarize
-from .deploy import MemoryPolicy, open_eval_buffer, run_policy_episodes
+from ..evaluate import AgentPolicy, play_episodes, summarize
+from .deploy import MemoryPolicy, open_eval_buffer
 from .online import OnlineConfig
 
 Setting = Literal["baseline", "context0", "trained", "online", "both"]
@@ -69,10 +69,10 @@ def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
     memory_stats: dict[str, Any] = {}
     if job.setting == "baseline":
         policy: AgentPolicy = AgentPolicy(agent, deterministic=True)
-        records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg)
     elif job.setting == "context0":
         policy = MemoryPolicy(agent, None, None)
-        records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg)
     else:
         own = client is None
         mem = MemoryClient(job.memory, actor=job.agent_id) if own else client
@@ -83,7 +83,7 @@ def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
             online = job.online if job.setting in ("online", "both") else None
             policy = MemoryPolicy(agent, mem, buffer, online=online, agent_id=job.agent_id)
             try:
-                records = run_policy_episodes(policy, episodes, job.envs, sim_cfg)
+                records = play_episodes(policy, episodes, job.envs, sim_cfg)
                 stats = mem.get_buffer(buffer)
                 memory_stats = {"buffer_size": stats.size, "online_stored": policy.stored,
                                 "queries": stats.queries_total}

@@ -56,6 +56,6 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
     columns = {j.agent_id: r["summary"] for j, r in zip(jobs, results)}
     columns["fleet"] = summarize([rec for r in results for rec in r["records"]])
     return {"table": markdown_table(columns), "buffer": stats.model_dump(mode="json"),
-            "address": address if kind == "http" else address, "wall_s": time.time() - start,
+            "address": address, "wall_s": time.time() - start,
             "per_agent_stored": {j.agent_id: r["memory"].get("online_stored", 0)
                                  for j, r in zip(jobs, results)}}

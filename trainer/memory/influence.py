@@ -16,8 +16,9 @@ import torch
 from scorecard.client import MemoryClient
 
 from ..checkpoint import load_agent
+from ..evaluate import play_episodes
 from ..rollout import obs_to_torch
-from .deploy import MemoryPolicy, open_eval_buffer, run_policy_episodes
+from .deploy import MemoryPolicy, open_eval_buffer
 from .evaluate import trained_buffer_of
 
 
@@ -32,7 +33,7 @@ class _Probe(MemoryPolicy):
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
         actions = super().act(obs, episode_start)
-        assert self.last is not None and self.extra_fn is not None
+        assert self.last is not None and self.last_extra is not None
         o = obs_to_torch(obs)
         start = torch.as_tensor(episode_start, dtype=torch.bool)
         with_memory = self.last.logits
@@ -40,7 +41,7 @@ class _Probe(MemoryPolicy):
         p, q = torch.log_softmax(with_memory, -1), torch.log_softmax(without, -1)
         self._step = ((p.exp() * (p - q)).sum(-1).numpy(),
                       (with_memory.argmax(-1) != without.argmax(-1)).numpy(),
-                      self.extra_fn(self.last_h_in, o, None).norm(dim=-1).numpy())
+                      self.last_extra.norm(dim=-1).numpy())
         return actions
 
     def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
@@ -66,7 +67,7 @@ def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 5
     with MemoryClient("memory://") as client:
         buffer = open_eval_buffer(client, agent, "trained", trained_buffer_of(checkpoint))
         probe = _Probe(agent, client, buffer)
-        run_policy_episodes(probe, get_episode_set(episode_set, episodes, 0, sim_cfg), envs,
+        play_episodes(probe, get_episode_set(episode_set, episodes, 0, sim_cfg), envs,
                             sim_cfg)
     kl, flips = np.concatenate(probe.kl), np.concatenate(probe.flips)
     return {"decisions": float(len(kl)), "mean_kl": float(kl.mean()),
