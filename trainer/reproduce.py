@@ -157,9 +157,11 @@ def _run_all(jobs: list[EvalJob], workers: int, progress: bool) -> list[dict[str
 
 
 def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
-                 results: list[dict[str, Any]]) -> dict[str, str]:
-    """Pool each column's records over seeds; markdown per table."""
+                 results: list[dict[str, Any]]) -> tuple[dict[str, str], dict[str, Any]]:
+    """Pool each column's records over seeds: markdown per table, and the pooled summaries
+    per table and column (what the plots draw)."""
     out: dict[str, str] = {}
+    summaries: dict[str, Any] = {}
     for table in TABLES:
         rows = [(c, s, r) for (t, c, s, _), r in zip(planned, results) if t.name == table.name]
         if not rows:
@@ -180,7 +182,8 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
                 + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
                 + f"\n\n({table.paper})\n")
         out[table.name] = text
-    return out
+        summaries[table.name] = columns
+    return out, summaries
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
@@ -291,22 +294,16 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         done = dict(zip(unique, _run_all(list(unique.values()), workers, progress)))
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
-    tables = build_tables(planned, results)
+    tables, summaries = build_tables(planned, results)
+    for name, columns in summaries.items():
+        plot_table(name, columns, out / f"{name}.png")
     memory_runs = sorted({j.checkpoint for *_, j in planned if j.setting != "baseline"})
     tables["influence"] = influence_table(memory_runs, influence_episodes)
     for name, text in tables.items():
         (out / f"{name}.md").write_text(text)
-        if name == "influence":
-            continue
-        cols = {}
-        for (t, c, s, _), r in zip(planned, results):
-            if t.name == name:
-                cols.setdefault(c.label, []).extend(r["records"])
-        plot_table(name, {k: summarize(v) for k, v in cols.items()}, out / f"{name}.png")
     latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
                "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency)
     (out / "latency.md").write_text(latency)
-    (out / "influence.md").write_text(tables["influence"])
     (out / "results.json").write_text(json.dumps(
         [{"table": t.name, "column": c.label, "seed": s, **{k: r[k] for k in
           ("job", "summary", "memory", "global_step")}} for (t, c, s, _), r in zip(planned, results)],
