@@ -88,7 +88,6 @@ class TrainingMemory:
         self.buffer = buffer
         self.agent_id = agent_id
         self.storage: RolloutStorage | None = None
-        self.stored_total = 0
         ensure_buffer(client, buffer, agent)
 
     # -- rollout -------------------------------------------------------------------------------
@@ -166,7 +165,6 @@ class TrainingMemory:
             q.numpy().astype(np.float64), advantages=storage.advantages[t_idx, b_idx].numpy(),
             sources="train", agent_ids=self.agent_id, steps=storage.episode_step[t_idx, b_idx].numpy(),
             states=s.numpy())
-        self.stored_total += len(t_idx)
         return len(t_idx)
 
     # -- maintenance ---------------------------------------------------------------------------
