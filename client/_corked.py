@@ -1,10 +1,10 @@
-"""httpx transports that send a request's headers and body in one write.
+"""httpcore network backends that send a request's headers and body in one write.
 
 httpcore writes the head and the body of a request separately. On a busy machine each write
 wakes the server, which reads half a request and sleeps again; for a ~100-byte query that second
 wake-up costs more than the query. These transports hold a request's writes until the first read
 of its response and send them as one buffer (what http.client does for bytes bodies). Public
-httpcore APIs only; if httpx's internals change shape, they fall back to the stock behaviour.
+httpcore APIs only (`network_backend=` of its connection pools).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import ssl
 import typing
 
 import httpcore
-import httpx
 
 
 class _CorkedStream(httpcore.NetworkStream):
@@ -47,7 +46,7 @@ class _CorkedStream(httpcore.NetworkStream):
         return self._inner.get_extra_info(info)
 
 
-class _CorkedBackend(httpcore.NetworkBackend):
+class CorkedBackend(httpcore.NetworkBackend):
     def __init__(self) -> None:
         self._inner = httpcore.SyncBackend()
 
@@ -94,9 +93,9 @@ class _AsyncCorkedStream(httpcore.AsyncNetworkStream):
         return self._inner.get_extra_info(info)
 
 
-class _AsyncCorkedBackend(httpcore.AsyncNetworkBackend):
-    def __init__(self) -> None:
-        self._inner = httpcore.AnyIOBackend()
+class AsyncCorkedBackend(httpcore.AsyncNetworkBackend):
+    def __init__(self, inner: httpcore.AsyncNetworkBackend | None = None) -> None:
+        self._inner = inner if inner is not None else httpcore.AnyIOBackend()
 
     async def connect_tcp(self, host: str, port: int, timeout: float | None = None,
                           local_address: str | None = None,
@@ -110,28 +109,3 @@ class _AsyncCorkedBackend(httpcore.AsyncNetworkBackend):
 
     async def sleep(self, seconds: float) -> None:
         await self._inner.sleep(seconds)
-
-
-def _corked_pool(transport: typing.Any, pool_type: type, backend: typing.Any, limits: httpx.Limits,
-                 socket_options: list[typing.Any]) -> bool:  # fmt: skip
-    """Swap the transport's stock pool for one on the corked backend; False if httpx has changed."""
-    if not isinstance(getattr(transport, "_pool", None), pool_type):
-        return False
-    transport._pool = pool_type(
-        ssl_context=httpx.create_ssl_context(), network_backend=backend,
-        max_connections=limits.max_connections, max_keepalive_connections=limits.max_keepalive_connections,
-        keepalive_expiry=limits.keepalive_expiry, socket_options=socket_options,
-    )  # fmt: skip
-    return True
-
-
-class CorkedHTTPTransport(httpx.HTTPTransport):
-    def __init__(self, limits: httpx.Limits, socket_options: list[typing.Any]) -> None:
-        super().__init__(limits=limits, socket_options=socket_options)
-        self.corked = _corked_pool(self, httpcore.ConnectionPool, _CorkedBackend(), limits, socket_options)
-
-
-class AsyncCorkedHTTPTransport(httpx.AsyncHTTPTransport):
-    def __init__(self, limits: httpx.Limits, socket_options: list[typing.Any]) -> None:
-        super().__init__(limits=limits, socket_options=socket_options)
-        self.corked = _corked_pool(self, httpcore.AsyncConnectionPool, _AsyncCorkedBackend(), limits, socket_options)

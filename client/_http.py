@@ -1,4 +1,4 @@
-"""HTTP backends (sync and async) over httpx: one request description, two ways to send it.
+"""HTTP backends (sync and async) over httpcore: one request description, two ways to send it.
 
 Each operation is described once as a `Call` plus a parser of the decoded answer; the sync and
 async transports differ only in how they wait. Retries: a failure to connect is always retried
@@ -13,23 +13,45 @@ import itertools
 import random
 import socket
 import time
+import urllib.parse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import httpx
+import httpcore
 import orjson
 
 from scorecard.service import codec
 
-from ._corked import AsyncCorkedHTTPTransport, CorkedHTTPTransport
+from ._asyncio_backend import AsyncioBackend
+from ._corked import AsyncCorkedBackend, CorkedBackend
 from ._exceptions import APIConnectionError, APITimeoutError, error_for_status
 
 RETRY_STATUSES = frozenset({429, 502, 503, 504})
-_CONNECT_ERRORS = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
-_EXCHANGE_ERRORS = (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError, httpx.ReadTimeout,
-                    httpx.WriteTimeout)  # fmt: skip
+_CONNECT_ERRORS = (httpcore.ConnectError, httpcore.ConnectTimeout, httpcore.PoolTimeout)
+_EXCHANGE_ERRORS = (httpcore.ReadError, httpcore.WriteError, httpcore.RemoteProtocolError,
+                    httpcore.ReadTimeout, httpcore.WriteTimeout)  # fmt: skip
 _TRANSPORT_ERRORS = _CONNECT_ERRORS + _EXCHANGE_ERRORS
+
+
+class Reply:
+    """An answer read whole: status, lower-cased headers, body."""
+
+    __slots__ = ("status_code", "headers", "content", "reason_phrase")
+
+    def __init__(self, status: int, headers: list[tuple[bytes, bytes]], content: bytes,
+                 extensions: dict[str, Any]) -> None:  # fmt: skip
+        self.status_code = status
+        self.headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in headers}
+        self.content = content
+        self.reason_phrase = bytes(extensions.get("reason_phrase", b"")).decode("latin-1")
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", "replace")
+
+    def json(self) -> Any:
+        return orjson.loads(self.content)
 
 
 @dataclass
@@ -50,7 +72,7 @@ class RetryPolicy:
     base_delay: float = 0.25
     max_delay: float = 8.0
 
-    def delay(self, attempt: int, response: httpx.Response | None = None) -> float:
+    def delay(self, attempt: int, response: Reply | None = None) -> float:
         if response is not None:
             retry_after = response.headers.get("retry-after")
             if retry_after:
@@ -78,7 +100,7 @@ class _Encoding:
         return body, {"content-type": codec.JSON, "accept": self.accept}
 
     @staticmethod
-    def response(call: Call, response: httpx.Response) -> Any:
+    def response(call: Call, response: Reply) -> Any:
         if response.status_code >= 400:
             raise _status_error(response)
         if call.raw:
@@ -90,7 +112,7 @@ class _Encoding:
         return call.parse(data)
 
 
-def _status_error(response: httpx.Response) -> Exception:
+def _status_error(response: Reply) -> Exception:
     body: Any = None
     code, message, field_name = "", response.reason_phrase or "error", None
     try:
@@ -117,7 +139,7 @@ def _headers(api_key: str | None) -> dict[str, str]:
 
 
 def _retry_delay(call: Call, policy: RetryPolicy, attempt: int, base_url: Any,
-                 exc: Exception | None = None, response: httpx.Response | None = None) -> float | None:  # fmt: skip
+                 exc: Exception | None = None, response: Reply | None = None) -> float | None:  # fmt: skip
     """Seconds to wait before trying `call` again, or None to answer now (raising for an `exc`)."""
     exhausted = attempt >= policy.max_retries
     if exc is None:
@@ -130,66 +152,109 @@ def _retry_delay(call: Call, policy: RetryPolicy, attempt: int, base_url: Any,
         raise APIConnectionError(f"cannot reach the memory service at {base_url}: {exc}") from exc
     if call.safe and not exhausted:
         return policy.delay(attempt)
-    if isinstance(exc, httpx.TimeoutException):
+    if isinstance(exc, httpcore.TimeoutException):
         raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
     raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
 
 
+class _Requests:
+    """Builds httpcore requests for one base URL: the parts that never change are made once."""
+
+    def __init__(self, base_url: str, api_key: str | None, timeout: float) -> None:
+        parts = urllib.parse.urlsplit(base_url)
+        if parts.scheme not in ("http", "https") or not parts.hostname:
+            raise ValueError(f"memory address {base_url!r}: expected http(s)://host:port")
+        self.base_url = base_url
+        self._scheme = parts.scheme.encode()
+        self._host = parts.hostname.encode("idna")
+        self._port = parts.port
+        self._prefix = parts.path.rstrip("/")
+        host = parts.netloc.rpartition("@")[2].encode("idna")
+        self._fixed = [(b"host", host)] + [(k.encode(), v.encode()) for k, v in _headers(api_key).items()]
+        self._timeouts = {"timeout": {"connect": timeout, "read": timeout, "write": timeout, "pool": timeout}}
+
+    def build(self, call: Call, body: bytes | None, headers: dict[str, str]) -> httpcore.Request:
+        target = self._prefix + call.path
+        if call.params:
+            target += "?" + urllib.parse.urlencode(call.params)
+        all_headers = self._fixed + [(k.encode(), v.encode()) for k, v in headers.items()]
+        if body is not None:
+            all_headers.append((b"content-length", str(len(body)).encode()))
+        url = httpcore.URL(scheme=self._scheme, host=self._host, port=self._port, target=target.encode())
+        return httpcore.Request(call.method, url, headers=all_headers, content=body or b"",
+                                extensions=self._timeouts)  # fmt: skip
+
+
+def _pool_kwargs(max_connections: int) -> dict[str, Any]:
+    return {"max_connections": max_connections, "max_keepalive_connections": max_connections // 2,
+            "keepalive_expiry": 5.0, "socket_options": _SOCKET_OPTIONS}  # fmt: skip
+
+
 class HTTPTransport:
-    """Synchronous transport with a pooled httpx.Client."""
+    """Synchronous transport: a pooled httpcore connection pool (httpx's own transport layer).
+
+    The SDK talks to httpcore directly rather than through httpx.Client: the client-side CPU of
+    a batch-1 query halves without httpx's URL merging, cookie jar, event hooks and response
+    wrapping, none of which a JSON/msgpack API with bearer keys needs (BENCHMARKS.md)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
-        limits = httpx.Limits(max_connections=32, max_keepalive_connections=16)
-        self._client = httpx.Client(
-            base_url=base_url, headers=_headers(api_key), timeout=timeout,
-            transport=CorkedHTTPTransport(limits, _SOCKET_OPTIONS),
-        )  # fmt: skip
+        self._requests = _Requests(base_url, api_key, timeout)
+        self._pool = httpcore.ConnectionPool(network_backend=CorkedBackend(), **_pool_kwargs(32))
         self._retry = retry
         self._encoding = _Encoding(binary)
 
     def send(self, call: Call) -> Any:
         body, headers = self._encoding.request(call)
+        request = self._requests.build(call, body, headers)
         for attempt in itertools.count():
             response = None
             try:
-                response = self._client.request(call.method, call.path, content=body, headers=headers,
-                                                params=call.params)  # fmt: skip
-                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, response=response)
+                raw = self._pool.handle_request(request)
+                try:
+                    content = raw.read()
+                finally:
+                    raw.close()
+                response = Reply(raw.status, raw.headers, content, raw.extensions)
+                delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, response=response)
             except _TRANSPORT_ERRORS as exc:
-                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, exc=exc)
+                delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, exc=exc)
             if delay is None:
                 return self._encoding.response(call, response)
             time.sleep(delay)
 
     def close(self) -> None:
-        self._client.close()
+        self._pool.close()
 
 
 class AsyncHTTPTransport:
-    """The same over httpx.AsyncClient."""
+    """The same over httpcore.AsyncConnectionPool (asyncio only)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
-        limits = httpx.Limits(max_connections=64, max_keepalive_connections=32)
-        self._client = httpx.AsyncClient(
-            base_url=base_url, headers=_headers(api_key), timeout=timeout,
-            transport=AsyncCorkedHTTPTransport(limits, _SOCKET_OPTIONS),
-        )  # fmt: skip
+        self._requests = _Requests(base_url, api_key, timeout)
+        # Plain HTTP on asyncio's own streams (client/_asyncio_backend.py); TLS through anyio.
+        inner = AsyncioBackend() if base_url.startswith("http://") else None
+        self._pool = httpcore.AsyncConnectionPool(network_backend=AsyncCorkedBackend(inner), **_pool_kwargs(64))
         self._retry = retry
         self._encoding = _Encoding(binary)
 
     async def send(self, call: Call) -> Any:
         body, headers = self._encoding.request(call)
+        request = self._requests.build(call, body, headers)
         for attempt in itertools.count():
             response = None
             try:
-                response = await self._client.request(call.method, call.path, content=body, headers=headers,
-                                                      params=call.params)  # fmt: skip
-                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, response=response)
+                raw = await self._pool.handle_async_request(request)
+                try:
+                    content = await raw.aread()
+                finally:
+                    await raw.aclose()
+                response = Reply(raw.status, raw.headers, content, raw.extensions)
+                delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, response=response)
             except _TRANSPORT_ERRORS as exc:
-                delay = _retry_delay(call, self._retry, attempt, self._client.base_url, exc=exc)
+                delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, exc=exc)
             if delay is None:
                 return self._encoding.response(call, response)
             await asyncio.sleep(delay)
 
     async def close(self) -> None:
-        await self._client.aclose()
+        await self._pool.aclose()

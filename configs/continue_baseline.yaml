@@ -19,6 +19,7 @@ ppo:
   max_grad_norm: 0.5
 env:
   failed_stop_penalty: 2.0
+  failed_stop_penalty_per_m: 1.0   # as in the baseline's last stage (configs/baseline_persist.yaml)
   sim: {}
   curriculum:
     - {name: final, steps: 400_000, rho_max: 0.2}

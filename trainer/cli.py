@@ -119,17 +119,24 @@ def reproduce(
     out: Path | None = typer.Option(None, help="output directory (default results/<mode>)"),
     checkpoints: Path = typer.Option(Path("checkpoints"), help="where the shipped runs are"),
     progress: bool = typer.Option(True),
+    tables: str | None = typer.Option(None, help="comma-separated table names, only these "
+                                      "(table2, table3, table4, table5, table2_boost, ...)"),
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/."""
-    from .reproduce import MODES, reproduce as run
+    from .reproduce import MODES, TABLES, reproduce as run
 
     if mode not in MODES:
         raise typer.BadParameter(f"mode must be one of {sorted(MODES)}", param_hint="--mode")
+    names = tuple(t.strip() for t in tables.split(",")) if tables else None
+    unknown = sorted(set(names or ()) - {t.name for t in TABLES})
+    if unknown:
+        raise typer.BadParameter(f"unknown tables {unknown}; known: {[t.name for t in TABLES]}",
+                                 param_hint="--tables")
     seed_tuple = tuple(int(x) for x in seeds.split(",")) if seeds else None
-    tables = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
-                 echo=typer.echo)
-    for text in tables.values():
+    texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
+                echo=typer.echo, tables=names)
+    for text in texts.values():
         typer.echo(text)
 
 

@@ -95,6 +95,10 @@ class EnvConfig(_Strict):
     failed_stop_penalty: float = Field(
         0.0, ge=0, description="training-only shaping: subtracted from the reward when STOP "
         "ends an episode without success (not in the paper's reward; see trainer/README.md)")
+    failed_stop_penalty_per_m: float = Field(
+        0.0, ge=0, description="training-only shaping: a failed STOP also costs this much per "
+        "metre of geodesic distance left, so giving up far from the goal forfeits the progress "
+        "reward it still owes (see trainer/README.md)")
 
 
 class RunConfig(_Strict):
@@ -144,6 +148,10 @@ class MemoryConfig(_Strict):
         1.0, gt=0, description="m_hat is multiplied by this at the GRU input. The GRU's memory "
         "columns start at zero and gate every gradient the heads get; with Adam, a scale c "
         "acts as a c-fold learning rate for those columns alone")
+    column_gain: float = Field(
+        0.0, ge=0, description="fine-tuning from a memoryless checkpoint: the GRU's new memory "
+        "columns start at this times their fresh orthogonal init. 0 starts from exactly the "
+        "baseline's behaviour, but zero columns pass no gradient back to the heads at first")
 
 
 class TrainConfig(_Strict):

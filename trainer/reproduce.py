@@ -49,7 +49,15 @@ class TableSpec:
 
 MEM = "memory/seed{seed}"
 BASE = "continue_baseline/seed{seed}"
-BOOST = "memory_boost/seed{seed}"
+MEM_INIT = "memory_init/seed{seed}"
+INIT = ("memory columns of the GRU starting non-zero: memory.column_gain 1 (their fresh "
+        "orthogonal init), otherwise configs/memory.yaml")
+# Tables IV, V and the boost and buffer investigations were run on the agents of the previous
+# baseline (before its last stage, configs/baseline_persist.yaml); they ship under checkpoints/v1/.
+V1 = " (agents of the previous baseline, checkpoints/v1/)"
+V1_MEM = "v1/memory/seed{seed}"
+V1_BASE = "v1/continue_baseline/seed{seed}"
+BOOST = "v1/memory_boost/seed{seed}"
 BOOSTED = ("memory columns boosted: memory.input_scale 10 and memory.learning_rate 1e-3, "
            "otherwise configs/memory.yaml")
 TABLES = (
@@ -66,63 +74,83 @@ TABLES = (
         Column("online buffer", MEM, "online"),
     ), "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; SCT 20.41 / 20.72 / 23.12; "
        "#HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"),
-    TableSpec("table4", "Table IV (in-distribution): memory query features", "id", (
-        Column("hidden state + L_orth", MEM, "trained"),
-        Column("hidden state", "ablations/no_orth/seed{seed}", "trained"),
-        Column("all obs", "ablations/query_obs/seed{seed}", "trained"),
-        Column("human feats", "ablations/query_human/seed{seed}", "trained"),
-        Column("hidden + L_orth + rekey (ours)", "ablations/rekey/seed{seed}", "trained"),
+    TableSpec("table2_init", "Investigation, Table II again with the " + INIT, "id", (
+        Column("baseline", BASE, "baseline"),
+        Column("context = 0", MEM_INIT, "context0"),
+        Column("context = m_hat (trained buffer)", MEM_INIT, "trained"),
+    ), "the paper has no such row: it is our investigation of how the memory enters the GRU",
+       full_only=True),
+    TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood", (
+        Column("baseline", BASE, "baseline"),
+        Column("trained buffer", MEM_INIT, "trained"),
+        Column("online buffer", MEM_INIT, "online"),
+    ), "the paper has no such row: it is our investigation of how the memory enters the GRU",
+       full_only=True),
+    TableSpec("table4", "Table IV (in-distribution): memory query features" + V1, "id", (
+        Column("hidden state + L_orth", V1_MEM, "trained"),
+        Column("hidden state", "v1/ablations/no_orth/seed{seed}", "trained"),
+        Column("all obs", "v1/ablations/query_obs/seed{seed}", "trained"),
+        Column("human feats", "v1/ablations/query_human/seed{seed}", "trained"),
+        Column("hidden + L_orth + rekey (ours)", "v1/ablations/rekey/seed{seed}", "trained"),
     ), "paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
        "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61", full_only=True,
        seeds=(1,)),
-    TableSpec("table5", "Table V (OOD): online labelling strategies", "ood", (
-        Column("trained buffer", MEM, "trained"),
-        Column("online: rule-based", MEM, "online", "rule"),
-        Column("online: predicted value", MEM, "online", "value"),
-        Column("online: sgn(R)", MEM, "online", "sign_return"),
+    TableSpec("table5", "Table V (OOD): online labelling strategies" + V1, "ood", (
+        Column("trained buffer", V1_MEM, "trained"),
+        Column("online: rule-based", V1_MEM, "online", "rule"),
+        Column("online: predicted value", V1_MEM, "online", "value"),
+        Column("online: sgn(R)", V1_MEM, "online", "sign_return"),
     ), "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
        "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70", full_only=True),
-    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED, "id", (
-        Column("baseline", BASE, "baseline"),
+    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED + V1, "id", (
+        Column("baseline", V1_BASE, "baseline"),
         Column("context = 0", BOOST, "context0"),
         Column("context = m_hat (trained buffer)", BOOST, "trained"),
     ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
        full_only=True),
-    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED, "ood", (
-        Column("baseline", BASE, "baseline"),
+    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED + V1, "ood", (
+        Column("baseline", V1_BASE, "baseline"),
         Column("trained buffer", BOOST, "trained"),
         Column("online buffer", BOOST, "online"),
     ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
        full_only=True),
     TableSpec("table2_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
-              "columns, seed 1), in distribution", "id", (
+              "columns, seed 1), in distribution" + V1, "id", (
         Column("N 512, p 5%", BOOST, "trained"),
-        Column("N 2048, p 5%", "ablations/boost_n2048/seed{seed}", "trained"),
-        Column("N 512, p 20%", "ablations/boost_p20/seed{seed}", "trained"),
+        Column("N 2048, p 5%", "v1/ablations/boost_n2048/seed{seed}", "trained"),
+        Column("N 512, p 20%", "v1/ablations/boost_p20/seed{seed}", "trained"),
     ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
        full_only=True, seeds=(1,)),
     TableSpec("table3_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
-              "columns, seed 1), out of distribution with the online buffer (online p stays 5%)",
+              "columns, seed 1), out of distribution with the online buffer (online p stays 5%)" + V1,
               "ood", (
         Column("N 512, p 5%", BOOST, "online"),
-        Column("N 2048, p 5%", "ablations/boost_n2048/seed{seed}", "online"),
-        Column("N 512, p 20%", "ablations/boost_p20/seed{seed}", "online"),
+        Column("N 2048, p 5%", "v1/ablations/boost_n2048/seed{seed}", "online"),
+        Column("N 512, p 20%", "v1/ablations/boost_p20/seed{seed}", "online"),
     ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
        full_only=True, seeds=(1,)),
 )
 
-# Evaluation is cheap next to training (the full mode's 40 evaluations of 200 episodes took
-# 3.5 min), so the full mode plays 500 episodes per seed: 1,500 per cell, SR CI about +-2.5.
+# Evaluation is cheap next to training, so the full mode plays 500 episodes per seed: 1,500 per
+# cell, SR CI about +-2.5. (The current baseline persists where the v1 agents gave up, so its
+# episodes are longer: Tables II and III at 300 episodes per seed took 8.6 min on 2 cores.)
 MODES = {"quick": {"seeds": (1,), "episodes": 200}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 
 def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
-         checkpoints: Path = CHECKPOINTS) -> list[tuple[TableSpec, Column, int, EvalJob]]:
+         checkpoints: Path = CHECKPOINTS, tables: tuple[str, ...] | None = None,
+         ) -> list[tuple[TableSpec, Column, int, EvalJob]]:
+    """Every evaluation the mode's tables need (`tables`: only these, by name)."""
     m = MODES[mode]
     n = episodes or m["episodes"]
+    known = {t.name for t in TABLES}
+    if tables is not None and not set(tables) <= known:
+        raise ValueError(f"unknown tables {sorted(set(tables) - known)}; known: {sorted(known)}")
     out = []
     for table in TABLES:
-        if table.full_only and mode != "full":
+        if tables is not None and table.name not in tables:
+            continue
+        if tables is None and table.full_only and mode != "full":
             continue
         for col in table.columns:
             for seed in table.seeds or seeds or m["seeds"]:
@@ -272,7 +300,8 @@ def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024,
 def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: str = "serve",
               episodes: int | None = None, seeds: tuple[int, ...] | None = None,
               workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
-              echo: Any = print, influence_episodes: int = 30) -> dict[str, str]:
+              echo: Any = print, influence_episodes: int = 30,
+              tables: tuple[str, ...] | None = None) -> dict[str, str]:
     from scorecard.client.local import local_service
 
     out = Path(out_dir or f"results/{mode}")
@@ -282,7 +311,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     with server as address:
         if memory == "serve":
             echo(f"memory service started at {address}")
-        planned = plan(mode, episodes, seeds, address, checkpoints)
+        planned = plan(mode, episodes, seeds, address, checkpoints, tables)
         missing = sorted({j.checkpoint for *_, j in planned if not Path(j.checkpoint).exists()})
         if missing:
             raise FileNotFoundError("missing checkpoints: " + ", ".join(missing))
@@ -294,12 +323,12 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         done = dict(zip(unique, _run_all(list(unique.values()), workers, progress)))
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
-    tables, summaries = build_tables(planned, results)
+    texts, summaries = build_tables(planned, results)
     for name, columns in summaries.items():
         plot_table(name, columns, out / f"{name}.png")
     memory_runs = sorted({j.checkpoint for *_, j in planned if j.setting != "baseline"})
-    tables["influence"] = influence_table(memory_runs, influence_episodes)
-    for name, text in tables.items():
+    texts["influence"] = influence_table(memory_runs, influence_episodes)
+    for name, text in texts.items():
         (out / f"{name}.md").write_text(text)
     latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
                "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency)
@@ -309,10 +338,11 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
           ("job", "summary", "memory", "global_step")}} for (t, c, s, _), r in zip(planned, results)],
         indent=1))
     minutes = (time.time() - start) / 60
-    tables["latency"] = latency
+    texts["latency"] = latency
+    command = f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
     (out / "README.md").write_text(
-        f"# `scorecard reproduce --mode {mode}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
-        + "\n".join(tables[k] for k in tables if k not in ("latency", "influence"))
-        + "\n## How much the memory moves the policy\n\n" + tables["influence"]
+        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
+        + "\n".join(texts[k] for k in texts if k not in ("latency", "influence"))
+        + "\n## How much the memory moves the policy\n\n" + texts["influence"]
         + "\n## Query latency\n\n" + latency)
-    return tables
+    return texts

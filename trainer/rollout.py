@@ -55,6 +55,8 @@ class RolloutStorage:
         self.truncated = torch.zeros(t, b, dtype=torch.bool)
         self.dones = torch.zeros(t, b, dtype=torch.bool)
         self.successes = torch.zeros(t, b, dtype=torch.bool)  # info["success"] of the step
+        # info["geodesic_distance"] after the step (metres to the goal); 0 where envs lack it
+        self.goal_distances = torch.zeros(t, b)
         self.episode_starts = torch.zeros(t, b, dtype=torch.bool)
         self.episode_step = torch.zeros(t, b, dtype=torch.long)  # steps since episode start
         self.values = torch.zeros(t, b)
@@ -159,6 +161,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     storage.roll_history()
     storage.final_values.zero_()  # only truncated steps get one; no stale values from before
     storage.successes.zero_()
+    storage.goal_distances.zero_()
     finished: list[dict[str, Any]] = []
     obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
                                       state.episode_step, state.episode_return)
@@ -191,6 +194,9 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.dones[t] = torch.as_tensor(done)
         if "success" in infos:
             storage.successes[t] = torch.as_tensor(np.asarray(infos["success"], bool))
+        if "geodesic_distance" in infos:
+            storage.goal_distances[t] = torch.as_tensor(
+                np.asarray(infos["geodesic_distance"], np.float32))
 
         cut = np.nonzero(trunc & ~term)[0]
         if len(cut):  # value of the state the time limit cut us off in (see gae.py)

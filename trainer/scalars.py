@@ -9,11 +9,13 @@ from pathlib import Path
 
 
 class ScalarLogger:
-    def __init__(self, run_dir: str | Path, filename: str = "scalars.csv"):
+    def __init__(self, run_dir: str | Path, filename: str = "scalars.csv", append: bool = False):
+        """`append`: a resumed run continues the file; a fresh run in a used folder starts it
+        anew rather than mixing its curve into the last run's."""
         self.path = Path(run_dir) / filename
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        new = not self.path.exists()
-        self._file = self.path.open("a", newline="")  # append: resumed runs continue the file
+        new = not (append and self.path.exists())
+        self._file = self.path.open("a" if append else "w", newline="")
         self._writer = csv.writer(self._file)
         if new:
             self._writer.writerow(["step", "wall_time", "tag", "value"])

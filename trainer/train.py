@@ -41,9 +41,10 @@ class TrainResult:
     wall_time: float
 
 
-def load_pretrained(agent: Agent, state: dict[str, torch.Tensor]) -> None:
+def load_pretrained(agent: Agent, state: dict[str, torch.Tensor], column_gain: float = 0.0) -> None:
     """Load weights for fine-tuning. A GRU input grown by extra (memory) features keeps the
-    pretrained columns and starts the new ones at zero, so the agent starts out unchanged."""
+    pretrained columns; the new ones start at `column_gain` times the fresh agent's orthogonal
+    init (0: at zero, so the agent starts out unchanged)."""
     own = agent.state_dict()
     for name, value in state.items():
         if name not in own:
@@ -51,7 +52,7 @@ def load_pretrained(agent: Agent, state: dict[str, torch.Tensor]) -> None:
         if own[name].shape == value.shape:
             own[name] = value
         elif name == "gru.weight_ih_l0" and own[name].shape[1] > value.shape[1]:
-            grown = torch.zeros_like(own[name])
+            grown = own[name].clone() * column_gain
             grown[:, : value.shape[1]] = value
             own[name] = grown
         else:
@@ -59,12 +60,14 @@ def load_pretrained(agent: Agent, state: dict[str, torch.Tensor]) -> None:
     agent.load_state_dict(own)
 
 
-def apply_failed_stop_penalty(storage: RolloutStorage, penalty: float) -> None:
-    """Training-only shaping: STOP without success costs `penalty`. Applied after the rollout
-    has logged its episode returns, so logged returns stay the simulator's."""
-    if penalty:
-        failed = storage.terminated & ~storage.successes
-        storage.rewards -= penalty * failed.float()
+def apply_failed_stop_penalty(storage: RolloutStorage, penalty: float,
+                              per_metre: float = 0.0) -> None:
+    """Training-only shaping: STOP without success costs `penalty` plus `per_metre` times the
+    geodesic distance still to go. Applied after the rollout has logged its episode returns,
+    so logged returns stay the simulator's."""
+    if penalty or per_metre:
+        failed = (storage.terminated & ~storage.successes).float()
+        storage.rewards -= failed * (penalty + per_metre * storage.goal_distances)
 
 
 def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
@@ -153,7 +156,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
         if "rng" in ckpt:
             torch.set_rng_state(ckpt["rng"])
     elif cfg.run.init_from:
-        load_pretrained(agent, load_checkpoint(cfg.run.init_from)["agent"])
+        load_pretrained(agent, load_checkpoint(cfg.run.init_from)["agent"], cfg.memory.column_gain)
 
     storage = RolloutStorage(p.num_steps, p.num_envs, obs_layout(envs), cfg.agent.hidden_size,
                              cfg.agent.extra_features, p.hidden_history)
@@ -161,7 +164,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     if memory is not None:
         memory.attach(storage)
     state = RolloutState.initial(obs, agent)
-    logger = ScalarLogger(run_dir)
+    logger = ScalarLogger(run_dir, append=ckpt is not None)
     window: deque = deque(maxlen=100)
     episodes: list[dict[str, float]] = []
     steps_per_rollout = p.num_steps * p.num_envs
@@ -195,7 +198,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 envs, agent, storage, state, action_mask=mask,
                 extra_fn=memory.rollout_extra if memory is not None else None)
             t1 = time.perf_counter()
-            apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty)
+            apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
+                                      cfg.env.failed_stop_penalty_per_m)
             storage.advantages, storage.returns = compute_gae(
                 storage.rewards, storage.values, storage.terminated, storage.truncated,
                 storage.final_values, storage.next_value, p.gamma, p.gae_lambda)

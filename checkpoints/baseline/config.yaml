@@ -19,7 +19,7 @@ agent:
 ppo:
   num_envs: 16
   num_steps: 128
-  total_steps: 1600000
+  total_steps: 1200000
   learning_rate: 0.00025
   anneal_lr: true
   gamma: 0.99
@@ -38,15 +38,37 @@ env:
   sim: {}
   curriculum:
   - name: final
-    steps: 1600000
+    steps: 1200000
     rho_max: 0.2
     rho_max_end: null
     allow_stop: true
   failed_stop_penalty: 2.0
+  failed_stop_penalty_per_m: 1.0
 run:
-  seed: 2
+  seed: 4
   torch_threads: 1
-  run_dir: runs/baseline_ft
+  sim_threads: 1
+  run_dir: runs/persist_m1
   checkpoint_every: 200000
-  init_from: runs/baseline/model.pt
+  init_from: checkpoints/baseline_stage2/model.pt
   eval_episodes: 0
+memory:
+  enabled: false
+  address: memory://
+  buffer: train
+  capacity: 512
+  top_k: 5
+  tau: 1.0
+  lookahead: 6
+  top_p: 0.05
+  query: hidden
+  proj_hidden: 128
+  proj_dim: 64
+  action_embed: 16
+  value_embed: 8
+  feature_dim: 32
+  orth_coef: 0.01
+  orth_samples: 256
+  rekey: false
+  learning_rate: null
+  input_scale: 1.0

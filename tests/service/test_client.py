@@ -13,6 +13,7 @@ import torch
 
 from scorecard.client import (
     APIConnectionError,
+    APITimeoutError,
     AsyncMemoryClient,
     ConflictError,
     InvalidInputError,
@@ -213,6 +214,58 @@ def test_connection_errors_are_typed_after_retries() -> None:
             mem.health()
 
 
+def test_async_store_retry_after_lost_response_does_not_duplicate(shared_server) -> None:
+    """The same over the async client's asyncio streams: the broken exchange is retried."""
+    with MemoryClient(shared_server.url) as direct:
+        direct.create_buffer("lost-async", dim=2, num_actions=2)
+    proxy = DropFirstResponseProxy(shared_server.port)
+
+    async def scenario() -> None:
+        async with AsyncMemoryClient(f"http://127.0.0.1:{proxy.port}", max_retries=3) as mem:
+            out = await mem.store("lost-async", [[1, 0], [0, 1]], [0, 1], [0.1, 0.2])
+            assert out.replayed and out.ids == [1, 2]
+            hits = await mem.query("lost-async", [[1, 0]], k=1)  # the pooled connection works on
+            assert hits.ids.tolist() == [[1]]
+
+    try:
+        asyncio.run(scenario())
+        assert proxy.connections >= 2
+    finally:
+        proxy.close()
+    with MemoryClient(shared_server.url) as direct:
+        assert direct.get_buffer("lost-async").inserted_total == 2
+
+
+def test_async_connection_errors_are_typed_after_retries() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+
+    async def scenario() -> None:
+        async with AsyncMemoryClient(f"http://127.0.0.1:{port}", max_retries=1, timeout=1.0) as mem:
+            with pytest.raises(APIConnectionError, match="cannot reach"):
+                await mem.health()
+
+    asyncio.run(scenario())
+
+
+def test_a_server_that_never_answers_times_out_on_both_clients() -> None:
+    with socket.socket() as listener:  # accepts connections (the kernel does) and says nothing
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        url = f"http://127.0.0.1:{listener.getsockname()[1]}"
+        with MemoryClient(url, max_retries=0, timeout=0.3) as mem:
+            with pytest.raises(APITimeoutError, match="timed out"):
+                mem.query("any", [[1.0, 0.0]])
+
+        async def scenario() -> None:
+            async with AsyncMemoryClient(url, max_retries=0, timeout=0.3) as mem:
+                with pytest.raises(APITimeoutError, match="timed out"):
+                    await mem.query("any", [[1.0, 0.0]])
+
+        asyncio.run(scenario())
+
+
 def test_address_parsing() -> None:
     assert parse_address("http://h:1/") == ("http", "http://h:1")
     assert parse_address("memory://") == ("embedded", None)
@@ -236,7 +289,6 @@ def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: py
 
     monkeypatch.setattr(sync_backend.SyncStream, "write", counting_write)
     with MemoryClient(shared_server.url) as mem:
-        assert mem._transport._client._transport.corked
         mem.create_buffer("corked", dim=2, num_actions=2)
         writes.clear()
         mem.store("corked", [[1, 0]], [0], [0.5])  # stock httpcore: two writes (head, then body)

@@ -18,6 +18,14 @@ def test_plot_command_writes_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_fresh_run_starts_its_scalars_anew_and_a_resumed_one_appends(tmp_path):
+    for append, value in ((False, 1.0), (False, 2.0), (True, 3.0)):
+        log = ScalarLogger(tmp_path, append=append)
+        log.log(100, {"train/return": value})
+        log.close()
+    assert read_scalars(tmp_path / "scalars.csv")["train/return"] == ([100, 100], [2.0, 3.0])
+
+
 def test_commands_are_registered():
     names = {c.name or c.callback.__name__ for c in app.registered_commands}
     assert {"train", "eval", "plot", "table1", "reproduce", "fleet"} <= names
@@ -29,6 +37,8 @@ def test_reproduce_and_fleet_reject_bad_options(tmp_path):
     res = CliRunner().invoke(app, ["reproduce", "--memory", "memory://",
                                    "--checkpoints", str(tmp_path), "--no-progress"])
     assert res.exit_code != 0 and "missing checkpoints" in str(res.exception)
+    res = CliRunner().invoke(app, ["reproduce", "--tables", "table2,table9"])
+    assert res.exit_code == 2 and "table9" in res.output
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
     res = CliRunner().invoke(app, ["fleet", str(ckpt), "--buffer-mode", "trained"])

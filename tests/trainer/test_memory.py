@@ -352,3 +352,16 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing checkpoints"):
         reproduce("quick", tmp_path / "out2", memory="memory://", checkpoints=tmp_path / "none",
                   progress=False, echo=lambda *_: None)
+
+
+def test_reproduce_plans_only_the_tables_asked_for():
+    from scorecard.trainer.reproduce import plan
+
+    planned = plan("full", 3, None, "memory://", tables=("table3", "table5"))
+    assert {t.name for t, *_ in planned} == {"table3", "table5"}
+    assert {s for _, _, s, _ in planned} == {1, 2, 3}
+    # Table V was measured on the previous baseline's agents (checkpoints/v1/).
+    assert all("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table5")
+    assert not any("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table3")
+    with pytest.raises(ValueError, match="unknown tables"):
+        plan("full", 3, None, "memory://", tables=("table9",))

@@ -67,3 +67,21 @@ def test_action_mask_forbids_stop_in_rollout_and_update():
     stats = ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=0.0), storage,
                        PPOConfig(num_envs=4, num_steps=8, update_epochs=1), action_mask=mask)
     assert abs(stats["approx_kl"]) < 1e-6 and stats["clipfrac"] == 0.0
+
+
+def test_rollout_records_the_distance_left_when_an_episode_stops():
+    """The failed-STOP shaping reads the geodesic distance of the step that ended an episode,
+    not of the next episode the world was reset into."""
+    from scorecard.simulator import SimConfig, make_vector_env
+
+    torch.manual_seed(0)
+    envs = make_vector_env(2, SimConfig(max_steps=6, crowd={"density": 0.0}), seed=3)
+    obs, _ = envs.reset(seed=3)
+    agent = Agent(AgentConfig(hidden_size=16, stop_logit_init=3.0))  # STOP early and often
+    storage = RolloutStorage(12, 2, obs_layout(envs), 16)
+    _, episodes = collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent))
+    distances = storage.goal_distances[storage.dones]
+    assert len(distances) == len(episodes) > 0
+    assert (distances > 0).all()
+    finals = sorted(e["final_geodesic_distance"] for e in episodes)
+    torch.testing.assert_close(torch.sort(distances).values, torch.tensor(finals, dtype=torch.float32))

@@ -71,6 +71,15 @@ def test_fine_tune_with_grown_gru_input_starts_identical(tmp_path):
     out_grown = grown.step(obs, h, start, extra=torch.randn(4, 6))
     torch.testing.assert_close(out_base.logits, out_grown.logits)
 
+    # With a column gain the new columns start non-zero (scaled orthogonal init); old ones kept.
+    fresh = Agent(grown_cfg)
+    init = fresh.gru.weight_ih_l0.detach().clone()
+    load_pretrained(fresh, ckpt["agent"], column_gain=0.5)
+    w, old = fresh.gru.weight_ih_l0.detach(), ckpt["agent"]["gru.weight_ih_l0"]
+    torch.testing.assert_close(w[:, : old.shape[1]], old)
+    torch.testing.assert_close(w[:, old.shape[1]:], 0.5 * init[:, old.shape[1]:])
+    assert w[:, old.shape[1]:].abs().sum() > 0
+
 
 def test_failed_stop_penalty_only_hits_unsuccessful_stops():
     from scorecard.trainer.rollout import RolloutStorage
@@ -83,3 +92,15 @@ def test_failed_stop_penalty_only_hits_unsuccessful_stops():
     s.truncated[2, 0] = True                            # time-out: no penalty
     apply_failed_stop_penalty(s, 2.0)
     assert s.rewards.tolist() == [[-1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]
+
+
+def test_failed_stop_penalty_scales_with_the_distance_left():
+    from scorecard.trainer.rollout import RolloutStorage
+    from scorecard.trainer.train import apply_failed_stop_penalty
+
+    s = RolloutStorage(2, 2, {"goal": ((3,), torch.float32)}, 4)
+    s.goal_distances[:] = torch.tensor([[4.0, 0.2], [3.0, 7.0]])
+    s.terminated[0, 0] = True                           # gave up 4 m from the goal
+    s.terminated[0, 1] = s.successes[0, 1] = True       # success: no penalty
+    apply_failed_stop_penalty(s, 2.0, per_metre=0.5)
+    assert s.rewards.tolist() == [[-4.0, 0.0], [0.0, 0.0]]

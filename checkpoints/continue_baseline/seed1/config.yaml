@@ -43,10 +43,32 @@ env:
     rho_max_end: null
     allow_stop: true
   failed_stop_penalty: 2.0
+  failed_stop_penalty_per_m: 1.0
 run:
   seed: 1
   torch_threads: 1
+  sim_threads: 1
   run_dir: runs/continue_baseline/seed1
   checkpoint_every: 200000
   init_from: checkpoints/baseline/model.pt
   eval_episodes: 0
+memory:
+  enabled: false
+  address: memory://
+  buffer: train
+  capacity: 512
+  top_k: 5
+  tau: 1.0
+  lookahead: 6
+  top_p: 0.05
+  query: hidden
+  proj_hidden: 128
+  proj_dim: 64
+  action_embed: 16
+  value_embed: 8
+  feature_dim: 32
+  orth_coef: 0.01
+  orth_samples: 256
+  rekey: false
+  learning_rate: null
+  input_scale: 1.0

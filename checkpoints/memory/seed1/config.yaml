@@ -43,6 +43,7 @@ env:
     rho_max_end: null
     allow_stop: true
   failed_stop_penalty: 2.0
+  failed_stop_penalty_per_m: 1.0
 run:
   seed: 1
   torch_threads: 1
@@ -70,3 +71,4 @@ memory:
   orth_samples: 256
   rekey: false
   learning_rate: 0.0003
+  input_scale: 1.0

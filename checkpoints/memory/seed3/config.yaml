@@ -43,6 +43,7 @@ env:
     rho_max_end: null
     allow_stop: true
   failed_stop_penalty: 2.0
+  failed_stop_penalty_per_m: 1.0
 run:
   seed: 3
   torch_threads: 1
