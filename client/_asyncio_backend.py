@@ -65,18 +65,25 @@ class _AsyncioStream(httpcore.AsyncNetworkStream):
         return self._writer.get_extra_info(names[info]) if info in names else None
 
 
+async def _connect(opening: typing.Awaitable[tuple[asyncio.StreamReader, asyncio.StreamWriter]],
+                   timeout: float | None, target: str) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:  # fmt: skip
+    """Await an asyncio connection, with httpcore's connect errors."""
+    try:
+        async with asyncio.timeout(timeout):
+            return await opening
+    except TimeoutError as exc:
+        raise httpcore.ConnectTimeout(f"connecting to {target} timed out") from exc
+    except OSError as exc:
+        raise httpcore.ConnectError(str(exc)) from exc
+
+
 class AsyncioBackend(httpcore.AsyncNetworkBackend):
     async def connect_tcp(self, host: str, port: int, timeout: float | None = None,
                           local_address: str | None = None,
                           socket_options: typing.Iterable[typing.Any] | None = None) -> httpcore.AsyncNetworkStream:  # fmt: skip
-        try:
-            async with asyncio.timeout(timeout):
-                reader, writer = await asyncio.open_connection(
-                    host, port, local_addr=(local_address, 0) if local_address else None)
-        except TimeoutError as exc:
-            raise httpcore.ConnectTimeout(f"connecting to {host}:{port} timed out") from exc
-        except OSError as exc:
-            raise httpcore.ConnectError(str(exc)) from exc
+        local = (local_address, 0) if local_address else None
+        reader, writer = await _connect(asyncio.open_connection(host, port, local_addr=local),
+                                        timeout, f"{host}:{port}")
         sock: socket.socket | None = writer.get_extra_info("socket")
         if sock is not None:
             for option in socket_options or ():
@@ -85,13 +92,7 @@ class AsyncioBackend(httpcore.AsyncNetworkBackend):
 
     async def connect_unix_socket(self, path: str, timeout: float | None = None,
                                   socket_options: typing.Iterable[typing.Any] | None = None) -> httpcore.AsyncNetworkStream:  # fmt: skip
-        try:
-            async with asyncio.timeout(timeout):
-                reader, writer = await asyncio.open_unix_connection(path)
-        except TimeoutError as exc:
-            raise httpcore.ConnectTimeout(f"connecting to {path} timed out") from exc
-        except OSError as exc:
-            raise httpcore.ConnectError(str(exc)) from exc
+        reader, writer = await _connect(asyncio.open_unix_connection(path), timeout, path)
         return _AsyncioStream(reader, writer)
 
     async def sleep(self, seconds: float) -> None:

@@ -124,15 +124,15 @@ def reproduce(
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/."""
-    from .reproduce import MODES, TABLES, reproduce as run
+    from .reproduce import MODES, check_table_names, reproduce as run
 
     if mode not in MODES:
         raise typer.BadParameter(f"mode must be one of {sorted(MODES)}", param_hint="--mode")
     names = tuple(t.strip() for t in tables.split(",")) if tables else None
-    unknown = sorted(set(names or ()) - {t.name for t in TABLES})
-    if unknown:
-        raise typer.BadParameter(f"unknown tables {unknown}; known: {[t.name for t in TABLES]}",
-                                 param_hint="--tables")
+    try:
+        check_table_names(names or ())
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--tables") from exc
     seed_tuple = tuple(int(x) for x in seeds.split(",")) if seeds else None
     texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
                 echo=typer.echo, tables=names)

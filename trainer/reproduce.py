@@ -52,6 +52,7 @@ BASE = "continue_baseline/seed{seed}"
 MEM_INIT = "memory_init/seed{seed}"
 INIT = ("memory columns of the GRU starting non-zero: memory.column_gain 1 (their fresh "
         "orthogonal init), otherwise configs/memory.yaml")
+INIT_NOTE = "the paper has no such row: it is our investigation of how the memory enters the GRU"
 # Tables IV, V and the boost and buffer investigations were run on the agents of the previous
 # baseline (before its last stage, configs/baseline_persist.yaml); they ship under checkpoints/v1/.
 V1 = " (agents of the previous baseline, checkpoints/v1/)"
@@ -60,32 +61,33 @@ V1_BASE = "v1/continue_baseline/seed{seed}"
 BOOST = "v1/memory_boost/seed{seed}"
 BOOSTED = ("memory columns boosted: memory.input_scale 10 and memory.learning_rate 1e-3, "
            "otherwise configs/memory.yaml")
+BOOST_NOTE = "the paper has no such row: it is our investigation of the memory heads' learning rate"
+
+
+def id_columns(base: str, memory: str) -> tuple[Column, ...]:
+    """Table II's columns: a control, and a memory agent without and with its trained buffer."""
+    return (Column("baseline", base, "baseline"), Column("context = 0", memory, "context0"),
+            Column("context = m_hat (trained buffer)", memory, "trained"))
+
+
+def ood_columns(base: str, memory: str) -> tuple[Column, ...]:
+    """Table III's columns: a control, and a memory agent with its trained or an online buffer."""
+    return (Column("baseline", base, "baseline"), Column("trained buffer", memory, "trained"),
+            Column("online buffer", memory, "online"))
+
+
 TABLES = (
-    TableSpec("table2", "Table II (in-distribution): explicit memory", "id", (
-        Column("baseline", BASE, "baseline"),
-        Column("context = 0", MEM, "context0"),
-        Column("context = m_hat (trained buffer)", MEM, "trained"),
-    ), "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; SCT 28.50 / 29.56 / 30.45; "
-       "#HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21"),
+    TableSpec("table2", "Table II (in-distribution): explicit memory", "id", id_columns(BASE, MEM),
+              "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
+              "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21"),
     TableSpec("table3", "Table III (OOD: density 0.2, grouping, idling, wild): online adaptation",
-              "ood", (
-        Column("baseline", BASE, "baseline"),
-        Column("trained buffer", MEM, "trained"),
-        Column("online buffer", MEM, "online"),
-    ), "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; SCT 20.41 / 20.72 / 23.12; "
-       "#HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"),
-    TableSpec("table2_init", "Investigation, Table II again with the " + INIT, "id", (
-        Column("baseline", BASE, "baseline"),
-        Column("context = 0", MEM_INIT, "context0"),
-        Column("context = m_hat (trained buffer)", MEM_INIT, "trained"),
-    ), "the paper has no such row: it is our investigation of how the memory enters the GRU",
-       full_only=True),
-    TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood", (
-        Column("baseline", BASE, "baseline"),
-        Column("trained buffer", MEM_INIT, "trained"),
-        Column("online buffer", MEM_INIT, "online"),
-    ), "the paper has no such row: it is our investigation of how the memory enters the GRU",
-       full_only=True),
+              "ood", ood_columns(BASE, MEM),
+              "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
+              "SCT 20.41 / 20.72 / 23.12; #HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"),
+    TableSpec("table2_init", "Investigation, Table II again with the " + INIT, "id",
+              id_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
+    TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood",
+              ood_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
     TableSpec("table4", "Table IV (in-distribution): memory query features" + V1, "id", (
         Column("hidden state + L_orth", V1_MEM, "trained"),
         Column("hidden state", "v1/ablations/no_orth/seed{seed}", "trained"),
@@ -102,18 +104,10 @@ TABLES = (
         Column("online: sgn(R)", V1_MEM, "online", "sign_return"),
     ), "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
        "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70", full_only=True),
-    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED + V1, "id", (
-        Column("baseline", V1_BASE, "baseline"),
-        Column("context = 0", BOOST, "context0"),
-        Column("context = m_hat (trained buffer)", BOOST, "trained"),
-    ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
-       full_only=True),
-    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED + V1, "ood", (
-        Column("baseline", V1_BASE, "baseline"),
-        Column("trained buffer", BOOST, "trained"),
-        Column("online buffer", BOOST, "online"),
-    ), "the paper has no such row: it is our investigation of the memory heads' learning rate",
-       full_only=True),
+    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED + V1, "id",
+              id_columns(V1_BASE, BOOST), BOOST_NOTE, full_only=True),
+    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED + V1, "ood",
+              ood_columns(V1_BASE, BOOST), BOOST_NOTE, full_only=True),
     TableSpec("table2_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
               "columns, seed 1), in distribution" + V1, "id", (
         Column("N 512, p 5%", BOOST, "trained"),
@@ -137,15 +131,19 @@ TABLES = (
 MODES = {"quick": {"seeds": (1,), "episodes": 200}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 
+def check_table_names(names: tuple[str, ...]) -> None:
+    unknown = sorted(set(names) - {t.name for t in TABLES})
+    if unknown:
+        raise ValueError(f"unknown tables {unknown}; known: {[t.name for t in TABLES]}")
+
+
 def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
          checkpoints: Path = CHECKPOINTS, tables: tuple[str, ...] | None = None,
          ) -> list[tuple[TableSpec, Column, int, EvalJob]]:
     """Every evaluation the mode's tables need (`tables`: only these, by name)."""
     m = MODES[mode]
     n = episodes or m["episodes"]
-    known = {t.name for t in TABLES}
-    if tables is not None and not set(tables) <= known:
-        raise ValueError(f"unknown tables {sorted(set(tables) - known)}; known: {sorted(known)}")
+    check_table_names(tables or ())
     out = []
     for table in TABLES:
         if tables is not None and table.name not in tables:

@@ -52,7 +52,7 @@ def load_pretrained(agent: Agent, state: dict[str, torch.Tensor], column_gain: f
         if own[name].shape == value.shape:
             own[name] = value
         elif name == "gru.weight_ih_l0" and own[name].shape[1] > value.shape[1]:
-            grown = own[name].clone() * column_gain
+            grown = own[name] * column_gain  # a new tensor
             grown[:, : value.shape[1]] = value
             own[name] = grown
         else:

@@ -67,8 +67,7 @@ def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 5
     with MemoryClient("memory://") as client:
         buffer = open_eval_buffer(client, agent, "trained", trained_buffer_of(checkpoint))
         probe = _Probe(agent, client, buffer)
-        play_episodes(probe, get_episode_set(episode_set, episodes, 0, sim_cfg), envs,
-                            sim_cfg)
+        play_episodes(probe, get_episode_set(episode_set, episodes, 0, sim_cfg), envs, sim_cfg)
     kl, flips = np.concatenate(probe.kl), np.concatenate(probe.flips)
     return {"decisions": float(len(kl)), "mean_kl": float(kl.mean()),
             "p90_kl": float(np.percentile(kl, 90)), "greedy_action_changed": float(flips.mean()),
