@@ -194,8 +194,8 @@ class HTTPTransport:
     """Synchronous transport: a pooled httpcore connection pool (httpx's own transport layer).
 
     The SDK talks to httpcore directly rather than through httpx.Client: the client-side CPU of
-    a batch-1 query halves without httpx's URL merging, cookie jar, event hooks and response
-    wrapping, none of which a JSON/msgpack API with bearer keys needs (BENCHMARKS.md)."""
+    a batch-1 query falls by about 40% without httpx's URL merging, cookie jar, event hooks and
+    response wrapping, none of which a JSON/msgpack API with bearer keys needs (BENCHMARKS.md)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
         self._requests = _Requests(base_url, api_key, timeout)
