@@ -4,8 +4,10 @@
 
 Prints medians of: the server's own work per request, measured in-process through the ASGI app
 (a batch-1 query against N=512 versus /healthz); msgpack encoding and decoding of a batch-64
-answer; the N=4096 x 128 product with one and with two BLAS threads; and the loopback round trip
-of a hello-world route under uvicorn with http.client, the floor of any Python HTTP call here.
+answer, and the server's encoding and the SDK's decoding of it in the previous and the current
+answer layout side by side; the N=4096 x 128 product with one and with two BLAS threads; and the
+loopback round trip of a hello-world route under uvicorn with http.client, the floor of any
+Python HTTP call here.
 """
 
 from __future__ import annotations
@@ -19,19 +21,54 @@ import textwrap
 import time
 import timeit
 from collections.abc import Callable
+from typing import Any
 
 import httpx
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from scorecard.client.types import Retrieval
 from scorecard.service import codec
 from scorecard.service.api import create_app
 from scorecard.service.api.routes import query_payload
 from scorecard.service.config import Settings
 from scorecard.service.engine import EntryBatch, MemoryEngine
-from scorecard.service.schemas import BufferConfig
+from scorecard.service.engine.buffer import QueryOutcome
+from scorecard.service.schemas import BufferConfig, QueryResponse
 
 DIM, ACTIONS = 128, 29
+
+
+def previous_payload(outcome: QueryOutcome) -> dict[str, Any]:
+    """The query answer as sessions 1-3 sent it: every per-row vector an array extension."""
+    r = outcome.result
+    rows = [{"ids": r.ids[i].tolist(), "similarities": r.similarities[i], "weights": r.weights[i],
+             "actions": r.actions[i].tolist(), "q": r.q[i]} for i in range(r.ids.shape[0])]
+    return {"results": rows,
+            "pooled": {"key": r.pooled_key, "action_hist": r.pooled_action_hist, "q": r.pooled_q}}
+
+
+def previous_decode(blob: bytes) -> tuple[np.ndarray, ...]:
+    """How the SDK of sessions 1-3 read an answer: validate QueryResponse, then stack rows."""
+    m = QueryResponse.model_validate(codec.unpackb(blob))
+    return (np.stack([np.asarray(x.ids, np.int64) for x in m.results]),
+            np.stack([np.asarray(x.similarities, np.float32) for x in m.results]),
+            np.stack([np.asarray(x.weights, np.float32) for x in m.results]),
+            np.stack([np.asarray(x.actions, np.int64) for x in m.results]),
+            np.stack([np.asarray(x.q, np.float32) for x in m.results]),
+            np.asarray(m.pooled.key, np.float32))
+
+
+def answer_layouts(outcome: QueryOutcome) -> None:
+    """Server encode and SDK decode of one answer, the previous layout beside the current one."""
+    for name, make, decode in (("previous (per-row arrays, QueryResponse)", previous_payload, previous_decode),
+                               ("current (per-row lists, Retrieval.from_payload)", query_payload,
+                                lambda b: Retrieval.from_payload(codec.unpackb(b)))):  # fmt: skip
+        blob = codec.packb(make(outcome))
+        enc = median_us(lambda: codec.packb(make(outcome)), 50)  # noqa: B023 - used at once
+        dec = median_us(lambda: decode(blob), 50)  # noqa: B023
+        print(f"  batch-{outcome.result.ids.shape[0]} answer, {name}: {len(blob)} bytes, "
+              f"server encode {enc:.0f} us, SDK decode {dec:.0f} us")
 
 
 def median_us(fn: Callable[[], object], number: int, repeat: int = 7) -> float:
@@ -144,6 +181,7 @@ def main() -> None:
     blob = codec.packb(payload)
     print(f"batch-64 answer: msgpack encode {median_us(lambda: codec.packb(payload), 50):.0f} us, "
           f"decode {median_us(lambda: codec.unpackb(blob), 50):.0f} us")  # fmt: skip
+    answer_layouts(outcome)
 
     keys = rng.normal(size=(4096, DIM)).astype(np.float32)
     q = rng.normal(size=(1, DIM)).astype(np.float32)

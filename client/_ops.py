@@ -19,7 +19,6 @@ from scorecard.service.schemas import (
     BufferStats,
     Entry,
     EntryPage,
-    QueryResponse,
     RekeyResponse,
     StoreResponse,
 )
@@ -98,7 +97,7 @@ class HTTPOps:
         if include_states:
             payload["include_states"] = True
         return Call("POST", f"/v1/buffers/{name}/query", payload=payload, safe=True,
-                    parse=lambda d: Retrieval.from_wire(QueryResponse.model_validate(d)))  # fmt: skip
+                    parse=Retrieval.from_payload)
 
     @staticmethod
     def list_entries(name: str, params: dict[str, Any]) -> Call:

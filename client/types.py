@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -11,10 +12,11 @@ from scorecard.service.schemas import (
     BufferStats,
     Entry,
     EntryPage,
-    QueryResponse,
     RekeyResponse,
     StoreResponse,
 )
+
+from ._exceptions import ScorecardError
 
 
 @dataclass(frozen=True)
@@ -45,34 +47,60 @@ class Retrieval:
         return self.ids.shape[1]
 
     @classmethod
-    def from_wire(cls, response: QueryResponse) -> Retrieval:
-        rows = response.results
-        b = len(rows)
-        k = len(rows[0].ids) if rows else 0
+    def from_payload(cls, data: Any) -> Retrieval:
+        """Arrays straight from a decoded query answer (msgpack or JSON), the hot path of every
+        query. Validating the `QueryResponse` model row by row first cost 2-3x more at batch 64;
+        the shape checks here stand in for it. A malformed answer raises `ScorecardError`."""
+        try:
+            rows, pooled = data["results"], data["pooled"]
+            pooled_key = _matrix(pooled["key"], np.float32, "pooled.key")
+            b, dim = pooled_key.shape
+            hist = _matrix(pooled["action_hist"], np.float32, "pooled.action_hist")
+            pooled_q = np.asarray(pooled["q"], np.float32)
+            if len(rows) != b or hist.shape[0] != b or pooled_q.shape != (b,):
+                raise ValueError(f"{len(rows)} result rows for {b} pooled rows")
+            ids = _matrix([r["ids"] for r in rows], np.int64, "ids", b)
+            k = ids.shape[1]
 
-        def stack(values: list[np.ndarray], dtype: type, tail: tuple[int, ...] = ()) -> np.ndarray:
-            if not values or k == 0:
-                return np.zeros((b, k, *tail), dtype)
-            return np.stack([np.asarray(v, dtype) for v in values])
+            def column(name: str, dtype: type, tail: tuple[int, ...] = ()) -> np.ndarray:
+                if k == 0:
+                    return np.zeros((b, 0, *tail), dtype)
+                out = np.array([r[name] for r in rows], dtype)
+                if out.shape[:2] != (b, k) or (tail and out.shape[2:] != tail):
+                    raise ValueError(f"`{name}` has shape {out.shape}, expected {(b, k, *tail)}")
+                return out
 
-        keys = states = None
-        if rows and rows[0].keys is not None:
-            keys = stack([r.keys for r in rows], np.float32, (response.pooled.key.shape[1],))
-        if rows and rows[0].states is not None:
-            states = stack([r.states for r in rows], np.float32, (0,))
-        return cls(
-            ids=stack([np.asarray(r.ids) for r in rows], np.int64),
-            similarities=stack([r.similarities for r in rows], np.float32),
-            weights=stack([r.weights for r in rows], np.float32),
-            actions=stack([np.asarray(r.actions) for r in rows], np.int64),
-            q=stack([r.q for r in rows], np.float32),
-            pooled_key=np.asarray(response.pooled.key, np.float32),
-            pooled_action_hist=np.asarray(response.pooled.action_hist, np.float32),
-            pooled_q=np.asarray(response.pooled.q, np.float32),
-            keys=keys,
-            states=states,
-        )
+            has_keys = b > 0 and rows[0].get("keys") is not None
+            has_states = b > 0 and rows[0].get("states") is not None
+            return cls(
+                ids=ids, similarities=column("similarities", np.float32),
+                weights=column("weights", np.float32), actions=column("actions", np.int64),
+                q=column("q", np.float32), pooled_key=pooled_key, pooled_action_hist=hist,
+                pooled_q=pooled_q, keys=column("keys", np.float32, (dim,)) if has_keys else None,
+                states=_states(rows, b, k) if has_states else None,
+            )
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            raise ScorecardError(f"malformed query response from the server: {exc}") from None
 
+
+def _matrix(value: Any, dtype: type, name: str, rows: int | None = None) -> np.ndarray:
+    out = np.asarray(value, dtype)
+    if out.ndim != 2 and not (out.ndim == 1 and out.size == 0):  # [] for a batch of 0
+        raise ValueError(f"`{name}` is not a matrix (shape {out.shape})")
+    out = out.reshape(len(out), -1) if out.ndim == 1 else out
+    if rows is not None and out.shape[0] != rows:
+        raise ValueError(f"`{name}` has {out.shape[0]} rows, expected {rows}")
+    return out
+
+
+def _states(rows: list[Any], b: int, k: int) -> np.ndarray:
+    """Raw states (B, k, state_dim); a buffer without states sends empty rows."""
+    if k == 0:
+        return np.zeros((b, 0, 0), np.float32)
+    out = np.array([r["states"] for r in rows], np.float32)
+    if out.ndim != 3 or out.shape[:2] != (b, k):
+        raise ValueError(f"`states` has shape {out.shape}, expected (B, k, state_dim)")
+    return out
 
 __all__ = [
     "BufferConfig", "BufferStats", "Entry", "EntryPage", "RekeyResponse", "Retrieval", "StoreResponse",

@@ -147,3 +147,43 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
             cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100 else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
         lines.append(f"| {name} | {agg['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
+    """How episodes ended: success, a STOP away from the goal, or the decision budget running out.
+
+    Failure modes tell apart an agent that gives up (early STOP far from the goal) from one that
+    gets lost (time-out with little geodesic progress), which SR alone cannot.
+    """
+    recs = list(records)
+    failed_stop = [r for r in recs if not r.success and r.stopped]
+    timed_out = [r for r in recs if not r.success and not r.stopped and r.truncated]
+
+    def median(values: list[float]) -> float:
+        return float(np.median(values)) if values else float("nan")
+
+    return {
+        "n": len(recs),
+        "success": sum(bool(r.success) for r in recs),
+        "failed_stop": len(failed_stop),
+        "failed_stop_median_distance_m": median([r.final_geodesic_distance for r in failed_stop]),
+        "failed_stop_median_steps": median([r.steps for r in failed_stop]),
+        "timed_out": len(timed_out),
+        "timed_out_median_progress_m": median(
+            [r.geodesic_start_distance - r.final_geodesic_distance for r in timed_out]),
+        "timed_out_median_start_distance_m": median([r.geodesic_start_distance for r in timed_out]),
+        "timed_out_median_path_m": median([r.path_length for r in timed_out]),
+        "other_failures": len(recs) - sum(bool(r.success) for r in recs) - len(failed_stop)
+        - len(timed_out),
+    }
+
+
+def format_outcomes(o: dict[str, Any]) -> str:
+    """One markdown paragraph for `outcomes`."""
+    n = max(o["n"], 1)
+    return (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); "
+            f"{o['failed_stop']} STOP away from the goal (median {o['failed_stop_median_distance_m']:.1f} m "
+            f"left, after {o['failed_stop_median_steps']:.0f} decisions); {o['timed_out']} out of "
+            f"decisions (median progress {o['timed_out_median_progress_m']:.1f} m of "
+            f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
+            f"of path); {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")

@@ -77,6 +77,29 @@ def eval_(
 
 
 @app.command()
+def outcomes(
+    results: list[Path] = typer.Argument(..., exists=True, dir_okay=False,
+                                         help="JSON files written by `scorecard eval`"),
+) -> None:
+    """How the episodes of evaluation results ended: success, STOP away from the goal, time-out."""
+    import json
+
+    from scorecard.simulator.metrics import format_outcomes
+
+    from .evaluate import count_outcomes
+
+    for path in results:
+        try:
+            payload = json.loads(path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise typer.BadParameter(f"{path} is not JSON: {exc}", param_hint="RESULTS") from exc
+        if not isinstance(payload, dict) or "records" not in payload:
+            raise typer.BadParameter(f"{path} has no per-episode records (not `scorecard eval` "
+                                     "output)", param_hint="RESULTS")
+        typer.echo(f"{path}: {format_outcomes(count_outcomes(payload['records']))}")
+
+
+@app.command()
 def plot(
     run_dirs: list[Path] = typer.Argument(..., help="one or more run directories"),
     out: Path = typer.Option(Path("learning_curves.png")),

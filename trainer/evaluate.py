@@ -65,13 +65,25 @@ class AgentPolicy:
         return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1).numpy()
 
 
-def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
-    from scorecard.simulator.metrics import EpisodeRecord, aggregate
+def _episode_records(records: list[dict[str, Any]]) -> list[Any]:
+    from scorecard.simulator.metrics import EpisodeRecord
 
     known = set(EpisodeRecord.__dataclass_fields__)
-    return aggregate(EpisodeRecord.from_dict({k: v for k, v in r.items() if k in known})
-                     for r in records)
+    return [EpisodeRecord.from_dict({k: v for k, v in r.items() if k in known}) for r in records]
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
+    from scorecard.simulator.metrics import aggregate
+
+    return aggregate(_episode_records(records))
+
+
+def count_outcomes(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The simulator's `outcomes` (how episodes ended) of JSON episode records."""
+    from scorecard.simulator.metrics import outcomes
+
+    return outcomes(_episode_records(records))
 
 
 def markdown_table(columns: dict[str, dict[str, Any]],
@@ -178,7 +190,10 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         num_episodes: int | None = None, num_envs: int = 8,
                         deterministic: bool = True, seed: int = 0,
                         out_dir: str | Path = "results/eval", gifs: int = 0) -> str:
-    """`scorecard eval`: write <set>.json (summary + per-episode records) and <set>.md."""
+    """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
+    and <set>.md."""
+    from scorecard.simulator.metrics import format_outcomes, outcomes
+
     from .checkpoint import load_agent
 
     torch.set_num_threads(1)
@@ -187,12 +202,15 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     policy = AgentPolicy(agent, deterministic, seed=seed)
     records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
     summary = summarize([r.to_dict() for r in records])
+    ends = outcomes(records)
     name = f"{Path(checkpoint).stem}@{episode_set}"
     table = markdown_table({name: summary},
                            blank={name: {"human_collisions"}} if episode_set == "nocrowd" else None)
+    table += "\n" + format_outcomes(ends) + "\n"
     payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
                "episode_set": episode_set, "episodes": n, "deterministic": deterministic,
-               "seed": seed, "summary": summary, "records": [r.to_dict() for r in records]}
+               "seed": seed, "summary": summary, "outcomes": ends,
+               "records": [r.to_dict() for r in records]}
     out = Path(out_dir)
     write_results(out, episode_set, payload, table)
     if gifs:

@@ -21,7 +21,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from .evaluate import markdown_table, summarize
+from .evaluate import count_outcomes, markdown_table, summarize
 from .memory.evaluate import EvalJob, Setting, run_job
 from .memory.online import OnlineConfig
 
@@ -53,7 +53,7 @@ MEM_INIT = "memory_init/seed{seed}"
 INIT = ("memory columns of the GRU starting non-zero: memory.column_gain 1 (their fresh "
         "orthogonal init), otherwise configs/memory.yaml")
 INIT_NOTE = "the paper has no such row: it is our investigation of how the memory enters the GRU"
-# Tables IV, V and the boost and buffer investigations were run on the agents of the previous
+# The *_v1 tables and the boost and buffer investigations were run on the agents of the previous
 # baseline (before its last stage, configs/baseline_persist.yaml); they ship under checkpoints/v1/.
 V1 = " (agents of the previous baseline, checkpoints/v1/)"
 V1_MEM = "v1/memory/seed{seed}"
@@ -76,6 +76,46 @@ def ood_columns(base: str, memory: str) -> tuple[Column, ...]:
             Column("online buffer", memory, "online"))
 
 
+def table4_columns(root: str, memory: str) -> tuple[Column, ...]:
+    """Table IV's columns: the query feature ablations (seed 1), all with their trained buffer."""
+    return (Column("hidden state + L_orth", memory, "trained"),
+            Column("hidden state", root + "ablations/no_orth/seed{seed}", "trained"),
+            Column("all obs", root + "ablations/query_obs/seed{seed}", "trained"),
+            Column("human feats", root + "ablations/query_human/seed{seed}", "trained"),
+            Column("hidden + L_orth + rekey (ours)", root + "ablations/rekey/seed{seed}", "trained"))
+
+
+def table5_columns(memory: str) -> tuple[Column, ...]:
+    """Table V's columns: one memory agent, its trained buffer against three online labellings."""
+    return (Column("trained buffer", memory, "trained"),
+            Column("online: rule-based", memory, "online", "rule"),
+            Column("online: predicted value", memory, "online", "value"),
+            Column("online: sgn(R)", memory, "online", "sign_return"))
+
+
+TABLE4_PAPER = ("paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
+                "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61")
+TABLE5_PAPER = ("paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
+                "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70")
+SWEPT = ("seed 1, memory.column_gain 1 as in memory_init, each column changing one setting of "
+         "configs/memory.yaml")
+SWEEP_NOTE = ("the paper has no such rows: buffer size N, look-ahead k, stored fraction p and the "
+              "memory heads' learning rate are the levers issue 5 names")
+
+LR1E3 = "sweep/lr1e3/seed{seed}"
+LR_NOTE = "the paper has no such row: the lever sweep's follow-up with three seeds"
+
+
+def sweep_columns(setting: str) -> tuple[Column, ...]:
+    """The lever sweep: the control, memory_init (the sweep's centre), then one change each."""
+    return (Column("baseline (control)", BASE, "baseline"),
+            Column("k 6, N 512, p 5%, heads lr 3e-4", MEM_INIT, setting),
+            Column("k 12", "sweep/k12/seed{seed}", setting),
+            Column("N 2048", "sweep/n2048/seed{seed}", setting),
+            Column("p 20%", "sweep/p20/seed{seed}", setting),
+            Column("heads lr 1e-3", LR1E3, setting))
+
+
 TABLES = (
     TableSpec("table2", "Table II (in-distribution): explicit memory", "id", id_columns(BASE, MEM),
               "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
@@ -88,22 +128,25 @@ TABLES = (
               id_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
     TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood",
               ood_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
-    TableSpec("table4", "Table IV (in-distribution): memory query features" + V1, "id", (
-        Column("hidden state + L_orth", V1_MEM, "trained"),
-        Column("hidden state", "v1/ablations/no_orth/seed{seed}", "trained"),
-        Column("all obs", "v1/ablations/query_obs/seed{seed}", "trained"),
-        Column("human feats", "v1/ablations/query_human/seed{seed}", "trained"),
-        Column("hidden + L_orth + rekey (ours)", "v1/ablations/rekey/seed{seed}", "trained"),
-    ), "paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
-       "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61", full_only=True,
-       seeds=(1,)),
-    TableSpec("table5", "Table V (OOD): online labelling strategies" + V1, "ood", (
-        Column("trained buffer", V1_MEM, "trained"),
-        Column("online: rule-based", V1_MEM, "online", "rule"),
-        Column("online: predicted value", V1_MEM, "online", "value"),
-        Column("online: sgn(R)", V1_MEM, "online", "sign_return"),
-    ), "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
-       "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70", full_only=True),
+    TableSpec("table4", "Table IV (in-distribution): memory query features", "id",
+              table4_columns("", MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
+    TableSpec("table5", "Table V (OOD): online labelling strategies", "ood",
+              table5_columns(MEM), TABLE5_PAPER, full_only=True),
+    TableSpec("table2_sweep", "Investigation, the levers of issue 5 one at a time (" + SWEPT
+              + "), in distribution with the trained buffer", "id",
+              sweep_columns("trained"), SWEEP_NOTE, full_only=True, seeds=(1,)),
+    TableSpec("table3_sweep", "Investigation, the levers of issue 5 one at a time (" + SWEPT
+              + "), out of distribution with the online buffer", "ood",
+              sweep_columns("online"), SWEEP_NOTE, full_only=True, seeds=(1,)),
+    TableSpec("table2_lr", "Investigation, Table II again with the memory heads at lr 1e-3 and "
+              "memory.column_gain 1, the sweep's best lever in distribution", "id",
+              id_columns(BASE, LR1E3), LR_NOTE, full_only=True),
+    TableSpec("table3_lr", "Investigation, Table III again with the memory heads at lr 1e-3 and "
+              "memory.column_gain 1", "ood", ood_columns(BASE, LR1E3), LR_NOTE, full_only=True),
+    TableSpec("table4_v1", "Table IV (in-distribution): memory query features" + V1, "id",
+              table4_columns("v1/", V1_MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
+    TableSpec("table5_v1", "Table V (OOD): online labelling strategies" + V1, "ood",
+              table5_columns(V1_MEM), TABLE5_PAPER, full_only=True),
     TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED + V1, "id",
               id_columns(V1_BASE, BOOST), BOOST_NOTE, full_only=True),
     TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED + V1, "ood",
@@ -194,10 +237,14 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
             continue
         columns: dict[str, Any] = {}
         per_seed: dict[str, list[str]] = {}
+        failures: list[str] = []
         for col in table.columns:
             mine = [(s, r) for c, s, r in rows if c == col]
             records = [rec for _, r in mine for rec in r["records"]]
             columns[col.label] = summarize(records)
+            ends = count_outcomes(records)
+            failures.append(f"{col.label}: {ends['failed_stop']} STOP away from the goal, "
+                            f"{ends['timed_out']} out of decisions")
             per_seed[col.label] = [f"seed {s}: {100 * r['summary']['success']['mean']:.1f}"
                                    for s, r in mine]
         seeds = sorted({s for _, s, _ in rows})
@@ -206,6 +253,7 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
                 f"seeds {seeds}, deterministic actions; cells are mean [95% CI] over the pooled "
                 f"episodes.\n\n" + markdown_table(columns)
                 + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
+                + "\n\nFailed episodes: " + "; ".join(failures)
                 + f"\n\n({table.paper})\n")
         out[table.name] = text
         summaries[table.name] = columns
@@ -337,7 +385,10 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         indent=1))
     minutes = (time.time() - start) / 60
     texts["latency"] = latency
-    command = f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
+    command = (f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
+               + (f" --episodes {episodes}" if episodes else "")
+               + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
+               + (f" --out {out_dir}" if out_dir else ""))
     (out / "README.md").write_text(
         f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
         + "\n".join(texts[k] for k in texts if k not in ("latency", "influence"))

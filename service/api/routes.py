@@ -68,15 +68,15 @@ async def query(request: Request, name: BufferName, ctx: Agent) -> Response:
 
 def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
     r = outcome.result
+    # Per-row top-K values go as plain lists: for k-sized rows, msgpack packs and unpacks lists
+    # of floats ~3x faster than one array extension each (batch 64: 137 vs 469 us to encode),
+    # for ~7% more bytes. float32 values survive the float64 round trip exactly.
+    ids, sims, weights = r.ids.tolist(), r.similarities.tolist(), r.weights.tolist()
+    actions, q = r.actions.tolist(), r.q.tolist()
     results = []
-    for i in range(r.ids.shape[0]):
-        item: dict[str, Any] = {
-            "ids": r.ids[i].tolist(),
-            "similarities": r.similarities[i],
-            "weights": r.weights[i],
-            "actions": r.actions[i].tolist(),
-            "q": r.q[i],
-        }
+    for i in range(len(ids)):
+        item: dict[str, Any] = {"ids": ids[i], "similarities": sims[i], "weights": weights[i],
+                                "actions": actions[i], "q": q[i]}
         if outcome.keys is not None:
             item["keys"] = outcome.keys[i]
         if outcome.states is not None:

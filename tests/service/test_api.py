@@ -91,8 +91,9 @@ def test_msgpack_encoding_carries_the_same_fields(http: httpx.Client, buffer: st
     assert r.headers["content-type"] == codec.MSGPACK and codec.unpackb(r.content)["ids"] == [1]
     body = codec.packb({"queries": np.array([[0.0, 0, 1, 0]], np.float32), "k": 2})
     answer = codec.unpackb(http.post(f"/v1/buffers/{buffer}/query", content=body, headers=headers).content)
-    assert isinstance(answer["results"][0]["weights"], np.ndarray)
-    assert answer["results"][0]["ids"] == [1] and answer["pooled"]["key"].shape == (1, DIM)
+    # Pooled features come as float32 array extensions; the k-sized per-row values as lists.
+    assert answer["pooled"]["key"].dtype == np.float32 and answer["pooled"]["key"].shape == (1, DIM)
+    assert answer["results"][0]["weights"] == [1.0] and answer["results"][0]["ids"] == [1]
 
 
 def test_relabel_with_audit_and_paging(http: httpx.Client, buffer: str) -> None:

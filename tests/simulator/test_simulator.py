@@ -16,7 +16,8 @@ from scorecard.simulator.episodes import Episode, generate_set, load_episodes, s
 from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
 from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import FAMILIES, generate_map
-from scorecard.simulator.metrics import EpisodeRecord, aggregate, fastest_time, sct, spl, wilson
+from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time, format_outcomes,
+                                         outcomes, sct, spl, wilson)
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
 from scorecard.simulator.world import BatchedWorld
@@ -188,6 +189,25 @@ def test_aggregate_wilson() -> None:
     a = aggregate(recs)
     assert a["n"] == 10 and a["success"]["mean"] == 0.5 and a["spl"]["mean"] == 0.5
     assert a["spl"]["ci95"][0] == pytest.approx(0.5)
+
+
+def test_outcomes_tell_giving_up_from_getting_lost() -> None:
+    def rec(success: bool, stopped: bool, truncated: bool, start: float, final: float,
+            steps: int) -> EpisodeRecord:
+        return EpisodeRecord("e", success, 0.0, 0.0, 0, 0, 12.0, 1.0, steps, 1.0, start, 1.0, final,
+                             stopped, truncated)
+
+    recs = [rec(True, True, False, 5.0, 0.1, 30),
+            rec(False, True, False, 8.0, 6.0, 20), rec(False, True, False, 9.0, 4.0, 40),
+            rec(False, False, True, 10.0, 9.0, 500),
+            rec(False, False, False, 4.0, 3.0, 7)]  # ended by a collision
+    o = outcomes(recs)
+    assert (o["n"], o["success"], o["failed_stop"], o["timed_out"], o["other_failures"]) == (5, 1, 2, 1, 1)
+    assert o["failed_stop_median_distance_m"] == 5.0 and o["failed_stop_median_steps"] == 30
+    assert o["timed_out_median_progress_m"] == 1.0 and o["timed_out_median_path_m"] == 12.0
+    text = format_outcomes(o)
+    assert "1 success (20.0%)" in text and "2 STOP away from the goal (median 5.0 m left" in text
+    assert math.isnan(outcomes([rec(True, True, False, 5.0, 0.1, 30)])["timed_out_median_progress_m"])
 
 
 # --- env API ----------------------------------------------------------------------------------

@@ -28,6 +28,17 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     assert all(r["steps"] <= 30 for r in data["records"])
     assert "SR (%)" in table and "#HC" in table
     assert (tmp_path / "eval" / "id.md").read_text() == table
+    ends = data["outcomes"]
+    assert ends["success"] + ends["failed_stop"] + ends["timed_out"] + ends["other_failures"] == 4
+    assert "How the 4 episodes ended" in table
+
+    from typer.testing import CliRunner
+
+    from scorecard.trainer.cli import app
+    res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "eval" / "id.json")])
+    assert res.exit_code == 0 and "How the 4 episodes ended" in res.output
+    res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "model.pt")])
+    assert res.exit_code == 2 and "Invalid value" in res.output  # a usage error, no traceback
 
 
 def test_markdown_table_layout():

@@ -348,6 +348,8 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
         assert (tmp_path / "out" / name).exists(), name
     assert "| metric | baseline | context = 0 | context = m_hat (trained buffer) |" in tables["table2"]
     assert "| episodes | 2 | 2 | 2 |" in tables["table3"]
+    assert "Failed episodes: baseline: " in tables["table3"] and "out of decisions" in tables["table3"]
+    assert "scorecard reproduce --mode quick --episodes 2 --out " in (tmp_path / "out" / "README.md").read_text()
     assert "| 4096 |" in tables["latency"]
     with pytest.raises(FileNotFoundError, match="missing checkpoints"):
         reproduce("quick", tmp_path / "out2", memory="memory://", checkpoints=tmp_path / "none",
@@ -357,11 +359,12 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
 def test_reproduce_plans_only_the_tables_asked_for():
     from scorecard.trainer.reproduce import plan
 
-    planned = plan("full", 3, None, "memory://", tables=("table3", "table5"))
-    assert {t.name for t, *_ in planned} == {"table3", "table5"}
-    assert {s for _, _, s, _ in planned} == {1, 2, 3}
-    # Table V was measured on the previous baseline's agents (checkpoints/v1/).
-    assert all("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table5")
-    assert not any("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table3")
+    planned = plan("full", 3, None, "memory://", tables=("table3", "table5_v1", "table4"))
+    assert {t.name for t, *_ in planned} == {"table3", "table5_v1", "table4"}
+    assert {s for t, _, s, _ in planned if t.name != "table4"} == {1, 2, 3}
+    assert {s for t, _, s, _ in planned if t.name == "table4"} == {1}  # one seed per ablation
+    # The *_v1 tables read the previous baseline's agents (checkpoints/v1/), the others do not.
+    assert all("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table5_v1")
+    assert not any("/v1/" in j.checkpoint for t, *_, j in planned if t.name != "table5_v1")
     with pytest.raises(ValueError, match="unknown tables"):
         plan("full", 3, None, "memory://", tables=("table9",))
