@@ -62,12 +62,15 @@ class Retrieval:
             ids = _matrix([r["ids"] for r in rows], np.int64, "ids", b)
             k = ids.shape[1]
 
-            def column(name: str, dtype: type, tail: tuple[int, ...] = ()) -> np.ndarray:
+            def column(name: str, dtype: type, tail: tuple[int, ...] | None = ()) -> np.ndarray:
+                """(B, k, *tail) from the rows; tail None: one trailing axis of any size (states)."""
                 if k == 0:
-                    return np.zeros((b, 0, *tail), dtype)
+                    return np.zeros((b, 0, *(tail if tail is not None else (0,))), dtype)
                 out = np.array([r[name] for r in rows], dtype)
-                if out.shape[:2] != (b, k) or (tail and out.shape[2:] != tail):
-                    raise ValueError(f"`{name}` has shape {out.shape}, expected {(b, k, *tail)}")
+                ndim = 3 if tail is None else 2 + len(tail)
+                if out.ndim != ndim or out.shape[:2] != (b, k) or (tail and out.shape[2:] != tail):
+                    raise ValueError(f"`{name}` has shape {out.shape}, expected (B, k) = {(b, k)} "
+                                     f"and {ndim} axes")
                 return out
 
             has_keys = b > 0 and rows[0].get("keys") is not None
@@ -77,7 +80,7 @@ class Retrieval:
                 weights=column("weights", np.float32), actions=column("actions", np.int64),
                 q=column("q", np.float32), pooled_key=pooled_key, pooled_action_hist=hist,
                 pooled_q=pooled_q, keys=column("keys", np.float32, (dim,)) if has_keys else None,
-                states=_states(rows, b, k) if has_states else None,
+                states=column("states", np.float32, None) if has_states else None,
             )
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise ScorecardError(f"malformed query response from the server: {exc}") from None
@@ -85,22 +88,12 @@ class Retrieval:
 
 def _matrix(value: Any, dtype: type, name: str, rows: int | None = None) -> np.ndarray:
     out = np.asarray(value, dtype)
-    if out.ndim != 2 and not (out.ndim == 1 and out.size == 0):  # [] for a batch of 0
+    if out.ndim != 2:
         raise ValueError(f"`{name}` is not a matrix (shape {out.shape})")
-    out = out.reshape(len(out), -1) if out.ndim == 1 else out
     if rows is not None and out.shape[0] != rows:
         raise ValueError(f"`{name}` has {out.shape[0]} rows, expected {rows}")
     return out
 
-
-def _states(rows: list[Any], b: int, k: int) -> np.ndarray:
-    """Raw states (B, k, state_dim); a buffer without states sends empty rows."""
-    if k == 0:
-        return np.zeros((b, 0, 0), np.float32)
-    out = np.array([r["states"] for r in rows], np.float32)
-    if out.ndim != 3 or out.shape[:2] != (b, k):
-        raise ValueError(f"`states` has shape {out.shape}, expected (B, k, state_dim)")
-    return out
 
 __all__ = [
     "BufferConfig", "BufferStats", "Entry", "EntryPage", "RekeyResponse", "Retrieval", "StoreResponse",

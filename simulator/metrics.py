@@ -156,6 +156,7 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
     gets lost (time-out with little geodesic progress), which SR alone cannot.
     """
     recs = list(records)
+    successes = sum(bool(r.success) for r in recs)
     failed_stop = [r for r in recs if not r.success and r.stopped]
     timed_out = [r for r in recs if not r.success and not r.stopped and r.truncated]
 
@@ -164,7 +165,7 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
 
     return {
         "n": len(recs),
-        "success": sum(bool(r.success) for r in recs),
+        "success": successes,
         "failed_stop": len(failed_stop),
         "failed_stop_median_distance_m": median([r.final_geodesic_distance for r in failed_stop]),
         "failed_stop_median_steps": median([r.steps for r in failed_stop]),
@@ -173,8 +174,7 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
             [r.geodesic_start_distance - r.final_geodesic_distance for r in timed_out]),
         "timed_out_median_start_distance_m": median([r.geodesic_start_distance for r in timed_out]),
         "timed_out_median_path_m": median([r.path_length for r in timed_out]),
-        "other_failures": len(recs) - sum(bool(r.success) for r in recs) - len(failed_stop)
-        - len(timed_out),
+        "other_failures": len(recs) - successes - len(failed_stop) - len(timed_out),
     }
 
 

@@ -201,7 +201,8 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     n = num_episodes or 200
     policy = AgentPolicy(agent, deterministic, seed=seed)
     records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
-    summary = summarize([r.to_dict() for r in records])
+    rows = [r.to_dict() for r in records]
+    summary = summarize(rows)
     ends = outcomes(records)
     name = f"{Path(checkpoint).stem}@{episode_set}"
     table = markdown_table({name: summary},
@@ -209,8 +210,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     table += "\n" + format_outcomes(ends) + "\n"
     payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
                "episode_set": episode_set, "episodes": n, "deterministic": deterministic,
-               "seed": seed, "summary": summary, "outcomes": ends,
-               "records": [r.to_dict() for r in records]}
+               "seed": seed, "summary": summary, "outcomes": ends, "records": rows}
     out = Path(out_dir)
     write_results(out, episode_set, payload, table)
     if gifs:
