@@ -5,7 +5,8 @@
 Prints medians of: the server's own work per request, measured in-process through the ASGI app
 (a batch-1 query against N=512 versus /healthz); msgpack encoding and decoding of a batch-64
 answer, and the server's encoding and the SDK's decoding of it in the previous and the current
-answer layout side by side; the N=4096 x 128 product with one and with two BLAS threads; and the
+answer layout side by side; a 1,000-entry store request's encoding (SDK) and decoding and
+validation (server) as a list of entry objects and as columns; the N=4096 x 128 product with one and with two BLAS threads; and the
 loopback round trip of a hello-world route under uvicorn with http.client, the floor of any
 Python HTTP call here.
 """
@@ -27,6 +28,7 @@ import httpx
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from scorecard.client._ops import _columns_payload, _entries_payload
 from scorecard.client.types import Retrieval
 from scorecard.service import codec
 from scorecard.service.api import create_app
@@ -34,7 +36,7 @@ from scorecard.service.api.routes import query_payload
 from scorecard.service.config import Settings
 from scorecard.service.engine import EntryBatch, MemoryEngine
 from scorecard.service.engine.buffer import QueryOutcome
-from scorecard.service.schemas import BufferConfig, QueryResponse
+from scorecard.service.schemas import BufferConfig, QueryResponse, StoreRequest
 
 DIM, ACTIONS = 128, 29
 
@@ -69,6 +71,24 @@ def answer_layouts(outcome: QueryOutcome) -> None:
         dec = median_us(lambda: decode(blob), 50)  # noqa: B023
         print(f"  batch-{outcome.result.ids.shape[0]} answer, {name}: {len(blob)} bytes, "
               f"server encode {enc:.0f} us, SDK decode {dec:.0f} us")
+
+
+def store_forms(n: int = 1000) -> None:
+    """A store request's CPU outside the engine, both wire forms: what the columns form saves."""
+    rng = np.random.default_rng(2)
+    cols = {"keys": rng.normal(size=(n, DIM)).astype(np.float32), "actions": rng.integers(0, ACTIONS, n),
+            "q": rng.uniform(-1, 1, n)}  # fmt: skip
+    for form, make in (("entries", _entries_payload), ("columns", _columns_payload)):
+        def encode() -> bytes:
+            return codec.packb({form: make(cols)})  # noqa: B023 - used at once
+
+        def decode(blob: bytes) -> EntryBatch:
+            body = StoreRequest.model_validate(codec.unpackb(blob))
+            return EntryBatch.from_request(body.entries, body.columns, DIM)
+
+        blob = encode()
+        print(f"  {n}-entry store as {form}: {len(blob)} bytes, SDK encode {median_us(encode, 5):.0f} us, "
+              f"server decode + validate {median_us(lambda: decode(blob), 5):.0f} us")  # noqa: B023
 
 
 def median_us(fn: Callable[[], object], number: int, repeat: int = 7) -> float:
@@ -182,6 +202,7 @@ def main() -> None:
     print(f"batch-64 answer: msgpack encode {median_us(lambda: codec.packb(payload), 50):.0f} us, "
           f"decode {median_us(lambda: codec.unpackb(blob), 50):.0f} us")  # fmt: skip
     answer_layouts(outcome)
+    store_forms()
 
     keys = rng.normal(size=(4096, DIM)).astype(np.float32)
     q = rng.normal(size=(1, DIM)).astype(np.float32)

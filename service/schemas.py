@@ -141,8 +141,40 @@ class EntryIn(_Model):
     meta: dict[str, Any] | None = Field(default=None, description=f"Free-form JSON, at most {MAX_META_BYTES} bytes.")
 
 
+LabelColumn = Annotated[Any, WithJsonSchema({"anyOf": [
+    {"type": "string"}, {"type": "array", "items": {"anyOf": [{"type": "string"}, {"type": "null"}]}},
+    {"type": "null"}]}, mode="validation")]  # fmt: skip
+"""One label for every row, one per row (null: none), or null."""
+
+
+class EntryColumns(_Model):
+    """A store batch as columns, row i holding entry i: the same fields and rules as `EntryIn`.
+
+    One key matrix instead of a vector object per entry: the SDK sends this, since decoding and
+    validating thousands of small objects cost the server more than storing them. A single
+    label broadcasts to every row. Errors still name the entry, as ``entries[i].<field>``.
+    """
+
+    key: Matrix = Field(description="(B, dim) keys.")
+    action: list[int]
+    q: list[float]
+    advantage: list[float | None] | None = None
+    # Labels are checked by the engine (pattern, length, row count), so that a bad one is named
+    # entries[i].<field> rather than by a branch of a type union.
+    source: LabelColumn = "train"
+    agent_id: LabelColumn = None
+    episode_id: LabelColumn = None
+    step: list[int | None] | None = None
+    state: Matrix | None = Field(default=None, description="(B, state_dim) raw hidden states, for every row or none.")
+    meta: list[dict[str, Any] | None] | None = None
+
+
 class StoreRequest(_Model):
-    entries: list[EntryIn] = Field(min_length=1, max_length=MAX_STORE_BATCH)
+    """Exactly one of `entries` (a list of objects) and `columns` (one array per field); the
+    route checks that, so the error can name the field (a model-level error has no location)."""
+
+    entries: list[EntryIn] | None = Field(default=None, min_length=1, max_length=MAX_STORE_BATCH)
+    columns: EntryColumns | None = None
     idempotency_key: Label | None = Field(
         default=None, description="Retrying with the same key returns the first answer instead of storing twice."
     )

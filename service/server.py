@@ -7,6 +7,7 @@ import sqlite3
 import uvicorn
 
 from .api import create_app
+from .api.coalesce import CoalescingHttpToolsProtocol
 from .auth import Keyring
 from .config import Settings, is_loopback
 from .engine import MemoryEngine
@@ -42,7 +43,7 @@ def serve(settings: Settings) -> None:
             host=settings.host,
             port=settings.port,
             loop="uvloop",
-            http="httptools",
+            http=CoalescingHttpToolsProtocol,  # httptools, each response in one write
             log_level=settings.log_level,
             access_log=settings.access_log,
             timeout_graceful_shutdown=10,

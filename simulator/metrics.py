@@ -179,11 +179,16 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
 
 
 def format_outcomes(o: dict[str, Any]) -> str:
-    """One markdown paragraph for `outcomes`."""
+    """One markdown paragraph for `outcomes` (medians only for outcomes that happened)."""
     n = max(o["n"], 1)
-    return (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); "
-            f"{o['failed_stop']} STOP away from the goal (median {o['failed_stop_median_distance_m']:.1f} m "
-            f"left, after {o['failed_stop_median_steps']:.0f} decisions); {o['timed_out']} out of "
-            f"decisions (median progress {o['timed_out_median_progress_m']:.1f} m of "
-            f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
-            f"of path); {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")
+    stops = f"{o['failed_stop']} STOP away from the goal"
+    if o["failed_stop"]:
+        stops += (f" (median {o['failed_stop_median_distance_m']:.1f} m left, after "
+                  f"{o['failed_stop_median_steps']:.0f} decisions)")
+    timeouts = f"{o['timed_out']} out of decisions"
+    if o["timed_out"]:
+        timeouts += (f" (median progress {o['timed_out_median_progress_m']:.1f} m of "
+                     f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
+                     "of path)")
+    return (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
+            f"{timeouts}; {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")

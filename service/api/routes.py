@@ -96,7 +96,7 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
 async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Response:  # fmt: skip
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, StoreRequest, ctx.settings.max_body_bytes)
-    batch = EntryBatch.from_entries(body.entries, buffer.row.dim)
+    batch = EntryBatch.from_request(body.entries, body.columns, buffer.row.dim)
     outcome = await run_in_threadpool(buffer.store_batch, batch, body.idempotency_key)
     return respond(request, {"ids": outcome.ids, "evicted": outcome.evicted, "replayed": outcome.replayed})
 

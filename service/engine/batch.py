@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..schemas import LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, EntryIn
+from ..schemas import LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, EntryColumns, EntryIn
 from .errors import InvalidInput
 
 _LABEL = re.compile(LABEL_PATTERN)
@@ -56,6 +56,26 @@ class EntryBatch:
             states=[e.state for e in entries],
             metas=[e.meta for e in entries],
         )
+
+    @classmethod
+    def from_request(cls, entries: Sequence[EntryIn] | None, columns: EntryColumns | None, dim: int) -> EntryBatch:
+        """A store request's batch, from whichever of its two forms it carries (exactly one)."""
+        if entries is not None and columns is not None:
+            raise InvalidInput("give either 'entries' or 'columns', not both", field="columns")
+        if columns is not None:
+            return cls.from_wire_columns(columns)
+        if entries is None:
+            raise InvalidInput("a store batch needs 'entries' (or 'columns')", field="entries")
+        return cls.from_entries(entries, dim)
+
+    @classmethod
+    def from_wire_columns(cls, columns: EntryColumns) -> EntryBatch:
+        """The wire's columnar form: the same checks as `from_columns`, errors naming entries[i]."""
+        return cls.from_columns(
+            keys=columns.key, actions=columns.action, q=columns.q, advantages=columns.advantage,
+            sources=columns.source, agent_ids=columns.agent_id, episode_ids=columns.episode_id,
+            steps=columns.step, states=columns.state, metas=columns.meta,
+        )  # fmt: skip
 
     @classmethod
     def from_columns(

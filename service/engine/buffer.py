@@ -22,7 +22,7 @@ from .batch import EntryBatch, float_matrix
 from .errors import InvalidInput, NotFound
 from .index import SearchResult, VectorIndex
 from .rwlock import RWLock
-from .store import BufferRow, EntryRow, SqliteStore, from_blob, to_blob
+from .store import BufferRow, EntryRow, SqliteStore, from_blob, split_blobs, to_blob
 
 IDEMPOTENCY_KEEP = 10_000  # remembered store answers per buffer
 
@@ -132,9 +132,12 @@ class Buffer:
             skip = max(0, n - cap)  # a batch larger than the buffer keeps only its newest `cap`
             evict_old = self.index.eviction_plan(n - skip)
             now = time.time()
+            # Column-wise conversions, one call each: per-entry numpy calls cost more than SQLite.
+            key_blobs = split_blobs(batch.keys)
+            actions, q = batch.actions.tolist(), batch.q.tolist()
             rows: list[EntryRow] = [
                 (
-                    ids[i], to_blob(batch.keys[i]), int(batch.actions[i]), float(batch.q[i]), batch.advantages[i],
+                    ids[i], key_blobs[i], actions[i], q[i], batch.advantages[i],
                     batch.sources[i], batch.agent_ids[i], batch.episode_ids[i], batch.steps[i],
                     None if batch.states[i] is None else to_blob(batch.states[i]), batch.metas[i], now,
                 )

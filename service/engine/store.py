@@ -123,6 +123,13 @@ def to_blob(vector: np.ndarray) -> bytes:
     return np.ascontiguousarray(vector, dtype="<f4").tobytes()
 
 
+def split_blobs(matrix: np.ndarray) -> list[bytes]:
+    """One blob per row of a 2-D array, from a single conversion (what `to_blob` gives per row)."""
+    data = np.ascontiguousarray(matrix, dtype="<f4").tobytes()
+    step = 4 * matrix.shape[1]
+    return [data[i : i + step] for i in range(0, len(data), step)]
+
+
 def from_blob(blob: bytes) -> np.ndarray:
     return np.frombuffer(blob, dtype="<f4").astype(np.float32)
 

@@ -5,6 +5,11 @@ The numpy path of `VectorIndex.search` spends more time in a dozen small array o
 the product takes ~50 us and the rest ~90 us. This kernel does all of it in one pass over each
 row, with the same results: best first, equal similarities by ascending id, free slots (id -1)
 never returned. SCORECARD_INDEX_NUMBA=0 (or no numba) keeps the numpy path.
+
+For a few query rows the product itself is compiled too (`search_small_kernel`): eight key
+components per pass over the similarity row keep that row in L1, which beats OpenBLAS's
+matrix-vector product on the transposed keys by ~15% at N = 4096 and skips the separate
+normalisation and product calls (benchmarks/memory_bench.py, BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -80,10 +85,57 @@ def _search_kernel(sims, ids, actions, q, keys, k, tau, num_actions):  # noqa: A
     return out_ids, out_sims, out_w, out_a, out_q, out_slots, pooled_key, hist, pooled_q
 
 
+_EPS = 1e-12  # as index.unit_rows: a zero query has similarity 0 to everything
+
+
+def _similarities(queries, unit_t, high):  # noqa: ANN001, ANN202
+    """(B, dim) raw queries x (dim, >= high) unit keys -> (B, high) cosine similarities."""
+    b, dim = queries.shape
+    sims = np.zeros((b, high), np.float32)
+    for r in range(b):
+        norm = 0.0
+        for d in range(dim):
+            norm += float(queries[r, d]) * float(queries[r, d])
+        scale = np.float32(1.0 / max(math.sqrt(norm), _EPS))
+        out = sims[r]
+        d = 0
+        while d + 8 <= dim:  # eight key components per pass over `out`
+            a0, a1 = queries[r, d] * scale, queries[r, d + 1] * scale
+            a2, a3 = queries[r, d + 2] * scale, queries[r, d + 3] * scale
+            a4, a5 = queries[r, d + 4] * scale, queries[r, d + 5] * scale
+            a6, a7 = queries[r, d + 6] * scale, queries[r, d + 7] * scale
+            u0, u1, u2, u3 = unit_t[d], unit_t[d + 1], unit_t[d + 2], unit_t[d + 3]
+            u4, u5, u6, u7 = unit_t[d + 4], unit_t[d + 5], unit_t[d + 6], unit_t[d + 7]
+            for j in range(high):
+                out[j] += ((a0 * u0[j] + a1 * u1[j]) + (a2 * u2[j] + a3 * u3[j])) + (
+                    (a4 * u4[j] + a5 * u5[j]) + (a6 * u6[j] + a7 * u7[j]))
+            d += 8
+        while d < dim:
+            a = queries[r, d] * scale
+            u = unit_t[d]
+            for j in range(high):
+                out[j] += a * u[j]
+            d += 1
+    return sims
+
+
 if HAVE_NUMBA:
     search_kernel = njit(cache=True, nogil=True)(_search_kernel)
+    similarities_kernel = njit(cache=True, nogil=True, fastmath=True)(_similarities)
+
+    @njit(cache=True, nogil=True)
+    def _search_small(queries, unit_t, ids, actions, q, keys, k, tau, num_actions):  # noqa: ANN001, ANN202
+        high = ids.shape[0]
+        return search_kernel(similarities_kernel(queries, unit_t, high), ids, actions, q, keys, k, tau,
+                             num_actions)
+
+    search_small_kernel = _search_small
 else:  # pragma: no cover
     search_kernel = None
+    similarities_kernel = None
+    search_small_kernel = None
+
+SMALL_BATCH = 4  # up to this many query rows, the compiled product; above, one BLAS product
 
 
 def warm_up() -> None:
@@ -93,3 +145,5 @@ def warm_up() -> None:
     sims = np.zeros((1, 2), np.float32)
     search_kernel(sims, np.array([0, 1], np.int64), np.zeros(2, np.int64), np.zeros(2, np.float32),
                   np.zeros((2, 1), np.float32), 1, 1.0, 1)
+    search_small_kernel(np.zeros((1, 1), np.float32), np.zeros((1, 2), np.float32), np.array([0, 1], np.int64),
+                        np.zeros(2, np.int64), np.zeros(2, np.float32), np.zeros((2, 1), np.float32), 1, 1.0, 1)

@@ -152,6 +152,18 @@ BAD_STORES = [
     ({"entries": [entry(source="no spaces allowed")]}, 422, "entries[0].source"),
     ({"entries": [entry(key="abcd")]}, 422, "entries[0].key"),
     ({}, 422, "entries"),
+    # the columnar form: the same rules, errors still naming the entry
+    ({"columns": {"key": [[1, 0, 0, 0], [1, 2, 3, float("nan")]], "action": [1, 1], "q": [0, 0]}}, 422, "columns.key"),
+    ({"columns": {"key": [[1, 0, 0, 0], [0, 1, 0, 0]], "action": [1, 1], "q": [0, 1.5]}}, 422, "entries[1].q"),
+    ({"columns": {"key": [[1, 0, 0, 0], [0, 1, 0, 0]], "action": [1, ACTIONS], "q": [0, 0]}}, 422, "entries[1].action"),
+    ({"columns": {"key": [[1, 0, 0, 0], [0, 1, 0, 0]], "action": [1], "q": [0, 0]}}, 422, "entries.action"),
+    ({"columns": {"key": [[1, 0, 0]], "action": [1], "q": [0]}}, 422, "entries[0].key"),
+    ({"columns": {"key": [[1, 0, 0, 0], [0, 1, 0]], "action": [1, 1], "q": [0, 0]}}, 422, "columns.key"),
+    ({"columns": {"key": [[1, 0, 0, 0]], "action": [1], "q": [0], "source": ["a b"]}}, 422, "entries[0].source"),
+    ({"columns": {"key": [[1, 0, 0, 0]], "action": [1], "q": [0], "state": [[1], [2]]}}, 422, "entries.state"),
+    ({"columns": {"key": [[1, 0, 0, 0]], "action": [1], "q": [0], "agent_id": ["a", "b"]}}, 422, "entries.agent_id"),
+    ({"columns": {"key": [[1, 0, 0, 0]], "action": [1], "q": [0], "extra": [1]}}, 422, "columns.extra"),
+    ({"columns": {"key": [[1, 0, 0, 0]], "action": [1], "q": [0]}, "entries": [entry()]}, 422, "columns"),
 ]
 
 
@@ -164,6 +176,25 @@ def test_bad_store_is_rejected_whole(http: httpx.Client, buffer: str, body, stat
     error = r.json()["error"]
     assert error["field"] == field and error["message"]
     assert http.get(f"/v1/buffers/{buffer}").json()["size"] == 1  # nothing changed
+
+
+def test_store_columns_json_and_msgpack(http: httpx.Client, buffer: str) -> None:
+    body = {"columns": {"key": [[1, 0, 0, 0], [0, 1, 0, 0]], "action": [1, 2], "q": [1.0, -1.0],
+                        "source": "online", "agent_id": ["r1", None], "step": [3, None],
+                        "state": [[1.0, 2.0], [3.0, 4.0]], "meta": [{"scene": "door"}, None]}}  # fmt: skip
+    r = http.post(f"/v1/buffers/{buffer}/entries", json=body)
+    assert r.status_code == 200, r.text
+    first, second = r.json()["ids"]
+    got = http.get(f"/v1/buffers/{buffer}/entries/{first}").json()
+    assert (got["action"], got["q"], got["source"], got["agent_id"], got["step"]) == (1, 1.0, "online", "r1", 3)
+    assert got["state"] == [1.0, 2.0] and got["meta"] == {"scene": "door"}
+    assert http.get(f"/v1/buffers/{buffer}/entries/{second}").json()["agent_id"] is None
+    packed = codec.packb({"columns": {"key": np.eye(DIM, dtype=np.float32)[:3], "action": [0, 1, 2],
+                                      "q": [0.1, 0.2, 0.3]}})  # fmt: skip
+    r = http.post(f"/v1/buffers/{buffer}/entries", content=packed, headers={"content-type": codec.MSGPACK})
+    assert r.status_code == 200, r.text
+    assert len(r.json()["ids"]) == 3
+    assert http.get(f"/v1/buffers/{buffer}").json()["size"] == 5
 
 
 BAD_QUERIES = [

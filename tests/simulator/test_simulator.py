@@ -207,7 +207,10 @@ def test_outcomes_tell_giving_up_from_getting_lost() -> None:
     assert o["timed_out_median_progress_m"] == 1.0 and o["timed_out_median_path_m"] == 12.0
     text = format_outcomes(o)
     assert "1 success (20.0%)" in text and "2 STOP away from the goal (median 5.0 m left" in text
-    assert math.isnan(outcomes([rec(True, True, False, 5.0, 0.1, 30)])["timed_out_median_progress_m"])
+    only_success = outcomes([rec(True, True, False, 5.0, 0.1, 30)])
+    assert math.isnan(only_success["timed_out_median_progress_m"])
+    assert "nan" not in format_outcomes(only_success)  # no medians for outcomes that did not happen
+    assert "0 STOP away from the goal; 0 out of decisions;" in format_outcomes(only_success)
 
 
 # --- env API ----------------------------------------------------------------------------------
