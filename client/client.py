@@ -67,7 +67,7 @@ def _store_columns(
     return {
         "keys": keys_arr, "actions": actions_arr, "q": q_arr, "advantages": adv, "sources": sources,
         "agent_ids": agent_ids, "episode_ids": episode_ids, "steps": step_list,
-        "states": None if states_arr is None else list(states_arr), "metas": metas,
+        "states": states_arr, "metas": metas,
     }  # fmt: skip
 
 

@@ -143,19 +143,15 @@ class VectorIndex:
         if k_eff == 0:
             return self._empty(b)
         high = self._high
-        if topk.search_kernel is not None and self.use_kernel:
-            if b <= topk.SMALL_BATCH:  # the product compiled in too: no BLAS call for a few rows
-                found = topk.search_small_kernel(queries, self.unit_t, self.ids[:high], self.actions,
-                                                 self.q, self.keys, k_eff, float(tau), self.num_actions)
-            else:
-                sims = unit_rows(queries) @ self.unit_t[:, :high]  # (B, high)
-                found = topk.search_kernel(sims, self.ids[:high], self.actions, self.q, self.keys,
-                                           k_eff, float(tau), self.num_actions)
-            ids, top, weights, actions, q, slots, pooled_key, hist, pooled_q = found
-            return SearchResult(ids=ids, similarities=top, weights=weights, actions=actions, q=q,
-                                slots=slots, pooled_key=pooled_key, pooled_action_hist=hist,
-                                pooled_q=pooled_q)
+        compiled = topk.search_kernel is not None and self.use_kernel
+        if compiled and b <= topk.SMALL_BATCH:  # the product compiled in too: no BLAS call for a few rows
+            found = topk.search_small_kernel(queries, self.unit_t, self.ids[:high], self.actions, self.q,
+                                             self.keys, k_eff, float(tau), self.num_actions)
+            return SearchResult(*found)
         sims = unit_rows(queries) @ self.unit_t[:, :high]  # (B, high)
+        if compiled:
+            return SearchResult(*topk.search_kernel(sims, self.ids[:high], self.actions, self.q, self.keys,
+                                                    k_eff, float(tau), self.num_actions))
         has_holes = high > size
         if has_holes:
             sims += self._penalty[:high]

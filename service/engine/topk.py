@@ -82,7 +82,7 @@ def _search_kernel(sims, ids, actions, q, keys, k, tau, num_actions):  # noqa: A
             pooled_q[r] += w * q[slot]
             for d in range(dim):
                 pooled_key[r, d] += w * keys[slot, d]
-    return out_ids, out_sims, out_w, out_a, out_q, out_slots, pooled_key, hist, pooled_q
+    return out_ids, out_sims, out_w, out_a, out_q, out_slots, pooled_key, hist, pooled_q  # SearchResult's order
 
 
 _EPS = 1e-12  # as index.unit_rows: a zero query has similarity 0 to everything
