@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from scorecard.service.config import DEFAULT_PORT
+from scorecard.service.config import DEFAULT_PORT, Settings
 
 from scorecard.cli.memory import app as memory_app
 from scorecard.trainer.cli import app as trainer_app
@@ -21,25 +21,32 @@ for command in trainer_app.registered_commands:
 
 @app.command()
 def serve(
-    host: Annotated[str, typer.Option(help="Address to bind; beyond loopback needs API keys.")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="TCP port.")] = DEFAULT_PORT,
-    data_dir: Annotated[Optional[Path], typer.Option(help="SQLite store directory.")] = Path("data"),
+    host: Annotated[Optional[str], typer.Option(help="Address to bind; beyond loopback needs API keys.",
+                                                show_default="127.0.0.1")] = None,
+    port: Annotated[Optional[int], typer.Option(help="TCP port.", show_default=str(DEFAULT_PORT))] = None,
+    data_dir: Annotated[Optional[Path], typer.Option(help="SQLite store directory.", show_default="data")] = None,
     in_memory: Annotated[bool, typer.Option("--in-memory", help="Keep nothing on disk.")] = False,
     keys_file: Annotated[Optional[Path], typer.Option(help="YAML file of API keys with roles.")] = None,
-    insecure: Annotated[bool, typer.Option(help="Allow a non-loopback bind without keys.")] = False,
-    durability: Annotated[str, typer.Option(help="SQLite sync: full (fsync each commit), normal, off.")] = "full",
-    log_level: Annotated[str, typer.Option(help="Log level.")] = "info",
-    access_log: Annotated[bool, typer.Option(help="Log every request.")] = False,
+    insecure: Annotated[bool, typer.Option("--insecure", help="Allow a non-loopback bind without keys.")] = False,
+    durability: Annotated[Optional[str], typer.Option(help="SQLite sync: full (fsync each commit), normal, off.",
+                                                      show_default="full")] = None,
+    log_level: Annotated[Optional[str], typer.Option(help="Log level.", show_default="info")] = None,
+    access_log: Annotated[bool, typer.Option("--access-log", help="Log every request.")] = False,
 ) -> None:
-    """Run the memory service (FastAPI under uvicorn)."""
+    """Run the memory service (FastAPI under uvicorn). Each flag falls back to its SCORECARD_*
+    environment variable, then to the default shown."""
+    from pydantic import ValidationError
+
     from scorecard.service.auth import KeyringError
-    from scorecard.service.config import Settings
     from scorecard.service.server import StoreOpenError, UnsafeBindError, serve as run_server
 
-    settings = Settings(
-        host=host, port=port, data_dir=None if in_memory else data_dir, keys_file=keys_file, insecure=insecure,
-        durability=durability, log_level=log_level, access_log=access_log,
-    )  # fmt: skip
+    try:
+        settings = serve_settings(host=host, port=port, data_dir=data_dir, in_memory=in_memory, keys_file=keys_file,
+                                  insecure=insecure, durability=durability, log_level=log_level,
+                                  access_log=access_log)  # fmt: skip
+    except ValidationError as exc:
+        typer.echo(f"error: invalid setting: {exc}", err=True)
+        raise typer.Exit(2) from None
     try:
         run_server(settings)
     except (UnsafeBindError, KeyringError) as exc:
@@ -48,6 +55,17 @@ def serve(
     except StoreOpenError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1) from None
+
+
+def serve_settings(*, in_memory: bool = False, insecure: bool = False, access_log: bool = False,
+                   **flags: object) -> Settings:  # fmt: skip
+    """Settings from the flags given on the command line; the rest come from SCORECARD_* or the
+    defaults (pydantic-settings gives init arguments precedence, so absent flags are left out)."""
+    given: dict[str, object] = {name: value for name, value in flags.items() if value is not None}
+    if in_memory:
+        given["data_dir"] = None
+    given.update({name: True for name, on in (("insecure", insecure), ("access_log", access_log)) if on})
+    return Settings(**given)
 
 
 @app.command("demo")
@@ -80,3 +98,4 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+

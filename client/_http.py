@@ -1,4 +1,4 @@
-"""HTTP backends (sync and async) over httpcore: one request description, two ways to send it.
+"""HTTP backends (sync and async): one request description, two ways to send it.
 
 Each operation is described once as a `Call` plus a parser of the decoded answer; the sync and
 async transports differ only in how they wait. Retries: a failure to connect is always retried
@@ -11,47 +11,21 @@ from __future__ import annotations
 import asyncio
 import itertools
 import random
-import socket
 import time
 import urllib.parse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import httpcore
 import orjson
 
 from scorecard.service import codec
 
-from ._asyncio_backend import AsyncioBackend
-from ._corked import AsyncCorkedBackend, CorkedBackend
 from ._exceptions import APIConnectionError, APITimeoutError, error_for_status
+from ._wire import AsyncPool, ConnectFailed, ExchangeFailed, Origin, Reply, SyncPool
 
 RETRY_STATUSES = frozenset({429, 502, 503, 504})
-_CONNECT_ERRORS = (httpcore.ConnectError, httpcore.ConnectTimeout, httpcore.PoolTimeout)
-_EXCHANGE_ERRORS = (httpcore.ReadError, httpcore.WriteError, httpcore.RemoteProtocolError,
-                    httpcore.ReadTimeout, httpcore.WriteTimeout)  # fmt: skip
-_TRANSPORT_ERRORS = _CONNECT_ERRORS + _EXCHANGE_ERRORS
-
-
-class Reply:
-    """An answer read whole: status, lower-cased headers, body."""
-
-    __slots__ = ("status_code", "headers", "content", "reason_phrase")
-
-    def __init__(self, status: int, headers: list[tuple[bytes, bytes]], content: bytes,
-                 extensions: dict[str, Any]) -> None:  # fmt: skip
-        self.status_code = status
-        self.headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in headers}
-        self.content = content
-        self.reason_phrase = bytes(extensions.get("reason_phrase", b"")).decode("latin-1")
-
-    @property
-    def text(self) -> str:
-        return self.content.decode("utf-8", "replace")
-
-    def json(self) -> Any:
-        return orjson.loads(self.content)
+_TRANSPORT_ERRORS = (ConnectFailed, ExchangeFailed)
 
 
 @dataclass
@@ -117,7 +91,7 @@ def _status_error(response: Reply) -> Exception:
     code, message, field_name = "", response.reason_phrase or "error", None
     try:
         media = response.headers.get("content-type", "").split(";")[0].strip()
-        body = codec.unpackb(response.content) if media in codec.MSGPACK_TYPES else response.json()
+        body = codec.unpackb(response.content) if media in codec.MSGPACK_TYPES else orjson.loads(response.content)
         detail = body.get("error", {}) if isinstance(body, dict) else {}
         code = detail.get("code", "") or ""
         message = detail.get("message", message) or message
@@ -125,10 +99,6 @@ def _status_error(response: Reply) -> Exception:
     except Exception:  # a proxy's HTML error page, say: keep the status and the text
         message = response.text[:500] or message
     return error_for_status(response.status_code, code, message, field_name, body)
-
-
-# With Nagle's algorithm on, a small write waits for the ACK of the previous one.
-_SOCKET_OPTIONS = [(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)]
 
 
 def _headers(api_key: str | None) -> dict[str, str]:
@@ -146,80 +116,58 @@ def _retry_delay(call: Call, policy: RetryPolicy, attempt: int, base_url: Any,
         if response is not None and response.status_code in RETRY_STATUSES and call.safe and not exhausted:
             return policy.delay(attempt, response)
         return None
-    if isinstance(exc, _CONNECT_ERRORS):  # nothing was sent: always safe to try again
+    if isinstance(exc, ConnectFailed):  # nothing was sent: always safe to try again
         if not exhausted:
             return policy.delay(attempt)
         raise APIConnectionError(f"cannot reach the memory service at {base_url}: {exc}") from exc
     if call.safe and not exhausted:
         return policy.delay(attempt)
-    if isinstance(exc, httpcore.TimeoutException):
+    if isinstance(exc, ExchangeFailed) and exc.timeout:
         raise APITimeoutError(f"{call.method} {call.path} timed out") from exc
     raise APIConnectionError(f"{call.method} {call.path} failed: {exc}") from exc
 
 
 class _Requests:
-    """Builds httpcore requests for one base URL: the parts that never change are made once."""
+    """Encodes calls for one service: the headers that never change are made once."""
 
-    def __init__(self, base_url: str, api_key: str | None, timeout: float) -> None:
-        parts = urllib.parse.urlsplit(base_url)
-        if parts.scheme not in ("http", "https") or not parts.hostname:
-            raise ValueError(f"memory address {base_url!r}: expected http(s)://host:port")
+    def __init__(self, base_url: str, api_key: str | None, binary: bool) -> None:
+        self.origin = Origin(base_url)
         self.base_url = base_url
-        self._scheme = parts.scheme.encode()
-        self._host = parts.hostname.encode("idna")
-        self._port = parts.port
-        self._prefix = parts.path.rstrip("/")
-        host = parts.netloc.rpartition("@")[2].encode("idna")
-        self._fixed = [(b"host", host)] + [(k.encode(), v.encode()) for k, v in _headers(api_key).items()]
-        self._timeouts = {"timeout": {"connect": timeout, "read": timeout, "write": timeout, "pool": timeout}}
+        self._fixed = _headers(api_key)
+        self._encoding = _Encoding(binary)
 
-    def build(self, call: Call, body: bytes | None, headers: dict[str, str]) -> httpcore.Request:
-        target = self._prefix + call.path
+    def build(self, call: Call) -> tuple[str, bytes | None, dict[str, str]]:
+        """-> (target, body, headers)."""
+        body, headers = self._encoding.request(call)
+        target = call.path
         if call.params:
             target += "?" + urllib.parse.urlencode(call.params)
-        all_headers = self._fixed + [(k.encode(), v.encode()) for k, v in headers.items()]
-        if body is not None:
-            all_headers.append((b"content-length", str(len(body)).encode()))
-        url = httpcore.URL(scheme=self._scheme, host=self._host, port=self._port, target=target.encode())
-        return httpcore.Request(call.method, url, headers=all_headers, content=body or b"",
-                                extensions=self._timeouts)  # fmt: skip
+        return target, body, {**self._fixed, **headers}
 
-
-def _pool_kwargs(max_connections: int) -> dict[str, Any]:
-    return {"max_connections": max_connections, "max_keepalive_connections": max_connections // 2,
-            "keepalive_expiry": 5.0, "socket_options": _SOCKET_OPTIONS}  # fmt: skip
+    def answer(self, call: Call, response: Reply | None) -> Any:
+        assert response is not None
+        return self._encoding.response(call, response)
 
 
 class HTTPTransport:
-    """Synchronous transport: a pooled httpcore connection pool (httpx's own transport layer).
-
-    The SDK talks to httpcore directly rather than through httpx.Client: the client-side CPU of
-    a batch-1 query falls by about 40% without httpx's URL merging, cookie jar, event hooks and
-    response wrapping, none of which a JSON/msgpack API with bearer keys needs (BENCHMARKS.md)."""
+    """Synchronous transport over a pool of keep-alive http.client connections (client/_wire.py)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
-        self._requests = _Requests(base_url, api_key, timeout)
-        self._pool = httpcore.ConnectionPool(network_backend=CorkedBackend(), **_pool_kwargs(32))
+        self._requests = _Requests(base_url, api_key, binary)
+        self._pool = SyncPool(self._requests.origin, timeout)
         self._retry = retry
-        self._encoding = _Encoding(binary)
 
     def send(self, call: Call) -> Any:
-        body, headers = self._encoding.request(call)
-        request = self._requests.build(call, body, headers)
+        target, body, headers = self._requests.build(call)
         for attempt in itertools.count():
             response = None
             try:
-                raw = self._pool.handle_request(request)
-                try:
-                    content = raw.read()
-                finally:
-                    raw.close()
-                response = Reply(raw.status, raw.headers, content, raw.extensions)
+                response = self._pool.request(call.method, target, body, headers)
                 delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, response=response)
             except _TRANSPORT_ERRORS as exc:
                 delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, exc=exc)
             if delay is None:
-                return self._encoding.response(call, response)
+                return self._requests.answer(call, response)
             time.sleep(delay)
 
     def close(self) -> None:
@@ -227,34 +175,25 @@ class HTTPTransport:
 
 
 class AsyncHTTPTransport:
-    """The same over httpcore.AsyncConnectionPool (asyncio only)."""
+    """The same over an aiohttp session (asyncio only)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
-        self._requests = _Requests(base_url, api_key, timeout)
-        # Plain HTTP on asyncio's own streams (client/_asyncio_backend.py); TLS through anyio.
-        inner = AsyncioBackend() if base_url.startswith("http://") else None
-        self._pool = httpcore.AsyncConnectionPool(network_backend=AsyncCorkedBackend(inner), **_pool_kwargs(64))
+        self._requests = _Requests(base_url, api_key, binary)
+        self._pool = AsyncPool(self._requests.origin, timeout)
         self._retry = retry
-        self._encoding = _Encoding(binary)
 
     async def send(self, call: Call) -> Any:
-        body, headers = self._encoding.request(call)
-        request = self._requests.build(call, body, headers)
+        target, body, headers = self._requests.build(call)
         for attempt in itertools.count():
             response = None
             try:
-                raw = await self._pool.handle_async_request(request)
-                try:
-                    content = await raw.aread()
-                finally:
-                    await raw.aclose()
-                response = Reply(raw.status, raw.headers, content, raw.extensions)
+                response = await self._pool.request(call.method, target, body, headers)
                 delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, response=response)
             except _TRANSPORT_ERRORS as exc:
                 delay = _retry_delay(call, self._retry, attempt, self._requests.base_url, exc=exc)
             if delay is None:
-                return self._encoding.response(call, response)
+                return self._requests.answer(call, response)
             await asyncio.sleep(delay)
 
     async def close(self) -> None:
-        await self._pool.aclose()
+        await self._pool.close()

@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-import httpx
+from ._wire import ConnectFailed, ExchangeFailed, Origin, SyncPool
 
 
 def free_loopback_port() -> int:
@@ -32,15 +32,16 @@ def local_service(data_dir: Path | None = None, timeout: float = 30.0) -> Iterat
     args += ["--data-dir", str(data_dir)] if data_dir is not None else ["--in-memory"]
     proc = subprocess.Popen(args)
     url = f"http://127.0.0.1:{port}"
+    probe = SyncPool(Origin(url), timeout=1.0, max_idle=0)
     try:
         deadline = time.monotonic() + timeout
         while True:
             if proc.poll() is not None:
                 raise RuntimeError(f"the memory service exited with code {proc.returncode}")
             try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
+                if probe.request("GET", "/readyz", None, {}).status_code == 200:
                     break
-            except httpx.HTTPError:
+            except (ConnectFailed, ExchangeFailed):
                 pass
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the memory service did not become ready in {timeout:.0f} s")

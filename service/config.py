@@ -32,6 +32,12 @@ class Settings(BaseSettings):
     )
     keep_alive_s: int = Field(default=75, ge=1, description="Idle HTTP keep-alive before the server closes.")
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+    otel: bool = Field(
+        default=False,
+        description="FastAPI's native OpenTelemetry instrumentation (traces, metrics, logs to the global "
+        "providers). Off by default: /metrics serves Prometheus, and FastAPI's per-request check of the "
+        "providers costs ~10% of a batch-1 query.",
+    )
     access_log: bool = False
 
 

@@ -57,6 +57,10 @@ class SimConfig(BaseModel):
     reward_success: float = 2.5
     reward_distance: float = 1.0
     collision_cost: float = 0.1
+    # A separate cost for human contacts (None: the paper's single C_colli for any contact, so a
+    # decision touching a wall and a person pays once). Set, walls pay collision_cost and people
+    # pay this, each on its own.
+    human_collision_cost: float | None = Field(None, ge=0.0)
     slack_cost: float = 0.01
     # "contact": penalise every decision with any contact (pushing along a wall is not free);
     # "start": only decisions where a new contact starts.

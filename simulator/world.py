@@ -334,8 +334,12 @@ class BatchedWorld:
         d_now = self._geodesic(pos, idx)
         success = stop & (self.geo_prev <= cfg.success_radius)
         delta = np.where(stop, 0.0, d_now - self.geo_prev)
-        coll = (env_any | hum_any) if cfg.collision_penalty == "contact" else (env_started | hum_started)
-        reward = cfg.reward_success * success - cfg.reward_distance * delta - cfg.collision_cost * coll - cfg.slack_cost
+        env_hit, hum_hit = (env_any, hum_any) if cfg.collision_penalty == "contact" else (env_started, hum_started)
+        if cfg.human_collision_cost is None:
+            penalty = cfg.collision_cost * (env_hit | hum_hit)
+        else:
+            penalty = cfg.collision_cost * env_hit + cfg.human_collision_cost * hum_hit
+        reward = cfg.reward_success * success - cfg.reward_distance * delta - penalty - cfg.slack_cost
         self.geo_prev = np.where(stop, self.geo_prev, d_now)
         terminated = stop | (cfg.end_on_collision & (env_started | hum_started))
         truncated = ~terminated & (self.steps >= cfg.max_steps)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
 import logging
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 from fastapi import FastAPI, Request, Response
 from fastapi.responses import JSONResponse
@@ -75,6 +77,7 @@ def create_app(
                 app.state.engine = None
 
     app = FastAPI(
+        **_telemetry_option(settings.otel),
         title="Scorecard memory service",
         version=__version__,
         description="FIFO scorecard buffers shared by a fleet of agents: store, batched top-K cosine "
@@ -114,6 +117,14 @@ def create_app(
     app.add_middleware(QueryFastLane, state=app.state, route=query_route)  # inside the metrics
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app
+
+
+def _telemetry_option(enabled: bool) -> dict[str, Any]:
+    """FastAPI >= 0.16x instruments every request for OpenTelemetry unless told not to; older
+    versions have no such option (and no such cost)."""
+    if enabled or "telemetry" not in inspect.signature(FastAPI.__init__).parameters:
+        return {}
+    return {"telemetry": {"tracing": False, "metrics": False, "logs": False, "operation_spans": False}}
 
 
 def _register_schemas(app: FastAPI, models: list[type]) -> None:

@@ -55,6 +55,17 @@ class Metrics:
             "scorecard_request_seconds", "Request latency", ["route"], buckets=LATENCY_BUCKETS, registry=self.registry
         )
         self.registry.register(EngineCollector(engine_getter))
+        # labels() hashes and locks on every call; the few (method, route, status) series a
+        # server sees are looked up once and kept.
+        self._series: dict[tuple[str, str, int], tuple[Any, Any]] = {}
+
+    def observe(self, method: str, route: str, status: int, seconds: float) -> None:
+        series = self._series.get((method, route, status))
+        if series is None:
+            series = (self.requests.labels(method, route, str(status)), self.latency.labels(route))
+            self._series[(method, route, status)] = series
+        series[0].inc()
+        series[1].observe(seconds)
 
 
 class MetricsMiddleware:
@@ -82,5 +93,4 @@ class MetricsMiddleware:
         finally:
             route = scope.get("route")
             template = getattr(route, "path", None) or "unmatched"
-            self.metrics.requests.labels(scope["method"], template, str(status)).inc()
-            self.metrics.latency.labels(template).observe(time.perf_counter() - start)
+            self.metrics.observe(scope["method"], template, status, time.perf_counter() - start)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import socket
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -277,24 +278,42 @@ def test_address_parsing() -> None:
 
 
 def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The corked transport hands each request to the socket as one write (client/_corked.py)."""
-    import httpcore._backends.sync as sync_backend
+    """Each request reaches the socket as one write on both clients: a head and a body sent
+    apart wake the server twice, which costs more than a small query (client/_wire.py)."""
+    import asyncio.selector_events as selector_events
 
     writes: list[bytes] = []
-    original = sync_backend.SyncStream.write
+    sendall = socket.socket.sendall
+    transport_write = selector_events._SelectorSocketTransport.write
 
-    def counting_write(self, buffer: bytes, timeout: float | None = None) -> None:
-        writes.append(buffer)
-        original(self, buffer, timeout)
+    def counting_sendall(self: socket.socket, data: bytes, *args: object) -> None:
+        writes.append(bytes(data))
+        sendall(self, data, *args)
 
-    monkeypatch.setattr(sync_backend.SyncStream, "write", counting_write)
+    def counting_write(self: object, data: bytes) -> None:
+        writes.append(bytes(data))
+        transport_write(self, data)
+
+    monkeypatch.setattr(socket.socket, "sendall", counting_sendall)
+    monkeypatch.setattr(selector_events._SelectorSocketTransport, "write", counting_write)
     with MemoryClient(shared_server.url) as mem:
         mem.create_buffer("corked", dim=2, num_actions=2)
         writes.clear()
-        mem.store("corked", [[1, 0]], [0], [0.5])  # stock httpcore: two writes (head, then body)
-    assert len(writes) == 1
-    head, _, body = writes[0].partition(b"\r\n\r\n")
-    assert head.startswith(b"POST /v1/buffers/corked/entries") and len(body) > 0
+        mem.store("corked", [[1, 0]], [0], [0.5])
+
+    async def store_async() -> None:
+        async with AsyncMemoryClient(shared_server.url) as amem:
+            await amem.health()  # opens the connection
+            writes.clear()
+            await amem.store("corked", [[0, 1]], [1], [0.5])
+            assert len(writes) == 1
+
+    sync_writes = list(writes)
+    asyncio.run(store_async())
+    for sent in (sync_writes, writes):
+        assert len(sent) == 1, [w[:60] for w in sent]
+        head, _, body = sent[0].partition(b"\r\n\r\n")
+        assert head.startswith(b"POST /v1/buffers/corked/entries") and len(body) > 0
 
 
 def test_query_answer_decoding_checks_shapes() -> None:
@@ -318,3 +337,45 @@ def test_query_answer_decoding_checks_shapes() -> None:
                 {**good, "pooled": {**good["pooled"], "key": [1.0, 2.0]}}):
         with pytest.raises(ScorecardError, match="malformed query response"):
             Retrieval.from_payload(bad)
+
+
+def test_sync_pool_drops_a_connection_the_server_closed_while_idle() -> None:
+    """A keep-alive connection the server has since closed is not reused: the next request, even
+    one that is not safe to repeat, goes out on a fresh connection instead of failing."""
+    import http.server
+
+    from scorecard.client._wire import Origin, SyncPool
+
+    connections: list[object] = []
+
+    class HangUpAfterEachAnswer(http.server.BaseHTTPRequestHandler):
+        protocol_version = "HTTP/1.1"  # answers look keep-alive...
+
+        def setup(self) -> None:
+            super().setup()
+            connections.append(self.connection)
+
+        def do_PATCH(self) -> None:  # noqa: N802 - http.server's naming
+            body = self.rfile.read(int(self.headers["content-length"]))
+            self.send_response(200)
+            self.send_header("content-length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+            self.close_connection = True  # ...but the server hangs up after each one
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), HangUpAfterEachAnswer)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    pool = SyncPool(Origin(f"http://127.0.0.1:{server.server_address[1]}"), timeout=2.0)
+    try:
+        for n in range(3):
+            reply = pool.request("PATCH", "/x", f"call {n}".encode(), {"content-type": "text/plain"})
+            assert (reply.status_code, reply.content) == (200, f"call {n}".encode())
+            time.sleep(0.05)  # let the hang-up arrive before the next checkout
+        assert len(connections) == 3
+    finally:
+        pool.close()
+        server.shutdown()
+        server.server_close()

@@ -150,23 +150,43 @@ def test_reward_terms() -> None:
     assert r["reward"][0] == pytest.approx(2.5 - 0.01)
 
 
-def test_human_collision_counted() -> None:
-    w = _world(dynamics="instant")
+def _person_ahead(**kw: object) -> BatchedWorld:
+    """A robot at (4, y) facing its goal at (8, y), and one person standing 1.5 m ahead."""
+    w = _world(dynamics="instant", **kw)
     m = sim.episodes.cached_map("open", 0, (10.0, 12.0), 0.1, 0.3)
     y = m.height / 2
     w.reset_world(0, _ep((4.0, y, 0.0), (8.0, y), 4.0, density=0.05))
     cr = w.crowd
     cr.active[0] = False
     cr.active[0, 0] = True
-    cr.pos[0, 0] = (5.5, y)  # a person standing 1.5 m ahead
+    cr.pos[0, 0] = (5.5, y)
     cr.mode[0, 0] = 1
     cr.idle_timer[0, 0] = 1e9
     cr._nbr = None
+    return w
+
+
+def test_human_collision_counted() -> None:
+    w = _person_ahead()
     hits = 0
     for _ in range(6):
         hits += int(w.step(np.array([21]))["collision_human"][0])
     assert hits == 1 and w.human_collisions[0] == 1
     assert w.min_person[0] <= 0.011
+
+
+def test_separate_human_collision_cost() -> None:
+    """human_collision_cost charges contacts with people on their own; walls keep collision_cost."""
+
+    def rewards(**kw: float) -> np.ndarray:
+        w = _person_ahead(**kw)  # full speed into the person
+        return np.array([float(w.step(np.array([21]))["reward"][0]) for _ in range(6)])
+
+    paper, heavier = rewards(), rewards(human_collision_cost=0.7)
+    extra = heavier - paper
+    assert np.isclose(extra, -0.6).sum() >= 1  # the decisions in contact pay 0.7 instead of 0.1
+    assert np.all(np.isclose(extra, 0.0) | np.isclose(extra, -0.6))
+    assert np.allclose(rewards(human_collision_cost=0.1), paper)
 
 
 # --- metrics ----------------------------------------------------------------------------------
