@@ -3,10 +3,9 @@ aiohttp session (async), behind one small contract: `request(...) -> Reply`, rai
 `ConnectFailed` (nothing was sent: always safe to try again) or `ExchangeFailed` (the request
 may have arrived).
 
-Why not httpx/httpcore, which the SDK used before: a batch-1 query cost the client ~500 us of
-CPU through httpcore and h11 (pure-Python HTTP), against ~270 us for a bare http.client call and
-~180 us for aiohttp's C parser on the same machine (BENCHMARKS.md, "client transports"). On 2
-cores the client's CPU is what caps the fleet's request rate.
+Why not httpcore and h11, which the SDK used before: they parse HTTP in pure Python, and on 2
+cores the client's CPU caps a fleet's request rate. Side by side, these transports take about a
+third less client CPU per batch-1 query (BENCHMARKS.md, session 6).
 """
 
 from __future__ import annotations
@@ -17,8 +16,10 @@ import select
 import ssl
 import threading
 import urllib.parse
-from typing import Any
-import aiohttp
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # aiohttp is imported on first use: sync-only users need not load it
+    import aiohttp
 
 
 class ConnectFailed(Exception):
@@ -68,20 +69,21 @@ class _OneWrite:
     head reads half a request and sleeps again, which costs more than a small query. Hold the
     sends of a request and hand them to the socket together when its response is awaited."""
 
-    _pending: list[bytes]
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending: list[bytes] = []
 
     def send(self, data: Any) -> None:
         if isinstance(data, (bytes, bytearray, memoryview)):
-            self.__dict__.setdefault("_pending", []).append(bytes(data))
+            self._pending.append(bytes(data))
             return
         self._flush()
         super().send(data)  # type: ignore[misc]  # a file-like body: http.client streams it
 
     def _flush(self) -> None:
-        pending = self.__dict__.get("_pending")
-        if pending:
-            data = b"".join(pending)
-            pending.clear()
+        if self._pending:
+            data = b"".join(self._pending)
+            self._pending.clear()
             super().send(data)  # type: ignore[misc]
 
     def getresponse(self) -> http.client.HTTPResponse:
@@ -89,7 +91,7 @@ class _OneWrite:
         return super().getresponse()  # type: ignore[misc]
 
     def close(self) -> None:
-        self.__dict__.pop("_pending", None)
+        self._pending.clear()
         super().close()  # type: ignore[misc]
 
 
@@ -190,6 +192,8 @@ class AsyncPool:
     first use so the client can be built outside a running loop."""
 
     def __init__(self, origin: Origin, timeout: float, max_connections: int = 64) -> None:
+        import aiohttp
+
         self._origin = origin
         self._root = ("https" if origin.tls else "http") + f"://{_netloc(origin)}{origin.prefix}"
         self._timeout = aiohttp.ClientTimeout(total=None, connect=timeout, sock_connect=timeout, sock_read=timeout)
@@ -198,6 +202,8 @@ class AsyncPool:
         self._loop: asyncio.AbstractEventLoop | None = None
 
     def _get(self) -> aiohttp.ClientSession:
+        import aiohttp
+
         loop = asyncio.get_running_loop()
         if self._session is None or self._loop is not loop or self._session.closed:
             connector = aiohttp.TCPConnector(limit=self._max_connections, keepalive_timeout=5.0)
@@ -209,6 +215,8 @@ class AsyncPool:
         return self._session
 
     async def request(self, method: str, target: str, body: bytes | None, headers: dict[str, str]) -> Reply:
+        import aiohttp
+
         session = self._get()
         try:
             async with session.request(method, self._root + target, data=body, headers=headers) as response:

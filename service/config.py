@@ -35,8 +35,8 @@ class Settings(BaseSettings):
     otel: bool = Field(
         default=False,
         description="FastAPI's native OpenTelemetry instrumentation (traces, metrics, logs to the global "
-        "providers). Off by default: /metrics serves Prometheus, and FastAPI's per-request check of the "
-        "providers costs ~10% of a batch-1 query.",
+        "providers). Off by default: /metrics serves Prometheus, and with it on FastAPI checks the "
+        "providers on every request.",
     )
     access_log: bool = False
 

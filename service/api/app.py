@@ -120,8 +120,8 @@ def create_app(
 
 
 def _telemetry_option(enabled: bool) -> dict[str, Any]:
-    """FastAPI >= 0.16x instruments every request for OpenTelemetry unless told not to; older
-    versions have no such option (and no such cost)."""
+    """Recent FastAPI instruments every request for OpenTelemetry unless told not to; versions
+    without native telemetry have no such option (and no such cost)."""
     if enabled or "telemetry" not in inspect.signature(FastAPI.__init__).parameters:
         return {}
     return {"telemetry": {"tracing": False, "metrics": False, "logs": False, "operation_spans": False}}
