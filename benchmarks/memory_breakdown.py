@@ -28,7 +28,7 @@ import httpx
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from scorecard.client._ops import _columns_payload, _entries_payload
+from scorecard.client._ops import _columns_payload
 from scorecard.client.types import Retrieval
 from scorecard.service import codec
 from scorecard.service.api import create_app
@@ -73,12 +73,19 @@ def answer_layouts(outcome: QueryOutcome) -> None:
               f"server encode {enc:.0f} us, SDK decode {dec:.0f} us")
 
 
+def entries_payload(cols: dict[str, Any]) -> list[dict[str, Any]]:
+    """The store request as a list of entry objects, as the SDK sent it before the columns form
+    (the API still accepts it): key, action and q per entry (the only fields `store_forms` uses)."""
+    actions, q = np.asarray(cols["actions"]).tolist(), np.asarray(cols["q"], dtype=np.float64).tolist()
+    return [{"key": key, "action": a, "q": v} for key, a, v in zip(cols["keys"], actions, q)]
+
+
 def store_forms(n: int = 1000) -> None:
     """A store request's CPU outside the engine, both wire forms: what the columns form saves."""
     rng = np.random.default_rng(2)
     cols = {"keys": rng.normal(size=(n, DIM)).astype(np.float32), "actions": rng.integers(0, ACTIONS, n),
             "q": rng.uniform(-1, 1, n)}  # fmt: skip
-    for form, make in (("entries", _entries_payload), ("columns", _columns_payload)):
+    for form, make in (("entries", entries_payload), ("columns", _columns_payload)):
         def encode() -> bytes:
             return codec.packb({form: make(cols)})  # noqa: B023 - used at once
 

@@ -30,28 +30,15 @@ from .types import Retrieval
 Columns = dict[str, Any]  # keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas
 
 
-def _columns_payload(cols: Columns) -> dict[str, Any] | None:
-    """Columns -> the wire's columnar form; None when states are given for only some rows (or
-    differ in length), which only the list of entry objects can say."""
-    states = cols.get("states")
-    if states is not None and not isinstance(states, np.ndarray):
-        rows = list(states)
-        if any(s is None for s in rows):
-            if all(s is None for s in rows):
-                states = None
-            else:
-                return None
-        elif len({np.shape(s) for s in rows}) > 1:
-            return None
-        else:
-            states = np.stack([np.asarray(s, np.float32) for s in rows])
+def _columns_payload(cols: Columns) -> dict[str, Any]:
+    """Columns -> the wire's columnar form (one key matrix, one state matrix or none)."""
     payload: dict[str, Any] = {
         "key": np.ascontiguousarray(cols["keys"], np.float32),
         "action": np.asarray(cols["actions"]).tolist(),
         "q": np.asarray(cols["q"], dtype=np.float64).tolist(),
     }
-    if states is not None:
-        payload["state"] = np.ascontiguousarray(states, np.float32)
+    if cols.get("states") is not None:  # `_store_columns` gives a (B, state_dim) array or None
+        payload["state"] = np.ascontiguousarray(cols["states"], np.float32)
     for wire, name in (("advantage", "advantages"), ("source", "sources"), ("agent_id", "agent_ids"),
                        ("episode_id", "episode_ids"), ("step", "steps"), ("meta", "metas")):  # fmt: skip
         value = cols.get(name)
@@ -59,34 +46,6 @@ def _columns_payload(cols: Columns) -> dict[str, Any] | None:
             payload[wire] = value if isinstance(value, str) else [
                 v.item() if isinstance(v, np.generic) else v for v in value]
     return payload
-
-
-def _entries_payload(cols: Columns) -> list[dict[str, Any]]:
-    """Columns -> the wire's list of entry objects, leaving out absent optional fields."""
-    n = cols["keys"].shape[0]
-
-    def column(name: str) -> list[Any]:
-        value = cols.get(name)
-        if value is None or isinstance(value, str):
-            return [value] * n
-        return list(value)
-
-    optional = {
-        "advantage": column("advantages"), "source": column("sources"), "agent_id": column("agent_ids"),
-        "episode_id": column("episode_ids"), "step": column("steps"), "state": column("states"),
-        "meta": column("metas"),
-    }  # fmt: skip
-    actions = np.asarray(cols["actions"]).tolist() if np.asarray(cols["actions"]).ndim == 1 else cols["actions"]
-    q = np.asarray(cols["q"], dtype=np.float64).tolist()
-    entries = []
-    for i in range(n):
-        entry: dict[str, Any] = {"key": cols["keys"][i], "action": actions[i], "q": q[i]}
-        for name, values in optional.items():
-            value = values[i]
-            if value is not None:
-                entry[name] = value.item() if isinstance(value, np.generic) else value
-        entries.append(entry)
-    return entries
 
 
 class HTTPOps:
@@ -116,14 +75,8 @@ class HTTPOps:
 
     @staticmethod
     def store(name: str, cols: Columns, idempotency_key: str) -> Call:
-        # Columns by default (one key matrix to encode and decode); entry objects only when
-        # the rows differ in which optional fields they carry.
-        columns = _columns_payload(cols)
-        payload: dict[str, Any] = {"idempotency_key": idempotency_key}
-        if columns is not None:
-            payload["columns"] = columns
-        else:
-            payload["entries"] = _entries_payload(cols)
+        # Columns, not a list of entry objects: one key matrix to encode and decode.
+        payload = {"columns": _columns_payload(cols), "idempotency_key": idempotency_key}
         return Call("POST", f"/v1/buffers/{name}/entries", payload=payload, safe=True,
                     parse=StoreResponse.model_validate)  # fmt: skip
 
