@@ -6,7 +6,7 @@ wakes the client, which parses the head, finds no body yet and sleeps again: for
 answer that second round costs both processes more than the answer itself. Here the connection's
 transport holds the writes made during one event-loop iteration and sends them together on the
 next, so an app that sends start and body back to back (all of ours do) answers in one send().
-This is the server-side twin of the client's corked streams (`scorecard.client._corked`).
+This is the server-side twin of the client's one-write requests (`scorecard.client._wire`).
 """
 
 from __future__ import annotations

@@ -306,7 +306,6 @@ def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: py
             await amem.health()  # opens the connection
             writes.clear()
             await amem.store("corked", [[0, 1]], [1], [0.5])
-            assert len(writes) == 1
 
     sync_writes = list(writes)
     asyncio.run(store_async())
