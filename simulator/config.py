@@ -61,6 +61,12 @@ class SimConfig(BaseModel):
     # decision touching a wall and a person pays once). Set, walls pay collision_cost and people
     # pay this, each on its own.
     human_collision_cost: float | None = Field(None, ge=0.0)
+    # A dense cost for coming close to people before touching them (None: off, the paper's reward).
+    # Each decision pays proximity_cost * (1 - gap / proximity_margin) for the smallest
+    # surface-to-surface gap to any person during the decision, so 0 at the margin and the full
+    # cost at contact: a gradient to steer by, where the contact cost only says "too late".
+    proximity_cost: float | None = Field(None, ge=0.0)
+    proximity_margin: float = Field(0.5, gt=0.0, description="m, surface to surface")
     slack_cost: float = 0.01
     # "contact": penalise every decision with any contact (pushing along a wall is not free);
     # "start": only decisions where a new contact starts.

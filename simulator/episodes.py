@@ -202,10 +202,29 @@ def generate_set(
 
 _SETS: dict[tuple, list[Episode]] = {}
 
+# The fields that decide which maps and start/goal pairs a set holds. A training config may narrow
+# them (long pairs only, one map family), but the named sets are a fixed benchmark: they take these
+# from the defaults, so agents trained on different distributions meet the same episodes. The
+# robot's radius and the grid stay the caller's: they decide which starts are free.
+SET_SAMPLING_FIELDS = ("map_family", "map_size", "geodesic_range", "min_geodesic_ratio",
+                       "straight_keep_prob", "start_goal_margin")
 
-def get_episode_set(name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None) -> list[Episode]:
-    """The default set by name and size (memoised in-process; save it to share across runs)."""
-    cfg = cfg or SimConfig()
+
+def standard_set_config(cfg: SimConfig | None = None) -> SimConfig:
+    """`cfg` with the set-sampling fields put back to their defaults."""
+    defaults = SimConfig()
+    cfg = cfg or defaults
+    return cfg.model_copy(update={f: getattr(defaults, f) for f in SET_SAMPLING_FIELDS})
+
+
+def get_episode_set(name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None,
+                    standard: bool = True) -> list[Episode]:
+    """The named set by size and seed (memoised in-process; save it to share across runs).
+
+    `standard` draws it from the default maps and start/goal pairs whatever `cfg` says
+    (`standard_set_config`); False draws it from `cfg`'s own, e.g. a long-pairs curriculum.
+    """
+    cfg = standard_set_config(cfg) if standard else (cfg or SimConfig())
     key = (name, n, seed, cfg.model_dump_json())
     if key not in _SETS:
         _SETS[key] = generate_set(name, n, seed, cfg)

@@ -163,6 +163,12 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
     def median(values: list[float]) -> float:
         return float(np.median(values)) if values else float("nan")
 
+    def contact_rate(group: list[EpisodeRecord]) -> float:
+        """Human contacts per 100 decisions over a group (its decisions pooled)."""
+        decisions = sum(r.steps for r in group)
+        return 100.0 * sum(r.human_collisions for r in group) / decisions if decisions else float("nan")
+
+    contacts = sum(r.human_collisions for r in recs)
     return {
         "n": len(recs),
         "success": successes,
@@ -175,6 +181,12 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
         "timed_out_median_start_distance_m": median([r.geodesic_start_distance for r in timed_out]),
         "timed_out_median_path_m": median([r.path_length for r in timed_out]),
         "other_failures": len(recs) - successes - len(failed_stop) - len(timed_out),
+        # #HC per episode mixes how often the robot touches people with how long it is among
+        # them; a lost episode runs the whole budget. These split the two.
+        "human_contacts_per_100_decisions": contact_rate(recs),
+        "human_contacts_per_100_decisions_success": contact_rate([r for r in recs if r.success]),
+        "human_contacts_share_timed_out": (sum(r.human_collisions for r in timed_out) / contacts
+                                           if contacts else float("nan")),
     }
 
 
@@ -190,5 +202,11 @@ def format_outcomes(o: dict[str, Any]) -> str:
         timeouts += (f" (median progress {o['timed_out_median_progress_m']:.1f} m of "
                      f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
                      "of path)")
-    return (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
+    text = (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
             f"{timeouts}; {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")
+    share = o.get("human_contacts_share_timed_out", float("nan"))
+    if share == share:  # not NaN: there were contacts with people
+        text += (f" Human contacts per 100 decisions: {o['human_contacts_per_100_decisions']:.1f} overall, "
+                 f"{o['human_contacts_per_100_decisions_success']:.1f} in successes; "
+                 f"{share:.0%} of them in time-outs.")
+    return text

@@ -306,11 +306,13 @@ class BatchedWorld:
         minp = self.min_person.copy()
         hum_started = np.zeros(W, bool)
         hum_any = np.zeros(W, bool)
+        nearest = np.full(W, np.inf)  # smallest gap to a person during this decision
         rows = np.arange(W)[:, None]
         if K:
             gap = np.hypot(*(ppos[1:] - traj[1:, :, None]).transpose(3, 0, 1, 2)) - prad - r_robot  # (S, W, K)
             gap = np.where(pact, gap, np.inf)
-            minp = np.minimum(minp, gap.min((0, 2)))  # surface to surface
+            nearest = gap.min((0, 2))  # surface to surface
+            minp = np.minimum(minp, nearest)
             prev0 = self.contact_people[rows, pidx]
             now = self._hysteresis(gap, prev0)
             prev = np.concatenate([prev0[None], now[:-1]], 0)
@@ -339,6 +341,9 @@ class BatchedWorld:
             penalty = cfg.collision_cost * (env_hit | hum_hit)
         else:
             penalty = cfg.collision_cost * env_hit + cfg.human_collision_cost * hum_hit
+        if cfg.proximity_cost is not None:
+            closeness = np.clip(1.0 - nearest / cfg.proximity_margin, 0.0, 1.0)
+            penalty = penalty + cfg.proximity_cost * closeness
         reward = cfg.reward_success * success - cfg.reward_distance * delta - penalty - cfg.slack_cost
         self.geo_prev = np.where(stop, self.geo_prev, d_now)
         terminated = stop | (cfg.end_on_collision & (env_started | hum_started))

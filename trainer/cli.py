@@ -51,14 +51,24 @@ def eval_(
     memory: str = typer.Option("memory://", "--memory", "-m", envvar="SCORECARD_MEMORY",
                                help="memory address for the memory settings"),
     labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
+    set_sampling: str = typer.Option("standard", help="standard: the benchmark's maps and "
+                                     "start/goal pairs; config: the checkpoint's own sampling "
+                                     "(e.g. its long-pairs curriculum)"),
+    sim_threads: int = typer.Option(1, min=1, help="simulator kernel threads; more than 1 "
+                                    "only pays on an otherwise idle machine"),
 ) -> None:
     """Evaluate a checkpoint on a fixed episode set; JSON + markdown with 95% CIs."""
+    if set_sampling not in ("standard", "config"):
+        raise typer.BadParameter("choose standard or config", param_hint="--set-sampling")
     from .checkpoint import load_checkpoint
     from .evaluate import evaluate_checkpoint, markdown_table, write_results
 
     has_memory = bool(load_checkpoint(checkpoint)["config"].get("memory", {}).get("enabled"))
     if not has_memory and setting not in (None, "baseline"):
         raise typer.BadParameter("this checkpoint has no memory", param_hint="--setting")
+    if has_memory and set_sampling != "standard":
+        raise typer.BadParameter("memory agents are evaluated on the standard sets only",
+                                 param_hint="--set-sampling")
     if has_memory:
         from .memory.evaluate import EvalJob, run_job
         from .memory.online import OnlineConfig
@@ -72,7 +82,8 @@ def eval_(
         write_results(out, f"{episode_set}-{job.setting}", res, table)
     else:
         table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic, seed,
-                                    out, gifs)
+                                    out, gifs, standard_set=set_sampling == "standard",
+                                    sim_threads=sim_threads)
     typer.echo(table)
 
 

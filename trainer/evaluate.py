@@ -146,21 +146,24 @@ def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_c
 
 
 def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,
-                           sim_overrides: dict[str, Any], set_seed: int = 0) -> list[Any]:
-    """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set."""
+                           sim_overrides: dict[str, Any], set_seed: int = 0,
+                           standard_set: bool = True) -> list[Any]:
+    """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set: the
+    standard one, or (standard_set=False) one drawn from the agent's own start/goal sampling."""
     from scorecard.simulator import get_episode_set, run_episodes
 
     from .envs import sim_config
 
     cfg = sim_config(sim_overrides)
-    episodes = get_episode_set(episode_set, num_episodes, set_seed, cfg)
+    episodes = get_episode_set(episode_set, num_episodes, set_seed, cfg, standard_set)
     if isinstance(policy, AgentPolicy):
         return play_episodes(policy, episodes, num_envs, cfg)
     return run_episodes(policy, episodes, num_envs, cfg)
 
 
 def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides: dict[str, Any],
-                out_dir: Path, set_seed: int = 0, fps: int = 6) -> list[Path]:
+                out_dir: Path, set_seed: int = 0, fps: int = 6,
+                standard_set: bool = True) -> list[Path]:
     """GIFs of the first `count` episodes of the set, through the simulator's renderer."""
     from scorecard.simulator import get_episode_set, make_vector_env
     from scorecard.simulator.render import render_world, write_animation
@@ -171,7 +174,7 @@ def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for ep in get_episode_set(episode_set, count, set_seed, cfg)[:count]:
+    for ep in get_episode_set(episode_set, count, set_seed, cfg, standard_set)[:count]:
         env = make_vector_env(1, cfg, episodes=[ep])
         obs, _ = env.reset()
         policy.reset(1)
@@ -189,18 +192,24 @@ def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides
 def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         num_episodes: int | None = None, num_envs: int = 8,
                         deterministic: bool = True, seed: int = 0,
-                        out_dir: str | Path = "results/eval", gifs: int = 0) -> str:
+                        out_dir: str | Path = "results/eval", gifs: int = 0,
+                        standard_set: bool = True, sim_threads: int = 1) -> str:
     """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
-    and <set>.md."""
+    and <set>.md. `standard_set=False` draws the set from the checkpoint's own start/goal
+    sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
+    simulator's kernel threads: more than one per process thrashes when anything else runs."""
     from scorecard.simulator.metrics import format_outcomes, outcomes
 
     from .checkpoint import load_agent
+    from .envs import set_sim_threads
 
     torch.set_num_threads(1)
+    set_sim_threads(sim_threads)
     agent, cfg, ckpt = load_agent(checkpoint)
     n = num_episodes or 200
     policy = AgentPolicy(agent, deterministic, seed=seed)
-    records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
+    records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
+                                     standard_set=standard_set)
     rows = [r.to_dict() for r in records]
     summary = summarize(rows)
     ends = outcomes(records)
@@ -209,13 +218,14 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                            blank={name: {"human_collisions"}} if episode_set == "nocrowd" else None)
     table += "\n" + format_outcomes(ends) + "\n"
     payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
-               "episode_set": episode_set, "episodes": n, "deterministic": deterministic,
+               "episode_set": episode_set, "set_sampling": "standard" if standard_set else "config",
+               "episodes": n, "deterministic": deterministic,
                "seed": seed, "summary": summary, "outcomes": ends, "records": rows}
     out = Path(out_dir)
     write_results(out, episode_set, payload, table)
     if gifs:
         render_gifs(AgentPolicy(agent, deterministic, seed=seed), episode_set, gifs, cfg.env.sim,
-                    out / "gifs")
+                    out / "gifs", standard_set=standard_set)
     return table
 
 
@@ -227,8 +237,10 @@ def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs:
     from scorecard.simulator.baselines import GeodesicFollower
 
     from .checkpoint import load_agent
+    from .envs import set_sim_threads
 
     torch.set_num_threads(1)
+    set_sim_threads(1)
     agent, cfg, ckpt = load_agent(checkpoint)
     n = num_episodes or 200
     columns: dict[str, Any] = {}

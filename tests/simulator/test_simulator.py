@@ -12,7 +12,8 @@ from gymnasium.utils.env_checker import check_env
 import scorecard.simulator as sim
 import scorecard.simulator.kernels  # noqa: F401
 from scorecard.simulator.config import SimConfig
-from scorecard.simulator.episodes import Episode, generate_set, load_episodes, save_episodes
+from scorecard.simulator.episodes import (Episode, generate_set, get_episode_set, load_episodes,
+                                          save_episodes)
 from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
 from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import FAMILIES, generate_map
@@ -189,6 +190,23 @@ def test_separate_human_collision_cost() -> None:
     assert np.allclose(rewards(human_collision_cost=0.1), paper)
 
 
+def test_proximity_cost_grows_towards_contact() -> None:
+    """proximity_cost charges 0 beyond the margin, more as the gap closes, the full cost at contact."""
+
+    def rewards(**kw: float) -> np.ndarray:
+        w = _person_ahead(**kw)  # full speed into the person, 1.5 m ahead
+        return np.array([float(w.step(np.array([21]))["reward"][0]) for _ in range(6)])
+
+    paper = rewards()
+    extra = paper - rewards(proximity_cost=0.4, proximity_margin=0.5)  # what the cost took, >= 0
+    assert np.all(extra >= -1e-12) and np.all(extra <= 0.4 + 1e-12)
+    assert extra[0] == pytest.approx(0.0)  # the first decision stays ~0.67 m from the person
+    first = int(np.argmax(extra > 0))
+    assert np.all(np.diff(extra[: first + 2]) >= 0)  # rising while the robot closes in
+    assert np.isclose(extra, 0.4).any()  # a decision in contact pays the full cost
+    assert np.allclose(rewards(proximity_cost=0.0), paper)
+
+
 # --- metrics ----------------------------------------------------------------------------------
 def test_spl_sct_hand_computed() -> None:
     assert spl(True, 5.0, 10.0) == 0.5 and spl(True, 5.0, 4.0) == 1.0 and spl(False, 5.0, 5.0) == 0.0
@@ -227,6 +245,13 @@ def test_outcomes_tell_giving_up_from_getting_lost() -> None:
     assert o["timed_out_median_progress_m"] == 1.0 and o["timed_out_median_path_m"] == 12.0
     text = format_outcomes(o)
     assert "1 success (20.0%)" in text and "2 STOP away from the goal (median 5.0 m left" in text
+    assert "Human contacts" not in text  # no contacts, no contact rates
+    recs[0].human_collisions, recs[3].human_collisions = 3, 30  # 30 decisions, 500 decisions
+    o = outcomes(recs)
+    assert o["human_contacts_per_100_decisions"] == pytest.approx(100 * 33 / 597)
+    assert o["human_contacts_per_100_decisions_success"] == pytest.approx(10.0)
+    assert o["human_contacts_share_timed_out"] == pytest.approx(30 / 33)
+    assert "10.0 in successes; 91% of them in time-outs" in format_outcomes(o)
     only_success = outcomes([rec(True, True, False, 5.0, 0.1, 30)])
     assert math.isnan(only_success["timed_out_median_progress_m"])
     assert "nan" not in format_outcomes(only_success)  # no medians for outcomes that did not happen
@@ -300,6 +325,15 @@ def test_episode_set_save_load(tmp_path) -> None:
     assert generate_set("ood", 4, seed=2, cfg=cfg) == eps  # deterministic
     ids = generate_set("id", 4, seed=2, cfg=cfg)
     assert [e.start for e in ids] == [e.start for e in eps]  # same geometry across sets
+
+
+def test_named_sets_ignore_a_training_distribution() -> None:
+    """A config trained on long pairs meets the standard episodes unless it asks for its own."""
+    long_pairs = SimConfig(geodesic_range=(6.0, 12.0), min_geodesic_ratio=1.3, lidar_beams=36)
+    standard = get_episode_set("nocrowd", 4, seed=3)
+    assert get_episode_set("nocrowd", 4, seed=3, cfg=long_pairs) == standard
+    own = get_episode_set("nocrowd", 4, seed=3, cfg=long_pairs, standard=False)
+    assert own != standard and all(e.geodesic_distance >= 6.0 for e in own)
 
 
 def test_config_yaml_roundtrip() -> None:

@@ -40,6 +40,19 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "model.pt")])
     assert res.exit_code == 2 and "Invalid value" in res.output  # a usage error, no traceback
 
+    # The standard set ignores the checkpoint's short pairs (2-5 m); --set-sampling config uses them.
+    assert data["set_sampling"] == "standard"
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "-e", "id", "--episodes", "4", "--envs", "2",
+                                   "--set-sampling", "config", "--out", str(tmp_path / "own")])
+    assert res.exit_code == 0, res.output
+    own = json.loads((tmp_path / "own" / "id.json").read_text())
+    assert own["set_sampling"] == "config"
+    assert all(r["geodesic_start_distance"] <= 5.0 + 0.2 for r in own["records"])
+    assert [r["geodesic_start_distance"] for r in own["records"]] != \
+        [r["geodesic_start_distance"] for r in data["records"]]
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "--set-sampling", "mine"])
+    assert res.exit_code == 2 and "standard or config" in res.output
+
 
 def test_markdown_table_layout():
     s = {"n": 10, "success": {"mean": 0.5, "ci95": (0.2, 0.8)},
