@@ -6,7 +6,6 @@ imported lazily: without it the peer is skipped with a message.
 
     python benchmarks/trainer_bench.py                    # simulator, 16 worlds, rho 0.1
     python benchmarks/trainer_bench.py --env fake         # trainer only, no simulator
-    python benchmarks/trainer_bench.py --order ours,sb3,ours,ours2   # + ours, update on 2 threads
     python benchmarks/trainer_bench.py --json bench.json  # also write the numbers
 """
 
@@ -34,14 +33,13 @@ def make_env_factory(kind: str, rho: float) -> Any:
 
 
 def bench_ours(factory: Any, num_envs: int, num_steps: int, updates: int, hidden: int,
-               stop_logit_init: float = 0.0, update_threads: int | None = None) -> dict:
+               stop_logit_init: float = 0.0) -> dict:
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.config import AgentConfig, PPOConfig
     from scorecard.trainer.envs import obs_dims, obs_layout
     from scorecard.trainer.gae import compute_gae
     from scorecard.trainer.ppo import ppo_update
     from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-    from scorecard.trainer.train import torch_threads
 
     envs = factory(num_envs, 0)
     obs, _ = envs.reset(seed=0)
@@ -61,15 +59,13 @@ def bench_ours(factory: Any, num_envs: int, num_steps: int, updates: int, hidden
         storage.advantages, storage.returns = compute_gae(
             storage.rewards, storage.values, storage.terminated, storage.truncated,
             storage.final_values, storage.next_value)
-        with torch_threads(update_threads or torch.get_num_threads()):  # run.update_threads
-            ppo_update(agent, opt, storage, cfg)
+        ppo_update(agent, opt, storage, cfg)
         t2 = time.perf_counter()
         if i:
             t_roll.append(t1 - t0)
             t_upd.append(t2 - t1)
     envs.close()
-    name = "ours (PPO-GRU)" + (f", update {update_threads} thr" if update_threads else "")
-    return _result(name, num_envs * num_steps, t_roll, t_upd,
+    return _result("ours (PPO-GRU)", num_envs * num_steps, t_roll, t_upd,
                    sum(p.numel() for p in agent.parameters()))
 
 
@@ -176,13 +172,11 @@ def main() -> None:
     ap.add_argument("--stop-logit-init", type=float, default=0.0,
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
     ap.add_argument("--skip-sb3", action="store_true")
-    ap.add_argument("--order", default="ours,sb3,ours", help="comma-separated runs, in order: "
-                    "ours, sb3, ours2 (ours with the update on --update-threads threads)")
-    ap.add_argument("--update-threads", type=int, default=2, help="torch threads of the ours2 update")
+    ap.add_argument("--order", default="ours,sb3,ours", help="comma-separated runs, in order")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    if args.env == "sim":  # as in training (run.sim_threads = 1)
+    if args.env == "sim":  # as in training (run.sim_threads = 1); numba would take both cores
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
@@ -194,9 +188,6 @@ def main() -> None:
         if name == "ours":
             results.append(bench_ours(factory, args.envs, args.steps, args.updates, args.hidden,
                                       args.stop_logit_init))
-        elif name == "ours2":
-            results.append(bench_ours(factory, args.envs, args.steps, args.updates, args.hidden,
-                                      args.stop_logit_init, args.update_threads))
         elif name == "sb3" and not args.skip_sb3:
             results.append(bench_sb3(factory, args.envs, args.steps, args.updates, args.hidden))
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
@@ -209,15 +200,13 @@ def main() -> None:
             continue
         print(f"{r['name']:28s} {r['params']:8d} {r['rollout_sps']:12.0f} {r['update_sps']:11.0f} "
               f"{r['total_sps']:10.0f}")
+    ours = [r for r in results if r["name"].startswith("ours")]
     peer = [r for r in results if r["name"].startswith("sb3") and "skipped" not in r]
-    for variant in sorted({r["name"] for r in results if r["name"].startswith("ours")}):
-        o = [r for r in results if r["name"] == variant][-1]
-        if peer:
-            q = peer[-1]
-            print(f"speed-up, last {variant} vs peer: rollout "
-                  f"{o['rollout_sps'] / q['rollout_sps']:.2f}x, update "
-                  f"{o['update_sps'] / q['update_sps']:.2f}x, total "
-                  f"{o['total_sps'] / q['total_sps']:.2f}x")
+    if ours and peer:
+        o, q = ours[-1], peer[-1]
+        print(f"speed-up, last ours vs peer: rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
+              f"update {o['update_sps'] / q['update_sps']:.2f}x, "
+              f"total {o['total_sps'] / q['total_sps']:.2f}x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"args": vars(args), "results": results}, f, indent=2)

@@ -108,9 +108,6 @@ class RunConfig(_Strict):
         1, ge=1, description="threads of the simulator's parallel crowd kernels; more than one "
         "per process only pays on an otherwise idle machine (spinning threads of two processes "
         "on 2 cores measured a 10x slowdown)")
-    update_threads: int | None = Field(
-        None, ge=1, description="torch threads for the PPO update only (None: torch_threads); "
-        "the simulator sleeps during the update, so a lone run can give it both cores")
     run_dir: str = "runs/baseline"
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")

@@ -9,8 +9,6 @@ from __future__ import annotations
 import random
 import time
 from collections import deque
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 import numpy as np
@@ -126,19 +124,6 @@ def _window_stats(window: deque) -> dict[str, float]:
     return {f"train/{k}": float(np.mean(v)) for k, v in values.items()}
 
 
-@contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """torch's intra-op threads set to n inside the block, restored after it."""
-    before = torch.get_num_threads()
-    if n != before:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        if n != before:
-            torch.set_num_threads(before)
-
-
 def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool = False,
           show_progress: bool = True) -> TrainResult:
     torch.set_num_threads(cfg.run.torch_threads)
@@ -220,11 +205,10 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
             if memory is not None:  # the paper: fill after each rollout batch, then update
                 memory.fill_from_rollout(storage)
-            with torch_threads(cfg.run.update_threads or cfg.run.torch_threads):
-                stats = ppo_update(
-                    agent, optimizer, storage, p, action_mask=mask,
-                    extra_provider=memory.update_extra if memory is not None else None,
-                    aux_loss=memory.aux_loss if memory is not None else None)
+            stats = ppo_update(
+                agent, optimizer, storage, p, action_mask=mask,
+                extra_provider=memory.update_extra if memory is not None else None,
+                aux_loss=memory.aux_loss if memory is not None else None)
             mem_scalars = memory_stats(memory, storage) if memory is not None else {}
             if memory is not None and cfg.memory.rekey:
                 memory.rekey()

@@ -104,12 +104,3 @@ def test_failed_stop_penalty_scales_with_the_distance_left():
     s.terminated[0, 1] = s.successes[0, 1] = True       # success: no penalty
     apply_failed_stop_penalty(s, 2.0, per_metre=0.5)
     assert s.rewards.tolist() == [[-4.0, 0.0], [0.0, 0.0]]
-
-
-def test_torch_threads_sets_and_restores():
-    from scorecard.trainer.train import torch_threads
-
-    before = torch.get_num_threads()
-    with torch_threads(before + 1):
-        assert torch.get_num_threads() == before + 1
-    assert torch.get_num_threads() == before
