@@ -51,13 +51,16 @@ def render(out: Path = Path("episode.gif"), set_name: str = "id", index: int = 0
 
 
 @app.command()
-def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int = 0, out: Path | None = None) -> None:
+def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int = 0, out: Path | None = None,
+              threads: int = typer.Option(1, min=1, help="kernel threads; more than 1 only pays on an idle machine")) -> None:
     """Evaluate the scripted baselines on a set; print SR/SPL/SCT/collisions with 95% CIs."""
     from .baselines import BASELINES
     from .episodes import get_episode_set
+    from .kernels import set_threads
     from .metrics import aggregate, format_table
     from .vector_env import run_episodes
 
+    set_threads(threads)
     eps = get_episode_set(set_name, n, seed)
     results = {}
     for name, cls in BASELINES.items():

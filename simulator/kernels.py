@@ -31,6 +31,15 @@ except ImportError:  # pragma: no cover
     prange = range
 
 
+def set_threads(threads: int) -> None:
+    """Bound the parallel kernels' thread pool (no-op without numba). One thread per process is
+    the safe choice on a shared machine: spinning pools of two processes thrash 2 cores."""
+    if HAVE_NUMBA:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
 @njit(cache=True)
 def _ray_circle(ox, oy, dx, dy, cx, cy, rad, best):  # noqa: ANN001, PLR0913
     """min(best, distance along the unit ray (dx, dy) from (ox, oy) to the circle); 0 from inside.

@@ -38,10 +38,7 @@ def set_sim_threads(threads: int) -> None:
     """Bound the simulator's numba thread pool (no-op without numba)."""
     from scorecard.simulator import kernels
 
-    if kernels.HAVE_NUMBA:
-        import numba
-
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    kernels.set_threads(threads)
 
 
 def obs_dims(envs: Any) -> dict[str, int]:

@@ -371,6 +371,20 @@ def test_behaviours_run(behaviour: str) -> None:
 
 # --- numba kernels agree with their numpy twins ---------------------------------------------------
 @pytest.mark.skipif(not sim.kernels.HAVE_NUMBA, reason="numba not installed")
+def test_kernel_threads_are_bounded() -> None:
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        sim.kernels.set_threads(10_000)  # clamped to the pool numba started with
+        assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
+        sim.kernels.set_threads(0)  # at least one
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(before)
+
+
+@pytest.mark.skipif(not sim.kernels.HAVE_NUMBA, reason="numba not installed")
 def test_kernels_match_numpy() -> None:
     env = sim.make_env(crowd={"behaviour": "ood_mix", "density": 0.2}, map_size=(8.0, 10.0))
     env.reset(seed=4)
