@@ -205,7 +205,7 @@ def format_outcomes(o: dict[str, Any]) -> str:
     text = (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
             f"{timeouts}; {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")
     share = o.get("human_contacts_share_timed_out", float("nan"))
-    if share == share:  # not NaN: there were contacts with people
+    if not math.isnan(share):  # there were contacts with people
         text += (f" Human contacts per 100 decisions: {o['human_contacts_per_100_decisions']:.1f} overall, "
                  f"{o['human_contacts_per_100_decisions_success']:.1f} in successes; "
                  f"{share:.0%} of them in time-outs.")

@@ -54,7 +54,6 @@ run:
   seed: 12
   torch_threads: 1
   sim_threads: 1
-  update_threads: null
   run_dir: runs/s7/prox/p005
   checkpoint_every: 200000
   init_from: checkpoints/baseline_long/stage4/model.pt
