@@ -8,7 +8,8 @@ Everything runs side by side in one run on this machine, on the same keys and qu
 (a) numpy brute force, the floor: unit keys precomputed, one matmul, argpartition, softmax;
 (b) the embedded backend (MemoryClient("memory://")); (c) the SDK over HTTP on loopback;
 (d) a raw http.client request with a pre-encoded msgpack body to the same server;
-(e) Chroma (`chroma run` + its HttpClient, in its own venv: scripts/setup-bench.sh).
+(e) Chroma (`chroma run` + its HttpClient, in its own venv: scripts/setup-bench.sh), and its
+AsyncHttpClient in the same concurrent layouts as our async SDK clients.
 Latencies are per request (a batch of 1 or 64 queries); medians and 99th percentiles.
 """
 
@@ -18,7 +19,6 @@ import argparse
 import asyncio
 import http.client
 import json
-import multiprocessing
 import os
 import shutil
 import socket
@@ -33,12 +33,19 @@ from typing import Any
 import httpx
 import numpy as np
 
+from _concurrency import run_together  # benchmarks/, shared with the Chroma worker
 from scorecard.client import AsyncMemoryClient, MemoryClient
 from scorecard.service import codec
 from scorecard.service.engine.blas import limit_blas_threads
 
 DIM, K, ACTIONS = 128, 5, 29
 ROOT = Path(__file__).resolve().parents[1]
+# (batch, processes, clients): concurrent clients at N=4096, the same layouts for ours and Chroma's
+CONCURRENT_CASES = ((1, 1, 16), (1, 3, 8), (64, 1, 8), (64, 3, 4))
+
+
+def concurrent_key(batch: int, processes: int, clients: int) -> str:
+    return f"batch={batch}, {processes} process(es) x {clients} clients"
 
 
 def percentiles(samples: list[float]) -> tuple[float, float]:
@@ -150,18 +157,7 @@ def _client_process(url: str, name: str, batch: int, clients: int, seconds: floa
 def concurrent_throughput(url: str, name: str, batch: int, processes: int, clients: int, seconds: float) -> float:
     """Queries per second answered for `processes` x `clients` concurrent async SDK clients, as in a
     fleet; all clients connect first, then run for the same `seconds` window."""
-    ctx = multiprocessing.get_context("spawn")
-    out, ready, go = ctx.Queue(), ctx.Semaphore(0), ctx.Event()
-    procs = [ctx.Process(target=_client_process, args=(url, name, batch, clients, seconds, ready, go, out))
-             for _ in range(processes)]  # fmt: skip
-    for p in procs:
-        p.start()
-    for _ in procs:
-        ready.acquire(timeout=120)
-    go.set()
-    requests = sum(out.get(timeout=seconds + 60) for _ in procs)
-    for p in procs:
-        p.join()
+    requests = run_together(_client_process, (url, name, batch, clients, seconds), processes, seconds)
     return requests * batch / seconds
 
 
@@ -177,8 +173,9 @@ def store_throughput(mem: MemoryClient, name: str, batch: int, batches: int) -> 
     return batch * batches / (time.perf_counter() - start)
 
 
-def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path) -> dict[str, dict]:
-    """Start `chroma run` and measure its own HTTP client from its own venv (a subprocess)."""
+def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path, seconds: float) -> dict[str, dict]:
+    """Start `chroma run` and measure its own HTTP clients from its own venv (a subprocess): one
+    client in sequence per case, then concurrent async clients in the layouts of ours."""
     chroma = venv / "bin" / "chroma"
     port = free_port()
     env = {**os.environ, "ANONYMIZED_TELEMETRY": "False"}
@@ -188,7 +185,8 @@ def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path) -> 
         wait_http(f"http://127.0.0.1:{port}/api/v2/heartbeat")
         out = subprocess.run(
             [str(venv / "bin" / "python"), str(ROOT / "benchmarks" / "_chroma_worker.py"), str(port),
-             json.dumps(sizes), str(budget), str(workdir)],
+             json.dumps(sizes), str(budget), str(workdir),
+             json.dumps([[b, p, c, seconds] for b, p, c in CONCURRENT_CASES])],
             capture_output=True, text=True, check=True, env=env,
         )  # fmt: skip
         return json.loads(out.stdout.strip().splitlines()[-1])
@@ -205,6 +203,7 @@ def main() -> None:
     args = parser.parse_args()
     sizes = [512, 4096] if args.quick else [512, 4096, 65536]
     budget = 0.5 if args.quick else 2.0
+    seconds = 2.0 if args.quick else 5.0  # window of each concurrent case
     limit_blas_threads(1)
     rng = np.random.default_rng(0)
     results: dict[str, object] = {"sizes": sizes, "dim": DIM, "k": K, "cpu_count": os.cpu_count()}
@@ -243,9 +242,9 @@ def main() -> None:
         results["latency"] = latency
 
         conc = {}
-        for batch, procs, clients in ((1, 1, 16), (1, 3, 8), (64, 1, 8), (64, 3, 4)):
-            key = f"batch={batch}, {procs} process(es) x {clients} clients"
-            conc[key] = concurrent_throughput(url, f"n{4096}", batch, procs, clients, 2.0 if args.quick else 5.0)
+        for batch, procs, clients in CONCURRENT_CASES:
+            key = concurrent_key(batch, procs, clients)
+            conc[key] = concurrent_throughput(url, f"n{4096}", batch, procs, clients, seconds)
             print(f"concurrent SDK clients, N=4096, {key}: {conc[key]:.0f} queries/s", flush=True)
         results["concurrent_queries_per_s"] = conc
 
@@ -268,9 +267,13 @@ def main() -> None:
         proc.wait(20)
 
     if args.chroma_venv is not None:
-        results["chroma"] = chroma_bench(args.chroma_venv, sizes, budget, workdir)
+        results["chroma"] = chroma_bench(args.chroma_venv, sizes, budget, workdir, seconds)
         for key, row in results["chroma"].items():
-            print(f"chroma {key}: p50 {row['p50_ms']:.3f} ms, {row['req_per_s']:.0f} req/s", flush=True)
+            if key == "concurrent":
+                for case, qps in row.items():
+                    print(f"chroma concurrent clients, N=4096, {case}: {qps:.0f} queries/s", flush=True)
+            else:
+                print(f"chroma {key}: p50 {row['p50_ms']:.3f} ms, {row['req_per_s']:.0f} req/s", flush=True)
     shutil.rmtree(workdir, ignore_errors=True)
     print()
     print(markdown(results))
@@ -299,14 +302,21 @@ def markdown(results: dict) -> str:
                      f"{row['SDK over HTTP']['p50_ms'] / row['raw http.client']['p50_ms']:.2f} |")  # fmt: skip
         small = lat["N=512 batch=1"]["embedded"]["p50_ms"]
         lines.append(f"| embedded latency growth N=512 -> 4096 (p50) | {row['embedded']['p50_ms'] / small:.2f} |")
+        small_http = lat["N=512 batch=1"]["SDK over HTTP"]["p50_ms"]
+        lines.append(f"| SDK over HTTP latency growth N=512 -> 4096 (p50) | "
+                     f"{row['SDK over HTTP']['p50_ms'] / small_http:.2f} |")  # fmt: skip
         if "N=4096 batch=1" in chroma:
             ours = lat["N=4096 batch=1"]["SDK over HTTP"]["req_per_s"]
             lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 1 | {ours / chroma['N=4096 batch=1']['req_per_s']:.2f} |")
         if "N=4096 batch=64" in chroma:
             ours = lat["N=4096 batch=64"]["SDK over HTTP"]["req_per_s"]
             lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 64 | {ours / chroma['N=4096 batch=64']['req_per_s']:.2f} |")
+    chroma_conc = chroma.get("concurrent", {})
     for key, value in results["concurrent_queries_per_s"].items():
         lines.append(f"| concurrent SDK clients, N=4096, {key}: queries/s | {value:.0f} |")
+        if key in chroma_conc:
+            lines.append(f"| concurrent Chroma clients, N=4096, {key}: queries/s | {chroma_conc[key]:.0f} |")
+            lines.append(f"| ours / Chroma, concurrent clients, N=4096, {key} | {value / chroma_conc[key]:.2f} |")
     for key, value in results["durable_store_entries_per_s"].items():
         lines.append(f"| durable store, {key}: entries/s | {value:.0f} |")
     return "\n".join(lines)

@@ -9,6 +9,11 @@ a 16-map pool that is already cached, so a reset costs episode sampling (goal fa
 field), crowd spawn and the episode record (T* path).
 
     python benchmarks/simulator_bench.py [--steps 150] [--repeats 3]
+    python benchmarks/simulator_bench.py --policies   # cost of each scripted policy's decision
+
+`--policies` times one call of every scripted baseline (simulator/baselines.py) for 16 worlds at
+density 0.2, the worlds driven by random non-STOP actions between calls: the cost a trainer pays
+per rollout step to label it with a teacher (trainer/teacher.py).
 """
 
 from __future__ import annotations
@@ -42,11 +47,36 @@ def run(num_envs: int, steps: int, policy: str, seed: int) -> tuple[float, dict[
     return num_envs * steps / wall, {k: v / wall for k, v in stages.items()}
 
 
+def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
+    from scorecard.simulator.baselines import BASELINES
+
+    env = make_vector_env(num_envs, SimConfig(crowd={"density": 0.2}), seed=seed)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(seed)
+    print(f"| policy | ms per {num_envs}-world decision (median of {calls}) |")
+    print("|---|---:|")
+    for name, cls in BASELINES.items():
+        policy = cls()
+        for _ in range(10):
+            policy(obs, env)
+        times = []
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            policy(obs, env)
+            times.append(time.perf_counter() - t0)
+            obs, *_ = env.step(rng.integers(1, 29, num_envs))
+        print(f"| {name} | {statistics.median(times) * 1e3:.2f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--policies", action="store_true", help="time the scripted policies instead")
     args = ap.parse_args()
+    if args.policies:
+        policy_costs()
+        return
     print("| worlds | policy | decision steps/s (median) | crowd | physics | LiDAR | obs | resets | other+glue |")
     print("|---|---|---|---|---|---|---|---|---|")
     for policy in ("random-28", "random-29 cold", "random-29 warm"):

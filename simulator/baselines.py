@@ -6,6 +6,10 @@
   robot radius (falling back to the task's grid where that disconnects start or goal), replans
   from the current position every decision, aims at the first path vertex 0.35 m away, and
   issues STOP once the geodesic distance is below 0.8 x the success radius.
+- `FieldFollower`: the follower's controller without path extraction: it aims at the point of
+  lowest geodesic distance (the task's own field) on a ring of 0.35 m around the robot, one
+  vectorised lookup for all worlds. About as good, and cheap enough to label every training step
+  (the trainer's teacher, `TeacherConfig`).
 - `ReactiveAvoider`: the same path target, plus the observation only: WAIT while a person is in a
   1.4 m x 1.6 m box ahead, turn in place towards the freer side when the front LiDAR sector
   (+-30 deg) is closer than 0.5 m.
@@ -76,6 +80,21 @@ class GeodesicFollower:
         return np.where(here < 0.8 * env.cfg.success_radius, STOP, act)
 
 
+class FieldFollower(GeodesicFollower):
+    bearings = 32  # ring samples: 11 degrees apart
+
+    def heading_error(self, env) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+        w = env.world
+        idx = np.arange(w.W)
+        here = w._geodesic(w.pos, idx)
+        angles = np.linspace(-np.pi, np.pi, self.bearings, endpoint=False)
+        ring = w.pos[:, None, :] + self.lookahead * np.stack([np.cos(angles), np.sin(angles)], -1)[None]
+        d = w._geodesic(ring.reshape(-1, 2), np.repeat(idx, self.bearings)).reshape(w.W, self.bearings)
+        err = (angles[d.argmin(1)] - w.theta + np.pi) % (2 * np.pi) - np.pi
+        active = np.array([ep is not None for ep in w.episodes])
+        return np.where(active, err, 0.0), here
+
+
 class ReactiveAvoider(GeodesicFollower):
     def __init__(self, clearance: float = 0.5, person_gap: float = 1.4) -> None:
         super().__init__()
@@ -98,4 +117,4 @@ class ReactiveAvoider(GeodesicFollower):
         return np.where(person & (base != STOP), WAIT, act)
 
 
-BASELINES = {"follower": GeodesicFollower, "avoider": ReactiveAvoider}
+BASELINES = {"follower": GeodesicFollower, "field_follower": FieldFollower, "avoider": ReactiveAvoider}

@@ -154,12 +154,43 @@ class MemoryConfig(_Strict):
         "baseline's behaviour, but zero columns pass no gradient back to the heads at first")
 
 
+class TeacherConfig(_Strict):
+    """Guidance by a privileged scripted teacher (beyond the paper; off by default).
+
+    With a teacher, every rollout step also records the action that one of the simulator's
+    scripted followers would take in that state (it reads the map and the true pose; the agent
+    still sees only its observations): `field_follower` (cheap: one field lookup for all
+    worlds) or `follower` (extracts a path per world and step, ~100x dearer). The PPO loss gains
+    `coef` times the cross-entropy of the policy to that action. The agent acts on its own, so
+    the labels come from the states it visits (on-policy distillation, as in DAgger or
+    kickstarting). The weight decays linearly to zero over `anneal_steps`, after which the run
+    is plain PPO.
+    """
+
+    kind: Literal["none", "follower", "field_follower"] = "none"
+    coef: float = Field(1.0, ge=0, description="initial weight of the teacher cross-entropy")
+    anneal_steps: int | None = Field(
+        None, ge=1, description="env steps over which the weight falls linearly to 0 "
+        "(None: constant for the whole run)")
+    clear_radius: float | None = Field(
+        None, gt=0, description="label only the states with nobody within this many metres "
+        "(None: every state); near people the reward alone decides, since the teacher ignores them")
+
+    def weight_at(self, step: int) -> float:
+        if self.kind == "none":
+            return 0.0
+        if self.anneal_steps is None:
+            return self.coef
+        return self.coef * max(0.0, 1.0 - step / self.anneal_steps)
+
+
 class TrainConfig(_Strict):
     agent: AgentConfig = Field(default_factory=AgentConfig)
     ppo: PPOConfig = Field(default_factory=PPOConfig)
     env: EnvConfig = Field(default_factory=EnvConfig)
     run: RunConfig = Field(default_factory=RunConfig)
     memory: MemoryConfig = Field(default_factory=MemoryConfig)
+    teacher: TeacherConfig = Field(default_factory=TeacherConfig)
 
     @model_validator(mode="after")
     def _memory_input(self) -> "TrainConfig":

@@ -59,3 +59,20 @@ def obs_layout(envs: Any) -> dict[str, tuple[tuple[int, ...], Any]]:
         else:
             out[key] = (tuple(sp.shape), torch.float32)
     return out
+
+
+# (observations as numpy arrays, the vector env) -> the teacher's action per world
+Teacher = Callable[[dict[str, Any], Any], Any]
+
+
+def make_teacher(kind: str, envs: Any) -> Teacher:
+    """The simulator's privileged scripted policy as a teacher; it reads the batched world, so
+    the envs must be the simulator's own vector env."""
+    from scorecard.simulator.baselines import BASELINES
+
+    if kind not in BASELINES:
+        raise ValueError(f"unknown teacher {kind!r}; expected one of {sorted(BASELINES)}")
+    if not hasattr(envs, "world"):
+        raise TypeError(f"teacher {kind!r} needs the simulator's vector env (it reads env.world); "
+                        f"got {type(envs).__name__}")
+    return BASELINES[kind]()

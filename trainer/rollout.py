@@ -153,16 +153,21 @@ def final_obs(infos: dict[str, Any], idx: np.ndarray) -> dict[str, np.ndarray]:
 def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: RolloutState,
                     extra_fn: ExtraFn | None = None, deterministic: bool = False,
                     action_mask: torch.Tensor | None = None,
+                    teacher: Callable[[dict[str, np.ndarray], Any], Any] | None = None,
                     ) -> tuple[RolloutState, list[dict[str, Any]]]:
     """Fill `storage` with num_steps steps of every world; return new state and ended episodes.
 
     `action_mask` (A,) bool, False = forbidden: used by curriculum stages without STOP; the
-    PPO update must apply the same mask so log-probabilities match."""
+    PPO update must apply the same mask so log-probabilities match. `teacher(obs, envs)`, if
+    given, is asked for its action in every state before the step; the answers go to
+    `storage.aux["teacher_action"]` (the agent's own actions drive the worlds)."""
     storage.roll_history()
     storage.final_values.zero_()  # only truncated steps get one; no stale values from before
     storage.successes.zero_()
     storage.goal_distances.zero_()
     finished: list[dict[str, Any]] = []
+    if teacher is not None and "teacher_action" not in storage.aux:
+        storage.aux["teacher_action"] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
     obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
                                       state.episode_step, state.episode_return)
     for t in range(storage.num_steps):
@@ -184,6 +189,9 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.logprobs[t] = logp_all.gather(-1, action[:, None]).squeeze(-1)
         if extra is not None:
             storage.extras[t] = extra
+        if teacher is not None:  # the worlds still hold the state of `obs`
+            taught = teacher({k: v.numpy() for k, v in obs.items()}, envs)
+            storage.aux["teacher_action"][t] = torch.as_tensor(np.asarray(taught, np.int64))
 
         next_obs, reward, term, trunc, infos = envs.step(action.numpy())
         term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)

@@ -11,6 +11,8 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -20,13 +22,14 @@ from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
 from .curriculum import Curriculum
-from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
+from .envs import EnvFactory, SimulatorFactory, Teacher, make_teacher, obs_dims, obs_layout, set_sim_threads
 from .gae import compute_gae
 from .memory.runtime import TrainingMemory
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutState, RolloutStorage, collect_rollout
 from .scalars import ScalarLogger
+from .teacher import ClearOfPeople, TeacherLoss, agreement, combine, labelled_share
 
 
 TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
@@ -108,6 +111,16 @@ def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, f
             "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
 
 
+def build_teacher(cfg: TrainConfig, envs: Any) -> Teacher | None:
+    """The configured teacher for these envs (None when off)."""
+    if cfg.teacher.kind == "none":
+        return None
+    teacher = make_teacher(cfg.teacher.kind, envs)
+    if cfg.teacher.clear_radius is not None:
+        teacher = ClearOfPeople(teacher, cfg.teacher.clear_radius)
+    return teacher
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -145,6 +158,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     rho = curriculum.rho_max_at(global_step)
     envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
     obs, _ = envs.reset(seed=cfg.run.seed + global_step)
+    teacher = build_teacher(cfg, envs)
     dims = obs_dims(envs)
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
     optimizer = torch.optim.Adam(param_groups(agent, cfg), lr=p.learning_rate, eps=1e-5)
@@ -183,6 +197,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
                 obs, _ = envs.reset(seed=cfg.run.seed + global_step)
                 state = RolloutState.initial(obs, agent)
+                teacher = build_teacher(cfg, envs)  # it caches paths of the old worlds' episodes
             if p.anneal_lr:
                 frac = 1.0 - global_step / p.total_steps
                 for group in optimizer.param_groups:
@@ -193,10 +208,12 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 mask = torch.ones(cfg.agent.num_actions, dtype=torch.bool)
                 mask[cfg.agent.stop_action] = False
 
+            weight = cfg.teacher.weight_at(global_step)
+            teach = teacher if weight > 0 else None  # an annealed-out teacher costs nothing
             t0 = time.perf_counter()
             state, finished = collect_rollout(
                 envs, agent, storage, state, action_mask=mask,
-                extra_fn=memory.rollout_extra if memory is not None else None)
+                extra_fn=memory.rollout_extra if memory is not None else None, teacher=teach)
             t1 = time.perf_counter()
             apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
                                       cfg.env.failed_stop_penalty_per_m)
@@ -205,10 +222,11 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
             if memory is not None:  # the paper: fill after each rollout batch, then update
                 memory.fill_from_rollout(storage)
+            teacher_loss = TeacherLoss(weight, mask) if teach is not None else None
             stats = ppo_update(
                 agent, optimizer, storage, p, action_mask=mask,
                 extra_provider=memory.update_extra if memory is not None else None,
-                aux_loss=memory.aux_loss if memory is not None else None)
+                aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss))
             mem_scalars = memory_stats(memory, storage) if memory is not None else {}
             if memory is not None and cfg.memory.rekey:
                 memory.rekey()
@@ -220,6 +238,10 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
             scalars = {f"loss/{k}": v for k, v in stats.items()}
             scalars.update(_window_stats(window))
             scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
+            if teacher_loss is not None:
+                scalars.update({"teacher/weight": weight, "teacher/nll": float(np.mean(teacher_loss.nll)),
+                                "teacher/agreement": agreement(storage),
+                                "teacher/labelled": labelled_share(storage)})
             scalars.update({
                 "perf/sps_rollout": steps_per_rollout / (t1 - t0),
                 "perf/sps_update": steps_per_rollout / (t2 - t1),

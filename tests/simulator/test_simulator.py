@@ -497,3 +497,27 @@ def test_grouping_and_idling_semantics() -> None:
     for _ in range(6):
         env.step(28)
     assert len(idle) > 0 and np.abs(cr.pos[0, idle] - p0).max() < 0.05  # standing still
+
+
+# --- scripted baselines ---------------------------------------------------------------------------
+def test_field_follower_steers_like_the_path_follower_and_reaches_goals() -> None:
+    """The cheap teacher (one field lookup) must head where the path-extracting follower heads
+    and, like it, reach the goal on empty maps."""
+    from scorecard.simulator.baselines import FieldFollower, GeodesicFollower
+    from scorecard.simulator.vector_env import run_episodes
+
+    cfg = SimConfig(map_size=(8.0, 10.0), geodesic_range=(2.0, 6.0))
+    eps = generate_set("nocrowd", 8, seed=2, cfg=cfg)
+    v = sim.make_vector_env(4, cfg, episodes=eps)
+    obs, _ = v.reset()
+    path, field = GeodesicFollower(), FieldFollower()
+    gaps = []
+    for _ in range(60):
+        a, b = path.heading_error(v)[0], field.heading_error(v)[0]
+        active = np.array([ep is not None for ep in v.world.episodes])
+        gaps.extend(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi)[active])
+        obs, *_ = v.step(path(obs, v))
+    # measured: median 0.07 rad, 90th percentile 0.18 (the ring's bearings are 0.2 rad apart)
+    assert np.median(gaps) < 0.15 and np.percentile(gaps, 90) < 0.4, np.percentile(gaps, [50, 90])
+    recs = run_episodes(FieldFollower(), eps, 4, cfg)
+    assert np.mean([r.success for r in recs]) >= 7 / 8

@@ -1,0 +1,25 @@
+"""Start client processes together and count their requests (stdlib only: memory_bench.py and
+the Chroma worker, which runs in Chroma's own venv, both use it)."""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from typing import Any
+
+
+def run_together(target: Callable[..., None], args: tuple[Any, ...], processes: int, seconds: float) -> int:
+    """Run `processes` spawned `target(*args, ready, go, out)`: each connects, releases `ready`,
+    waits for `go`, runs for `seconds` and puts its request count on `out`. Returns the sum."""
+    ctx = multiprocessing.get_context("spawn")
+    out, ready, go = ctx.Queue(), ctx.Semaphore(0), ctx.Event()
+    procs = [ctx.Process(target=target, args=(*args, ready, go, out)) for _ in range(processes)]
+    for p in procs:
+        p.start()
+    for _ in procs:
+        ready.acquire(timeout=120)
+    go.set()
+    requests = sum(out.get(timeout=seconds + 60) for _ in procs)
+    for p in procs:
+        p.join()
+    return requests

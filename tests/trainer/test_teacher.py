@@ -1,0 +1,141 @@
+"""Guidance by the simulator's scripted follower: schedule, loss, rollout labels, a run that learns."""
+
+import numpy as np
+import pytest
+import torch
+
+from scorecard.trainer.agent import Agent, AgentConfig
+from scorecard.trainer.config import TeacherConfig, TrainConfig
+from scorecard.trainer.ppo import make_sequences
+from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
+from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, combine
+from scorecard.trainer.train import train
+
+SMALL_SIM = {"max_steps": 60, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.0}}
+SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
+
+
+def test_weight_schedule():
+    assert TeacherConfig().weight_at(0) == 0.0  # kind none: off whatever the coefficient
+    t = TeacherConfig(kind="follower", coef=2.0, anneal_steps=100)
+    assert [t.weight_at(s) for s in (0, 50, 100, 500)] == [2.0, 1.0, 0.0, 0.0]
+    assert TeacherConfig(kind="follower", coef=0.5).weight_at(10**9) == 0.5
+    with pytest.raises(ValueError):
+        TrainConfig.model_validate({"teacher": {"kind": "oracle"}})
+
+
+class _Out:
+    def __init__(self, logits):
+        self.logits = logits
+
+
+class _Batch:
+    def __init__(self, target):
+        self.aux = {TEACHER_ACTION: target}
+
+
+def test_loss_is_the_weighted_nll_of_the_teacher_action_and_skips_forbidden_ones():
+    torch.manual_seed(0)
+    logits = torch.randn(3, 4, 29)
+    target = torch.randint(1, 29, (3, 4))
+    target[0, 0] = 0  # STOP
+    expected = -torch.log_softmax(logits, -1).gather(-1, target[..., None]).mean()
+    loss = TeacherLoss(0.5)
+    torch.testing.assert_close(loss(_Batch(target), _Out(logits)), 0.5 * expected)
+
+    mask = torch.ones(29, dtype=torch.bool)
+    mask[0] = False  # a no-STOP stage: the STOP label is left out, the rest use masked logits
+    masked = logits.masked_fill(~mask, -1e9)
+    nll = -torch.log_softmax(masked, -1).gather(-1, target[..., None]).squeeze(-1)
+    got = TeacherLoss(1.0, mask)(_Batch(target), _Out(logits))
+    torch.testing.assert_close(got, nll[target != 0].mean())
+    assert got < 100  # the forbidden label would have cost ~1e9
+
+    both = combine(None, TeacherLoss(1.0), TeacherLoss(2.0))
+    torch.testing.assert_close(both(_Batch(target), _Out(logits)), 3 * expected)
+    assert combine(None, None) is None
+
+
+def test_unlabelled_steps_carry_no_loss():
+    torch.manual_seed(1)
+    logits = torch.randn(2, 5, 29)
+    target = torch.randint(0, 29, (2, 5))
+    with_gaps = target.clone()
+    with_gaps[:, ::2] = NO_LABEL
+    keep = with_gaps != NO_LABEL
+    nll = -torch.log_softmax(logits, -1).gather(-1, target[..., None]).squeeze(-1)
+    torch.testing.assert_close(TeacherLoss(1.0)(_Batch(with_gaps), _Out(logits)), nll[keep].mean())
+    # nothing labelled: no loss and no NaN
+    none = torch.full((2, 5), NO_LABEL)
+    assert float(TeacherLoss(1.0)(_Batch(none), _Out(logits))) == 0.0
+
+
+def test_clear_of_people_labels_only_states_with_nobody_close():
+    humans = np.zeros((3, 2, 4, 2), np.float32)
+    humans[0, 0, -1] = (0.6, 0.0)   # world 0: a person 0.6 m ahead -> no label
+    humans[1, 0, -1] = (3.0, 1.0)   # world 1: nearest 3.2 m away -> labelled
+    humans[2, 0, -1] = (0.3, 0.3)   # world 2: close, but the slot is empty -> labelled
+    humans[0, 1, :-1] = (0.1, 0.0)  # older trace points do not count
+    mask = np.array([[1, 0], [1, 0], [0, 0]], np.float32)
+    teacher = ClearOfPeople(lambda obs, envs: np.array([7, 8, 9]), radius=1.0)
+    got = teacher({"humans": humans, "humans_mask": mask}, None)
+    assert got.tolist() == [NO_LABEL, 8, 9]
+
+
+def test_rollout_records_the_follower_action_of_each_visited_state():
+    from scorecard.simulator import SimConfig, make_vector_env
+    from scorecard.simulator.baselines import GeodesicFollower
+    from scorecard.trainer.envs import make_teacher, obs_layout
+
+    envs = make_vector_env(2, SimConfig.model_validate(SMALL_SIM), seed=4)
+    obs, _ = envs.reset(seed=4)
+    agent = Agent(AgentConfig(hidden_size=16))
+    storage = RolloutStorage(40, 2, obs_layout(envs), 16)
+    asked: list[np.ndarray] = []
+    follower = make_teacher("follower", envs)
+
+    def spy(o, e):
+        # The answer must be the follower's in the very state the agent acts in.
+        a = follower(o, e)
+        assert (a == GeodesicFollower()(o, e)).all()
+        asked.append(np.asarray(a))
+        return a
+
+    collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), teacher=spy)
+    assert len(asked) == 40
+    torch.testing.assert_close(storage.aux[TEACHER_ACTION], torch.as_tensor(np.stack(asked)))
+    assert make_sequences(storage, 8).aux[TEACHER_ACTION].shape == (8, 10)  # cut like the rest
+
+
+def test_teacher_needs_the_simulator_env():
+    from scorecard.trainer.envs import make_teacher
+    from scorecard.trainer.fake_env import make_fake_vector_env
+
+    with pytest.raises(TypeError, match="env.world"):
+        make_teacher("follower", make_fake_vector_env(2, 16, 0))
+    with pytest.raises(ValueError, match="unknown teacher"):
+        make_teacher("nobody", make_fake_vector_env(2, 16, 0))
+
+
+def test_training_with_the_teacher_raises_agreement(tmp_path):
+    # 12 updates of 4 x 64 steps on small empty maps with the teacher loss alone driving most of
+    # the change: agreement of its sampled actions with the follower must climb well above chance
+    # (1/29 ~ 3%). Seeds 2-4 measured 0.04-0.06 at first, ~0.2 after 12 updates.
+    cfg = TrainConfig.model_validate({
+        "agent": SMALL_AGENT,
+        "ppo": {"num_envs": 4, "num_steps": 64, "total_steps": 4 * 64 * 12, "learning_rate": 2e-3,
+                "update_epochs": 4, "num_minibatches": 2, "anneal_lr": False},
+        "env": {"sim": SMALL_SIM},
+        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 2},
+        "teacher": {"kind": "field_follower", "coef": 2.0},
+    })
+    train(cfg, show_progress=False)
+    from scorecard.trainer.scalars import read_scalars
+
+    scalars = read_scalars(tmp_path / "run" / "scalars.csv")
+    agree = scalars["teacher/agreement"][1]
+    nll = scalars["teacher/nll"][1]
+    assert scalars["teacher/weight"][1] == [2.0] * 12
+    assert np.mean(agree[:2]) < 0.15, agree
+    assert np.mean(agree[-3:]) > 2 * np.mean(agree[:2]) and np.mean(agree[-3:]) > 0.12, agree
+    assert nll[-1] < nll[0]
