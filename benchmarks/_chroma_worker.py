@@ -15,7 +15,7 @@ from pathlib import Path
 
 import chromadb
 import numpy as np
-from _concurrency import run_together  # benchmarks/ is this script's folder
+from _concurrency import concurrent_key, run_together  # benchmarks/ is this script's folder
 
 K = 5
 CONCURRENT_N = 4096
@@ -89,7 +89,7 @@ def main() -> None:
         out.update(sequential(client, n, np.load(data / f"keys_{n}.npy"), data, budget))
     if CONCURRENT_N in sizes:
         out["concurrent"] = {
-            f"batch={b}, {p} process(es) x {c} clients": concurrent(port, b, p, c, s, data) for b, p, c, s in cases
+            concurrent_key(b, p, c): concurrent(port, b, p, c, s, data) for b, p, c, s in cases
         }
     print(json.dumps(out))
 

@@ -8,6 +8,11 @@ from collections.abc import Callable
 from typing import Any
 
 
+def concurrent_key(batch: int, processes: int, clients: int) -> str:
+    """How both sides name a concurrent case; memory_bench.py matches ours to Chroma's by it."""
+    return f"batch={batch}, {processes} process(es) x {clients} clients"
+
+
 def run_together(target: Callable[..., None], args: tuple[Any, ...], processes: int, seconds: float) -> int:
     """Run `processes` spawned `target(*args, ready, go, out)`: each connects, releases `ready`,
     waits for `go`, runs for `seconds` and puts its request count on `out`. Returns the sum."""

@@ -33,7 +33,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from _concurrency import run_together  # benchmarks/, shared with the Chroma worker
+from _concurrency import concurrent_key, run_together  # benchmarks/, shared with the Chroma worker
 from scorecard.client import AsyncMemoryClient, MemoryClient
 from scorecard.service import codec
 from scorecard.service.engine.blas import limit_blas_threads
@@ -42,10 +42,6 @@ DIM, K, ACTIONS = 128, 5, 29
 ROOT = Path(__file__).resolve().parents[1]
 # (batch, processes, clients): concurrent clients at N=4096, the same layouts for ours and Chroma's
 CONCURRENT_CASES = ((1, 1, 16), (1, 3, 8), (64, 1, 8), (64, 3, 4))
-
-
-def concurrent_key(batch: int, processes: int, clients: int) -> str:
-    return f"batch={batch}, {processes} process(es) x {clients} clients"
 
 
 def percentiles(samples: list[float]) -> tuple[float, float]:

@@ -22,6 +22,7 @@ import numpy as np
 from .episodes import episode_map
 from .geodesic import GeodesicField, distance_field
 from .robot import ANGULAR, STOP, WAIT
+from .world import wrap_angle
 
 MARGIN = 0.06  # m of extra clearance the follower plans with (0.8 m doors stay open)
 
@@ -67,7 +68,7 @@ class GeodesicFollower:
                     tgt = p
                     break
             h = np.arctan2(tgt[1] - w.pos[i, 1], tgt[0] - w.pos[i, 0])
-            err[i] = (h - w.theta[i] + np.pi) % (2 * np.pi) - np.pi
+            err[i] = wrap_angle(h - w.theta[i])
         return err, here
 
     def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
@@ -90,7 +91,7 @@ class FieldFollower(GeodesicFollower):
         angles = np.linspace(-np.pi, np.pi, self.bearings, endpoint=False)
         ring = w.pos[:, None, :] + self.lookahead * np.stack([np.cos(angles), np.sin(angles)], -1)[None]
         d = w._geodesic(ring.reshape(-1, 2), np.repeat(idx, self.bearings)).reshape(w.W, self.bearings)
-        err = (angles[d.argmin(1)] - w.theta + np.pi) % (2 * np.pi) - np.pi
+        err = wrap_angle(angles[d.argmin(1)] - w.theta)
         active = np.array([ep is not None for ep in w.episodes])
         return np.where(active, err, 0.0), here
 

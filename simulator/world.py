@@ -30,7 +30,8 @@ RELEASE = 0.05  # m: ...and ends above this one (hysteresis: no double counting 
 SQUEEZE = 0.03  # m of wall penetration after which a squeezed robot is put back
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -328,7 +329,7 @@ class BatchedWorld:
         prev_pos = self.pos
         prev_theta = self.theta
         self.pos = pos
-        self.theta = _wrap(th[-1])
+        self.theta = wrap_angle(th[-1])
         self.path_length += path
         self.min_person = minp
         self.steps += 1
@@ -374,7 +375,7 @@ class BatchedWorld:
         c, s = np.cos(prev_theta), np.sin(prev_theta)
         d = self.pos - prev_pos
         dx, dy = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
-        dth = _wrap(self.theta - prev_theta)
+        dth = wrap_angle(self.theta - prev_theta)
         for i, rng in enumerate(self.rngs):
             n = rng.normal(size=3)
             mag = np.hypot(dx[i], dy[i])
@@ -383,7 +384,7 @@ class BatchedWorld:
             ce, se = np.cos(self.odom[i, 2]), np.sin(self.odom[i, 2])
             self.odom[i, 0] += ce * ddx - se * ddy
             self.odom[i, 1] += se * ddx + ce * ddy
-            self.odom[i, 2] = _wrap(self.odom[i, 2] + ddt)
+            self.odom[i, 2] = wrap_angle(self.odom[i, 2] + ddt)
 
     # ------------------------------------------------------------------------------------------
     # Observations

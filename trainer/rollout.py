@@ -24,6 +24,9 @@ Obs = dict[str, torch.Tensor]
 ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
+TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels (trainer/teacher.py)
+
+
 def obs_to_torch(obs: dict[str, np.ndarray]) -> Obs:
     return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
 
@@ -166,8 +169,8 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     storage.successes.zero_()
     storage.goal_distances.zero_()
     finished: list[dict[str, Any]] = []
-    if teacher is not None and "teacher_action" not in storage.aux:
-        storage.aux["teacher_action"] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
+    if teacher is not None and TEACHER_ACTION not in storage.aux:
+        storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
     obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
                                       state.episode_step, state.episode_return)
     for t in range(storage.num_steps):
@@ -191,7 +194,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
             storage.extras[t] = extra
         if teacher is not None:  # the worlds still hold the state of `obs`
             taught = teacher({k: v.numpy() for k, v in obs.items()}, envs)
-            storage.aux["teacher_action"][t] = torch.as_tensor(np.asarray(taught, np.int64))
+            storage.aux[TEACHER_ACTION][t] = torch.as_tensor(np.asarray(taught, np.int64))
 
         next_obs, reward, term, trunc, infos = envs.step(action.numpy())
         term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)

@@ -15,9 +15,8 @@ import torch
 
 from .agent import AgentOutput
 from .ppo import AuxLoss, Minibatch
-from .rollout import RolloutStorage, masked_logits
+from .rollout import TEACHER_ACTION, RolloutStorage, masked_logits
 
-TEACHER_ACTION = "teacher_action"
 NO_LABEL = -1  # a step the teacher does not label
 
 

@@ -21,7 +21,7 @@ from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time,
                                          outcomes, sct, spl, wilson)
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
-from scorecard.simulator.world import BatchedWorld
+from scorecard.simulator.world import BatchedWorld, wrap_angle
 
 
 def _ep(start, goal, geo, density=0.0, family="open", seed=0, size=(10.0, 12.0)) -> Episode:
@@ -515,7 +515,7 @@ def test_field_follower_steers_like_the_path_follower_and_reaches_goals() -> Non
     for _ in range(60):
         a, b = path.heading_error(v)[0], field.heading_error(v)[0]
         active = np.array([ep is not None for ep in v.world.episodes])
-        gaps.extend(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi)[active])
+        gaps.extend(np.abs(wrap_angle(a - b))[active])
         obs, *_ = v.step(path(obs, v))
     # measured: median 0.07 rad, 90th percentile 0.18 (the ring's bearings are 0.2 rad apart)
     assert np.median(gaps) < 0.15 and np.percentile(gaps, 90) < 0.4, np.percentile(gaps, [50, 90])
