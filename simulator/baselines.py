@@ -10,6 +10,14 @@
   lowest geodesic distance (the task's own field) on a ring of 0.35 m around the robot, one
   vectorised lookup for all worlds. About as good, and cheap enough to label every training step
   (the trainer's teacher, `TeacherConfig`).
+- `LookaheadAvoider`: the field follower, unless its command would bring the robot within
+  `margin` of a person in the next `horizon` decisions (2 s). Then it weighs the follower's turn
+  rate and its `swerve` neighbours at every speed, plus WAIT, each held over the horizon: cost =
+  geodesic distance at the end + `hit_cost` if a contact is predicted (discounted by how soon) +
+  `stick` x how far the command is from the follower's (so near-ties resolve the same way every
+  time, which a student can learn). Doubly privileged: it reads the crowd's true future from a
+  fork of the crowd (`CrowdBatch.fork`), well defined because people ignore the robot. The
+  trainer's people-aware teacher.
 - `ReactiveAvoider`: the same path target, plus the observation only: WAIT while a person is in a
   1.4 m x 1.6 m box ahead, turn in place towards the freer side when the front LiDAR sector
   (+-30 deg) is closer than 0.5 m.
@@ -21,7 +29,7 @@ import numpy as np
 
 from .episodes import episode_map
 from .geodesic import GeodesicField, distance_field
-from .robot import ANGULAR, STOP, WAIT
+from .robot import ACTIONS, ANGULAR, LINEAR, NUM_ACTIONS, STOP, WAIT, velocity_profile
 from .world import wrap_angle
 
 MARGIN = 0.06  # m of extra clearance the follower plans with (0.8 m doors stay open)
@@ -96,6 +104,91 @@ class FieldFollower(GeodesicFollower):
         return np.where(active, err, 0.0), here
 
 
+class LookaheadAvoider(FieldFollower):
+    def __init__(self, horizon: int = 6, margin: float = 0.1, hit_gap: float = 0.02, hit_cost: float = 10.0,
+                 discount: float = 0.85, people: int = 8, sample_every: int = 5, lookahead: float = 0.35,
+                 stick: float = 0.5, swerve: int | None = 1) -> None:
+        super().__init__(lookahead)
+        self.horizon, self.margin, self.hit_gap, self.hit_cost = horizon, margin, hit_gap, hit_cost
+        self.discount, self.stick, self.swerve = discount, stick, swerve
+        self.people, self.sample_every = people, sample_every
+        self.deviations = self.decisions = 0  # decisions where it overrode the follower / in all
+
+    def _candidates(self, base: np.ndarray) -> np.ndarray:
+        """(W, A) commands to weigh, column 0 the follower's own. `swerve` None: every command but
+        STOP; else the follower's turn rate and its `swerve` neighbours on either side, at every
+        speed, plus WAIT: slow down, wait or swerve, never a tight circle held for the horizon."""
+        W = len(base)
+        if self.swerve is None:
+            return np.concatenate([base[:, None], np.broadcast_to(np.arange(1, NUM_ACTIONS), (W, NUM_ACTIONS - 1))], 1)
+        order = np.argsort(ANGULAR)  # turn rates from right to left
+        rank = np.argsort(order)[np.where(base == WAIT, 0, base % 7)]
+        steps = np.arange(-self.swerve, self.swerve + 1)
+        w_idx = order[np.clip(rank[:, None] + steps[None], 0, 6)]  # (W, 2s+1)
+        v_idx = np.arange(len(LINEAR))
+        moves = (7 * v_idx[None, :, None] + w_idx[:, None, :]).reshape(W, -1)
+        moves = np.where(moves == STOP, WAIT, moves)
+        return np.concatenate([base[:, None], moves, np.full((W, 1), WAIT)], 1)
+
+    def _rollouts(self, env, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+        """Robot positions (T, W, A, 2) with each world's A commands held over the horizon, and
+        the sample times (T,) in seconds."""
+        w, cfg = env.world, env.world.cfg
+        W, A = acts.shape
+        S, dt = cfg.decision_substeps * self.horizon, cfg.physics_dt
+        prof, _, _ = velocity_profile(ACTIONS[acts].reshape(-1, 2), np.repeat(w.vel, A, 0), np.repeat(w.acc, A, 0),
+                                      S, dt, cfg.v_max, cfg.w_max, instant=cfg.dynamics == "instant")
+        th = np.repeat(w.theta, A)[None] + dt * np.cumsum(prof[..., 1], 0)
+        th_mid = th - 0.5 * dt * prof[..., 1]
+        step = prof[..., 0:1] * np.stack([np.cos(th_mid), np.sin(th_mid)], -1)
+        xy = np.repeat(w.pos, A, 0)[None] + dt * np.cumsum(step, 0)
+        ks = np.arange(self.sample_every - 1, S, self.sample_every)
+        return xy[ks].reshape(len(ks), W, A, 2), (ks + 1) * dt
+
+    def _future_people(self, env, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+        """The `people` nearest people of each world at times t: positions (T, W, K, 2), radii
+        (W, K) and presence (W, K), from a fork of the crowd advanced over the horizon."""
+        w, cfg = env.world, env.world.cfg
+        cr = w.crowd
+        K = min(self.people, cr.P)
+        dist = np.where(cr.active, np.hypot(*(cr.pos - w.pos[:, None]).transpose(2, 0, 1)), np.inf)
+        pidx = np.argpartition(dist, K - 1, 1)[:, :K] if K < cr.P else np.broadcast_to(np.arange(cr.P), (w.W, cr.P))
+        fork = cr.fork()
+        frames = np.concatenate([fork.advance(cfg.crowd_substeps, cfg.crowd_dt)[1:] for _ in range(self.horizon)])
+        tc = (np.arange(len(frames)) + 1) * cfg.crowd_dt
+        j = np.clip(np.searchsorted(tc, t - 1e-9), 0, len(frames) - 1)
+        future = frames[j][:, np.arange(w.W)[:, None], pidx]
+        return future, np.take_along_axis(cr.radius, pidx, 1), np.take_along_axis(cr.active, pidx, 1)
+
+    def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
+        base = super().__call__(obs, env)
+        w, cfg = env.world, env.world.cfg
+        if w.crowd.P == 0:
+            return base
+        acts = self._candidates(base)
+        xy, t = self._rollouts(env, acts)
+        people, radius, present = self._future_people(env, t)
+        gap = np.linalg.norm(xy[:, :, :, None] - people[:, :, None], axis=-1) - radius[None, :, None] - cfg.robot_radius
+        gap = np.where(present[None, :, None], gap, np.inf).min(-1)  # (T, W, A) to the nearest person
+        soon = self.discount ** np.arange(len(t))[:, None, None]
+        hit = (soon * (gap < self.hit_gap)).max(0)  # (W, A): a contact, weighted by how soon
+        T, W, A = xy.shape[:3]
+        idx = np.tile(np.repeat(np.arange(W), A), T)
+        # A candidate that grazes a wall (clearance map) is ruled out unless all of them do.
+        wall = w._geodesic(xy.reshape(-1, 2), idx, grid=w.clear).reshape(T, W, A).min(0) < cfg.robot_radius + 0.03
+        cmd = ACTIONS[acts] / np.array([cfg.v_max, cfg.w_max])
+        change = np.abs(cmd - cmd[:, :1]).sum(-1)  # (W, A) how far each command is from the follower's
+        cost = (w._geodesic(xy[-1].reshape(-1, 2), idx[: W * A]).reshape(W, A) + self.hit_cost * hit
+                + self.stick * change + 100.0 * wall)
+        best = acts[np.arange(W), cost.argmin(1)]
+        keep = (gap[:, :, 0].min(0) >= self.margin) | (base == STOP)
+        out = np.where(keep, base, best)
+        active = np.array([ep is not None for ep in w.episodes])
+        self.deviations += int((out != base)[active].sum())
+        self.decisions += int(active.sum())
+        return out
+
+
 class ReactiveAvoider(GeodesicFollower):
     def __init__(self, clearance: float = 0.5, person_gap: float = 1.4) -> None:
         super().__init__()
@@ -118,4 +211,5 @@ class ReactiveAvoider(GeodesicFollower):
         return np.where(person & (base != STOP), WAIT, act)
 
 
-BASELINES = {"follower": GeodesicFollower, "field_follower": FieldFollower, "avoider": ReactiveAvoider}
+BASELINES = {"follower": GeodesicFollower, "field_follower": FieldFollower, "lookahead": LookaheadAvoider,
+             "avoider": ReactiveAvoider}

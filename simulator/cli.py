@@ -52,7 +52,8 @@ def render(out: Path = Path("episode.gif"), set_name: str = "id", index: int = 0
 
 @app.command()
 def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int = 0, out: Path | None = None,
-              threads: int = typer.Option(1, min=1, help="kernel threads; more than 1 only pays on an idle machine")) -> None:
+              threads: int = typer.Option(1, min=1, help="kernel threads; more than 1 only pays on an idle machine"),
+              policies: str = typer.Option("", help="comma-separated subset of the baselines (default: all)")) -> None:
     """Evaluate the scripted baselines on a set; print SR/SPL/SCT/collisions with 95% CIs."""
     from .baselines import BASELINES
     from .episodes import get_episode_set
@@ -60,10 +61,16 @@ def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int 
     from .metrics import aggregate, format_table
     from .vector_env import run_episodes
 
+    chosen = [p.strip() for p in policies.split(",") if p.strip()] or list(BASELINES)
+    unknown = sorted(set(chosen) - set(BASELINES))
+    if unknown:
+        raise typer.BadParameter(f"unknown baselines {unknown}; expected some of {sorted(BASELINES)}",
+                                 param_hint="--policies")
     set_threads(threads)
     eps = get_episode_set(set_name, n, seed)
     results = {}
-    for name, cls in BASELINES.items():
+    for name in chosen:
+        cls = BASELINES[name]
         recs = run_episodes(cls(), eps, num_envs)
         results[f"{name}@{set_name}"] = aggregate(recs)
     typer.echo(format_table(results))

@@ -9,6 +9,7 @@ idling, wild, replay, ...) are named samplers of per-person parameters and modes
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -325,6 +326,16 @@ class CrowdBatch:
         self.use_numba = kernels.HAVE_NUMBA
         self._nbr_w = np.zeros((num_worlds, 0, 0))
         self._nbr_age = 0
+
+    def fork(self) -> "CrowdBatch":
+        """An independent copy to look ahead with: advancing it leaves this crowd untouched.
+
+        The crowd ignores the robot, so a fork advanced n decisions shows exactly where people
+        will be (privileged: scripted planners only). The static per-map grids are shared, not
+        copied (advance only reads them), which keeps a fork at a fraction of a deep copy.
+        """
+        shared = (self.direction, self.clearance, self.clear_grad)
+        return copy.deepcopy(self, memo={id(a): a for a in shared})
 
     # -- storage ---------------------------------------------------------------------------
     def _alloc(self, P: int) -> None:

@@ -160,28 +160,37 @@ class TeacherConfig(_Strict):
     With a teacher, every rollout step also records the action that one of the simulator's
     scripted followers would take in that state (it reads the map and the true pose; the agent
     still sees only its observations): `field_follower` (cheap: one field lookup for all
-    worlds) or `follower` (extracts a path per world and step, ~100x dearer). The PPO loss gains
-    `coef` times the cross-entropy of the policy to that action. The agent acts on its own, so
+    worlds), `follower` (extracts a path per world and step, ~100x dearer) or `lookahead` (the
+    field follower that dodges people by their true future, ~11 ms per 16-world step). The PPO
+    loss gains `coef` times the cross-entropy of the policy to that action. The agent acts on its own, so
     the labels come from the states it visits (on-policy distillation, as in DAgger or
-    kickstarting). The weight decays linearly to zero over `anneal_steps`, after which the run
-    is plain PPO.
+    kickstarting). The weight decays linearly to `floor` over `anneal_steps`; with the default
+    floor of 0 the rest of the run is plain PPO.
     """
 
-    kind: Literal["none", "follower", "field_follower"] = "none"
+    kind: Literal["none", "follower", "field_follower", "lookahead"] = "none"
     coef: float = Field(1.0, ge=0, description="initial weight of the teacher cross-entropy")
     anneal_steps: int | None = Field(
-        None, ge=1, description="env steps over which the weight falls linearly to 0 "
+        None, ge=1, description="env steps over which the weight falls linearly to `floor` "
         "(None: constant for the whole run)")
+    floor: float = Field(0.0, ge=0, description="the annealed weight never falls below this "
+                         "(0: plain PPO once annealed)")
     clear_radius: float | None = Field(
         None, gt=0, description="label only the states with nobody within this many metres "
-        "(None: every state); near people the reward alone decides, since the teacher ignores them")
+        "(None: every state); with a follower that ignores people, near them the reward alone decides")
+
+    @model_validator(mode="after")
+    def _floor_below_coef(self) -> "TeacherConfig":
+        if self.floor > self.coef:
+            raise ValueError(f"teacher.floor ({self.floor}) must not exceed teacher.coef ({self.coef})")
+        return self
 
     def weight_at(self, step: int) -> float:
         if self.kind == "none":
             return 0.0
         if self.anneal_steps is None:
             return self.coef
-        return self.coef * max(0.0, 1.0 - step / self.anneal_steps)
+        return max(self.floor, self.coef * max(0.0, 1.0 - step / self.anneal_steps))
 
 
 class TrainConfig(_Strict):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import gymnasium as gym
@@ -444,7 +445,7 @@ def test_observation_frames() -> None:
     assert obs["odom"][0] > 0.03 and abs(obs["odom"][1]) < 1e-6  # second-order: slow start
 
 
-def test_cli_episodes(tmp_path) -> None:
+def test_cli_episodes_and_baselines(tmp_path) -> None:
     from typer.testing import CliRunner
 
     from scorecard.simulator.cli import app
@@ -453,6 +454,13 @@ def test_cli_episodes(tmp_path) -> None:
     assert r.exit_code == 0, r.output
     eps, _ = load_episodes(tmp_path / "nocrowd_3_s0.json")
     assert len(eps) == 3
+
+    r = CliRunner().invoke(app, ["baselines", "--set-name", "nocrowd", "--n", "2", "--policies", "field_follower",
+                                 "--out", str(tmp_path / "b.json")])
+    assert r.exit_code == 0, r.output
+    assert list(json.loads((tmp_path / "b.json").read_text())) == ["field_follower@nocrowd"]
+    r = CliRunner().invoke(app, ["baselines", "--n", "2", "--policies", "follower,teleport"])
+    assert r.exit_code != 0 and "teleport" in r.output
 
 
 @pytest.mark.slow
@@ -521,3 +529,47 @@ def test_field_follower_steers_like_the_path_follower_and_reaches_goals() -> Non
     assert np.median(gaps) < 0.15 and np.percentile(gaps, 90) < 0.4, np.percentile(gaps, [50, 90])
     recs = run_episodes(FieldFollower(), eps, 4, cfg)
     assert np.mean([r.success for r in recs]) >= 7 / 8
+
+
+def test_crowd_fork_shows_the_true_future_and_leaves_the_crowd_alone() -> None:
+    """The look-ahead teacher's premise: people ignore the robot, so a fork of the crowd advanced
+    ahead gives exactly the positions the crowd itself reaches, and advancing it changes nothing."""
+    cfg = SimConfig(map_size=(8.0, 10.0))
+    v = sim.make_vector_env(3, cfg, episodes=generate_set("id", 3, seed=5, cfg=cfg))
+    v.reset()
+    for _ in range(3):
+        v.step(np.full(3, 28))
+    cr = v.world.crowd
+    before = cr.pos.copy()
+    fork = cr.fork()
+    ahead = [fork.advance(cfg.crowd_substeps, cfg.crowd_dt)[-1] for _ in range(4)]
+    np.testing.assert_array_equal(cr.pos, before)
+    assert fork.direction is cr.direction  # the static grids are shared, not copied
+    for k in range(4):
+        v.step(np.full(3, 28))
+        np.testing.assert_allclose(cr.pos[cr.active], ahead[k][cr.active], atol=1e-9)
+    assert np.abs(ahead[-1] - before)[cr.active].max() > 0.1  # people did move
+
+
+def test_lookahead_avoider_has_fewer_contacts_than_the_field_follower() -> None:
+    """Same episodes, same crowd (it ignores the robot): dodging by the crowd's future must cut
+    the contacts without costing successes, and without people it must act as the follower."""
+    from scorecard.simulator.baselines import FieldFollower, LookaheadAvoider
+    from scorecard.simulator.vector_env import run_episodes
+
+    cfg = SimConfig(map_size=(8.0, 10.0), geodesic_range=(3.0, 7.0))
+    eps = generate_set("id", 16, seed=3, cfg=cfg) + generate_set("id", 16, seed=4, cfg=cfg)
+    field = run_episodes(FieldFollower(), eps, 8, cfg)
+    ahead = run_episodes(LookaheadAvoider(), eps, 8, cfg)
+    contacts = [sum(r.human_collisions for r in recs) for recs in (field, ahead)]
+    # measured: 129 contacts against 72, 31/32 successes against 32/32
+    assert contacts[1] < 0.7 * contacts[0], contacts
+    assert sum(r.success for r in ahead) >= sum(r.success for r in field) - 1
+
+    empty = generate_set("nocrowd", 4, seed=4, cfg=cfg)
+    v = sim.make_vector_env(4, cfg, episodes=empty)
+    obs, _ = v.reset()
+    for _ in range(20):
+        a = FieldFollower()(obs, v)
+        np.testing.assert_array_equal(LookaheadAvoider()(obs, v), a)
+        obs, *_ = v.step(a)

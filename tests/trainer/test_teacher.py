@@ -20,6 +20,10 @@ def test_weight_schedule():
     t = TeacherConfig(kind="follower", coef=2.0, anneal_steps=100)
     assert [t.weight_at(s) for s in (0, 50, 100, 500)] == [2.0, 1.0, 0.0, 0.0]
     assert TeacherConfig(kind="follower", coef=0.5).weight_at(10**9) == 0.5
+    held = TeacherConfig(kind="lookahead", coef=1.0, anneal_steps=100, floor=0.3)
+    assert held.weight_at(50) == 0.5 and held.weight_at(90) == 0.3 and held.weight_at(10**9) == 0.3
+    with pytest.raises(ValueError, match="floor"):
+        TeacherConfig(kind="lookahead", coef=0.2, floor=0.3)
     with pytest.raises(ValueError):
         TrainConfig.model_validate({"teacher": {"kind": "oracle"}})
 
@@ -105,6 +109,30 @@ def test_rollout_records_the_follower_action_of_each_visited_state():
     assert len(asked) == 40
     torch.testing.assert_close(storage.aux[TEACHER_ACTION], torch.as_tensor(np.stack(asked)))
     assert make_sequences(storage, 8).aux[TEACHER_ACTION].shape == (8, 10)  # cut like the rest
+
+
+def test_the_lookahead_teacher_leaves_the_worlds_as_they_would_be():
+    """It looks ahead on a fork of the crowd: a rollout with it must visit exactly the states
+    and earn exactly the rewards of the same rollout without a teacher."""
+    from scorecard.simulator import SimConfig, make_vector_env
+    from scorecard.trainer.envs import make_teacher, obs_layout
+
+    agent = Agent(AgentConfig(hidden_size=16))
+    runs = []
+    for with_teacher in (False, True):
+        crowded = SMALL_SIM | {"crowd": {"density": 0.15}}
+        envs = make_vector_env(2, SimConfig.model_validate(crowded), seed=6)
+        obs, _ = envs.reset(seed=6)
+        storage = RolloutStorage(30, 2, obs_layout(envs), 16)
+        torch.manual_seed(0)
+        teacher = make_teacher("lookahead", envs) if with_teacher else None
+        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), teacher=teacher)
+        runs.append((storage, envs.world.crowd.pos.copy()))
+    (plain, pos0), (taught, pos1) = runs
+    torch.testing.assert_close(plain.actions, taught.actions)
+    torch.testing.assert_close(plain.rewards, taught.rewards)
+    np.testing.assert_array_equal(pos0, pos1)
+    assert (taught.aux[TEACHER_ACTION] >= 0).all() and pos0.shape[1] > 0  # labelled, and people there
 
 
 def test_teacher_needs_the_simulator_env():
