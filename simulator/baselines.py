@@ -17,7 +17,8 @@
   `stick` x how far the command is from the follower's (so near-ties resolve the same way every
   time, which a student can learn). Doubly privileged: it reads the crowd's true future from a
   fork of the crowd (`CrowdBatch.fork`), well defined because people ignore the robot. The
-  trainer's people-aware teacher.
+  trainer's people-aware teacher. `lookahead_cv` guesses the future instead, from each person's
+  current velocity over 1 s: information the agent has too.
 - `ReactiveAvoider`: the same path target, plus the observation only: WAIT while a person is in a
   1.4 m x 1.6 m box ahead, turn in place towards the freer side when the front LiDAR sector
   (+-30 deg) is closer than 0.5 m.
@@ -107,8 +108,11 @@ class FieldFollower(GeodesicFollower):
 class LookaheadAvoider(FieldFollower):
     def __init__(self, horizon: int = 6, margin: float = 0.1, hit_gap: float = 0.02, hit_cost: float = 10.0,
                  discount: float = 0.85, people: int = 8, sample_every: int = 5, lookahead: float = 0.35,
-                 stick: float = 0.5, swerve: int | None = 1) -> None:
+                 stick: float = 0.5, swerve: int | None = 1, future: str = "true") -> None:
         super().__init__(lookahead)
+        if future not in ("true", "constant_velocity"):
+            raise ValueError(f"future must be 'true' or 'constant_velocity', got {future!r}")
+        self.future = future
         self.horizon, self.margin, self.hit_gap, self.hit_cost = horizon, margin, hit_gap, hit_cost
         self.discount, self.stick, self.swerve = discount, stick, swerve
         self.people, self.sample_every = people, sample_every
@@ -153,11 +157,16 @@ class LookaheadAvoider(FieldFollower):
         K = min(self.people, cr.P)
         dist = np.where(cr.active, np.hypot(*(cr.pos - w.pos[:, None]).transpose(2, 0, 1)), np.inf)
         pidx = np.argpartition(dist, K - 1, 1)[:, :K] if K < cr.P else np.broadcast_to(np.arange(cr.P), (w.W, cr.P))
-        fork = cr.fork()
-        frames = np.concatenate([fork.advance(cfg.crowd_substeps, cfg.crowd_dt)[1:] for _ in range(self.horizon)])
-        tc = (np.arange(len(frames)) + 1) * cfg.crowd_dt
-        j = np.clip(np.searchsorted(tc, t - 1e-9), 0, len(frames) - 1)
-        future = frames[j][:, np.arange(w.W)[:, None], pidx]
+        if self.future == "constant_velocity":  # what an agent could extrapolate from the traces
+            pos = np.take_along_axis(cr.pos, pidx[..., None], 1)
+            vel = np.take_along_axis(cr.vel, pidx[..., None], 1)
+            future = pos[None] + t[:, None, None, None] * vel[None]
+        else:
+            fork = cr.fork()
+            frames = np.concatenate([fork.advance(cfg.crowd_substeps, cfg.crowd_dt)[1:] for _ in range(self.horizon)])
+            tc = (np.arange(len(frames)) + 1) * cfg.crowd_dt
+            j = np.clip(np.searchsorted(tc, t - 1e-9), 0, len(frames) - 1)
+            future = frames[j][:, np.arange(w.W)[:, None], pidx]
         return future, np.take_along_axis(cr.radius, pidx, 1), np.take_along_axis(cr.active, pidx, 1)
 
     def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
@@ -211,5 +220,11 @@ class ReactiveAvoider(GeodesicFollower):
         return np.where(person & (base != STOP), WAIT, act)
 
 
+def ConstantVelocityLookahead() -> LookaheadAvoider:  # noqa: N802 (a baseline constructor, like the classes)
+    """`LookaheadAvoider` on what an agent could know: each person keeps their current velocity
+    (observable from their last positions), over a 1 s horizon, where that guess still holds."""
+    return LookaheadAvoider(horizon=3, future="constant_velocity")
+
+
 BASELINES = {"follower": GeodesicFollower, "field_follower": FieldFollower, "lookahead": LookaheadAvoider,
-             "avoider": ReactiveAvoider}
+             "lookahead_cv": ConstantVelocityLookahead, "avoider": ReactiveAvoider}

@@ -40,6 +40,15 @@ def set_threads(threads: int) -> None:
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
+def get_threads() -> int:
+    """The parallel kernels' current thread count (1 without numba)."""
+    if HAVE_NUMBA:
+        import numba
+
+        return numba.get_num_threads()
+    return 1
+
+
 @njit(cache=True)
 def _ray_circle(ox, oy, dx, dy, cx, cy, rad, best):  # noqa: ANN001, PLR0913
     """min(best, distance along the unit ray (dx, dy) from (ox, oy) to the circle); 0 from inside.

@@ -161,14 +161,15 @@ class TeacherConfig(_Strict):
     scripted followers would take in that state (it reads the map and the true pose; the agent
     still sees only its observations): `field_follower` (cheap: one field lookup for all
     worlds), `follower` (extracts a path per world and step, ~100x dearer) or `lookahead` (the
-    field follower that dodges people by their true future, ~11 ms per 16-world step). The PPO
+    field follower that dodges people by their true future, ~11 ms per 16-world step;
+    `lookahead_cv` by a constant-velocity guess instead). The PPO
     loss gains `coef` times the cross-entropy of the policy to that action. The agent acts on its own, so
     the labels come from the states it visits (on-policy distillation, as in DAgger or
     kickstarting). The weight decays linearly to `floor` over `anneal_steps`; with the default
     floor of 0 the rest of the run is plain PPO.
     """
 
-    kind: Literal["none", "follower", "field_follower", "lookahead"] = "none"
+    kind: Literal["none", "follower", "field_follower", "lookahead", "lookahead_cv"] = "none"
     coef: float = Field(1.0, ge=0, description="initial weight of the teacher cross-entropy")
     anneal_steps: int | None = Field(
         None, ge=1, description="env steps over which the weight falls linearly to `floor` "

@@ -558,11 +558,16 @@ def test_lookahead_avoider_has_fewer_contacts_than_the_field_follower() -> None:
     from scorecard.simulator.vector_env import run_episodes
 
     cfg = SimConfig(map_size=(8.0, 10.0), geodesic_range=(3.0, 7.0))
-    eps = generate_set("id", 16, seed=3, cfg=cfg) + generate_set("id", 16, seed=4, cfg=cfg)
-    field = run_episodes(FieldFollower(), eps, 8, cfg)
-    ahead = run_episodes(LookaheadAvoider(), eps, 8, cfg)
+    eps = [e for seed in (3, 4, 5) for e in generate_set("id", 16, seed=seed, cfg=cfg)]
+    before = sim.kernels.get_threads()
+    sim.kernels.set_threads(1)  # the crowd's parallel kernel sums in thread order: pin it
+    try:
+        field = run_episodes(FieldFollower(), eps, 8, cfg)
+        ahead = run_episodes(LookaheadAvoider(), eps, 8, cfg)
+    finally:
+        sim.kernels.set_threads(before)
     contacts = [sum(r.human_collisions for r in recs) for recs in (field, ahead)]
-    # measured: 129 contacts against 72, 31/32 successes against 32/32
+    # measured: 213 contacts against 118, 48/48 successes against 47/48
     assert contacts[1] < 0.7 * contacts[0], contacts
     assert sum(r.success for r in ahead) >= sum(r.success for r in field) - 1
 
@@ -573,3 +578,5 @@ def test_lookahead_avoider_has_fewer_contacts_than_the_field_follower() -> None:
         a = FieldFollower()(obs, v)
         np.testing.assert_array_equal(LookaheadAvoider()(obs, v), a)
         obs, *_ = v.step(a)
+    with pytest.raises(ValueError, match="future"):
+        LookaheadAvoider(future="psychic")
