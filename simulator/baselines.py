@@ -151,7 +151,8 @@ class LookaheadAvoider(FieldFollower):
 
     def _future_people(self, env, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
         """The `people` nearest people of each world at times t: positions (T, W, K, 2), radii
-        (W, K) and presence (W, K), from a fork of the crowd advanced over the horizon."""
+        (W, K) and presence (W, K). `future` "true": from a fork of the crowd advanced over the
+        horizon; "constant_velocity": extrapolated from their current velocities."""
         w, cfg = env.world, env.world.cfg
         cr = w.crowd
         K = min(self.people, cr.P)
