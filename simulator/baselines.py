@@ -30,7 +30,7 @@ import numpy as np
 
 from .episodes import episode_map
 from .geodesic import GeodesicField, distance_field
-from .robot import ACTIONS, ANGULAR, LINEAR, NUM_ACTIONS, STOP, WAIT, velocity_profile
+from .robot import ACTIONS, ANGULAR, LINEAR, STOP, WAIT, heading_profile, velocity_profile
 from .world import wrap_angle
 
 MARGIN = 0.06  # m of extra clearance the follower plans with (0.8 m doors stay open)
@@ -108,7 +108,7 @@ class FieldFollower(GeodesicFollower):
 class LookaheadAvoider(FieldFollower):
     def __init__(self, horizon: int = 6, margin: float = 0.1, hit_gap: float = 0.02, hit_cost: float = 10.0,
                  discount: float = 0.85, people: int = 8, sample_every: int = 5, lookahead: float = 0.35,
-                 stick: float = 0.5, swerve: int | None = 1, future: str = "true") -> None:
+                 stick: float = 0.5, swerve: int = 1, future: str = "true") -> None:
         super().__init__(lookahead)
         if future not in ("true", "constant_velocity"):
             raise ValueError(f"future must be 'true' or 'constant_velocity', got {future!r}")
@@ -116,15 +116,12 @@ class LookaheadAvoider(FieldFollower):
         self.horizon, self.margin, self.hit_gap, self.hit_cost = horizon, margin, hit_gap, hit_cost
         self.discount, self.stick, self.swerve = discount, stick, swerve
         self.people, self.sample_every = people, sample_every
-        self.deviations = self.decisions = 0  # decisions where it overrode the follower / in all
 
     def _candidates(self, base: np.ndarray) -> np.ndarray:
-        """(W, A) commands to weigh, column 0 the follower's own. `swerve` None: every command but
-        STOP; else the follower's turn rate and its `swerve` neighbours on either side, at every
-        speed, plus WAIT: slow down, wait or swerve, never a tight circle held for the horizon."""
+        """(W, A) commands to weigh, column 0 the follower's own: its turn rate and its `swerve`
+        neighbours on either side (3: every turn rate), at every speed, plus WAIT. With the
+        default 1 it can slow down, wait or swerve, never hold a tight circle for the horizon."""
         W = len(base)
-        if self.swerve is None:
-            return np.concatenate([base[:, None], np.broadcast_to(np.arange(1, NUM_ACTIONS), (W, NUM_ACTIONS - 1))], 1)
         order = np.argsort(ANGULAR)  # turn rates from right to left
         rank = np.argsort(order)[np.where(base == WAIT, 0, base % 7)]
         steps = np.arange(-self.swerve, self.swerve + 1)
@@ -142,10 +139,8 @@ class LookaheadAvoider(FieldFollower):
         S, dt = cfg.decision_substeps * self.horizon, cfg.physics_dt
         prof, _, _ = velocity_profile(ACTIONS[acts].reshape(-1, 2), np.repeat(w.vel, A, 0), np.repeat(w.acc, A, 0),
                                       S, dt, cfg.v_max, cfg.w_max, instant=cfg.dynamics == "instant")
-        th = np.repeat(w.theta, A)[None] + dt * np.cumsum(prof[..., 1], 0)
-        th_mid = th - 0.5 * dt * prof[..., 1]
-        step = prof[..., 0:1] * np.stack([np.cos(th_mid), np.sin(th_mid)], -1)
-        xy = np.repeat(w.pos, A, 0)[None] + dt * np.cumsum(step, 0)
+        _, vxy = heading_profile(np.repeat(w.theta, A), prof, dt)
+        xy = np.repeat(w.pos, A, 0)[None] + dt * np.cumsum(vxy, 0)
         ks = np.arange(self.sample_every - 1, S, self.sample_every)
         return xy[ks].reshape(len(ks), W, A, 2), (ks + 1) * dt
 
@@ -155,9 +150,7 @@ class LookaheadAvoider(FieldFollower):
         horizon; "constant_velocity": extrapolated from their current velocities."""
         w, cfg = env.world, env.world.cfg
         cr = w.crowd
-        K = min(self.people, cr.P)
-        dist = np.where(cr.active, np.hypot(*(cr.pos - w.pos[:, None]).transpose(2, 0, 1)), np.inf)
-        pidx = np.argpartition(dist, K - 1, 1)[:, :K] if K < cr.P else np.broadcast_to(np.arange(cr.P), (w.W, cr.P))
+        _, pidx = cr.nearest(w.pos, min(self.people, cr.P))
         if self.future == "constant_velocity":  # what an agent could extrapolate from the traces
             pos = np.take_along_axis(cr.pos, pidx[..., None], 1)
             vel = np.take_along_axis(cr.vel, pidx[..., None], 1)
@@ -192,11 +185,7 @@ class LookaheadAvoider(FieldFollower):
                 + self.stick * change + 100.0 * wall)
         best = acts[np.arange(W), cost.argmin(1)]
         keep = (gap[:, :, 0].min(0) >= self.margin) | (base == STOP)
-        out = np.where(keep, base, best)
-        active = np.array([ep is not None for ep in w.episodes])
-        self.deviations += int((out != base)[active].sum())
-        self.decisions += int(active.sum())
-        return out
+        return np.where(keep, base, best)
 
 
 class ReactiveAvoider(GeodesicFollower):

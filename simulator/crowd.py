@@ -327,6 +327,14 @@ class CrowdBatch:
         self._nbr_w = np.zeros((num_worlds, 0, 0))
         self._nbr_age = 0
 
+    def nearest(self, points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (W, P) from each world's point (W, 2) to its people (inf for absent ones), and
+        the indices (W, k) of the k nearest, unordered (k <= P)."""
+        dist = np.where(self.active, np.hypot(*(self.pos - points[:, None]).transpose(2, 0, 1)), np.inf)
+        if k < self.P:
+            return dist, np.argpartition(dist, k - 1, axis=1)[:, :k]
+        return dist, np.broadcast_to(np.arange(self.P), (self.W, self.P)).copy()
+
     def fork(self) -> "CrowdBatch":
         """An independent copy to look ahead with: advancing it leaves this crowd untouched.
 

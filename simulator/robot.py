@@ -65,3 +65,11 @@ def velocity_profile(
         vel, acc = second_order_step(cmd, vel, acc, dt, v_max, w_max)
         out[k] = vel
     return out, vel, acc
+
+
+def heading_profile(theta: np.ndarray, prof: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate a velocity profile (S, N, 2) from headings theta (N,): headings after each model
+    step (S, N), and the planar velocity (S, N, 2) at each step's midpoint heading."""
+    th = theta[None] + dt * np.cumsum(prof[..., 1], 0)
+    th_mid = th - 0.5 * dt * prof[..., 1]
+    return th, prof[..., 0:1] * np.stack([np.cos(th_mid), np.sin(th_mid)], -1)

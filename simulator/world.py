@@ -19,7 +19,7 @@ from .geodesic import GeodesicField
 from .lidar import FAR, scan
 from .metrics import EpisodeRecord, fastest_time, sct, spl
 from .physics import PROXY_PARK, PhysicsSpace
-from .robot import ACTIONS, STOP, WAIT, velocity_profile
+from .robot import ACTIONS, STOP, WAIT, heading_profile, velocity_profile
 
 # People per world mirrored into pymunk each decision. Each proxy costs ~3 us per pymunk step for
 # 16 worlds; 6 covers the people within one decision's reach at density 0.2 (overflows counted).
@@ -234,17 +234,13 @@ class BatchedWorld:
         self.vel[stop] = 0.0
         self.acc[stop] = 0.0
         # Heading at each model step's midpoint; the robot is a disc, so heading is integrated here.
-        th = self.theta[None] + dt * np.cumsum(prof[..., 1], 0)
-        th_mid = th - 0.5 * dt * prof[..., 1]
-        vxy = prof[..., 0:1] * np.stack([np.cos(th_mid), np.sin(th_mid)], -1)  # (S, W, 2)
+        th, vxy = heading_profile(self.theta, prof, dt)  # (S, W), (S, W, 2)
         # Proxies: the PROXIES people nearest to each robot now.
         cr = self.crowd
         P = cr.P
         K = min(PROXIES, P)
         if K:
-            dist = np.hypot(*(cr.pos - self.pos[:, None]).transpose(2, 0, 1))
-            dist = np.where(cr.active, dist, np.inf)
-            pidx = np.argpartition(dist, K - 1, axis=1)[:, :K] if K < P else np.broadcast_to(np.arange(P), (W, P)).copy()
+            dist, pidx = cr.nearest(self.pos, K)
             if P > K:  # more people within reach than proxies: count (should stay rare)
                 kth = np.partition(dist, K, axis=1)[:, K]
                 self.proxy_overflow += int((kth < REACH).sum())
