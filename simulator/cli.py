@@ -53,12 +53,14 @@ def render(out: Path = Path("episode.gif"), set_name: str = "id", index: int = 0
 @app.command()
 def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int = 0, out: Path | None = None,
               threads: int = typer.Option(1, min=1, help="kernel threads; more than 1 only pays on an idle machine"),
-              policies: str = typer.Option("", help="comma-separated subset of the baselines (default: all)")) -> None:
+              policies: str = typer.Option("", help="comma-separated subset of the baselines (default: all)"),
+              records_dir: Path | None = typer.Option(None, help="also write <dir>/<policy>.json with the "
+                                                      "per-episode records (for `scorecard compare`)")) -> None:
     """Evaluate the scripted baselines on a set; print SR/SPL/SCT/collisions with 95% CIs."""
     from .baselines import BASELINES
     from .episodes import get_episode_set
     from .kernels import set_threads
-    from .metrics import aggregate, format_table
+    from .metrics import aggregate, format_table, outcomes
     from .vector_env import run_episodes
 
     chosen = [p.strip() for p in policies.split(",") if p.strip()] or list(BASELINES)
@@ -73,6 +75,12 @@ def baselines(set_name: str = "id", n: int = 100, num_envs: int = 16, seed: int 
         cls = BASELINES[name]
         recs = run_episodes(cls(), eps, num_envs)
         results[f"{name}@{set_name}"] = aggregate(recs)
+        if records_dir is not None:  # the same layout as `scorecard eval`'s <set>.json
+            records_dir.mkdir(parents=True, exist_ok=True)
+            payload = {"policy": name, "episode_set": set_name, "episodes": n, "seed": seed,
+                       "summary": results[f"{name}@{set_name}"], "outcomes": outcomes(recs),
+                       "records": [r.to_dict() for r in recs]}
+            (records_dir / f"{name}.json").write_text(json.dumps(payload, indent=1, default=str))
     typer.echo(format_table(results))
     if out:
         out.write_text(json.dumps(results, indent=1, default=str))

@@ -12,7 +12,7 @@ second-order dynamics; SCT values are only comparable under the same T* definiti
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Iterable
 
 import numpy as np
@@ -133,6 +133,124 @@ def aggregate(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
             hi = min(hi, 1.0) if np.isfinite(hi) else hi
         out[key] = {"mean": float(v.mean()) if len(v) else float("nan"), "ci95": (lo, hi)}
     return out
+
+
+PAIRED = ("success", "spl", "sct", "human_collisions", "env_collisions", "time_s")  # compared by default
+# Every numeric field of a record can be paired (flags count as 0/1).
+PAIRABLE = tuple(f.name for f in fields(EpisodeRecord) if f.type in ("bool", "int", "float"))
+
+
+def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], key: str,
+                      resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """A metric of two policies on the *same* episodes: the mean of the per-episode differences
+    a - b with a paired Student-t 95% interval, and the ratio of the means a / b with a paired
+    bootstrap 95% interval (percentiles over `resamples` resamplings of the episodes, seeded).
+
+    Pairing cancels what the episodes share (a long route, a crowded doorway), so the interval of
+    the difference is much tighter than the two separate intervals suggest. `success` counts as
+    0/1. Both lists must hold the same episode ids, each once.
+    """
+    by_a, by_b = _pair(a, b, key)
+    ids = sorted(by_a)
+    va = np.array([float(getattr(by_a[i], key)) for i in ids])
+    vb = np.array([float(getattr(by_b[i], key)) for i in ids])
+    if not (np.isfinite(va).all() and np.isfinite(vb).all()):
+        raise ValueError(f"metric {key!r} is not finite in every episode (min_person_distance without people?)")
+    diff = va - vb
+    ratio, ratio_ci = float("nan"), (float("nan"), float("nan"))
+    if vb.sum() > 0:
+        ratio = float(va.mean() / vb.mean())
+        rng = np.random.default_rng(seed)
+        idx = rng.integers(0, len(ids), size=(resamples, len(ids)))
+        den = vb[idx].mean(1)
+        r = va[idx].mean(1)[den > 0] / den[den > 0]
+        ratio_ci = (float(np.percentile(r, 2.5)), float(np.percentile(r, 97.5)))
+    return {"metric": key, "n": len(ids), "a_mean": float(va.mean()), "b_mean": float(vb.mean()),
+            "diff_mean": float(diff.mean()), "diff_ci95": t_interval(diff),
+            "ratio": ratio, "ratio_ci95": ratio_ci}
+
+
+def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
+          key: str) -> tuple[dict[str, EpisodeRecord], dict[str, EpisodeRecord]]:
+    """Both lists by episode id, checked: a known metric, the same episodes, each once."""
+    if key not in PAIRABLE:
+        raise ValueError(f"unknown metric {key!r}; expected one of {list(PAIRABLE)}")
+    by_a, by_b = _by_episode(a, "first"), _by_episode(b, "second")
+    if by_a.keys() != by_b.keys():
+        only_a, only_b = sorted(by_a.keys() - by_b.keys()), sorted(by_b.keys() - by_a.keys())
+        raise ValueError(f"the two sets of records cover different episodes: {len(only_a)} only in the "
+                         f"first (e.g. {only_a[:3]}), {len(only_b)} only in the second (e.g. {only_b[:3]})")
+    return by_a, by_b
+
+
+def _by_episode(records: Iterable[EpisodeRecord], which: str) -> dict[str, EpisodeRecord]:
+    out: dict[str, EpisodeRecord] = {}
+    for r in records:
+        if r.episode_id in out:
+            raise ValueError(f"episode {r.episode_id!r} appears twice in the {which} set of records")
+        out[r.episode_id] = r
+    return out
+
+
+JOINT_OUTCOMES = ("both succeed", "only the first fails", "only the second fails", "both fail")
+
+
+def paired_by_outcome(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], key: str) -> list[dict[str, Any]]:
+    """Where a paired difference comes from: the episodes split by which of the two policies
+    succeeded, with each group's means and its share of the total difference a - b.
+
+    An agent that gets lost runs the whole decision budget among people, so its failures can hold
+    most of its extra contacts; this tells that apart from touching people more often on the way.
+    """
+    by_a, by_b = _pair(a, b, key)
+    groups: dict[str, list[str]] = {name: [] for name in JOINT_OUTCOMES}
+    for i in sorted(by_a):
+        sa, sb = bool(by_a[i].success), bool(by_b[i].success)
+        if sa and sb:
+            groups["both succeed"].append(i)
+        elif sb:
+            groups["only the first fails"].append(i)
+        elif sa:
+            groups["only the second fails"].append(i)
+        else:
+            groups["both fail"].append(i)
+    total = sum(float(getattr(by_a[i], key)) - float(getattr(by_b[i], key)) for i in by_a)
+    rows = []
+    for name, ids in groups.items():
+        va = np.array([float(getattr(by_a[i], key)) for i in ids])
+        vb = np.array([float(getattr(by_b[i], key)) for i in ids])
+        diff = float((va - vb).sum()) if ids else 0.0
+        rows.append({"group": name, "n": len(ids), "a_mean": float(va.mean()) if ids else float("nan"),
+                     "b_mean": float(vb.mean()) if ids else float("nan"), "diff_sum": diff,
+                     "share": diff / total if total else float("nan")})
+    return rows
+
+
+def format_by_outcome(rows: list[dict[str, Any]], key: str, a_name: str, b_name: str) -> str:
+    """Markdown table of `paired_by_outcome` rows."""
+    lines = [f"| {key}: episodes where | n | {a_name} | {b_name} | sum of differences | share |",
+             "|---|---|---|---|---|---|"]
+    for row in rows:
+        if not row["n"]:
+            lines.append(f"| {row['group']} | 0 | - | - | - | - |")
+            continue
+        lines.append(f"| {row['group']} | {row['n']} | {row['a_mean']:.2f} | {row['b_mean']:.2f} | "
+                     f"{row['diff_sum']:+.1f} | {'n/a' if math.isnan(row['share']) else format(row['share'], '.0%')} |")
+    return "\n".join(lines)
+
+
+def format_paired(rows: list[dict[str, Any]], a_name: str, b_name: str) -> str:
+    """Markdown table of `paired_difference` rows (rates and ratios as %, counts as they are)."""
+    lines = [f"| metric | n | {a_name} | {b_name} | difference [95% CI] | ratio [95% CI] |",
+             "|---|---|---|---|---|---|"]
+    for row in rows:
+        scale = 100.0 if row["metric"] in ("success", "spl", "sct") else 1.0
+        lo, hi = row["diff_ci95"]
+        rlo, rhi = row["ratio_ci95"]
+        lines.append(f"| {row['metric']} | {row['n']} | {row['a_mean'] * scale:.2f} | {row['b_mean'] * scale:.2f} | "
+                     f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}] | "
+                     f"{row['ratio']:.3f} [{rlo:.3f}, {rhi:.3f}] |")
+    return "\n".join(lines)
 
 
 def format_table(results: dict[str, dict[str, Any]]) -> str:

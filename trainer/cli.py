@@ -93,21 +93,75 @@ def outcomes(
                                          help="JSON files written by `scorecard eval`"),
 ) -> None:
     """How the episodes of evaluation results ended: success, STOP away from the goal, time-out."""
-    import json
-
     from scorecard.simulator.metrics import format_outcomes
 
     from .evaluate import count_outcomes
 
     for path in results:
-        try:
-            payload = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise typer.BadParameter(f"{path} is not JSON: {exc}", param_hint="RESULTS") from exc
-        if not isinstance(payload, dict) or "records" not in payload:
-            raise typer.BadParameter(f"{path} has no per-episode records (not `scorecard eval` "
-                                     "output)", param_hint="RESULTS")
-        typer.echo(f"{path}: {format_outcomes(count_outcomes(payload['records']))}")
+        typer.echo(f"{path}: {format_outcomes(count_outcomes(_read_records(path, 'RESULTS')))}")
+
+
+@app.command()
+def compare(
+    first: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON with per-episode records"),
+    second: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON on the same episodes"),
+    metric: list[str] = typer.Option([], "--metric", help="metrics to compare (default: success, spl, sct, "
+                                     "human_collisions, env_collisions, time_s)"),
+    resamples: int = typer.Option(2000, min=100, help="bootstrap resamples for the ratio's interval"),
+    names: str = typer.Option("", help="column names FIRST,SECOND (default: the baseline's name or the "
+                              "checkpoint's folder)"),
+    by_outcome: bool = typer.Option(False, help="also split each metric's difference by which of the two "
+                                    "succeeded"),
+) -> None:
+    """Two policies on the same episodes, paired: FIRST - SECOND per episode with a 95% t interval,
+    and FIRST / SECOND of the means with a bootstrap 95% interval. Takes `scorecard eval` output or
+    `scorecard sim baselines --records-dir` files."""
+    from scorecard.simulator.metrics import (PAIRED, format_by_outcome, format_paired, paired_by_outcome,
+                                             paired_difference)
+
+    from .evaluate import episode_records
+
+    pa, pb = _read_results(first, "FIRST"), _read_results(second, "SECOND")
+    labels = [n.strip() for n in names.split(",")] if names else [_label(pa, first), _label(pb, second)]
+    if len(labels) != 2 or not all(labels):
+        raise typer.BadParameter(f"expected two comma-separated names, got {names!r}", param_hint="--names")
+    a, b = episode_records(pa["records"]), episode_records(pb["records"])
+    keys = metric or list(PAIRED)
+    try:
+        rows = [paired_difference(a, b, key, resamples=resamples) for key in keys]
+        splits = [paired_by_outcome(a, b, key) for key in keys] if by_outcome else []
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    typer.echo(format_paired(rows, *labels))
+    for key, split in zip(keys, splits):
+        typer.echo("\n" + format_by_outcome(split, key, *labels))
+
+
+def _label(payload: dict, path: Path) -> str:
+    """A column name for a results file: the baseline's name, or the checkpoint's folder."""
+    if isinstance(payload.get("policy"), str):
+        return payload["policy"]
+    if isinstance(payload.get("checkpoint"), str):
+        return Path(payload["checkpoint"]).parent.name or path.stem
+    return path.stem
+
+
+def _read_records(path: Path, hint: str) -> list[dict]:
+    return _read_results(path, hint)["records"]
+
+
+def _read_results(path: Path, hint: str) -> dict:
+    """A results JSON with per-episode records, or a BadParameter that says what is wrong."""
+    import json
+
+    try:
+        payload = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise typer.BadParameter(f"{path} is not JSON: {exc}", param_hint=hint) from exc
+    if not isinstance(payload, dict) or not isinstance(payload.get("records"), list):
+        raise typer.BadParameter(f"{path} has no per-episode records (not `scorecard eval` or "
+                                 "`scorecard sim baselines --records-dir` output)", param_hint=hint)
+    return payload
 
 
 @app.command()

@@ -65,7 +65,8 @@ class AgentPolicy:
         return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1).numpy()
 
 
-def _episode_records(records: list[dict[str, Any]]) -> list[Any]:
+def episode_records(records: list[dict[str, Any]]) -> list[Any]:
+    """JSON episode records back as the simulator's EpisodeRecord (unknown keys dropped)."""
     from scorecard.simulator.metrics import EpisodeRecord
 
     known = set(EpisodeRecord.__dataclass_fields__)
@@ -76,14 +77,14 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
     from scorecard.simulator.metrics import aggregate
 
-    return aggregate(_episode_records(records))
+    return aggregate(episode_records(records))
 
 
 def count_outcomes(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The simulator's `outcomes` (how episodes ended) of JSON episode records."""
     from scorecard.simulator.metrics import outcomes
 
-    return outcomes(_episode_records(records))
+    return outcomes(episode_records(records))
 
 
 def markdown_table(columns: dict[str, dict[str, Any]],

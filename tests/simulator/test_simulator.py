@@ -18,8 +18,9 @@ from scorecard.simulator.episodes import (Episode, generate_set, get_episode_set
 from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
 from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import FAMILIES, generate_map
-from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time, format_outcomes,
-                                         outcomes, sct, spl, wilson)
+from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time, format_by_outcome,
+                                         format_outcomes, format_paired, outcomes, paired_by_outcome,
+                                         paired_difference, sct, spl, wilson)
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
 from scorecard.simulator.world import BatchedWorld, wrap_angle
@@ -228,6 +229,43 @@ def test_aggregate_wilson() -> None:
     a = aggregate(recs)
     assert a["n"] == 10 and a["success"]["mean"] == 0.5 and a["spl"]["mean"] == 0.5
     assert a["spl"]["ci95"][0] == pytest.approx(0.5)
+
+
+def test_paired_difference_matches_episodes_by_id() -> None:
+    def rec(eid: str, success: bool, hc: int) -> EpisodeRecord:
+        return EpisodeRecord(eid, success, 0.5, 0.25, hc, 0, 3.0, 4.0, 5, 0.5, 3.0, 2.0, 0.1, True, False)
+
+    # Hard episodes are hard for both: the pairing takes the shared part out of the interval.
+    a = [rec("e0", True, 1), rec("e1", True, 11), rec("e2", False, 21), rec("e3", True, 31)]
+    b = [rec("e3", True, 33), rec("e2", True, 22), rec("e1", True, 13), rec("e0", True, 2)]  # other order
+    d = paired_difference(a, b, "human_collisions")
+    assert d["n"] == 4 and d["a_mean"] == 16.0 and d["b_mean"] == 17.5
+    assert d["diff_mean"] == -1.5  # per episode: -1, -2, -1, -2
+    half = 3.182446305284263 * np.std([-1, -2, -1, -2], ddof=1) / 2  # t(0.975, 3) * s / sqrt(4)
+    assert d["diff_ci95"] == pytest.approx((-1.5 - half, -1.5 + half))
+    assert d["ratio"] == pytest.approx(16.0 / 17.5)
+    lo, hi = d["ratio_ci95"]
+    assert lo < d["ratio"] < hi < 1.0  # every resampling has fewer contacts in a
+    s = paired_difference(a, b, "success")
+    assert s["diff_mean"] == -0.25 and s["ratio"] == 0.75
+    assert "| human_collisions | 4 | 16.00 | 17.50 | -1.50" in format_paired([d, s], "a", "b")
+    assert "| success | 4 | 75.00 | 100.00 | -25.00" in format_paired([d, s], "a", "b")
+    with pytest.raises(ValueError, match="different episodes: 1 only in the first"):
+        paired_difference(a + [rec("e9", True, 0)], b, "human_collisions")
+    with pytest.raises(ValueError, match="appears twice in the second"):
+        paired_difference(a, b + [rec("e0", True, 0)], "human_collisions")
+    with pytest.raises(ValueError, match="unknown metric 'contacts'"):
+        paired_difference(a, b, "contacts")
+
+    # Split by who succeeded: e2 (only a fails) holds -1 of the total -6; the three shared successes the rest.
+    split = {row["group"]: row for row in paired_by_outcome(a, b, "human_collisions")}
+    assert [split[g]["n"] for g in ("both succeed", "only the first fails", "only the second fails",
+                                    "both fail")] == [3, 1, 0, 0]
+    assert split["both succeed"]["diff_sum"] == -5.0 and split["only the first fails"]["diff_sum"] == -1.0
+    assert split["only the first fails"]["share"] == pytest.approx(1 / 6)
+    table = format_by_outcome(list(split.values()), "human_collisions", "a", "b")
+    assert "| both succeed | 3 | 14.33 | 16.00 | -5.0 | 83% |" in table and "| both fail | 0 | - |" in table
+    assert paired_difference(a, b, "steps")["diff_mean"] == 0.0  # any numeric field pairs
 
 
 def test_outcomes_tell_giving_up_from_getting_lost() -> None:
@@ -461,6 +499,15 @@ def test_cli_episodes_and_baselines(tmp_path) -> None:
     assert list(json.loads((tmp_path / "b.json").read_text())) == ["field_follower@nocrowd"]
     r = CliRunner().invoke(app, ["baselines", "--n", "2", "--policies", "follower,teleport"])
     assert r.exit_code != 0 and "teleport" in r.output
+
+    # Per-episode records for `scorecard compare` (tests/trainer/test_evaluate.py pairs them).
+    r = CliRunner().invoke(app, ["baselines", "--set-name", "id", "--n", "3", "--num-envs", "3", "--policies",
+                                 "follower,field_follower", "--records-dir", str(tmp_path / "rec")])
+    assert r.exit_code == 0, r.output
+    follower = json.loads((tmp_path / "rec" / "follower.json").read_text())
+    assert follower["policy"] == "follower" and len(follower["records"]) == 3
+    assert follower["summary"]["n"] == 3 and follower["outcomes"]["n"] == 3
+    assert sorted(r["episode_id"] for r in follower["records"]) == [f"id-0-{i:05d}" for i in range(3)]
 
 
 @pytest.mark.slow

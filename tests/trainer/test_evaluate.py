@@ -40,6 +40,32 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "model.pt")])
     assert res.exit_code == 2 and "Invalid value" in res.output  # a usage error, no traceback
 
+    # `compare` pairs the agent with a scripted baseline on the same four episodes.
+    from scorecard.simulator.cli import app as sim_app
+    res = CliRunner().invoke(sim_app, ["baselines", "--set-name", "id", "--n", "4", "--num-envs", "2",
+                                       "--policies", "follower", "--records-dir", str(tmp_path / "rec")])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--metric", "success", "--metric", "human_collisions"])
+    assert res.exit_code == 0, res.output
+    follower = json.loads((tmp_path / "rec" / "follower.json").read_text())["records"]
+    mine = sum(r["human_collisions"] for r in data["records"]) / 4
+    theirs = sum(r["human_collisions"] for r in follower) / 4
+    assert f"| metric | n | {ckpt.parent.name} | follower |" in res.output  # named by the checkpoint's folder
+    assert f"| human_collisions | 4 | {mine:.2f} | {theirs:.2f} | {mine - theirs:+.2f}" in res.output
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--metric", "success", "--names", "agent, scripted", "--by-outcome"])
+    assert res.exit_code == 0 and "| metric | n | agent | scripted |" in res.output, res.output
+    assert "| success: episodes where | n | agent | scripted |" in res.output
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--names", "agent"])
+    assert res.exit_code == 2 and "two comma-separated names" in res.output
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "model.pt")])
+    assert res.exit_code == 2 and "Invalid value for SECOND" in res.output
+    (tmp_path / "three.json").write_text(json.dumps(dict(data, records=data["records"][:3])))
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "three.json"), str(tmp_path / "rec" / "follower.json")])
+    assert res.exit_code == 2 and "different episodes" in res.output
+
     # The standard set ignores the checkpoint's short pairs (2-5 m); --set-sampling config uses them.
     assert data["set_sampling"] == "standard"
     res = CliRunner().invoke(app, ["eval", str(ckpt), "-e", "id", "--episodes", "4", "--envs", "2",
