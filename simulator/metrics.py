@@ -226,6 +226,13 @@ def paired_by_outcome(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     return rows
 
 
+def _percent(share: float) -> str:
+    if math.isnan(share):
+        return "n/a"
+    text = f"{share:.0%}"
+    return "0%" if text == "-0%" else text
+
+
 def format_by_outcome(rows: list[dict[str, Any]], key: str, a_name: str, b_name: str) -> str:
     """Markdown table of `paired_by_outcome` rows."""
     lines = [f"| {key}: episodes where | n | {a_name} | {b_name} | sum of differences | share |",
@@ -235,7 +242,7 @@ def format_by_outcome(rows: list[dict[str, Any]], key: str, a_name: str, b_name:
             lines.append(f"| {row['group']} | 0 | - | - | - | - |")
             continue
         lines.append(f"| {row['group']} | {row['n']} | {row['a_mean']:.2f} | {row['b_mean']:.2f} | "
-                     f"{row['diff_sum']:+.1f} | {'n/a' if math.isnan(row['share']) else format(row['share'], '.0%')} |")
+                     f"{row['diff_sum']:+.1f} | {_percent(row['share'])} |")
     return "\n".join(lines)
 
 

@@ -105,8 +105,9 @@ def outcomes(
 def compare(
     first: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON with per-episode records"),
     second: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON on the same episodes"),
-    metric: list[str] = typer.Option([], "--metric", help="metrics to compare (default: success, spl, sct, "
-                                     "human_collisions, env_collisions, time_s)"),
+    metric: list[str] = typer.Option([], "--metric", help="metrics to compare: any numeric field of the "
+                                     "records, e.g. steps (default: success, spl, sct, human_collisions, "
+                                     "env_collisions, time_s)"),
     resamples: int = typer.Option(2000, min=100, help="bootstrap resamples for the ratio's interval"),
     names: str = typer.Option("", help="column names FIRST,SECOND (default: the baseline's name or the "
                               "checkpoint's folder)"),

@@ -166,7 +166,8 @@ class TeacherConfig(_Strict):
     loss gains `coef` times the cross-entropy of the policy to that action. The agent acts on its own, so
     the labels come from the states it visits (on-policy distillation, as in DAgger or
     kickstarting). The weight decays linearly to `floor` over `anneal_steps`; with the default
-    floor of 0 the rest of the run is plain PPO.
+    floor of 0 the rest of the run is plain PPO. `clear_radius` and `lost_after` restrict the
+    labels to some states (away from people; when the robot has stopped closing in on the goal).
     """
 
     kind: Literal["none", "follower", "field_follower", "lookahead", "lookahead_cv"] = "none"
@@ -179,6 +180,11 @@ class TeacherConfig(_Strict):
     clear_radius: float | None = Field(
         None, gt=0, description="label only the states with nobody within this many metres "
         "(None: every state); with a follower that ignores people, near them the reward alone decides")
+
+    lost_after: int | None = Field(
+        None, ge=1, description="label only the states in which the robot has not come 0.1 m "
+        "closer to the goal (geodesic) than its best of the episode for this many decisions "
+        "(None: every state): the teacher shows the way back, the reward decides the rest")
 
     @model_validator(mode="after")
     def _floor_below_coef(self) -> "TeacherConfig":

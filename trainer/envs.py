@@ -65,6 +65,15 @@ def obs_layout(envs: Any) -> dict[str, tuple[tuple[int, ...], Any]]:
 Teacher = Callable[[dict[str, Any], Any], Any]
 
 
+def goal_progress(envs: Any) -> tuple[Any, Any]:
+    """Privileged, per world: the geodesic distance to the goal in the current state and the
+    decisions taken so far in the episode (0 right after a reset). For teachers only."""
+    if not hasattr(envs, "world"):
+        raise TypeError(f"goal progress needs the simulator's vector env (it reads env.world); "
+                        f"got {type(envs).__name__}")
+    return envs.world.geo_prev.copy(), envs.world.steps.copy()
+
+
 def make_teacher(kind: str, envs: Any) -> Teacher:
     """The simulator's privileged scripted policy as a teacher; it reads the batched world, so
     the envs must be the simulator's own vector env."""

@@ -35,6 +35,43 @@ class ClearOfPeople:
         return np.where(near.any(1), NO_LABEL, actions)
 
 
+class WhenLost:
+    """Labels only the states in which the robot is lost: it has not come `margin` metres closer
+    to the goal (geodesic) than its best of the episode for `patience` decisions. The teacher then
+    shows the way back, and everywhere else the agent learns from the reward alone.
+
+    `progress(envs)` gives (geodesic distance, decisions so far) per world; a world whose
+    decision count did not grow has started a new episode."""
+
+    def __init__(self, teacher: Callable[[dict[str, np.ndarray], Any], Any], patience: int,
+                 progress: Callable[[Any], tuple[np.ndarray, np.ndarray]], margin: float = 0.1) -> None:
+        self.teacher, self.patience, self.progress, self.margin = teacher, patience, progress, margin
+        self.best: np.ndarray | None = None  # closest geodesic distance so far, per world
+        self.best_at = np.zeros(0, np.int64)  # the decision at which it was reached
+        self.last_step = np.zeros(0, np.int64)
+
+    def lost(self, envs: Any) -> np.ndarray:
+        """Update the per-world bests with the current state; True where the robot is lost."""
+        geo, steps = self.progress(envs)
+        geo, steps = np.asarray(geo, np.float64), np.asarray(steps, np.int64)
+        if self.best is None or self.best.shape != geo.shape:
+            self.best, self.best_at, self.last_step = geo.copy(), steps.copy(), steps.copy()
+        fresh = steps <= self.last_step  # a new episode (or the first call)
+        better = geo < self.best - self.margin
+        reset = fresh | better
+        self.best = np.where(reset, geo, self.best)
+        self.best_at = np.where(reset, steps, self.best_at)
+        self.last_step = steps
+        return (steps - self.best_at) >= self.patience
+
+    def __call__(self, obs: dict[str, np.ndarray], envs: Any) -> np.ndarray:
+        lost = self.lost(envs)
+        if not lost.any():  # most states: skip the teacher, which can be dear (lookahead)
+            return np.full(lost.shape, NO_LABEL, np.int64)
+        actions = np.asarray(self.teacher(obs, envs), np.int64)
+        return np.where(lost, actions, NO_LABEL)
+
+
 class TeacherLoss:
     """`weight` x mean negative log-likelihood of the teacher's actions under the policy.
 

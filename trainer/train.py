@@ -22,14 +22,15 @@ from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
 from .curriculum import Curriculum
-from .envs import EnvFactory, SimulatorFactory, Teacher, make_teacher, obs_dims, obs_layout, set_sim_threads
+from .envs import (EnvFactory, SimulatorFactory, Teacher, goal_progress, make_teacher, obs_dims, obs_layout,
+                   set_sim_threads)
 from .gae import compute_gae
 from .memory.runtime import TrainingMemory
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutState, RolloutStorage, collect_rollout
 from .scalars import ScalarLogger
-from .teacher import ClearOfPeople, TeacherLoss, agreement, combine, labelled_share
+from .teacher import ClearOfPeople, TeacherLoss, WhenLost, agreement, combine, labelled_share
 
 
 TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
@@ -118,6 +119,8 @@ def build_teacher(cfg: TrainConfig, envs: Any) -> Teacher | None:
     teacher = make_teacher(cfg.teacher.kind, envs)
     if cfg.teacher.clear_radius is not None:
         teacher = ClearOfPeople(teacher, cfg.teacher.clear_radius)
+    if cfg.teacher.lost_after is not None:
+        teacher = WhenLost(teacher, cfg.teacher.lost_after, goal_progress)
     return teacher
 
 

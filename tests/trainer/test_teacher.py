@@ -8,7 +8,7 @@ from scorecard.trainer.agent import Agent, AgentConfig
 from scorecard.trainer.config import TeacherConfig, TrainConfig
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, combine
+from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, WhenLost, combine
 from scorecard.trainer.train import train
 
 SMALL_SIM = {"max_steps": 60, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.0}}
@@ -84,6 +84,50 @@ def test_clear_of_people_labels_only_states_with_nobody_close():
     teacher = ClearOfPeople(lambda obs, envs: np.array([7, 8, 9]), radius=1.0)
     got = teacher({"humans": humans, "humans_mask": mask}, None)
     assert got.tolist() == [NO_LABEL, 8, 9]
+
+
+def test_when_lost_labels_only_after_the_patience_without_progress():
+    # Two worlds: world 0 keeps closing in; world 1 stalls at 5 m, then a new episode starts.
+    trace = iter([([9.0, 5.0], [0, 0]), ([8.0, 5.05], [1, 1]), ([7.0, 4.95], [2, 2]),
+                  ([6.0, 5.0], [3, 3]), ([5.0, 4.8], [4, 4]), ([4.0, 4.7], [5, 5]),
+                  ([3.0, 6.0], [6, 0]), ([2.0, 6.0], [7, 1])])
+    calls = []
+
+    def inner(obs, envs):
+        calls.append(1)
+        return np.array([7, 8])
+
+    teacher = WhenLost(inner, patience=3, progress=lambda envs: next(trace))
+    got = [teacher({}, None).tolist() for _ in range(8)]
+    # World 1: 4.95 and 5.0 are within the 0.1 m margin of 5.0, so decision 3 is the third without
+    # progress; 4.8 is progress; the reset at the 7th call starts the count again.
+    assert got == [[NO_LABEL, NO_LABEL]] * 3 + [[NO_LABEL, 8], [NO_LABEL, NO_LABEL], [NO_LABEL, NO_LABEL],
+                                                 [NO_LABEL, NO_LABEL], [NO_LABEL, NO_LABEL]]
+    assert len(calls) == 1  # the teacher is asked only when some world is lost
+    cfg = TrainConfig.model_validate({"teacher": {"kind": "field_follower", "lost_after": 20}})
+    assert cfg.teacher.lost_after == 20
+    with pytest.raises(ValueError):
+        TeacherConfig(kind="field_follower", lost_after=0)
+
+
+def test_when_lost_reads_the_simulator_worlds():
+    from scorecard.simulator import SimConfig, make_vector_env
+    from scorecard.simulator.baselines import FieldFollower
+    from scorecard.simulator.robot import WAIT
+    from scorecard.trainer.train import build_teacher
+
+    envs = make_vector_env(2, SimConfig.model_validate(SMALL_SIM), seed=5)
+    obs, _ = envs.reset(seed=5)
+    cfg = TrainConfig.model_validate({"teacher": {"kind": "field_follower", "lost_after": 3}})
+    teacher = build_teacher(cfg, envs)
+    labels = []
+    for _ in range(5):  # a robot that only waits makes no progress: lost from the third decision
+        labels.append(teacher(obs, envs).tolist())
+        expected = FieldFollower()(obs, envs).tolist()
+        obs, *_ = envs.step(np.full(2, WAIT))
+    assert labels[:3] == [[NO_LABEL, NO_LABEL]] * 3
+    assert labels[3] != [NO_LABEL, NO_LABEL] and all(a != NO_LABEL for a in labels[4])
+    assert labels[4] == expected
 
 
 def test_rollout_records_the_follower_action_of_each_visited_state():
