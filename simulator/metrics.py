@@ -152,10 +152,7 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     """
     by_a, by_b = _pair(a, b, key)
     ids = sorted(by_a)
-    va = np.array([float(getattr(by_a[i], key)) for i in ids])
-    vb = np.array([float(getattr(by_b[i], key)) for i in ids])
-    if not (np.isfinite(va).all() and np.isfinite(vb).all()):
-        raise ValueError(f"metric {key!r} is not finite in every episode (min_person_distance without people?)")
+    va, vb = _values(by_a, ids, key), _values(by_b, ids, key)
     diff = va - vb
     ratio, ratio_ci = float("nan"), (float("nan"), float("nan"))
     if vb.sum() > 0:
@@ -180,7 +177,16 @@ def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
         only_a, only_b = sorted(by_a.keys() - by_b.keys()), sorted(by_b.keys() - by_a.keys())
         raise ValueError(f"the two sets of records cover different episodes: {len(only_a)} only in the "
                          f"first (e.g. {only_a[:3]}), {len(only_b)} only in the second (e.g. {only_b[:3]})")
+    if not by_a:
+        raise ValueError("no episode records to compare")
     return by_a, by_b
+
+
+def _values(by_id: dict[str, EpisodeRecord], ids: list[str], key: str) -> np.ndarray:
+    values = np.array([float(getattr(by_id[i], key)) for i in ids], dtype=np.float64)
+    if not np.isfinite(values).all():
+        raise ValueError(f"metric {key!r} is not finite in every episode (min_person_distance without people?)")
+    return values
 
 
 def _by_episode(records: Iterable[EpisodeRecord], which: str) -> dict[str, EpisodeRecord]:
@@ -214,11 +220,11 @@ def paired_by_outcome(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
             groups["only the second fails"].append(i)
         else:
             groups["both fail"].append(i)
-    total = sum(float(getattr(by_a[i], key)) - float(getattr(by_b[i], key)) for i in by_a)
+    ids_all = sorted(by_a)
+    total = float((_values(by_a, ids_all, key) - _values(by_b, ids_all, key)).sum())
     rows = []
     for name, ids in groups.items():
-        va = np.array([float(getattr(by_a[i], key)) for i in ids])
-        vb = np.array([float(getattr(by_b[i], key)) for i in ids])
+        va, vb = _values(by_a, ids, key), _values(by_b, ids, key)
         diff = float((va - vb).sum()) if ids else 0.0
         rows.append({"group": name, "n": len(ids), "a_mean": float(va.mean()) if ids else float("nan"),
                      "b_mean": float(vb.mean()) if ids else float("nan"), "diff_sum": diff,

@@ -139,9 +139,12 @@ def compare(
 
 
 def _label(payload: dict, path: Path) -> str:
-    """A column name for a results file: the baseline's name, or the checkpoint's folder."""
+    """A column name for a results file: the baseline's name, the folder of the checkpoint that
+    the results sit beside (RUN/results*/id.json), or the checkpoint's folder when evaluated."""
     if isinstance(payload.get("policy"), str):
         return payload["policy"]
+    if (path.parent.parent / "model.pt").exists():  # copied runs keep a stale checkpoint path
+        return path.resolve().parent.parent.name
     if isinstance(payload.get("checkpoint"), str):
         return Path(payload["checkpoint"]).parent.name or path.stem
     return path.stem

@@ -266,6 +266,12 @@ def test_paired_difference_matches_episodes_by_id() -> None:
     table = format_by_outcome(list(split.values()), "human_collisions", "a", "b")
     assert "| both succeed | 3 | 14.33 | 16.00 | -5.0 | 83% |" in table and "| both fail | 0 | - |" in table
     assert paired_difference(a, b, "steps")["diff_mean"] == 0.0  # any numeric field pairs
+    with pytest.raises(ValueError, match="no episode records"):
+        paired_difference([], [], "success")
+    far = [EpisodeRecord(r.episode_id, r.success, 0.5, 0.25, 0, 0, 3.0, 4.0, 5, math.inf, 3.0, 2.0, 0.1, True,
+                         False) for r in a]
+    with pytest.raises(ValueError, match="not finite"):
+        paired_by_outcome(far, b, "min_person_distance")
 
 
 def test_outcomes_tell_giving_up_from_getting_lost() -> None:

@@ -53,6 +53,13 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     theirs = sum(r["human_collisions"] for r in follower) / 4
     assert f"| metric | n | {ckpt.parent.name} | follower |" in res.output  # named by the checkpoint's folder
     assert f"| human_collisions | 4 | {mine:.2f} | {theirs:.2f} | {mine - theirs:+.2f}" in res.output
+    moved = tmp_path / "shipped" / "stage9" / "results_500ep"  # a run copied elsewhere, results beside it
+    moved.mkdir(parents=True)
+    (moved.parent / "model.pt").write_bytes(ckpt.read_bytes())
+    (moved / "id.json").write_text((tmp_path / "eval" / "id.json").read_text())
+    res = CliRunner().invoke(app, ["compare", str(moved / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--metric", "success"])
+    assert res.exit_code == 0 and "| metric | n | stage9 | follower |" in res.output, res.output
     res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
                                    "--metric", "success", "--names", "agent, scripted", "--by-outcome"])
     assert res.exit_code == 0 and "| metric | n | agent | scripted |" in res.output, res.output
