@@ -150,26 +150,25 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     the difference is much tighter than the two separate intervals suggest. `success` counts as
     0/1. Both lists must hold the same episode ids, each once.
     """
-    by_a, by_b = _pair(a, b, key)
-    ids = sorted(by_a)
-    va, vb = _values(by_a, ids, key), _values(by_b, ids, key)
+    va, vb, _, _ = _pair(a, b, key)
     diff = va - vb
     ratio, ratio_ci = float("nan"), (float("nan"), float("nan"))
     if vb.sum() > 0:
         ratio = float(va.mean() / vb.mean())
         rng = np.random.default_rng(seed)
-        idx = rng.integers(0, len(ids), size=(resamples, len(ids)))
+        idx = rng.integers(0, len(va), size=(resamples, len(va)))
         den = vb[idx].mean(1)
         r = va[idx].mean(1)[den > 0] / den[den > 0]
         ratio_ci = (float(np.percentile(r, 2.5)), float(np.percentile(r, 97.5)))
-    return {"metric": key, "n": len(ids), "a_mean": float(va.mean()), "b_mean": float(vb.mean()),
+    return {"metric": key, "n": len(va), "a_mean": float(va.mean()), "b_mean": float(vb.mean()),
             "diff_mean": float(diff.mean()), "diff_ci95": t_interval(diff),
             "ratio": ratio, "ratio_ci95": ratio_ci}
 
 
 def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
-          key: str) -> tuple[dict[str, EpisodeRecord], dict[str, EpisodeRecord]]:
-    """Both lists by episode id, checked: a known metric, the same episodes, each once."""
+          key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The metric of a and of b, and their success flags, in one episode order; checked: a known
+    metric, the same episodes, each once, finite values."""
     if key not in PAIRABLE:
         raise ValueError(f"unknown metric {key!r}; expected one of {list(PAIRABLE)}")
     by_a, by_b = _by_episode(a, "first"), _by_episode(b, "second")
@@ -179,7 +178,9 @@ def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
                          f"first (e.g. {only_a[:3]}), {len(only_b)} only in the second (e.g. {only_b[:3]})")
     if not by_a:
         raise ValueError("no episode records to compare")
-    return by_a, by_b
+    ids = sorted(by_a)
+    success = [np.array([bool(by[i].success) for i in ids]) for by in (by_a, by_b)]
+    return _values(by_a, ids, key), _values(by_b, ids, key), success[0], success[1]
 
 
 def _values(by_id: dict[str, EpisodeRecord], ids: list[str], key: str) -> np.ndarray:
@@ -208,26 +209,15 @@ def paired_by_outcome(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     An agent that gets lost runs the whole decision budget among people, so its failures can hold
     most of its extra contacts; this tells that apart from touching people more often on the way.
     """
-    by_a, by_b = _pair(a, b, key)
-    groups: dict[str, list[str]] = {name: [] for name in JOINT_OUTCOMES}
-    for i in sorted(by_a):
-        sa, sb = bool(by_a[i].success), bool(by_b[i].success)
-        if sa and sb:
-            groups["both succeed"].append(i)
-        elif sb:
-            groups["only the first fails"].append(i)
-        elif sa:
-            groups["only the second fails"].append(i)
-        else:
-            groups["both fail"].append(i)
-    ids_all = sorted(by_a)
-    total = float((_values(by_a, ids_all, key) - _values(by_b, ids_all, key)).sum())
+    va, vb, sa, sb = _pair(a, b, key)
+    groups = dict(zip(JOINT_OUTCOMES, (sa & sb, ~sa & sb, sa & ~sb, ~sa & ~sb)))
+    total = float((va - vb).sum())
     rows = []
-    for name, ids in groups.items():
-        va, vb = _values(by_a, ids, key), _values(by_b, ids, key)
-        diff = float((va - vb).sum()) if ids else 0.0
-        rows.append({"group": name, "n": len(ids), "a_mean": float(va.mean()) if ids else float("nan"),
-                     "b_mean": float(vb.mean()) if ids else float("nan"), "diff_sum": diff,
+    for name, mask in groups.items():
+        n = int(mask.sum())
+        diff = float((va[mask] - vb[mask]).sum())
+        rows.append({"group": name, "n": n, "a_mean": float(va[mask].mean()) if n else float("nan"),
+                     "b_mean": float(vb[mask].mean()) if n else float("nan"), "diff_sum": diff,
                      "share": diff / total if total else float("nan")})
     return rows
 

@@ -98,7 +98,7 @@ def outcomes(
     from .evaluate import count_outcomes
 
     for path in results:
-        typer.echo(f"{path}: {format_outcomes(count_outcomes(_read_records(path, 'RESULTS')))}")
+        typer.echo(f"{path}: {format_outcomes(count_outcomes(_read_results(path, 'RESULTS')['records']))}")
 
 
 @app.command()
@@ -148,10 +148,6 @@ def _label(payload: dict, path: Path) -> str:
     if isinstance(payload.get("checkpoint"), str):
         return Path(payload["checkpoint"]).parent.name or path.stem
     return path.stem
-
-
-def _read_records(path: Path, hint: str) -> list[dict]:
-    return _read_results(path, hint)["records"]
 
 
 def _read_results(path: Path, hint: str) -> dict:
