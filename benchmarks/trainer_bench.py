@@ -6,7 +6,12 @@ imported lazily: without it the peer is skipped with a message.
 
     python benchmarks/trainer_bench.py                    # simulator, 16 worlds, rho 0.1
     python benchmarks/trainer_bench.py --env fake         # trainer only, no simulator
+    python benchmarks/trainer_bench.py --map-pool 16      # worlds on 16 maps, cached after warm-up
     python benchmarks/trainer_bench.py --json bench.json  # also write the numbers
+
+"ours-pipelined" is our trainer with `run.pipeline: true`: rollouts in a worker process, one
+update ahead of the PPO update in this one (trainer/collector.py), so it uses both cores where
+the others use one. Its rollout column is the worker's own time; its total is wall time.
 """
 
 from __future__ import annotations
@@ -21,18 +26,29 @@ import numpy as np
 import torch
 
 
-def make_env_factory(kind: str, rho: float) -> Any:
+def make_env_factory(kind: str, map_pool: int | None) -> Any:
+    """An EnvFactory (num_envs, rho, seed) -> vector env that pickles (the pipelined worker
+    builds its own)."""
     if kind == "fake":
-        from scorecard.trainer.fake_env import make_fake_vector_env
+        from scorecard.trainer.fake_env import FakeFactory
 
-        return lambda n, seed: make_fake_vector_env(n, 500, seed)
+        return FakeFactory(500)
     from scorecard.trainer.envs import SimulatorFactory
 
-    factory = SimulatorFactory({})
-    return lambda n, seed: factory(n, rho, seed)
+    return SimulatorFactory({} if map_pool is None else {"map_pool_size": map_pool})
 
 
-def bench_ours(factory: Any, num_envs: int, num_steps: int, updates: int, hidden: int,
+def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
+                  threads: int, pipeline: bool = False) -> Any:
+    from scorecard.trainer.config import TrainConfig
+
+    return TrainConfig.model_validate({
+        "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
+        "ppo": {"num_envs": num_envs, "num_steps": num_steps},
+        "run": {"torch_threads": threads, "sim_threads": 1, "pipeline": pipeline}})
+
+
+def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
                stop_logit_init: float = 0.0) -> dict:
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.config import AgentConfig, PPOConfig
@@ -41,7 +57,7 @@ def bench_ours(factory: Any, num_envs: int, num_steps: int, updates: int, hidden
     from scorecard.trainer.ppo import ppo_update
     from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 
-    envs = factory(num_envs, 0)
+    envs = factory(num_envs, rho, 0)
     obs, _ = envs.reset(seed=0)
     # stop_logit_init 0 by default: the same near-uniform initial policy as the peer's, so both
     # see the same episode lengths (and simulator reset load) from a fresh start.
@@ -67,6 +83,42 @@ def bench_ours(factory: Any, num_envs: int, num_steps: int, updates: int, hidden
     envs.close()
     return _result("ours (PPO-GRU)", num_envs * num_steps, t_roll, t_upd,
                    sum(p.numel() for p in agent.parameters()))
+
+
+def bench_ours_pipelined(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int,
+                         hidden: int, stop_logit_init: float = 0.0, threads: int = 1) -> dict:
+    """The same loop as bench_ours with the rollouts from a worker process, one update ahead."""
+    from scorecard.trainer.agent import Agent
+    from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
+    from scorecard.trainer.gae import compute_gae
+    from scorecard.trainer.ppo import ppo_update
+    from scorecard.trainer.rollout import RolloutStorage
+
+    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, pipeline=True)
+    plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
+    pipe = PipelinedCollector(cfg, factory, plan, torch_seed=0)
+    try:
+        agent = Agent(cfg.agent, **pipe.obs_dims)
+        opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
+        storage = RolloutStorage(num_steps, num_envs, pipe.obs_layout, hidden)
+        t_roll, t_upd, t_wall = [], [], []
+        for i in range(updates + 1):  # the first iteration is warm-up
+            t0 = time.perf_counter()
+            pipe.collect(agent, storage, plan, plan if i < updates else None)
+            t1 = time.perf_counter()
+            storage.advantages, storage.returns = compute_gae(
+                storage.rewards, storage.values, storage.terminated, storage.truncated,
+                storage.final_values, storage.next_value)
+            ppo_update(agent, opt, storage, cfg.ppo)
+            t2 = time.perf_counter()
+            if i:
+                t_roll.append(pipe.rollout_seconds)
+                t_upd.append(t2 - t1)
+                t_wall.append(t2 - t0)
+    finally:
+        pipe.close()
+    return _result("ours-pipelined (2 processes)", num_envs * num_steps, t_roll, t_upd,
+                   sum(p.numel() for p in agent.parameters()), t_wall)
 
 
 class _SB3Adapter:
@@ -116,13 +168,14 @@ class _SB3Adapter:
         return Adapter(venv)
 
 
-def bench_sb3(factory: Any, num_envs: int, num_steps: int, updates: int, hidden: int) -> dict:
+def bench_sb3(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int,
+              hidden: int) -> dict:
     try:
         from sb3_contrib import RecurrentPPO
     except ImportError:
         return {"name": "sb3-contrib RecurrentPPO", "skipped": "sb3-contrib not installed "
                 "(pip install sb3-contrib)"}
-    venv = _SB3Adapter(factory(num_envs, 0))
+    venv = _SB3Adapter(factory(num_envs, rho, 0))
     # Same PPO schedule as ours: 128-step rollouts, 2 epochs, 2 minibatches; LSTM of the same
     # width as our GRU, one shared recurrent layer, linear heads (like ours).
     model = RecurrentPPO(
@@ -153,11 +206,14 @@ def bench_sb3(factory: Any, num_envs: int, num_steps: int, updates: int, hidden:
                    sum(p.numel() for p in model.policy.parameters()))
 
 
-def _result(name: str, steps: int, t_roll: list[float], t_upd: list[float], params: int) -> dict:
+def _result(name: str, steps: int, t_roll: list[float], t_upd: list[float], params: int,
+            t_wall: list[float] | None = None) -> dict:
+    """Steps/s of each phase; total from the wall time where the phases overlap, else their sum."""
     r, u = float(np.sum(t_roll)), float(np.sum(t_upd))
     n = steps * len(t_roll)
+    total = float(np.sum(t_wall)) if t_wall is not None else r + u
     return {"name": name, "params": params, "rollout_sps": n / r, "update_sps": n / u,
-            "total_sps": n / (r + u), "iterations": len(t_roll)}
+            "total_sps": n / total, "iterations": len(t_roll)}
 
 
 def main() -> None:
@@ -168,11 +224,15 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=4)
     ap.add_argument("--hidden", type=int, default=128)
     ap.add_argument("--rho", type=float, default=0.1, help="crowd rho_max (simulator)")
+    ap.add_argument("--map-pool", type=int, default=None,
+                    help="maps the worlds are drawn from (simulator; default: the training "
+                    "pool of 256, most of which are generated during a short benchmark)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--stop-logit-init", type=float, default=0.0,
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
     ap.add_argument("--skip-sb3", action="store_true")
-    ap.add_argument("--order", default="ours,sb3,ours", help="comma-separated runs, in order")
+    ap.add_argument("--order", default="ours,sb3,ours",
+                    help="comma-separated runs, in order: ours, sb3, pipelined")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -180,17 +240,25 @@ def main() -> None:
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
-    factory = make_env_factory(args.env, args.rho)
+    factory = make_env_factory(args.env, args.map_pool)
     # The simulator caches maps process-wide, so whoever runs first pays for map generation.
     # Default order ours, sb3, ours: compare the second "ours" row (warm cache) with sb3.
     results = []
     for name in args.order.split(","):
         if name == "ours":
-            results.append(bench_ours(factory, args.envs, args.steps, args.updates, args.hidden,
-                                      args.stop_logit_init))
+            results.append(bench_ours(factory, args.rho, args.envs, args.steps, args.updates,
+                                      args.hidden, args.stop_logit_init))
+        elif name == "pipelined":
+            results.append(bench_ours_pipelined(factory, args.rho, args.envs, args.steps,
+                                                args.updates, args.hidden, args.stop_logit_init,
+                                                args.threads))
         elif name == "sb3" and not args.skip_sb3:
-            results.append(bench_sb3(factory, args.envs, args.steps, args.updates, args.hidden))
+            results.append(bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
+                                     args.hidden))
+        else:
+            raise SystemExit(f"unknown run {name!r} in --order (ours, sb3, pipelined)")
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
+          f"map_pool={args.map_pool or 'default'} "
           f"threads={args.threads} cpu={platform.processor() or platform.machine()}")
     print(f"{'trainer':28s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
           f"{'total sps':>10s}")
@@ -200,13 +268,15 @@ def main() -> None:
             continue
         print(f"{r['name']:28s} {r['params']:8d} {r['rollout_sps']:12.0f} {r['update_sps']:11.0f} "
               f"{r['total_sps']:10.0f}")
-    ours = [r for r in results if r["name"].startswith("ours")]
     peer = [r for r in results if r["name"].startswith("sb3") and "skipped" not in r]
-    if ours and peer:
-        o, q = ours[-1], peer[-1]
-        print(f"speed-up, last ours vs peer: rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
-              f"update {o['update_sps'] / q['update_sps']:.2f}x, "
-              f"total {o['total_sps'] / q['total_sps']:.2f}x")
+    for prefix in ("ours (", "ours-pipelined"):
+        ours = [r for r in results if r["name"].startswith(prefix)]
+        if ours and peer:
+            o, q = ours[-1], peer[-1]
+            print(f"speed-up, last {o['name']} vs peer: "
+                  f"rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
+                  f"update {o['update_sps'] / q['update_sps']:.2f}x, "
+                  f"total {o['total_sps'] / q['total_sps']:.2f}x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"args": vars(args), "results": results}, f, indent=2)

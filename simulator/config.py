@@ -81,6 +81,11 @@ class SimConfig(BaseModel):
     human_history: int = Field(4, ge=1)  # T positions, one per decision, oldest first
     human_fov_deg: float = Field(360.0, gt=0.0, le=360.0)
     human_max_range: float = 8.0
+    route_hint: float | None = Field(
+        None, gt=0.0, description="privileged, off in the paper's setting: add an observation "
+        "'route' [geodesic distance to the goal, cos, sin of the bearing (robot frame) to the "
+        "point of least geodesic distance on a ring of this many metres], what a global planner "
+        "on the map would hand a local policy. None: no such observation")
 
     # --- crowd ------------------------------------------------------------------------------
     crowd: CrowdConfig = Field(default_factory=CrowdConfig)

@@ -19,6 +19,8 @@ ENV_ID = "Scorecard/CrowdNav-v0"
 def observation_space(cfg: SimConfig) -> spaces.Dict:
     M, T = cfg.human_slots, cfg.human_history
     big = np.float32(1e3)
+    polar = spaces.Box(np.array([0, -1, -1], np.float32), np.array([big, 1, 1], np.float32), dtype=np.float32)
+    route = {} if cfg.route_hint is None else {"route": polar}
     return spaces.Dict(
         {
             "scan": spaces.Box(0.0, cfg.lidar_max_range, (cfg.lidar_beams,), np.float32),
@@ -27,6 +29,7 @@ def observation_space(cfg: SimConfig) -> spaces.Dict:
             "prev_action": spaces.Discrete(NUM_ACTIONS),
             "humans": spaces.Box(-big, big, (M, T, 2), np.float32),
             "humans_mask": spaces.Box(0.0, 1.0, (M,), np.float32),
+            **route,
         }
     )
 

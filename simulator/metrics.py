@@ -150,7 +150,20 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     the difference is much tighter than the two separate intervals suggest. `success` counts as
     0/1. Both lists must hold the same episode ids, each once.
     """
-    va, vb, _, _ = _pair(a, b, key)
+    return paired_difference_of_runs([a], b, key, resamples, seed)
+
+
+def paired_difference_of_runs(runs: list[Iterable[EpisodeRecord]], b: Iterable[EpisodeRecord],
+                              key: str, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """`paired_difference` with the first policy's value per episode averaged over several runs
+    of it (seeds of one recipe) on the same episodes: a recipe against a fixed policy. The
+    interval is over episodes; it shrinks the runs' own noise by averaging, it does not model
+    the spread between runs (look at each run on its own for that)."""
+    b = list(b)
+    if not runs:
+        raise ValueError("no runs of the first policy to compare")
+    pairs = [_pair(a, b, key) for a in runs]
+    va, vb = np.mean([p[0] for p in pairs], axis=0), pairs[0][1]
     diff = va - vb
     ratio, ratio_ci = float("nan"), (float("nan"), float("nan"))
     if vb.sum() > 0:
@@ -160,9 +173,9 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
         den = vb[idx].mean(1)
         r = va[idx].mean(1)[den > 0] / den[den > 0]
         ratio_ci = (float(np.percentile(r, 2.5)), float(np.percentile(r, 97.5)))
-    return {"metric": key, "n": len(va), "a_mean": float(va.mean()), "b_mean": float(vb.mean()),
-            "diff_mean": float(diff.mean()), "diff_ci95": t_interval(diff),
-            "ratio": ratio, "ratio_ci95": ratio_ci}
+    return {"metric": key, "n": len(va), "runs": len(runs), "a_mean": float(va.mean()),
+            "b_mean": float(vb.mean()), "diff_mean": float(diff.mean()),
+            "diff_ci95": t_interval(diff), "ratio": ratio, "ratio_ci95": ratio_ci}
 
 
 def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],

@@ -411,8 +411,7 @@ class BatchedWorld:
             ox, oy, oth = self.odom[:, 0], self.odom[:, 1], self.odom[:, 2]
         odom = np.stack([ox, oy, np.cos(oth), np.sin(oth)], 1)
         humans, mask = self._humans(c, s)
-        self.timers.observation += time.perf_counter() - t1
-        return {
+        out = {
             "scan": full.astype(np.float32),
             "goal": goal.astype(np.float32),
             "odom": odom.astype(np.float32),
@@ -420,6 +419,27 @@ class BatchedWorld:
             "humans": humans,
             "humans_mask": mask,
         }
+        if cfg.route_hint is not None:
+            out["route"] = self._route(cfg.route_hint, np.arctan2(gy, gx))
+        self.timers.observation += time.perf_counter() - t1
+        return out
+
+    ROUTE_BEARINGS = 32  # ring samples of the route hint, 11.25 degrees apart
+
+    def _route(self, radius: float, goal_bearing: np.ndarray) -> np.ndarray:
+        """(W, 3) [geodesic distance, cos, sin] of the bearing (robot frame) to the point of
+        least geodesic distance on a ring of `radius` m; within `radius` of the goal (by
+        geodesic distance) the goal's own bearing. Zeros for worlds without an episode."""
+        W, B = self.W, self.ROUTE_BEARINGS
+        idx = np.arange(W)
+        here = self._geodesic(self.pos, idx)
+        angles = np.linspace(-np.pi, np.pi, B, endpoint=False)
+        ring = self.pos[:, None, :] + radius * np.stack([np.cos(angles), np.sin(angles)], -1)[None]
+        d = self._geodesic(ring.reshape(-1, 2), np.repeat(idx, B)).reshape(W, B)
+        bearing = np.where(here <= radius, goal_bearing, wrap_angle(angles[d.argmin(1)] - self.theta))
+        out = np.stack([np.clip(here, 0.0, 1e3), np.cos(bearing), np.sin(bearing)], 1)
+        active = np.array([ep is not None for ep in self.episodes])
+        return np.where(active[:, None], out, 0.0).astype(np.float32)
 
     def _humans(self, c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg, W = self.cfg, self.W

@@ -30,10 +30,10 @@ class AgentOutput:
 
 class Agent(nn.Module):
     def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4,
-                 memory: MemoryConfig | None = None):
+                 memory: MemoryConfig | None = None, route_hint: bool = False):
         super().__init__()
         self.cfg = cfg
-        self.encoder = ObservationEncoder(cfg, num_beams, trace_len)
+        self.encoder = ObservationEncoder(cfg, num_beams, trace_len, route_hint)
         # The memory's learned heads live in the agent: one state dict, one optimizer.
         self.memory = None
         if memory is not None and memory.enabled:

@@ -113,23 +113,33 @@ def compare(
                               "checkpoint's folder)"),
     by_outcome: bool = typer.Option(False, help="also split each metric's difference by which of the two "
                                     "succeeded"),
+    also: list[Path] = typer.Option([], "--also", exists=True, dir_okay=False,
+                                    help="more runs of FIRST's recipe (other seeds) on the same episodes: "
+                                    "FIRST's value per episode becomes the mean over all its files"),
 ) -> None:
     """Two policies on the same episodes, paired: FIRST - SECOND per episode with a 95% t interval,
     and FIRST / SECOND of the means with a bootstrap 95% interval. Takes `scorecard eval` output or
     `scorecard sim baselines --records-dir` files."""
     from scorecard.simulator.metrics import (PAIRED, format_by_outcome, format_paired, paired_by_outcome,
-                                             paired_difference)
+                                             paired_difference_of_runs)
 
     from .evaluate import episode_records
 
+    if also and by_outcome:
+        raise typer.BadParameter("--by-outcome splits by which policy succeeded, and a mean over runs "
+                                 "has no single outcome per episode: compare one run at a time",
+                                 param_hint="--by-outcome")
     pa, pb = _read_results(first, "FIRST"), _read_results(second, "SECOND")
     labels = [n.strip() for n in names.split(",")] if names else [_label(pa, first), _label(pb, second)]
     if len(labels) != 2 or not all(labels):
         raise typer.BadParameter(f"expected two comma-separated names, got {names!r}", param_hint="--names")
+    if also and not names:
+        labels[0] = f"{labels[0]} (mean of {len(also) + 1} runs)"
     a, b = episode_records(pa["records"]), episode_records(pb["records"])
+    runs = [a] + [episode_records(_read_results(p, "--also")["records"]) for p in also]
     keys = metric or list(PAIRED)
     try:
-        rows = [paired_difference(a, b, key, resamples=resamples) for key in keys]
+        rows = [paired_difference_of_runs(runs, b, key, resamples=resamples) for key in keys]
         splits = [paired_by_outcome(a, b, key) for key in keys] if by_outcome else []
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc

@@ -112,6 +112,10 @@ class RunConfig(_Strict):
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")
     eval_episodes: int = Field(0, description="episodes of the `id` set after training (0: none)")
+    pipeline: bool = Field(
+        False, description="collect each rollout in a worker process while the previous one "
+        "trains (one update of policy lag; trainer/collector.py): pays when the run has two "
+        "cores to itself, not beside another run")
 
 
 class MemoryConfig(_Strict):
@@ -219,6 +223,10 @@ class TrainConfig(_Strict):
             self.agent.extra_features = self.memory.feature_dim
             if self.memory.lookahead > self.ppo.hidden_history:
                 raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
+            if self.run.pipeline:
+                raise ValueError("run.pipeline does not support the memory module "
+                                 "(memory.enabled): its retrievals read the buffer that the "
+                                 "trainer fills after each update")
         return self
 
 

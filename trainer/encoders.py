@@ -185,7 +185,8 @@ class HumanEncoder(nn.Module):
 class ObservationEncoder(nn.Module):
     """enc(o_t): all modality features concatenated (the GRU input, before any memory feature)."""
 
-    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4):
+    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4,
+                 route_hint: bool = False):
         super().__init__()
         self.scan = ScanEncoder(num_beams, tuple(cfg.scan_channels), cfg.scan_features,
                                 cfg.scan_max_range)
@@ -195,12 +196,24 @@ class ObservationEncoder(nn.Module):
         self.humans = HumanEncoder(trace_len, cfg.human_dim, cfg.human_heads, cfg.human_features)
         self.out_features = (cfg.scan_features + cfg.goal_features + cfg.odom_features
                              + cfg.action_embed + cfg.human_features)
+        # The simulator's optional privileged "route" observation (SimConfig.route_hint): polar,
+        # like the goal, so it gets an encoder of the same kind. Built last, so that the other
+        # encoders initialise as they do without it.
+        self.route = GoalEncoder(cfg.goal_features) if route_hint else None
+        if self.route is not None:
+            self.out_features += cfg.goal_features
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.cat([
+        parts = [
             self.scan(obs["scan"]),
             self.goal(obs["goal"]),
             self.odom(obs["odom"]),
             self.prev_action(obs["prev_action"].long()),
             self.humans(obs["humans"], obs["humans_mask"]),
-        ], dim=-1)
+        ]
+        if self.route is not None:
+            if "route" not in obs:
+                raise KeyError("this agent reads the simulator's 'route' observation: run it with "
+                               "the sim config it trained with (env.sim.route_hint)")
+            parts.append(self.route(obs["route"]))
+        return torch.cat(parts, dim=-1)

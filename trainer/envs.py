@@ -41,10 +41,15 @@ def set_sim_threads(threads: int) -> None:
     kernels.set_threads(threads)
 
 
-def obs_dims(envs: Any) -> dict[str, int]:
-    """Agent sizes that depend on the observation space (beams, human trace length)."""
+def obs_dims(envs: Any) -> dict[str, Any]:
+    """Agent sizes that depend on the observation space (beams, human trace length, and whether
+    the simulator hands out its privileged route hint)."""
     space = envs.single_observation_space
-    return {"num_beams": int(space["scan"].shape[-1]), "trace_len": int(space["humans"].shape[-2])}
+    dims: dict[str, Any] = {"num_beams": int(space["scan"].shape[-1]),
+                            "trace_len": int(space["humans"].shape[-2])}
+    if "route" in space.spaces:  # absent: checkpoints of before the hint load unchanged
+        dims["route_hint"] = True
+    return dims
 
 
 def obs_layout(envs: Any) -> dict[str, tuple[tuple[int, ...], Any]]:

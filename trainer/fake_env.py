@@ -65,3 +65,16 @@ def make_fake_vector_env(num_envs: int = 4, budget: int = 16, seed: int = 0):
                                     autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     envs.reset(seed=seed)
     return envs
+
+
+class FakeFactory:
+    """An EnvFactory of fake envs that pickles (a worker process can build it)."""
+
+    def __init__(self, budget: int = 16):
+        self.budget = budget
+
+    def __call__(self, num_envs: int, rho_max: float | None, seed: int):
+        return make_fake_vector_env(num_envs, self.budget, seed)
+
+    def __repr__(self) -> str:
+        return f"FakeFactory(budget={self.budget})"

@@ -11,7 +11,6 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -21,16 +20,16 @@ from scorecard.client import MemoryClient
 from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
+from .collector import InlineCollector, PipelinedCollector, plan_at
 from .curriculum import Curriculum
-from .envs import (EnvFactory, SimulatorFactory, Teacher, goal_progress, make_teacher, obs_dims, obs_layout,
-                   set_sim_threads)
+from .envs import EnvFactory, SimulatorFactory, set_sim_threads
 from .gae import compute_gae
 from .memory.runtime import TrainingMemory
 from .ppo import ppo_update
 from .progress import TrainProgress
-from .rollout import RolloutState, RolloutStorage, collect_rollout
+from .rollout import RolloutStorage
 from .scalars import ScalarLogger
-from .teacher import ClearOfPeople, TeacherLoss, WhenLost, agreement, combine, labelled_share
+from .teacher import TeacherLoss, agreement, combine, labelled_share
 
 
 TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
@@ -112,18 +111,6 @@ def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, f
             "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
 
 
-def build_teacher(cfg: TrainConfig, envs: Any) -> Teacher | None:
-    """The configured teacher for these envs (None when off)."""
-    if cfg.teacher.kind == "none":
-        return None
-    teacher = make_teacher(cfg.teacher.kind, envs)
-    if cfg.teacher.clear_radius is not None:
-        teacher = ClearOfPeople(teacher, cfg.teacher.clear_radius)
-    if cfg.teacher.lost_after is not None:
-        teacher = WhenLost(teacher, cfg.teacher.lost_after, goal_progress)
-    return teacher
-
-
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -158,11 +145,13 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
         global_step = int(ckpt["global_step"])
     write_run_metadata(run_dir, cfg, {"resumed_from_step": global_step} if ckpt else None)
 
-    rho = curriculum.rho_max_at(global_step)
-    envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
-    obs, _ = envs.reset(seed=cfg.run.seed + global_step)
-    teacher = build_teacher(cfg, envs)
-    dims = obs_dims(envs)
+    plan = plan_at(cfg, curriculum, global_step)
+    if cfg.run.pipeline:
+        collector: InlineCollector | PipelinedCollector = PipelinedCollector(
+            cfg, env_factory, plan, torch_seed=cfg.run.seed + global_step + 1)
+    else:
+        collector = InlineCollector(cfg, env_factory, plan)
+    dims = collector.obs_dims
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
     optimizer = torch.optim.Adam(param_groups(agent, cfg), lr=p.learning_rate, eps=1e-5)
     if ckpt is not None:
@@ -175,94 +164,33 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     elif cfg.run.init_from:
         load_pretrained(agent, load_checkpoint(cfg.run.init_from)["agent"], cfg.memory.column_gain)
 
-    storage = RolloutStorage(p.num_steps, p.num_envs, obs_layout(envs), cfg.agent.hidden_size,
+    storage = RolloutStorage(p.num_steps, p.num_envs, collector.obs_layout, cfg.agent.hidden_size,
                              cfg.agent.extra_features, p.hidden_history)
     memory = open_training_memory(agent, cfg, run_dir, resume=ckpt is not None)
     if memory is not None:
         memory.attach(storage)
-    state = RolloutState.initial(obs, agent)
     logger = ScalarLogger(run_dir, append=ckpt is not None)
     window: deque = deque(maxlen=100)
     episodes: list[dict[str, float]] = []
-    steps_per_rollout = p.num_steps * p.num_envs
     next_ckpt = (global_step // cfg.run.checkpoint_every + 1) * cfg.run.checkpoint_every
     start_time = time.time()
     ckpt_extra = {"obs_dims": dims}
 
     progress = TrainProgress(p.total_steps, global_step, enabled=show_progress)
-    with progress:
-        while global_step < p.total_steps:
-            # Curriculum: a new density means new worlds; every episode restarts (h reset).
-            new_rho = curriculum.rho_max_at(global_step)
-            if new_rho != rho:
-                rho = new_rho
-                envs.close()
-                envs = env_factory(p.num_envs, rho, cfg.run.seed + global_step)
-                obs, _ = envs.reset(seed=cfg.run.seed + global_step)
-                state = RolloutState.initial(obs, agent)
-                teacher = build_teacher(cfg, envs)  # it caches paths of the old worlds' episodes
-            if p.anneal_lr:
-                frac = 1.0 - global_step / p.total_steps
-                for group in optimizer.param_groups:
-                    group["lr"] = frac * group["initial_lr"]
-
-            mask = None
-            if not curriculum.allow_stop_at(global_step):
-                mask = torch.ones(cfg.agent.num_actions, dtype=torch.bool)
-                mask[cfg.agent.stop_action] = False
-
-            weight = cfg.teacher.weight_at(global_step)
-            teach = teacher if weight > 0 else None  # an annealed-out teacher costs nothing
-            t0 = time.perf_counter()
-            state, finished = collect_rollout(
-                envs, agent, storage, state, action_mask=mask,
-                extra_fn=memory.rollout_extra if memory is not None else None, teacher=teach)
-            t1 = time.perf_counter()
-            apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
-                                      cfg.env.failed_stop_penalty_per_m)
-            storage.advantages, storage.returns = compute_gae(
-                storage.rewards, storage.values, storage.terminated, storage.truncated,
-                storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
-            if memory is not None:  # the paper: fill after each rollout batch, then update
-                memory.fill_from_rollout(storage)
-            teacher_loss = TeacherLoss(weight, mask) if teach is not None else None
-            stats = ppo_update(
-                agent, optimizer, storage, p, action_mask=mask,
-                extra_provider=memory.update_extra if memory is not None else None,
-                aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss))
-            mem_scalars = memory_stats(memory, storage) if memory is not None else {}
-            if memory is not None and cfg.memory.rekey:
-                memory.rekey()
-            t2 = time.perf_counter()
-            global_step += steps_per_rollout
-
-            window.extend(finished)
-            episodes.extend(finished)
-            scalars = {f"loss/{k}": v for k, v in stats.items()}
-            scalars.update(_window_stats(window))
-            scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
-            if teacher_loss is not None:
-                scalars.update({"teacher/weight": weight, "teacher/nll": float(np.mean(teacher_loss.nll)),
-                                "teacher/agreement": agreement(storage),
-                                "teacher/labelled": labelled_share(storage)})
-            scalars.update({
-                "perf/sps_rollout": steps_per_rollout / (t1 - t0),
-                "perf/sps_update": steps_per_rollout / (t2 - t1),
-                "perf/sps": steps_per_rollout / (t2 - t0),
-                "curriculum/rho_max": -1.0 if rho is None else rho,
-                "curriculum/allow_stop": float(mask is None),
-                "charts/learning_rate": optimizer.param_groups[0]["lr"],
-                "charts/episodes": len(episodes),
-            })
-            logger.log(global_step, scalars)
-            progress.update(global_step, scalars)
-
-            if global_step >= next_ckpt or global_step >= p.total_steps:
-                save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
-                                ckpt_extra)
-                if memory is not None:
-                    memory.export(run_dir / RESUME_BUFFER)
-                next_ckpt += cfg.run.checkpoint_every
+    loop = _Loop(cfg, curriculum, collector, agent, optimizer, storage, memory, logger, progress,
+                 window, episodes)
+    try:
+        with progress:
+            while global_step < p.total_steps:
+                global_step = _iteration(loop, global_step)
+                if global_step >= next_ckpt or global_step >= p.total_steps:
+                    save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
+                                    ckpt_extra)
+                    if memory is not None:
+                        memory.export(run_dir / RESUME_BUFFER)
+                    next_ckpt += cfg.run.checkpoint_every
+    finally:
+        collector.close()
 
     save_checkpoint(run_dir / "model.pt", agent, cfg, global_step, extra=ckpt_extra)
     if memory is not None:
@@ -272,6 +200,85 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
         memory.export(run_dir / TRAINED_BUFFER)
         memory.client.close()
     logger.close()
-    envs.close()
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)
 
+
+@dataclass
+class _Loop:
+    """What every iteration of the training loop reads or appends to."""
+
+    cfg: TrainConfig
+    curriculum: Curriculum
+    collector: InlineCollector | PipelinedCollector
+    agent: Agent
+    optimizer: torch.optim.Optimizer
+    storage: RolloutStorage
+    memory: TrainingMemory | None
+    logger: ScalarLogger
+    progress: TrainProgress
+    window: deque
+    episodes: list[dict[str, float]]
+
+
+def _iteration(loop: _Loop, global_step: int) -> int:
+    """One rollout and one PPO update on it; returns the new global step."""
+    cfg, curriculum, collector, agent, optimizer, storage, memory = (
+        loop.cfg, loop.curriculum, loop.collector, loop.agent, loop.optimizer, loop.storage,
+        loop.memory)
+    p = cfg.ppo
+    steps_per_rollout = p.num_steps * p.num_envs
+    if p.anneal_lr:
+        frac = 1.0 - global_step / p.total_steps
+        for group in optimizer.param_groups:
+            group["lr"] = frac * group["initial_lr"]
+    plan = plan_at(cfg, curriculum, global_step)
+    after = global_step + steps_per_rollout
+    next_plan = plan_at(cfg, curriculum, after) if after < p.total_steps else None
+    mask = plan.action_mask(cfg.agent.num_actions, cfg.agent.stop_action)
+
+    t0 = time.perf_counter()
+    finished = collector.collect(agent, storage, plan, next_plan,
+                                 extra_fn=memory.rollout_extra if memory is not None else None)
+    t1 = time.perf_counter()
+    apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
+                              cfg.env.failed_stop_penalty_per_m)
+    storage.advantages, storage.returns = compute_gae(
+        storage.rewards, storage.values, storage.terminated, storage.truncated,
+        storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
+    if memory is not None:  # the paper: fill after each rollout batch, then update
+        memory.fill_from_rollout(storage)
+    teacher_loss = TeacherLoss(plan.teacher_weight, mask) if plan.teacher_weight > 0 else None
+    stats = ppo_update(
+        agent, optimizer, storage, p, action_mask=mask,
+        extra_provider=memory.update_extra if memory is not None else None,
+        aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss))
+    mem_scalars = memory_stats(memory, storage) if memory is not None else {}
+    if memory is not None and cfg.memory.rekey:
+        memory.rekey()
+    t2 = time.perf_counter()
+    global_step += steps_per_rollout
+
+    loop.window.extend(finished)
+    loop.episodes.extend(finished)
+    scalars = {f"loss/{k}": v for k, v in stats.items()}
+    scalars.update(_window_stats(loop.window))
+    scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
+    if teacher_loss is not None:
+        scalars.update({"teacher/weight": plan.teacher_weight,
+                        "teacher/nll": float(np.mean(teacher_loss.nll)),
+                        "teacher/agreement": agreement(storage),
+                        "teacher/labelled": labelled_share(storage)})
+    scalars.update({
+        # In a pipelined run the rollout is the worker's own time; it overlaps the update, and
+        # perf/sps (wall time of the whole iteration) is what the run achieves.
+        "perf/sps_rollout": steps_per_rollout / max(collector.rollout_seconds, 1e-9),
+        "perf/sps_update": steps_per_rollout / (t2 - t1),
+        "perf/sps": steps_per_rollout / (t2 - t0),
+        "curriculum/rho_max": -1.0 if plan.rho is None else plan.rho,
+        "curriculum/allow_stop": float(mask is None),
+        "charts/learning_rate": optimizer.param_groups[0]["lr"],
+        "charts/episodes": len(loop.episodes),
+    })
+    loop.logger.log(global_step, scalars)
+    loop.progress.update(global_step, scalars)
+    return global_step

@@ -20,7 +20,7 @@ from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import FAMILIES, generate_map
 from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time, format_by_outcome,
                                          format_outcomes, format_paired, outcomes, paired_by_outcome,
-                                         paired_difference, sct, spl, wilson)
+                                         paired_difference, paired_difference_of_runs, sct, spl, wilson)
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
 from scorecard.simulator.world import BatchedWorld, wrap_angle
@@ -256,6 +256,17 @@ def test_paired_difference_matches_episodes_by_id() -> None:
         paired_difference(a, b + [rec("e0", True, 0)], "human_collisions")
     with pytest.raises(ValueError, match="unknown metric 'contacts'"):
         paired_difference(a, b, "contacts")
+
+    # Several runs of the first policy: its value per episode is their mean.
+    a2 = [rec("e0", True, 3), rec("e1", True, 13), rec("e2", True, 23), rec("e3", True, 33)]
+    m = paired_difference_of_runs([a, a2], b, "human_collisions")
+    assert m["runs"] == 2 and m["a_mean"] == 17.0 and m["diff_mean"] == -0.5  # per episode: 0, -1, 0, -1
+    assert paired_difference_of_runs([a, a], b, "human_collisions")["diff_ci95"] == pytest.approx(d["diff_ci95"])
+    assert paired_difference_of_runs([a, a2], b, "success")["a_mean"] == 0.875
+    with pytest.raises(ValueError, match="different episodes"):
+        paired_difference_of_runs([a, a2[:3]], b, "human_collisions")
+    with pytest.raises(ValueError, match="no runs"):
+        paired_difference_of_runs([], b, "human_collisions")
 
     # Split by who succeeded: e2 (only a fails) holds -1 of the total -6; the three shared successes the rest.
     split = {row["group"]: row for row in paired_by_outcome(a, b, "human_collisions")}
@@ -633,3 +644,27 @@ def test_lookahead_avoider_has_fewer_contacts_than_the_field_follower() -> None:
         obs, *_ = v.step(a)
     with pytest.raises(ValueError, match="future"):
         LookaheadAvoider(future="psychic")
+
+
+def test_route_hint_is_optional_and_leads_to_the_goal() -> None:
+    from scorecard.simulator.baselines import _command
+
+    assert "route" not in sim.make_vector_env(2, SimConfig(), seed=0).single_observation_space.spaces
+    cfg = SimConfig(route_hint=0.35)
+    env = sim.make_vector_env(2, cfg, seed=0)
+    assert env.single_observation_space["route"].shape == (3,)
+    obs, _ = env.reset(seed=0)
+    # At the start, the hint's distance is the world's own geodesic distance to the goal.
+    np.testing.assert_allclose(obs["route"][:, 0], env.world.geo_prev, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(np.hypot(obs["route"][:, 1], obs["route"][:, 2]), 1.0, atol=1e-5)
+
+    def steer_by_hint(obs: dict, env) -> np.ndarray:  # noqa: ANN001 - reads nothing but the hint
+        err = np.arctan2(obs["route"][:, 2], obs["route"][:, 1])
+        here = obs["route"][:, 0]
+        v_idx = np.where(np.abs(err) < 0.35, 3, np.where(np.abs(err) < 0.9, 1, 0))
+        act = _command(v_idx, err)
+        act = np.where(act == STOP, WAIT, act)
+        return np.where(here < 0.8 * cfg.success_radius, STOP, act)
+
+    records = sim.run_episodes(steer_by_hint, get_episode_set("nocrowd", 8, 0, cfg), 8, cfg)
+    assert sum(r.success for r in records) >= 7, [r.success for r in records]

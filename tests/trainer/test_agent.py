@@ -60,3 +60,36 @@ def test_gradients_flow_through_unroll():
     (out.value.sum() + out.logits.sum()).backward()
     assert agent.gru.weight_hh_l0.grad is not None
     assert agent.encoder.humans.crowd_token.grad is not None
+
+
+def test_route_hint_is_an_extra_input_that_starts_silent_when_fine_tuned(tmp_path):
+    import pytest
+
+    from scorecard.trainer.checkpoint import load_agent, save_checkpoint
+    from scorecard.trainer.config import TrainConfig
+    from scorecard.trainer.train import load_pretrained
+
+    cfg = AgentConfig(hidden_size=16)
+    torch.manual_seed(2)
+    base = Agent(cfg)
+    torch.manual_seed(2)
+    hinted = Agent(cfg, route_hint=True)
+    # Built last in the encoder: the other encoders initialise as without the hint.
+    for k, v in base.state_dict().items():
+        if k.startswith("encoder."):
+            torch.testing.assert_close(hinted.state_dict()[k], v, msg=k)
+    assert hinted.encoder.out_features == base.encoder.out_features + cfg.goal_features
+    obs, h, start = _obs(3), torch.zeros(3, 16), torch.ones(3, dtype=torch.bool)
+    with pytest.raises(KeyError, match="route"):
+        hinted.step(obs, h, start)
+    obs["route"] = torch.randn(3, 3)
+    # Fine-tuned from a checkpoint without the hint, the new GRU columns start at zero.
+    load_pretrained(hinted, base.state_dict())
+    torch.testing.assert_close(hinted.step(obs, h, start).logits, base.step(obs, h, start).logits)
+    obs["route"] = torch.randn(3, 3)
+    torch.testing.assert_close(hinted.step(obs, h, start).logits, base.step(obs, h, start).logits)
+    # The checkpoint remembers that the agent reads the hint.
+    path = save_checkpoint(tmp_path / "model.pt", hinted, TrainConfig(agent=cfg), global_step=0,
+                           extra={"obs_dims": {"num_beams": 72, "trace_len": 4, "route_hint": True}})
+    loaded, _, _ = load_agent(path)
+    torch.testing.assert_close(loaded.step(obs, h, start).logits, hinted.step(obs, h, start).logits)

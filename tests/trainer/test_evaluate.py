@@ -64,6 +64,14 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
                                    "--metric", "success", "--names", "agent, scripted", "--by-outcome"])
     assert res.exit_code == 0 and "| metric | n | agent | scripted |" in res.output, res.output
     assert "| success: episodes where | n | agent | scripted |" in res.output
+    # --also averages FIRST over runs (here the same run twice: the same means), not with --by-outcome.
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--metric", "human_collisions", "--also", str(tmp_path / "eval" / "id.json")])
+    assert res.exit_code == 0 and f"| {ckpt.parent.name} (mean of 2 runs) | follower |" in res.output, res.output
+    assert f"| human_collisions | 4 | {mine:.2f} | {theirs:.2f} | {mine - theirs:+.2f}" in res.output
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
+                                   "--also", str(tmp_path / "eval" / "id.json"), "--by-outcome"])
+    assert res.exit_code == 2 and "Invalid value for --by-outcome" in res.output
     res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
                                    "--names", "agent"])
     assert res.exit_code == 2 and "two comma-separated names" in res.output

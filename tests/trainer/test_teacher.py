@@ -114,7 +114,7 @@ def test_when_lost_reads_the_simulator_worlds():
     from scorecard.simulator import SimConfig, make_vector_env
     from scorecard.simulator.baselines import FieldFollower
     from scorecard.simulator.robot import WAIT
-    from scorecard.trainer.train import build_teacher
+    from scorecard.trainer.collector import build_teacher
 
     envs = make_vector_env(2, SimConfig.model_validate(SMALL_SIM), seed=5)
     obs, _ = envs.reset(seed=5)

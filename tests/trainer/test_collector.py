@@ -1,0 +1,124 @@
+"""Rollout collectors: the pipelined worker process collects what the inline collector would,
+one update behind, and reports its failures."""
+
+import numpy as np
+import pytest
+import torch
+
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.collector import InlineCollector, PipelinedCollector, RolloutPlan
+from scorecard.trainer.config import TrainConfig
+from scorecard.trainer.envs import SimulatorFactory
+from scorecard.trainer.fake_env import FakeFactory
+from scorecard.trainer.rollout import RolloutStorage
+from scorecard.trainer.train import train
+
+SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
+PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
+NEXT = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5 + 4 * 16)
+FIELDS = ("actions", "logprobs", "rewards", "terminated", "truncated", "values", "final_values",
+          "hiddens_in", "hiddens", "episode_starts", "episode_step", "next_value",
+          "hidden_history")
+
+
+def _cfg(tmp_path, total=4 * 16 * 6, **run):
+    return TrainConfig.model_validate({
+        "agent": SMALL_AGENT,
+        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3},
+        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, **run},
+    })
+
+
+def _storage(cfg, collector):
+    return RolloutStorage(cfg.ppo.num_steps, cfg.ppo.num_envs, collector.obs_layout,
+                          cfg.agent.hidden_size, 0, cfg.ppo.hidden_history)
+
+
+def _same(a: RolloutStorage, b: RolloutStorage):
+    for name in FIELDS:
+        torch.testing.assert_close(getattr(a, name), getattr(b, name), rtol=0, atol=0, msg=name)
+    for k in a.obs:
+        torch.testing.assert_close(a.obs[k], b.obs[k], rtol=0, atol=0, msg=k)
+
+
+def test_worker_collects_what_inline_collects_one_update_behind(tmp_path):
+    cfg = _cfg(tmp_path)
+    factory = FakeFactory(8)
+    inline = InlineCollector(cfg, factory, PLAN)
+    torch.manual_seed(0)
+    agent = Agent(cfg.agent, **inline.obs_dims)
+    # Inline: two rollouts in a row with the same weights (sampling noise from torch seed 11).
+    torch.manual_seed(11)
+    ref1, ref2 = _storage(cfg, inline), _storage(cfg, inline)
+    inline.collect(agent, ref1, PLAN)
+    ref2.hiddens, ref2.actions = ref1.hiddens.clone(), ref1.actions.clone()  # history carries over
+    inline.collect(agent, ref2, NEXT)
+    inline.close()
+
+    pipe = PipelinedCollector(cfg, factory, PLAN, torch_seed=11)
+    try:
+        got = _storage(cfg, pipe)
+        finished = pipe.collect(agent, got, PLAN, NEXT)
+        _same(got, ref1)
+        assert all("return" in e for e in finished)
+        # The update changes the weights; the rollout handed back next was already under way
+        # with the old ones: one update of policy lag.
+        with torch.no_grad():
+            for p in agent.parameters():
+                p.mul_(0.0)
+        pipe.collect(agent, got, NEXT, None)
+        _same(got, ref2)
+        assert pipe.rollout_seconds > 0 and pipe.wait_seconds >= 0
+    finally:
+        pipe.close()
+    assert pipe._proc.poll() == 0  # the worker exited cleanly
+
+
+def test_worker_rebuilds_worlds_on_a_new_density_and_masks_stop(tmp_path):
+    cfg = _cfg(tmp_path)
+    pipe = PipelinedCollector(cfg, FakeFactory(8), PLAN, torch_seed=1)
+    try:
+        agent = Agent(cfg.agent, **pipe.obs_dims)
+        storage = _storage(cfg, pipe)
+        no_stop = RolloutPlan(rho=0.1, allow_stop=False, teacher_weight=0.0, seed=9)
+        pipe.collect(agent, storage, PLAN, no_stop)
+        pipe.collect(agent, storage, no_stop, None)
+        assert not (storage.actions == cfg.agent.stop_action).any()
+        assert storage.episode_starts[0].all()  # new worlds: every episode restarts
+        pipe.collect(agent, storage, PLAN, NEXT)  # the worker is off on NEXT ...
+        with pytest.raises(RuntimeError, match="collecting"):
+            pipe.collect(agent, storage, PLAN, None)  # ... so asking for PLAN is an error
+    finally:
+        pipe.close()
+
+
+def test_pipeline_refuses_what_it_cannot_do(tmp_path):
+    cfg = _cfg(tmp_path)
+    with pytest.raises(TypeError, match="pickles"):
+        PipelinedCollector(cfg, lambda n, r, s: None, PLAN, torch_seed=0)
+    with pytest.raises(ValueError, match="run.pipeline does not support the memory"):
+        TrainConfig.model_validate({"memory": {"enabled": True}, "run": {"pipeline": True}})
+
+
+def test_worker_failure_reaches_the_trainer(tmp_path):
+    cfg = _cfg(tmp_path)
+    with pytest.raises(RuntimeError, match="no_such_option"):
+        PipelinedCollector(cfg, SimulatorFactory({"no_such_option": 1}), PLAN, torch_seed=0)
+
+
+def test_pipelined_training_improves_the_trivial_task(tmp_path):
+    # The PPO smoke task of test_train.py (20 updates of 256 steps) with rollouts one update
+    # behind: reward per step must still rise well above chance (1/29 ~ 0.034).
+    cfg = TrainConfig.model_validate({
+        "agent": SMALL_AGENT,
+        "ppo": {"num_envs": 8, "num_steps": 32, "total_steps": 8 * 32 * 20, "learning_rate": 1e-3,
+                "update_epochs": 4, "num_minibatches": 2},
+        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
+    })
+    res = train(cfg, FakeFactory(16), show_progress=False)
+    assert res.global_step == 8 * 32 * 20
+    per_step = [e["return"] / e["length"] for e in res.episodes]
+    first, last = np.mean(per_step[:30]), np.mean(per_step[-30:])
+    assert first < 0.08
+    assert last > 2 * first and last > 0.1, (first, last)
+    assert (tmp_path / "run" / "model.pt").exists()
