@@ -9,6 +9,7 @@ a 16-map pool that is already cached, so a reset costs episode sampling (goal fa
 field), crowd spawn and the episode record (T* path).
 
     python benchmarks/simulator_bench.py [--steps 150] [--repeats 3]
+    python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1   # densities and threads as in training
     python benchmarks/simulator_bench.py --policies   # cost of each scripted policy's decision
 
 `--policies` times one call of every scripted baseline (simulator/baselines.py) for 16 worlds at
@@ -27,9 +28,10 @@ import numpy as np
 from scorecard.simulator import SimConfig, make_vector_env
 
 
-def run(num_envs: int, steps: int, policy: str, seed: int) -> tuple[float, dict[str, float]]:
+def run(num_envs: int, steps: int, policy: str, seed: int,
+        crowd: dict | None = None) -> tuple[float, dict[str, float]]:
     warm = policy.endswith("warm")
-    cfg = SimConfig(crowd={"density": 0.2}, map_pool_size=16 if warm else 256)
+    cfg = SimConfig(crowd=crowd or {"density": 0.2}, map_pool_size=16 if warm else 256)
     env = make_vector_env(num_envs, cfg, seed=seed)
     env.reset()
     rng = np.random.default_rng(seed)
@@ -73,7 +75,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--policies", action="store_true", help="time the scripted policies instead")
+    ap.add_argument("--rho-max", type=float, default=None,
+                    help="draw each episode's density from U[0, RHO_MAX] as training does "
+                    "(default: a fixed density of 0.2)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="threads of the crowd kernels (default: numba's, all cores; training uses 1)")
     args = ap.parse_args()
+    if args.threads is not None:
+        from scorecard.simulator import kernels
+
+        kernels.set_threads(args.threads)
+    crowd = None if args.rho_max is None else {"rho_max": args.rho_max}
     if args.policies:
         policy_costs()
         return
@@ -81,7 +93,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for policy in ("random-28", "random-29 cold", "random-29 warm"):
         for n in (1, 16):
-            res = [run(n, args.steps, policy, seed=r) for r in range(args.repeats)]
+            res = [run(n, args.steps, policy, seed=r, crowd=crowd) for r in range(args.repeats)]
             sps = statistics.median(r[0] for r in res)
             share = {k: statistics.median(r[1][k] for r in res) for k in res[0][1]}
             other = share["other"] + share["python/env glue"]
