@@ -39,7 +39,7 @@ def make_env_factory(kind: str, map_pool: int | None) -> Any:
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
-                  threads: int, pipeline: bool = False) -> Any:
+                  threads: int, pipeline: bool) -> Any:
     from scorecard.trainer.config import TrainConfig
 
     return TrainConfig.model_validate({
@@ -49,62 +49,29 @@ def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: f
 
 
 def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
-               stop_logit_init: float = 0.0) -> dict:
+               stop_logit_init: float = 0.0, threads: int = 1, pipeline: bool = False) -> dict:
+    """Our trainer's loop: rollouts from the worlds in this process, or (pipeline) from a worker
+    process one update ahead (trainer/collector.py), then GAE and the PPO update."""
     from scorecard.trainer.agent import Agent
-    from scorecard.trainer.config import AgentConfig, PPOConfig
-    from scorecard.trainer.envs import obs_dims, obs_layout
-    from scorecard.trainer.gae import compute_gae
-    from scorecard.trainer.ppo import ppo_update
-    from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-
-    envs = factory(num_envs, rho, 0)
-    obs, _ = envs.reset(seed=0)
-    # stop_logit_init 0 by default: the same near-uniform initial policy as the peer's, so both
-    # see the same episode lengths (and simulator reset load) from a fresh start.
-    agent = Agent(AgentConfig(hidden_size=hidden, stop_logit_init=stop_logit_init),
-                  **obs_dims(envs))
-    cfg = PPOConfig(num_envs=num_envs, num_steps=num_steps)
-    opt = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
-    storage = RolloutStorage(num_steps, num_envs, obs_layout(envs), hidden)
-    state = RolloutState.initial(obs, agent)
-    t_roll, t_upd = [], []
-    for i in range(updates + 1):  # the first iteration is warm-up
-        t0 = time.perf_counter()
-        state, _ = collect_rollout(envs, agent, storage, state)
-        t1 = time.perf_counter()
-        storage.advantages, storage.returns = compute_gae(
-            storage.rewards, storage.values, storage.terminated, storage.truncated,
-            storage.final_values, storage.next_value)
-        ppo_update(agent, opt, storage, cfg)
-        t2 = time.perf_counter()
-        if i:
-            t_roll.append(t1 - t0)
-            t_upd.append(t2 - t1)
-    envs.close()
-    return _result("ours (PPO-GRU)", num_envs * num_steps, t_roll, t_upd,
-                   sum(p.numel() for p in agent.parameters()))
-
-
-def bench_ours_pipelined(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int,
-                         hidden: int, stop_logit_init: float = 0.0, threads: int = 1) -> dict:
-    """The same loop as bench_ours with the rollouts from a worker process, one update ahead."""
-    from scorecard.trainer.agent import Agent
-    from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
+    from scorecard.trainer.collector import InlineCollector, PipelinedCollector, RolloutPlan
     from scorecard.trainer.gae import compute_gae
     from scorecard.trainer.ppo import ppo_update
     from scorecard.trainer.rollout import RolloutStorage
 
-    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, pipeline=True)
+    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, pipeline)
     plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
-    pipe = PipelinedCollector(cfg, factory, plan, torch_seed=0)
+    collector = (PipelinedCollector(cfg, factory, plan, torch_seed=0) if pipeline
+                 else InlineCollector(cfg, factory, plan))
     try:
-        agent = Agent(cfg.agent, **pipe.obs_dims)
+        # stop_logit_init 0 by default: the same near-uniform initial policy as the peer's, so
+        # both see the same episode lengths (and simulator reset load) from a fresh start.
+        agent = Agent(cfg.agent, **collector.obs_dims)
         opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
-        storage = RolloutStorage(num_steps, num_envs, pipe.obs_layout, hidden)
+        storage = RolloutStorage(num_steps, num_envs, collector.obs_layout, hidden)
         t_roll, t_upd, t_wall = [], [], []
         for i in range(updates + 1):  # the first iteration is warm-up
             t0 = time.perf_counter()
-            pipe.collect(agent, storage, plan, plan if i < updates else None)
+            collector.collect(agent, storage, plan, plan if i < updates else None)
             t1 = time.perf_counter()
             storage.advantages, storage.returns = compute_gae(
                 storage.rewards, storage.values, storage.terminated, storage.truncated,
@@ -112,13 +79,14 @@ def bench_ours_pipelined(factory: Any, rho: float, num_envs: int, num_steps: int
             ppo_update(agent, opt, storage, cfg.ppo)
             t2 = time.perf_counter()
             if i:
-                t_roll.append(pipe.rollout_seconds)
+                t_roll.append(collector.rollout_seconds)  # the worker's own time when pipelined
                 t_upd.append(t2 - t1)
                 t_wall.append(t2 - t0)
     finally:
-        pipe.close()
-    return _result("ours-pipelined (2 processes)", num_envs * num_steps, t_roll, t_upd,
-                   sum(p.numel() for p in agent.parameters()), t_wall)
+        collector.close()
+    name = "ours-pipelined (2 processes)" if pipeline else "ours (PPO-GRU)"
+    return _result(name, num_envs * num_steps, t_roll, t_upd,
+                   sum(p.numel() for p in agent.parameters()), t_wall if pipeline else None)
 
 
 class _SB3Adapter:
@@ -247,11 +215,11 @@ def main() -> None:
     for name in args.order.split(","):
         if name == "ours":
             results.append(bench_ours(factory, args.rho, args.envs, args.steps, args.updates,
-                                      args.hidden, args.stop_logit_init))
+                                      args.hidden, args.stop_logit_init, args.threads))
         elif name == "pipelined":
-            results.append(bench_ours_pipelined(factory, args.rho, args.envs, args.steps,
-                                                args.updates, args.hidden, args.stop_logit_init,
-                                                args.threads))
+            results.append(bench_ours(factory, args.rho, args.envs, args.steps, args.updates,
+                                      args.hidden, args.stop_logit_init, args.threads,
+                                      pipeline=True))
         elif name == "sb3" and not args.skip_sb3:
             results.append(bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
                                      args.hidden))

@@ -156,7 +156,7 @@ def _get(conn: Connection) -> Any:
 
 def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: EnvFactory,
                  first: RolloutPlan, torch_seed: int) -> None:
-    """The worker's loop: (weights, plan) in, (plan, storage, episodes, seconds) out."""
+    """The worker's loop: (weights, plan) in, (storage, episodes, seconds) out."""
     try:
         torch.set_num_threads(cfg.run.torch_threads)
         if isinstance(factory, SimulatorFactory):  # as the trainer does for its own worlds
@@ -178,7 +178,7 @@ def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: 
             t0 = time.perf_counter()
             finished = worlds.collect(agent, storage, plan)
             seconds = time.perf_counter() - t0
-            _put(send, ("rollout", plan, storage_payload(storage), finished, seconds))
+            _put(send, ("rollout", storage_payload(storage), finished, seconds))
         worlds.close()
     except Exception:  # noqa: BLE001 - everything goes back to the trainer, which raises it
         try:
@@ -259,7 +259,7 @@ class PipelinedCollector:
         if self._pending != plan:
             raise RuntimeError(f"the worker is collecting {self._pending}, asked for {plan}")
         t0 = time.perf_counter()
-        _, _, payload, finished, self.rollout_seconds = self._receive("rollout")
+        _, payload, finished, self.rollout_seconds = self._receive("rollout")
         self.wait_seconds = time.perf_counter() - t0
         self._pending = None
         load_storage_payload(storage, payload)
