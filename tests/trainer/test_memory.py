@@ -178,14 +178,13 @@ def test_observation_query_ablations(query, dim):
 
 # --- deployment: online labelling ----------------------------------------------------------------
 
-def _trace(n=10, collide_at=(), reward=0.1):
+def _trace(n=10, collide_at=()):
     tr = EpisodeTrace()
     for t in range(n):
         tr.states.append(torch.full((4,), float(t)))
         tr.actions.append(t)
         tr.values.append(0.25 * t)  # exact in float32: equal |dV| everywhere
         tr.human_collision.append(t in collide_at)
-        tr.rewards.append(reward)
     return tr
 
 
@@ -210,9 +209,12 @@ def test_online_labelling_strategies_on_scripted_episodes():
     assert failed.q.tolist() == [-1.0, -1.0]        # a failed episode: all -1
     value = select_online(_trace(), True, True, cfg.model_copy(update={"labels": "value"}))
     assert value.q.tolist() == pytest.approx([math.tanh(2.25), math.tanh(0.0)])
-    sign = select_online(_trace(reward=-0.5), True, True,
-                         cfg.model_copy(update={"labels": "sign_return"}))
-    assert sign.q.tolist() == [-1.0, -1.0]          # sgn(R) ignores success
+    # sgn(R) of the deployment reward r': the terminal outcome alone, blind to the collision
+    # at step 0 that the rule marks.
+    sign_cfg = cfg.model_copy(update={"labels": "sign_return"})
+    assert select_online(_trace(collide_at=(0,)), True, True, sign_cfg).q.tolist() == [1.0, 1.0]
+    assert select_online(_trace(), False, False, sign_cfg).q.tolist() == [-1.0, -1.0]
+    assert not hasattr(EpisodeTrace(), "rewards")  # the training reward never reaches a label
     gae = select_online(_trace(), True, False, cfg.model_copy(update={"scoring": "sparse_gae"}))
     assert len(gae.q) == 2
 

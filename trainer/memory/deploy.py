@@ -96,7 +96,6 @@ class MemoryPolicy(AgentPolicy):
             if not active[i]:
                 continue
             trace.human_collision.append(bool(hc[i]))
-            trace.rewards.append(float(reward[i]))
             if terminated[i] or truncated[i]:
                 self._store(trace, bool(success[i]), bool(terminated[i]))
                 self.traces[i] = EpisodeTrace()

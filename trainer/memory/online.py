@@ -3,7 +3,10 @@
 During evaluation episodes, with no gradient step: when an episode ends, its steps are scored
 by a surprise heuristic, the top p% are stored in the online buffer, labelled by one of three
 strategies. The scoring and labelling use only what a deployed robot knows (its critic, its
-own collisions, whether it reached the goal), never the simulator's training reward.
+own collisions, whether the episode ended at the goal), never the simulator's training reward:
+the trace does not even keep it. `sign_return` is the sign of the episode's return under the
+paper's deployment reward r' (+1 at the last step on success, -1 otherwise), the reward sparse
+GAE scores with: +1 for a success, -1 for an episode that ended anywhere else or timed out.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ class OnlineConfig(BaseModel):
                              "end only; value_td: |V_{t+1} - V_t|")
     labels: Labeling = Field("rule", description="rule: -1 for a human collision at t_n or a "
                              "failed episode, +1 otherwise (the paper's choice); value: tanh(V_t); "
-                             "sign_return: sgn of the episode's return")
+                             "sign_return: sgn of the episode's return under the deployment "
+                             "reward r' (+1 on success, -1 otherwise): the terminal outcome alone")
     top_p: float = Field(0.05, gt=0, le=1)
     lookahead: int = Field(6, ge=0, description="k, as in training")
     gamma: float = 0.99
@@ -43,7 +47,6 @@ class EpisodeTrace:
     actions: list[int] = field(default_factory=list)
     values: list[float] = field(default_factory=list)
     human_collision: list[bool] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -64,7 +67,8 @@ def label(trace: EpisodeTrace, picks: np.ndarray, success: bool, how: Labeling) 
         return np.where(bad, -1.0, 1.0)
     if how == "value":
         return np.tanh(np.asarray(trace.values)[picks])
-    return np.full(len(picks), float(np.sign(sum(trace.rewards))))
+    # sgn(R) with R the return of r': the outcome of the episode, the same for all its steps.
+    return np.full(len(picks), 1.0 if success else -1.0)
 
 
 def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: OnlineConfig
