@@ -42,7 +42,6 @@ class Agent(nn.Module):
             if cfg.extra_features != memory.feature_dim:
                 raise ValueError("agent.extra_features must equal memory.feature_dim")
             self.memory = MemoryHeads(memory, self.query_dim(memory.query), cfg.num_actions)
-        self.extra_scale = memory.input_scale if self.memory is not None else 1.0
         self.gru = nn.GRU(self.encoder.out_features + cfg.extra_features, cfg.hidden_size)
         for name, p in self.gru.named_parameters():
             if "weight" in name:
@@ -83,8 +82,8 @@ class Agent(nn.Module):
         if self.cfg.extra_features:
             if extra is None:  # context = 0: the memory feature zeroed
                 extra = x.new_zeros(*x.shape[:-1], self.cfg.extra_features)
-            elif self.extra_scale != 1.0:
-                extra = extra * self.extra_scale
+            elif self.memory is not None:
+                extra = self.memory.gru_feature(extra)
             x = torch.cat([x, extra], dim=-1)
         return x
 

@@ -156,6 +156,28 @@ class MemoryConfig(_Strict):
         0.0, ge=0, description="fine-tuning from a memoryless checkpoint: the GRU's new memory "
         "columns start at this times their fresh orthogonal init. 0 starts from exactly the "
         "baseline's behaviour, but zero columns pass no gradient back to the heads at first")
+    # Departures from the paper's recipe, each off by default (an ablation row of its own).
+    input_norm: bool = Field(
+        False, description="RMS-normalise m_hat at the GRU input, with a learned per-feature "
+        "gain (starting at 1): its drive then compares with the observation features' whatever "
+        "the scale f_m ends up at. A zero m_hat (empty buffer, context = 0) stays zero")
+    max_grad_norm: float | None = Field(
+        None, gt=0, description="clip the memory heads' and the GRU memory columns' gradients "
+        "to this norm on their own, outside the PPO global clip (None: one global clip, as in "
+        "the paper). The critic dominates the global norm, so its clip shrinks the heads' "
+        "gradients below Adam's eps")
+    adam_eps: float | None = Field(
+        None, gt=0, description="Adam's eps for the memory heads' parameter group (None: the "
+        "trainer's 1e-5); heads whose gradients fall below eps barely move")
+    signed_action: bool = Field(
+        False, description="each scorecard also carries q_n * E[a_n], its action signed by its "
+        "label (emulate at +1, avoid at -1), so m_hat holds the label-weighted action "
+        "histogram. The paper's m_n is linear in the action and the label separately, and "
+        "their alpha-weighted means cannot say which retrieved action went well")
+    learn_tau: bool = Field(
+        False, description="learn the retrieval temperature (log tau, starting at `tau`); the "
+        "service is queried with the current value")
+    tau_min: float = Field(0.01, gt=0, description="lower bound of a learned tau")
 
 
 class TeacherConfig(_Strict):

@@ -37,9 +37,16 @@ class Minibatch:
     aux: dict[str, torch.Tensor]  # plug-ins' per-step tensors (RolloutStorage.aux)
 
 
-# Hooks for the memory module: recompute the extra GRU input differentiably, add a loss term.
+# Hooks for the memory module: recompute the extra GRU input differentiably, add a loss term,
+# clip the gradients its own way (returning diagnostics, averaged over the minibatches).
 ExtraProvider = Callable[[Minibatch], torch.Tensor]
 AuxLoss = Callable[[Minibatch, AgentOutput], torch.Tensor]
+GradClip = Callable[[Agent, float], dict[str, float]]
+
+
+def clip_global(agent: Agent, max_norm: float) -> dict[str, float]:
+    """The default: one clip over the whole agent's gradient."""
+    return {"grad_norm": float(nn.utils.clip_grad_norm_(agent.parameters(), max_norm))}
 
 
 def _to_sequences(x: torch.Tensor, chunks: int) -> torch.Tensor:
@@ -82,7 +89,8 @@ def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
 def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutStorage,
                cfg: PPOConfig, extra_provider: ExtraProvider | None = None,
                aux_loss: AuxLoss | None = None,
-               action_mask: torch.Tensor | None = None) -> dict[str, float]:
+               action_mask: torch.Tensor | None = None,
+               grad_clip: GradClip | None = None) -> dict[str, float]:
     """Run `update_epochs` epochs over `num_minibatches` minibatches; return diagnostics."""
     data = make_sequences(storage, cfg.bptt_len)
     num_seq = data.actions.shape[1]
@@ -90,6 +98,7 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
     stats: dict[str, list[float]] = {k: [] for k in
                                      ("policy_loss", "value_loss", "entropy", "approx_kl",
                                       "clipfrac", "aux_loss")}
+    clip = grad_clip or clip_global
     for _ in range(cfg.update_epochs):
         order = torch.randperm(num_seq)
         for start in range(0, num_seq, per_mb):
@@ -126,7 +135,8 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
 
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+            for k, v in clip(agent, cfg.max_grad_norm).items():
+                stats.setdefault(k, []).append(v)
             optimizer.step()
 
             for k, v in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy),

@@ -288,15 +288,24 @@ def influence_table(checkpoints: list[str], episodes: int = 30) -> str:
     from .memory.influence import memory_influence
 
     lines = ["| run | decisions | greedy action changed by m_hat | mean KL(with, without) | "
-             "GRU memory / observation column norm |", "|---|---:|---:|---:|---:|"]
+             "input share | alpha entropy / top weight | GRU memory / observation column norm | "
+             "last grad norm f_c / f_m / GRU memory columns |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for ckpt in checkpoints:
         d = memory_influence(ckpt, episodes=episodes)
         run = "/".join(Path(ckpt).parts[-3:-1])
+        grads = " / ".join(f"{d[k]:.2e}" if k in d else "n.a." for k in
+                           ("grad_norm/f_c", "grad_norm/f_m", "grad_norm/gru_memory_columns"))
         lines.append(f"| {run} | {d['decisions']:.0f} | {100 * d['greedy_action_changed']:.2f}% | "
-                     f"{d['mean_kl']:.2e} | {d['gru_memory_column_norm']:.3f} / "
-                     f"{d['gru_observation_column_norm']:.3f} |")
+                     f"{d['mean_kl']:.2e} | {100 * d['input_share']:.2f}% | "
+                     f"{d['alpha_entropy']:.3f} / {d['top_alpha']:.3f} | "
+                     f"{d['gru_memory_column_norm']:.3f} / "
+                     f"{d['gru_observation_column_norm']:.3f} | {grads} |")
     return ("Each decision of the memory agent with its trained buffer against the same decision "
-            f"with m_hat zeroed (first {episodes} `id` episodes, same h and o).\n\n"
+            f"with m_hat zeroed (first {episodes} `id` episodes, same h and o). Input share: "
+            "||W_mem m_hat|| / ||W_obs x|| at the GRU input. Alpha: the service's weights over "
+            "the top K (uniform: entropy log K, top weight 1/K). Grad norms: the last update "
+            "the run logged, before clipping (n.a.: a run from before they were logged).\n\n"
             + "\n".join(lines) + "\n")
 
 

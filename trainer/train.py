@@ -24,7 +24,9 @@ from .collector import InlineCollector, PipelinedCollector, plan_at
 from .curriculum import Curriculum
 from .envs import EnvFactory, SimulatorFactory, set_sim_threads
 from .gae import compute_gae
+from .memory.gradients import MemoryGradClip
 from .memory.runtime import TrainingMemory
+from .memory.usage import rollout_usage
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutStorage
@@ -82,7 +84,10 @@ def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
     groups = [{"params": rest, "lr": lr, "initial_lr": lr}]
     if memory:
         mlr = cfg.memory.learning_rate or lr
-        groups.append({"params": memory, "lr": mlr, "initial_lr": mlr})
+        group = {"params": memory, "lr": mlr, "initial_lr": mlr}
+        if cfg.memory.adam_eps is not None:
+            group["eps"] = cfg.memory.adam_eps
+        groups.append(group)
     return groups
 
 
@@ -105,9 +110,7 @@ def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: 
 def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, float]:
     valid = storage.aux["mem_valid"]
     stats = memory.client.get_buffer(memory.buffer)
-    alpha = storage.aux["mem_alpha"]
-    top = alpha.max(-1).values[valid.any(-1)]
-    return {"size": float(stats.size), "top_alpha": float(top.mean()) if len(top) else 0.0,
+    return {"size": float(stats.size), "tau": memory.heads.tau_value(),
             "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
 
 
@@ -239,6 +242,8 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     t0 = time.perf_counter()
     finished = collector.collect(agent, storage, plan, next_plan,
                                  extra_fn=memory.rollout_extra if memory is not None else None)
+    # Whether the memory is used, by the policy that collected the rollout (before the update).
+    usage = rollout_usage(agent, storage, mask) if memory is not None else {}
     t1 = time.perf_counter()
     apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
                               cfg.env.failed_stop_penalty_per_m)
@@ -251,8 +256,9 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     stats = ppo_update(
         agent, optimizer, storage, p, action_mask=mask,
         extra_provider=memory.update_extra if memory is not None else None,
-        aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss))
-    mem_scalars = memory_stats(memory, storage) if memory is not None else {}
+        aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss),
+        grad_clip=MemoryGradClip(cfg.memory.max_grad_norm) if memory is not None else None)
+    mem_scalars = {**usage, **memory_stats(memory, storage)} if memory is not None else {}
     if memory is not None and cfg.memory.rekey:
         memory.rekey()
     t2 = time.perf_counter()
@@ -260,7 +266,8 @@ def _iteration(loop: _Loop, global_step: int) -> int:
 
     loop.window.extend(finished)
     loop.episodes.extend(finished)
-    scalars = {f"loss/{k}": v for k, v in stats.items()}
+    # The memory's gradient norms come back from the update already named memory/...
+    scalars = {k if k.startswith("memory/") else f"loss/{k}": v for k, v in stats.items()}
     scalars.update(_window_stats(loop.window))
     scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
     if teacher_loss is not None:

@@ -50,12 +50,22 @@ def retrieve_pooled(client: MemoryClient, buffer: str, agent: Agent, h_prev: tor
     heads = heads_of(agent)
     with torch.no_grad():
         query = heads.project(agent.query_features(h_prev, obs))
-        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.cfg.tau)
+        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.tau_value())
         nonempty = torch.full((query.shape[0],), r.k > 0)
         m_hat = heads.pooled_from_service(torch.as_tensor(r.pooled_key),
                                           torch.as_tensor(r.pooled_action_hist),
-                                          torch.as_tensor(r.pooled_q), nonempty)
+                                          torch.as_tensor(r.pooled_q), nonempty,
+                                          signed_histogram(r, heads.num_actions))
     return m_hat, r
+
+
+def signed_histogram(r: Retrieval, num_actions: int) -> torch.Tensor:
+    """sum_n alpha_n q_n onehot(a_n) per query (B, A), from the retrieval's per-entry columns."""
+    hist = torch.zeros(r.batch_size, num_actions)
+    if r.k:
+        hist.scatter_add_(1, torch.as_tensor(r.actions).long(),
+                          torch.as_tensor(r.weights * r.q, dtype=torch.float32))
+    return hist
 
 
 def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
@@ -107,7 +117,7 @@ class TrainingMemory:
         """ExtraFn for `collect_rollout`: m_hat_t for every world; records step t's retrieval."""
         feats = self.agent.query_features(h_prev, obs)
         r = self.client.query(self.buffer, self.heads.project(feats).numpy(), k=self.cfg.top_k,
-                              tau=self.cfg.tau, include_states=True)
+                              tau=self.heads.tau_value(), include_states=True)
         states, actions, q, valid = entries_from_retrieval(r, self.cfg.top_k, self.heads.query_dim)
         m_hat, alpha = self.heads.pooled_from_entries(feats, states, actions, q, valid)
         if t is not None and self.storage is not None:
