@@ -1,0 +1,84 @@
+agent:
+  hidden_size: 32
+  scan_channels:
+  - 4
+  - 8
+  - 8
+  scan_features: 16
+  scan_max_range: 8.0
+  goal_features: 16
+  odom_features: 8
+  action_embed: 4
+  human_dim: 8
+  human_heads: 2
+  human_features: 8
+  extra_features: 8
+  num_actions: 2
+  stop_action: 0
+  stop_logit_init: 0.0
+ppo:
+  num_envs: 16
+  num_steps: 32
+  total_steps: 61440
+  learning_rate: 0.001
+  anneal_lr: true
+  gamma: 0.0
+  gae_lambda: 0.95
+  update_epochs: 4
+  num_minibatches: 2
+  bptt_len: null
+  norm_adv: true
+  clip_coef: 0.2
+  clip_vloss: false
+  ent_coef: 0.05
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  hidden_history: 8
+env:
+  sim: {}
+  curriculum: []
+  failed_stop_penalty: 0.0
+  failed_stop_penalty_per_m: 0.0
+run:
+  seed: 1
+  torch_threads: 1
+  sim_threads: 1
+  run_dir: runs/memory_probe/probe_agent-seed1
+  checkpoint_every: 1000000
+  init_from: null
+  eval_episodes: 0
+  pipeline: false
+memory:
+  enabled: true
+  address: memory://
+  buffer: train
+  capacity: 256
+  top_k: 5
+  tau: 1.0
+  lookahead: 0
+  top_p: 0.5
+  query: obs
+  proj_hidden: 32
+  proj_dim: 16
+  action_embed: 16
+  value_embed: 8
+  feature_dim: 8
+  orth_coef: 1.0
+  orth_samples: 256
+  rekey: false
+  learning_rate: null
+  input_scale: 1.0
+  column_gain: 0.0
+  input_norm: false
+  max_grad_norm: null
+  adam_eps: null
+  signed_action: true
+  learn_tau: false
+  tau_min: 0.01
+teacher:
+  kind: none
+  coef: 1.0
+  anneal_steps: null
+  floor: 0.0
+  clear_radius: null
+  lost_after: null
