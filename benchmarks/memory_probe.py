@@ -14,8 +14,8 @@ a real `scorecard serve` (uvicorn) on loopback.
     .venv/bin/python benchmarks/memory_probe.py --variants probe_agent --seeds 1 --ship checkpoints/memory_probe
 
 Prints a markdown table and writes benchmarks/results/memory_probe.json (every seed's scores).
-`--ship DIR` keeps the trained run of the first variant and seed in DIR (the checkpoint the
-test suite evaluates).
+Training runs go to runs/memory_probe/VARIANT-seedN; `--ship DIR` copies the first variant's
+first seed to DIR (the checkpoint the test suite evaluates).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from multiprocessing import get_context
 import platform
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -115,6 +114,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--ship", type=Path, default=None, help="keep the first run here")
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (one core each)")
+    ap.add_argument("--runs", type=Path, default=Path("runs/memory_probe"),
+                    help="where the training runs go (relative: their configs name no machine)")
     args = ap.parse_args()
     names = [n.strip() for n in args.variants.split(",") if n.strip()]
     unknown = sorted(set(names) - set(VARIANTS))
@@ -125,10 +126,10 @@ def main() -> None:
 
     start = time.time()
     jobs = [(name, VARIANTS[name], seed) for name in names for seed in seeds]
-    with tempfile.TemporaryDirectory() as tmp, local_service() as url, ProcessPoolExecutor(
-            args.jobs, mp_context=get_context("spawn")) as pool:
+    with local_service() as url, ProcessPoolExecutor(args.jobs,
+                                                     mp_context=get_context("spawn")) as pool:
         futures = [pool.submit(run_one, name, overrides, seed, args.instances,
-                               None if args.no_http or seed != seeds[0] else url, Path(tmp))
+                               None if args.no_http or seed != seeds[0] else url, args.runs)
                    for name, overrides, seed in jobs]
         rows = []
         for future in futures:  # in job order
