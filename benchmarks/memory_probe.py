@@ -105,6 +105,20 @@ def summarise(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _previous(args: argparse.Namespace) -> dict[str, Any]:
+    """The invocations and runs of the results file to add to (`--append`), else none."""
+    if not args.append or not args.out.exists():
+        return {"invocations": [], "runs": []}
+    data = json.loads(args.out.read_text())
+    if "invocations" not in data:  # a file of one invocation, before runs named theirs
+        runs = data.pop("runs")
+        data.pop("table", None)
+        for row in runs:
+            row["invocation"] = 0
+        return {"invocations": [data], "runs": runs}
+    return data
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names")
@@ -113,6 +127,8 @@ def main() -> None:
     ap.add_argument("--no-http", action="store_true", help="skip the scores over HTTP")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--ship", type=Path, default=None, help="keep the first run here")
+    ap.add_argument("--append", action="store_true",
+                    help="add these runs to the results file instead of replacing it")
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (one core each)")
     ap.add_argument("--runs", type=Path, default=Path("runs/memory_probe"),
                     help="where the training runs go (relative: their configs name no machine)")
@@ -143,15 +159,22 @@ def main() -> None:
                 shutil.copytree(row["run_dir"], args.ship, ignore=shutil.ignore_patterns("last*"))
             row.pop("run_dir")
             rows.append(row)
+    command = "python benchmarks/memory_probe.py " + " ".join(sys.argv[1:])
+    invocation = {"command": command.strip(), "git_revision": git_revision(ROOT),
+                  "machine": f"{platform.machine()}, {platform.python_version()}, "
+                             f"torch {torch.__version__}",
+                  "wall_min": round((time.time() - start) / 60, 1)}
+    previous = _previous(args)
+    for row in rows:
+        row["invocation"] = len(previous["invocations"])  # which command made it
+    invocations = previous["invocations"] + [invocation]
+    rows = previous["runs"] + rows
+    rows.sort(key=lambda r: (list(VARIANTS).index(r["variant"]), r["seed"]))
     table = summarise(rows)
     print("\n" + table)
-    command = "python benchmarks/memory_probe.py " + " ".join(sys.argv[1:])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
-        "command": command.strip(), "git_revision": git_revision(ROOT),
-        "machine": f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
-        "wall_min": round((time.time() - start) / 60, 1), "table": table, "runs": rows},
-        indent=1))
+    args.out.write_text(json.dumps({"invocations": invocations, "table": table, "runs": rows},
+                                   indent=1))
     print(f"wrote {args.out}")
 
 
