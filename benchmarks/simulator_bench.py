@@ -1,55 +1,318 @@
-"""Simulator throughput: aggregate decision steps/s for 1 and 16 worlds at density 0.2, random policy.
+"""Simulator throughput and where its time goes, optionally against another revision in one run.
 
-Prints median steps/s over repeats and the share of time per stage (crowd, physics, LiDAR,
-observation, resets, other). "random-28" draws uniformly among the 28 non-STOP actions (episodes
-run to the step budget); "random-29" includes STOP, so episodes last ~29 decisions and resets
-dominate. Resets are measured twice: "cold" draws maps from the default 256-map pool, so most
-resets generate a map and its crowd fields (what the first hours of training see); "warm" uses
-a 16-map pool that is already cached, so a reset costs episode sampling (goal fast-marching
-field), crowd spawn and the episode record (T* path).
+Each scenario steps a vector env with a random policy and reports aggregate decision steps/s
+(median over repeats), the cost of an episode start per world (median and p99), and a breakdown
+of the time into stages. "random-28" draws among the 28 non-STOP actions (episodes run to the
+step budget); "random-29" includes STOP, so episodes last ~29 decisions and episode starts
+dominate. "cold" draws maps from the default 256-map pool (most starts generate a map and its
+crowd fields, as in the first hours of training); "warm" uses a 16-map pool that is already
+cached (what `benchmarks/trainer_bench.py --map-pool 16` trains on). "+goals16" adds
+`goals_per_map: 16` (goal fields kept per map).
 
-    python benchmarks/simulator_bench.py [--steps 150] [--repeats 3]
-    python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1   # densities and threads as in training
+    python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1            # as in training
+    python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1 --ref REV  # REV side by side
     python benchmarks/simulator_bench.py --policies   # cost of each scripted policy's decision
 
-`--policies` times one call of every scripted baseline (simulator/baselines.py) for 16 worlds at
-density 0.2, the worlds driven by random non-STOP actions between calls: the cost a trainer pays
-per rollout step to label it with a teacher (trainer/teacher.py).
+`--ref REV` runs the same scenarios on the simulator of git revision REV (checked out into a
+temporary folder) in alternating subprocesses, so both columns share the machine's state.
+`--json PATH` writes every repeat's raw figures.
+
+The breakdown comes from a second pass with timing wrappers around the simulator's functions
+(exclusive time: a function's share excludes the wrapped functions it calls):
+crowd (the crowd model's steps), physics (pymunk steps), LiDAR, observation (goal, odometry,
+people traces), world step (drive model, proxies, contacts, reward, termination), env glue (the
+vector env's own bookkeeping), and for episode starts: map generation (maps and their crowd
+fields, cache misses), goal field (fast marching), start/goal sampling, crowd rebuild, physics
+rebuild, world reset (the rest of a world's reset), reset observation (observing the worlds that
+started again) and episode record (its T* path).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from scorecard.simulator import SimConfig, make_vector_env
+STAGES = ("crowd", "physics", "lidar", "observation", "world step", "env glue", "map generation",
+          "goal field", "start/goal sampling", "crowd rebuild", "physics rebuild", "world reset",
+          "reset observation", "episode record")
+SCENARIOS = {  # name -> (worlds, policy, pool, goals_per_map)
+    "16 | random-28": (16, "random-28", 16, None),
+    "16 | random-29 warm": (16, "random-29", 16, None),
+    "16 | random-29 cold": (16, "random-29", 256, None),
+    "1 | random-29 warm": (1, "random-29", 16, None),
+    "16 | random-29 warm +goals16": (16, "random-29", 16, 16),
+    "16 | random-29 cold +goals16": (16, "random-29", 256, 16),
+}
+DEFAULT_SCENARIOS = list(SCENARIOS)
 
 
-def run(num_envs: int, steps: int, policy: str, seed: int,
-        crowd: dict | None = None) -> tuple[float, dict[str, float]]:
-    warm = policy.endswith("warm")
-    cfg = SimConfig(crowd=crowd or {"density": 0.2}, map_pool_size=16 if warm else 256)
-    env = make_vector_env(num_envs, cfg, seed=seed)
-    env.reset()
-    rng = np.random.default_rng(seed)
+class StageTimer:
+    """Exclusive seconds per stage from wrappers around functions; a stage marked `swallow`
+    also takes the time of everything it calls."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self._stack: list[list[float]] = []  # [start, child seconds, swallow]
+        self._undo: list[Callable[[], None]] = []
+
+    def wrap(self, owner: Any, name: str, stage: str | Callable[[], str], swallow: Callable[[], bool] | None = None
+             ) -> None:
+        fn = owner[name] if isinstance(owner, dict) else getattr(owner, name)
+        timer = self
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if timer._stack and timer._stack[-1][2]:
+                return fn(*args, **kwargs)  # inside a swallowing stage: counted there
+            frame = [time.perf_counter(), 0.0, bool(swallow and swallow())]
+            label = stage if isinstance(stage, str) else stage()
+            timer._stack.append(frame)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                timer._stack.pop()
+                spent = time.perf_counter() - frame[0]
+                timer.seconds[label] += spent - frame[1]
+                if timer._stack:
+                    timer._stack[-1][1] += spent
+
+        if isinstance(owner, dict):
+            owner[name] = timed
+            self._undo.append(lambda: owner.__setitem__(name, fn))
+        else:
+            setattr(owner, name, timed)
+            self._undo.append(lambda: setattr(owner, name, fn))
+
+    def undo(self) -> None:
+        for f in reversed(self._undo):
+            f()
+        self._undo.clear()
+
+
+@contextmanager
+def stage_timer() -> Iterator[StageTimer]:
+    """Wrap the simulator's functions by name (present in every revision this compares)."""
+    from scorecard.simulator import crowd, episodes, maps, physics, vector_env, world
+
+    t = StageTimer()
+    started = {"flag": False}
+
+    def reset_observation() -> bool:
+        flag, started["flag"] = started["flag"], False
+        return flag
+
+    def mark_start(fn: Callable) -> Callable:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            started["flag"] = True
+            return fn(*args, **kwargs)
+        return run
+
+    t.wrap(crowd.CrowdBatch, "advance", "crowd")
+    t.wrap(physics.PhysicsSpace, "step", "physics")
+    t.wrap(world, "scan", "lidar")
+    swallowing = {"now": False}
+
+    def observe_stage() -> str:
+        swallowing["now"] = reset_observation()
+        return "reset observation" if swallowing["now"] else "observation"
+
+    t.wrap(world.BatchedWorld, "observe", observe_stage, swallow=lambda: swallowing["now"])
+    t.wrap(world.BatchedWorld, "step", "world step")
+    t.wrap(vector_env.CrowdNavVectorEnv, "step", "env glue")
+    t.wrap(maps, "generate_map", "map generation")
+    t.wrap(world, "crowd_context", "map generation")
+    t.wrap(episodes, "distance_field", "goal field")
+    t.wrap(vector_env, "sample_episode", "start/goal sampling")
+    for name in list(crowd.BEHAVIOURS):
+        t.wrap(crowd.BEHAVIOURS, name, "crowd rebuild")
+    t.wrap(crowd.CrowdBatch, "reset_world", "crowd rebuild")
+    t.wrap(physics.PhysicsSpace, "set_geometry", "physics rebuild")
+    t.wrap(physics.PhysicsSpace, "__init__", "physics rebuild")
+    t.wrap(world.BatchedWorld, "reset_world", "world reset")
+    t.wrap(world.BatchedWorld, "record", "episode record")
+    original_start = vector_env.CrowdNavVectorEnv._start
+    vector_env.CrowdNavVectorEnv._start = mark_start(original_start)
+    try:
+        yield t
+    finally:
+        vector_env.CrowdNavVectorEnv._start = original_start
+        t.undo()
+
+
+def _env(scenario: str, rho_max: float | None, seed: int):  # noqa: ANN202
+    from scorecard.simulator import SimConfig, make_vector_env
+
+    n, _, pool, goals = SCENARIOS[scenario]
+    extra = {} if goals is None else {"goals_per_map": goals}
+    crowd = {"density": 0.2} if rho_max is None else {"rho_max": rho_max}
+    cfg = SimConfig(crowd=crowd, map_pool_size=pool, **extra)
+    if goals is not None and pool <= 16:  # warm: the kept goal fields are cached too
+        from scorecard.simulator.episodes import warm_goal_fields
+
+        warm_goal_fields(cfg)
+    return make_vector_env(n, cfg, seed=seed)
+
+
+def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) -> dict[str, Any]:
+    """Steps/s and episode-start times per world (clean pass), stage shares (timed pass)."""
+    n, policy, pool, _ = SCENARIOS[scenario]
     lo = 1 if policy == "random-28" else 0
-    for _ in range(200 if warm else 10):  # JIT, allocations; "warm": fill the map cache
-        env.step(rng.integers(lo, 29, num_envs))
-    tm = env.world.timers
-    tm.__init__()
+
+    def ready_env(seed: int):  # noqa: ANN202
+        env = _env(scenario, rho_max, seed)
+        env.reset()
+        rng = np.random.default_rng(seed)
+        for _ in range(200 if pool <= 16 else 10):  # JIT, allocations; warm: fill the map cache
+            env.step(rng.integers(lo, 29, n))
+        return env, rng
+
+    env, rng = ready_env(seed)
+    starts: list[float] = []
+    start = env._start
+
+    def timed_start(i: int) -> bool:
+        t0 = time.perf_counter()
+        ok = start(i)
+        starts.append(time.perf_counter() - t0)
+        return ok
+
+    env._start = timed_start
     t0 = time.perf_counter()
     for _ in range(steps):
-        env.step(rng.integers(lo, 29, num_envs))
+        env.step(rng.integers(lo, 29, n))
     wall = time.perf_counter() - t0
-    stages = {k: getattr(tm, k) for k in ("crowd", "physics", "lidar", "observation", "reset", "other")}
-    stages["python/env glue"] = max(0.0, wall - sum(stages.values()))
-    return num_envs * steps / wall, {k: v / wall for k, v in stages.items()}
+    out: dict[str, Any] = {
+        "steps_per_s": n * steps / wall,
+        "episode_starts": len(starts),
+        "start_ms_median": 1e3 * statistics.median(starts) if starts else float("nan"),
+        "start_ms_p99": 1e3 * float(np.percentile(starts, 99)) if starts else float("nan"),
+    }
+    env, rng = ready_env(seed + 1000)  # other episodes: none of their goal fields is cached yet
+    with stage_timer() as tm:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(rng.integers(lo, 29, n))
+        wall = time.perf_counter() - t0
+    shares = {k: v / wall for k, v in tm.seconds.items()}
+    shares["outside the env"] = max(0.0, 1.0 - sum(shares.values()))
+    out["shares"] = shares
+    return out
+
+
+def child_main(args: argparse.Namespace) -> None:
+    """One repeat of every scenario, printed as JSON (run in a subprocess per revision)."""
+    if args.threads is not None:
+        from scorecard.simulator import kernels
+
+        kernels.set_threads(args.threads)
+    res = {s: run_scenario(s, args.steps, args.seed, args.rho_max) for s in args.scenarios}
+    print(json.dumps(res))
+
+
+def _import_shim(tree: Path, shim: Path) -> None:
+    """A folder whose scorecard package maps onto `tree`'s source folders (as pyproject does)."""
+    pkg = shim / "scorecard"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    for part in ("simulator", "service", "client", "trainer", "cli"):
+        if (tree / part).is_dir():
+            (pkg / part).symlink_to(tree / part, target_is_directory=True)
+
+
+def _run_child(args: argparse.Namespace, scenarios: list[str], pythonpath: str | None, seed: int) -> dict:
+    cmd = [sys.executable, __file__, "--child", "--steps", str(args.steps), "--seed", str(seed),
+           "--scenarios", ",".join(scenarios)]
+    if args.rho_max is not None:
+        cmd += ["--rho-max", str(args.rho_max)]
+    if args.threads is not None:
+        cmd += ["--threads", str(args.threads)]
+    env = dict(os.environ)
+    if pythonpath:
+        env["PYTHONPATH"] = pythonpath
+    return json.loads(subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout)
+
+
+def _fmt_share(shares: dict[str, float]) -> str:
+    top = sorted(shares.items(), key=lambda kv: -kv[1])
+    return ", ".join(f"{k} {v:.0%}" for k, v in top if v >= 0.02)
+
+
+def compare_main(args: argparse.Namespace) -> None:
+    root = Path(__file__).resolve().parent.parent
+    versions: dict[str, str | None] = {"current": None}
+    tmp = None
+    if args.ref:
+        tmp = tempfile.TemporaryDirectory()
+        tree = Path(tmp.name) / "tree"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), args.ref],
+                       check=True, capture_output=True)
+        _import_shim(tree, Path(tmp.name) / "shim")
+        versions = {args.ref: str(Path(tmp.name) / "shim"), "current": None}
+    runs: dict[str, list[dict]] = {v: [] for v in versions}
+    try:
+        for r in range(args.repeats):
+            for name, path in versions.items():
+                scen = [s for s in args.scenarios if name == "current" or "+goals" not in s]
+                runs[name].append(_run_child(args, scen, path, seed=r))
+                print(f"repeat {r + 1}/{args.repeats}: {name} done", file=sys.stderr, flush=True)
+    finally:
+        if tmp is not None:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(Path(tmp.name) / "tree")],
+                           check=False, capture_output=True)
+            tmp.cleanup()
+
+    def med(name: str, scen: str, key: str) -> float:
+        vals = [run[scen][key] for run in runs[name] if scen in run]
+        return statistics.median(vals) if vals else float("nan")
+
+    def shares(name: str, scen: str) -> dict[str, float]:
+        rows = [run[scen]["shares"] for run in runs[name] if scen in run]
+        return {k: statistics.median(r[k] for r in rows) for k in rows[0]} if rows else {}
+
+    names = list(versions)
+    head = " | ".join(f"{n} steps/s" for n in names)
+    ratio = " | current / ref" if args.ref else ""
+    print(f"| scenario | {head}{ratio} | start ms median / p99 ({' ; '.join(names)}) |")
+    print("|---|" + "---:|" * (len(names) + (1 if args.ref else 0)) + "---|")
+    for scen in args.scenarios:
+        sps = [med(n, scen, "steps_per_s") for n in names]
+        cells = " | ".join("-" if np.isnan(v) else f"{v:,.0f}" for v in sps)
+        rat = ""
+        if args.ref:
+            rat = " | -" if np.isnan(sps[0]) else f" | {sps[-1] / sps[0]:.2f}x"
+        st = " ; ".join("-" if np.isnan(med(n, scen, "start_ms_median")) else
+                        f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
+        print(f"| {scen} | {cells}{rat} | {st} |")
+    print()
+    print("Time shares (median over repeats, stages of 2% or more):")
+    print()
+    print("| scenario | version | shares |")
+    print("|---|---|---|")
+    for scen in args.scenarios:
+        for n in names:
+            sh = shares(n, scen)
+            if sh:
+                print(f"| {scen} | {n} | {_fmt_share(sh)} |")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
+            "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
+            "ref": args.ref, "runs": runs}, indent=1))
 
 
 def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
+    from scorecard.simulator import SimConfig, make_vector_env
     from scorecard.simulator.baselines import BASELINES
 
     env = make_vector_env(num_envs, SimConfig(crowd={"density": 0.2}), seed=seed)
@@ -71,34 +334,35 @@ def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=150)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--policies", action="store_true", help="time the scripted policies instead")
     ap.add_argument("--rho-max", type=float, default=None,
                     help="draw each episode's density from U[0, RHO_MAX] as training does "
                     "(default: a fixed density of 0.2)")
     ap.add_argument("--threads", type=int, default=None,
                     help="threads of the crowd kernels (default: numba's, all cores; training uses 1)")
+    ap.add_argument("--ref", default=None, help="git revision to measure side by side")
+    ap.add_argument("--scenarios", type=lambda s: s.split(","), default=DEFAULT_SCENARIOS,
+                    help="comma-separated scenario names (default: all)")
+    ap.add_argument("--json", default=None, help="write the raw figures here")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.threads is not None:
-        from scorecard.simulator import kernels
-
-        kernels.set_threads(args.threads)
-    crowd = None if args.rho_max is None else {"rho_max": args.rho_max}
+    unknown = [s for s in args.scenarios if s not in SCENARIOS]
+    if unknown:
+        ap.error(f"unknown scenarios {unknown}; choose from {list(SCENARIOS)}")
     if args.policies:
+        if args.threads is not None:
+            from scorecard.simulator import kernels
+
+            kernels.set_threads(args.threads)
         policy_costs()
-        return
-    print("| worlds | policy | decision steps/s (median) | crowd | physics | LiDAR | obs | resets | other+glue |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for policy in ("random-28", "random-29 cold", "random-29 warm"):
-        for n in (1, 16):
-            res = [run(n, args.steps, policy, seed=r, crowd=crowd) for r in range(args.repeats)]
-            sps = statistics.median(r[0] for r in res)
-            share = {k: statistics.median(r[1][k] for r in res) for k in res[0][1]}
-            other = share["other"] + share["python/env glue"]
-            print(f"| {n} | {policy} | {sps:,.0f} | {share['crowd']:.0%} | {share['physics']:.0%} | "
-                  f"{share['lidar']:.0%} | {share['observation']:.0%} | {share['reset']:.0%} | {other:.0%} |")
+    elif args.child:
+        child_main(args)
+    else:
+        compare_main(args)
 
 
 if __name__ == "__main__":

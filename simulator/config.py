@@ -41,6 +41,11 @@ class SimConfig(BaseModel):
     min_geodesic_ratio: float = 1.1  # geodesic / Euclidean below this is "trivially straight"
     straight_keep_prob: float = 0.1  # ...and such pairs are kept with this probability only
     start_goal_margin: float = 0.1  # start/goal keep this much clearance beyond the robot radius
+    goals_per_map: int | None = Field(
+        None, ge=1, description="draw goals from this many fixed cells per map, whose fast-marching "
+        "fields are computed once per map and kept (about 0.1 MB each): an episode start then "
+        "costs no field. None: any free cell, a new field per episode. The named evaluation sets "
+        "always draw from any free cell")
 
     # --- robot ------------------------------------------------------------------------------
     robot_radius: float = 0.3

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -75,8 +75,12 @@ def replay_map(path: str, fps: float, resolution: float) -> Map:
 
 
 def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
-    """Fast-marching field for a goal on the robot's navigable grid, LRU-cached."""
+    """Fast-marching field for a goal on the robot's navigable grid: a goal of the map's fixed
+    goal cells (`goal_cells`) keeps its field with the map, any other is LRU-cached."""
     key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    f = _pinned_fields(m).get(key)
+    if f is not None:
+        return f
     f = _FIELDS.get(key)
     if f is None:
         f = distance_field(m.navigable(robot_radius), np.asarray(goal, float), m.resolution)
@@ -88,6 +92,60 @@ def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> Geodes
     return f
 
 
+def _pinned_fields(m: Map) -> dict[tuple, GeodesicField]:
+    """The goal fields kept with map `m` (its fixed goal cells'), by goal_field's key."""
+    return m.__dict__.setdefault("_pinned_fields", {})
+
+
+def _start_goal_cells(m: Map, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the cells a start or a goal may sit on (cached with the map)."""
+    cache = m.__dict__.setdefault("_start_goal_cells", {})
+    key = (cfg.robot_radius, cfg.start_goal_margin)
+    if key not in cache:
+        nav = m.navigable(cfg.robot_radius)
+        roomy = nav & (m.clearance >= cfg.robot_radius + cfg.start_goal_margin)
+        cache[key] = np.nonzero(roomy if roomy.any() else nav)  # never start or end touching a wall
+    return cache[key]
+
+
+def goal_cells(m: Map, cfg: SimConfig, count: int) -> np.ndarray:
+    """`count` fixed goal cells of map `m` (indices into `_start_goal_cells`), drawn from the
+    map's seed; their goal fields are computed on first use and kept with the map."""
+    cache = m.__dict__.setdefault("_goal_cells", {})
+    key = (cfg.robot_radius, cfg.start_goal_margin, count)
+    if key not in cache:
+        rows, _ = _start_goal_cells(m, cfg)
+        rng = np.random.default_rng([m.seed & 0xFFFFFFFF, 2718, count])
+        cache[key] = rng.choice(len(rows), size=min(count, len(rows)), replace=False)
+    return cache[key]
+
+
+def _pinned_goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
+    key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    pinned = _pinned_fields(m)
+    if key not in pinned:
+        pinned[key] = distance_field(m.navigable(robot_radius), np.asarray(goal, float), m.resolution)
+    return pinned[key]
+
+
+def warm_goal_fields(cfg: SimConfig, map_seeds: Iterable[int] | None = None) -> int:
+    """Compute ahead the kept goal fields of the training maps (`cfg.goals_per_map` per map, for
+    map seeds `map_seeds`, default the whole pool), e.g. before timing or in a worker that starts
+    up; returns how many fields were computed. A no-op without `goals_per_map`."""
+    if cfg.goals_per_map is None:
+        return 0
+    done = 0
+    for seed in range(cfg.map_pool_size) if map_seeds is None else map_seeds:
+        family = cfg.map_family if cfg.map_family != "mixed" else mixed_family(seed)
+        m = cached_map(family, seed, tuple(cfg.map_size), cfg.grid_resolution, cfg.robot_radius)
+        rows, cols = _start_goal_cells(m, cfg)
+        before = len(_pinned_fields(m))
+        for g in goal_cells(m, cfg, cfg.goals_per_map):
+            _pinned_goal_field(m, ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution), cfg.robot_radius)
+        done += len(_pinned_fields(m)) - before
+    return done
+
+
 # ---------------------------------------------------------------------------------------------
 # Sampling
 # ---------------------------------------------------------------------------------------------
@@ -96,16 +154,22 @@ def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> Geodes
 def sample_start_goal(
     m: Map, cfg: SimConfig, rng: np.random.Generator, tries: int = 30
 ) -> tuple[tuple[float, float, float], tuple[float, float], float]:
-    """Start/goal with geodesic distance in cfg.geodesic_range; straight pairs mostly rejected."""
-    nav = m.navigable(cfg.robot_radius)
-    roomy = nav & (m.clearance >= cfg.robot_radius + cfg.start_goal_margin)
-    rows, cols = np.nonzero(roomy if roomy.any() else nav)  # never start or end touching a wall
+    """Start/goal with geodesic distance in cfg.geodesic_range; straight pairs mostly rejected.
+
+    With `cfg.goals_per_map`, goals come from the map's fixed goal cells (`goal_cells`)."""
+    rows, cols = _start_goal_cells(m, cfg)
+    pool = None if cfg.goals_per_map is None else goal_cells(m, cfg, cfg.goals_per_map)
     lo, hi = cfg.geodesic_range
     best = None
     for _ in range(tries):
-        g = int(rng.integers(len(rows)))
-        goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
-        f = goal_field(m, goal, cfg.robot_radius)
+        if pool is None:
+            g = int(rng.integers(len(rows)))
+            goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
+            f = goal_field(m, goal, cfg.robot_radius)
+        else:
+            g = int(pool[rng.integers(len(pool))])
+            goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
+            f = _pinned_goal_field(m, goal, cfg.robot_radius)
         d = f.distance[rows, cols]
         ok = (d >= lo) & (d <= hi)
         if not ok.any():
@@ -122,9 +186,9 @@ def sample_start_goal(
                 return (float(sx), float(sy), float(rng.uniform(-np.pi, np.pi))), goal, float(d[s])
     # Small maps may not reach the range: fall back to the farthest reachable start found.
     if best is None:  # every goal had in-range starts, but all were rejected as straight
-        g = int(rng.integers(len(rows)))
+        g = int(rng.integers(len(rows))) if pool is None else int(pool[rng.integers(len(pool))])
         goal = ((cols[g] + 0.5) * m.resolution, (rows[g] + 0.5) * m.resolution)
-        f = goal_field(m, goal, cfg.robot_radius)
+        f = (goal_field if pool is None else _pinned_goal_field)(m, goal, cfg.robot_radius)
         d = f.distance[rows, cols]
         best = (int(np.argmax(np.where(d < np.inf, d, -1))), goal, f)
     s, goal, f = best
@@ -207,7 +271,7 @@ _SETS: dict[tuple, list[Episode]] = {}
 # from the defaults, so agents trained on different distributions meet the same episodes. The
 # robot's radius and the grid stay the caller's: they decide which starts are free.
 SET_SAMPLING_FIELDS = ("map_family", "map_size", "geodesic_range", "min_geodesic_ratio",
-                       "straight_keep_prob", "start_goal_margin")
+                       "straight_keep_prob", "start_goal_margin", "goals_per_map")
 
 
 def standard_set_config(cfg: SimConfig | None = None) -> SimConfig:

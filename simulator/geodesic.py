@@ -7,11 +7,14 @@ eikonal equation |grad d| = 1 with second-order accuracy, so errors stay around 
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 import skfmm
 from scipy import ndimage
+
+from . import kernels
 
 
 @dataclass
@@ -90,10 +93,36 @@ def geodesic_path(field: GeodesicField, start: np.ndarray, max_cells: int = 2000
     ny, nx = d.shape
     r = int(np.clip(start[1] / res, 0, ny - 1))
     c = int(np.clip(start[0] / res, 0, nx - 1))
-    cells = [(r, c)]
     # Discrete steepest descent: the field has no local minima except at the goal.
+    if kernels.HAVE_NUMBA:
+        rows, cols = np.empty(max_cells + 1, np.int64), np.empty(max_cells + 1, np.int64)
+        n = kernels.descent_kernel(d, r, c, 1.5 * res, max_cells, rows, cols)
+        cells = np.stack([rows[1:n], cols[1:n]], 1)
+    else:
+        cells = np.asarray(_descent(d, r, c, 1.5 * res, max_cells)[1:], np.int64).reshape(-1, 2)
+    pts_a = np.concatenate([np.asarray(start, float)[None], (cells[:, ::-1] + 0.5) * res,
+                            field.goal.astype(float)[None]])
+    # String pulling: from each anchor, jump to the last point still in straight line of sight.
+    # Line of sight is tested on the free space grown by one cell, so a segment may graze an
+    # obstacle corner by < 1 cell: vertices are cell centres, and without this every corner would
+    # cost a detour. T* (its only metric use) is meant as a lower bound anyway.
+    if graze:
+        nav = _grazing(nav)
+    out = [pts_a[0]]
+    anchor = 0
+    while anchor < len(pts_a) - 1:
+        nxt = _last_visible(nav, pts_a, anchor, res)
+        out.append(pts_a[nxt])
+        anchor = nxt
+    return np.asarray(out)
+
+
+def _descent(d: np.ndarray, r: int, c: int, stop: float, max_cells: int) -> list[tuple[int, int]]:
+    """Cells of the discrete steepest descent on d from (r, c) (twin of kernels.descent_kernel)."""
+    ny, nx = d.shape
+    cells = [(r, c)]
     for _ in range(max_cells):
-        if d[r, c] <= 1.5 * res:
+        if d[r, c] <= stop:
             break
         best, br, bc = d[r, c], r, c
         for dr, dc in _NEIGH:
@@ -104,23 +133,25 @@ def geodesic_path(field: GeodesicField, start: np.ndarray, max_cells: int = 2000
             break
         r, c = br, bc
         cells.append((r, c))
-    pts = [np.asarray(start, float)] + [np.array([(cc + 0.5) * res, (rr + 0.5) * res]) for rr, cc in cells[1:]]
-    pts.append(field.goal.astype(float))
-    # String pulling: from each anchor, jump to the last point still in straight line of sight
-    # (all candidate segments are checked in one vectorised call per anchor).
-    # Line of sight is tested on the free space grown by one cell, so a segment may graze an
-    # obstacle corner by < 1 cell: vertices are cell centres, and without this every corner would
-    # cost a detour. T* (its only metric use) is meant as a lower bound anyway.
-    if graze:
-        nav = ndimage.binary_dilation(nav, structure=np.ones((3, 3), bool))
-    pts_a = np.asarray(pts)
-    out = [pts_a[0]]
-    anchor = 0
-    while anchor < len(pts_a) - 1:
-        nxt = _last_visible(nav, pts_a, anchor, res)
-        out.append(pts_a[nxt])
-        anchor = nxt
-    return np.asarray(out)
+    return cells
+
+
+# Navigable masks grown by one cell, by the mask they grow: the masks are cached per map, so
+# every T* path on a map shares one dilation. The mask itself is held to keep its id unique.
+_GRAZING: "OrderedDict[int, tuple[np.ndarray, np.ndarray]]" = OrderedDict()
+
+
+def _grazing(nav: np.ndarray) -> np.ndarray:
+    hit = _GRAZING.get(id(nav))
+    if hit is not None and hit[0] is nav:
+        _GRAZING.move_to_end(id(nav))
+        return hit[1]
+    grown = ndimage.binary_dilation(nav, structure=np.ones((3, 3), bool))
+    if not nav.flags.writeable:  # only read-only (cached) masks are safe to remember by id
+        _GRAZING[id(nav)] = (nav, grown)
+        if len(_GRAZING) > 64:
+            _GRAZING.popitem(last=False)
+    return grown
 
 
 def _last_visible(nav: np.ndarray, pts: np.ndarray, i: int, res: float) -> int:
@@ -129,6 +160,8 @@ def _last_visible(nav: np.ndarray, pts: np.ndarray, i: int, res: float) -> int:
     seg = cand - pts[i]
     n = max(2, int(np.ceil(np.hypot(seg[:, 0], seg[:, 1]).max() / (0.5 * res))) + 1)
     t = np.linspace(0.0, 1.0, n)
+    if kernels.HAVE_NUMBA:
+        return int(kernels.last_visible_kernel(nav, pts, i, res, t))
     p = pts[i][None, None, :] + t[None, :, None] * seg[:, None, :]  # (J, n, 2)
     ny, nx = nav.shape
     c = np.clip((p[..., 0] / res).astype(np.int64), 0, nx - 1)

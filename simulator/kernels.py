@@ -287,3 +287,83 @@ def advance_kernel(  # noqa: ANN001, PLR0913
             consts[0], consts[1], consts[2], consts[3], consts[4], consts[5], consts[6], consts[7], consts[8],
         )
         out[j + 1] = pos
+
+
+@njit(cache=True)
+def descent_kernel(d, r, c, stop, max_cells, rows, cols):  # noqa: ANN001
+    """Discrete steepest descent on grid d from cell (r, c) until d <= stop or no lower neighbour;
+    fills rows/cols (max_cells + 1,) with the visited cells and returns their count (twin: the
+    loop in geodesic.geodesic_path)."""
+    ny, nx = d.shape
+    rows[0], cols[0] = r, c
+    n = 1
+    for _ in range(max_cells):
+        if d[r, c] <= stop:
+            break
+        best, br, bc = d[r, c], r, c
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr == 0 and dc == 0:
+                    continue
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < ny and 0 <= cc < nx and d[rr, cc] < best:
+                    best, br, bc = d[rr, cc], rr, cc
+        if br == r and bc == c:
+            break
+        r, c = br, bc
+        rows[n], cols[n] = r, c
+        n += 1
+    return n
+
+
+@njit(cache=True)
+def last_visible_kernel(nav, pts, i, res, t):  # noqa: ANN001
+    """Farthest j > i whose segment from pts[i], sampled at fractions t, stays on nav cells
+    (the anchor's own sample and the last point's end always count as free); i + 1 if none.
+    Twin: geodesic._last_visible."""
+    ny, nx = nav.shape
+    last = pts.shape[0] - 1
+    for j in range(last, i, -1):
+        sx = pts[j, 0] - pts[i, 0]
+        sy = pts[j, 1] - pts[i, 1]
+        ok = True
+        for k in range(1, t.shape[0]):
+            if k == t.shape[0] - 1 and j == last:
+                break
+            px = pts[i, 0] + t[k] * sx
+            py = pts[i, 1] + t[k] * sy
+            col = min(max(np.int64(px / res), 0), nx - 1)
+            row = min(max(np.int64(py / res), 0), ny - 1)
+            if not nav[row, col]:
+                ok = False
+                break
+        if ok:
+            return j
+    return i + 1
+
+
+@njit(cache=True)
+def drive_profile_kernel(cmd, vel, acc, substeps, dt, v_max, w_max, zeta, t_acc, t_brk, sat_acc, sat_brk,
+                         out):  # noqa: ANN001, PLR0913
+    """The second-order drive model over one decision, in place on vel/acc (N, 2); out
+    (substeps, N, 2) receives the velocity after each model step. Twin: robot.second_order_step
+    looped in robot.velocity_profile."""
+    n = cmd.shape[0]
+    for k in range(substeps):
+        for i in range(n):
+            for ch in range(2):
+                err = cmd[i, ch] - vel[i, ch]
+                if err * vel[i, ch] >= 0.0:
+                    T, sat = t_acc[ch], sat_acc[ch]
+                else:
+                    T, sat = t_brk[ch], sat_brk[ch]
+                jerk = err / (T * T) - (2.0 * zeta / T) * acc[i, ch]
+                a = min(max(acc[i, ch] + dt * jerk, -sat), sat)
+                v = vel[i, ch] + dt * a
+                if ch == 0:
+                    v = min(max(v, 0.0), v_max)
+                else:
+                    v = min(max(v, -w_max), w_max)
+                acc[i, ch] = a
+                vel[i, ch] = v
+                out[k, i, ch] = v

@@ -30,6 +30,9 @@ class Map:
     seed: int = 0
     resolution: float = 0.1
     _clearance: np.ndarray | None = field(default=None, repr=False)
+    # radius -> (the clearance grid it was computed from, navigable mask): episode sampling and
+    # goal fields ask for the same mask at every episode start.
+    _navigable: dict = field(default_factory=dict, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -54,9 +57,17 @@ class Map:
         return self._clearance
 
     def navigable(self, radius: float) -> np.ndarray:
-        """Cells where a disc of `radius` fits, restricted to the largest connected component."""
-        free = self.clearance >= radius
-        return largest_component(free)
+        """Cells where a disc of `radius` fits, restricted to the largest connected component.
+
+        Cached per radius (read-only); a new clearance grid (clutter added) invalidates it."""
+        clearance = self.clearance
+        hit = self._navigable.get(radius)
+        if hit is not None and hit[0] is clearance:
+            return hit[1]
+        nav = largest_component(clearance >= radius)
+        nav.setflags(write=False)
+        self._navigable[radius] = (clearance, nav)
+        return nav
 
     def navigable_area(self, radius: float = 0.0) -> float:
         return float(self.navigable(radius).sum()) * self.resolution**2

@@ -17,6 +17,9 @@ construction, so the batched buffer order stays fixed.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+from typing import Hashable
+
 import numpy as np
 import pymunk
 import pymunk.batch as pb
@@ -24,6 +27,7 @@ import pymunk.batch as pb
 SPACING = 64.0  # metres between world origins (maps are <= ~30 m)
 PROXY_PARK = np.array([-30.0, -30.0])
 DRIVE_FORCE = 60.0  # N on a 1 kg robot: 2 m/s per 1/30 s step, yet weak against contacts
+KEPT_MAPS = 16  # static shape sets kept per world (building a map's shapes costs ~1 ms)
 
 ROBOT_TYPE, WALL_TYPE, PERSON_TYPE = 1, 2, 3
 
@@ -41,6 +45,7 @@ class PhysicsSpace:
         self.controls: list[pymunk.Body] = []
         self.proxy_shapes: list[list[pymunk.Circle]] = []
         self.static_shapes: list[list[pymunk.Shape]] = [[] for _ in range(num_worlds)]
+        self._kept_shapes: list[OrderedDict[Hashable, list[pymunk.Shape]]] = [OrderedDict() for _ in range(num_worlds)]
         for i in range(num_worlds):
             b = pymunk.Body(1.0, float("inf"))
             b.position = tuple(self.offset[i])
@@ -104,17 +109,34 @@ class PhysicsSpace:
         pb.get_space_bodies(self.space, self._fields, self._get)
         self.data.reshape(-1)[:] = np.frombuffer(self._get.float_buf(), dtype=np.float64)
 
-    def set_geometry(self, i: int, boxes: np.ndarray, circles: np.ndarray) -> None:
+    def set_geometry(self, i: int, boxes: np.ndarray, circles: np.ndarray, key: Hashable | None = None) -> None:
         """Replace world i's static shapes (local coordinates) and forget its contact history.
 
         Re-adding the robot's and proxies' shapes drops their cached arbiters (warm-start
-        impulses), so an episode is not influenced by contacts of the previous one.
+        impulses), so an episode is not influenced by contacts of the previous one. With a `key`
+        naming the geometry (a map), world i keeps the shapes of its last few maps and adds them
+        back instead of building new ones.
         """
         if self.static_shapes[i]:
             self.space.remove(*self.static_shapes[i])
         moving = [self.robot_shapes[i], *self.proxy_shapes[i]]
         self.space.remove(*moving)
         self.space.add(*moving)
+        kept = self._kept_shapes[i]
+        if key is not None and key in kept:
+            kept.move_to_end(key)
+            shapes = kept[key]
+        else:
+            shapes = self._static_shapes(i, boxes, circles)
+            if key is not None:
+                kept[key] = shapes
+                if len(kept) > KEPT_MAPS:
+                    kept.popitem(last=False)
+        self.space.add(*shapes)
+        self.static_shapes[i] = shapes
+
+    def _static_shapes(self, i: int, boxes: np.ndarray, circles: np.ndarray) -> list[pymunk.Shape]:
+        """New static shapes of world i for boxes and circles in local coordinates."""
         ox, oy = self.offset[i]
         sb = self.space.static_body
         shapes: list[pymunk.Shape] = []
@@ -125,8 +147,7 @@ class PhysicsSpace:
         for s in shapes:
             s.friction = 0.0
             s.collision_type = WALL_TYPE
-        self.space.add(*shapes)
-        self.static_shapes[i] = shapes
+        return shapes
 
     def place_robots(self, idx: np.ndarray, pos: np.ndarray) -> None:
         """Teleport robots `idx` to local positions (n, 2), at rest (episode start, squeeze undo)."""

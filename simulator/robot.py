@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 LINEAR = np.array([0.0, 0.332, 0.664, 0.996])
 ANGULAR = np.array([0.0, 0.971, -0.971, 1.943, -1.943, 2.914, -2.914])
 NUM_ACTIONS = 29
@@ -61,6 +63,11 @@ def velocity_profile(
     if instant:
         out[:] = cmd
         return out, cmd.copy(), np.zeros_like(acc)
+    if kernels.HAVE_NUMBA:
+        vel, acc = np.array(vel, np.float64), np.array(acc, np.float64)
+        kernels.drive_profile_kernel(np.asarray(cmd, np.float64), vel, acc, substeps, dt, v_max, w_max, ZETA,
+                                     T_ACC, T_BRK, SAT_ACC, SAT_BRK, out)
+        return out, vel, acc
     for k in range(substeps):
         vel, acc = second_order_step(cmd, vel, acc, dt, v_max, w_max)
         out[k] = vel

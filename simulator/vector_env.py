@@ -119,14 +119,20 @@ class CrowdNavVectorEnv(VectorEnv):
         done = np.nonzero(term | trunc)[0]
         if len(done):
             final = []
+            started = []
             for i in done:
                 rec = self.world.record(int(i), bool(r["success"][i]), bool(r["stopped"][i]), bool(trunc[i]))
                 self.records.append(rec)
                 fi = {k: (r[k][i].item()) for k in _INFO_KEYS}
                 fi["episode"] = rec.to_dict()
-                final.append((int(i), split_obs(obs, int(i)), fi))
-                self._start(int(i))
-            obs = self.world.observe()
+                last = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in split_obs(obs, int(i)).items()}
+                final.append((int(i), last, fi))
+                if self._start(int(i)):
+                    started.append(int(i))
+            if started:  # only the worlds that began a new episode have a new observation
+                fresh = self.world.observe(np.asarray(started))
+                for k in obs:
+                    obs[k][started] = fresh[k]
             for i, fo, fi in final:
                 infos = self._add_info(infos, {"final_obs": fo, "final_info": fi}, i)
         if self._obs is not None and idle.any():

@@ -112,7 +112,7 @@ class BatchedWorld:
         if self.W == 1:
             # Fresh space: pymunk keeps solver caches that would make a replay differ slightly.
             self.physics = PhysicsSpace(1, PROXIES, cfg.robot_radius)
-        self.physics.set_geometry(i, m.boxes, m.circles)
+        self.physics.set_geometry(i, m.boxes, m.circles, key=(m.boxes.tobytes(), m.circles.tobytes()))
         self.physics.place_robots(np.array([i]), np.asarray(ep.start[:2], float)[None])
         H, Wd = f.distance.shape
         if H > self.geo.shape[1] or Wd > self.geo.shape[2]:
@@ -385,92 +385,111 @@ class BatchedWorld:
     # ------------------------------------------------------------------------------------------
     # Observations
     # ------------------------------------------------------------------------------------------
-    def observe(self) -> dict[str, np.ndarray]:
+    def observe(self, worlds: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Observations of all worlds, or of `worlds` only (rows in that order): the vector env
+        observes just the worlds that started a new episode after a step."""
         cfg = self.cfg
         t0 = time.perf_counter()
+        if worlds is not None and cfg.lidar_noise_std > 0:
+            # LiDAR noise draws from every world's stream on each observation: observe all, so
+            # the streams advance as they always have.
+            return {k: v[worlds] for k, v in self.observe().items()}
+        w = slice(None) if worlds is None else np.asarray(worlds, np.int64)
+        pos, theta = self.pos[w], self.theta[w]
         cr = self.crowd
-        people = np.concatenate([cr.pos, np.where(cr.active, cr.radius, -1.0)[..., None]], -1)
-        full, walls = scan(self.pos, self.theta, cfg.lidar_beams, cfg.lidar_max_range, self.boxes, self.circles, people)
+        people = np.concatenate([cr.pos[w], np.where(cr.active[w], cr.radius[w], -1.0)[..., None]], -1)
+        full, walls = scan(pos, theta, cfg.lidar_beams, cfg.lidar_max_range, self.boxes[w], self.circles[w], people)
         if cfg.lidar_noise_std > 0:
             noise = np.stack([r.normal(0, cfg.lidar_noise_std, cfg.lidar_beams) for r in self.rngs])
             full = np.where(full < cfg.lidar_max_range, np.clip(full + noise, 0, cfg.lidar_max_range), full)
-        self.last_scan, self.last_walls = full, walls
+        if worlds is None:
+            self.last_scan, self.last_walls = full, walls
+        else:
+            self.last_scan[w], self.last_walls[w] = full, walls
         t1 = time.perf_counter()
         self.timers.lidar += t1 - t0
-        c, s = np.cos(self.theta), np.sin(self.theta)
-        rel = self.goal - self.pos
+        c, s = np.cos(theta), np.sin(theta)
+        rel = self.goal[w] - pos
         gx, gy = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
         gd = np.hypot(gx, gy)
         goal = np.stack([gd, np.where(gd > 1e-9, gx / np.maximum(gd, 1e-9), 1.0), np.where(gd > 1e-9, gy / np.maximum(gd, 1e-9), 0.0)], 1)
         if cfg.odom_noise_std == (0.0, 0.0):
-            c0, s0 = np.cos(self.start[:, 2]), np.sin(self.start[:, 2])
-            d = self.pos - self.start[:, :2]
+            start = self.start[w]
+            c0, s0 = np.cos(start[:, 2]), np.sin(start[:, 2])
+            d = pos - start[:, :2]
             ox, oy = c0 * d[:, 0] + s0 * d[:, 1], -s0 * d[:, 0] + c0 * d[:, 1]
-            oth = self.theta - self.start[:, 2]
+            oth = theta - start[:, 2]
         else:
-            ox, oy, oth = self.odom[:, 0], self.odom[:, 1], self.odom[:, 2]
+            odom = self.odom[w]
+            ox, oy, oth = odom[:, 0], odom[:, 1], odom[:, 2]
         odom = np.stack([ox, oy, np.cos(oth), np.sin(oth)], 1)
-        humans, mask = self._humans(c, s)
+        humans, mask = self._humans(w, pos, walls, c, s)
         out = {
             "scan": full.astype(np.float32),
             "goal": goal.astype(np.float32),
             "odom": odom.astype(np.float32),
-            "prev_action": self.prev_action.copy(),
+            "prev_action": self.prev_action[w].copy(),
             "humans": humans,
             "humans_mask": mask,
         }
         if cfg.route_hint is not None:
-            out["route"] = self._route(cfg.route_hint, np.arctan2(gy, gx))
+            idx = np.arange(self.W)[w]
+            out["route"] = self._route(idx, cfg.route_hint, np.arctan2(gy, gx))
         self.timers.observation += time.perf_counter() - t1
         return out
 
     ROUTE_BEARINGS = 32  # ring samples of the route hint, 11.25 degrees apart
 
-    def _route(self, radius: float, goal_bearing: np.ndarray) -> np.ndarray:
-        """(W, 3) [geodesic distance, cos, sin] of the bearing (robot frame) to the point of
-        least geodesic distance on a ring of `radius` m; within `radius` of the goal (by
-        geodesic distance) the goal's own bearing. Zeros for worlds without an episode."""
-        W, B = self.W, self.ROUTE_BEARINGS
-        idx = np.arange(W)
-        here = self._geodesic(self.pos, idx)
+    def _route(self, idx: np.ndarray, radius: float, goal_bearing: np.ndarray) -> np.ndarray:
+        """(n, 3) [geodesic distance, cos, sin] of the bearing (robot frame) to the point of
+        least geodesic distance on a ring of `radius` m around each of the worlds `idx`; within
+        `radius` of the goal (by geodesic distance) the goal's own bearing. Zeros for worlds
+        without an episode."""
+        B = self.ROUTE_BEARINGS
+        pos = self.pos[idx]
+        here = self._geodesic(pos, idx)
         angles = np.linspace(-np.pi, np.pi, B, endpoint=False)
-        ring = self.pos[:, None, :] + radius * np.stack([np.cos(angles), np.sin(angles)], -1)[None]
-        d = self._geodesic(ring.reshape(-1, 2), np.repeat(idx, B)).reshape(W, B)
-        bearing = np.where(here <= radius, goal_bearing, wrap_angle(angles[d.argmin(1)] - self.theta))
+        ring = pos[:, None, :] + radius * np.stack([np.cos(angles), np.sin(angles)], -1)[None]
+        d = self._geodesic(ring.reshape(-1, 2), np.repeat(idx, B)).reshape(len(idx), B)
+        bearing = np.where(here <= radius, goal_bearing, wrap_angle(angles[d.argmin(1)] - self.theta[idx]))
         out = np.stack([np.clip(here, 0.0, 1e3), np.cos(bearing), np.sin(bearing)], 1)
-        active = np.array([ep is not None for ep in self.episodes])
+        active = np.array([self.episodes[i] is not None for i in idx])
         return np.where(active[:, None], out, 0.0).astype(np.float32)
 
-    def _humans(self, c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        cfg, W = self.cfg, self.W
+    def _humans(self, w: slice | np.ndarray, pos: np.ndarray, walls: np.ndarray, c: np.ndarray,
+                s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Trace of the visible people nearest to each robot of the worlds `w`, robot frame."""
+        cfg = self.cfg
+        n = len(pos)
         M, T = cfg.human_slots, cfg.human_history
         cr = self.crowd
         P = cr.P
-        out = np.zeros((W, M, T, 2), np.float32)
-        mask = np.zeros((W, M), np.float32)
+        out = np.zeros((n, M, T, 2), np.float32)
+        mask = np.zeros((n, M), np.float32)
         if P == 0:
             return out, mask
-        rel = cr.pos - self.pos[:, None]
+        active, radius = cr.active[w], cr.radius[w]
+        rel = cr.pos[w] - pos[:, None]
         rx = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
         ry = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
         dist = np.hypot(rx, ry)
         bearing = np.arctan2(ry, rx)
         R = cfg.lidar_beams
         beam = np.round(bearing / (2 * np.pi / R)).astype(np.int64) % R
-        wall = np.take_along_axis(self.last_walls, beam, 1)
-        vis = cr.active & (dist <= cfg.human_max_range) & (dist - cr.radius <= wall)
+        wall = np.take_along_axis(walls, beam, 1)
+        vis = active & (dist <= cfg.human_max_range) & (dist - radius <= wall)
         if cfg.human_fov_deg < 360.0:
             vis &= np.abs(bearing) <= np.deg2rad(cfg.human_fov_deg) / 2
         key = np.where(vis, dist, np.inf)
         m = min(M, P)
         order = np.argsort(key, axis=1)[:, :m]
         valid = np.take_along_axis(vis, order, 1)
-        h = self.hist[:, :, :P]  # (W, T, P, 2)
-        sel = np.take_along_axis(h, order[:, None, :, None], 2)  # (W, T, m, 2)
-        d = sel - self.pos[:, None, None]
+        h = self.hist[w, :, :P]  # (n, T, P, 2)
+        sel = np.take_along_axis(h, order[:, None, :, None], 2)  # (n, T, m, 2)
+        d = sel - pos[:, None, None]
         hx = c[:, None, None] * d[..., 0] + s[:, None, None] * d[..., 1]
         hy = -s[:, None, None] * d[..., 0] + c[:, None, None] * d[..., 1]
-        traj = np.stack([hx, hy], -1).transpose(0, 2, 1, 3)  # (W, m, T, 2)
+        traj = np.stack([hx, hy], -1).transpose(0, 2, 1, 3)  # (n, m, T, 2)
         out[:, :m] = np.where(valid[..., None, None], traj, 0.0)
         mask[:, :m] = valid
         return out, mask
