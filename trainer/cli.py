@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -36,6 +37,39 @@ def train(
     typer.echo(f"{res.global_step} steps in {res.wall_time / 60:.1f} min -> {res.run_dir}")
 
 
+RayAddress = typer.Option(None, "--ray", help="run on Ray: the cluster's head host:port, "
+                          "auto (RAY_ADDRESS or a cluster on this machine), or local (start "
+                          "one here); see docs/cluster.md")
+
+
+def _connect_ray(address: str | None) -> bool:
+    if address is None:
+        return False
+    from .cluster import connect
+
+    return connect(None if address == "local" else address)
+
+
+def _disconnect_ray(started: bool) -> None:
+    if started:
+        from .cluster import disconnect
+
+        disconnect(started)
+
+
+def _sharded_job(job: Any, workers: int) -> dict[str, Any]:
+    """A memory agent's evaluation split by episode over Ray actors, merged in set order."""
+    from .evaluate import summarize
+    from .ray_jobs import interleave, run_jobs
+
+    parts = run_jobs([job.model_copy(update={"shard": (i, workers)}) for i in range(workers)])
+    records = interleave([p["records"] for p in parts])
+    return {"job": job.model_dump(), "summary": summarize(records), "records": records,
+            "memory": {"shards": [p["memory"] for p in parts]},
+            "global_step": parts[0]["global_step"], "ray": {"workers": workers,
+                                                            "nodes": [p["node"] for p in parts]}}
+
+
 @app.command("eval")
 def eval_(
     checkpoint: Path = typer.Argument(..., exists=True),
@@ -56,6 +90,8 @@ def eval_(
                                      "(e.g. its long-pairs curriculum)"),
     sim_threads: int = typer.Option(1, min=1, help="simulator kernel threads; more than 1 "
                                     "only pays on an otherwise idle machine"),
+    ray: str | None = RayAddress,
+    workers: int = typer.Option(2, min=1, help="with --ray: actors the episodes are split over"),
 ) -> None:
     """Evaluate a checkpoint on a fixed episode set; JSON + markdown with 95% CIs."""
     if set_sampling not in ("standard", "config"):
@@ -69,21 +105,30 @@ def eval_(
     if has_memory and set_sampling != "standard":
         raise typer.BadParameter("memory agents are evaluated on the standard sets only",
                                  param_hint="--set-sampling")
-    if has_memory:
-        from .memory.evaluate import EvalJob, run_job
-        from .memory.online import OnlineConfig
+    if ray is not None and has_memory and (setting or "trained") in ("online", "both"):
+        raise typer.BadParameter("an online buffer is filled in episode order by one agent; "
+                                 "split over actors it is a fleet (scorecard fleet --ray)",
+                                 param_hint="--ray")
+    started = _connect_ray(ray)
+    try:
+        if has_memory:
+            from .memory.evaluate import EvalJob, run_job
+            from .memory.online import OnlineConfig
 
-        job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
-                      episode_set=episode_set, episodes=episodes or 200, envs=envs,
-                      memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
-        res = run_job(job)
-        name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
-        table = markdown_table({name: res["summary"]})
-        write_results(out, f"{episode_set}-{job.setting}", res, table)
-    else:
-        table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic, seed,
-                                    out, gifs, standard_set=set_sampling == "standard",
-                                    sim_threads=sim_threads)
+            job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
+                          episode_set=episode_set, episodes=episodes or 200, envs=envs,
+                          memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
+            res = run_job(job) if ray is None else _sharded_job(job, workers)
+            name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
+            table = markdown_table({name: res["summary"]})
+            write_results(out, f"{episode_set}-{job.setting}", res, table)
+        else:
+            table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic,
+                                        seed, out, gifs, standard_set=set_sampling == "standard",
+                                        sim_threads=sim_threads,
+                                        ray_workers=workers if ray is not None else None)
+    finally:
+        _disconnect_ray(started)
     typer.echo(table)
 
 
@@ -250,14 +295,23 @@ def fleet(
                                     "the checkpoint's trained buffer)"),
     labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
     envs: int = typer.Option(8, help="parallel worlds per agent"),
+    ray: str | None = RayAddress,
 ) -> None:
-    """Several agents filling and reading one online buffer; per-agent and fleet metrics."""
+    """Several agents filling and reading one online buffer; per-agent and fleet metrics.
+    With --ray every agent is a Ray actor; they reach the buffer over HTTP."""
     from .memory.fleet import run_fleet
 
     if buffer_mode not in ("online", "both"):
         raise typer.BadParameter("online or both", param_hint="--buffer-mode")
-    res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
-                    labels, envs)
+    if ray is not None and not memory.startswith(("serve", "http://", "https://")):
+        raise typer.BadParameter("Ray actors share a buffer over HTTP only: serve or "
+                                 "http://host:port", param_hint="--memory")
+    started = _connect_ray(ray)
+    try:
+        res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
+                        labels, envs, ray_actors=ray is not None)
+    finally:
+        _disconnect_ray(started)
     b = res["buffer"]
     typer.echo(f"fleet of {agents} on {res['address']}, {res['wall_s']:.0f} s\n")
     typer.echo(res["table"])

@@ -23,7 +23,7 @@ import time
 import traceback
 from multiprocessing.connection import Connection
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 
@@ -104,8 +104,27 @@ class _Worlds:
         self.envs.close()
 
 
+class Collector(Protocol):
+    """Where the training loop's rollouts come from (inline, pipelined, Ray actors)."""
+
+    obs_dims: dict[str, Any]
+    obs_layout: dict[str, Any]
+    rollout_seconds: float
+    policy_lag: int  # updates between the weights that collected the last rollout and now
+
+    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
+                next_plan: RolloutPlan | None = None, extra_fn: ExtraFn | None = None
+                ) -> list[dict[str, Any]]: ...
+
+    def stats(self) -> dict[str, float]: ...
+
+    def close(self) -> None: ...
+
+
 class InlineCollector:
     """Rollouts in the training process, with the agent being trained."""
+
+    policy_lag = 0
 
     def __init__(self, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan):
         self.worlds = _Worlds(cfg, factory, first)
@@ -120,6 +139,9 @@ class InlineCollector:
         finished = self.worlds.collect(agent, storage, plan, extra_fn)
         self.rollout_seconds = time.perf_counter() - t0
         return finished
+
+    def stats(self) -> dict[str, float]:
+        return {}
 
     def close(self) -> None:
         self.worlds.close()
@@ -222,8 +244,10 @@ class PipelinedCollector:
         self._send_conn = Connection(parent_writes, readable=False)
         _put(self._send_conn, (cfg.model_dump(mode="json"), factory, first, torch_seed))
         self._pending: RolloutPlan | None = None
+        self._sent_before = False   # a rollout was already handed back: the next one lags
         self.rollout_seconds = 0.0  # the worker's own time for the rollout last handed back
         self.wait_seconds = 0.0     # how long the trainer waited for it
+        self.policy_lag = 0         # 1 from the second rollout on
         try:
             _, self.obs_dims, self.obs_layout = self._receive("ready", self.start_timeout)
         except BaseException:
@@ -261,11 +285,15 @@ class PipelinedCollector:
         t0 = time.perf_counter()
         _, payload, finished, self.rollout_seconds = self._receive("rollout")
         self.wait_seconds = time.perf_counter() - t0
-        self._pending = None
+        self.policy_lag = int(self._sent_before)
+        self._pending, self._sent_before = None, True
         load_storage_payload(storage, payload)
         if next_plan is not None:
             self._send(agent, next_plan)
         return finished
+
+    def stats(self) -> dict[str, float]:
+        return {"perf/wait_s": self.wait_seconds}
 
     def close(self) -> None:
         if self._proc.poll() is None:

@@ -101,6 +101,19 @@ class EnvConfig(_Strict):
         "reward it still owes (see trainer/README.md)")
 
 
+class RayConfig(_Strict):
+    """The Ray cluster that `run.collector: ray` collects on (docs/cluster.md)."""
+
+    address: str | None = Field(
+        None, description="a running cluster (host:port of its head, or auto); None: start "
+        "a local Ray instance in this process")
+    workers: int = Field(1, ge=1, description="rollout actors; ppo.num_envs worlds are split "
+                         "evenly between them")
+    cpus_per_worker: float = Field(1.0, gt=0, description="CPUs Ray reserves per actor")
+    max_restarts: int = Field(3, ge=0, description="restarts of an actor that died; its rollout "
+                              "is collected again on the restarted one")
+
+
 class RunConfig(_Strict):
     seed: int = 1
     torch_threads: int = Field(1, ge=1, description="2 shared cores: 1 thread avoids contention")
@@ -115,7 +128,23 @@ class RunConfig(_Strict):
     pipeline: bool = Field(
         False, description="collect each rollout in a worker process while the previous one "
         "trains (one update of policy lag; trainer/collector.py): pays when the run has two "
-        "cores to itself, not beside another run")
+        "cores to itself, not beside another run. The older spelling of collector: pipeline")
+    collector: Literal["inline", "pipeline", "ray"] | None = Field(
+        None, description="where rollouts come from: inline (this process), pipeline (one "
+        "worker process, one update ahead) or ray (Ray actors, one update ahead; see `ray`). "
+        "None: pipeline if `pipeline` is true, else inline")
+    ray: RayConfig = Field(default_factory=RayConfig)
+
+    @property
+    def collector_kind(self) -> Literal["inline", "pipeline", "ray"]:
+        return self.collector or ("pipeline" if self.pipeline else "inline")
+
+    @model_validator(mode="after")
+    def _one_collector(self) -> "RunConfig":
+        if self.pipeline and self.collector not in (None, "pipeline"):
+            raise ValueError(f"run.pipeline is true but run.collector is {self.collector!r}: "
+                             "set one of them")
+        return self
 
 
 class MemoryConfig(_Strict):
@@ -223,10 +252,23 @@ class TrainConfig(_Strict):
             self.agent.extra_features = self.memory.feature_dim
             if self.memory.lookahead > self.ppo.hidden_history:
                 raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
-            if self.run.pipeline:
+            if self.run.collector_kind == "pipeline":
                 raise ValueError("run.pipeline does not support the memory module "
                                  "(memory.enabled): its retrievals read the buffer that the "
                                  "trainer fills after each update")
+            if self.run.collector_kind == "ray" and not self.memory.address.startswith(
+                    ("http://", "https://")):
+                raise ValueError(f"run.collector: ray with memory.address="
+                                 f"{self.memory.address!r}: an embedded buffer lives in one "
+                                 "process and the rollout actors cannot read it; give the "
+                                 "memory service's http://host:port")
+        return self
+
+    @model_validator(mode="after")
+    def _worlds_per_worker(self) -> "TrainConfig":
+        if self.run.collector_kind == "ray" and self.ppo.num_envs % self.run.ray.workers:
+            raise ValueError(f"ppo.num_envs={self.ppo.num_envs} does not split evenly over "
+                             f"run.ray.workers={self.run.ray.workers}")
         return self
 
 

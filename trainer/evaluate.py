@@ -194,11 +194,14 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         num_episodes: int | None = None, num_envs: int = 8,
                         deterministic: bool = True, seed: int = 0,
                         out_dir: str | Path = "results/eval", gifs: int = 0,
-                        standard_set: bool = True, sim_threads: int = 1) -> str:
+                        standard_set: bool = True, sim_threads: int = 1,
+                        ray_workers: int | None = None) -> str:
     """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
     and <set>.md. `standard_set=False` draws the set from the checkpoint's own start/goal
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
-    simulator's kernel threads: more than one per process thrashes when anything else runs."""
+    simulator's kernel threads: more than one per process thrashes when anything else runs.
+    `ray_workers`: play the episodes on that many Ray actors of the connected cluster
+    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order."""
     from scorecard.simulator.metrics import format_outcomes, outcomes
 
     from .checkpoint import load_agent
@@ -209,9 +212,17 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     agent, cfg, ckpt = load_agent(checkpoint)
     n = num_episodes or 200
     policy = AgentPolicy(agent, deterministic, seed=seed)
-    records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
-                                     standard_set=standard_set)
-    rows = [r.to_dict() for r in records]
+    nodes: list[str] = []
+    if ray_workers is not None:
+        from .ray_jobs import sharded_records
+
+        rows, nodes = sharded_records(str(checkpoint), episode_set, n, num_envs, deterministic,
+                                      seed, standard_set, ray_workers)
+        records = episode_records(rows)
+    else:
+        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
+                                         standard_set=standard_set)
+        rows = [r.to_dict() for r in records]
     summary = summarize(rows)
     ends = outcomes(records)
     name = f"{Path(checkpoint).stem}@{episode_set}"
@@ -222,6 +233,8 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                "episode_set": episode_set, "set_sampling": "standard" if standard_set else "config",
                "episodes": n, "deterministic": deterministic,
                "seed": seed, "summary": summary, "outcomes": ends, "records": rows}
+    if nodes:
+        payload["ray"] = {"workers": ray_workers, "nodes": nodes}
     out = Path(out_dir)
     write_results(out, episode_set, payload, table)
     if gifs:

@@ -20,7 +20,7 @@ from scorecard.client import MemoryClient
 from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
-from .collector import InlineCollector, PipelinedCollector, plan_at
+from .collector import Collector, InlineCollector, PipelinedCollector, RolloutPlan, plan_at
 from .curriculum import Curriculum
 from .envs import EnvFactory, SimulatorFactory, set_sim_threads
 from .gae import compute_gae
@@ -146,11 +146,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     write_run_metadata(run_dir, cfg, {"resumed_from_step": global_step} if ckpt else None)
 
     plan = plan_at(cfg, curriculum, global_step)
-    if cfg.run.pipeline:
-        collector: InlineCollector | PipelinedCollector = PipelinedCollector(
-            cfg, env_factory, plan, torch_seed=cfg.run.seed + global_step + 1)
-    else:
-        collector = InlineCollector(cfg, env_factory, plan)
+    collector = make_collector(cfg, env_factory, plan, torch_seed=cfg.run.seed + global_step + 1)
     dims = collector.obs_dims
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
     optimizer = torch.optim.Adam(param_groups(agent, cfg), lr=p.learning_rate, eps=1e-5)
@@ -203,13 +199,26 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)
 
 
+def make_collector(cfg: TrainConfig, factory: EnvFactory, plan: RolloutPlan, torch_seed: int
+                   ) -> Collector:
+    """The collector `run.collector` names (trainer/collector.py, trainer/ray_collector.py)."""
+    kind = cfg.run.collector_kind
+    if kind == "pipeline":
+        return PipelinedCollector(cfg, factory, plan, torch_seed=torch_seed)
+    if kind == "ray":
+        from .ray_collector import RayCollector
+
+        return RayCollector(cfg, factory, plan, torch_seed=torch_seed)
+    return InlineCollector(cfg, factory, plan)
+
+
 @dataclass
 class _Loop:
     """What every iteration of the training loop reads or appends to."""
 
     cfg: TrainConfig
     curriculum: Curriculum
-    collector: InlineCollector | PipelinedCollector
+    collector: Collector
     agent: Agent
     optimizer: torch.optim.Optimizer
     storage: RolloutStorage
@@ -274,11 +283,13 @@ def _iteration(loop: _Loop, global_step: int) -> int:
         "perf/sps_rollout": steps_per_rollout / max(collector.rollout_seconds, 1e-9),
         "perf/sps_update": steps_per_rollout / (t2 - t1),
         "perf/sps": steps_per_rollout / (t2 - t0),
+        "perf/policy_lag": float(collector.policy_lag),  # updates behind the weights updated
         "curriculum/rho_max": -1.0 if plan.rho is None else plan.rho,
         "curriculum/allow_stop": float(mask is None),
         "charts/learning_rate": optimizer.param_groups[0]["lr"],
         "charts/episodes": len(loop.episodes),
     })
+    scalars.update(collector.stats())
     loop.logger.log(global_step, scalars)
     loop.progress.update(global_step, scalars)
     return global_step

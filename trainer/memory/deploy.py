@@ -114,5 +114,6 @@ class MemoryPolicy(AgentPolicy):
         self.client.store(
             self.buffer, keys, picked.actions, picked.q, sources="online", agent_ids=self.agent_id,
             episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
-            metas=[{"success": success, "human_collision": bool(c)} for c in picked.collided])
+            metas=[{"success": success, "human_collision": bool(c)} for c in picked.collided],
+            idempotency_key=f"{episode}-online")  # a replayed episode (restarted robot) stores once
         self.stored += len(picked.q)

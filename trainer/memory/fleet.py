@@ -27,8 +27,9 @@ from .online import OnlineConfig
 
 def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set: str = "ood",
               memory: str = "serve", mode: BufferMode = "online", labels: str = "rule",
-              envs: int = 8) -> dict[str, Any]:
-    """Run `agents` agents on one shared buffer; per-agent and fleet metrics + buffer stats."""
+              envs: int = 8, ray_actors: bool = False) -> dict[str, Any]:
+    """Run `agents` agents on one shared buffer; per-agent and fleet metrics + buffer stats.
+    `ray_actors`: each agent is an actor of the connected Ray cluster (HTTP memory only)."""
     from scorecard.client.local import local_service
 
     if agents < 1:
@@ -45,7 +46,14 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
                             episodes=episodes, envs=envs, memory=address, buffer=buffer,
                             online=OnlineConfig(labels=labels),  # type: ignore[arg-type]
                             agent_id=f"robot-{i}", shard=(i, agents)) for i in range(agents)]
-            if kind == "http":
+            if ray_actors:
+                if kind != "http":
+                    raise ValueError(f"Ray actors cannot share the embedded buffer {address!r}: "
+                                     "use the memory service (serve or http://host:port)")
+                from ..ray_jobs import run_jobs
+
+                results = run_jobs(jobs)
+            elif kind == "http":
                 with ProcessPoolExecutor(agents, mp_context=get_context("spawn")) as pool:
                     results = list(pool.map(run_job, jobs))
             else:  # one process: the agents share this client's engine
@@ -58,4 +66,5 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
     return {"table": markdown_table(columns), "buffer": stats.model_dump(mode="json"),
             "address": address, "wall_s": time.time() - start,
             "per_agent_stored": {j.agent_id: r["memory"].get("online_stored", 0)
-                                 for j, r in zip(jobs, results)}}
+                                 for j, r in zip(jobs, results)},
+            "nodes": {j.agent_id: r["node"] for j, r in zip(jobs, results) if "node" in r}}

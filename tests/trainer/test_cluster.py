@@ -1,0 +1,255 @@
+"""Training, evaluation and a fleet on a real two-node Ray cluster on this machine.
+
+The module starts a Ray head and a second node with `ray start` (one CPU each, loopback only,
+no dashboard), once for all its tests, and stops both by their process groups at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+import ray
+import torch
+from typer.testing import CliRunner
+
+from scorecard.client import MemoryClient
+from scorecard.client.local import free_loopback_port as free_port
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.checkpoint import save_checkpoint
+from scorecard.trainer.cli import app
+from scorecard.trainer.cluster import connect
+from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
+from scorecard.trainer.config import TrainConfig
+from scorecard.trainer.evaluate import evaluate_checkpoint
+from scorecard.trainer.fake_env import FakeFactory
+from scorecard.trainer.ray_collector import RayCollector
+from scorecard.trainer.rollout import RolloutStorage
+from scorecard.trainer.scalars import read_scalars
+from scorecard.trainer.train import train
+
+
+SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
+SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
+PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
+START_TIMEOUT = 120  # s for each `ray start`
+
+
+def _ray_start(args: list[str]) -> subprocess.Popen:
+    """`ray start ...` in its own session, so that its process group holds the node's daemons
+    and workers. Loopback only and short-lived: no token (the head would otherwise write one
+    to ~/.ray, and this driver reads Ray's auth mode once, at import)."""
+    exe = Path(sys.executable).with_name("ray")
+    env = os.environ | {"RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "disabled"}
+    return subprocess.Popen([str(exe), "start", *args, "--node-ip-address=127.0.0.1",
+                             "--num-cpus=1", "--object-store-memory=100000000",
+                             f"--dashboard-agent-listen-port={free_port()}",
+                             "--disable-usage-stats"],
+                            env=env, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _started(proc: subprocess.Popen) -> None:
+    try:
+        out, _ = proc.communicate(timeout=START_TIMEOUT)
+    except subprocess.TimeoutExpired as exc:
+        raise RuntimeError(f"ray start took over {START_TIMEOUT} s") from exc
+    if proc.returncode != 0:
+        raise RuntimeError(f"ray start failed:\n{out[-3000:]}")
+
+
+def _stop(group: int) -> None:
+    """The node's daemons and workers, by their process group: only what this module started."""
+    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 0.0)):
+        try:
+            os.killpg(group, sig)
+        except ProcessLookupError:
+            return
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(group, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[str]:
+    temp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # Ray's socket paths must stay short
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    procs: list[subprocess.Popen] = []
+    try:
+        # The second node retries until the head's GCS answers: both start side by side.
+        procs.append(_ray_start(["--head", f"--port={port}", "--include-dashboard=false",
+                                 f"--temp-dir={temp}"]))
+        procs.append(_ray_start([f"--address={address}"]))
+        for proc in procs:
+            _started(proc)
+        assert connect(address)
+        deadline = time.monotonic() + START_TIMEOUT
+        while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+            assert time.monotonic() < deadline, "the second node did not join"
+            time.sleep(0.5)
+        yield address
+    finally:
+        ray.shutdown()
+        for proc in reversed(procs):
+            _stop(proc.pid)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def _fake_cfg(tmp_path: Path, workers: int, total: int, **extra) -> TrainConfig:
+    return TrainConfig.model_validate({
+        "agent": SMALL_AGENT,
+        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3,
+                "update_epochs": 1},
+        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "collector": "ray",
+                "ray": {"workers": workers}}, **extra})
+
+
+def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path):
+    cfg = _fake_cfg(tmp_path, workers=1, total=256)
+    factory = FakeFactory(8)
+    with ThreadPoolExecutor(1) as pool:  # both start (import torch, build worlds) side by side
+        starting = pool.submit(PipelinedCollector, cfg, factory, PLAN, torch_seed=11)
+        ray_col = RayCollector(cfg, factory, PLAN, torch_seed=11)
+        pipe = starting.result()
+    try:
+        torch.manual_seed(0)
+        agent = Agent(cfg.agent, **ray_col.obs_dims)
+        got, ref = (RolloutStorage(16, 4, c.obs_layout, 32, 0, cfg.ppo.hidden_history)
+                    for c in (ray_col, pipe))
+        finished = ray_col.collect(agent, got, PLAN, None)
+        assert finished == pipe.collect(agent, ref, PLAN, None)
+        for name in ("actions", "logprobs", "rewards", "terminated", "truncated", "dones",
+                     "successes", "values", "final_values", "hiddens_in", "hiddens", "extras",
+                     "episode_starts", "episode_step", "next_value", "hidden_history",
+                     "action_history"):
+            torch.testing.assert_close(getattr(got, name), getattr(ref, name), rtol=0, atol=0,
+                                       msg=name)
+        for k in ref.obs:
+            torch.testing.assert_close(got.obs[k], ref.obs[k], rtol=0, atol=0, msg=k)
+        assert ray_col.policy_lag == 0 and ray_col.broadcast_seconds > 0
+    finally:
+        ray_col.close()
+        pipe.close()
+
+
+def _named_rollout_actors() -> list:
+    names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
+             if a["name"].startswith("rollout-")]
+    return [ray.get_actor(n) for n in sorted(names)]
+
+
+def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, shared_server,
+                                                                   tmp_path):
+    server = shared_server
+    # Memory run over the service: two actors (one per node) query it, the learner fills it.
+    updates = 6
+    cfg = _fake_cfg(tmp_path, workers=2, total=4 * 16 * updates, memory={
+        "enabled": True, "address": server.url, "capacity": 512, "top_p": 0.1, "proj_dim": 8,
+        "feature_dim": 6})
+    outcome: dict = {}
+
+    def run() -> None:
+        try:
+            outcome["result"] = train(cfg, FakeFactory(8), show_progress=False)
+        except BaseException as exc:  # noqa: BLE001 - reported by the test thread
+            outcome["error"] = exc
+
+    trainer = threading.Thread(target=run)
+    trainer.start()
+    scalars = tmp_path / "run" / "scalars.csv"
+    deadline = time.monotonic() + 60
+    victim = None
+    while victim is None and trainer.is_alive():
+        assert time.monotonic() < deadline, "no rollout actor was seen busy"
+        actors = _named_rollout_actors()
+        if len(actors) == 2 and scalars.exists() and scalars.read_text().count("\n") > 1:
+            infos = ray.get([a.describe.remote() for a in actors])
+            assert len({i["node"] for i in infos}) == 2  # spread over both nodes
+            busy = [i for i in infos if i["busy"]]
+            if busy:
+                victim = busy[0]["pid"]
+                os.kill(victim, signal.SIGKILL)  # mid-rollout
+        time.sleep(0.02)
+    trainer.join(120)
+    assert not trainer.is_alive()
+    assert "error" not in outcome, outcome.get("error")
+    assert victim is not None
+    res = outcome["result"]
+    assert res.global_step == cfg.ppo.total_steps
+    tags = read_scalars(res.run_dir / "scalars.csv")
+    assert tags["perf/actor_restarts"][1][-1] == 1.0
+    assert tags["perf/policy_lag"][1] == [0.0] + [1.0] * (updates - 1)
+    # The learner stored the top 10% of every rollout exactly once: no entry twice.
+    with MemoryClient(server.url) as client:
+        stats = client.get_buffer("train-seed3")
+        ids = [e.id for e in client.iter_entries("train-seed3")]
+    per_update = math.ceil(0.1 * 4 * 16)
+    assert stats.inserted_total == stats.size == len(ids) == updates * per_update
+    assert len(set(ids)) == len(ids)
+
+
+def _plain_checkpoint(tmp_path: Path) -> Path:
+    torch.manual_seed(0)
+    cfg = TrainConfig.model_validate({"agent": {"hidden_size": 16}, "env": {"sim": SMALL_SIM}})
+    return save_checkpoint(tmp_path / "plain" / "model.pt", Agent(cfg.agent), cfg, global_step=0)
+
+
+def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, tmp_path):
+    ckpt = _plain_checkpoint(tmp_path)
+    evaluate_checkpoint(ckpt, "id", num_episodes=6, num_envs=2, out_dir=tmp_path / "one")
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "--episodes", "6", "--envs", "2",
+                                   "--out", str(tmp_path / "ray"), "--ray", cluster,
+                                   "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    one = json.loads((tmp_path / "one" / "id.json").read_text())
+    sharded = json.loads((tmp_path / "ray" / "id.json").read_text())
+    assert len(set(sharded["ray"]["nodes"])) == 2
+    assert [r["episode_id"] for r in sharded["records"]] == [r["episode_id"] for r in one["records"]]
+    for a, b in zip(sharded["records"], one["records"]):
+        assert a.keys() == b.keys()
+        for key, value in b.items():
+            if isinstance(value, float):  # batched float64 kernels round per batch
+                assert a[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+            else:
+                assert a[key] == value, key
+
+
+def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, shared_server, tmp_path):
+    server = shared_server
+    from scorecard.simulator import make_vector_env
+    from scorecard.trainer.envs import obs_dims, sim_config
+    from scorecard.trainer.memory.fleet import run_fleet
+
+    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {"sim": SMALL_SIM},
+                                      "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
+    dims = obs_dims(make_vector_env(1, sim_config(SMALL_SIM)))
+    torch.manual_seed(0)
+    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
+    with torch.no_grad():
+        agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
+    ckpt = save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
+                    envs=2, ray_actors=True)
+    assert len(set(res["nodes"].values())) == 2  # one robot per node
+    by_agent = res["buffer"]["by_agent"]
+    assert set(by_agent) == {"robot-0", "robot-1"}
+    assert by_agent == res["per_agent_stored"] and all(v > 0 for v in by_agent.values())
+    assert res["buffer"]["inserted_total"] == res["buffer"]["size"] == sum(by_agent.values())
+    assert "| episodes | 2 | 2 | 4 |" in res["table"]
