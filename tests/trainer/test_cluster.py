@@ -27,6 +27,7 @@ from typer.testing import CliRunner
 
 from scorecard.client import MemoryClient
 from scorecard.client.local import free_loopback_port as free_port
+from scorecard.client.local import local_service
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.checkpoint import save_checkpoint
 from scorecard.trainer.cli import app
@@ -112,6 +113,13 @@ def cluster() -> Iterator[str]:
         shutil.rmtree(temp, ignore_errors=True)
 
 
+@pytest.fixture(scope="module")
+def service() -> Iterator[str]:
+    """One memory service (uvicorn on loopback) for the module's tests; distinct buffers."""
+    with local_service(timeout=START_TIMEOUT) as url:
+        yield url
+
+
 def _fake_cfg(tmp_path: Path, workers: int, total: int, **extra) -> TrainConfig:
     return TrainConfig.model_validate({
         "agent": SMALL_AGENT,
@@ -155,13 +163,11 @@ def _named_rollout_actors() -> list:
     return [ray.get_actor(n) for n in sorted(names)]
 
 
-def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, shared_server,
-                                                                   tmp_path):
-    server = shared_server
+def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, service, tmp_path):
     # Memory run over the service: two actors (one per node) query it, the learner fills it.
     updates = 6
     cfg = _fake_cfg(tmp_path, workers=2, total=4 * 16 * updates, memory={
-        "enabled": True, "address": server.url, "capacity": 512, "top_p": 0.1, "proj_dim": 8,
+        "enabled": True, "address": service, "capacity": 512, "top_p": 0.1, "proj_dim": 8,
         "feature_dim": 6})
     outcome: dict = {}
 
@@ -197,7 +203,7 @@ def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, sh
     assert tags["perf/actor_restarts"][1][-1] == 1.0
     assert tags["perf/policy_lag"][1] == [0.0] + [1.0] * (updates - 1)
     # The learner stored the top 10% of every rollout exactly once: no entry twice.
-    with MemoryClient(server.url) as client:
+    with MemoryClient(service) as client:
         stats = client.get_buffer("train-seed3")
         ids = [e.id for e in client.iter_entries("train-seed3")]
     per_update = math.ceil(0.1 * 4 * 16)
@@ -208,13 +214,18 @@ def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, sh
 def _plain_checkpoint(tmp_path: Path) -> Path:
     torch.manual_seed(0)
     cfg = TrainConfig.model_validate({"agent": {"hidden_size": 16}, "env": {"sim": SMALL_SIM}})
-    return save_checkpoint(tmp_path / "plain" / "model.pt", Agent(cfg.agent), cfg, global_step=0)
+    agent = Agent(cfg.agent)
+    with torch.no_grad():  # a decisive policy: a fresh one's near-equal logits tie on rounding
+        agent.actor.weight.mul_(300.0)
+    return save_checkpoint(tmp_path / "plain" / "model.pt", agent, cfg, global_step=0)
 
 
 def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, tmp_path):
+    # A world per episode on both sides: which episode a world played before changes the
+    # next one it plays (at the 1e-3 level), so reused worlds would compare schedules too.
     ckpt = _plain_checkpoint(tmp_path)
-    evaluate_checkpoint(ckpt, "id", num_episodes=6, num_envs=2, out_dir=tmp_path / "one")
-    res = CliRunner().invoke(app, ["eval", str(ckpt), "--episodes", "6", "--envs", "2",
+    evaluate_checkpoint(ckpt, "id", num_episodes=6, num_envs=6, out_dir=tmp_path / "one")
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "--episodes", "6", "--envs", "3",
                                    "--out", str(tmp_path / "ray"), "--ray", cluster,
                                    "--workers", "2"])
     assert res.exit_code == 0, res.output
@@ -231,8 +242,7 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
                 assert a[key] == value, key
 
 
-def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, shared_server, tmp_path):
-    server = shared_server
+def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, tmp_path):
     from scorecard.simulator import make_vector_env
     from scorecard.trainer.envs import obs_dims, sim_config
     from scorecard.trainer.memory.fleet import run_fleet
@@ -245,7 +255,7 @@ def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, shared_se
     with torch.no_grad():
         agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
     ckpt = save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
-    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
+    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=service,
                     envs=2, ray_actors=True)
     assert len(set(res["nodes"].values())) == 2  # one robot per node
     by_agent = res["buffer"]["by_agent"]

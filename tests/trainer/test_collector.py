@@ -122,3 +122,27 @@ def test_pipelined_training_improves_the_trivial_task(tmp_path):
     assert first < 0.08
     assert last > 2 * first and last > 0.1, (first, last)
     assert (tmp_path / "run" / "model.pt").exists()
+
+
+def test_run_section_names_the_collector():
+    run = TrainConfig.model_validate({}).run
+    assert run.collector_kind == "inline" and run.ray.address is None and run.ray.workers == 1
+    assert TrainConfig.model_validate({"run": {"pipeline": True}}).run.collector_kind == "pipeline"
+    ray = TrainConfig.model_validate({"ppo": {"num_envs": 8}, "run": {
+        "collector": "ray", "ray": {"address": "10.0.0.1:6379", "workers": 4}}}).run
+    assert ray.collector_kind == "ray" and ray.ray.address == "10.0.0.1:6379"
+    with pytest.raises(ValueError, match="run.pipeline is true but run.collector is 'ray'"):
+        TrainConfig.model_validate({"run": {"pipeline": True, "collector": "ray"}})
+    with pytest.raises(ValueError, match="does not split evenly"):
+        TrainConfig.model_validate({"ppo": {"num_envs": 16}, "run": {
+            "collector": "ray", "ray": {"workers": 3}}})
+    with pytest.raises(ValueError, match="collector"):
+        TrainConfig.model_validate({"run": {"collector": "threads"}})
+
+
+def test_ray_memory_runs_need_the_memory_service():
+    with pytest.raises(ValueError, match="embedded buffer lives in one process"):
+        TrainConfig.model_validate({"memory": {"enabled": True}, "run": {"collector": "ray"}})
+    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": "http://10.0.0.2:8750"},
+                                      "run": {"collector": "ray"}})
+    assert cfg.run.collector_kind == "ray"
