@@ -169,6 +169,79 @@ def store_throughput(mem: MemoryClient, name: str, batch: int, batches: int) -> 
     return batch * batches / (time.perf_counter() - start)
 
 
+def paced_load(url: str, name: str, dim: int, query_rate: float, store_rate: float, entries: int,
+               seconds: float) -> list[list[float]]:  # fmt: skip
+    """Open-loop load, as robots make it: queries (batch 1) and stores (one episode's entries)
+    sent on a fixed schedule whatever the answers' speed; latency counts from the scheduled time."""
+    rng = np.random.default_rng(11)
+    query = rng.normal(size=(1, dim)).astype(np.float32)
+    keys = rng.normal(size=(entries, dim)).astype(np.float32)
+    actions, q = rng.integers(0, ACTIONS, entries), rng.uniform(-1, 1, entries)
+
+    async def run() -> list[list[float]]:
+        mems = [AsyncMemoryClient(url) for _ in range(32)]
+        await asyncio.gather(*[m.query(name, query, k=K) for m in mems])  # connect and warm up
+        lat: list[list[float]] = [[], []]
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        tasks = []
+
+        async def one(i: int, kind: int, due: float) -> None:
+            await asyncio.sleep(max(0.0, due - loop.time()))
+            mem = mems[i % len(mems)]
+            if kind == 0:
+                await mem.query(name, query, k=K)
+            else:
+                await mem.store(name, keys, actions, q, sources="online")
+            lat[kind].append(loop.time() - due)
+
+        for kind, rate in ((0, query_rate), (1, store_rate)):
+            count = int(rate * seconds)
+            tasks += [asyncio.create_task(one(i, kind, start + i / rate)) for i in range(count)]
+        await asyncio.gather(*tasks)
+        for m in mems:
+            await m.close()
+        return lat
+
+    return asyncio.run(run())
+
+
+def fleet_capacity(url: str, hz: float, decisions_per_episode: int, entries_per_episode: int,
+                   seconds: float) -> dict[str, Any]:
+    """Robots at `hz` one service process can serve: from its saturated query rate (batch 1,
+    concurrent async clients) and store rate (one episode's entries per request), each robot
+    querying once per decision and storing once per episode; then the latency under that load,
+    at 50% and 90% of it (open loop)."""
+    from scorecard.trainer.config import MemoryConfig
+
+    # The shipped agents' buffer size N; keys of the benchmark's DIM (128, above their proj_dim
+    # of 64: a slightly dearer query, so the figure errs low).
+    mc = MemoryConfig()
+    name = "fleet-capacity"
+    rng = np.random.default_rng(3)
+    with MemoryClient(url) as mem:
+        mem.create_buffer(name, dim=DIM, num_actions=ACTIONS, capacity=mc.capacity)
+        mem.store(name, rng.normal(size=(mc.capacity, DIM)).astype(np.float32),
+                  rng.integers(0, ACTIONS, mc.capacity), rng.uniform(-1, 1, mc.capacity))
+        query_rate = concurrent_throughput(url, name, 1, 1, 16, seconds)
+        store_rate = store_throughput(mem, name, entries_per_episode, 200) / entries_per_episode
+    stores_per_robot = hz / decisions_per_episode
+    robots = 1.0 / (hz / query_rate + stores_per_robot / store_rate)
+    loads = {}
+    for share in (0.5, 0.9):
+        n = robots * share
+        parts = paced_load(url, name, DIM, n * hz, n * stores_per_robot, entries_per_episode,
+                           seconds)  # fmt: skip
+        loads[f"{share:.0%}"] = {"robots": n, "query_p50_ms": percentiles(parts[0])[0] * 1e3,
+                                 "query_p99_ms": percentiles(parts[0])[1] * 1e3,
+                                 "store_p50_ms": percentiles(parts[1])[0] * 1e3 if parts[1] else None,
+                                 "store_p99_ms": percentiles(parts[1])[1] * 1e3 if parts[1] else None}
+    return {"hz": hz, "decisions_per_episode": decisions_per_episode,
+            "entries_per_episode": entries_per_episode, "buffer_capacity": mc.capacity,
+            "key_dim": DIM, "query_requests_per_s": query_rate,
+            "store_requests_per_s": store_rate, "robots_per_process": robots, "latency_at_load": loads}
+
+
 def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path, seconds: float) -> dict[str, dict]:
     """Start `chroma run` and measure its own HTTP clients from its own venv (a subprocess): one
     client in sequence per case, then concurrent async clients in the layouts of ours."""
@@ -196,7 +269,34 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smaller sizes and time budgets")
     parser.add_argument("--chroma-venv", type=Path, default=None, help="venv with chromadb (peer benchmark)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw figures here")
+    parser.add_argument("--fleet-capacity", action="store_true",
+                        help="only the fleet figure: robots at --hz one service process serves")
+    parser.add_argument("--hz", type=float, default=3.0, help="decisions per second per robot")
+    parser.add_argument("--decisions-per-episode", type=int, default=100)
+    parser.add_argument("--entries-per-episode", type=int, default=5,
+                        help="online entries a robot stores when an episode ends (top 5%%)")
     args = parser.parse_args()
+    if args.fleet_capacity:
+        limit_blas_threads(1)
+        workdir = Path(tempfile.mkdtemp(prefix="scorecard-bench-"))
+        proc, url = start_server(workdir / "server")
+        try:
+            fleet = fleet_capacity(url, args.hz, args.decisions_per_episode, args.entries_per_episode,
+                                   2.0 if args.quick else 5.0)  # fmt: skip
+        finally:
+            proc.terminate()
+            proc.wait(20)
+            shutil.rmtree(workdir, ignore_errors=True)
+        print(f"one service process: {fleet['query_requests_per_s']:.0f} queries/s, "
+              f"{fleet['store_requests_per_s']:.0f} stores/s -> {fleet['robots_per_process']:.0f} robots "
+              f"at {args.hz:g} Hz")
+        for share, row in fleet["latency_at_load"].items():
+            print(f"  at {share} of that ({row['robots']:.0f} robots): query p50 {row['query_p50_ms']:.2f} ms, "
+                  f"p99 {row['query_p99_ms']:.2f} ms; store p50 {row['store_p50_ms']:.2f} ms")
+        if args.json:
+            args.json.write_text(json.dumps({"cpu_count": os.cpu_count(), "load_1min": os.getloadavg()[0],
+                                             "fleet_capacity": fleet}, indent=2))  # fmt: skip
+        return
     sizes = [512, 4096] if args.quick else [512, 4096, 65536]
     budget = 0.5 if args.quick else 2.0
     seconds = 2.0 if args.quick else 5.0  # window of each concurrent case

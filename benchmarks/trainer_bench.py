@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from typing import Any
@@ -39,39 +40,47 @@ def make_env_factory(kind: str, map_pool: int | None) -> Any:
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
-                  threads: int, pipeline: bool) -> Any:
+                  threads: int, collector: str, workers: int = 1) -> Any:
     from scorecard.trainer.config import TrainConfig
 
     return TrainConfig.model_validate({
         "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
         "ppo": {"num_envs": num_envs, "num_steps": num_steps},
-        "run": {"torch_threads": threads, "sim_threads": 1, "pipeline": pipeline}})
+        "run": {"torch_threads": threads, "sim_threads": 1, "collector": collector,
+                "ray": {"workers": workers}}})
+
+
+COLLECTOR_NAMES = {"inline": "ours (PPO-GRU)", "pipeline": "ours-pipelined (2 processes)",
+                   "ray": "ours-ray ({} worker{})"}
 
 
 def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
-               stop_logit_init: float = 0.0, threads: int = 1, pipeline: bool = False) -> dict:
-    """Our trainer's loop: rollouts from the worlds in this process, or (pipeline) from a worker
-    process one update ahead (trainer/collector.py), then GAE and the PPO update."""
+               stop_logit_init: float = 0.0, threads: int = 1, collector: str = "inline",
+               workers: int = 1) -> dict:
+    """Our trainer's loop: rollouts from the worlds in this process, from a worker process one
+    update ahead (pipeline), or from Ray actors one update ahead (ray, the worlds split over
+    `workers`), then GAE and the PPO update."""
     from scorecard.trainer.agent import Agent
-    from scorecard.trainer.collector import InlineCollector, PipelinedCollector, RolloutPlan
+    from scorecard.trainer.collector import RolloutPlan
     from scorecard.trainer.gae import compute_gae
     from scorecard.trainer.ppo import ppo_update
     from scorecard.trainer.rollout import RolloutStorage
+    from scorecard.trainer.train import make_collector
 
-    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, pipeline)
+    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers)
     plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
-    collector = (PipelinedCollector(cfg, factory, plan, torch_seed=0) if pipeline
-                 else InlineCollector(cfg, factory, plan))
+    source = make_collector(cfg, factory, plan, torch_seed=0)
+    broadcast: list[float] = []
     try:
         # stop_logit_init 0 by default: the same near-uniform initial policy as the peer's, so
         # both see the same episode lengths (and simulator reset load) from a fresh start.
-        agent = Agent(cfg.agent, **collector.obs_dims)
+        agent = Agent(cfg.agent, **source.obs_dims)
         opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
-        storage = RolloutStorage(num_steps, num_envs, collector.obs_layout, hidden)
+        storage = RolloutStorage(num_steps, num_envs, source.obs_layout, hidden)
         t_roll, t_upd, t_wall = [], [], []
         for i in range(updates + 1):  # the first iteration is warm-up
             t0 = time.perf_counter()
-            collector.collect(agent, storage, plan, plan if i < updates else None)
+            source.collect(agent, storage, plan, plan if i < updates else None)
             t1 = time.perf_counter()
             storage.advantages, storage.returns = compute_gae(
                 storage.rewards, storage.values, storage.terminated, storage.truncated,
@@ -79,14 +88,70 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
             ppo_update(agent, opt, storage, cfg.ppo)
             t2 = time.perf_counter()
             if i:
-                t_roll.append(collector.rollout_seconds)  # the worker's own time when pipelined
+                t_roll.append(source.rollout_seconds)  # the workers' own time when not inline
                 t_upd.append(t2 - t1)
                 t_wall.append(t2 - t0)
+                broadcast.append(source.stats().get("perf/broadcast_s", 0.0))
     finally:
-        collector.close()
-    name = "ours-pipelined (2 processes)" if pipeline else "ours (PPO-GRU)"
-    return _result(name, num_envs * num_steps, t_roll, t_upd,
-                   sum(p.numel() for p in agent.parameters()), t_wall if pipeline else None)
+        source.close()
+    name = COLLECTOR_NAMES[collector].format(workers, "s" if workers > 1 else "")
+    out = _result(name, num_envs * num_steps, t_roll, t_upd,
+                  sum(p.numel() for p in agent.parameters()),
+                  t_wall if collector != "inline" else None)
+    out |= {"collector": collector, "workers": workers, "worlds_per_worker": num_envs // workers}
+    if collector == "ray":
+        out["put_s"] = float(np.median(broadcast))
+    return out
+
+
+def bench_env(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int) -> dict:
+    """The environment alone in the same setting: uniform random actions, no agent."""
+    envs = factory(num_envs, rho, 0)
+    envs.reset(seed=0)
+    rng = np.random.default_rng(0)
+    n = envs.single_action_space.n
+    times = []
+    for i in range(updates + 1):  # the first rollout's worth of steps is warm-up
+        t0 = time.perf_counter()
+        for _ in range(num_steps):
+            envs.step(rng.integers(0, n, num_envs))
+        if i:
+            times.append(time.perf_counter() - t0)
+    envs.close()
+    steps = num_envs * num_steps * len(times)
+    return {"name": "environment alone (random actions)", "env_sps": steps / float(np.sum(times)),
+            "iterations": len(times)}
+
+
+def bench_broadcast(hidden: int, actors: int, repeats: int = 20) -> dict:
+    """What one weight broadcast costs: ray.put of the agent's state dict, then every actor
+    receiving and unpickling it (on one machine, through the shared-memory object store)."""
+    import ray
+
+    from scorecard.trainer.agent import Agent
+    from scorecard.trainer.config import AgentConfig
+
+    @ray.remote(num_cpus=0)
+    class Sink:
+        def take(self, weights: dict) -> int:
+            return len(weights)
+
+    state = Agent(AgentConfig(hidden_size=hidden)).state_dict()
+    sinks = [Sink.remote() for _ in range(actors)]
+    ray.get([s.take.remote({}) for s in sinks])
+    put, total = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ref = ray.put(state)
+        t1 = time.perf_counter()
+        ray.get([s.take.remote(ref) for s in sinks])
+        total.append(time.perf_counter() - t0)
+        put.append(t1 - t0)
+    for s in sinks:
+        ray.kill(s)
+    nbytes = sum(t.numel() * t.element_size() for t in state.values())
+    return {"actors": actors, "bytes": nbytes, "put_s": float(np.median(put)),
+            "broadcast_s": float(np.median(total))}
 
 
 class _SB3Adapter:
@@ -181,7 +246,7 @@ def _result(name: str, steps: int, t_roll: list[float], t_upd: list[float], para
     n = steps * len(t_roll)
     total = float(np.sum(t_wall)) if t_wall is not None else r + u
     return {"name": name, "params": params, "rollout_sps": n / r, "update_sps": n / u,
-            "total_sps": n / total, "iterations": len(t_roll)}
+            "total_sps": n / total, "iterations": len(t_roll), "steps_per_rollout": steps}
 
 
 def main() -> None:
@@ -200,7 +265,14 @@ def main() -> None:
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
     ap.add_argument("--skip-sb3", action="store_true")
     ap.add_argument("--order", default="ours,sb3,ours",
-                    help="comma-separated runs, in order: ours, sb3, pipelined")
+                    help="comma-separated runs, in order: ours, sb3, pipelined, ray1, ray2 "
+                    "(Ray actors, the worlds split over 1 or 2 workers; a local Ray instance), "
+                    "env (the environment alone, random actions)")
+    ap.add_argument("--budget-steps", type=float, default=100e6,
+                    help="training budget the scaling model sizes a machine for (the paper "
+                    "states none; 100M env steps is an assumption)")
+    ap.add_argument("--link-gbps", type=float, default=10.0,
+                    help="network bandwidth between nodes assumed by the scaling model")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -209,35 +281,60 @@ def main() -> None:
 
         set_sim_threads(1)
     factory = make_env_factory(args.env, args.map_pool)
+    order = args.order.split(",")
+    started_ray = False
+    if any(n.startswith("ray") for n in order):
+        from scorecard.trainer.cluster import connect
+
+        started_ray = connect(None)  # one local instance for every Ray row
     # The simulator caches maps process-wide, so whoever runs first pays for map generation.
     # Default order ours, sb3, ours: compare the second "ours" row (warm cache) with sb3.
-    results = []
-    for name in args.order.split(","):
+    results, broadcasts = [], []
+    common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
+              args.stop_logit_init, args.threads)
+    for name in order:
         if name == "ours":
-            results.append(bench_ours(factory, args.rho, args.envs, args.steps, args.updates,
-                                      args.hidden, args.stop_logit_init, args.threads))
+            results.append(bench_ours(*common))
         elif name == "pipelined":
-            results.append(bench_ours(factory, args.rho, args.envs, args.steps, args.updates,
-                                      args.hidden, args.stop_logit_init, args.threads,
-                                      pipeline=True))
-        elif name == "sb3" and not args.skip_sb3:
-            results.append(bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
-                                     args.hidden))
+            results.append(bench_ours(*common, collector="pipeline"))
+        elif name in ("ray1", "ray2"):
+            results.append(bench_ours(*common, collector="ray", workers=int(name[-1])))
+        elif name == "env":
+            results.append(bench_env(factory, args.rho, args.envs, args.steps, args.updates))
+        elif name == "sb3":
+            if not args.skip_sb3:
+                results.append(bench_sb3(factory, args.rho, args.envs, args.steps,
+                                         args.updates, args.hidden))
         else:
-            raise SystemExit(f"unknown run {name!r} in --order (ours, sb3, pipelined)")
+            raise SystemExit(f"unknown run {name!r} in --order")
+    if started_ray or any(n.startswith("ray") for n in order):
+        broadcasts = [bench_broadcast(args.hidden, n) for n in (1, 2)]
+    model = None
+    ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1]
+    if ray1 and broadcasts:
+        model = scaling_model(ray1[-1], broadcasts, rollout_bytes_per_step(factory, args),
+                              args.budget_steps, args.link_gbps)
+    if started_ray:
+        from scorecard.trainer.cluster import disconnect
+
+        disconnect(started_ray)
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
           f"map_pool={args.map_pool or 'default'} "
-          f"threads={args.threads} cpu={platform.processor() or platform.machine()}")
-    print(f"{'trainer':28s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
+          f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
+          f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}")
+    print(f"{'trainer':36s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
           f"{'total sps':>10s}")
+    env_rows = [r for r in results if "env_sps" in r]
     for r in results:
         if "skipped" in r:
-            print(f"{r['name']:28s} skipped: {r['skipped']}")
-            continue
-        print(f"{r['name']:28s} {r['params']:8d} {r['rollout_sps']:12.0f} {r['update_sps']:11.0f} "
-              f"{r['total_sps']:10.0f}")
+            print(f"{r['name']:36s} skipped: {r['skipped']}")
+        elif "env_sps" in r:
+            print(f"{r['name']:36s} {'':8s} {'':12s} {'':11s} {r['env_sps']:10.0f}")
+        else:
+            print(f"{r['name']:36s} {r['params']:8d} {r['rollout_sps']:12.0f} "
+                  f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}")
     peer = [r for r in results if r["name"].startswith("sb3") and "skipped" not in r]
-    for prefix in ("ours (", "ours-pipelined"):
+    for prefix in ("ours (", "ours-pipelined", "ours-ray (1", "ours-ray (2"):
         ours = [r for r in results if r["name"].startswith(prefix)]
         if ours and peer:
             o, q = ours[-1], peer[-1]
@@ -245,9 +342,90 @@ def main() -> None:
                   f"rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
                   f"update {o['update_sps'] / q['update_sps']:.2f}x, "
                   f"total {o['total_sps'] / q['total_sps']:.2f}x")
+        if ours and env_rows:
+            print(f"{ours[-1]['name']}: {ours[-1]['total_sps'] / env_rows[-1]['env_sps']:.2f} "
+                  "of the environment alone")
+    rays = {r["workers"]: r for r in results if r.get("collector") == "ray"}
+    if 1 in rays and 2 in rays:
+        print(f"ray, 2 workers vs 1: {rays[2]['total_sps'] / rays[1]['total_sps']:.2f}x "
+              "(linear: 2x)")
+    if model is not None:
+        print_model(model)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"args": vars(args), "results": results}, f, indent=2)
+            json.dump({"args": vars(args), "machine": {"cores": os.cpu_count(),
+                                                       "load_1min": os.getloadavg()[0]},
+                       "results": results, "broadcast": broadcasts, "scaling_model": model},
+                      f, indent=2)
+
+
+def rollout_bytes_per_step(factory: Any, args: argparse.Namespace) -> float:
+    """Pickled size of one env step of a rollout (what an actor sends the learner)."""
+    import pickle
+
+    from scorecard.trainer.collector import storage_payload
+    from scorecard.trainer.envs import obs_layout
+    from scorecard.trainer.rollout import RolloutStorage
+
+    envs = factory(args.envs, args.rho, 0)
+    storage = RolloutStorage(args.steps, args.envs, obs_layout(envs), args.hidden)
+    envs.close()
+    return len(pickle.dumps(storage_payload(storage), protocol=5)) / (args.steps * args.envs)
+
+
+def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget: float,
+                  link_gbps: float, workers: tuple[int, ...] = (1, 2, 8, 32, 128),
+                  workers_per_node: int = 16) -> dict:
+    """Throughput projected from measured costs, weak scaling (every worker keeps its worlds):
+    per update, N workers collect N x w x T steps in parallel (one worker's measured time), and
+    the learner, one update behind, updates on them (its measured steps/s), broadcasts the
+    weights (ray.put + a measured cost per receiving actor + one copy per node over the link)
+    and receives the rollouts (their pickled bytes over the link). An iteration takes the
+    longer of the two sides."""
+    w, t = ray1["worlds_per_worker"], ray1["steps_per_rollout"] // ray1["worlds_per_worker"]
+    collect_s = w * t / ray1["rollout_sps"]
+    per_actor = max(broadcasts[1]["broadcast_s"] - broadcasts[0]["broadcast_s"], 0.0) / (
+        broadcasts[1]["actors"] - broadcasts[0]["actors"])
+    put_s, weight_bytes = broadcasts[0]["put_s"], broadcasts[0]["bytes"]
+    link = link_gbps * 1e9 / 8
+    rows = []
+    for n in workers:
+        steps = n * w * t
+        nodes = -(-n // workers_per_node)
+        update_s = steps / ray1["update_sps"]
+        broadcast_s = put_s + n * per_actor + (nodes - 1) * weight_bytes / link
+        gather_s = steps * step_bytes / link if n > workers_per_node else 0.0
+        learner_s = update_s + broadcast_s + gather_s
+        iteration = max(collect_s, learner_s)
+        sps = steps / iteration
+        limit = "collection" if collect_s >= learner_s else max(
+            (("update", update_s), ("broadcast", broadcast_s), ("rollout transfer", gather_s)),
+            key=lambda kv: kv[1])[0]
+        rows.append({"workers": n, "nodes": nodes, "steps_per_update": steps,
+                     "collect_s": collect_s, "update_s": update_s, "broadcast_s": broadcast_s,
+                     "gather_s": gather_s, "sps": sps, "of_linear": sps / (n * ray1["rollout_sps"]),
+                     "limit": limit, "budget_hours": budget / sps / 3600})
+    return {"worlds_per_worker": w, "rollout_len": t, "worker_rollout_sps": ray1["rollout_sps"],
+            "learner_update_sps": ray1["update_sps"], "put_s": put_s,
+            "per_actor_receive_s": per_actor, "weight_bytes": weight_bytes,
+            "rollout_bytes_per_step": step_bytes, "link_gbps": link_gbps,
+            "workers_per_node": workers_per_node, "budget_steps": budget, "rows": rows}
+
+
+def print_model(m: dict) -> None:
+    print(f"\nscaling model: {m['worlds_per_worker']} worlds x {m['rollout_len']} steps per "
+          f"worker, worker {m['worker_rollout_sps']:.0f} steps/s, learner update "
+          f"{m['learner_update_sps']:.0f} steps/s, ray.put {m['put_s'] * 1e3:.2f} ms + "
+          f"{m['per_actor_receive_s'] * 1e3:.2f} ms per actor, weights "
+          f"{m['weight_bytes'] / 1e6:.2f} MB, rollout {m['rollout_bytes_per_step']:.0f} B/step, "
+          f"{m['link_gbps']:.0f} Gb/s links, {m['workers_per_node']} workers per node")
+    print(f"{'workers':>7s} {'nodes':>5s} {'collect s':>9s} {'update s':>8s} {'bcast s':>7s} "
+          f"{'xfer s':>6s} {'steps/s':>9s} {'of linear':>9s} {'limit':>16s} "
+          f"{'h for ' + format(m['budget_steps'], '.0e'):>10s}")
+    for r in m["rows"]:
+        print(f"{r['workers']:7d} {r['nodes']:5d} {r['collect_s']:9.2f} {r['update_s']:8.2f} "
+              f"{r['broadcast_s']:7.3f} {r['gather_s']:6.2f} {r['sps']:9.0f} "
+              f"{r['of_linear']:9.2f} {r['limit']:>16s} {r['budget_hours']:10.1f}")
 
 
 if __name__ == "__main__":
