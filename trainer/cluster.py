@@ -5,9 +5,11 @@ instance) and the placement the actors use. Ray is an optional dependency (`pip 
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 RAY_EXTRA = "pip install 'scorecard[ray]'"
+FORWARDED_ENV = ("SCORECARD_API_KEY", "SCORECARD_MEMORY")  # the driver's, to every actor
 
 
 def import_ray() -> Any:
@@ -25,10 +27,15 @@ def connect(address: str | None) -> bool:
     ray = import_ray()
     if ray.is_initialized():
         return False
+    # The actors' memory clients read the service's address and key from the job, not from
+    # whatever environment their node was started with.
+    env = {k: os.environ[k] for k in FORWARDED_ENV if k in os.environ}
+    options: dict[str, Any] = {"logging_level": "WARNING", "log_to_driver": False,
+                               "runtime_env": {"env_vars": env} if env else None}
     if address is None:
-        ray.init(include_dashboard=False, logging_level="WARNING", log_to_driver=False)
+        ray.init(include_dashboard=False, **options)
     else:
-        ray.init(address=address, logging_level="WARNING", log_to_driver=False)
+        ray.init(address=address, **options)
     return True
 
 
