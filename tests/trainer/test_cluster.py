@@ -57,7 +57,7 @@ def _ray_start(args: list[str]) -> subprocess.Popen:
     return subprocess.Popen([str(exe), "start", *args, "--node-ip-address=127.0.0.1",
                              "--num-cpus=1", "--object-store-memory=100000000",
                              f"--dashboard-agent-listen-port={free_port()}",
-                             "--disable-usage-stats"],
+                             "--include-log-monitor=false", "--disable-usage-stats"],
                             env=env, start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
@@ -73,7 +73,7 @@ def _started(proc: subprocess.Popen) -> None:
 
 def _stop(group: int) -> None:
     """The node's daemons and workers, by their process group: only what this module started."""
-    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 0.0)):
+    for sig, wait in ((signal.SIGTERM, 1.0), (signal.SIGKILL, 0.0)):
         try:
             os.killpg(group, sig)
         except ProcessLookupError:
@@ -232,7 +232,8 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
     one = json.loads((tmp_path / "one" / "id.json").read_text())
     sharded = json.loads((tmp_path / "ray" / "id.json").read_text())
     assert len(set(sharded["ray"]["nodes"])) == 2
-    assert [r["episode_id"] for r in sharded["records"]] == [r["episode_id"] for r in one["records"]]
+    ids = [r["episode_id"] for r in one["records"]]
+    assert [r["episode_id"] for r in sharded["records"]] == ids
     for a, b in zip(sharded["records"], one["records"]):
         assert a.keys() == b.keys()
         for key, value in b.items():
