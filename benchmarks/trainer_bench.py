@@ -7,6 +7,7 @@ imported lazily: without it the peer is skipped with a message.
     python benchmarks/trainer_bench.py                    # simulator, 16 worlds, rho 0.1
     python benchmarks/trainer_bench.py --env fake         # trainer only, no simulator
     python benchmarks/trainer_bench.py --map-pool 16      # worlds on 16 maps, cached after warm-up
+    python benchmarks/trainer_bench.py --map-pool 16 --goals-per-map 16   # goal fields kept too
     python benchmarks/trainer_bench.py --json bench.json  # also write the numbers
 
 "ours-pipelined" is our trainer with `run.pipeline: true`: rollouts in a worker process, one
@@ -26,7 +27,7 @@ import numpy as np
 import torch
 
 
-def make_env_factory(kind: str, map_pool: int | None) -> Any:
+def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None = None) -> Any:
     """An EnvFactory (num_envs, rho, seed) -> vector env that pickles (the pipelined worker
     builds its own)."""
     if kind == "fake":
@@ -35,7 +36,10 @@ def make_env_factory(kind: str, map_pool: int | None) -> Any:
         return FakeFactory(500)
     from scorecard.trainer.envs import SimulatorFactory
 
-    return SimulatorFactory({} if map_pool is None else {"map_pool_size": map_pool})
+    overrides: dict[str, Any] = {} if map_pool is None else {"map_pool_size": map_pool}
+    if goals_per_map is not None:
+        overrides["goals_per_map"] = goals_per_map
+    return SimulatorFactory(overrides)
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
@@ -195,6 +199,8 @@ def main() -> None:
     ap.add_argument("--map-pool", type=int, default=None,
                     help="maps the worlds are drawn from (simulator; default: the training "
                     "pool of 256, most of which are generated during a short benchmark)")
+    ap.add_argument("--goals-per-map", type=int, default=None,
+                    help="simulator goals_per_map (goal fields kept per map; default: any cell)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--stop-logit-init", type=float, default=0.0,
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
@@ -208,7 +214,7 @@ def main() -> None:
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
-    factory = make_env_factory(args.env, args.map_pool)
+    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map)
     # The simulator caches maps process-wide, so whoever runs first pays for map generation.
     # Default order ours, sb3, ours: compare the second "ours" row (warm cache) with sb3.
     results = []
@@ -226,7 +232,7 @@ def main() -> None:
         else:
             raise SystemExit(f"unknown run {name!r} in --order (ours, sb3, pipelined)")
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
-          f"map_pool={args.map_pool or 'default'} "
+          f"map_pool={args.map_pool or 'default'} goals_per_map={args.goals_per_map or 'any'} "
           f"threads={args.threads} cpu={platform.processor() or platform.machine()}")
     print(f"{'trainer':28s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
           f"{'total sps':>10s}")

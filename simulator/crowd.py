@@ -169,16 +169,20 @@ def spawn_positions(
     avoid_dist: float = 1.0,
 ) -> np.ndarray:
     """Non-overlapping positions among candidate cells, away from `avoid` points (robot start)."""
-    out: list[np.ndarray] = []
     cand = cells[rng.integers(len(cells), size=max(8 * n, 16))] + rng.uniform(-0.03, 0.03, (max(8 * n, 16), 2))
     if avoid is not None and len(avoid):
         far = np.hypot(cand[:, None, 0] - avoid[None, :, 0], cand[:, None, 1] - avoid[None, :, 1]).min(1) > avoid_dist
         cand = cand[far]
+    placed = np.empty((n, 2))  # accepted positions, filled in order
+    k = 0
+    spacing = 2 * radius.max() + 0.05 if n else 0.0
     for p in cand:
-        if len(out) == n:
+        if k == n:
             break
-        if not out or np.hypot(*(np.asarray(out) - p).T).min() > 2 * radius.max() + 0.05:
-            out.append(p)
+        if not k or np.hypot(*(placed[:k] - p).T).min() > spacing:
+            placed[k] = p
+            k += 1
+    out = [placed[j] for j in range(k)]
     while len(out) < n:  # very dense: accept overlaps rather than fewer people than asked
         out.append(cells[rng.integers(len(cells))])
     return np.asarray(out).reshape(-1, 2)

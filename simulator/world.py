@@ -219,51 +219,80 @@ class BatchedWorld:
     # Step
     # ------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
-        """Advance all worlds one decision. Returns per-world arrays (reward, done flags, ...)."""
-        cfg, W = self.cfg, self.W
+        """Advance all worlds one decision. Returns per-world arrays (reward, done flags, ...).
+
+        Phases: drive model -> proxies (nearest people) -> crowd -> physics -> contacts ->
+        reward and termination -> state and history."""
         tm = self.timers
         t0 = time.perf_counter()
-        actions = np.asarray(actions, np.int64).reshape(W)
+        actions = np.asarray(actions, np.int64).reshape(self.W)
         stop = actions == STOP
+        th, vxy = self._drive(actions, stop)
+        pidx = self._proxies()
+        t1 = time.perf_counter()
+        tm.other += t1 - t0
+        ppos, pact, prad = self._crowd(pidx)
+        t2 = time.perf_counter()
+        tm.crowd += t2 - t1
+        traj = self._physics(vxy, ppos, prad)
+        hits = self._contacts(traj, ppos, pact, prad, pidx)
+        t3 = time.perf_counter()
+        tm.physics += t3 - t2
+        out = self._advance(actions, stop, traj, th, hits)
+        tm.other += time.perf_counter() - t3
+        return out
+
+    def _drive(self, actions: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The drive model over the decision: headings after each model step (S, W) and planar
+        velocities at each step's midpoint heading (S, W, 2). STOP halts the robot at once."""
+        cfg = self.cfg
         cmd = ACTIONS[actions].copy()
-        S, dt = cfg.decision_substeps, cfg.physics_dt
         prof, self.vel, self.acc = velocity_profile(
-            cmd, self.vel, self.acc, S, dt, cfg.v_max, cfg.w_max, instant=cfg.dynamics == "instant"
+            cmd, self.vel, self.acc, cfg.decision_substeps, cfg.physics_dt, cfg.v_max, cfg.w_max,
+            instant=cfg.dynamics == "instant",
         )
         prof[:, stop] = 0.0
         self.vel[stop] = 0.0
         self.acc[stop] = 0.0
         # Heading at each model step's midpoint; the robot is a disc, so heading is integrated here.
-        th, vxy = heading_profile(self.theta, prof, dt)  # (S, W), (S, W, 2)
-        # Proxies: the PROXIES people nearest to each robot now.
+        return heading_profile(self.theta, prof, cfg.physics_dt)
+
+    def _proxies(self) -> np.ndarray:
+        """Indices (W, K) of the PROXIES people nearest to each robot now (K <= PROXIES)."""
         cr = self.crowd
-        P = cr.P
-        K = min(PROXIES, P)
-        if K:
-            dist, pidx = cr.nearest(self.pos, K)
-            if P > K:  # more people within reach than proxies: count (should stay rare)
-                kth = np.partition(dist, K, axis=1)[:, K]
-                self.proxy_overflow += int((kth < REACH).sum())
-        else:
-            pidx = np.zeros((W, 0), np.int64)
-        t1 = time.perf_counter()
-        tm.other += t1 - t0
-        # Crowd: keyframes of the proxies' positions at the crowd steps.
-        nc = cfg.crowd_substeps
+        K = min(PROXIES, cr.P)
+        if not K:
+            return np.zeros((self.W, 0), np.int64)
+        dist, pidx = cr.nearest(self.pos, K)
+        if cr.P > K:  # more people within reach than proxies: count (should stay rare)
+            kth = np.partition(dist, K, axis=1)[:, K]
+            self.proxy_overflow += int((kth < REACH).sum())
+        return pidx
+
+    def _crowd(self, pidx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the crowd one decision; the proxies' positions at every model step
+        (S+1, W, K, 2), interpolated between crowd steps, with their activity and radii."""
+        cfg, W, cr = self.cfg, self.W, self.crowd
+        nc, S, dt = cfg.crowd_substeps, cfg.decision_substeps, cfg.physics_dt
         frames = cr.advance(nc, cfg.crowd_dt)  # (nc + 1, W, P, 2)
         kf = frames[:, np.arange(W)[:, None], pidx]  # (nc + 1, W, K, 2)
         pact = np.take_along_axis(cr.active, pidx, 1)
         prad = np.take_along_axis(cr.radius, pidx, 1)
-        t2 = time.perf_counter()
-        tm.crowd += t2 - t1
-        # Physics loop.
         tk = np.arange(S + 1) * dt / cfg.crowd_dt
         j = np.minimum(tk.astype(np.int64), nc - 1)
         a = (tk - j)[:, None, None, None]
         ppos = kf[j] * (1 - a) + kf[j + 1] * a  # (S+1, W, K, 2)
         ppos = np.where(pact[None, ..., None], ppos, PARK + np.zeros_like(ppos))
-        pvel = np.diff(ppos, axis=0) / dt
+        return ppos, pact, prad
+
+    def _physics(self, vxy: np.ndarray, ppos: np.ndarray, prad: np.ndarray) -> np.ndarray:
+        """The pymunk loop: robot positions at every model step (S+1, W, 2). A robot pushed into
+        a wall by a person is put back where the decision started (squeeze guard)."""
+        cfg, W = self.cfg, self.W
+        S, dt = cfg.decision_substeps, cfg.physics_dt
+        K = ppos.shape[2]
         phys = self.physics
+        pvel = np.diff(ppos, axis=0) / dt
         padded = np.zeros((W, PROXIES))
         padded[:, :K] = prad
         phys.set_proxy_radius(np.where(padded > 0, padded, 0.25))
@@ -272,93 +301,114 @@ class BatchedWorld:
         ppos_full[:, :, :K] = ppos
         pvel_full = np.zeros((S, W, PROXIES, 2))
         pvel_full[:, :, :K] = pvel
-        # Static geometry near the robot (for contact flags and the squeeze guard).
-        nb = min(8, self.boxes.shape[1])
-        qx = np.maximum(self.boxes[..., 0] - self.pos[:, None, 0], self.pos[:, None, 0] - self.boxes[..., 2])
-        qy = np.maximum(self.boxes[..., 1] - self.pos[:, None, 1], self.pos[:, None, 1] - self.boxes[..., 3])
-        bd = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
-        bidx = np.argpartition(bd, nb - 1, axis=1)[:, :nb] if nb < self.boxes.shape[1] else np.broadcast_to(np.arange(nb), (W, nb))
-        nboxes = np.take_along_axis(self.boxes, bidx[..., None], 1)
-        r_robot = cfg.robot_radius
         traj = np.empty((S + 1, W, 2))
         traj[0] = self.pos
         for k in range(S):
             traj[k + 1] = phys.step(vxy[k], ppos_full[k], pvel_full[k], dt)
-        # Contacts, evaluated after the loop for all model steps at once.
+        return traj
+
+    def _near_boxes(self, nb: int) -> np.ndarray:
+        """The nb boxes (W, nb, 4) nearest to each robot now (contact flags, squeeze guard)."""
+        qx = np.maximum(self.boxes[..., 0] - self.pos[:, None, 0], self.pos[:, None, 0] - self.boxes[..., 2])
+        qy = np.maximum(self.boxes[..., 1] - self.pos[:, None, 1], self.pos[:, None, 1] - self.boxes[..., 3])
+        bd = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
+        if nb < self.boxes.shape[1]:
+            bidx = np.argpartition(bd, nb - 1, axis=1)[:, :nb]
+        else:
+            bidx = np.broadcast_to(np.arange(nb), (self.W, nb))
+        return np.take_along_axis(self.boxes, bidx[..., None], 1)
+
+    def _contacts(self, traj: np.ndarray, ppos: np.ndarray, pact: np.ndarray, prad: np.ndarray,
+                  pidx: np.ndarray) -> dict[str, np.ndarray]:
+        """Contacts with walls and people at every model step (hysteresis), and the squeeze
+        guard; updates the contact state and counters. Per-world flags of the decision."""
+        cfg, W = self.cfg, self.W
+        S = cfg.decision_substeps
+        K = ppos.shape[2]
+        r_robot = cfg.robot_radius
+        nb = min(8, self.boxes.shape[1])
+        nboxes = self._near_boxes(nb)
         sd = self._static_distance(traj[1:].reshape(-1, 2), np.repeat(nboxes[None], S, 0).reshape(S * W, nb, 4),
                                    np.repeat(self.circles[None], S, 0).reshape(S * W, -1, 3)).reshape(S, W)
         squeezed = sd[-1] < r_robot - SQUEEZE
         if squeezed.any():  # pushed into a wall by a person: put the robot back where it started
             traj[-1, squeezed] = traj[0, squeezed]
-            phys.place_robots(np.nonzero(squeezed)[0], traj[0, squeezed])
+            self.physics.place_robots(np.nonzero(squeezed)[0], traj[0, squeezed])
         ce = self._hysteresis(sd - r_robot, self.contact_env)  # (S, W) in contact
         prev_ce = np.concatenate([self.contact_env[None], ce[:-1]], 0)
         env_start_k = ce & ~prev_ce
         self.env_collisions += env_start_k.sum(0)
-        env_started = env_start_k.any(0)
-        env_any = ce.any(0)
         self.contact_env = ce[-1]
-        path = np.hypot(*np.diff(traj, axis=0).transpose(2, 0, 1)).sum(0)
-        pos = traj[-1]
-        minp = self.min_person.copy()
-        hum_started = np.zeros(W, bool)
-        hum_any = np.zeros(W, bool)
-        nearest = np.full(W, np.inf)  # smallest gap to a person during this decision
-        rows = np.arange(W)[:, None]
+        hits = {"env_started": env_start_k.any(0), "env_any": ce.any(0), "hum_started": np.zeros(W, bool),
+                "hum_any": np.zeros(W, bool), "nearest": np.full(W, np.inf)}  # nearest: smallest gap to a person
         if K:
+            rows = np.arange(W)[:, None]
             gap = np.hypot(*(ppos[1:] - traj[1:, :, None]).transpose(3, 0, 1, 2)) - prad - r_robot  # (S, W, K)
             gap = np.where(pact, gap, np.inf)
-            nearest = gap.min((0, 2))  # surface to surface
-            minp = np.minimum(minp, nearest)
+            hits["nearest"] = gap.min((0, 2))  # surface to surface
             prev0 = self.contact_people[rows, pidx]
             now = self._hysteresis(gap, prev0)
             prev = np.concatenate([prev0[None], now[:-1]], 0)
             started = now & ~prev
             self.human_collisions += started.sum((0, 2))
-            hum_started = started.any((0, 2))
-            hum_any = now.any((0, 2))
+            hits["hum_started"] = started.any((0, 2))
+            hits["hum_any"] = now.any((0, 2))
             self.contact_people[:] = False
             self.contact_people[rows, pidx] = now[-1]
-        t3 = time.perf_counter()
-        tm.physics += t3 - t2
-        # Progress, reward, termination.
-        prev_pos = self.pos
-        prev_theta = self.theta
-        self.pos = pos
-        self.theta = wrap_angle(th[-1])
-        self.path_length += path
-        self.min_person = minp
-        self.steps += 1
-        idx = np.arange(W)
-        d_now = self._geodesic(pos, idx)
+        return hits
+
+    def _reward(self, stop: np.ndarray, d_now: np.ndarray, hits: dict[str, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The paper's dense reward (plus the optional separate human-contact and proximity
+        costs), and success: STOP within the success radius of the goal."""
+        cfg = self.cfg
         success = stop & (self.geo_prev <= cfg.success_radius)
         delta = np.where(stop, 0.0, d_now - self.geo_prev)
-        env_hit, hum_hit = (env_any, hum_any) if cfg.collision_penalty == "contact" else (env_started, hum_started)
+        if cfg.collision_penalty == "contact":
+            env_hit, hum_hit = hits["env_any"], hits["hum_any"]
+        else:
+            env_hit, hum_hit = hits["env_started"], hits["hum_started"]
         if cfg.human_collision_cost is None:
             penalty = cfg.collision_cost * (env_hit | hum_hit)
         else:
             penalty = cfg.collision_cost * env_hit + cfg.human_collision_cost * hum_hit
         if cfg.proximity_cost is not None:
-            closeness = np.clip(1.0 - nearest / cfg.proximity_margin, 0.0, 1.0)
+            closeness = np.clip(1.0 - hits["nearest"] / cfg.proximity_margin, 0.0, 1.0)
             penalty = penalty + cfg.proximity_cost * closeness
         reward = cfg.reward_success * success - cfg.reward_distance * delta - penalty - cfg.slack_cost
+        return reward, success
+
+    def _advance(self, actions: np.ndarray, stop: np.ndarray, traj: np.ndarray, th: np.ndarray,
+                 hits: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Progress, reward and termination; then the robot's state, odometry and the people's
+        history move on to the end of the decision."""
+        cfg = self.cfg
+        path = np.hypot(*np.diff(traj, axis=0).transpose(2, 0, 1)).sum(0)
+        pos = traj[-1]
+        prev_pos, prev_theta = self.pos, self.theta
+        self.pos = pos
+        self.theta = wrap_angle(th[-1])
+        self.path_length += path
+        self.min_person = np.minimum(self.min_person, hits["nearest"])
+        self.steps += 1
+        d_now = self._geodesic(pos, np.arange(self.W))
+        reward, success = self._reward(stop, d_now, hits)
         self.geo_prev = np.where(stop, self.geo_prev, d_now)
-        terminated = stop | (cfg.end_on_collision & (env_started | hum_started))
+        terminated = stop | (cfg.end_on_collision & (hits["env_started"] | hits["hum_started"]))
         truncated = ~terminated & (self.steps >= cfg.max_steps)
         self._odometry(prev_pos, prev_theta)
         self.prev_action = actions
         self.hist[:, :-1] = self.hist[:, 1:]
-        self.hist[:, -1] = cr.pos[:, : self.hist.shape[2]]
-        tm.other += time.perf_counter() - t3
+        self.hist[:, -1] = self.crowd.pos[:, : self.hist.shape[2]]
         return {
             "reward": reward,
             "terminated": terminated,
             "truncated": truncated,
             "success": success,
             "stopped": stop,
-            "collision_env": env_started,
-            "collision_human": hum_started,
-            "in_contact": env_any | hum_any,
+            "collision_env": hits["env_started"],
+            "collision_human": hits["hum_started"],
+            "in_contact": hits["env_any"] | hits["hum_any"],
             "geodesic_distance": self.geo_prev.copy(),
             "env_collisions": self.env_collisions.copy(),
             "human_collisions": self.human_collisions.copy(),
