@@ -1,7 +1,9 @@
-"""The memory demo: a local service (or embedded engine), filled, queried, relabelled, inspected."""
+"""The memory demo: a local service filled with real scorecards from an agent's episodes, queried,
+relabelled, inspected, then left open for the curator console."""
 
 from __future__ import annotations
 
+import secrets
 import tempfile
 import time
 from pathlib import Path
@@ -13,57 +15,93 @@ from rich.table import Table
 from scorecard.client import MemoryClient
 from scorecard.client.local import local_service
 
-DIM, ACTIONS = 128, 29  # the agent's f_c output size and the 29 actions of the paper
+DEMO_CHECKPOINT = Path("checkpoints/memory/seed1/model.pt")  # a memory agent (paper defaults)
+DEMO_BUFFER = "demo"
+DEMO_AGENTS = 2
 
 
-def run_memory_demo(memory: str, entries: int, console: Console | None = None) -> None:
+def run_memory_demo(memory: str = "serve", episodes: int = 12, checkpoint: Path = DEMO_CHECKPOINT,
+                    wait: bool = True, console: Console | None = None) -> str | None:
+    """Fill, query, relabel, print stats; with `memory="serve"` end on the console's address and
+    (with `wait`) keep the service up until Ctrl-C. Returns that address (None without a server)."""
     console = console or Console()
+    if not Path(checkpoint).exists():
+        raise FileNotFoundError(f"the demo plays a memory agent's checkpoint, not found: {checkpoint} "
+                                "(run from the repository root, or pass --checkpoint)")
+    if memory != "serve":
+        _exercise(MemoryClient(memory), episodes, checkpoint, console)
+        return None
+    admin, curator = secrets.token_urlsafe(12), secrets.token_urlsafe(12)
+    keys = f"admin:demo:{admin},curator:curator:{curator}"
     with tempfile.TemporaryDirectory(prefix="scorecard-demo-") as tmp:
-        if memory == "serve":
-            with local_service(Path(tmp) / "data") as url:
-                console.print(f"[bold]memory service[/] started at {url}")
-                _exercise(MemoryClient(url), entries, console)
-        else:
-            _exercise(MemoryClient(memory), entries, console)
+        with local_service(Path(tmp) / "data", api_keys=keys) as url:
+            console.print(f"[bold]memory service[/] started at {url}")
+            _exercise(MemoryClient(url, api_key=admin), episodes, checkpoint, console)
+            address = f"{url}/ui/"
+            console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key "
+                          f"[bold]{curator}[/] (it lasts as long as this demo)")
+            if wait:
+                console.print("  Ctrl-C stops the service.")
+                try:
+                    while True:
+                        time.sleep(3600)
+                except KeyboardInterrupt:
+                    console.print("stopped")
+            return address
 
 
-def _exercise(mem: MemoryClient, n: int, console: Console) -> None:
-    rng = np.random.default_rng(0)
+def fill_from_episodes(mem: MemoryClient, buffer: str, checkpoint: Path, episodes: int,
+                       agents: int = DEMO_AGENTS, top_p: float = 0.2) -> dict[str, int]:
+    """Play `episodes` out-of-distribution episodes with the memory agent, shared among `agents`
+    robots, each storing its episodes' scorecards (with scene snapshots) as online entries."""
+    from scorecard.trainer.checkpoint import load_agent
+    from scorecard.trainer.memory.deploy import open_eval_buffer
+    from scorecard.trainer.memory.evaluate import EvalJob, run_job
+    from scorecard.trainer.memory.online import OnlineConfig
+
+    agent, _, _ = load_agent(str(checkpoint))
+    open_eval_buffer(mem, agent, "online", None, name=buffer)
+    stored = {}
+    for i in range(agents):
+        job = EvalJob(checkpoint=str(checkpoint), setting="online", episode_set="ood", episodes=episodes,
+                      envs=max(1, min(8, episodes // agents)), buffer=buffer, agent_id=f"robot-{i}",
+                      online=OnlineConfig(top_p=top_p), shard=(i, agents))
+        stored[job.agent_id] = run_job(job, mem)["memory"].get("online_stored", 0)
+    return stored
+
+
+def _exercise(mem: MemoryClient, episodes: int, checkpoint: Path, console: Console) -> None:
     with mem:
-        mem.create_buffer("demo", dim=DIM, num_actions=ACTIONS, capacity=512)
-        # Scorecards as the trainer writes them: key f_c(h_{t-k}), action a_{t-k}, Q_bar = tanh(V + A).
         start = time.perf_counter()
-        for chunk in np.array_split(np.arange(n), max(1, n // 100)):
-            mem.store("demo", rng.normal(size=(len(chunk), DIM)), rng.integers(0, ACTIONS, len(chunk)),
-                      np.tanh(rng.normal(size=len(chunk))), agent_ids=[f"robot-{i % 4}" for i in chunk],
-                      sources="train")  # fmt: skip
-        store_s = time.perf_counter() - start
-        kept = " (FIFO keeps the newest 512)" if n > 512 else ""
-        console.print(f"stored {n} entries in {store_s * 1e3:.0f} ms{kept}")
-
-        queries = rng.normal(size=(8, DIM))
+        stored = fill_from_episodes(mem, DEMO_BUFFER, checkpoint, episodes)
+        console.print(f"played {episodes} episodes of {checkpoint.parent} (ood set, {len(stored)} robots) in "
+                      f"{time.perf_counter() - start:.1f} s; stored {sum(stored.values())} scorecards with their scenes")
+        sample = mem.list_entries(DEMO_BUFFER, limit=8).entries
+        if not sample:
+            console.print("no scorecards were stored")
+            return
+        queries = np.stack([np.asarray(e.key) for e in sample])
         start = time.perf_counter()
-        hits = mem.query("demo", queries, k=5)
-        console.print(f"queried a batch of 8 in {(time.perf_counter() - start) * 1e3:.2f} ms")
-        table = Table(title="top-5 for query 0 (alpha = softmax of cosine / tau over the top-K)")
+        hits = mem.query(DEMO_BUFFER, queries, k=5)
+        console.print(f"queried a batch of {len(sample)} stored keys in {(time.perf_counter() - start) * 1e3:.2f} ms")
+        table = Table(title=f"top-5 for entry {sample[0].id}'s key (alpha = softmax of cosine / tau over the top-K)")
         for col in ("id", "cosine", "alpha", "action", "Q_bar"):
             table.add_column(col, justify="right")
         for j in range(hits.k):
             table.add_row(str(hits.ids[0, j]), f"{hits.similarities[0, j]:.3f}", f"{hits.weights[0, j]:.3f}",
                           str(hits.actions[0, j]), f"{hits.q[0, j]:+.3f}")  # fmt: skip
         console.print(table)
-        console.print(f"pooled Q_bar of query 0: {hits.pooled_q[0]:+.3f}")
 
-        target = int(hits.ids[0, 0])
-        mem.relabel("demo", target, -1.0, reason="curator: this led to a human collision")
-        after = mem.query("demo", queries[:1], k=5)
+        target = int(hits.ids[0, 1 if hits.k > 1 else 0])
+        mem.relabel(DEMO_BUFFER, target, -1.0, reason="curator: this led to a human collision")
+        after = mem.query(DEMO_BUFFER, queries[:1], k=5)
         console.print(f"curator relabelled entry {target} to -1: pooled Q_bar {hits.pooled_q[0]:+.3f} -> "
                       f"{after.pooled_q[0]:+.3f}")  # fmt: skip
-        entry = mem.get_entry("demo", target)
+        entry = mem.get_entry(DEMO_BUFFER, target)
         console.print(f"audit: {entry.history[-1].old_q:+.3f} -> {entry.history[-1].new_q:+.3f} by "
                       f"{entry.history[-1].who!r} ({entry.history[-1].reason})")  # fmt: skip
 
-        stats = mem.get_buffer("demo")
+        stats = mem.get_buffer(DEMO_BUFFER)
         summary = Table(title=f"buffer {stats.name!r}")
         summary.add_column("stat")
         summary.add_column("value", justify="right")

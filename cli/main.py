@@ -72,12 +72,19 @@ def serve_settings(*, in_memory: bool = False, insecure: bool = False, access_lo
 def demo(
     memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
                                         "embedded:PATH, memory://")] = "serve",  # fmt: skip
-    entries: Annotated[int, typer.Option(help="Entries to store.")] = 2000,
+    episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 12,
+    checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = Path("checkpoints/memory/seed1/model.pt"),
+    wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
 ) -> None:
-    """The main demo: start the memory service, fill a buffer, query it, relabel an entry, print stats."""
+    """The main demo: start the memory service, fill a buffer with the scorecards of a memory agent's
+    episodes (each with its scene), query it, relabel an entry, print stats, open the console."""
     from scorecard.cli.demo import run_memory_demo
 
-    run_memory_demo(memory, entries)
+    try:
+        run_memory_demo(memory, episodes, checkpoint, wait)
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
 
 
 @app.command(

@@ -25,12 +25,12 @@ from ._exceptions import (
     UnsupportedMediaTypeError,
 )
 from .client import DEFAULT_ADDRESS, AsyncMemoryClient, MemoryClient, parse_address
-from .types import BufferStats, Entry, EntryPage, RekeyResponse, Retrieval, StoreResponse
+from .types import BufferStats, Entry, EntryPage, RekeyResponse, Retrieval, Scene, StoreResponse
 
 __all__ = [
     "APIConnectionError", "APIStatusError", "APITimeoutError", "AsyncMemoryClient", "AuthenticationError",
     "BadRequestError", "BufferStats", "ConflictError", "DEFAULT_ADDRESS", "Entry", "EntryPage",
     "InternalServerError", "InvalidInputError", "MemoryClient", "NotFoundError", "PayloadTooLargeError",
-    "PermissionDeniedError", "RateLimitError", "RekeyResponse", "Retrieval", "ScorecardError",
+    "PermissionDeniedError", "RateLimitError", "RekeyResponse", "Retrieval", "Scene", "ScorecardError",
     "ServiceUnavailableError", "StoreResponse", "UnsupportedMediaTypeError", "parse_address",
 ]  # fmt: skip

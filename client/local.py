@@ -6,6 +6,7 @@ free loopback port (the client never imports the server; it only launches the co
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -24,13 +25,15 @@ def free_loopback_port() -> int:
 
 
 @contextmanager
-def local_service(data_dir: Path | None = None, timeout: float = 30.0) -> Iterator[str]:
-    """Yield the URL of a fresh `scorecard serve` (persistent under data_dir, else in memory)."""
+def local_service(data_dir: Path | None = None, timeout: float = 30.0, api_keys: str | None = None) -> Iterator[str]:
+    """Yield the URL of a fresh `scorecard serve` (persistent under data_dir, else in memory);
+    `api_keys` ('role:name:key' triples, as SCORECARD_API_KEYS) makes it ask for keys."""
     port = free_loopback_port()
     args = [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(port),
             "--log-level", "warning"]
     args += ["--data-dir", str(data_dir)] if data_dir is not None else ["--in-memory"]
-    proc = subprocess.Popen(args)
+    env = dict(os.environ, SCORECARD_API_KEYS=api_keys) if api_keys else None
+    proc = subprocess.Popen(args, env=env)
     url = f"http://127.0.0.1:{port}"
     probe = SyncPool(Origin(url), timeout=1.0, max_idle=0)
     try:

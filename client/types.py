@@ -13,6 +13,7 @@ from scorecard.service.schemas import (
     Entry,
     EntryPage,
     RekeyResponse,
+    Scene,
     StoreResponse,
 )
 

@@ -292,4 +292,110 @@ class Ready(_Model):
     buffers: int
 
 
+class WhoAmI(_Model):
+    """The caller's key as the service sees it (what the console shows and greys out)."""
+
+    name: str
+    role: Role
+
+
+# ---------------------------------------------------------------------------------------------
+# Scene snapshots: `meta["scene"]` of an entry
+#
+# The situation the entry's state came from (step t_n - k), as the robot saw it, so that a
+# curator can judge the label. The service checks the shape and stores it as data; it knows no
+# simulator. Any agent can fill one: the trainer does from its observations, a real robot from
+# its own sensors. Frame "robot": metres, x straight ahead, y to the left, angles in radians
+# counter-clockwise from x; the robot at (0, 0) heading 0 unless `robot` says otherwise.
+
+SCENE_VERSION = 1
+MAX_SCENE_PEOPLE = 64
+MAX_SCENE_BEAMS = 1440
+MAX_SCENE_WALLS = 256
+SceneEvent = Literal["success", "human_collision", "env_collision", "timeout", "failed_stop", "none"]
+
+
+class ScenePoint(_Model):
+    x: float
+    y: float
+
+
+class ScenePose(ScenePoint):
+    heading: float = 0.0
+
+
+class SceneRobot(_Model):
+    x: float = 0.0
+    y: float = 0.0
+    heading: float = 0.0
+    radius: float | None = Field(default=None, gt=0)
+    v: float | None = Field(default=None, description="Linear velocity, m/s (the command in force).")
+    omega: float | None = Field(default=None, description="Angular velocity, rad/s.")
+    odometry: ScenePose | None = Field(default=None, description="Pose in the episode's start frame.")
+
+
+class SceneAction(_Model):
+    """The action taken in this state: the entry's action, with what it commands."""
+
+    index: int = Field(ge=0)
+    v: float | None = None
+    omega: float | None = None
+
+
+class ScenePerson(_Model):
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    radius: float | None = Field(default=None, gt=0)
+
+
+class SceneLidar(_Model):
+    """A planar range scan: beam i points at angle_min + i * angle_increment."""
+
+    angle_min: float
+    angle_increment: float
+    range_max: float = Field(gt=0)
+    ranges: list[float] = Field(max_length=MAX_SCENE_BEAMS, description="Metres; range_max: no return.")
+
+
+class SceneWall(_Model):
+    """A wall segment from (x0, y0) to (x1, y1)."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+
+class SceneOutcome(_Model):
+    """What labelled the entry: the step t_n its label comes from, and how things went there."""
+
+    event: SceneEvent = Field(description="What happened at step t_n.")
+    success: bool | None = Field(default=None, description="Whether the episode reached its goal; None: not known.")
+    label_step: int | None = Field(default=None, ge=0, description="t_n, the step the label comes from.")
+    q: float | None = Field(default=None, description="The label given, Q_bar in [-1, 1].")
+    value: float | None = Field(default=None, description="V at t_n.")
+    advantage: float | None = Field(default=None, description="A at t_n (or the surprise score that picked it).")
+    reward: float | None = Field(default=None, description="The reward of step t_n, if the agent has one.")
+
+
+class Scene(_Model):
+    """Version 1 of the scene snapshot kept in an entry's `meta["scene"]`."""
+
+    version: Literal[1] = SCENE_VERSION
+    frame: Literal["robot"] = "robot"
+    robot: SceneRobot = Field(default_factory=SceneRobot)
+    goal: ScenePoint | None = None
+    action: SceneAction | None = None
+    people: list[ScenePerson] = Field(default_factory=list, max_length=MAX_SCENE_PEOPLE)
+    lidar: SceneLidar | None = None
+    walls: list[SceneWall] = Field(default_factory=list, max_length=MAX_SCENE_WALLS)
+    outcome: SceneOutcome | None = None
+    map: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
+    episode: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
+    step: int | None = Field(default=None, ge=0, description="The step shown, t_n - k.")
+    agent: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
+
+
 BufferStats.model_rebuild()

@@ -90,3 +90,17 @@ def make_teacher(kind: str, envs: Any) -> Teacher:
         raise TypeError(f"teacher {kind!r} needs the simulator's vector env (it reads env.world); "
                         f"got {type(envs).__name__}")
     return BASELINES[kind]()
+
+
+def sensor_layout(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What turns the simulator's observations into a scene in metres and seconds: the decision
+    period, the (v, omega) every action commands, the LiDAR's first beam angle, spacing and
+    range, and the robot's radius (memory scene snapshots)."""
+    from scorecard.simulator.lidar import beam_angles
+    from scorecard.simulator.robot import ACTIONS
+
+    cfg = sim_config(overrides or {})
+    angles = beam_angles(cfg.lidar_beams)
+    return {"decision_dt": cfg.decision_dt, "commands": ACTIONS.copy(), "lidar_angle_min": float(angles[0]),
+            "lidar_angle_increment": float(angles[1] - angles[0]), "lidar_range": cfg.lidar_max_range,
+            "robot_radius": cfg.robot_radius, "person_radius": float(sum(cfg.person_radius) / 2)}

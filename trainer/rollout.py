@@ -25,6 +25,8 @@ ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
 TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels (trainer/teacher.py)
+# (info key, storage.aux key): per-step event flags copied when the aux tensor exists
+EVENT_FLAGS = (("collision_human", "scene_collision_human"), ("collision_env", "scene_collision_env"))
 
 
 def obs_to_torch(obs: dict[str, np.ndarray]) -> Obs:
@@ -208,6 +210,9 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         if "geodesic_distance" in infos:
             storage.goal_distances[t] = torch.as_tensor(
                 np.asarray(infos["geodesic_distance"], np.float32))
+        for info_key, aux_key in EVENT_FLAGS:  # only where a plug-in asked (memory scenes)
+            if aux_key in storage.aux and info_key in infos:
+                storage.aux[aux_key][t] = torch.as_tensor(np.asarray(infos[info_key], bool))
 
         cut = np.nonzero(trunc & ~term)[0]
         if len(cut):  # value of the state the time limit cut us off in (see gae.py)

@@ -27,6 +27,7 @@ from ..schemas import (
     RelabelRequest,
     StoreRequest,
 )
+from .console import router as console_router
 from .errors import install_error_handlers
 from .fastlane import QueryFastLane
 from .metrics import Metrics, MetricsMiddleware
@@ -92,6 +93,7 @@ def create_app(
     app.state.metrics = metrics
     install_error_handlers(app)
     app.include_router(router)
+    app.include_router(console_router)
 
     @app.get("/healthz", response_model=Health, tags=["health"], summary="Liveness (no auth)")
     async def healthz() -> dict[str, str]:

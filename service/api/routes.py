@@ -25,6 +25,7 @@ from ..schemas import (
     RelabelRequest,
     StoreRequest,
     StoreResponse,
+    WhoAmI,
 )
 from .deps import Context, context
 from .encoding import read_body, read_model, respond
@@ -102,6 +103,11 @@ async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Respo
 
 
 # -- buffers --------------------------------------------------------------------------------------
+
+
+@router.get("/whoami", response_model=WhoAmI, tags=["auth"], summary="The caller's key name and role")
+async def whoami(request: Request, ctx: Agent) -> Response:
+    return respond(request, {"name": ctx.principal.name, "role": ctx.principal.role})
 
 
 @router.post("/buffers", response_model=BufferStats, openapi_extra=_body_doc(BufferConfig), tags=["buffers"],

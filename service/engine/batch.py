@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..schemas import LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, EntryColumns, EntryIn
+from pydantic import ValidationError
+
+from ..schemas import LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, SCENE_VERSION, EntryColumns, EntryIn, Scene
 from .errors import InvalidInput
 
 _LABEL = re.compile(LABEL_PATTERN)
@@ -241,6 +243,8 @@ def _metas(value: Any, n: int) -> list[str | None]:
             continue
         if not isinstance(item, dict):
             raise InvalidInput("meta must be a JSON object", field=f"entries[{i}].meta")
+        if "scene" in item:
+            _check_scene(item["scene"], f"entries[{i}].meta.scene")
         try:
             text = json.dumps(item, separators=(",", ":"), allow_nan=False)
         except (TypeError, ValueError) as exc:
@@ -249,3 +253,19 @@ def _metas(value: Any, n: int) -> list[str | None]:
             raise InvalidInput(f"meta is larger than {MAX_META_BYTES} bytes", field=f"entries[{i}].meta")
         out.append(text)
     return out
+
+
+def _check_scene(scene: Any, field: str) -> None:
+    """A scene snapshot must match its documented version, so the console can draw it."""
+    if not isinstance(scene, dict):
+        raise InvalidInput("a scene must be a JSON object", field=field)
+    version = scene.get("version", SCENE_VERSION)
+    if version != SCENE_VERSION:
+        raise InvalidInput(f"scene version {version!r} is unknown here (this service knows {SCENE_VERSION})",
+                           field=f"{field}.version")  # fmt: skip
+    try:
+        Scene.model_validate(scene)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in first["loc"]).replace(".[", "[")
+        raise InvalidInput(f"{first['msg']}", field=f"{field}.{where}" if where else field) from None

@@ -181,13 +181,13 @@ def test_bad_store_is_rejected_whole(http: httpx.Client, buffer: str, body, stat
 def test_store_columns_json_and_msgpack(http: httpx.Client, buffer: str) -> None:
     body = {"columns": {"key": [[1, 0, 0, 0], [0, 1, 0, 0]], "action": [1, 2], "q": [1.0, -1.0],
                         "source": "online", "agent_id": ["r1", None], "step": [3, None],
-                        "state": [[1.0, 2.0], [3.0, 4.0]], "meta": [{"scene": "door"}, None]}}  # fmt: skip
+                        "state": [[1.0, 2.0], [3.0, 4.0]], "meta": [{"place": "door"}, None]}}  # fmt: skip
     r = http.post(f"/v1/buffers/{buffer}/entries", json=body)
     assert r.status_code == 200, r.text
     first, second = r.json()["ids"]
     got = http.get(f"/v1/buffers/{buffer}/entries/{first}").json()
     assert (got["action"], got["q"], got["source"], got["agent_id"], got["step"]) == (1, 1.0, "online", "r1", 3)
-    assert got["state"] == [1.0, 2.0] and got["meta"] == {"scene": "door"}
+    assert got["state"] == [1.0, 2.0] and got["meta"] == {"place": "door"}
     assert http.get(f"/v1/buffers/{buffer}/entries/{second}").json()["agent_id"] is None
     packed = codec.packb({"columns": {"key": np.eye(DIM, dtype=np.float32)[:3], "action": [0, 1, 2],
                                       "q": [0.1, 0.2, 0.3]}})  # fmt: skip

@@ -24,9 +24,10 @@ from scorecard.client import MemoryClient
 
 from ..agent import Agent
 from ..evaluate import AgentPolicy
-from ..rollout import obs_to_torch
+from ..rollout import episode_records, obs_to_torch
 from .online import EpisodeTrace, OnlineConfig, select_online
 from .runtime import ensure_buffer, heads_of, retrieve_pooled
+from .scene import observation_row, online_scenes
 
 BufferMode = Literal["trained", "online", "both"]
 
@@ -65,6 +66,7 @@ class MemoryPolicy(AgentPolicy):
         self.traces: list[EpisodeTrace] = []
         self.stored = 0
         self.episodes_seen = 0
+        self.maps: dict[str, str] = {}  # episode id -> map name, for the scene snapshots
 
     def reset(self, num_envs: int) -> None:
         super().reset(num_envs)
@@ -83,6 +85,7 @@ class MemoryPolicy(AgentPolicy):
                 trace.states.append(states[i].clone())
                 trace.actions.append(int(actions[i]))
                 trace.values.append(float(self.last.value[i]))
+                trace.observations.append(observation_row(obs, i))
         return actions
 
     def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
@@ -91,18 +94,23 @@ class MemoryPolicy(AgentPolicy):
         if self.online is None:
             return
         hc = np.asarray(infos.get("collision_human", np.zeros(len(reward), bool)), bool)
+        ec = np.asarray(infos.get("collision_env", np.zeros(len(reward), bool)), bool)
         success = np.asarray(infos.get("success", np.zeros(len(reward), bool)), bool)
+        ended = np.asarray(terminated, bool) | np.asarray(truncated, bool)
+        records = dict(zip(np.flatnonzero(ended).tolist(), episode_records(infos, ended))) if ended.any() else {}
         for i, trace in enumerate(self.traces):
             if not active[i]:
                 continue
             trace.human_collision.append(bool(hc[i]))
+            trace.env_collision.append(bool(ec[i]))
             trace.rewards.append(float(reward[i]))
             if terminated[i] or truncated[i]:
-                self._store(trace, bool(success[i]), bool(terminated[i]))
+                self._store(trace, bool(success[i]), bool(terminated[i]), records.get(i, {}))
                 self.traces[i] = EpisodeTrace()
                 self.episodes_seen += 1
 
-    def _store(self, trace: EpisodeTrace, success: bool, terminated: bool) -> None:
+    def _store(self, trace: EpisodeTrace, success: bool, terminated: bool,
+               record: dict[str, Any] | None = None) -> None:
         assert self.online is not None and self.client is not None and self.buffer is not None
         picked = select_online(trace, success, terminated, self.online)
         if picked is None:
@@ -111,8 +119,17 @@ class MemoryPolicy(AgentPolicy):
         with torch.no_grad():
             keys = heads.project(picked.states).numpy()
         episode = f"{self.agent_id}-ep{self.episodes_seen}"
+        sim_episode = _text((record or {}).get("episode_id"))
+        scenes = online_scenes(trace, picked.back, picked.steps, picked.q, picked.advantages, success,
+                               terminated, episode=sim_episode, map_name=self.maps.get(sim_episode or ""),
+                               agent=self.agent_id)
         self.client.store(
             self.buffer, keys, picked.actions, picked.q, sources="online", agent_ids=self.agent_id,
             episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
-            metas=[{"success": success, "human_collision": bool(c)} for c in picked.collided])
+            metas=[{"success": success, "human_collision": bool(c), **scene}
+                   for c, scene in zip(picked.collided, scenes)])
         self.stored += len(picked.q)
+
+
+def _text(value: Any) -> str | None:
+    return None if value is None or value == "" else str(value)

@@ -82,6 +82,7 @@ def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
                                                     trained_buffer_of(job.checkpoint))
             online = job.online if job.setting in ("online", "both") else None
             policy = MemoryPolicy(agent, mem, buffer, online=online, agent_id=job.agent_id)
+            policy.maps = {e.episode_id: f"{e.map_family}-{e.map_seed}" for e in episodes}
             try:
                 records = play_episodes(policy, episodes, job.envs, sim_cfg)
                 stats = mem.get_buffer(buffer)

@@ -44,6 +44,9 @@ class EpisodeTrace:
     values: list[float] = field(default_factory=list)
     human_collision: list[bool] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
+    # kept for scene snapshots only: step t's observation (views) and wall contact
+    observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+    env_collision: list[bool] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -56,6 +59,8 @@ class OnlineEntries:
     q: np.ndarray          # (n,)
     steps: np.ndarray      # (n,): t_n
     collided: np.ndarray   # (n,): human collision at t_n
+    back: np.ndarray       # (n,): t_n - k, clamped to the episode's first step
+    advantages: np.ndarray  # (n,): the sparse-GAE advantage at t_n, or V_{t+1} - V_t (value_td)
 
 
 def label(trace: EpisodeTrace, picks: np.ndarray, success: bool, how: Labeling) -> np.ndarray:
@@ -75,13 +80,16 @@ def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: Onl
         return None
     values = torch.tensor(trace.values)
     if cfg.scoring == "sparse_gae":
-        scores = sparse_gae(values, success, terminated, cfg.gamma, cfg.gae_lambda).abs()
+        signed = sparse_gae(values, success, terminated, cfg.gamma, cfg.gae_lambda)
+        scores = signed.abs()
     else:
         scores = value_surprise(values, terminated)
+        signed = torch.cat([values[1:], values[-1:] * (0.0 if terminated else 1.0)]) - values
     (picks,) = top_fraction(scores, cfg.top_p)
     picks = picks.numpy()
     back = np.maximum(picks - cfg.lookahead, 0)  # t_n - k, clamped to the episode's first step
     states = torch.stack(trace.states)[torch.as_tensor(back)]
     return OnlineEntries(states=states, actions=np.asarray(trace.actions)[back],
                          q=label(trace, picks, success, cfg.labels), steps=picks,
-                         collided=np.asarray(trace.human_collision)[picks])
+                         collided=np.asarray(trace.human_collision)[picks], back=back,
+                         advantages=signed.numpy()[picks])

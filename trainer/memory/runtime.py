@@ -28,6 +28,7 @@ from ..agent import Agent, AgentOutput
 from ..config import MemoryConfig
 from ..rollout import Obs, RolloutStorage
 from .heads import MemoryHeads, orthogonality_loss
+from .scene import TrainingScenes
 from .selection import saturated_q, top_fraction
 
 
@@ -88,6 +89,7 @@ class TrainingMemory:
         self.buffer = buffer
         self.agent_id = agent_id
         self.storage: RolloutStorage | None = None
+        self.scenes = TrainingScenes(self.cfg.lookahead, agent_id, within_rollout=self.cfg.query != "hidden")
         ensure_buffer(client, buffer, agent)
 
     # -- rollout -------------------------------------------------------------------------------
@@ -100,6 +102,7 @@ class TrainingMemory:
             "mem_actions": torch.zeros(t, b, k, dtype=torch.long), "mem_q": torch.zeros(t, b, k),
             "mem_valid": torch.zeros(t, b, k, dtype=torch.bool), "mem_alpha": torch.zeros(t, b, k),
         })
+        self.scenes.attach(storage)
         self.storage = storage
 
     @torch.no_grad()
@@ -155,16 +158,17 @@ class TrainingMemory:
     def fill_from_rollout(self, storage: RolloutStorage, step: int | None = None) -> int:
         """Store the top p% of the rollout's steps by |A| (call after GAE). Returns the count."""
         t_idx, b_idx = top_fraction(storage.advantages.abs(), self.cfg.top_p)
+        states, actions = self.entry_states(storage)
+        q = saturated_q(storage.values, storage.advantages)[t_idx, b_idx]
+        metas = self.scenes.build(storage, t_idx, b_idx, actions[t_idx, b_idx], q)  # every rollout
         if len(t_idx) == 0:
             return 0
-        states, actions = self.entry_states(storage)
         s = states[t_idx, b_idx]
-        q = saturated_q(storage.values, storage.advantages)[t_idx, b_idx]
         self.client.store(
             self.buffer, self.heads.project(s).numpy(), actions[t_idx, b_idx].numpy(),
             q.numpy().astype(np.float64), advantages=storage.advantages[t_idx, b_idx].numpy(),
             sources="train", agent_ids=self.agent_id, steps=storage.episode_step[t_idx, b_idx].numpy(),
-            states=s.numpy())
+            states=s.numpy(), metas=metas)
         return len(t_idx)
 
     # -- maintenance ---------------------------------------------------------------------------
