@@ -53,10 +53,12 @@ function setAttrs(node, attrs) {
   }
 }
 
-function append(node, child) {
-  if (child === null || child === undefined || child === false) return;
-  if (Array.isArray(child)) { child.forEach((c) => append(node, c)); return; }
-  node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+function append(node, ...children) {
+  for (const child of children) {
+    if (child === null || child === undefined || child === false) continue;
+    if (Array.isArray(child)) { append(node, ...child); continue; }
+    node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+  }
 }
 
 function clear(node) { while (node.firstChild) node.removeChild(node.firstChild); }
@@ -190,6 +192,7 @@ async function openBuffer(name) {
   state.selected.clear();
   for (const b of document.querySelectorAll("#buffers .buffer")) b.classList.toggle("active", b.dataset.name === name);
   await refreshStats();
+  state.filters = readFilters();
   state.cursors = [null];
   state.entry = null;
   renderDetail();
