@@ -9,3 +9,5 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e '.[dev]'
+# The console's browser tests drive Debian's chromium: installed here when root, else a hint.
+bash scripts/install-browser.sh || true
