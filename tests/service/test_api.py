@@ -263,3 +263,26 @@ def test_metrics_exposes_routes_and_buffers(http: httpx.Client, buffer: str) -> 
     assert 'scorecard_request_seconds_bucket{le="0.0001",route="/v1/buffers/{name}/query"}' in text
     assert f'scorecard_buffer_entries{{buffer="{buffer}"}} 1.0' in text
     assert f'scorecard_buffer_queries_total{{buffer="{buffer}"}} 1.0' in text
+
+
+def test_a_scene_in_meta_is_checked_against_its_schema(http: httpx.Client, buffer: str) -> None:
+    scene = {"version": 1, "people": [{"x": 1.0, "y": -0.5, "vx": 0.3, "vy": 0.0}], "goal": {"x": 4.0, "y": 1.0},
+             "lidar": {"angle_min": 0.0, "angle_increment": 0.5, "range_max": 8.0, "ranges": [1.0, 8.0]},
+             "outcome": {"event": "human_collision", "label_step": 12}, "map": "rooms-3", "step": 6}
+    r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": scene, "note": "kept"})]})
+    assert r.status_code == 200, r.text
+    got = http.get(f"/v1/buffers/{buffer}/entries/{r.json()['ids'][0]}").json()["meta"]
+    assert got == {"scene": scene, "note": "kept"}  # stored as sent: the service draws nothing
+    bad = [({**scene, "people": [{"x": "near", "y": 0}]}, "entries[0].meta.scene.people[0].x"),
+           ({**scene, "outcome": {"event": "exploded"}}, "entries[0].meta.scene.outcome.event"),
+           ({**scene, "version": 2}, "entries[0].meta.scene.version"),
+           ({**scene, "colour": "red"}, "entries[0].meta.scene.colour"),
+           ("a door", "entries[0].meta.scene")]
+    for value, field in bad:
+        r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": value})]})
+        assert r.status_code == 422 and r.json()["error"]["field"] == field, (field, r.text)
+    assert http.get(f"/v1/buffers/{buffer}").json()["size"] == 1  # nothing else was stored
+
+
+def test_whoami_names_the_key_and_its_role(http: httpx.Client) -> None:
+    assert http.get("/v1/whoami").json() == {"name": "anonymous", "role": "admin"}  # a server without keys
