@@ -71,10 +71,13 @@ def main() -> None:
             fill_from_episodes(mem, BUFFER, args.checkpoint, args.episodes)
             target = crowded_entry(mem)
         with MemoryClient(url, api_key=curator) as mem:
-            mem.relabel(BUFFER, target, -0.5, reason="passed within 0.2 m of a person: not a good outcome")
+            mem.relabel(BUFFER, target, -0.5, reason="crowded: the robot pushed through people here")
         driver = browser(width, height, str(Path(tmp) / "profile"))
         try:
             wait = WebDriverWait(driver, 20)
+            # The page's own size, whatever the headless window's frame takes.
+            driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                                   {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False})
             driver.get(f"{url}/ui/")
             wait.until(lambda d: d.find_element(By.ID, "key").is_displayed())
             driver.find_element(By.ID, "key").send_keys(curator)

@@ -325,7 +325,7 @@ function renderRows() {
       el("td", {}, entry.agent_id || ""),
       el("td", { class: "clip" }, entry.episode_id || ""),
       el("td", { class: "num" }, entry.step === null ? "" : String(entry.step)),
-      el("td", {}, event ? el("span", { class: "event", "data-event": event }, event) : ""),
+      el("td", {}, event && event !== "none" ? el("span", { class: "event", "data-event": event }, event.replace("_", " ")) : ""),
       el("td", { class: "num" }, entry.history.length ? String(entry.history.length) : ""));
     row.addEventListener("click", () => openRow(i));
     append(body, row);
@@ -500,7 +500,8 @@ function renderDetail() {
 
   append(box,
     el("h2", {}, `Entry #${entry.id}`, " ",
-      outcome.event ? el("span", { class: "event", "data-event": outcome.event }, outcome.event) : ""),
+      outcome.event ? el("span", { class: "event", "data-event": outcome.event },
+        outcome.event === "none" ? "no event at t_n" : outcome.event.replace("_", " ")) : ""),
     el("div", { class: "scene-wrap" }, drawScene(scene)),
     el("div", { class: "columns" },
       el("dl", { class: "facts" },
@@ -616,10 +617,11 @@ function drawScene(scene) {
   }
   const people = Array.isArray(scene.people) ? scene.people : [];
   const goal = scene.goal || null;
+  // Fit the people (and a near goal); farther things are clipped, a far goal sits on the edge.
   let reach = 3;
-  for (const p of people) reach = Math.max(reach, Math.hypot(p.x, p.y) + 0.6);
-  if (goal) reach = Math.max(reach, Math.min(Math.hypot(goal.x, goal.y) + 0.6, 7));
-  const R = Math.min(8.5, Math.ceil(reach + 0.5));
+  for (const p of people) reach = Math.max(reach, Math.hypot(p.x, p.y) + 0.8);
+  if (goal) reach = Math.max(reach, Math.min(Math.hypot(goal.x, goal.y) + 0.6, 5));
+  const R = Math.min(6, Math.ceil(reach));
   const root = svg("svg", { viewBox: `${-R} ${-R} ${2 * R} ${2 * R}`, class: "scene", role: "img",
     "aria-label": "scene at the entry's step, robot frame, ahead is up", "data-extent": R });
   append(root, svg("defs", {},
@@ -689,8 +691,9 @@ function drawGoal(goal, R) {
   if (!inside) append(g, svg("line", { x1: 0, y1: 0, x2: n3(sx(shown)), y2: n3(sy(shown)), class: "goal-ray" }));
   append(g, svg("circle", { cx: n3(sx(shown)), cy: n3(sy(shown)), r: 0.22, class: "goal-mark",
     "data-x": goal.x, "data-y": goal.y }, svg("title", {}, `goal: ${fmt(d, 2)} m`)));
-  append(g, svg("text", { x: n3(sx(shown) + 0.3), y: n3(sy(shown) - 0.25), class: "goal-label" },
-    inside ? "goal" : `goal ${fmt(d, 1)} m`));
+  const right = sx(shown) > R / 3;  // keep the label inside the view
+  append(g, svg("text", { x: n3(sx(shown) + (right ? -0.3 : 0.3)), y: n3(sy(shown) - 0.25), class: "goal-label",
+    "text-anchor": right ? "end" : "start" }, inside ? "goal" : `goal ${fmt(d, 1)} m`));
   return g;
 }
 

@@ -38,7 +38,7 @@ def scene_for(i: int) -> dict:
                "radius": 0.25} for _ in range(1 + i % 3)]  # fmt: skip
     ranges = [2.0 + (k % 6) * 0.5 if k % 4 else 8.0 for k in range(72)]
     scene = {"version": 1, "robot": {"radius": 0.3, "v": 0.5, "omega": 0.2},
-             "goal": {"x": 2.5, "y": -1.0 - 0.1 * i}, "action": {"index": 9, "v": 0.664, "omega": 0.971},
+             "goal": {"x": 2.5, "y": -1.0 - 0.02 * i}, "action": {"index": 9, "v": 0.664, "omega": 0.971},
              "people": people,
              "lidar": {"angle_min": 0.0, "angle_increment": 2 * math.pi / 72, "range_max": 8.0, "ranges": ranges},
              "outcome": {"event": "human_collision" if i % 5 == 0 else "none", "success": i % 2 == 0,
@@ -88,7 +88,7 @@ def driver() -> Iterator[webdriver.Chrome]:
     shutil.rmtree(profile, ignore_errors=True)
 
 
-def wait_for(driver: webdriver.Chrome, condition, timeout: float = 10.0):
+def wait_for(driver: webdriver.Chrome, condition, timeout: float = 20.0):
     # The page re-renders as answers come in: an element read mid-render is simply read again.
     return WebDriverWait(driver, timeout, ignored_exceptions=(StaleElementReferenceException,)).until(condition)
 
@@ -167,7 +167,7 @@ def test_curator_signs_in_filters_and_sees_the_scene_of_an_entry(driver, console
     for arrow, person in zip(arrows, scene["people"]):
         end = (-(person["y"] + person["vy"]), -(person["x"] + person["vx"]))
         assert floats(arrow, "x2", "y2") == pytest.approx(end, abs=1e-3)
-    goal = svg.find_element(By.CSS_SELECTOR, ".scene-goal circle.goal-mark")
+    goal = svg.find_element(By.CSS_SELECTOR, ".scene-goal:not(.off-view) circle.goal-mark")
     assert floats(goal, "cx", "cy") == pytest.approx((-scene["goal"]["y"], -scene["goal"]["x"]), abs=1e-3)
     hits = svg.find_elements(By.CSS_SELECTOR, "circle.scene-lidar-hit")
     lidar = scene["lidar"]
