@@ -20,7 +20,7 @@ DEMO_BUFFER = "demo"
 DEMO_AGENTS = 2
 
 
-def run_memory_demo(memory: str = "serve", episodes: int = 12, checkpoint: Path = DEMO_CHECKPOINT,
+def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path = DEMO_CHECKPOINT,
                     wait: bool = True, console: Console | None = None) -> str | None:
     """Fill, query, relabel, print stats; with `memory="serve"` end on the console's address and
     (with `wait`) keep the service up until Ctrl-C. Returns that address (None without a server)."""

@@ -72,7 +72,7 @@ def serve_settings(*, in_memory: bool = False, insecure: bool = False, access_lo
 def demo(
     memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
                                         "embedded:PATH, memory://")] = "serve",  # fmt: skip
-    episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 12,
+    episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 8,
     checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = Path("checkpoints/memory/seed1/model.pt"),
     wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
 ) -> None:

@@ -94,13 +94,14 @@ def make_teacher(kind: str, envs: Any) -> Teacher:
 
 def sensor_layout(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """What turns the simulator's observations into a scene in metres and seconds: the decision
-    period, the (v, omega) every action commands, the LiDAR's first beam angle, spacing and
-    range, and the robot's radius (memory scene snapshots)."""
+    period, the (v, omega) every action commands, the LiDAR's first beam angle, the angle its
+    beams span evenly, its range, and the radii of the robot and of a person (memory scene
+    snapshots)."""
     from scorecard.simulator.lidar import beam_angles
     from scorecard.simulator.robot import ACTIONS
 
     cfg = sim_config(overrides or {})
     angles = beam_angles(cfg.lidar_beams)
     return {"decision_dt": cfg.decision_dt, "commands": ACTIONS.copy(), "lidar_angle_min": float(angles[0]),
-            "lidar_angle_increment": float(angles[1] - angles[0]), "lidar_range": cfg.lidar_max_range,
+            "lidar_fov": float((angles[1] - angles[0]) * cfg.lidar_beams), "lidar_range": cfg.lidar_max_range,
             "robot_radius": cfg.robot_radius, "person_radius": float(sum(cfg.person_radius) / 2)}

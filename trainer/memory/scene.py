@@ -73,10 +73,10 @@ def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mappi
                                   np.asarray(obs.get("humans_mask", np.ones(len(obs["humans"]))), bool),
                                   lay["decision_dt"], lay["person_radius"])
     if "scan" in obs:
+        ranges = np.asarray(obs["scan"], np.float64).tolist()
         scene["lidar"] = {"angle_min": _r(lay["lidar_angle_min"], 6),
-                          "angle_increment": _r(lay["lidar_angle_increment"], 6),
-                          "range_max": lay["lidar_range"],
-                          "ranges": [_r(v, 2) for v in np.asarray(obs["scan"], np.float64).tolist()]}
+                          "angle_increment": _r(lay["lidar_fov"] / max(len(ranges), 1), 6),
+                          "range_max": lay["lidar_range"], "ranges": [_r(v, 2) for v in ranges]}
     if outcome is not None:
         scene["outcome"] = outcome
     # Validated here, where a mistake is the trainer's, rather than as a 422 from the service.
