@@ -9,8 +9,6 @@ an entry can never run even if some code path mistook it for markup.
 
 from __future__ import annotations
 
-from importlib.resources import files
-
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import RedirectResponse, Response
 
@@ -33,6 +31,8 @@ router = APIRouter(include_in_schema=False)
 
 
 def _read(name: str) -> bytes:
+    from importlib.resources import files  # on first use: the service's start-up need not pay for it
+
     return files("scorecard.service").joinpath("console", name).read_bytes()
 
 

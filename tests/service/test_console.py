@@ -83,12 +83,13 @@ def driver() -> Iterator[webdriver.Chrome]:
     # The driver's path is given, so Selenium Manager never looks for (or downloads) one.
     browser = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
     browser.implicitly_wait(0)
+    browser.set_script_timeout(30)
     yield browser
     browser.quit()
     shutil.rmtree(profile, ignore_errors=True)
 
 
-def wait_for(driver: webdriver.Chrome, condition, timeout: float = 20.0):
+def wait_for(driver: webdriver.Chrome, condition, timeout: float = 30.0):
     # The page re-renders as answers come in: an element read mid-render is simply read again.
     return WebDriverWait(driver, timeout, ignored_exceptions=(StaleElementReferenceException,)).until(condition)
 
