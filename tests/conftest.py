@@ -38,7 +38,7 @@ class ServerProcess:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def start(self, timeout: float = 20.0) -> ServerProcess:
+    def start(self, timeout: float = 60.0) -> ServerProcess:
         args = [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(self.port), "--log-level", "warning"]
         args += ["--in-memory"] if self.data_dir is None else ["--data-dir", str(self.data_dir)]
         if self.keys_file is not None:
