@@ -33,24 +33,61 @@ NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 LABEL_PATTERN = r"^[A-Za-z0-9_.:\-/@]{1,128}$"
 Q_HISTOGRAM_BINS = 10
 
+INT64_MAX = 2**63 - 1  # ids and steps are SQLite integers
 Role = Literal["agent", "curator", "admin"]
+
+
+def _integral(value: Any) -> Any:
+    """JSON Schema's integer includes 1.0; the server validates wire input strictly (no true for
+    1, no "5" for 5), so an integral float is made an int first."""
+    if type(value) is float and value.is_integer():
+        return int(value)
+    return value
+
+
+Integer = Annotated[int, BeforeValidator(_integral)]
+"""An integer on the wire: 3 or 3.0, not true or "3"."""
+
+
+def _bounded_integer(ge: int, le: int) -> Any:
+    # Bounds before the validator, or pydantic writes them to the schema as "ge"/"le", not "minimum".
+    return Annotated[int, Field(ge=ge, le=le), BeforeValidator(_integral)]
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+_NUMBER_TYPES = frozenset({int, float})
+
+
+def _numbers_only(value: Any, ndim: int) -> bool:
+    """True if a list input holds only JSON numbers: numpy would also take bools and numeric
+    strings, which the schema (and so the server) does not accept."""
+    items = value if ndim == 1 else [x for row in value if isinstance(row, (list, tuple)) for x in row]
+    return set(map(type, items)) <= _NUMBER_TYPES  # rows that are not lists fail the shape check
 
 
 def _as_float_array(ndim: int) -> Any:
     def convert(value: Any) -> np.ndarray:
-        if isinstance(value, (str, bytes, dict)):
-            raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
-        try:
-            array = np.asarray(value, dtype=np.float32)
-        except (TypeError, ValueError) as exc:
-            if "inhomogeneous" in str(exc):
-                raise ValueError("rows have different lengths") from None
-            raise ValueError(f"expected an array of numbers ({exc})") from None
+        if isinstance(value, np.ndarray) and value.dtype == np.float32:  # msgpack's raw arrays
+            array = value
+        else:
+            if isinstance(value, (str, bytes, dict)):
+                raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
+            if isinstance(value, (list, tuple)) and not _numbers_only(value, ndim):
+                raise ValueError("expected an array of numbers (not strings, booleans or nulls)")
+            try:  # float64 first, so that values beyond float32's range are refused, not made infinite
+                array = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError, OverflowError) as exc:
+                if "inhomogeneous" in str(exc):
+                    raise ValueError("rows have different lengths") from None
+                raise ValueError(f"expected an array of numbers ({exc})") from None
+            if array.size and not (np.abs(array) <= FLOAT32_MAX).all():
+                raise ValueError("contains NaN, infinite or beyond-float32 values")
+            array = array.astype(np.float32)
         if array.ndim != ndim:
             shape = "a list of numbers" if ndim == 1 else "a list of equal-length lists of numbers"
             raise ValueError(f"expected {shape}, got an array of shape {array.shape}")
         if array.size and not np.isfinite(array).all():
-            raise ValueError("contains NaN or infinite values (after float32 conversion)")
+            raise ValueError("contains NaN or infinite values")
         return array
 
     return convert
@@ -59,6 +96,8 @@ def _as_float_array(ndim: int) -> Any:
 def _to_list(array: np.ndarray) -> list[Any]:
     return array.tolist()
 
+
+_NUMBER = {"type": "number", "minimum": -FLOAT32_MAX, "maximum": FLOAT32_MAX}
 
 Vector = Annotated[
     np.ndarray,
@@ -76,6 +115,33 @@ Matrix = Annotated[
 ]
 """A finite float32 matrix (rows of equal length); JSON list of lists in, numpy out."""
 
+# Request-side vectors say in the schema what the server accepts: float32 numbers, non-empty
+# rows, the documented batch limits. What no schema can say (a key's size must be the buffer's
+# `dim`, rows of one matrix must be of equal length) is checked by the engine, answering 422.
+_KEY = {"type": "array", "items": _NUMBER, "minItems": 1, "maxItems": MAX_DIM}
+_STATE = {"type": "array", "items": _NUMBER, "minItems": 1}
+
+KeyVector = Annotated[np.ndarray, BeforeValidator(_as_float_array(1)), WithJsonSchema(_KEY)]
+"""One key (the buffer's `dim` numbers)."""
+
+StateVector = Annotated[np.ndarray, BeforeValidator(_as_float_array(1)), WithJsonSchema(_STATE)]
+"""One raw hidden state (the buffer's `state_dim` numbers, when it fixes one)."""
+
+
+def _rows(row: dict[str, Any], max_rows: int) -> Any:
+    schema = {"type": "array", "items": row, "minItems": 1, "maxItems": max_rows}
+    return Annotated[np.ndarray, BeforeValidator(_as_float_array(2)), WithJsonSchema(schema)]
+
+
+QueryRows = _rows(_KEY, MAX_QUERY_BATCH)
+KeyRows = _rows(_KEY, MAX_STORE_BATCH)
+StateRows = _rows(_STATE, MAX_STORE_BATCH)
+
+EntryId = _bounded_integer(-INT64_MAX - 1, INT64_MAX)
+"""An entry id (ids start at 1; any other int64 names no entry: 404)."""
+StateDim = _bounded_integer(1, MAX_DIM)
+Step = _bounded_integer(0, INT64_MAX)
+
 BufferName = Annotated[str, Field(pattern=NAME_PATTERN, description="Letters, digits, '_', '.', '-'; 1-64 chars.")]
 Label = Annotated[str, Field(pattern=LABEL_PATTERN, max_length=MAX_LABEL_LENGTH)]
 
@@ -92,11 +158,11 @@ class BufferConfig(_Model):
     """A named FIFO memory: the paper's buffer M with N = capacity entries."""
 
     name: BufferName
-    dim: int = Field(ge=1, le=MAX_DIM, description="Key size: the output size of the projection f_c.")
-    num_actions: int = Field(ge=1, le=MAX_NUM_ACTIONS, description="Size of the discrete action set.")
-    capacity: int = Field(default=512, ge=1, le=MAX_CAPACITY, description="FIFO size N (paper: 512).")
-    state_dim: int | None = Field(
-        default=None, ge=1, le=MAX_DIM, description="Size of the optional raw hidden state; None: not fixed."
+    dim: Integer = Field(ge=1, le=MAX_DIM, description="Key size: the output size of the projection f_c.")
+    num_actions: Integer = Field(ge=1, le=MAX_NUM_ACTIONS, description="Size of the discrete action set.")
+    capacity: Integer = Field(default=512, ge=1, le=MAX_CAPACITY, description="FIFO size N (paper: 512).")
+    state_dim: StateDim | None = Field(
+        default=None, description="Size of the optional raw hidden state; None: not fixed."
     )
 
 
@@ -129,22 +195,32 @@ class BufferList(_Model):
 class EntryIn(_Model):
     """One scorecard: key f_c(h_{t_n-k}), action a_{t_n-k} and the saturated value Q_bar_{t_n}."""
 
-    key: Vector
-    action: int = Field(ge=0)
+    key: KeyVector
+    action: Integer = Field(ge=0, le=MAX_NUM_ACTIONS - 1)
     q: float = Field(ge=-1.0, le=1.0)
     advantage: float | None = None
     source: Label = "train"
     agent_id: Label | None = None
     episode_id: Label | None = None
-    step: int | None = Field(default=None, ge=0)
-    state: Vector | None = Field(default=None, description="Raw hidden state h, for re-keying.")
+    step: Step | None = None
+    state: StateVector | None = Field(default=None, description="Raw hidden state h, for re-keying.")
     meta: dict[str, Any] | None = Field(default=None, description=f"Free-form JSON, at most {MAX_META_BYTES} bytes.")
 
 
-LabelColumn = Annotated[Any, WithJsonSchema({"anyOf": [
-    {"type": "string"}, {"type": "array", "items": {"anyOf": [{"type": "string"}, {"type": "null"}]}},
-    {"type": "null"}]}, mode="validation")]  # fmt: skip
-"""One label for every row, one per row (null: none), or null."""
+_LABEL = {"type": "string", "pattern": LABEL_PATTERN, "maxLength": MAX_LABEL_LENGTH}
+
+
+def _column(items: dict[str, Any], nullable: bool = True) -> Any:
+    """A per-row column's schema (the engine checks it, naming entries[i].<field>)."""
+    schema: dict[str, Any] = {"type": "array", "items": items, "minItems": 1, "maxItems": MAX_STORE_BATCH}
+    return WithJsonSchema({"anyOf": [schema, {"type": "null"}]} if nullable else schema, mode="validation")
+
+
+def _label_column(nullable: bool) -> Any:
+    """One label for every row, one per row (null: none, where allowed), or null (where allowed)."""
+    row = {"anyOf": [_LABEL, {"type": "null"}]} if nullable else _LABEL
+    forms = [_LABEL, {"type": "array", "items": row, "minItems": 1, "maxItems": MAX_STORE_BATCH}]
+    return WithJsonSchema({"anyOf": [*forms, {"type": "null"}] if nullable else forms}, mode="validation")
 
 
 class EntryColumns(_Model):
@@ -153,25 +229,36 @@ class EntryColumns(_Model):
     One key matrix instead of a vector object per entry: the SDK sends this, since decoding and
     validating thousands of small objects cost the server more than storing them. A single
     label broadcasts to every row. Errors still name the entry, as ``entries[i].<field>``.
+    Every column has one value per row of `key`.
     """
 
-    key: Matrix = Field(description="(B, dim) keys.")
-    action: list[int]
-    q: list[float]
-    advantage: list[float | None] | None = None
-    # Labels are checked by the engine (pattern, length, row count), so that a bad one is named
-    # entries[i].<field> rather than by a branch of a type union.
-    source: LabelColumn = "train"
-    agent_id: LabelColumn = None
-    episode_id: LabelColumn = None
-    step: list[int | None] | None = None
-    state: Matrix | None = Field(default=None, description="(B, state_dim) raw hidden states, for every row or none.")
-    meta: list[dict[str, Any] | None] | None = None
+    key: KeyRows = Field(description="(B, dim) keys.")
+    # Ranges and labels are checked by the engine (their schemas below say the same), so that a
+    # bad value is named entries[i].<field> rather than by a branch of a type union.
+    action: Annotated[list[Integer], _column({"type": "integer", "minimum": 0, "maximum": MAX_NUM_ACTIONS - 1},
+                                             nullable=False)]  # fmt: skip
+    q: Annotated[list[float], _column({"type": "number", "minimum": -1.0, "maximum": 1.0}, nullable=False)]
+    advantage: Annotated[list[float | None] | None, _column({"anyOf": [{"type": "number"}, {"type": "null"}]})] = None
+    source: Annotated[Any, _label_column(nullable=False)] = "train"
+    agent_id: Annotated[Any, _label_column(nullable=True)] = None
+    episode_id: Annotated[Any, _label_column(nullable=True)] = None
+    step: Annotated[list[Integer | None] | None, _column({"anyOf": [
+        {"type": "integer", "minimum": 0, "maximum": INT64_MAX}, {"type": "null"}]})] = None  # fmt: skip
+    state: StateRows | None = Field(default=None, description="(B, state_dim) raw hidden states, for every row or none.")
+    meta: list[dict[str, Any] | None] | None = Field(
+        default=None, description=f"Free-form JSON objects, at most {MAX_META_BYTES} bytes each."
+    )
 
 
 class StoreRequest(_Model):
-    """Exactly one of `entries` (a list of objects) and `columns` (one array per field); the
-    route checks that, so the error can name the field (a model-level error has no location)."""
+    """Exactly one of `entries` (a list of objects) and `columns` (one array per field). The
+    engine checks that, so that the error names the field (a model-level error has no location);
+    the `oneOf` tells clients the same."""
+
+    model_config = ConfigDict(json_schema_extra={"oneOf": [
+        {"required": ["entries"], "properties": {"entries": {"type": "array"}}},
+        {"required": ["columns"], "properties": {"columns": {"type": "object"}}},
+    ]})  # fmt: skip
 
     entries: list[EntryIn] | None = Field(default=None, min_length=1, max_length=MAX_STORE_BATCH)
     columns: EntryColumns | None = None
@@ -223,8 +310,8 @@ class RelabelRequest(_Model):
 
 
 class RekeyRequest(_Model):
-    ids: list[int] = Field(min_length=1, max_length=MAX_STORE_BATCH)
-    keys: Matrix
+    ids: list[EntryId] = Field(min_length=1, max_length=MAX_STORE_BATCH, json_schema_extra={"uniqueItems": True})
+    keys: KeyRows = Field(description="One key per id, in the same order.")
 
 
 class RekeyResponse(_Model):
@@ -236,8 +323,8 @@ class RekeyResponse(_Model):
 
 
 class QueryRequest(_Model):
-    queries: Matrix = Field(description="One row per query, each of the buffer's `dim`.")
-    k: int = Field(default=5, ge=1, le=MAX_K, description="Top-K (paper: 5).")
+    queries: QueryRows = Field(description="One row per query, each of the buffer's `dim`.")
+    k: Integer = Field(default=5, ge=1, le=MAX_K, description="Top-K (paper: 5).")
     tau: float = Field(default=1.0, gt=0.0, le=1e6, description="Softmax temperature (paper: 1.0).")
     include_keys: bool = False
     include_states: bool = False

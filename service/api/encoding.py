@@ -64,7 +64,8 @@ async def read_model(request: Request, model: type[M], max_bytes: int) -> M:
     data = decode(await read_body(request, max_bytes), request.headers.get("content-type"))
     if not isinstance(data, dict):
         raise ApiError(400, "malformed_body", f"expected an object at the top level, got {type(data).__name__}")
-    return model.model_validate(data)
+    # Strict: a wire value must have its schema type (no 0 for false, "5" for 5, true for 1.0).
+    return model.model_validate(data, strict=True)
 
 
 def wants_msgpack(request: Request) -> bool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -51,6 +52,29 @@ def validation_response(errors: list[Any]) -> Response:
     return error_response(422, "invalid_input", f"{field or 'body'}: {message}{more}", field or None)
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method served at this path: Starlette's 405 names only the methods of the first
+    route that matched, and a path such as /v1/buffers/{name} has several. As in OpenAPI, a
+    concrete path (/v1/buffers/import) outranks a template that also matches it."""
+    path = request.scope["path"]
+    concrete: set[str] = set()
+    templated: set[str] = set()
+    for route in _leaf_routes(request.app.router.routes):
+        regex, methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
+        if regex is not None and methods and regex.match(path):
+            (templated if getattr(route, "param_convertors", None) else concrete).update(methods)
+    return sorted(concrete or templated)
+
+
+def _leaf_routes(routes: list[Any]) -> Iterator[Any]:
+    for route in routes:
+        nested = getattr(route, "original_router", None)  # recent FastAPI keeps an included router whole
+        if nested is not None:
+            yield from _leaf_routes(nested.routes)
+        else:
+            yield route
+
+
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApiError)
     async def _api(_: Request, exc: ApiError) -> Response:
@@ -69,10 +93,13 @@ def install_error_handlers(app: FastAPI) -> None:
         return validation_response(exc.errors())
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> Response:
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
         codes = {404: "not_found", 405: "method_not_allowed"}
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            headers["Allow"] = ", ".join(allowed_methods(request))
         return error_response(exc.status_code, codes.get(exc.status_code, "http_error"), str(exc.detail),
-                              headers=getattr(exc, "headers", None))  # fmt: skip
+                              headers=headers or None)  # fmt: skip
 
     @app.exception_handler(Exception)
     async def _unexpected(_: Request, exc: Exception) -> Response:

@@ -10,6 +10,7 @@ from starlette.concurrency import run_in_threadpool
 from ..codec import JSON, MSGPACK
 from ..engine import EntryBatch, QueryOutcome
 from ..schemas import (
+    INT64_MAX,
     MAX_PAGE_LIMIT,
     NAME_PATTERN,
     BufferConfig,
@@ -37,11 +38,31 @@ def _body_doc(model: type) -> dict[str, Any]:
 
 
 ERRORS: dict[int | str, dict[str, Any]] = {
-    code: {"model": ErrorResponse} for code in (400, 401, 403, 404, 409, 413, 415, 422)
+    code: {"model": ErrorResponse} for code in (400, 401, 403, 404, 409, 413, 415, 422, 503)
 }
 
-router = APIRouter(prefix="/v1", responses=ERRORS)
+
+def _links(*operations: str, **parameters: str) -> dict[str, Any]:
+    """OpenAPI links: which operations take a value of this answer (a client or a conformance
+    checker follows them from a new buffer to its entries)."""
+    return {op: {"operationId": op, "parameters": parameters} for op in operations}
+
+
+# Links: from a new buffer to its routes, and from a buffer's newest entry (or a page of them)
+# to the entry routes. Not from a store's ids: a batch larger than the capacity evicts its first.
+BUFFER_LINKS = _links("store_entries", "query", "rekey", "delete_buffer", name="$response.body#/name")
+STORED_LINKS = _links("buffer_stats", "list_entries", "export_buffer", "store_entries", name="$request.path.name")
+NEWEST_ENTRY_LINKS = _links("get_entry", "relabel_entry", "delete_entry", name="$request.path.name",
+                            entry_id="$response.body#/newest_id")  # fmt: skip
+PAGE_LINKS = _links("get_entry", "relabel_entry", "delete_entry", name="$request.path.name",
+                    entry_id="$response.body#/entries/0/id")  # fmt: skip
+SAME_ENTRY_LINKS = _links("get_entry", "relabel_entry", "delete_entry", name="$request.path.name",
+                          entry_id="$request.path.entry_id")  # fmt: skip
+
+# operationId = the route function's name: stable, readable, and what the links above name.
+router = APIRouter(prefix="/v1", responses=ERRORS, generate_unique_id_function=lambda route: route.name)
 BufferName = Annotated[str, Path(pattern=NAME_PATTERN)]
+EntryId = Annotated[int, Path(ge=-INT64_MAX - 1, le=INT64_MAX)]  # any int64; ids start at 1
 Agent = Annotated[Context, Depends(context("agent"))]
 Curator = Annotated[Context, Depends(context("curator"))]
 Admin = Annotated[Context, Depends(context("admin"))]
@@ -92,7 +113,7 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
 
 
 @router.post("/buffers/{name}/entries", response_model=StoreResponse, openapi_extra=_body_doc(StoreRequest),
-             tags=["entries"], summary="Store a batch atomically; returns new ids and FIFO-evicted ids")  # fmt: skip
+             responses={200: {"links": STORED_LINKS}}, tags=["entries"], summary="Store a batch atomically; returns new ids and FIFO-evicted ids")  # fmt: skip
 async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Response:  # fmt: skip
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, StoreRequest, ctx.settings.max_body_bytes)
@@ -105,6 +126,9 @@ async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Respo
 
 
 @router.post("/buffers", response_model=BufferStats, openapi_extra=_body_doc(BufferConfig), tags=["buffers"],
+             status_code=201, responses={
+                 201: {"description": "Created", "links": BUFFER_LINKS},
+                 200: {"model": BufferStats, "description": "Exists with this very config", "links": BUFFER_LINKS}},
              summary="Create a buffer (idempotent for an identical config; 409 otherwise)")  # fmt: skip
 async def create_buffer(request: Request, ctx: Admin) -> Response:
     config = await read_model(request, BufferConfig, ctx.settings.max_body_bytes)
@@ -117,7 +141,8 @@ async def list_buffers(request: Request, ctx: Agent) -> Response:
     return respond(request, {"buffers": [b.stats() for b in ctx.engine.buffers()]})
 
 
-@router.get("/buffers/{name}", response_model=BufferStats, tags=["buffers"], summary="Buffer config and statistics")
+@router.get("/buffers/{name}", response_model=BufferStats, responses={200: {"links": NEWEST_ENTRY_LINKS}},
+            tags=["buffers"], summary="Buffer config and statistics")
 async def buffer_stats(request: Request, name: BufferName, ctx: Agent) -> Response:
     return respond(request, ctx.engine.buffer(name).stats())
 
@@ -131,12 +156,14 @@ async def delete_buffer(name: BufferName, ctx: Admin) -> Response:
 # -- entries --------------------------------------------------------------------------------------
 
 
-@router.get("/buffers/{name}/entries", response_model=EntryPage, tags=["entries"], summary="Page through entries")
+@router.get("/buffers/{name}/entries", response_model=EntryPage, responses={200: {"links": PAGE_LINKS}},
+            tags=["entries"], summary="Page through entries")
 async def list_entries(
     request: Request,
     name: BufferName,
     ctx: Curator,
-    after: Annotated[int | None, Query(description="Cursor: entries with a larger id")] = None,
+    after: Annotated[int | None, Query(ge=-INT64_MAX - 1, le=INT64_MAX,
+                                       description="Cursor: entries with a larger id")] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE_LIMIT)] = 100,
     source: str | None = None,
     agent_id: str | None = None,
@@ -150,20 +177,21 @@ async def list_entries(
     return respond(request, {"entries": entries, "next_cursor": cursor})
 
 
-@router.get("/buffers/{name}/entries/{entry_id}", response_model=Entry, tags=["entries"])
-async def get_entry(request: Request, name: BufferName, entry_id: int, ctx: Curator) -> Response:
+@router.get("/buffers/{name}/entries/{entry_id}", response_model=Entry, responses={200: {"links": SAME_ENTRY_LINKS}},
+            tags=["entries"])
+async def get_entry(request: Request, name: BufferName, entry_id: EntryId, ctx: Curator) -> Response:
     return respond(request, ctx.engine.buffer(name).entry(entry_id))
 
 
 @router.delete("/buffers/{name}/entries/{entry_id}", status_code=204, tags=["entries"])
-async def delete_entry(name: BufferName, entry_id: int, ctx: Curator) -> Response:
+async def delete_entry(name: BufferName, entry_id: EntryId, ctx: Curator) -> Response:
     await run_in_threadpool(ctx.engine.buffer(name).delete_entry, entry_id)
     return Response(status_code=204)
 
 
 @router.patch("/buffers/{name}/entries/{entry_id}", response_model=Entry, openapi_extra=_body_doc(RelabelRequest),
-              tags=["entries"], summary="Relabel an entry (curator override); kept in its audit history")  # fmt: skip
-async def relabel_entry(request: Request, name: BufferName, entry_id: int, ctx: Curator) -> Response:  # fmt: skip
+              responses={200: {"links": SAME_ENTRY_LINKS}}, tags=["entries"], summary="Relabel an entry (curator override); kept in its audit history")  # fmt: skip
+async def relabel_entry(request: Request, name: BufferName, entry_id: EntryId, ctx: Curator) -> Response:  # fmt: skip
     body = await read_model(request, RelabelRequest, ctx.settings.max_body_bytes)
     entry = await run_in_threadpool(ctx.engine.buffer(name).relabel, entry_id, body.q, body.reason, ctx.principal.name)
     return respond(request, entry)
@@ -172,8 +200,9 @@ async def relabel_entry(request: Request, name: BufferName, entry_id: int, ctx: 
 @router.post("/buffers/{name}/rekey", response_model=RekeyResponse, openapi_extra=_body_doc(RekeyRequest),
              tags=["entries"], summary="Replace the keys of given entries in one atomic batch")  # fmt: skip
 async def rekey(request: Request, name: BufferName, ctx: Agent) -> Response:
+    buffer = ctx.engine.buffer(name)  # an unknown buffer is a 404 whatever the body, as for store and query
     body = await read_model(request, RekeyRequest, ctx.settings.max_body_bytes)
-    updated = await run_in_threadpool(ctx.engine.buffer(name).rekey, body.ids, body.keys)
+    updated = await run_in_threadpool(buffer.rekey, body.ids, body.keys)
     return respond(request, {"updated": updated})
 
 
@@ -188,7 +217,8 @@ async def export_buffer(name: BufferName, ctx: Admin) -> Response:
                     headers={"Content-Disposition": f'attachment; filename="{name}.scorecard"'})  # fmt: skip
 
 
-@router.post("/buffers/import", response_model=BufferStats, tags=["snapshots"], summary="Import a snapshot file",
+@router.post("/buffers/import", response_model=BufferStats, status_code=201, tags=["snapshots"],
+             summary="Import a snapshot file",
              openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {}}}})  # fmt: skip
 async def import_buffer(
     request: Request,

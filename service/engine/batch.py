@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..schemas import LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, EntryColumns, EntryIn
+from ..schemas import INT64_MAX, LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, EntryColumns, EntryIn
 from .errors import InvalidInput
 
 _LABEL = re.compile(LABEL_PATTERN)
@@ -178,7 +178,7 @@ def _labels(value: Any, n: int, field: str, required: bool = False) -> list[Any]
     for i, item in enumerate(items):
         if item is None and not required:
             continue
-        if not isinstance(item, str) or not _LABEL.match(item):
+        if not isinstance(item, str) or not _LABEL.fullmatch(item):  # fullmatch: no trailing newline
             raise InvalidInput(
                 f"{field} {item!r} must be 1-128 characters of letters, digits and _.:-/@", f"entries[{i}].{field}"
             )
@@ -205,7 +205,7 @@ def _optional_steps(value: Any, n: int) -> list[int | None]:
     for i, item in enumerate(items):
         if item is None:
             out.append(None)
-        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool) and item >= 0:
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool) and 0 <= item <= INT64_MAX:
             out.append(int(item))
         else:
             raise InvalidInput(f"step {item!r} must be a non-negative integer", field=f"entries[{i}].step")
