@@ -12,14 +12,15 @@ RUN useradd --create-home --uid 10001 scorecard \
 
 WORKDIR /app
 COPY pyproject.toml README.md ./
+# The whole package is built (one distribution), but only the service's extra is installed:
+# no torch, pymunk or numba in the image (the service never imports them; without numba its
+# top-K runs the numpy path, with the same results).
 COPY service ./service
 COPY client ./client
 COPY simulator ./simulator
 COPY trainer ./trainer
 COPY cli ./cli
-# torch==2.13.0 from the CPU index keeps the image small (the service itself never imports torch)
-RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0 \
-    && pip install .
+RUN pip install '.[service]'
 
 USER scorecard
 VOLUME ["/data"]
@@ -27,7 +28,9 @@ EXPOSE 8750
 
 # Without API keys the server refuses a non-loopback bind: mount a keys file and pass
 # --keys-file, or set SCORECARD_API_KEYS.
+# Ready, not just alive: /readyz answers 503 until every buffer is loaded back from /data.
 HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
-    CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8750/healthz', timeout=2).status == 200 else 1)"
+    CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8750/readyz', timeout=2).status == 200 else 1)"
 
-ENTRYPOINT ["scorecard", "serve", "--host", "0.0.0.0", "--port", "8750", "--data-dir", "/data"]
+# The service's own entry point (`python -m scorecard.service`), not the `scorecard` CLI.
+ENTRYPOINT ["python", "-m", "scorecard.service", "--host", "0.0.0.0", "--port", "8750", "--data-dir", "/data"]

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv and install the project with its test tools. Safe to run again.
+# Create .venv and install the project (every extra: service, SDK, simulator, trainer) with its
+# test tools. Safe to run again.
 # torch is pinned (==2.13.0) in pyproject.toml so pip takes the CPU wheel, not a multi-GB CUDA build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -8,4 +9,4 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[dev]'
+.venv/bin/python -m pip install --quiet -e '.[all,dev]'  # every role: the suite tests them all

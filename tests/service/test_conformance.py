@@ -63,9 +63,9 @@ def test_schemathesis_finds_nothing(service: str, tmp_path: Path) -> None:
         "run", f"{service}/openapi.json", "--checks", "all",
         "--phases", "examples,coverage,fuzzing,stateful", "--max-examples", str(MAX_EXAMPLES),
         "--seed", str(SEED), "--workers", "1", "--request-timeout", "60",
-        "--report", "json", "--report-dir", str(tmp_path), "--no-color",
+        "--report", "json", "--report-dir", str(tmp_path), "--no-color", "--generation-database", "none",
     ]  # fmt: skip
-    run = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
+    run = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
     reports = list(tmp_path.glob("json-*.json"))
     assert reports, run.stdout[-3000:] + run.stderr[-3000:]
     report = json.loads(reports[0].read_text())
