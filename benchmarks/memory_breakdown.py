@@ -28,7 +28,7 @@ import httpx
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from scorecard.client._ops import _columns_payload
+from scorecard.client._http_backend import _columns_payload
 from scorecard.client.types import Retrieval
 from scorecard.service import codec
 from scorecard.service.api import create_app

@@ -10,7 +10,6 @@ SCORECARD_MEMORY and SCORECARD_API_KEY environment variables.
 
 from __future__ import annotations
 
-import asyncio
 import os
 import uuid
 from collections.abc import AsyncIterator, Iterator, Sequence
@@ -23,14 +22,15 @@ from scorecard.service.config import DEFAULT_PORT
 from scorecard.service.schemas import BufferConfig, BufferStats, Entry, EntryIn, EntryPage, RekeyResponse, StoreResponse
 
 from ._arrays import to_numpy, to_numpy_or_none
+from ._backend import AsyncBackend, Backend, Columns, EntryFilters
+from ._embedded import AsyncEmbeddedBackend, EmbeddedBackend, open_engine
 from ._http import AsyncHTTPTransport, HTTPTransport, RetryPolicy
-from ._ops import Columns, EmbeddedOps, HTTPOps, open_engine, release_engine
+from ._http_backend import AsyncHTTPBackend, HTTPBackend
 from .types import Retrieval
 
 DEFAULT_ADDRESS = f"http://127.0.0.1:{DEFAULT_PORT}"
 ENV_ADDRESS = "SCORECARD_MEMORY"
 ENV_API_KEY = "SCORECARD_API_KEY"
-_INLINE_ASYNC_OPS = frozenset({"query", "health", "ready", "get_buffer", "list_buffers", "get_entry"})
 
 
 def parse_address(address: str | os.PathLike[str] | None) -> tuple[str, Any]:
@@ -93,27 +93,25 @@ def _query_matrix(queries: Any) -> np.ndarray:
 
 
 def _entry_params(after: int | None, limit: int, source: str | None, agent_id: str | None, episode_id: str | None,
-                  q_min: float | None, q_max: float | None) -> dict[str, Any]:  # fmt: skip
+                  q_min: float | None, q_max: float | None) -> EntryFilters:  # fmt: skip
     return {"after": after, "limit": limit, "source": source, "agent_id": agent_id, "episode_id": episode_id,
             "q_min": q_min, "q_max": q_max}  # fmt: skip
 
 
 class _Base:
-    def __init__(self, address: str | os.PathLike[str] | None, api_key: str | None, timeout: float,
-                 max_retries: int, binary: bool, durability: str, blas_threads: int | None,
-                 actor: str) -> None:  # fmt: skip
-        self.kind, target = parse_address(address)
+    def __init__(self, address: str | os.PathLike[str] | None, api_key: str | None) -> None:
+        self.kind, self._target = parse_address(address)
+        target = self._target
         self.address = target if self.kind == "http" else (f"embedded:{target}" if target else "memory://")
         self._api_key = api_key if api_key is not None else os.environ.get(ENV_API_KEY)
-        self._timeout, self._retry, self._binary = timeout, RetryPolicy(max_retries=max_retries), binary
-        self._embedded: EmbeddedOps | None = None
-        if self.kind == "embedded":
-            self._embedded = EmbeddedOps(open_engine(target, durability, blas_threads), actor)
-        self._target = target
+        self._closed = False
 
     @property
     def is_embedded(self) -> bool:
-        return self._embedded is not None
+        return self.kind == "embedded" and not self._closed
+
+    def _closed_error(self) -> RuntimeError:
+        return RuntimeError(f"{self!r} is closed")
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.address!r})"
@@ -125,24 +123,27 @@ class MemoryClient(_Base):
     def __init__(self, address: str | os.PathLike[str] | None = None, *, api_key: str | None = None,
                  timeout: float = 10.0, max_retries: int = 2, binary: bool = True, durability: str = "full",
                  blas_threads: int | None = 1, actor: str = "local") -> None:  # fmt: skip
-        super().__init__(address, api_key, timeout, max_retries, binary, durability, blas_threads, actor)
-        self._transport = None
-        if self.kind == "http":
-            self._transport = HTTPTransport(self._target, self._api_key, timeout, self._retry, binary)
+        super().__init__(address, api_key)
+        self._backend_: Backend
+        if self.kind == "embedded":
+            self._backend_ = EmbeddedBackend(open_engine(self._target, durability, blas_threads), actor)
+        else:
+            retry = RetryPolicy(max_retries=max_retries)
+            self._backend_ = HTTPBackend(HTTPTransport(self._target, self._api_key, timeout, retry, binary))
 
-    def _do(self, op: str, *args: Any) -> Any:
-        if self._embedded is not None:
-            return self._embedded.run(op, *args)
-        assert self._transport is not None
-        return self._transport.send(getattr(HTTPOps, op)(*args))
+    @property
+    def _backend(self) -> Backend:
+        if self._closed:
+            raise self._closed_error()
+        return self._backend_
 
     # -- service ---------------------------------------------------------------------------------
 
     def health(self) -> dict[str, Any]:
-        return self._do("health")
+        return self._backend.health()
 
     def ready(self) -> dict[str, Any]:
-        return self._do("ready")
+        return self._backend.ready()
 
     # -- buffers ---------------------------------------------------------------------------------
 
@@ -150,16 +151,16 @@ class MemoryClient(_Base):
                       state_dim: int | None = None) -> BufferStats:  # fmt: skip
         """Create a buffer, or return the existing one if its config is identical (ConflictError if not)."""
         config = BufferConfig(name=name, dim=dim, num_actions=num_actions, capacity=capacity, state_dim=state_dim)
-        return self._do("create_buffer", config)
+        return self._backend.create_buffer(config)
 
     def list_buffers(self) -> list[BufferStats]:
-        return self._do("list_buffers")
+        return self._backend.list_buffers()
 
     def get_buffer(self, name: str) -> BufferStats:
-        return self._do("get_buffer", name)
+        return self._backend.get_buffer(name)
 
     def delete_buffer(self, name: str) -> None:
-        self._do("delete_buffer", name)
+        self._backend.delete_buffer(name)
 
     # -- entries ---------------------------------------------------------------------------------
 
@@ -174,21 +175,22 @@ class MemoryClient(_Base):
         inserts twice, so it is retried safely after a lost answer.
         """
         cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
-        return self._do("store", name, cols, idempotency_key or uuid.uuid4().hex)
+        return self._backend.store(name, cols, idempotency_key or uuid.uuid4().hex)
 
     def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
                       idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
-        return self._do("store", name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
+        return self._backend.store(name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
 
     def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
               include_states: bool = False) -> Retrieval:  # fmt: skip
         """Top-K cosine retrieval for a batch of queries (B, dim) or one query (dim,)."""
-        return self._do("query", name, _query_matrix(queries), k, tau, include_keys, include_states)
+        return self._backend.query(name, _query_matrix(queries), k, tau, include_keys, include_states)
 
     def list_entries(self, name: str, *, after: int | None = None, limit: int = 100, source: str | None = None,
                      agent_id: str | None = None, episode_id: str | None = None, q_min: float | None = None,
                      q_max: float | None = None) -> EntryPage:  # fmt: skip
-        return self._do("list_entries", name, _entry_params(after, limit, source, agent_id, episode_id, q_min, q_max))
+        filters = _entry_params(after, limit, source, agent_id, episode_id, q_min, q_max)
+        return self._backend.list_entries(name, filters)
 
     def iter_entries(self, name: str, *, page_size: int = 500, **filters: Any) -> Iterator[Entry]:
         after = None
@@ -200,23 +202,23 @@ class MemoryClient(_Base):
             after = page.next_cursor
 
     def get_entry(self, name: str, entry_id: int) -> Entry:
-        return self._do("get_entry", name, entry_id)
+        return self._backend.get_entry(name, entry_id)
 
     def delete_entry(self, name: str, entry_id: int) -> None:
-        self._do("delete_entry", name, entry_id)
+        self._backend.delete_entry(name, entry_id)
 
     def relabel(self, name: str, entry_id: int, q: float, reason: str = "") -> Entry:
         """Override an entry's label (curator); the next query sees it."""
-        return self._do("relabel", name, entry_id, float(q), reason)
+        return self._backend.relabel(name, entry_id, float(q), reason)
 
     def rekey(self, name: str, ids: Sequence[int], keys: Any) -> RekeyResponse:
         """Replace the keys of `ids` in one atomic batch (after the projection f_c changed)."""
-        return self._do("rekey", name, [int(i) for i in ids], _query_matrix(keys))
+        return self._backend.rekey(name, [int(i) for i in ids], _query_matrix(keys))
 
     # -- snapshots -------------------------------------------------------------------------------
 
     def export_buffer(self, name: str, path: str | os.PathLike[str] | None = None) -> bytes:
-        data = self._do("export_buffer", name)
+        data = self._backend.export_buffer(name)
         if path is not None:
             Path(path).write_bytes(data)
         return data
@@ -224,17 +226,14 @@ class MemoryClient(_Base):
     def import_buffer(self, source: bytes | str | os.PathLike[str], name: str | None = None,
                       replace: bool = False) -> BufferStats:  # fmt: skip
         data = source if isinstance(source, bytes) else Path(source).read_bytes()
-        return self._do("import_buffer", data, name, replace)
+        return self._backend.import_buffer(data, name, replace)
 
     # -- lifecycle -------------------------------------------------------------------------------
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
-        if self._embedded is not None:
-            release_engine(self._embedded.engine)
-            self._embedded = None
+        if not self._closed:
+            self._closed = True
+            self._backend_.close()
 
     def __enter__(self) -> MemoryClient:
         return self
@@ -249,38 +248,39 @@ class AsyncMemoryClient(_Base):
     def __init__(self, address: str | os.PathLike[str] | None = None, *, api_key: str | None = None,
                  timeout: float = 10.0, max_retries: int = 2, binary: bool = True, durability: str = "full",
                  blas_threads: int | None = 1, actor: str = "local") -> None:  # fmt: skip
-        super().__init__(address, api_key, timeout, max_retries, binary, durability, blas_threads, actor)
-        self._transport = None
-        if self.kind == "http":
-            self._transport = AsyncHTTPTransport(self._target, self._api_key, timeout, self._retry, binary)
+        super().__init__(address, api_key)
+        self._backend_: AsyncBackend
+        if self.kind == "embedded":
+            self._backend_ = AsyncEmbeddedBackend(open_engine(self._target, durability, blas_threads), actor)
+        else:
+            retry = RetryPolicy(max_retries=max_retries)
+            self._backend_ = AsyncHTTPBackend(AsyncHTTPTransport(self._target, self._api_key, timeout, retry, binary))
 
-    async def _do(self, op: str, *args: Any) -> Any:
-        if self._embedded is not None:
-            if op in _INLINE_ASYNC_OPS:  # sub-millisecond: a thread hop would cost more
-                return self._embedded.run(op, *args)
-            return await asyncio.to_thread(self._embedded.run, op, *args)  # writes wait for fsync
-        assert self._transport is not None
-        return await self._transport.send(getattr(HTTPOps, op)(*args))
+    @property
+    def _backend(self) -> AsyncBackend:
+        if self._closed:
+            raise self._closed_error()
+        return self._backend_
 
     async def health(self) -> dict[str, Any]:
-        return await self._do("health")
+        return await self._backend.health()
 
     async def ready(self) -> dict[str, Any]:
-        return await self._do("ready")
+        return await self._backend.ready()
 
     async def create_buffer(self, name: str, dim: int, num_actions: int, capacity: int = 512,
                             state_dim: int | None = None) -> BufferStats:  # fmt: skip
         config = BufferConfig(name=name, dim=dim, num_actions=num_actions, capacity=capacity, state_dim=state_dim)
-        return await self._do("create_buffer", config)
+        return await self._backend.create_buffer(config)
 
     async def list_buffers(self) -> list[BufferStats]:
-        return await self._do("list_buffers")
+        return await self._backend.list_buffers()
 
     async def get_buffer(self, name: str) -> BufferStats:
-        return await self._do("get_buffer", name)
+        return await self._backend.get_buffer(name)
 
     async def delete_buffer(self, name: str) -> None:
-        await self._do("delete_buffer", name)
+        await self._backend.delete_buffer(name)
 
     async def store(self, name: str, keys: Any, actions: Any, q: Any, *, advantages: Any = None,
                     sources: Sequence[str] | str = "train", agent_ids: Sequence[str | None] | str | None = None,
@@ -288,21 +288,21 @@ class AsyncMemoryClient(_Base):
                     metas: Sequence[dict[str, Any] | None] | None = None,
                     idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
         cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
-        return await self._do("store", name, cols, idempotency_key or uuid.uuid4().hex)
+        return await self._backend.store(name, cols, idempotency_key or uuid.uuid4().hex)
 
     async def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
                             idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
-        return await self._do("store", name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
+        return await self._backend.store(name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
 
     async def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
                     include_states: bool = False) -> Retrieval:  # fmt: skip
-        return await self._do("query", name, _query_matrix(queries), k, tau, include_keys, include_states)
+        return await self._backend.query(name, _query_matrix(queries), k, tau, include_keys, include_states)
 
     async def list_entries(self, name: str, *, after: int | None = None, limit: int = 100,
                            source: str | None = None, agent_id: str | None = None, episode_id: str | None = None,
                            q_min: float | None = None, q_max: float | None = None) -> EntryPage:  # fmt: skip
         params = _entry_params(after, limit, source, agent_id, episode_id, q_min, q_max)
-        return await self._do("list_entries", name, params)
+        return await self._backend.list_entries(name, params)
 
     async def iter_entries(self, name: str, *, page_size: int = 500, **filters: Any) -> AsyncIterator[Entry]:
         after = None
@@ -315,19 +315,19 @@ class AsyncMemoryClient(_Base):
             after = page.next_cursor
 
     async def get_entry(self, name: str, entry_id: int) -> Entry:
-        return await self._do("get_entry", name, entry_id)
+        return await self._backend.get_entry(name, entry_id)
 
     async def delete_entry(self, name: str, entry_id: int) -> None:
-        await self._do("delete_entry", name, entry_id)
+        await self._backend.delete_entry(name, entry_id)
 
     async def relabel(self, name: str, entry_id: int, q: float, reason: str = "") -> Entry:
-        return await self._do("relabel", name, entry_id, float(q), reason)
+        return await self._backend.relabel(name, entry_id, float(q), reason)
 
     async def rekey(self, name: str, ids: Sequence[int], keys: Any) -> RekeyResponse:
-        return await self._do("rekey", name, [int(i) for i in ids], _query_matrix(keys))
+        return await self._backend.rekey(name, [int(i) for i in ids], _query_matrix(keys))
 
     async def export_buffer(self, name: str, path: str | os.PathLike[str] | None = None) -> bytes:
-        data = await self._do("export_buffer", name)
+        data = await self._backend.export_buffer(name)
         if path is not None:
             Path(path).write_bytes(data)
         return data
@@ -335,15 +335,12 @@ class AsyncMemoryClient(_Base):
     async def import_buffer(self, source: bytes | str | os.PathLike[str], name: str | None = None,
                             replace: bool = False) -> BufferStats:  # fmt: skip
         data = source if isinstance(source, bytes) else Path(source).read_bytes()
-        return await self._do("import_buffer", data, name, replace)
+        return await self._backend.import_buffer(data, name, replace)
 
     async def close(self) -> None:
-        if self._transport is not None:
-            await self._transport.close()
-            self._transport = None
-        if self._embedded is not None:
-            release_engine(self._embedded.engine)
-            self._embedded = None
+        if not self._closed:
+            self._closed = True
+            await self._backend_.close()
 
     async def __aenter__(self) -> AsyncMemoryClient:
         return self

@@ -1,7 +1,8 @@
 """Start a memory service on this machine for the length of a `with` block.
 
-For demos, fleets of local agents and tests: `scorecard serve` runs in a child process on a
-free loopback port (the client never imports the server; it only launches the command).
+For demos, fleets of local agents and tests: the service's own entry point
+(`python -m scorecard.service`, which needs the `service` extra) runs in a child process on a
+free loopback port. The client never imports the server; it only launches it.
 """
 
 from __future__ import annotations
@@ -25,10 +26,9 @@ def free_loopback_port() -> int:
 
 @contextmanager
 def local_service(data_dir: Path | None = None, timeout: float = 30.0) -> Iterator[str]:
-    """Yield the URL of a fresh `scorecard serve` (persistent under data_dir, else in memory)."""
+    """Yield the URL of a fresh memory service (persistent under data_dir, else in memory)."""
     port = free_loopback_port()
-    args = [sys.executable, "-m", "scorecard.cli.main", "serve", "--port", str(port),
-            "--log-level", "warning"]
+    args = [sys.executable, "-m", "scorecard.service", "--port", str(port), "--log-level", "warning"]
     args += ["--data-dir", str(data_dir)] if data_dir is not None else ["--in-memory"]
     proc = subprocess.Popen(args)
     url = f"http://127.0.0.1:{port}"
