@@ -7,6 +7,7 @@ Everything here is plain pydantic: no FastAPI, so the client can import it cheap
 
 from __future__ import annotations
 
+import itertools
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -54,40 +55,39 @@ def _bounded_integer(ge: int, le: int) -> Any:
     return Annotated[int, Field(ge=ge, le=le), BeforeValidator(_integral)]
 
 
-FLOAT32_MAX = float(np.finfo(np.float32).max)
+# The float32 conversion rounds |x| < 2**128 - 2**103 to a finite value and anything larger to
+# infinity (refused): that bound, exclusive, is what the schema states.
+FLOAT32_BOUND = 2.0**128 - 2.0**103
 _NUMBER_TYPES = frozenset({int, float})
 
 
 def _numbers_only(value: Any, ndim: int) -> bool:
     """True if a list input holds only JSON numbers: numpy would also take bools and numeric
     strings, which the schema (and so the server) does not accept."""
-    items = value if ndim == 1 else [x for row in value if isinstance(row, (list, tuple)) for x in row]
-    return set(map(type, items)) <= _NUMBER_TYPES  # rows that are not lists fail the shape check
+    try:
+        items = value if ndim == 1 else itertools.chain.from_iterable(value)
+        return set(map(type, items)) <= _NUMBER_TYPES
+    except TypeError:  # a row that is not a list: the shape check names it
+        return True
 
 
 def _as_float_array(ndim: int) -> Any:
     def convert(value: Any) -> np.ndarray:
-        if isinstance(value, np.ndarray) and value.dtype == np.float32:  # msgpack's raw arrays
-            array = value
-        else:
-            if isinstance(value, (str, bytes, dict)):
-                raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
-            if isinstance(value, (list, tuple)) and not _numbers_only(value, ndim):
-                raise ValueError("expected an array of numbers (not strings, booleans or nulls)")
-            try:  # float64 first, so that values beyond float32's range are refused, not made infinite
-                array = np.asarray(value, dtype=np.float64)
-            except (TypeError, ValueError, OverflowError) as exc:
-                if "inhomogeneous" in str(exc):
-                    raise ValueError("rows have different lengths") from None
-                raise ValueError(f"expected an array of numbers ({exc})") from None
-            if array.size and not (np.abs(array) <= FLOAT32_MAX).all():
-                raise ValueError("contains NaN, infinite or beyond-float32 values")
-            array = array.astype(np.float32)
+        if isinstance(value, (str, bytes, dict)):
+            raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
+        if isinstance(value, (list, tuple)) and not _numbers_only(value, ndim):
+            raise ValueError("expected an array of numbers (not strings, booleans or nulls)")
+        try:
+            array = np.asarray(value, dtype=np.float32)
+        except (TypeError, ValueError, OverflowError) as exc:
+            if "inhomogeneous" in str(exc):
+                raise ValueError("rows have different lengths") from None
+            raise ValueError(f"expected an array of numbers ({exc})") from None
         if array.ndim != ndim:
             shape = "a list of numbers" if ndim == 1 else "a list of equal-length lists of numbers"
             raise ValueError(f"expected {shape}, got an array of shape {array.shape}")
         if array.size and not np.isfinite(array).all():
-            raise ValueError("contains NaN or infinite values")
+            raise ValueError("contains NaN or infinite values (after float32 conversion)")
         return array
 
     return convert
@@ -97,7 +97,7 @@ def _to_list(array: np.ndarray) -> list[Any]:
     return array.tolist()
 
 
-_NUMBER = {"type": "number", "minimum": -FLOAT32_MAX, "maximum": FLOAT32_MAX}
+_NUMBER = {"type": "number", "exclusiveMinimum": -FLOAT32_BOUND, "exclusiveMaximum": FLOAT32_BOUND}
 
 Vector = Annotated[
     np.ndarray,
@@ -244,7 +244,9 @@ class EntryColumns(_Model):
     episode_id: Annotated[Any, _label_column(nullable=True)] = None
     step: Annotated[list[Integer | None] | None, _column({"anyOf": [
         {"type": "integer", "minimum": 0, "maximum": INT64_MAX}, {"type": "null"}]})] = None  # fmt: skip
-    state: StateRows | None = Field(default=None, description="(B, state_dim) raw hidden states, for every row or none.")
+    state: StateRows | None = Field(
+        default=None, description="(B, state_dim) raw hidden states, for every row or none."
+    )
     meta: list[dict[str, Any] | None] | None = Field(
         default=None, description=f"Free-form JSON objects, at most {MAX_META_BYTES} bytes each."
     )

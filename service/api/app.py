@@ -20,6 +20,7 @@ from ..engine import MemoryEngine
 from ..schemas import (
     BufferConfig,
     EntryPage,
+    ErrorResponse,
     Health,
     QueryRequest,
     Ready,
@@ -97,7 +98,8 @@ def create_app(
     async def healthz() -> dict[str, str]:
         return {"status": "ok", "version": __version__}
 
-    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded")
+    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded",
+             responses={503: {"model": Ready | ErrorResponse, "description": "Loading, or the store failed to load"}})
     async def readyz() -> Response:
         if app.state.load_error is not None:
             message = f"the store failed to load: {app.state.load_error}"

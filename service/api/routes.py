@@ -113,7 +113,8 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
 
 
 @router.post("/buffers/{name}/entries", response_model=StoreResponse, openapi_extra=_body_doc(StoreRequest),
-             responses={200: {"links": STORED_LINKS}}, tags=["entries"], summary="Store a batch atomically; returns new ids and FIFO-evicted ids")  # fmt: skip
+             responses={200: {"links": STORED_LINKS}}, tags=["entries"],
+             summary="Store a batch atomically; returns new ids and FIFO-evicted ids")  # fmt: skip
 async def store_entries(request: Request, name: BufferName, ctx: Agent) -> Response:  # fmt: skip
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, StoreRequest, ctx.settings.max_body_bytes)
@@ -190,7 +191,8 @@ async def delete_entry(name: BufferName, entry_id: EntryId, ctx: Curator) -> Res
 
 
 @router.patch("/buffers/{name}/entries/{entry_id}", response_model=Entry, openapi_extra=_body_doc(RelabelRequest),
-              responses={200: {"links": SAME_ENTRY_LINKS}}, tags=["entries"], summary="Relabel an entry (curator override); kept in its audit history")  # fmt: skip
+              responses={200: {"links": SAME_ENTRY_LINKS}}, tags=["entries"],
+              summary="Relabel an entry (curator override); kept in its audit history")  # fmt: skip
 async def relabel_entry(request: Request, name: BufferName, entry_id: EntryId, ctx: Curator) -> Response:  # fmt: skip
     body = await read_model(request, RelabelRequest, ctx.settings.max_body_bytes)
     entry = await run_in_threadpool(ctx.engine.buffer(name).relabel, entry_id, body.q, body.reason, ctx.principal.name)
