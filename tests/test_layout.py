@@ -66,7 +66,7 @@ def test_dockerfile_and_compose() -> None:
     keywords = [i[0] for i in instructions]
     user = [rest for kw, rest in instructions if kw == "USER"]
     assert user and user[-1].strip() not in ("root", "0"), "the service must not run as root"
-    assert "HEALTHCHECK" in keywords and "/healthz" in dockerfile
+    assert "HEALTHCHECK" in keywords and "/readyz" in dockerfile
     assert 'VOLUME ["/data"]' in dockerfile and "--data-dir\", \"/data\"" in dockerfile
     for kw, rest in instructions:
         if kw == "COPY":

@@ -112,3 +112,15 @@ def test_role_runs_without_the_training_stack_and_declares_what_it_loads(role: s
 def test_training_extra_installs_the_whole_stack() -> None:
     assert {"torch", "pymunk", "numba", "gymnasium", "fastapi", "aiohttp"} <= _installed_by({"train"})
     assert _installed_by({"all"}) >= _installed_by({"train"})
+
+
+def test_docker_image_installs_the_service_extra_only_and_checks_readiness() -> None:
+    dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
+    installs = [line for line in dockerfile.splitlines() if "pip install" in line]
+    assert installs == ["RUN pip install '.[service]'"], installs
+    assert "torch" not in dockerfile.replace("no torch", "")
+    entrypoint_line = next(line for line in dockerfile.splitlines() if line.startswith("ENTRYPOINT"))
+    entrypoint = json.loads(entrypoint_line.split(None, 1)[1])
+    assert entrypoint[:3] == ["python", "-m", "scorecard.service"]
+    health = next(line for line in dockerfile.splitlines() if "CMD python -c" in line)
+    assert "http://127.0.0.1:8750/readyz" in health and entrypoint[entrypoint.index("--port") + 1] == "8750"
