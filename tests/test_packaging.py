@@ -1,7 +1,7 @@
 """Packaging by role: the memory service and the SDK install and run without the training stack.
 
-Each role runs in a fresh interpreter in which the training stack cannot be imported (as if it
-were not installed): the service builds its app through its own entry point's module, the SDK
+Each role runs in a fresh interpreter in which the training stack, and every other library that
+the role's install would not bring, cannot be imported (as if it were not installed): the service builds its app through its own entry point's module, the SDK
 stores and queries (embedded) and builds its async client. Then every library that the run
 loaded must come from what `pip install 'scorecard[<role>]'` installs: the base, that extra,
 and their own requirements.
@@ -23,9 +23,9 @@ from packaging.utils import canonicalize_name
 ROOT = Path(__file__).resolve().parents[1]
 TRAINING_STACK = ("torch", "pymunk", "numba", "llvmlite", "gymnasium", "scipy", "skfmm", "matplotlib", "PIL")
 
-_PRELUDE = f"""
+_PRELUDE = """
 import json, sys
-BLOCKED = {TRAINING_STACK!r}
+BLOCKED = {blocked!r}
 
 class NotInstalled:
     def find_spec(self, name, path=None, target=None):
@@ -93,16 +93,26 @@ def _installed_by(extras: set[str]) -> set[str]:
     return names
 
 
+def _not_installed_by(installed: set[str], owners: dict[str, list[str]]) -> set[str]:
+    """Top-level modules of this environment that the role's install would not have: the
+    training stack, and every module no distribution of `installed` ships (packages such as a
+    test tool's bring modules that others import only when present)."""
+    foreign = {module for module, dists in owners.items()
+               if module != "scorecard" and not {canonicalize_name(d) for d in dists} & installed}
+    return foreign | set(TRAINING_STACK)
+
+
 @pytest.mark.parametrize("role", sorted(ROLES))
 def test_role_runs_without_the_training_stack_and_declares_what_it_loads(role: str) -> None:
-    run = subprocess.run([sys.executable, "-c", _PRELUDE + ROLES[role] + _EPILOGUE],
+    installed = _installed_by({role})
+    assert not installed & {"torch", "pymunk", "numba", "gymnasium", "scipy", "matplotlib"}, installed
+    owners = packages_distributions()
+    prelude = _PRELUDE.format(blocked=tuple(sorted(_not_installed_by(installed, owners))))
+    run = subprocess.run([sys.executable, "-c", prelude + ROLES[role] + _EPILOGUE],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
     loaded = set(json.loads(run.stdout.splitlines()[-1]))
     assert not loaded & set(TRAINING_STACK)
-    installed = _installed_by({role})
-    assert not installed & {"torch", "pymunk", "numba", "gymnasium", "scipy", "matplotlib"}, installed
-    owners = packages_distributions()
     for module in loaded - {"scorecard"}:
         dists = {canonicalize_name(d) for d in owners.get(module, [])}
         if dists:  # modules that no distribution ships are extension internals (cython_runtime, ...)
