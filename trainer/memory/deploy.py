@@ -127,7 +127,8 @@ class MemoryPolicy(AgentPolicy):
             self.buffer, keys, picked.actions, picked.q, sources="online", agent_ids=self.agent_id,
             episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
             metas=[{"success": success, "human_collision": bool(c), **scene}
-                   for c, scene in zip(picked.collided, scenes)])
+                   for c, scene in zip(picked.collided, scenes)],
+            idempotency_key=f"{episode}-online")  # a replayed episode (restarted robot) stores once
         self.stored += len(picked.q)
 
 
