@@ -14,7 +14,8 @@ cached (what `benchmarks/trainer_bench.py --map-pool 16` trains on). "+goals16" 
     python benchmarks/simulator_bench.py --policies   # cost of each scripted policy's decision
 
 `--ref REV` runs the same scenarios on the simulator of git revision REV (checked out into a
-temporary folder) in alternating subprocesses, so both columns share the machine's state.
+temporary folder) in alternating subprocesses, so both columns share the machine's state. Every
+scenario runs in a fresh process (caches of maps and goal fields start empty).
 `--json PATH` writes every repeat's raw figures.
 
 The breakdown comes from a second pass with timing wrappers around the simulator's functions
@@ -262,8 +263,13 @@ def compare_main(args: argparse.Namespace) -> None:
     try:
         for r in range(args.repeats):
             for name, path in versions.items():
-                scen = [s for s in args.scenarios if name == "current" or "+goals" not in s]
-                runs[name].append(_run_child(args, scen, path, seed=r))
+                # One process per scenario: maps and goal fields cached by one scenario would
+                # make the next one warm.
+                run: dict = {}
+                for scen in args.scenarios:
+                    if name == "current" or "+goals" not in scen:
+                        run.update(_run_child(args, [scen], path, seed=r))
+                runs[name].append(run)
                 print(f"repeat {r + 1}/{args.repeats}: {name} done", file=sys.stderr, flush=True)
     finally:
         if tmp is not None:
@@ -311,7 +317,8 @@ def compare_main(args: argparse.Namespace) -> None:
             "ref": args.ref, "runs": runs}, indent=1))
 
 
-def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
+def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> dict[str, float]:
+    """Median ms per `num_envs`-world decision of each scripted baseline, printed as a table."""
     from scorecard.simulator import SimConfig, make_vector_env
     from scorecard.simulator.baselines import BASELINES
 
@@ -320,6 +327,7 @@ def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
     rng = np.random.default_rng(seed)
     print(f"| policy | ms per {num_envs}-world decision (median of {calls}) |")
     print("|---|---:|")
+    medians: dict[str, float] = {}
     for name, cls in BASELINES.items():
         policy = cls()
         for _ in range(10):
@@ -330,7 +338,9 @@ def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> None:
             policy(obs, env)
             times.append(time.perf_counter() - t0)
             obs, *_ = env.step(rng.integers(1, 29, num_envs))
-        print(f"| {name} | {statistics.median(times) * 1e3:.2f} |")
+        medians[name] = statistics.median(times) * 1e3
+        print(f"| {name} | {medians[name]:.2f} |")
+    return medians
 
 
 def main() -> None:
@@ -358,7 +368,12 @@ def main() -> None:
             from scorecard.simulator import kernels
 
             kernels.set_threads(args.threads)
-        policy_costs()
+        medians = policy_costs()
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps({
+                "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
+                "ms_per_decision_median": medians}, indent=1))
     elif args.child:
         child_main(args)
     else:
