@@ -3,8 +3,8 @@
 During evaluation episodes, with no gradient step: when an episode ends, its steps are scored
 by a surprise heuristic, the top p% are stored in the online buffer, labelled by one of three
 strategies. The scoring and labelling use only what a deployed robot knows (its critic, its
-own collisions, whether the episode ended at the goal), never the simulator's training reward:
-the trace does not even keep it. `sign_return` is the sign of the episode's return under the
+own collisions, whether the episode ended at the goal), never the simulator's training reward
+(the trace keeps it only for the curator's scene snapshot). `sign_return` is the sign of the episode's return under the
 paper's deployment reward r' (+1 at the last step on success, -1 otherwise), the reward sparse
 GAE scores with: +1 for a success, -1 for an episode that ended anywhere else or timed out.
 """
