@@ -214,7 +214,11 @@ def test_online_labelling_strategies_on_scripted_episodes():
     sign_cfg = cfg.model_copy(update={"labels": "sign_return"})
     assert select_online(_trace(collide_at=(0,)), True, True, sign_cfg).q.tolist() == [1.0, 1.0]
     assert select_online(_trace(), False, False, sign_cfg).q.tolist() == [-1.0, -1.0]
-    assert not hasattr(EpisodeTrace(), "rewards")  # the training reward never reaches a label
+    # The trace keeps the dense training reward for the scene snapshot only: a success whose
+    # every step's reward is negative is still labelled +1.
+    losing = _trace()
+    losing.rewards = [-1.0] * len(losing)
+    assert select_online(losing, True, True, sign_cfg).q.tolist() == [1.0, 1.0]
     gae = select_online(_trace(), True, False, cfg.model_copy(update={"scoring": "sparse_gae"}))
     assert len(gae.q) == 2
 
