@@ -74,10 +74,14 @@ def replay_map(path: str, fps: float, resolution: float) -> Map:
     return _REPLAY_MAPS[key]
 
 
+def _field_key(m: Map, goal: tuple[float, float], robot_radius: float) -> tuple:
+    return (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+
+
 def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
     """Fast-marching field for a goal on the robot's navigable grid: a goal of the map's fixed
     goal cells (`goal_cells`) keeps its field with the map, any other is LRU-cached."""
-    key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    key = _field_key(m, goal, robot_radius)
     f = _pinned_fields(m).get(key)
     if f is not None:
         return f
@@ -121,7 +125,7 @@ def goal_cells(m: Map, cfg: SimConfig, count: int) -> np.ndarray:
 
 
 def _pinned_goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
-    key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    key = _field_key(m, goal, robot_radius)
     pinned = _pinned_fields(m)
     if key not in pinned:
         pinned[key] = distance_field(m.navigable(robot_radius), np.asarray(goal, float), m.resolution)
