@@ -20,6 +20,7 @@ from ..engine import MemoryEngine
 from ..schemas import (
     BufferConfig,
     EntryPage,
+    ErrorResponse,
     Health,
     QueryRequest,
     Ready,
@@ -27,6 +28,7 @@ from ..schemas import (
     RelabelRequest,
     StoreRequest,
 )
+from .console import router as console_router
 from .errors import install_error_handlers
 from .fastlane import QueryFastLane
 from .metrics import Metrics, MetricsMiddleware
@@ -92,12 +94,14 @@ def create_app(
     app.state.metrics = metrics
     install_error_handlers(app)
     app.include_router(router)
+    app.include_router(console_router)
 
     @app.get("/healthz", response_model=Health, tags=["health"], summary="Liveness (no auth)")
     async def healthz() -> dict[str, str]:
         return {"status": "ok", "version": __version__}
 
-    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded")
+    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded",
+             responses={503: {"model": Ready | ErrorResponse, "description": "Loading, or the store failed to load"}})
     async def readyz() -> Response:
         if app.state.load_error is not None:
             message = f"the store failed to load: {app.state.load_error}"

@@ -3,8 +3,8 @@
 During evaluation episodes, with no gradient step: when an episode ends, its steps are scored
 by a surprise heuristic, the top p% are stored in the online buffer, labelled by one of three
 strategies. The scoring and labelling use only what a deployed robot knows (its critic, its
-own collisions, whether the episode ended at the goal), never the simulator's training reward:
-the trace does not even keep it. `sign_return` is the sign of the episode's return under the
+own collisions, whether the episode ended at the goal), never the simulator's training reward
+(the trace keeps it only for the curator's scene snapshot). `sign_return` is the sign of the episode's return under the
 paper's deployment reward r' (+1 at the last step on success, -1 otherwise), the reward sparse
 GAE scores with: +1 for a success, -1 for an episode that ended anywhere else or timed out.
 """
@@ -47,6 +47,11 @@ class EpisodeTrace:
     actions: list[int] = field(default_factory=list)
     values: list[float] = field(default_factory=list)
     human_collision: list[bool] = field(default_factory=list)
+    # kept for scene snapshots only (labels never read the dense training reward): step t's
+    # reward, observation (views) and wall contact
+    rewards: list[float] = field(default_factory=list)
+    observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+    env_collision: list[bool] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -59,6 +64,8 @@ class OnlineEntries:
     q: np.ndarray          # (n,)
     steps: np.ndarray      # (n,): t_n
     collided: np.ndarray   # (n,): human collision at t_n
+    back: np.ndarray       # (n,): t_n - k, clamped to the episode's first step
+    advantages: np.ndarray  # (n,): the sparse-GAE advantage at t_n, or V_{t+1} - V_t (value_td)
 
 
 def label(trace: EpisodeTrace, picks: np.ndarray, success: bool, how: Labeling) -> np.ndarray:
@@ -79,13 +86,16 @@ def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: Onl
         return None
     values = torch.tensor(trace.values)
     if cfg.scoring == "sparse_gae":
-        scores = sparse_gae(values, success, terminated, cfg.gamma, cfg.gae_lambda).abs()
+        signed = sparse_gae(values, success, terminated, cfg.gamma, cfg.gae_lambda)
+        scores = signed.abs()
     else:
         scores = value_surprise(values, terminated)
+        signed = torch.cat([values[1:], values[-1:] * (0.0 if terminated else 1.0)]) - values
     (picks,) = top_fraction(scores, cfg.top_p)
     picks = picks.numpy()
     back = np.maximum(picks - cfg.lookahead, 0)  # t_n - k, clamped to the episode's first step
     states = torch.stack(trace.states)[torch.as_tensor(back)]
     return OnlineEntries(states=states, actions=np.asarray(trace.actions)[back],
                          q=label(trace, picks, success, cfg.labels), steps=picks,
-                         collided=np.asarray(trace.human_collision)[picks])
+                         collided=np.asarray(trace.human_collision)[picks], back=back,
+                         advantages=signed.numpy()[picks])
