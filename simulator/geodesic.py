@@ -42,20 +42,61 @@ def distance_field(navigable: np.ndarray, goal: np.ndarray, resolution: float) -
     ys = (np.arange(ny) + 0.5) * resolution
     # Zero level set: a circle of one cell around the goal, so the goal need not sit on a centre.
     r0 = resolution
-    phi = np.hypot(xs[None, :] - goal[0], ys[:, None] - goal[1]) - r0
+    to_goal = np.hypot(xs[None, :] - goal[0], ys[:, None] - goal[1])
+    phi = to_goal - r0
     d = skfmm.distance(np.ma.MaskedArray(phi, ~navigable), dx=resolution)
     valid = ~np.ma.getmaskarray(d) & navigable
     dist = np.where(valid, np.ma.getdata(d) + r0, 0.0)
-    inside = phi < 0
-    dist[inside & navigable] = np.hypot(xs[None, :] - goal[0], ys[:, None] - goal[1])[inside & navigable]
+    inside = (phi < 0) & navigable
+    dist[inside] = to_goal[inside]
     # Extend into walls and unreachable cells: nearest valid value + distance to it. Keeps the
     # reward finite if a centre grazes an inflated obstacle.
-    if (~valid).any() and valid.any():
-        edt, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
-        dist = dist[ri, ci] + edt * resolution
+    if not valid.all() and valid.any():
+        cells, sources, offsets = _extension(navigable, valid, resolution)
+        flat = dist.reshape(-1)
+        flat[cells] = flat[sources] + offsets
     elif not valid.any():
         dist = np.full(navigable.shape, np.inf)
     return GeodesicField(dist.astype(np.float32), navigable, resolution, np.asarray(goal, float))
+
+
+# The extension into walls depends on the map and on which cells the goal reaches, not on the
+# goal itself: every goal in a map's main component shares one distance transform. Kept per
+# read-only navigable mask (the per-map cached ones; the mask is held to keep its id unique).
+_Extension = tuple[np.ndarray, np.ndarray, np.ndarray]
+_EXTENSIONS: "OrderedDict[int, tuple[np.ndarray, list[tuple[np.ndarray, _Extension]]]]" = OrderedDict()
+_KEPT_EXTENSIONS = 64
+_EXTENSIONS_PER_MASK = 2
+
+
+def _extension(navigable: np.ndarray, valid: np.ndarray, resolution: float
+               ) -> _Extension:
+    """Flat indices of the cells outside `valid`, of their nearest valid cells, and the metric
+    distance between them (what `ndimage.distance_transform_edt` gives for those cells)."""
+    if navigable.flags.writeable:  # a mask its owner may still change: nothing to key on
+        return _nearest_valid(valid, resolution)
+    kept = _EXTENSIONS.get(id(navigable))
+    if kept is not None and kept[0] is navigable:
+        _EXTENSIONS.move_to_end(id(navigable))
+        for known, ext in kept[1]:
+            if np.array_equal(known, valid):
+                return ext
+    else:
+        kept = (navigable, [])
+        _EXTENSIONS[id(navigable)] = kept
+        while len(_EXTENSIONS) > _KEPT_EXTENSIONS:
+            _EXTENSIONS.popitem(last=False)
+    ext = _nearest_valid(valid, resolution)
+    kept[1].insert(0, (valid.copy(), ext))
+    del kept[1][_EXTENSIONS_PER_MASK:]
+    return ext
+
+
+def _nearest_valid(valid: np.ndarray, resolution: float) -> _Extension:
+    edt, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    cells = np.flatnonzero(~valid)
+    sources = (ri.reshape(-1) * valid.shape[1] + ci.reshape(-1))[cells]
+    return cells, sources, edt.reshape(-1)[cells] * resolution
 
 
 def bilinear(grid: np.ndarray, xy: np.ndarray, resolution: float) -> np.ndarray:

@@ -68,3 +68,24 @@ def test_warm_goal_fields_computes_every_kept_field_ahead(monkeypatch: pytest.Mo
     for k in range(10):
         sample_episode(cfg, rng, f"e{k}")
     assert computed == []
+
+
+def test_goal_fields_on_a_kept_mask_equal_fields_computed_from_scratch() -> None:
+    """The extension of a field into walls is kept per read-only mask and per reachable region;
+    it must give the very values a fresh distance transform gives, in either region of a map
+    that a wall splits in two, in any order."""
+    from scorecard.simulator.geodesic import distance_field
+
+    nav = np.ones((40, 60), bool)
+    nav[0, :] = nav[-1, :] = nav[:, 0] = nav[:, -1] = False
+    nav[:, 30] = False  # two rooms: a goal reaches only its own
+    nav[10:14, 8:20] = False
+    kept = nav.copy()
+    kept.flags.writeable = False
+    goals = [np.array([1.23, 2.07]), np.array([4.51, 1.88]), np.array([0.62, 3.3]), np.array([5.2, 0.9])]
+    for goal in goals + goals[::-1]:
+        fresh = distance_field(nav.copy(), goal, 0.1).distance
+        reused = distance_field(kept, goal, 0.1).distance
+        np.testing.assert_array_equal(reused, fresh)
+        cell = (int(goal[1] / 0.1), int(goal[0] / 0.1))
+        assert fresh[cell] < 0.1  # the goal's own room is the marched one
