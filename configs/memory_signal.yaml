@@ -13,6 +13,8 @@
 #   orth_coef: 1.0        L_orth 100x stronger: it keeps the retrieval projections apart
 #   column_gain: 1.0      the GRU's memory columns start at a fresh agent's init, not at zero
 #                         (zero columns pass the heads no gradient)
+#   input_norm: true      m_hat RMS-normalised at the GRU input, with a learned gain: without
+#                         it m_hat's drive stays ~2% of the observations' on this task
 agent:
   hidden_size: 128
 ppo:
@@ -45,6 +47,7 @@ memory:
   signed_action: true
   orth_coef: 1.0
   column_gain: 1.0
+  input_norm: true
   learning_rate: 3.0e-4      # the new heads start from scratch: 3x the fine-tuning rate
 run:
   seed: 1

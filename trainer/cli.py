@@ -258,15 +258,19 @@ def reproduce(
     episodes: int | None = typer.Option(None, help="episodes per seed and column "
                                         "(default: quick 200, full 500)"),
     seeds: str | None = typer.Option(None, help="comma-separated seeds (default: quick 1, full 1,2,3)"),
-    workers: int = typer.Option(2, help="evaluation processes side by side"),
+    workers: int = typer.Option(2, min=1, help="evaluation processes (or, with --ray, actors) "
+                                "side by side"),
     out: Path | None = typer.Option(None, help="output directory (default results/<mode>)"),
     checkpoints: Path = typer.Option(Path("checkpoints"), help="where the shipped runs are"),
     progress: bool = typer.Option(True),
     tables: str | None = typer.Option(None, help="comma-separated table names, only these "
                                       "(table2, table3, table4, table5, table2_boost, ...)"),
+    ray: str | None = RayAddress,
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
-    checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/."""
+    checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/. With --ray
+    the evaluations run on the cluster's actors (--workers of them; --memory memory:// or a
+    service every node reaches)."""
     from .reproduce import MODES, check_table_names, reproduce as run
 
     if mode not in MODES:
@@ -277,8 +281,16 @@ def reproduce(
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--tables") from exc
     seed_tuple = tuple(int(x) for x in seeds.split(",")) if seeds else None
-    texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
-                echo=typer.echo, tables=names)
+    if ray is not None and memory == "serve":
+        raise typer.BadParameter("a service started here listens on loopback only, out of the "
+                                 "other nodes' reach: use memory:// or a service's http:// "
+                                 "address", param_hint="--memory")
+    started = _connect_ray(ray)
+    try:
+        texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
+                    echo=typer.echo, tables=names, on_ray=ray is not None)
+    finally:
+        _disconnect_ray(started)
     for text in texts.values():
         typer.echo(text)
 

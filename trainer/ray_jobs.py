@@ -1,5 +1,5 @@
-"""Evaluation shards and fleet robots as Ray actors (`scorecard eval --ray`, `scorecard fleet
---ray`).
+"""Evaluation shards, evaluation jobs and fleet robots as Ray actors (`scorecard eval --ray`,
+`scorecard reproduce --ray`, `scorecard fleet --ray`).
 
 An evaluation is split by episode: shard i of n plays episodes i, i+n, ... of the set, each on
 its own actor (spread over the cluster's nodes), and the records are merged back into set
@@ -14,6 +14,7 @@ stores carry idempotency keys per episode, so a replayed episode is not stored t
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from typing import Any
 
 from .cluster import import_ray, node_id, spread
@@ -48,6 +49,10 @@ class JobRunner:
         from .memory.evaluate import run_job
 
         return run_job(job) | {"node": node_id(), "pid": os.getpid()}
+
+    def run_indexed(self, index: int, job: Any) -> tuple[int, dict[str, Any]]:
+        """`run_job`, tagged with the job's place in its list (results come back unordered)."""
+        return index, self.run_job(job)
 
 
 def runners(count: int, max_restarts: int = 1) -> list[Any]:
@@ -95,5 +100,20 @@ def run_jobs(jobs: list[Any]) -> list[dict[str, Any]]:
     actors = runners(len(jobs))
     try:
         return ray.get([a.run_job.remote(j) for a, j in zip(actors, jobs)])
+    finally:
+        release(actors)
+
+
+def pooled_jobs(jobs: list[Any], workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    """EvalJobs on a pool of `workers` actors (`scorecard reproduce --ray`): (index, result)
+    pairs as jobs finish, so a caller can show progress; the actors are released at the end."""
+    ray = import_ray()
+    from ray.util import ActorPool
+
+    actors = runners(min(workers, len(jobs)))
+    try:
+        pool = ActorPool(actors)
+        yield from pool.map_unordered(lambda actor, item: actor.run_indexed.remote(*item),
+                                      list(enumerate(jobs)))
     finally:
         release(actors)

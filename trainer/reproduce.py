@@ -45,6 +45,15 @@ class TableSpec:
     paper: str                # the paper's numbers, for the caption
     full_only: bool = False
     seeds: tuple[int, ...] | None = None  # None: every seed of the mode
+    # Paired comparisons (column label, column label), seed-matched on the same episodes.
+    # None: every column against the "baseline" column, if the table has one.
+    pairs: tuple[tuple[str, str], ...] | None = None
+
+    def paired(self) -> tuple[tuple[str, str], ...]:
+        if self.pairs is not None:
+            return self.pairs
+        base = [c.label for c in self.columns if c.setting == "baseline"]
+        return tuple((c.label, base[0]) for c in self.columns if base and c.label != base[0])
 
 
 MEM = "memory/seed{seed}"
@@ -102,6 +111,27 @@ SWEPT = ("seed 1, memory.column_gain 1 as in memory_init, each column changing o
 SWEEP_NOTE = ("the paper has no such rows: buffer size N, look-ahead k, stored fraction p and the "
               "memory heads' learning rate are the levers issue 5 names")
 
+TABLE2_PAPER = ("paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
+                "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21")
+TABLE3_PAPER = ("paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
+                "SCT 20.41 / 20.72 / 23.12; #HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84")
+TABLE5_PAIRS = (("online: rule-based", "trained buffer"),
+                ("online: predicted value", "online: rule-based"),
+                ("online: sgn(R)", "online: rule-based"))
+
+# The memory agents of the headline tables: configs/memory_signal.yaml, fine-tuned from the
+# paper-faithful teacher model; their control is the same fine-tune without memory.
+SIGNAL = "memory_signal/seed{seed}"
+CONTROL = "continue_teacher/seed{seed}"
+SIGNAL_AGENTS = ("Memory agents: configs/memory_signal.yaml fine-tuned from the paper-faithful "
+                 "teacher model; baseline: the same fine-tune without memory "
+                 "(configs/continue_baseline.yaml)")
+SIGNAL_NO_NORM = "memory_signal_no_norm/seed{seed}"
+NO_NORM = "configs/memory_signal.yaml without the RMS norm of m_hat (memory.input_norm false)"
+NO_NORM_NOTE = "the paper has no such row: input_norm is our departure from its recipe"
+PAPER_AGENTS = ("the paper's memory recipe (configs/memory.yaml) fine-tuned from the "
+                "memory-free baseline (checkpoints/baseline), and its control")
+
 LR1E3 = "sweep/lr1e3/seed{seed}"
 LR_NOTE = "the paper has no such row: the lever sweep's follow-up with three seeds"
 
@@ -117,21 +147,36 @@ def sweep_columns(setting: str) -> tuple[Column, ...]:
 
 
 TABLES = (
-    TableSpec("table2", "Table II (in-distribution): explicit memory", "id", id_columns(BASE, MEM),
-              "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
-              "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21"),
-    TableSpec("table3", "Table III (OOD: density 0.2, grouping, idling, wild): online adaptation",
-              "ood", ood_columns(BASE, MEM),
-              "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
-              "SCT 20.41 / 20.72 / 23.12; #HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"),
+    TableSpec("table2", "Table II (in-distribution): explicit memory. " + SIGNAL_AGENTS, "id",
+              id_columns(CONTROL, SIGNAL), TABLE2_PAPER,
+              pairs=(("context = m_hat (trained buffer)", "baseline"), ("context = 0", "baseline"),
+                     ("context = m_hat (trained buffer)", "context = 0"))),
+    TableSpec("table3", "Table III (OOD: density 0.2, grouping, idling, wild): online "
+              "adaptation, and the memory agent with context = 0 (not in the paper). "
+              + SIGNAL_AGENTS, "ood",
+              ood_columns(CONTROL, SIGNAL) + (Column("context = 0", SIGNAL, "context0"),),
+              TABLE3_PAPER,
+              pairs=(("trained buffer", "baseline"), ("online buffer", "baseline"),
+                     ("online buffer", "trained buffer"), ("online buffer", "context = 0"))),
+    TableSpec("table5", "Table V (OOD): online labelling strategies. " + SIGNAL_AGENTS, "ood",
+              table5_columns(SIGNAL), TABLE5_PAPER, full_only=True, pairs=TABLE5_PAIRS),
+    TableSpec("table2_no_norm", "Ablation, Table II with " + NO_NORM, "id",
+              id_columns(CONTROL, SIGNAL_NO_NORM), NO_NORM_NOTE, full_only=True, seeds=(1,)),
+    TableSpec("table3_no_norm", "Ablation, Table III with " + NO_NORM, "ood",
+              ood_columns(CONTROL, SIGNAL_NO_NORM), NO_NORM_NOTE, full_only=True, seeds=(1,)),
+    TableSpec("table2_paper_recipe", "Table II with " + PAPER_AGENTS, "id", id_columns(BASE, MEM),
+              TABLE2_PAPER, full_only=True),
+    TableSpec("table3_paper_recipe", "Table III with " + PAPER_AGENTS, "ood",
+              ood_columns(BASE, MEM), TABLE3_PAPER, full_only=True),
     TableSpec("table2_init", "Investigation, Table II again with the " + INIT, "id",
               id_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
     TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood",
               ood_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
     TableSpec("table4", "Table IV (in-distribution): memory query features", "id",
               table4_columns("", MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
-    TableSpec("table5", "Table V (OOD): online labelling strategies", "ood",
-              table5_columns(MEM), TABLE5_PAPER, full_only=True),
+    TableSpec("table5_paper_recipe", "Table V (OOD): online labelling strategies, with "
+              + PAPER_AGENTS, "ood", table5_columns(MEM), TABLE5_PAPER, full_only=True,
+              pairs=TABLE5_PAIRS),
     TableSpec("table2_sweep", "Investigation, the levers of issue 5 one at a time (" + SWEPT
               + "), in distribution with the trained buffer", "id",
               sweep_columns("trained"), SWEEP_NOTE, full_only=True, seeds=(1,)),
@@ -208,20 +253,30 @@ def _job_key(job: EvalJob) -> str:
     return job.model_dump_json(exclude={"agent_id", "label"})
 
 
-def _run_all(jobs: list[EvalJob], workers: int, progress: bool) -> list[dict[str, Any]]:
+def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = False
+             ) -> list[dict[str, Any]]:
+    """Every job, `workers` at a time: in local processes, or on the connected Ray cluster's
+    actors (`on_ray`). Results in job order."""
     from rich.progress import Progress
 
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     # Expensive jobs first, so the pool does not end on one long straggler.
     order = sorted(range(len(jobs)), key=lambda i: jobs[i].episode_set != "ood")
-    ctx = get_context("spawn")  # torch and numba threads do not survive fork well
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, \
-            Progress(disable=not progress) as bar:
+    with Progress(disable=not progress) as bar:
         task = bar.add_task("evaluations", total=len(jobs))
-        futures = {pool.submit(run_job, jobs[i]): i for i in order}
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            bar.advance(task)
+        if on_ray:
+            from .ray_jobs import pooled_jobs
+
+            for k, result in pooled_jobs([jobs[i] for i in order], workers):
+                results[order[k]] = result
+                bar.advance(task)
+        else:
+            ctx = get_context("spawn")  # torch and numba threads do not survive fork well
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = {pool.submit(run_job, jobs[i]): i for i in order}
+                for fut in as_completed(futures):
+                    results[futures[fut]] = fut.result()
+                    bar.advance(task)
     return [r for r in results if r is not None]
 
 
@@ -255,9 +310,48 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
                 + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
                 + "\n\nFailed episodes: " + "; ".join(failures)
                 + f"\n\n({table.paper})\n")
-        out[table.name] = text
+        out[table.name] = text + paired_text(table, rows)
         summaries[table.name] = columns
     return out, summaries
+
+
+PAIRED_METRICS = ("success", "spl", "human_collisions", "env_collisions")
+
+
+def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]) -> str:
+    """The table's paired comparisons: per-episode differences of two columns, each seed of
+    one against the same seed of the other on the same episodes, pooled over seeds."""
+    from scorecard.simulator.metrics import format_paired, paired_difference
+
+    from .evaluate import episode_records
+
+    def pooled(label: str) -> dict[int, list[dict[str, Any]]]:
+        return {s: [rec | {"episode_id": f"seed{s}/{rec['episode_id']}"} for rec in r["records"]]
+                for c, s, r in rows if c.label == label}
+
+    parts = []
+    for first, second in table.paired():
+        a, b = pooled(first), pooled(second)
+        seeds = sorted(a.keys() & b.keys())
+        if not seeds:
+            continue
+        ra = episode_records([rec for s in seeds for rec in a[s]])
+        rb = episode_records([rec for s in seeds for rec in b[s]])
+        diffs = [paired_difference(ra, rb, key) for key in PAIRED_METRICS]
+        parts.append(f"Paired, {first} minus {second} (seeds {seeds} matched, same episodes):\n\n"
+                     + format_paired(diffs, first, second) + "\n")
+    return ("\n" + "\n".join(parts)) if parts else ""
+
+
+def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
+                  results: list[dict[str, Any]], out: Path) -> None:
+    """Every cell's evaluation as `scorecard eval` writes it (job, summary, per-episode records),
+    under records/<table>/, so `scorecard compare` can pair any two of them."""
+    for (table, col, seed, _), res in zip(planned, results):
+        slug = "".join(ch if ch.isalnum() else "_" for ch in col.label).strip("_")
+        path = out / "records" / table.name / f"{slug}-seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({k: res[k] for k in ("job", "summary", "records")}))
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
@@ -338,6 +432,33 @@ def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries
     return out
 
 
+PROBE_CHECKPOINT = "memory_probe/model.pt"
+
+
+def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
+    """The memory probe (trainer/memory/probe.py): the shipped probe agent on fresh instances
+    through the client at `address`, with its memory, with context = 0, and with the buffer's
+    labels shuffled by curator relabels. 1 = the optimal return, 0 = chance."""
+    import torch
+
+    from .checkpoint import load_agent
+    from .memory.probe import evaluate_probe
+
+    torch.set_num_threads(1)
+    agent, cfg, _ = load_agent(checkpoint)
+    res = evaluate_probe(agent, cfg, address=address, instances=instances,
+                         modes=("memory", "context0", "shuffled"))
+    cells = " | ".join(f"{res[m]['mean']:.3f} ± {res[m]['ci95']:.3f} ({100 * res[m]['hit_rate']:.0f}%)"
+                       for m in ("memory", "context0", "shuffled"))
+    return (f"Return as a fraction of the optimal (0 = chance; hit rate in brackets, chance "
+            f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width over {instances} fresh "
+            f"instances, `{checkpoint}` through `{res['address_kind']}`\n\n"
+            "| memory | context = 0 | labels shuffled | input share | greedy actions changed by m_hat |\n"
+            "|---:|---:|---:|---:|---:|\n"
+            f"| {cells} | {100 * res['usage']['input_share']:.1f}% | "
+            f"{100 * res['usage']['greedy_action_changed']:.1f}% |\n")
+
+
 def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024, 2048, 4096)
                   ) -> str:
     """Query latency vs buffer size: embedded engine, and the service over HTTP if running."""
@@ -356,8 +477,17 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
               episodes: int | None = None, seeds: tuple[int, ...] | None = None,
               workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
               echo: Any = print, influence_episodes: int = 30,
-              tables: tuple[str, ...] | None = None) -> dict[str, str]:
+              tables: tuple[str, ...] | None = None, on_ray: bool = False,
+              probe_instances: int = 8) -> dict[str, str]:
+    """Evaluate every column of the tables and write them under `out_dir`. `on_ray`: the jobs
+    run on actors of the connected Ray cluster, `workers` of them; their buffers must then be
+    reachable from every node (`memory://`: in each actor; http://: a shared service)."""
     from scorecard.client.local import local_service
+
+    if on_ray and memory == "serve":
+        raise ValueError("memory 'serve' starts a service on this machine's loopback, which the "
+                         "cluster's other nodes cannot reach: use memory:// (each evaluation "
+                         "keeps its buffer in its actor) or a service's http:// address")
 
     out = Path(out_dir or f"results/{mode}")
     out.mkdir(parents=True, exist_ok=True)
@@ -374,15 +504,20 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         unique: dict[str, EvalJob] = {}
         for *_, job in planned:
             unique.setdefault(_job_key(job), job)
-        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {workers} workers")
-        done = dict(zip(unique, _run_all(list(unique.values()), workers, progress)))
+        where = "Ray actors" if on_ray else "workers"
+        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {workers} {where}")
+        done = dict(zip(unique, _run_all(list(unique.values()), workers, progress, on_ray)))
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
     texts, summaries = build_tables(planned, results)
+    write_records(planned, results, out)
     for name, columns in summaries.items():
         plot_table(name, columns, out / f"{name}.png")
     memory_runs = sorted({j.checkpoint for *_, j in planned if j.setting != "baseline"})
     texts["influence"] = influence_table(memory_runs, influence_episodes)
+    probe = checkpoints / PROBE_CHECKPOINT
+    if probe.exists():
+        texts["probe"] = probe_table(probe, "memory://", probe_instances)
     for name, text in texts.items():
         (out / f"{name}.md").write_text(text)
     latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
@@ -399,8 +534,9 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
                + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
                + (f" --out {out_dir}" if out_dir else ""))
     (out / "README.md").write_text(
-        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} workers.\n\n"
-        + "\n".join(texts[k] for k in texts if k not in ("latency", "influence"))
+        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {'Ray actors' if on_ray else 'workers'}.\n\n"
+        + "\n".join(texts[k] for k in texts if k not in ("latency", "influence", "probe"))
         + "\n## How much the memory moves the policy\n\n" + texts["influence"]
+        + ("\n## The memory probe\n\n" + texts["probe"] if "probe" in texts else "")
         + "\n## Query latency\n\n" + latency)
     return texts

@@ -39,6 +39,9 @@ def test_reproduce_and_fleet_reject_bad_options(tmp_path):
     assert res.exit_code != 0 and "missing checkpoints" in str(res.exception)
     res = CliRunner().invoke(app, ["reproduce", "--tables", "table2,table9"])
     assert res.exit_code == 2 and "table9" in res.output
+    # A loopback service is out of a cluster's reach: refused before anything connects.
+    res = CliRunner().invoke(app, ["reproduce", "--ray", "127.0.0.1:1", "--memory", "serve"])
+    assert res.exit_code == 2 and "--memory" in res.output and "loopback" in res.output
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
     res = CliRunner().invoke(app, ["fleet", str(ckpt), "--buffer-mode", "trained"])

@@ -243,10 +243,9 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
                 assert a[key] == value, key
 
 
-def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, tmp_path):
+def _memory_checkpoint(tmp_path: Path) -> Path:
     from scorecard.simulator import make_vector_env
     from scorecard.trainer.envs import obs_dims, sim_config
-    from scorecard.trainer.memory.fleet import run_fleet
 
     cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {"sim": SMALL_SIM},
                                       "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
@@ -255,7 +254,27 @@ def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, 
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
     with torch.no_grad():
         agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
-    ckpt = save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+
+
+def test_reproduce_jobs_on_actors_give_the_records_of_local_runs(cluster, tmp_path):
+    from scorecard.trainer.memory.evaluate import EvalJob, run_job
+    from scorecard.trainer.reproduce import _run_all
+
+    mem = str(_memory_checkpoint(tmp_path))
+    jobs = [EvalJob(checkpoint=mem, setting=setting, episode_set=episode_set, episodes=2, envs=2)
+            for setting, episode_set in (("context0", "id"), ("online", "ood"), ("context0", "ood"))]
+    on_ray = _run_all(jobs, workers=2, progress=False, on_ray=True)
+    assert len({r["node"] for r in on_ray}) == 2  # the pool's two actors, one per node
+    for job, res in zip(jobs, on_ray):
+        assert res["job"] == job.model_dump()  # back in job order, whatever finished first
+        assert res["records"] == run_job(job)["records"]
+
+
+def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, tmp_path):
+    from scorecard.trainer.memory.fleet import run_fleet
+
+    ckpt = _memory_checkpoint(tmp_path)
     res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=service,
                     envs=2, ray_actors=True)
     assert len(set(res["nodes"].values())) == 2  # one robot per node

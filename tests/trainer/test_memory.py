@@ -1,6 +1,9 @@
-"""The scorecard memory module of the agent (issue 5), on the embedded backend unless noted."""
+"""The scorecard memory module of the agent, on the embedded backend unless noted."""
 
+import json
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -330,30 +333,40 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
 
     root = tmp_path / "checkpoints"
     mem_ckpt = _sim_memory_checkpoint(tmp_path)
-    (root / "memory" / "seed1").mkdir(parents=True)
-    mem_ckpt.rename(root / "memory" / "seed1" / "model.pt")
-    agent, cfg, ckpt = load_agent(root / "memory" / "seed1" / "model.pt")
+    (root / "memory_signal" / "seed1").mkdir(parents=True)
+    mem_ckpt.rename(root / "memory_signal" / "seed1" / "model.pt")
+    agent, cfg, ckpt = load_agent(root / "memory_signal" / "seed1" / "model.pt")
     with MemoryClient("memory://") as client:  # a small "trained" buffer
         ensure_buffer(client, "t", agent)
         states = torch.randn(20, agent.memory.query_dim)
         client.store("t", agent.memory.project(states).detach().numpy(), np.arange(20) % 29,
                      np.linspace(-1, 1, 20), states=states.numpy())
-        client.export_buffer("t", root / "memory" / "seed1" / TRAINED_BUFFER_FILE)
+        client.export_buffer("t", root / "memory_signal" / "seed1" / TRAINED_BUFFER_FILE)
     base_cfg = cfg.model_copy(deep=True)
     base_cfg.memory.enabled = False
     base_cfg.agent.extra_features = 0
-    save_checkpoint(root / "continue_baseline" / "seed1" / "model.pt", Agent(base_cfg.agent),
+    save_checkpoint(root / "continue_teacher" / "seed1" / "model.pt", Agent(base_cfg.agent),
                     base_cfg, 0, extra=ckpt["extra"])
+    shipped_probe = Path(__file__).resolve().parents[2] / "checkpoints" / "memory_probe" / "model.pt"
+    (root / "memory_probe").mkdir()
+    shutil.copy(shipped_probe, root / "memory_probe" / "model.pt")
     tables = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, workers=2,
                        checkpoints=root, progress=False, echo=lambda *_: None,
-                       influence_episodes=2)
-    assert set(tables) == {"table2", "table3", "latency", "influence"}
-    assert "| memory/seed1 |" in tables["influence"]
+                       influence_episodes=2, probe_instances=2)
+    assert set(tables) == {"table2", "table3", "latency", "influence", "probe"}
+    assert "over 2 fresh instances" in tables["probe"]
+    assert "## The memory probe" in (tmp_path / "out" / "README.md").read_text()
+    assert "| memory_signal/seed1 |" in tables["influence"]
     for name in ("table2.md", "table3.md", "table2.png", "table3.png", "latency.md",
                  "influence.md", "results.json", "README.md"):
         assert (tmp_path / "out" / name).exists(), name
     assert "| metric | baseline | context = 0 | context = m_hat (trained buffer) |" in tables["table2"]
-    assert "| episodes | 2 | 2 | 2 |" in tables["table3"]
+    assert "| episodes | 2 | 2 | 2 | 2 |" in tables["table3"]
+    # Paired, seed-matched on the same episodes; every cell's records are kept for compare.
+    assert "Paired, online buffer minus trained buffer (seeds [1] matched" in tables["table3"]
+    assert "| success | 2 |" in tables["table2"]
+    kept = json.loads((tmp_path / "out" / "records" / "table3" / "online_buffer-seed1.json").read_text())
+    assert kept["job"]["setting"] == "online" and len(kept["records"]) == 2
     assert "Failed episodes: baseline: " in tables["table3"] and "out of decisions" in tables["table3"]
     assert "scorecard reproduce --mode quick --episodes 2 --out " in (tmp_path / "out" / "README.md").read_text()
     assert "| 4096 |" in tables["latency"]
@@ -369,6 +382,8 @@ def test_reproduce_plans_only_the_tables_asked_for():
     assert {t.name for t, *_ in planned} == {"table3", "table5_v1", "table4"}
     assert {s for t, _, s, _ in planned if t.name != "table4"} == {1, 2, 3}
     assert {s for t, _, s, _ in planned if t.name == "table4"} == {1}  # one seed per ablation
+    assert all("memory_signal/" in j.checkpoint or "continue_teacher/" in j.checkpoint
+               for t, *_, j in planned if t.name == "table3")  # the headline agents
     # The *_v1 tables read the previous baseline's agents (checkpoints/v1/), the others do not.
     assert all("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table5_v1")
     assert not any("/v1/" in j.checkpoint for t, *_, j in planned if t.name != "table5_v1")
