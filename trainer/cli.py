@@ -256,7 +256,7 @@ def reproduce(
     mode: str = typer.Option("quick", help="quick (README demo, minutes) or full (all tables)"),
     memory: str = MemoryAddress,
     episodes: int | None = typer.Option(None, help="episodes per seed and column "
-                                        "(default: quick 200, full 500)"),
+                                        "(default: quick 100, full 500)"),
     seeds: str | None = typer.Option(None, help="comma-separated seeds (default: quick 1, full 1,2,3)"),
     workers: int = typer.Option(2, min=1, help="evaluation processes (or, with --ray, actors) "
                                 "side by side"),

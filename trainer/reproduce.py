@@ -1,13 +1,16 @@
 """`scorecard reproduce`: the paper's Tables II-V and the query-latency figure, regenerated on
 our simulator from the shipped checkpoints, into results/<mode>/ as markdown, JSON and PNG.
 
-  quick  seed 1, Tables II and III only, 200 episodes: the README demo (a few minutes)
-  full   every seed and table, 500 episodes per seed and column (about ten minutes)
+  quick  seed 1, Tables II and III only, 100 episodes, the memory probe: the README demo
+         (about five minutes on 2 cores)
+  full   every seed and table, 500 episodes per seed and column
 
 Every cell pools the episodes of all seeds (same episode set for each seed) and shows mean
 [95% CI]; per-seed success rates are listed under each table. The evaluations are independent
-jobs run side by side in worker processes; they reach memory through the client SDK at one
-address (`--memory serve` starts a local memory service that all workers share).
+jobs run side by side in worker processes (or on Ray actors, `--ray`); they reach memory through
+the client SDK at one address (`--memory serve` starts a local memory service that all workers
+share). Every cell's records are kept under records/, and the tables list paired,
+seed-matched comparisons of their columns.
 """
 
 from __future__ import annotations
@@ -216,7 +219,7 @@ TABLES = (
 # Evaluation is cheap next to training, so the full mode plays 500 episodes per seed: 1,500 per
 # cell, SR CI about +-2.5. (The current baseline persists where the v1 agents gave up, so its
 # episodes are longer: Tables II and III at 300 episodes per seed took 8.6 min on 2 cores.)
-MODES = {"quick": {"seeds": (1,), "episodes": 200}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
+MODES = {"quick": {"seeds": (1,), "episodes": 100}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 
 def check_table_names(names: tuple[str, ...]) -> None:
