@@ -266,6 +266,8 @@ def reproduce(
     tables: str | None = typer.Option(None, help="comma-separated table names, only these "
                                       "(table2, table3, table4, table5, table2_boost, ...)"),
     ray: str | None = RayAddress,
+    resume: bool = typer.Option(False, help="keep the results of evaluations that an earlier "
+                                "run left in the output directory (same job, same settings)"),
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/. With --ray
@@ -288,7 +290,7 @@ def reproduce(
     started = _connect_ray(ray)
     try:
         texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
-                    echo=typer.echo, tables=names, on_ray=ray is not None)
+                    echo=typer.echo, tables=names, on_ray=ray is not None, resume=resume)
     finally:
         _disconnect_ray(started)
     for text in texts.values():

@@ -253,7 +253,20 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
 
 
 def _job_key(job: EvalJob) -> str:
-    return job.model_dump_json(exclude={"agent_id", "label"})
+    # The memory address is left out: every job fills and reads buffers of its own.
+    return job.model_dump_json(exclude={"agent_id", "label", "memory"})
+
+
+def kept_results(out: Path, unique: dict[str, EvalJob]) -> dict[str, dict[str, Any]]:
+    """Results of jobs an earlier run of the same tables wrote under `out`/records/ (`--resume`),
+    by job key; only for jobs asked for again, identical in every setting."""
+    kept: dict[str, dict[str, Any]] = {}
+    for path in sorted((out / "records").glob("*/*.json")):
+        payload = json.loads(path.read_text())
+        key = _job_key(EvalJob.model_validate(payload["job"]))
+        if key in unique:
+            kept.setdefault(key, payload)
+    return kept
 
 
 def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = False
@@ -354,7 +367,8 @@ def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
         slug = "".join(ch if ch.isalnum() else "_" for ch in col.label).strip("_")
         path = out / "records" / table.name / f"{slug}-seed{seed}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({k: res[k] for k in ("job", "summary", "records")}))
+        path.write_text(json.dumps({k: res[k] for k in ("job", "summary", "records", "memory",
+                                                         "global_step")}))
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
@@ -481,10 +495,11 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
               workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
               echo: Any = print, influence_episodes: int = 30,
               tables: tuple[str, ...] | None = None, on_ray: bool = False,
-              probe_instances: int = 8) -> dict[str, str]:
+              probe_instances: int = 8, resume: bool = False) -> dict[str, str]:
     """Evaluate every column of the tables and write them under `out_dir`. `on_ray`: the jobs
     run on actors of the connected Ray cluster, `workers` of them; their buffers must then be
-    reachable from every node (`memory://`: in each actor; http://: a shared service)."""
+    reachable from every node (`memory://`: in each actor; http://: a shared service).
+    `resume`: jobs whose records an earlier run left under `out_dir` are not run again."""
     from scorecard.client.local import local_service
 
     if on_ray and memory == "serve":
@@ -507,9 +522,12 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         unique: dict[str, EvalJob] = {}
         for *_, job in planned:
             unique.setdefault(_job_key(job), job)
+        done = kept_results(out, unique) if resume else {}
+        todo = [key for key in unique if key not in done]
         where = "Ray actors" if on_ray else "workers"
-        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {workers} {where}")
-        done = dict(zip(unique, _run_all(list(unique.values()), workers, progress, on_ray)))
+        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {len(done)} kept from "
+             f"an earlier run, {workers} {where}")
+        done.update(zip(todo, _run_all([unique[k] for k in todo], workers, progress, on_ray)))
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
     texts, summaries = build_tables(planned, results)
@@ -535,7 +553,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     command = (f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
                + (f" --episodes {episodes}" if episodes else "")
                + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
-               + (f" --out {out_dir}" if out_dir else ""))
+               + (f" --out {out_dir}" if out_dir else "") + (" --resume" if resume else ""))
     (out / "README.md").write_text(
         f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {'Ray actors' if on_ray else 'workers'}.\n\n"
         + "\n".join(texts[k] for k in texts if k not in ("latency", "influence", "probe"))

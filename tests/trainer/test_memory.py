@@ -370,6 +370,13 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     assert "Failed episodes: baseline: " in tables["table3"] and "out of decisions" in tables["table3"]
     assert "scorecard reproduce --mode quick --episodes 2 --out " in (tmp_path / "out" / "README.md").read_text()
     assert "| 4096 |" in tables["latency"]
+    # --resume keeps every evaluation the first run left, and builds the same tables from them.
+    said: list[str] = []
+    again = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, checkpoints=root,
+                      progress=False, echo=said.append, influence_episodes=2, probe_instances=2,
+                      resume=True)
+    assert "7 evaluations (7 table cells), 7 kept from an earlier run" in said[0]
+    assert again["table2"] == tables["table2"] and again["table3"] == tables["table3"]
     with pytest.raises(FileNotFoundError, match="missing checkpoints"):
         reproduce("quick", tmp_path / "out2", memory="memory://", checkpoints=tmp_path / "none",
                   progress=False, echo=lambda *_: None)
