@@ -469,7 +469,7 @@ def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
                        for m in ("memory", "context0", "shuffled"))
     return (f"Return as a fraction of the optimal (0 = chance; hit rate in brackets, chance "
             f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width over {instances} fresh "
-            f"instances, `{checkpoint}` through `{res['address_kind']}`\n\n"
+            f"instances, `{checkpoint}` through the client at `{address}`\n\n"
             "| memory | context = 0 | labels shuffled | input share | greedy actions changed by m_hat |\n"
             "|---:|---:|---:|---:|---:|\n"
             f"| {cells} | {100 * res['usage']['input_share']:.1f}% | "
