@@ -42,7 +42,7 @@ DIM, ACTIONS = 128, 29
 
 
 def previous_payload(outcome: QueryOutcome) -> dict[str, Any]:
-    """The query answer as sessions 1-3 sent it: every per-row vector an array extension."""
+    """The query answer as the first wire format sent it: every per-row vector an array extension."""
     r = outcome.result
     rows = [{"ids": r.ids[i].tolist(), "similarities": r.similarities[i], "weights": r.weights[i],
              "actions": r.actions[i].tolist(), "q": r.q[i]} for i in range(r.ids.shape[0])]
@@ -51,7 +51,7 @@ def previous_payload(outcome: QueryOutcome) -> dict[str, Any]:
 
 
 def previous_decode(blob: bytes) -> tuple[np.ndarray, ...]:
-    """How the SDK of sessions 1-3 read an answer: validate QueryResponse, then stack rows."""
+    """How the first SDK read an answer: validate QueryResponse, then stack rows."""
     m = QueryResponse.model_validate(codec.unpackb(blob))
     return (np.stack([np.asarray(x.ids, np.int64) for x in m.results]),
             np.stack([np.asarray(x.similarities, np.float32) for x in m.results]),

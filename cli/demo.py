@@ -12,10 +12,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from scorecard.cli.models import DEMO_MEMORY_AGENT
 from scorecard.client import MemoryClient
 from scorecard.client.local import local_service
 
-DEMO_CHECKPOINT = Path("checkpoints/memory/seed1/model.pt")  # a memory agent (paper defaults)
+DEMO_CHECKPOINT = DEMO_MEMORY_AGENT  # a memory agent (paper defaults)
 DEMO_BUFFER = "demo"
 DEMO_AGENTS = 2
 

@@ -10,10 +10,12 @@ import typer
 from scorecard.service.config import DEFAULT_PORT, Settings
 
 from scorecard.cli.memory import app as memory_app
+from scorecard.cli.models import app as models_app
 from scorecard.trainer.cli import app as trainer_app
 
 app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.", no_args_is_help=True)
 app.add_typer(memory_app, name="memory")
+app.add_typer(models_app, name="models")
 # The trainer's commands (train, eval, plot, ...) sit at the top level: `scorecard train ...`.
 for command in trainer_app.registered_commands:
     app.registered_commands.append(command)

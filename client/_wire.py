@@ -5,7 +5,7 @@ may have arrived).
 
 Why not httpcore and h11, which the SDK used before: they parse HTTP in pure Python, and on 2
 cores the client's CPU caps a fleet's request rate. Side by side, these transports take about a
-third less client CPU per batch-1 query (BENCHMARKS.md, session 6).
+third less client CPU per batch-1 query (BENCHMARKS.md).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 # (rho_max 0.05 -> 0.2, per-episode density ~ U[0, rho_max]), then a stage at rho_max = 0.2.
 agent:
   hidden_size: 128
-  extra_features: 0          # the memory feature m_hat_t plugs in here (issue 5)
+  extra_features: 0          # the memory feature m_hat_t plugs in here (configs/memory.yaml)
 ppo:
   num_envs: 16
   num_steps: 128

@@ -1,4 +1,4 @@
-# Control for the memory agent (issue 5): the shipped baseline trained further with exactly the
+# Control for the memory agent: the shipped baseline trained further with exactly the
 # memory agent's fine-tuning budget and PPO settings (configs/memory.yaml), but without memory.
 # Comparing against this, not against the shipped checkpoint, keeps the extra training steps
 # from passing for a memory effect. Run with --init-from checkpoints/baseline/model.pt.

@@ -1,4 +1,4 @@
-# The memory agent (issue 5): the shipped baseline fine-tuned with the scorecard memory, the
+# The memory agent: the shipped baseline fine-tuned with the scorecard memory, the
 # paper's "context = m_hat" (and, with the feature zeroed at evaluation, "context = 0").
 # Same budget and PPO settings as configs/continue_baseline.yaml, its control.
 # Run with --init-from checkpoints/baseline/model.pt: the GRU's new input columns start at

@@ -7,6 +7,8 @@ from typing import Any
 
 import typer
 
+DEFAULT_MODEL = Path("models/navigator/model.pt")  # the paper-faithful release (`scorecard models`)
+
 app = typer.Typer(help="PPO-GRU navigation agent: training, evaluation, learning curves.",
                   no_args_is_help=True, pretty_exceptions_show_locals=False)
 
@@ -72,12 +74,15 @@ def _sharded_job(job: Any, workers: int) -> dict[str, Any]:
 
 @app.command("eval")
 def eval_(
-    checkpoint: Path = typer.Argument(..., exists=True),
+    checkpoint: Path = typer.Argument(DEFAULT_MODEL, exists=True,
+                                      help="default: the paper-faithful release model"),
     episode_set: str = typer.Option("id", "--episode-set", "-e", help="id, ood or nocrowd"),
     episodes: int | None = typer.Option(None, help="first N episodes of the set (default all)"),
     envs: int = typer.Option(8, help="parallel worlds"),
     deterministic: bool = typer.Option(True, "--deterministic/--sample", help="greedy or sampled"),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, help="seed of sampled actions (--sample)"),
+    set_seed: int = typer.Option(0, min=0, help="seed of the episode set: 0 is the standard "
+                                 "list of episodes, another seed draws another list of the set"),
     out: Path = typer.Option(Path("results/eval"), help="output directory"),
     gifs: int = typer.Option(0, help="render the first N episodes to GIF"),
     setting: str | None = typer.Option(None, help="memory agents: context0, trained, online "
@@ -109,6 +114,9 @@ def eval_(
         raise typer.BadParameter("an online buffer is filled in episode order by one agent; "
                                  "split over actors it is a fleet (scorecard fleet --ray)",
                                  param_hint="--ray")
+    if ray is not None and set_seed != 0 and not has_memory:
+        raise typer.BadParameter("Ray shards play the standard episode list only",
+                                 param_hint="--set-seed")
     started = _connect_ray(ray)
     try:
         if has_memory:
@@ -117,7 +125,7 @@ def eval_(
 
             job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
                           episode_set=episode_set, episodes=episodes or 200, envs=envs,
-                          memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
+                          set_seed=set_seed, memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
             res = run_job(job) if ray is None else _sharded_job(job, workers)
             name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
             table = markdown_table({name: res["summary"]})
@@ -126,7 +134,8 @@ def eval_(
             table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic,
                                         seed, out, gifs, standard_set=set_sampling == "standard",
                                         sim_threads=sim_threads,
-                                        ray_workers=workers if ray is not None else None)
+                                        ray_workers=workers if ray is not None else None,
+                                        set_seed=set_seed)
     finally:
         _disconnect_ray(started)
     typer.echo(table)
@@ -195,11 +204,12 @@ def compare(
 
 def _label(payload: dict, path: Path) -> str:
     """A column name for a results file: the baseline's name, the folder of the checkpoint that
-    the results sit beside (RUN/results*/id.json), or the checkpoint's folder when evaluated."""
+    the results sit under (RUN/results/seedK/id.json), or the checkpoint's folder when evaluated."""
     if isinstance(payload.get("policy"), str):
         return payload["policy"]
-    if (path.parent.parent / "model.pt").exists():  # copied runs keep a stale checkpoint path
-        return path.resolve().parent.parent.name
+    for run in path.resolve().parents[1:3]:  # copied runs keep a stale checkpoint path
+        if (run / "model.pt").exists():
+            return run.name
     if isinstance(payload.get("checkpoint"), str):
         return Path(payload["checkpoint"]).parent.name or path.stem
     return path.stem
@@ -233,7 +243,8 @@ def plot(
 
 @app.command()
 def table1(
-    checkpoint: Path = typer.Argument(..., exists=True),
+    checkpoint: Path = typer.Argument(DEFAULT_MODEL, exists=True,
+                                      help="default: the paper-faithful release model"),
     episodes: int | None = typer.Option(None, help="first N episodes of each set"),
     envs: int = typer.Option(8),
     seed: int = typer.Option(0),

@@ -148,7 +148,7 @@ class RunConfig(_Strict):
 
 
 class MemoryConfig(_Strict):
-    """The scorecard memory (paper, "Memory Augmentation" to "Memory Maintenance"; issue 5).
+    """The scorecard memory (paper, "Memory Augmentation" to "Memory Maintenance").
 
     Off by default: the baseline agent. On, the agent queries a buffer through the client SDK
     (`address`), pools the top-K scorecards into m_hat_t and feeds it to the GRU.

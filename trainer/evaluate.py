@@ -195,18 +195,22 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         deterministic: bool = True, seed: int = 0,
                         out_dir: str | Path = "results/eval", gifs: int = 0,
                         standard_set: bool = True, sim_threads: int = 1,
-                        ray_workers: int | None = None) -> str:
+                        ray_workers: int | None = None, set_seed: int = 0) -> str:
     """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
     and <set>.md. `standard_set=False` draws the set from the checkpoint's own start/goal
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
     simulator's kernel threads: more than one per process thrashes when anything else runs.
     `ray_workers`: play the episodes on that many Ray actors of the connected cluster
-    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order."""
+    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order.
+    `set_seed` draws another list of episodes of the same set (0: the standard list); `seed`
+    only seeds sampled actions."""
     from scorecard.simulator.metrics import format_outcomes, outcomes
 
     from .checkpoint import load_agent
     from .envs import set_sim_threads
 
+    if ray_workers is not None and set_seed != 0:
+        raise ValueError("Ray shards play the standard episode list only (set_seed 0)")
     torch.set_num_threads(1)
     set_sim_threads(sim_threads)
     agent, cfg, ckpt = load_agent(checkpoint)
@@ -221,7 +225,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
         records = episode_records(rows)
     else:
         records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
-                                         standard_set=standard_set)
+                                         set_seed=set_seed, standard_set=standard_set)
         rows = [r.to_dict() for r in records]
     summary = summarize(rows)
     ends = outcomes(records)
@@ -231,7 +235,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     table += "\n" + format_outcomes(ends) + "\n"
     payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
                "episode_set": episode_set, "set_sampling": "standard" if standard_set else "config",
-               "episodes": n, "deterministic": deterministic,
+               "set_seed": set_seed, "episodes": n, "deterministic": deterministic,
                "seed": seed, "summary": summary, "outcomes": ends, "records": rows}
     if nodes:
         payload["ray"] = {"workers": ray_workers, "nodes": nodes}
@@ -239,7 +243,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     write_results(out, episode_set, payload, table)
     if gifs:
         render_gifs(AgentPolicy(agent, deterministic, seed=seed), episode_set, gifs, cfg.env.sim,
-                    out / "gifs", standard_set=standard_set)
+                    out / "gifs", set_seed=set_seed, standard_set=standard_set)
     return table
 
 

@@ -53,15 +53,6 @@ MEM_INIT = "memory_init/seed{seed}"
 INIT = ("memory columns of the GRU starting non-zero: memory.column_gain 1 (their fresh "
         "orthogonal init), otherwise configs/memory.yaml")
 INIT_NOTE = "the paper has no such row: it is our investigation of how the memory enters the GRU"
-# The *_v1 tables and the boost and buffer investigations were run on the agents of the previous
-# baseline (before its last stage, configs/baseline_persist.yaml); they ship under checkpoints/v1/.
-V1 = " (agents of the previous baseline, checkpoints/v1/)"
-V1_MEM = "v1/memory/seed{seed}"
-V1_BASE = "v1/continue_baseline/seed{seed}"
-BOOST = "v1/memory_boost/seed{seed}"
-BOOSTED = ("memory columns boosted: memory.input_scale 10 and memory.learning_rate 1e-3, "
-           "otherwise configs/memory.yaml")
-BOOST_NOTE = "the paper has no such row: it is our investigation of the memory heads' learning rate"
 
 
 def id_columns(base: str, memory: str) -> tuple[Column, ...]:
@@ -100,7 +91,7 @@ TABLE5_PAPER = ("paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51
 SWEPT = ("seed 1, memory.column_gain 1 as in memory_init, each column changing one setting of "
          "configs/memory.yaml")
 SWEEP_NOTE = ("the paper has no such rows: buffer size N, look-ahead k, stored fraction p and the "
-              "memory heads' learning rate are the levers issue 5 names")
+              "memory heads' learning rate, the memory recipe's levers")
 
 LR1E3 = "sweep/lr1e3/seed{seed}"
 LR_NOTE = "the paper has no such row: the lever sweep's follow-up with three seeds"
@@ -132,10 +123,10 @@ TABLES = (
               table4_columns("", MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
     TableSpec("table5", "Table V (OOD): online labelling strategies", "ood",
               table5_columns(MEM), TABLE5_PAPER, full_only=True),
-    TableSpec("table2_sweep", "Investigation, the levers of issue 5 one at a time (" + SWEPT
+    TableSpec("table2_sweep", "Investigation, the memory recipe's levers one at a time (" + SWEPT
               + "), in distribution with the trained buffer", "id",
               sweep_columns("trained"), SWEEP_NOTE, full_only=True, seeds=(1,)),
-    TableSpec("table3_sweep", "Investigation, the levers of issue 5 one at a time (" + SWEPT
+    TableSpec("table3_sweep", "Investigation, the memory recipe's levers one at a time (" + SWEPT
               + "), out of distribution with the online buffer", "ood",
               sweep_columns("online"), SWEEP_NOTE, full_only=True, seeds=(1,)),
     TableSpec("table2_lr", "Investigation, Table II again with the memory heads at lr 1e-3 and "
@@ -143,34 +134,10 @@ TABLES = (
               id_columns(BASE, LR1E3), LR_NOTE, full_only=True),
     TableSpec("table3_lr", "Investigation, Table III again with the memory heads at lr 1e-3 and "
               "memory.column_gain 1", "ood", ood_columns(BASE, LR1E3), LR_NOTE, full_only=True),
-    TableSpec("table4_v1", "Table IV (in-distribution): memory query features" + V1, "id",
-              table4_columns("v1/", V1_MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
-    TableSpec("table5_v1", "Table V (OOD): online labelling strategies" + V1, "ood",
-              table5_columns(V1_MEM), TABLE5_PAPER, full_only=True),
-    TableSpec("table2_boost", "Investigation, Table II again with the " + BOOSTED + V1, "id",
-              id_columns(V1_BASE, BOOST), BOOST_NOTE, full_only=True),
-    TableSpec("table3_boost", "Investigation, Table III again with the " + BOOSTED + V1, "ood",
-              ood_columns(V1_BASE, BOOST), BOOST_NOTE, full_only=True),
-    TableSpec("table2_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
-              "columns, seed 1), in distribution" + V1, "id", (
-        Column("N 512, p 5%", BOOST, "trained"),
-        Column("N 2048, p 5%", "v1/ablations/boost_n2048/seed{seed}", "trained"),
-        Column("N 512, p 20%", "v1/ablations/boost_p20/seed{seed}", "trained"),
-    ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
-       full_only=True, seeds=(1,)),
-    TableSpec("table3_buffer", "Investigation, buffer size N and stored fraction p (boosted memory "
-              "columns, seed 1), out of distribution with the online buffer (online p stays 5%)" + V1,
-              "ood", (
-        Column("N 512, p 5%", BOOST, "online"),
-        Column("N 2048, p 5%", "v1/ablations/boost_n2048/seed{seed}", "online"),
-        Column("N 512, p 20%", "v1/ablations/boost_p20/seed{seed}", "online"),
-    ), "the paper has no such row: buffer size and p are two of the levers issue 5 names",
-       full_only=True, seeds=(1,)),
 )
 
 # Evaluation is cheap next to training, so the full mode plays 500 episodes per seed: 1,500 per
-# cell, SR CI about +-2.5. (The current baseline persists where the v1 agents gave up, so its
-# episodes are longer: Tables II and III at 300 episodes per seed took 8.6 min on 2 cores.)
+# cell, SR CI about +-2.5 (Tables II and III at 300 episodes per seed take about 9 min on 2 cores).
 MODES = {"quick": {"seeds": (1,), "episodes": 200}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 

@@ -53,9 +53,9 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     theirs = sum(r["human_collisions"] for r in follower) / 4
     assert f"| metric | n | {ckpt.parent.name} | follower |" in res.output  # named by the checkpoint's folder
     assert f"| human_collisions | 4 | {mine:.2f} | {theirs:.2f} | {mine - theirs:+.2f}" in res.output
-    moved = tmp_path / "shipped" / "stage9" / "results_500ep"  # a run copied elsewhere, results beside it
+    moved = tmp_path / "shipped" / "stage9" / "results" / "seed0"  # a run copied elsewhere, results beside it
     moved.mkdir(parents=True)
-    (moved.parent / "model.pt").write_bytes(ckpt.read_bytes())
+    (moved.parents[1] / "model.pt").write_bytes(ckpt.read_bytes())
     (moved / "id.json").write_text((tmp_path / "eval" / "id.json").read_text())
     res = CliRunner().invoke(app, ["compare", str(moved / "id.json"), str(tmp_path / "rec" / "follower.json"),
                                    "--metric", "success"])
@@ -93,6 +93,26 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
         [r["geodesic_start_distance"] for r in data["records"]]
     res = CliRunner().invoke(app, ["eval", str(ckpt), "--set-sampling", "mine"])
     assert res.exit_code == 2 and "standard or config" in res.output
+
+    # --set-seed draws another list of the same set; 0 is the standard list, as before.
+    assert data["set_seed"] == 0
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "-e", "id", "--episodes", "2", "--envs", "2",
+                                   "--set-seed", "1", "--out", str(tmp_path / "set1")])
+    assert res.exit_code == 0, res.output
+    other = json.loads((tmp_path / "set1" / "id.json").read_text())
+    assert other["set_seed"] == 1 and other["summary"]["n"] == 2
+    assert {r["episode_id"] for r in other["records"]}.isdisjoint(ids)
+    assert sorted(r["geodesic_start_distance"] for r in other["records"]) != \
+        sorted(r["geodesic_start_distance"] for r in data["records"][:2])  # other maps and pairs
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "-e", "id", "--episodes", "2", "--envs", "2",
+                                   "--set-seed", "0", "--out", str(tmp_path / "set0")])
+    assert res.exit_code == 0, res.output
+    again = json.loads((tmp_path / "set0" / "id.json").read_text())
+    first = {r["episode_id"]: r["geodesic_start_distance"] for r in data["records"]}
+    assert {r["episode_id"]: r["geodesic_start_distance"] for r in again["records"]} == \
+        {k: first[k] for k in sorted(first)[:2]}
+    res = CliRunner().invoke(app, ["eval", str(ckpt), "--set-seed", "-1"])
+    assert res.exit_code == 2 and "--set-seed" in res.output
 
 
 def test_markdown_table_layout():

@@ -1,6 +1,7 @@
-"""The scorecard memory module of the agent (issue 5), on the embedded backend unless noted."""
+"""The scorecard memory module of the agent, on the embedded backend unless noted."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -365,12 +366,12 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
 def test_reproduce_plans_only_the_tables_asked_for():
     from scorecard.trainer.reproduce import plan
 
-    planned = plan("full", 3, None, "memory://", tables=("table3", "table5_v1", "table4"))
-    assert {t.name for t, *_ in planned} == {"table3", "table5_v1", "table4"}
+    planned = plan("full", 3, None, "memory://", tables=("table3", "table5", "table4"))
+    assert {t.name for t, *_ in planned} == {"table3", "table5", "table4"}
     assert {s for t, _, s, _ in planned if t.name != "table4"} == {1, 2, 3}
     assert {s for t, _, s, _ in planned if t.name == "table4"} == {1}  # one seed per ablation
-    # The *_v1 tables read the previous baseline's agents (checkpoints/v1/), the others do not.
-    assert all("/v1/" in j.checkpoint for t, *_, j in planned if t.name == "table5_v1")
-    assert not any("/v1/" in j.checkpoint for t, *_, j in planned if t.name != "table5_v1")
+    # Every table reads a folder that ships under checkpoints/.
+    root = Path(__file__).resolve().parents[2]
+    assert all((root / j.checkpoint).exists() for *_, j in plan("full", 3, None, "memory://"))
     with pytest.raises(ValueError, match="unknown tables"):
         plan("full", 3, None, "memory://", tables=("table9",))

@@ -1,6 +1,6 @@
 """The memory probe: a task in which only the scorecard memory holds the answer.
 
-The shipped probe agent (checkpoints/memory_probe/, made by the command in its meta.json) must
+The release probe agent (models/memory-probe/, made by the command in its meta.json) must
 solve fresh probe instances end to end: the training path fills a buffer through the client
 SDK and the service engine, the deployment path reads m_hat from the service's pooled
 features into the GRU, and the greedy action must be right. With m_hat zeroed (context = 0),
@@ -18,7 +18,7 @@ from scorecard.trainer.memory.probe import evaluate_probe, probe_config, train_p
 from scorecard.trainer.probe_env import ProbeConfig, draw_maps, make_probe_vector_env
 
 ROOT = Path(__file__).resolve().parents[2]
-SHIPPED = ROOT / "checkpoints" / "memory_probe" / "model.pt"
+SHIPPED = ROOT / "models" / "memory-probe" / "model.pt"
 
 
 def test_probe_env_pays_the_hidden_answer_and_shows_only_the_map():

@@ -1,4 +1,5 @@
-"""Every shipped checkpoint loads with the current code (a removed config field breaks loading)."""
+"""Every shipped checkpoint (release models and the tables' runs) loads with the current code
+(a removed config field breaks loading)."""
 
 from pathlib import Path
 
@@ -8,15 +9,17 @@ import yaml
 from scorecard.trainer.checkpoint import load_checkpoint
 from scorecard.trainer.config import TrainConfig
 
-ROOT = Path(__file__).resolve().parents[2] / "checkpoints"
-SHIPPED = sorted(ROOT.rglob("model.pt"))
+REPO = Path(__file__).resolve().parents[2]
+ROOT = REPO / "checkpoints"
+MODELS = REPO / "models"
+SHIPPED = sorted(ROOT.rglob("model.pt")) + sorted(MODELS.rglob("model.pt"))
 
 
 def test_checkpoints_are_shipped():
-    assert len(SHIPPED) > 10
+    assert len(SHIPPED) > 10 and (MODELS / "navigator" / "model.pt") in SHIPPED
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.parent.relative_to(ROOT)))
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.parent.relative_to(REPO)))
 def test_shipped_checkpoint_config_validates(path: Path):
     TrainConfig.model_validate(load_checkpoint(path)["config"])  # what load_agent validates
     beside = path.parent / "config.yaml"
@@ -32,7 +35,7 @@ def test_shipped_route_hint_agent_plays_with_its_hint(tmp_path):
     from scorecard.trainer.checkpoint import load_agent
     from scorecard.trainer.evaluate import evaluate_checkpoint
 
-    path = ROOT / "route_hint" / "stage2" / "model.pt"
+    path = MODELS / "navigator-route-hint" / "model.pt"
     agent, cfg, _ = load_agent(path)
     assert cfg.env.sim["route_hint"] == 1.0 and agent.encoder.route is not None
     evaluate_checkpoint(path, "id", num_episodes=2, num_envs=2, out_dir=tmp_path)

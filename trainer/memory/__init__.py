@@ -1,3 +1,3 @@
-"""The scorecard memory of the agent (issue 5): heads, selection, training and deployment hooks.
+"""The scorecard memory of the agent: heads, selection, training and deployment hooks.
 
 It talks to memory only through `scorecard.client`, never to the service's internals."""

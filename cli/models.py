@@ -1,0 +1,174 @@
+"""`scorecard models`: the release models under models/, one folder each, with a model card.
+
+A release folder holds model.pt, config.yaml, meta.json, buffer.scorecard (memory agents),
+results/ and README.md, the model card: a YAML front matter (name, task, observation, config,
+steps, wall time, base model, headline, metrics) and then prose.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints/
+DEFAULT_MODEL = "navigator"  # the best paper-faithful model: the default wherever one is needed
+# The memory agent that the demo and `scorecard fleet` play (a memory agent with the paper's
+# recipe); change it here when a memory agent joins the release models.
+DEMO_MEMORY_AGENT = Path("checkpoints/memory/seed1/model.pt")
+OBSERVATIONS = ("paper-faithful", "route-hint")
+# Result metrics in the order of the paper's tables: (card key, summary key, scale).
+CARD_METRICS = (("SR", "success", 100.0), ("SPL", "spl", 100.0), ("SCT", "sct", 100.0),
+                ("HC", "human_collisions", 1.0), ("EC", "env_collisions", 1.0))
+
+
+class CardError(ValueError):
+    """A model folder without a readable card, or a name that is not a release model."""
+
+
+@dataclass(frozen=True)
+class ReleaseModel:
+    name: str
+    folder: Path
+    card: dict[str, Any]  # the front matter
+    text: str  # the whole README.md
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.folder / "model.pt"
+
+
+def model_path(name: str = DEFAULT_MODEL, root: Path = MODELS_DIR) -> Path:
+    """The checkpoint of a release model, by name."""
+    return root / name / "model.pt"
+
+
+def read_card(folder: Path) -> ReleaseModel:
+    """Parse a release folder's README.md: front matter between two `---` lines, then prose."""
+    import yaml
+
+    readme = folder / "README.md"
+    if not readme.is_file():
+        raise CardError(f"{folder} has no README.md (model card)")
+    text = readme.read_text()
+    parts = text.split("\n---\n", 1)
+    if not text.startswith("---\n") or len(parts) != 2:
+        raise CardError(f"{readme} does not start with a YAML front matter between --- lines")
+    card = yaml.safe_load(parts[0].removeprefix("---\n"))
+    if not isinstance(card, dict) or card.get("name") != folder.name:
+        raise CardError(f"{readme}: the front matter's name must be the folder's, {folder.name!r}")
+    if card.get("observation") not in OBSERVATIONS:
+        raise CardError(f"{readme}: observation must be one of {OBSERVATIONS}")
+    return ReleaseModel(folder.name, folder, card, text)
+
+
+def release_models(root: Path = MODELS_DIR) -> list[ReleaseModel]:
+    if not root.is_dir():
+        raise CardError(f"no release models folder at {root} (run from the repository root, "
+                        "or pass --root)")
+    return [read_card(d) for d in sorted(root.iterdir()) if d.is_dir()]
+
+
+def find_model(name: str, root: Path = MODELS_DIR) -> ReleaseModel:
+    models = {m.name: m for m in release_models(root)}
+    if name not in models:
+        raise CardError(f"no release model {name!r}; the release models are: "
+                        + ", ".join(sorted(models)))
+    return models[name]
+
+
+def format_cell(stat: dict[str, Any], scale: float) -> str:
+    """One metric as the cards and the results tables print it: mean [95% CI]."""
+    lo, hi = stat["ci95"]
+    return f"{stat['mean'] * scale:.2f} [{lo * scale:.2f}, {hi * scale:.2f}]"
+
+
+def card_metrics(results: Path) -> dict[str, dict[str, dict[str, Any]]]:
+    """The card's `metrics` block from a results folder: results/seedK/<set>.json (what
+    `scorecard eval ... --set-seed K --out results/seedK` writes) -> set_seed_K -> set -> cells."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    order = {"id": 0, "ood": 1, "nocrowd": 2}  # the paper's order, then any other file
+    for path in sorted(results.glob("seed*/*.json"),
+                       key=lambda p: (p.parent.name, order.get(p.stem, 3), p.stem)):
+        summary = json.loads(path.read_text())["summary"]
+        cells: dict[str, Any] = {"episodes": summary["n"]}
+        cells.update({key: format_cell(summary[name], scale) for key, name, scale in CARD_METRICS})
+        if path.stem == "nocrowd":
+            cells["HC"] = "n.a."  # nobody to collide with
+        out.setdefault(f"set_seed_{path.parent.name.removeprefix('seed')}", {})[path.stem] = cells
+    return out
+
+
+def results_table(block: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """The card's results table: one row per set seed and set, the metrics' cells."""
+    keys = [key for key, *_ in CARD_METRICS]
+    lines = ["| set seed | set | episodes | " + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}"
+                                                       for k in keys) + " |",
+             "|---|---|---:|" + "---|" * len(keys)]
+    for seed, sets in block.items():
+        for name, cells in sets.items():
+            lines.append(f"| {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
+                         + " | ".join(str(cells[k]) for k in keys) + " |")
+    return "\n".join(lines) + "\n"
+
+
+app = typer.Typer(help="The release models: which to use, their cards and results.",
+                  invoke_without_command=True, no_args_is_help=False)
+
+Root = Annotated[Path, typer.Option(help="The release models folder.")]
+
+
+def _fail(exc: CardError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(2)
+
+
+@app.callback()
+def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
+    """List the release models: name, observation and headline result."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    try:
+        models = release_models(root)
+    except CardError as exc:
+        _fail(exc)
+    table = Table("name", "observation", "headline", "checkpoint", title="release models")
+    for m in models:
+        name = m.name + (" (default)" if m.name == DEFAULT_MODEL else "")
+        table.add_row(name, m.card["observation"], str(m.card.get("headline", "")),
+                      str(m.checkpoint))
+    Console(width=160).print(table)
+    typer.echo("`scorecard models show NAME` prints a model's card.")
+
+
+@app.command()
+def show(name: Annotated[str, typer.Argument(help="A release model's name.")],
+         root: Root = MODELS_DIR) -> None:
+    """Print a release model's card (its README.md)."""
+    try:
+        model = find_model(name, root)
+    except CardError as exc:
+        _fail(exc)
+    typer.echo(model.text)
+
+
+@app.command()
+def metrics(results: Annotated[Path, typer.Argument(exists=True, file_okay=False,
+                                                    help="A release model's results folder.")]
+            ) -> None:
+    """Print the card's `metrics:` block (YAML, for the front matter) and its results table
+    (markdown), from a folder of `scorecard eval` output: results/seedK/<set>.json."""
+    import yaml
+
+    block = card_metrics(results)
+    if not block:
+        typer.echo(f"error: no results/seedK/<set>.json files under {results}", err=True)
+        raise typer.Exit(2)
+    typer.echo(yaml.safe_dump({"metrics": block}, sort_keys=False, width=120, allow_unicode=True))
+    typer.echo(results_table(block), nl=False)

@@ -1,0 +1,93 @@
+"""`scorecard models`: the release models under models/, their cards, and the defaults that use them."""
+
+from __future__ import annotations
+
+import inspect
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from scorecard.cli.main import app
+from scorecard.cli.models import (DEFAULT_MODEL, DEMO_MEMORY_AGENT, card_metrics, find_model,
+                                  model_path, release_models)
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+RELEASES = sorted(d.name for d in MODELS.iterdir() if d.is_dir())
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(app, ["models", *args])
+
+
+def test_models_lists_every_release_with_its_observation_and_headline():
+    res = invoke("--root", str(MODELS))
+    assert res.exit_code == 0, res.output
+    assert DEFAULT_MODEL in RELEASES and len(RELEASES) >= 3
+    for model in release_models(MODELS):
+        row = next(line for line in res.output.splitlines() if f" {model.name} " in line)
+        assert model.card["observation"] in row and model.card["headline"][:20] in row, row
+    assert f"{DEFAULT_MODEL} (default)" in res.output
+
+
+def test_models_show_prints_the_card_and_a_bad_name_is_a_usage_error():
+    res = invoke("show", DEFAULT_MODEL, "--root", str(MODELS))
+    assert res.exit_code == 0, res.output
+    assert res.output == (MODELS / DEFAULT_MODEL / "README.md").read_text() + "\n"
+    assert res.output.startswith("---\nname: navigator\n") and "observation: paper-faithful" in res.output
+    res = invoke("show", "navigatr", "--root", str(MODELS))
+    assert res.exit_code == 2
+    assert "no release model 'navigatr'" in res.output and DEFAULT_MODEL in res.output
+    res = invoke("--root", str(ROOT / "no-such-folder"))
+    assert res.exit_code == 2 and "no release models folder" in res.output
+
+
+def test_a_card_without_front_matter_is_refused(tmp_path):
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "README.md").write_text("# broken\n\nno front matter\n")
+    res = invoke("--root", str(tmp_path))
+    assert res.exit_code == 2 and "does not start with a YAML front matter" in res.output
+    (tmp_path / "broken" / "README.md").write_text("---\nname: other\nobservation: paper-faithful\n---\n")
+    res = invoke("show", "broken", "--root", str(tmp_path))
+    assert res.exit_code == 2 and "must be the folder's" in res.output
+
+
+@pytest.mark.parametrize("name", RELEASES)
+def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
+    model = find_model(name, MODELS)
+    for part in ("model.pt", "config.yaml", "meta.json", "README.md"):
+        assert (model.folder / part).is_file(), part
+    config = yaml.safe_load((model.folder / "config.yaml").read_text())
+    assert (model.folder / "buffer.scorecard").is_file() == bool(config["memory"]["enabled"])
+    for key in ("task", "config", "steps", "wall_time_min", "base_model", "headline"):
+        assert model.card.get(key) not in (None, ""), key
+    assert (ROOT / model.card["config"]).is_file()
+    for heading in ("## What it is for", "## How it was trained", "## How it was evaluated",
+                    "## Results", "## Limits"):
+        assert heading in model.text, heading
+    if config["memory"]["enabled"]:
+        return  # memory agents are scored on their own task (their card names the results)
+    # Every figure in the front matter is what the committed results files say.
+    assert model.card["metrics"] == card_metrics(model.folder / "results")
+    assert {"id", "ood"} <= set(model.card["metrics"]["set_seed_0"])
+    assert {"id", "ood"} <= set(model.card["metrics"]["set_seed_1"])
+    for path in (model.folder / "results").glob("seed*/*.json"):
+        data = json.loads(path.read_text())
+        assert data.get("set_seed", 0) == int(path.parent.name.removeprefix("seed")), path
+        assert data["episode_set"] == path.stem and data["set_sampling"] == "standard"
+    assert model.card["headline"].endswith(model.card["metrics"]["set_seed_0"]["id"]["SR"] + " on id")
+
+
+def test_defaults_name_the_release_models():
+    from scorecard.trainer import cli as trainer_cli
+
+    paper = model_path(DEFAULT_MODEL)
+    for command in (trainer_cli.eval_, trainer_cli.table1):
+        assert inspect.signature(command).parameters["checkpoint"].default.default == paper
+    demo = next(c for c in app.registered_commands if c.name == "demo").callback
+    assert inspect.signature(demo).parameters["checkpoint"].default == DEMO_MEMORY_AGENT
+    assert inspect.signature(trainer_cli.fleet).parameters["checkpoint"].default.default == DEMO_MEMORY_AGENT
+    assert (ROOT / DEMO_MEMORY_AGENT).is_file()
