@@ -1,6 +1,6 @@
 # Second half of the baseline recipe: fine-tune the curriculum-trained agent at the final
 # density (rho_max = 0.2, per-episode density ~ U[0, 0.2]: the `id` distribution), with a fresh
-# learning-rate schedule. Run with --init-from <first run>/model.pt (see checkpoints/README.md).
+# learning-rate schedule. Run with --init-from <first run>/model.pt (docs/trainer.md).
 agent:
   hidden_size: 128
 ppo:

@@ -2,8 +2,8 @@
 # fine-tuned at rho_max = 0.2 with a STOP that no longer pays to give up: a failed STOP costs
 # 2 + 1 per metre of geodesic distance left, so quitting forfeits the progress reward still owed.
 # Stage 2 learned to press STOP far from the goal in crowds (117 of 119 `id` failures); this
-# stage trades that for persistence (see checkpoints/README.md).
-# Run with --init-from checkpoints/baseline_stage2/model.pt.
+# stage trades that for persistence (docs/trainer.md).
+# Run with --init-from <the stage-2 run>/model.pt.
 agent:
   hidden_size: 128
 ppo:

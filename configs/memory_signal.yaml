@@ -1,8 +1,8 @@
 # The memory agent with the departures from the paper's recipe that let the memory carry
 # information on the memory probe (benchmarks/memory_probe.py, benchmarks/results/
-# memory_probe.json), on the strongest base: checkpoints/teacher/stage1
+# memory_probe.json), on the strongest base: models/navigator
 # (configs/baseline_teacher.yaml, 92.6% SR on `id`). Run with
-#   --init-from checkpoints/teacher/stage1/model.pt
+#   --init-from models/navigator/model.pt
 # Its control is configs/continue_baseline.yaml from the same checkpoint: same budget and PPO
 # settings (those of configs/memory.yaml), no memory. Departures from configs/memory.yaml, each
 # a memory.* option that --set can turn back off for an ablation row:

@@ -1,12 +1,14 @@
-# Session 12, issue 4: checkpoints/teacher/stage1 fine-tuned with the simulator's privileged route
-# hint (env.sim.route_hint: the bearing to the point of least geodesic distance on a 1 m ring and
-# the geodesic distance, what a global planner on the map would hand a local policy). stage1's
-# extra contacts over the geodesic follower sit in the episodes where the crowd pushes it off
-# its route and it never finds it again; the follower, which reads the map, never has to. With
-# the hint both know the route, and what is left to compare is how they treat people.
-# The grown GRU input starts at zero (load_pretrained), so the run starts out as stage1.
-# Run with --init-from checkpoints/teacher/stage1/model.pt. Rollouts are pipelined
-# (run.pipeline): with the run alone on 2 cores, about 1.7x faster than inline.
+# The navigator-route-hint release model (models/navigator-route-hint): models/navigator
+# fine-tuned, twice in a row, with the simulator's privileged route hint (env.sim.route_hint: the
+# bearing to the point of least geodesic distance on a 1 m ring and the geodesic distance, what a
+# global planner on the map would hand a local policy). The navigator's extra contacts over the
+# geodesic follower sit in the episodes where the crowd pushes it off its route and it never
+# finds it again; the follower, which reads the map, never has to. With the hint both know the
+# route, and what is left to compare is how they treat people.
+# The grown GRU input starts at zero (load_pretrained), so the run starts out as the navigator.
+# Run with --init-from models/navigator/model.pt, then again from that run's model.pt
+# (models/navigator-route-hint/README.md). Rollouts are pipelined (run.pipeline): with the run
+# alone on 2 cores, about 1.7x faster than inline.
 agent:
   hidden_size: 128
 ppo:
