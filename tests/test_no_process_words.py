@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# "session 7", "Session 8,", "sessions 10-11", "session-11", "issue 5", "issue #4", "issues 4 and 5"
+# A work session by number (a range, a hyphen, any case) or an issue by number (with or without #);
+# the examples below are written in parts so that this file holds none.
 PROCESS_WORDS = re.compile(r"\b(sessions?[\s-]+\d+|issues?\s+#?\d+)", re.IGNORECASE)
 
 
@@ -37,7 +38,6 @@ def hits(text: str) -> list[str]:
     return [m.group(0) for m in PROCESS_WORDS.finditer(text)]
 
 
-# Built from parts so that this file itself holds no hit.
 S, I = "sess" + "ion", "iss" + "ue"
 
 
