@@ -11,7 +11,7 @@ a real `scorecard serve` (uvicorn) on loopback.
 
     .venv/bin/python benchmarks/memory_probe.py                                  # every variant, seeds 1-3
     .venv/bin/python benchmarks/memory_probe.py --variants paper,signed --seeds 1 --instances 8
-    .venv/bin/python benchmarks/memory_probe.py --variants probe_agent --seeds 1 --ship checkpoints/memory_probe
+    .venv/bin/python benchmarks/memory_probe.py --variants probe_agent --seeds 1 --ship models/memory-probe
 
 Prints a markdown table and writes benchmarks/results/memory_probe.json (every seed's scores).
 Training runs go to runs/memory_probe/VARIANT-seedN; `--ship DIR` copies the first variant's

@@ -1,5 +1,5 @@
 """Crowd navigation simulator: PointGoal navigation of a differential-drive robot among a
-non-reactive crowd (2D, pymunk + numpy). See simulator/README.md."""
+non-reactive crowd (2D, pymunk + numpy). See docs/simulator.md."""
 
 from gymnasium.envs.registration import register, registry
 

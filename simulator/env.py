@@ -39,7 +39,7 @@ def split_obs(obs: dict[str, np.ndarray], i: int) -> dict[str, Any]:
 
 
 class CrowdNavEnv(gym.Env):
-    """PointGoal navigation among a non-reactive crowd. See simulator/README.md for the spec.
+    """PointGoal navigation among a non-reactive crowd. See docs/simulator.md for the spec.
 
     reset(options={"episode": Episode}) plays a given episode; otherwise one is sampled from the
     config (training distribution) with the env's seeded generator.

@@ -84,7 +84,7 @@ class StageConfig(_Strict):
     rho_max_end: float | None = Field(None, ge=0, description="ramp target; None keeps rho_max")
     allow_stop: bool = Field(
         True, description="False masks the STOP action: a navigator warm-up in which a fresh "
-        "policy cannot learn to end every episode at once (see trainer/README.md)")
+        "policy cannot learn to end every episode at once (see docs/trainer.md)")
 
 
 class EnvConfig(_Strict):
@@ -94,11 +94,11 @@ class EnvConfig(_Strict):
     curriculum: list[StageConfig] = Field(default_factory=list)
     failed_stop_penalty: float = Field(
         0.0, ge=0, description="training-only shaping: subtracted from the reward when STOP "
-        "ends an episode without success (not in the paper's reward; see trainer/README.md)")
+        "ends an episode without success (not in the paper's reward; see docs/trainer.md)")
     failed_stop_penalty_per_m: float = Field(
         0.0, ge=0, description="training-only shaping: a failed STOP also costs this much per "
         "metre of geodesic distance left, so giving up far from the goal forfeits the progress "
-        "reward it still owes (see trainer/README.md)")
+        "reward it still owes (see docs/trainer.md)")
 
 
 class RayConfig(_Strict):
