@@ -126,7 +126,7 @@ def _fail(exc: CardError) -> None:
     raise typer.Exit(2)
 
 
-@app.callback()
+@app.callback(invoke_without_command=True)
 def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
     """List the release models: name, observation and headline result."""
     if ctx.invoked_subcommand is not None:
@@ -138,11 +138,10 @@ def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
         models = release_models(root)
     except CardError as exc:
         _fail(exc)
-    table = Table("name", "observation", "headline", "checkpoint", title="release models")
+    table = Table("name", "observation", "headline", title=f"release models ({root}/NAME/model.pt)")
     for m in models:
         name = m.name + (" (default)" if m.name == DEFAULT_MODEL else "")
-        table.add_row(name, m.card["observation"], str(m.card.get("headline", "")),
-                      str(m.checkpoint))
+        table.add_row(name, m.card["observation"], str(m.card.get("headline", "")))
     Console(width=160).print(table)
     typer.echo("`scorecard models show NAME` prints a model's card.")
 
