@@ -416,7 +416,7 @@ def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries
     return out
 
 
-PROBE_CHECKPOINT = "memory_probe/model.pt"
+PROBE_CHECKPOINT = Path("models/memory-probe/model.pt")  # the release probe agent
 
 
 def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
@@ -462,11 +462,13 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
               workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
               echo: Any = print, influence_episodes: int = 30,
               tables: tuple[str, ...] | None = None, on_ray: bool = False,
-              probe_instances: int = 8, resume: bool = False) -> dict[str, str]:
+              probe_instances: int = 8, resume: bool = False,
+              probe: Path | None = PROBE_CHECKPOINT) -> dict[str, str]:
     """Evaluate every column of the tables and write them under `out_dir`. `on_ray`: the jobs
     run on actors of the connected Ray cluster, `workers` of them; their buffers must then be
     reachable from every node (`memory://`: in each actor; http://: a shared service).
-    `resume`: jobs whose records an earlier run left under `out_dir` are not run again."""
+    `resume`: jobs whose records an earlier run left under `out_dir` are not run again.
+    `probe`: the memory probe agent scored on fresh instances (None: no probe table)."""
     from scorecard.client.local import local_service
 
     if on_ray and memory == "serve":
@@ -503,8 +505,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         plot_table(name, columns, out / f"{name}.png")
     memory_runs = sorted({j.checkpoint for *_, j in planned if j.setting != "baseline"})
     texts["influence"] = influence_table(memory_runs, influence_episodes)
-    probe = checkpoints / PROBE_CHECKPOINT
-    if probe.exists():
+    if probe is not None:  # the probe agent ships as a release model; a missing one is an error
         texts["probe"] = probe_table(probe, "memory://", probe_instances)
     for name, text in texts.items():
         (out / f"{name}.md").write_text(text)

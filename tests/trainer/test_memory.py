@@ -347,12 +347,12 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     base_cfg.agent.extra_features = 0
     save_checkpoint(root / "continue_teacher" / "seed1" / "model.pt", Agent(base_cfg.agent),
                     base_cfg, 0, extra=ckpt["extra"])
-    shipped_probe = Path(__file__).resolve().parents[2] / "checkpoints" / "memory_probe" / "model.pt"
-    (root / "memory_probe").mkdir()
-    shutil.copy(shipped_probe, root / "memory_probe" / "model.pt")
+    probe = tmp_path / "memory-probe" / "model.pt"
+    probe.parent.mkdir()
+    shutil.copy(Path(__file__).resolve().parents[2] / "models" / "memory-probe" / "model.pt", probe)
     tables = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, workers=2,
                        checkpoints=root, progress=False, echo=lambda *_: None,
-                       influence_episodes=2, probe_instances=2)
+                       influence_episodes=2, probe_instances=2, probe=probe)
     assert set(tables) == {"table2", "table3", "latency", "influence", "probe"}
     assert "over 2 fresh instances" in tables["probe"]
     assert "## The memory probe" in (tmp_path / "out" / "README.md").read_text()
@@ -374,7 +374,7 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     said: list[str] = []
     again = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, checkpoints=root,
                       progress=False, echo=said.append, influence_episodes=2, probe_instances=2,
-                      resume=True)
+                      resume=True, probe=probe)
     assert "7 evaluations (7 table cells), 7 kept from an earlier run" in said[0]
     assert again["table2"] == tables["table2"] and again["table3"] == tables["table3"]
     with pytest.raises(FileNotFoundError, match="missing checkpoints"):
