@@ -76,6 +76,12 @@ class SimConfig(BaseModel):
     # "contact": penalise every decision with any contact (pushing along a wall is not free);
     # "start": only decisions where a new contact starts.
     collision_penalty: Literal["contact", "start"] = "contact"
+    # Training-only shaping, off (0) in the paper's reward: an episode that ends without success
+    # before its time limit (a STOP away from the goal, or a collision with end_on_collision)
+    # costs failed_stop_penalty plus failed_stop_penalty_per_m per metre of geodesic distance
+    # still to go. The trainer sets them in the worlds it trains in (its env.failed_stop_penalty).
+    failed_stop_penalty: float = Field(0.0, ge=0.0)
+    failed_stop_penalty_per_m: float = Field(0.0, ge=0.0)
 
     # --- sensors ----------------------------------------------------------------------------
     lidar_beams: int = Field(72, ge=4)

@@ -29,7 +29,10 @@ from .metrics import EpisodeRecord
 from .robot import NUM_ACTIONS, WAIT
 from .world import BatchedWorld
 
-_INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions")
+# training_shaping: the part of each reward that shapes training only (SimConfig's failed-STOP
+# terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
+_INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions",
+              "training_shaping")
 
 
 class CrowdNavVectorEnv(VectorEnv):
@@ -116,6 +119,7 @@ class CrowdNavVectorEnv(VectorEnv):
         for k in _INFO_KEYS:
             infos[k] = r[k].copy()
             infos[f"_{k}"] = np.ones(self.num_envs, bool)
+        infos["training_shaping"][idle] = 0.0  # as the reward of an idle world
         done = np.nonzero(term | trunc)[0]
         if len(done):
             final = []
@@ -170,21 +174,28 @@ def run_episodes(
     policy: Policy, episodes: list[Episode], num_envs: int = 16, config: SimConfig | None = None,
     reset_fn: Callable[[np.ndarray], None] | None = None,
     on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict, np.ndarray], None] | None = None,
+    on_episode: Callable[[EpisodeRecord], None] | None = None,
 ) -> list[EpisodeRecord]:
     """Play a fixed set over `num_envs` worlds; returns exactly len(episodes) records (set order).
 
     `policy(obs, env) -> actions`; `reset_fn(mask)` is called with the worlds that started a new
     episode (e.g. to zero recurrent state); `on_step(reward, terminated, truncated, infos,
     active)` sees every step's outcome, `active` marking the worlds that were playing an episode
-    (not idle) when it was taken.
+    (not idle) when it was taken; `on_episode(record)` sees each episode as it ends (a progress
+    bar).
     """
     env = make_vector_env(min(num_envs, len(episodes)), config, episodes=episodes)
     obs, _ = env.reset()
+    seen = 0
     while not env.all_done:
         active = env.active.copy()
         obs, reward, term, trunc, infos = env.step(policy(obs, env))
         if on_step is not None:
             on_step(reward, term, trunc, infos, active)
+        if on_episode is not None:
+            for record in env.records[seen:]:
+                on_episode(record)
+            seen = len(env.records)
         if reset_fn is not None and (term | trunc).any():
             reset_fn(term | trunc)
     order = {e.episode_id: k for k, e in enumerate(episodes)}

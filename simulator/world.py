@@ -357,10 +357,11 @@ class BatchedWorld:
             self.contact_people[rows, pidx] = now[-1]
         return hits
 
-    def _reward(self, stop: np.ndarray, d_now: np.ndarray, hits: dict[str, np.ndarray]
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _reward(self, stop: np.ndarray, d_now: np.ndarray, hits: dict[str, np.ndarray],
+                terminated: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The paper's dense reward (plus the optional separate human-contact and proximity
-        costs), and success: STOP within the success radius of the goal."""
+        costs, and the training-only failed-STOP cost), success (STOP within the success radius
+        of the goal), and the training-only part of the reward (0 in the paper's reward)."""
         cfg = self.cfg
         success = stop & (self.geo_prev <= cfg.success_radius)
         delta = np.where(stop, 0.0, d_now - self.geo_prev)
@@ -376,7 +377,15 @@ class BatchedWorld:
             closeness = np.clip(1.0 - hits["nearest"] / cfg.proximity_margin, 0.0, 1.0)
             penalty = penalty + cfg.proximity_cost * closeness
         reward = cfg.reward_success * success - cfg.reward_distance * delta - penalty - cfg.slack_cost
-        return reward, success
+        shaping = np.zeros(self.W)
+        if cfg.failed_stop_penalty or cfg.failed_stop_penalty_per_m:
+            # An end without success before the time limit; the distance left is where the
+            # robot stopped (d_now once it moved, e.g. into a collision that ends the episode).
+            failed = terminated & ~success
+            left = np.where(stop, self.geo_prev, d_now)
+            shaping = -(failed * (cfg.failed_stop_penalty + cfg.failed_stop_penalty_per_m * left))
+            reward = reward + shaping
+        return reward, success, shaping
 
     def _advance(self, actions: np.ndarray, stop: np.ndarray, traj: np.ndarray, th: np.ndarray,
                  hits: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -392,16 +401,17 @@ class BatchedWorld:
         self.min_person = np.minimum(self.min_person, hits["nearest"])
         self.steps += 1
         d_now = self._geodesic(pos, np.arange(self.W))
-        reward, success = self._reward(stop, d_now, hits)
-        self.geo_prev = np.where(stop, self.geo_prev, d_now)
         terminated = stop | (cfg.end_on_collision & (hits["env_started"] | hits["hum_started"]))
         truncated = ~terminated & (self.steps >= cfg.max_steps)
+        reward, success, shaping = self._reward(stop, d_now, hits, terminated)
+        self.geo_prev = np.where(stop, self.geo_prev, d_now)
         self._odometry(prev_pos, prev_theta)
         self.prev_action = actions
         self.hist[:, :-1] = self.hist[:, 1:]
         self.hist[:, -1] = self.crowd.pos[:, : self.hist.shape[2]]
         return {
             "reward": reward,
+            "training_shaping": shaping,
             "terminated": terminated,
             "truncated": truncated,
             "success": success,

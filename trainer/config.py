@@ -88,17 +88,29 @@ class StageConfig(_Strict):
 
 
 class EnvConfig(_Strict):
-    """Simulator settings: `sim` is passed to the simulator's SimConfig (validated there)."""
+    """Simulator settings: `sim` is passed to the simulator's SimConfig (validated there), for
+    training and evaluation alike; the failed-STOP terms are the simulator's reward terms too,
+    set only in the worlds the run trains in (trainer/envs.py `training_sim_overrides`)."""
 
     sim: dict[str, Any] = Field(default_factory=dict)
     curriculum: list[StageConfig] = Field(default_factory=list)
     failed_stop_penalty: float = Field(
         0.0, ge=0, description="training-only shaping: subtracted from the reward when STOP "
-        "ends an episode without success (not in the paper's reward; see trainer/README.md)")
+        "ends an episode without success (not in the paper's reward; see trainer/README.md); "
+        "the training worlds' SimConfig.failed_stop_penalty")
     failed_stop_penalty_per_m: float = Field(
         0.0, ge=0, description="training-only shaping: a failed STOP also costs this much per "
         "metre of geodesic distance left, so giving up far from the goal forfeits the progress "
-        "reward it still owes (see trainer/README.md)")
+        "reward it still owes (see trainer/README.md); the training worlds' "
+        "SimConfig.failed_stop_penalty_per_m")
+
+    @model_validator(mode="after")
+    def _training_only_terms_stay_out_of_sim(self) -> "EnvConfig":
+        inside = sorted({"failed_stop_penalty", "failed_stop_penalty_per_m"} & set(self.sim))
+        if inside:
+            raise ValueError(f"set env.{inside[0]}, not env.sim.{inside[0]}: the penalty shapes "
+                             "training only, and evaluation plays env.sim as it is")
+        return self
 
 
 class RayConfig(_Strict):

@@ -1,15 +1,69 @@
-"""The one place the trainer touches the simulator: build vector envs for a given crowd density.
+"""The one place the trainer touches the simulator (tests/test_layout.py keeps it so): vector
+envs for a given crowd density, the sensor layout, the privileged teachers, and the simulator's
+episode sets, metrics and renderer re-exported for the rest of the trainer.
 
 An `EnvFactory` is any callable (num_envs, rho_max, seed) -> gymnasium VectorEnv with autoreset
 mode SAME_STEP; tests pass a fake one, training uses `SimulatorFactory`.
+
+The simulator is imported on first use (pymunk, gymnasium, scipy): the trainer's tests on fake
+envs, and the processes that never build a world, do without it.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from .config import EnvConfig
+
+if TYPE_CHECKING:
+    from scorecard.simulator.baselines import GeodesicFollower
+    from scorecard.simulator.episodes import get_episode_set
+    from scorecard.simulator.metrics import (EpisodeRecord, aggregate, format_columns, format_evaluation,
+                                             outcomes, records_from_dicts)
+    from scorecard.simulator.render import render_world, write_animation
+    from scorecard.simulator.vector_env import make_vector_env, run_episodes
+
+__all__ = [
+    # built here
+    "EnvFactory", "SimulatorFactory", "Teacher", "goal_progress", "make_teacher", "obs_dims", "obs_layout",
+    "sensor_layout", "set_sim_threads", "sim_config", "training_sim_overrides",
+    # the simulator's own, re-exported
+    "EpisodeRecord", "GeodesicFollower", "aggregate", "format_columns", "format_evaluation", "get_episode_set",
+    "make_vector_env", "outcomes", "records_from_dicts", "render_world", "run_episodes", "write_animation",
+]
+
+# Re-exported name -> the simulator module that defines it (imported on first access).
+_FROM_SIMULATOR = {
+    "GeodesicFollower": "baselines", "get_episode_set": "episodes",
+    "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
+    "outcomes": "metrics", "records_from_dicts": "metrics",
+    "render_world": "render", "write_animation": "render",
+    "make_vector_env": "vector_env", "run_episodes": "vector_env",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _FROM_SIMULATOR.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"scorecard.simulator.{module}"), name)
+    globals()[name] = value  # later lookups skip this hook
+    return value
+
 
 EnvFactory = Callable[[int, float | None, int], Any]
+
+
+def training_sim_overrides(env: EnvConfig) -> dict[str, Any]:
+    """The simulator overrides of the worlds a run trains in: `env.sim` plus the training-only
+    reward terms of the trainer's config (env.failed_stop_penalty, env.failed_stop_penalty_per_m),
+    which the simulator's reward applies. Evaluation builds its worlds from `env.sim` alone, so
+    it plays the paper's reward. Terms at 0 are left out (the simulator's default)."""
+    terms = {"failed_stop_penalty": env.failed_stop_penalty,
+             "failed_stop_penalty_per_m": env.failed_stop_penalty_per_m}
+    return {**env.sim, **{name: float(value) for name, value in terms.items() if value}}
 
 
 def sim_config(overrides: dict[str, Any], rho_max: float | None = None) -> Any:

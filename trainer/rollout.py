@@ -222,7 +222,11 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
             v = agent.step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
             storage.final_values[t, torch.as_tensor(cut)] = v
 
-        ep_ret = ep_ret + storage.rewards[t]
+        # Logged returns are the task's: the simulator's training-only shaping (its failed-STOP
+        # cost) is in the reward learnt from, and left out of the return runs are compared by.
+        shaping = infos.get("training_shaping")
+        ep_ret = ep_ret + (storage.rewards[t] if shaping is None else
+                           storage.rewards[t] - torch.as_tensor(np.asarray(shaping, np.float32)))
         if done.any():
             for i, rec in zip(np.nonzero(done)[0], episode_records(infos, done)):
                 rec.setdefault("return", float(ep_ret[i]))

@@ -22,7 +22,7 @@ from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .config import TrainConfig
 from .collector import Collector, InlineCollector, PipelinedCollector, RolloutPlan, plan_at
 from .curriculum import Curriculum
-from .envs import EnvFactory, SimulatorFactory, set_sim_threads
+from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_sim_overrides
 from .gae import compute_gae
 from .memory.gradients import MemoryGradClip
 from .memory.runtime import TrainingMemory
@@ -65,14 +65,18 @@ def load_pretrained(agent: Agent, state: dict[str, torch.Tensor], column_gain: f
     agent.load_state_dict(own)
 
 
-def apply_failed_stop_penalty(storage: RolloutStorage, penalty: float,
-                              per_metre: float = 0.0) -> None:
-    """Training-only shaping: STOP without success costs `penalty` plus `per_metre` times the
-    geodesic distance still to go. Applied after the rollout has logged its episode returns,
-    so logged returns stay the simulator's."""
-    if penalty or per_metre:
-        failed = (storage.terminated & ~storage.successes).float()
-        storage.rewards -= failed * (penalty + per_metre * storage.goal_distances)
+def check_factory_rewards(factory: EnvFactory, cfg: TrainConfig) -> None:
+    """The failed-STOP penalty is a reward term of the simulator's, set in the worlds the
+    trainer builds: a factory given from outside must carry it itself, or the run would train
+    without it unknowingly."""
+    wanted = training_sim_overrides(cfg.env)
+    terms = {k: v for k, v in wanted.items() if k not in cfg.env.sim}
+    if not terms:
+        return
+    has = factory.overrides if isinstance(factory, SimulatorFactory) else {}
+    if any(has.get(k) != v for k, v in terms.items()):
+        raise ValueError(f"env.failed_stop_penalty* {terms} are the simulator's reward terms: build the "
+                         "factory as SimulatorFactory(training_sim_overrides(cfg.env)), or pass none")
 
 
 def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
@@ -137,7 +141,9 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     run_dir = Path(cfg.run.run_dir)
     if env_factory is None:
         set_sim_threads(cfg.run.sim_threads)
-        env_factory = SimulatorFactory(cfg.env.sim)
+        env_factory = SimulatorFactory(training_sim_overrides(cfg.env))
+    else:
+        check_factory_rewards(env_factory, cfg)
     curriculum = Curriculum(cfg.env.curriculum)
     p = cfg.ppo
 
@@ -254,8 +260,6 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     # Whether the memory is used, by the policy that collected the rollout (before the update).
     usage = rollout_usage(agent, storage, mask) if memory is not None else {}
     t1 = time.perf_counter()
-    apply_failed_stop_penalty(storage, cfg.env.failed_stop_penalty,
-                              cfg.env.failed_stop_penalty_per_m)
     storage.advantages, storage.returns = compute_gae(
         storage.rewards, storage.values, storage.terminated, storage.truncated,
         storage.final_values, storage.next_value, p.gamma, p.gae_lambda)

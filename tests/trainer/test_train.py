@@ -79,28 +79,3 @@ def test_fine_tune_with_grown_gru_input_starts_identical(tmp_path):
     torch.testing.assert_close(w[:, : old.shape[1]], old)
     torch.testing.assert_close(w[:, old.shape[1]:], 0.5 * init[:, old.shape[1]:])
     assert w[:, old.shape[1]:].abs().sum() > 0
-
-
-def test_failed_stop_penalty_only_hits_unsuccessful_stops():
-    from scorecard.trainer.rollout import RolloutStorage
-    from scorecard.trainer.train import apply_failed_stop_penalty
-
-    s = RolloutStorage(3, 2, {"goal": ((3,), torch.float32)}, 4)
-    s.rewards[:] = 1.0
-    s.terminated[0, 0] = True                           # STOP away from the goal
-    s.terminated[1, 1] = s.successes[1, 1] = True       # STOP at the goal
-    s.truncated[2, 0] = True                            # time-out: no penalty
-    apply_failed_stop_penalty(s, 2.0)
-    assert s.rewards.tolist() == [[-1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]
-
-
-def test_failed_stop_penalty_scales_with_the_distance_left():
-    from scorecard.trainer.rollout import RolloutStorage
-    from scorecard.trainer.train import apply_failed_stop_penalty
-
-    s = RolloutStorage(2, 2, {"goal": ((3,), torch.float32)}, 4)
-    s.goal_distances[:] = torch.tensor([[4.0, 0.2], [3.0, 7.0]])
-    s.terminated[0, 0] = True                           # gave up 4 m from the goal
-    s.terminated[0, 1] = s.successes[0, 1] = True       # success: no penalty
-    apply_failed_stop_penalty(s, 2.0, per_metre=0.5)
-    assert s.rewards.tolist() == [[-4.0, 0.0], [0.0, 0.0]]
