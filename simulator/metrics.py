@@ -269,6 +269,10 @@ def format_paired(rows: list[dict[str, Any]], a_name: str, b_name: str) -> str:
     return "\n".join(lines)
 
 
+# The two table layouts of `aggregate` results, both "mean [95% CI]" per cell: `format_table`, a
+# row per run (`scorecard sim baselines`), and `format_columns`, a row per metric and a column
+# per run (the paper's tables: `scorecard eval`, `table1`, `reproduce`, `fleet`).
+
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     """Markdown table: rows = runs, columns = SR/SPL/SCT (%), HC, EC (mean [CI])."""
     cols = [("success", "SR %", 100), ("spl", "SPL %", 100), ("sct", "SCT %", 100),
@@ -281,6 +285,46 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
             cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100 else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
         lines.append(f"| {name} | {agg['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+# Rows of the paper's tables: (record key, label, scale, "higher is better").
+COLUMN_METRICS = (("success", "SR (%)", 100.0, True), ("spl", "SPL (%)", 100.0, True),
+                  ("sct", "SCT (%)", 100.0, True), ("human_collisions", "#HC", 1.0, False),
+                  ("env_collisions", "#EC", 1.0, False))
+
+
+def format_columns(columns: dict[str, dict[str, Any]], blank: dict[str, set[str]] | None = None) -> str:
+    """Paper-style markdown table: one row per metric, one column per evaluated setting, each
+    cell "mean [95% CI]". `blank` names metrics printed "n.a." per column (#HC without crowd)."""
+    blank = blank or {}
+    names = list(columns)
+    lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label, scale, better in COLUMN_METRICS:
+        cells = []
+        for name in names:
+            s = columns[name].get(key)
+            if s is None or key in blank.get(name, set()):
+                cells.append("n.a.")
+            else:
+                lo, hi = s["ci95"]
+                cells.append(f"{s['mean'] * scale:.2f} [{lo * scale:.2f}, {hi * scale:.2f}]")
+        arrow = "↑" if better else "↓"
+        lines.append(f"| {label} {arrow} | " + " | ".join(cells) + " |")
+    lines.append("| episodes | " + " | ".join(str(columns[n]["n"]) for n in names) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def format_evaluation(name: str, summary: dict[str, Any], ends: dict[str, Any], crowd: bool = True) -> str:
+    """`scorecard eval`'s text: the column table of one run (#HC "n.a." on a set without crowd)
+    and the paragraph of how its episodes ended (`format_outcomes`)."""
+    table = format_columns({name: summary}, blank=None if crowd else {name: {"human_collisions"}})
+    return table + "\n" + format_outcomes(ends) + "\n"
+
+
+def records_from_dicts(rows: Iterable[dict[str, Any]]) -> list[EpisodeRecord]:
+    """JSON episode records back as EpisodeRecords (keys a record does not have are dropped)."""
+    known = {f.name for f in fields(EpisodeRecord)}
+    return [EpisodeRecord.from_dict({k: v for k, v in r.items() if k in known}) for r in rows]
 
 
 def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:

@@ -20,15 +20,49 @@ FORBIDDEN = {
 }
 
 
+# The trainer reaches the simulator through this one module (it re-exports what the rest needs).
+SIMULATOR_GATE = ROOT / "trainer" / "envs.py"
+
+
+def module_name(path: Path) -> str:
+    """The dotted name a project file installs as: trainer/memory/fleet.py -> scorecard.trainer.memory.fleet."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(["scorecard", *parts])
+
+
 def imports_of(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
+    package = module_name(path) if path.name == "__init__.py" else module_name(path).rpartition(".")[0]
+    return imports_in(path.read_text(), package, str(path))
+
+
+def imports_in(source: str, package: str, filename: str = "<source>") -> set[str]:
+    """Every module the source imports, relative imports resolved against `package` and
+    `from A import B` counted as A and A.B (B may be a module: `from scorecard import simulator`);
+    `importlib.import_module` and `__import__` with a literal name count too."""
+    tree = ast.parse(source, filename=filename)
+    parts = package.split(".")
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
+        elif isinstance(node, ast.ImportFrom):
+            base = ".".join(parts[: len(parts) - node.level + 1] + ([node.module] if node.module else [])) \
+                if node.level else (node.module or "")
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
+                and isinstance(node.args[0].value, str):
+            func = node.func
+            called = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if called in ("import_module", "__import__"):
+                names.add(node.args[0].value)
     return names
+
+
+def _imports(names: set[str], prefix: str) -> bool:
+    return any(name == prefix or name.startswith(prefix + ".") for name in names)
 
 
 @pytest.mark.parametrize("folder", sorted(FORBIDDEN))
@@ -39,6 +73,26 @@ def test_forbidden_imports(folder: str) -> None:
             if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
                 bad.append(f"{path.relative_to(ROOT)} imports {name}")
     assert not bad, "\n".join(bad)
+
+
+def test_the_trainer_reaches_the_simulator_through_one_module() -> None:
+    bad = [f"{path.relative_to(ROOT)} imports the simulator (go through trainer/envs.py)"
+           for path in sorted((ROOT / "trainer").rglob("*.py"))
+           if path != SIMULATOR_GATE and _imports(imports_of(path), "scorecard.simulator")]
+    assert not bad, "\n".join(bad)
+    assert _imports(imports_of(SIMULATOR_GATE), "scorecard.simulator")
+
+
+def test_the_import_scan_sees_every_spelling() -> None:
+    """The rules above hold only if the scan catches each way of spelling an import."""
+    spellings = ["import scorecard.simulator", "from scorecard.simulator.metrics import aggregate",
+                 "from scorecard import simulator", "from ...simulator import SimConfig",
+                 "def f():\n    from ... import simulator", "importlib.import_module('scorecard.simulator.vector_env')"]
+    for code in spellings:  # as if in trainer/memory/
+        assert _imports(imports_in(code, "scorecard.trainer.memory"), "scorecard.simulator"), code
+    assert not _imports(imports_in("from ..envs import get_episode_set", "scorecard.trainer.memory"),
+                        "scorecard.simulator")
+    assert not _imports(imports_of(ROOT / "trainer" / "train.py"), "scorecard.simulator")
 
 
 def test_client_import_does_not_pull_the_web_stack() -> None:

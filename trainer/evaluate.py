@@ -2,7 +2,8 @@
 SR / SPL / SCT / #HC / #EC with 95% confidence intervals, write JSON and a markdown table.
 
 A policy is anything with `reset(num_envs)` and `act(obs, episode_start) -> actions`; the
-trained agent (`AgentPolicy`) and the simulator's scripted baselines both fit.
+trained agent (`AgentPolicy`) and the simulator's scripted baselines both fit. Aggregation and
+the tables are the simulator's metrics module's (reached through trainer/envs.py).
 """
 
 from __future__ import annotations
@@ -18,10 +19,7 @@ import torch
 from .agent import Agent, AgentOutput
 from .rollout import ExtraFn, obs_to_torch
 
-# Columns of the paper's tables: (record key, label, scale, "higher is better").
-METRICS = (("success", "SR (%)", 100.0, True), ("spl", "SPL (%)", 100.0, True),
-           ("sct", "SCT (%)", 100.0, True), ("human_collisions", "#HC", 1.0, False),
-           ("env_collisions", "#EC", 1.0, False))
+OnEpisode = Callable[[Any], None]  # sees each EpisodeRecord as its episode ends (a progress bar)
 
 
 class Policy(Protocol):
@@ -67,46 +65,32 @@ class AgentPolicy:
 
 def episode_records(records: list[dict[str, Any]]) -> list[Any]:
     """JSON episode records back as the simulator's EpisodeRecord (unknown keys dropped)."""
-    from scorecard.simulator.metrics import EpisodeRecord
+    from .envs import records_from_dicts
 
-    known = set(EpisodeRecord.__dataclass_fields__)
-    return [EpisodeRecord.from_dict({k: v for k, v in r.items() if k in known}) for r in records]
+    return records_from_dicts(records)
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
-    from scorecard.simulator.metrics import aggregate
+    from .envs import aggregate
 
     return aggregate(episode_records(records))
 
 
 def count_outcomes(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The simulator's `outcomes` (how episodes ended) of JSON episode records."""
-    from scorecard.simulator.metrics import outcomes
+    from .envs import outcomes
 
     return outcomes(episode_records(records))
 
 
 def markdown_table(columns: dict[str, dict[str, Any]],
                    blank: dict[str, set[str]] | None = None) -> str:
-    """Paper-style table: one row per metric, one column per evaluated setting, each cell
-    "mean [95% CI]". `blank` names metrics printed "n.a." per column (#HC without crowd)."""
-    blank = blank or {}
-    names = list(columns)
-    lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for key, label, scale, better in METRICS:
-        cells = []
-        for name in names:
-            s = columns[name].get(key)
-            if s is None or key in blank.get(name, set()):
-                cells.append("n.a.")
-            else:
-                lo, hi = s["ci95"]
-                cells.append(f"{s['mean'] * scale:.2f} [{lo * scale:.2f}, {hi * scale:.2f}]")
-        arrow = "↑" if better else "↓"
-        lines.append(f"| {label} {arrow} | " + " | ".join(cells) + " |")
-    lines.append("| episodes | " + " | ".join(str(columns[n]["n"]) for n in names) + " |")
-    return "\n".join(lines) + "\n"
+    """The simulator's paper-style table (`format_columns`): a row per metric, a column per
+    evaluated setting, "mean [95% CI]" cells; `blank` names metrics printed "n.a." per column."""
+    from .envs import format_columns
+
+    return format_columns(columns, blank)
 
 
 def write_results(out_dir: str | Path, name: str, payload: dict[str, Any], table: str) -> None:
@@ -136,40 +120,37 @@ def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
     return act, reset
 
 
-def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any
-                  ) -> list[Any]:
+def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any,
+                  on_episode: OnEpisode | None = None) -> list[Any]:
     """EpisodeRecords of an AgentPolicy on the given episodes; the policy's `observe` sees
     every step's outcome (a memory policy fills its online buffer from it)."""
-    from scorecard.simulator import run_episodes
+    from .envs import run_episodes
 
     act, reset = _agent_runner(policy)
-    return run_episodes(act, episodes, num_envs, sim_cfg, reset_fn=reset, on_step=policy.observe)
+    return run_episodes(act, episodes, num_envs, sim_cfg, reset_fn=reset, on_step=policy.observe,
+                        on_episode=on_episode)
 
 
 def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,
                            sim_overrides: dict[str, Any], set_seed: int = 0,
-                           standard_set: bool = True) -> list[Any]:
+                           standard_set: bool = True, on_episode: OnEpisode | None = None
+                           ) -> list[Any]:
     """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set: the
     standard one, or (standard_set=False) one drawn from the agent's own start/goal sampling."""
-    from scorecard.simulator import get_episode_set, run_episodes
-
-    from .envs import sim_config
+    from .envs import get_episode_set, run_episodes, sim_config
 
     cfg = sim_config(sim_overrides)
     episodes = get_episode_set(episode_set, num_episodes, set_seed, cfg, standard_set)
     if isinstance(policy, AgentPolicy):
-        return play_episodes(policy, episodes, num_envs, cfg)
-    return run_episodes(policy, episodes, num_envs, cfg)
+        return play_episodes(policy, episodes, num_envs, cfg, on_episode)
+    return run_episodes(policy, episodes, num_envs, cfg, on_episode=on_episode)
 
 
 def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides: dict[str, Any],
                 out_dir: Path, set_seed: int = 0, fps: int = 6,
                 standard_set: bool = True) -> list[Path]:
     """GIFs of the first `count` episodes of the set, through the simulator's renderer."""
-    from scorecard.simulator import get_episode_set, make_vector_env
-    from scorecard.simulator.render import render_world, write_animation
-
-    from .envs import sim_config
+    from .envs import get_episode_set, make_vector_env, render_world, sim_config, write_animation
 
     cfg = sim_config(sim_overrides)
     out_dir = Path(out_dir)
@@ -195,17 +176,16 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         deterministic: bool = True, seed: int = 0,
                         out_dir: str | Path = "results/eval", gifs: int = 0,
                         standard_set: bool = True, sim_threads: int = 1,
-                        ray_workers: int | None = None) -> str:
+                        ray_workers: int | None = None, on_episode: OnEpisode | None = None) -> str:
     """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
     and <set>.md. `standard_set=False` draws the set from the checkpoint's own start/goal
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
     simulator's kernel threads: more than one per process thrashes when anything else runs.
     `ray_workers`: play the episodes on that many Ray actors of the connected cluster
-    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order."""
-    from scorecard.simulator.metrics import format_outcomes, outcomes
-
+    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order.
+    `on_episode` sees each episode played here as it ends."""
     from .checkpoint import load_agent
-    from .envs import set_sim_threads
+    from .envs import format_evaluation, outcomes, set_sim_threads
 
     torch.set_num_threads(1)
     set_sim_threads(sim_threads)
@@ -221,14 +201,12 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
         records = episode_records(rows)
     else:
         records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
-                                         standard_set=standard_set)
+                                         standard_set=standard_set, on_episode=on_episode)
         rows = [r.to_dict() for r in records]
     summary = summarize(rows)
     ends = outcomes(records)
-    name = f"{Path(checkpoint).stem}@{episode_set}"
-    table = markdown_table({name: summary},
-                           blank={name: {"human_collisions"}} if episode_set == "nocrowd" else None)
-    table += "\n" + format_outcomes(ends) + "\n"
+    table = format_evaluation(f"{Path(checkpoint).stem}@{episode_set}", summary, ends,
+                              crowd=episode_set != "nocrowd")
     payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
                "episode_set": episode_set, "set_sampling": "standard" if standard_set else "config",
                "episodes": n, "deterministic": deterministic,
@@ -245,13 +223,11 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
 
 def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs: int = 8,
               seed: int = 0, out_dir: str | Path = "results/table1",
-              with_baseline: bool = True) -> str:
+              with_baseline: bool = True, on_episode: OnEpisode | None = None) -> str:
     """Paper Table I: the crowd-trained agent without crowd (`nocrowd`) vs with crowd (`id`),
     beside the scripted geodesic follower on the same episodes for scale."""
-    from scorecard.simulator.baselines import GeodesicFollower
-
     from .checkpoint import load_agent
-    from .envs import set_sim_threads
+    from .envs import GeodesicFollower, set_sim_threads
 
     torch.set_num_threads(1)
     set_sim_threads(1)
@@ -264,7 +240,8 @@ def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs:
     for label, episode_set in runs:
         policy: Any = (AgentPolicy(agent, True, seed=seed) if label.startswith("agent")
                        else GeodesicFollower())
-        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim)
+        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
+                                         on_episode=on_episode)
         columns[label] = summarize([r.to_dict() for r in records])
     blank = {k: {"human_collisions"} for k in columns if "w/o" in k}
     table = ("Table I (ours): PPO-GRU baseline trained with crowd, deterministic actions; "

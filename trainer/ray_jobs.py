@@ -27,10 +27,9 @@ class JobRunner:
                 ) -> dict[str, Any]:
         """Episode records (dicts) of shard (i, n) of a plain checkpoint's evaluation."""
         import torch
-        from scorecard.simulator import get_episode_set
 
         from .checkpoint import load_agent
-        from .envs import set_sim_threads, sim_config
+        from .envs import get_episode_set, set_sim_threads, sim_config
         from .evaluate import AgentPolicy, play_episodes
 
         torch.set_num_threads(1)

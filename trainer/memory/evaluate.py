@@ -10,6 +10,7 @@ Settings (the columns of the paper's Tables II-V):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,14 +52,13 @@ def trained_buffer_of(checkpoint: str | Path) -> Path:
     return Path(checkpoint).parent / TRAINED_BUFFER_FILE
 
 
-def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
+def run_job(job: EvalJob, client: MemoryClient | None = None,
+            on_episode: Callable[[Any], None] | None = None) -> dict[str, Any]:
     """Play the job's episodes; returns summary (95% CIs), per-episode records, memory stats.
 
     `client` shares an open client (agents of one process); by default the job opens its own
-    at `job.memory`."""
-    from scorecard.simulator import get_episode_set
-
-    from ..envs import set_sim_threads, sim_config
+    at `job.memory`. `on_episode` sees each EpisodeRecord as its episode ends."""
+    from ..envs import get_episode_set, set_sim_threads, sim_config
 
     torch.set_num_threads(1)
     set_sim_threads(1)
@@ -69,10 +69,10 @@ def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
     memory_stats: dict[str, Any] = {}
     if job.setting == "baseline":
         policy: AgentPolicy = AgentPolicy(agent, deterministic=True)
-        records = play_episodes(policy, episodes, job.envs, sim_cfg)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
     elif job.setting == "context0":
         policy = MemoryPolicy(agent, None, None)
-        records = play_episodes(policy, episodes, job.envs, sim_cfg)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
     else:
         own = client is None
         mem = MemoryClient(job.memory, actor=job.agent_id) if own else client
@@ -84,7 +84,7 @@ def run_job(job: EvalJob, client: MemoryClient | None = None) -> dict[str, Any]:
             policy = MemoryPolicy(agent, mem, buffer, online=online, agent_id=job.agent_id)
             policy.maps = {e.episode_id: f"{e.map_family}-{e.map_seed}" for e in episodes}
             try:
-                records = play_episodes(policy, episodes, job.envs, sim_cfg)
+                records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
                 stats = mem.get_buffer(buffer)
                 memory_stats = {"buffer_size": stats.size, "online_stored": policy.stored,
                                 "queries": stats.queries_total}

@@ -96,9 +96,7 @@ def last_grad_norms(run_dir: str | Path) -> dict[str, float]:
 
 def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 50,
                      envs: int = 16) -> dict[str, float]:
-    from scorecard.simulator import get_episode_set
-
-    from ..envs import set_sim_threads, sim_config
+    from ..envs import get_episode_set, set_sim_threads, sim_config
 
     torch.set_num_threads(1)
     set_sim_threads(1)
