@@ -1,5 +1,9 @@
-"""The memory demo: a local service filled with real scorecards from an agent's episodes, queried,
-relabelled, inspected, then left open for the curator console."""
+"""`scorecard demo`, the memory demo: a local service filled with real scorecards from an agent's
+episodes, queried, relabelled, inspected, then left open for the curator console.
+
+The SDK, numpy and the agent are imported when the demo runs, so that mounting the command costs
+`scorecard --help` nothing.
+"""
 
 from __future__ import annotations
 
@@ -7,23 +11,48 @@ import secrets
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
-from rich.console import Console
-from rich.table import Table
+import typer
 
-from scorecard.client import MemoryClient
-from scorecard.client.local import local_service
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from scorecard.client import MemoryClient
 
 DEMO_CHECKPOINT = Path("checkpoints/memory/seed1/model.pt")  # a memory agent (paper defaults)
 DEMO_BUFFER = "demo"
 DEMO_AGENTS = 2
+
+app = typer.Typer(help="The memory demo.")
+
+
+@app.command("demo")
+def demo(
+    memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
+                                        "embedded:PATH, memory://.")] = "serve",  # fmt: skip
+    episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 8,
+    checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = DEMO_CHECKPOINT,
+    wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
+) -> None:
+    """The main demo: start the memory service, fill a buffer with the scorecards of a memory agent's
+    episodes (each with its scene), query it, relabel an entry, print stats, open the console."""
+    try:
+        run_memory_demo(memory, episodes, checkpoint, wait)
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
 
 
 def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path = DEMO_CHECKPOINT,
                     wait: bool = True, console: Console | None = None) -> str | None:
     """Fill, query, relabel, print stats; with `memory="serve"` end on the console's address and
     (with `wait`) keep the service up until Ctrl-C. Returns that address (None without a server)."""
+    from rich.console import Console
+
+    from scorecard.client import MemoryClient
+    from scorecard.client.local import local_service
+
     console = console or Console()
     if not Path(checkpoint).exists():
         raise FileNotFoundError(f"the demo plays a memory agent's checkpoint, not found: {checkpoint} "
@@ -71,6 +100,9 @@ def fill_from_episodes(mem: MemoryClient, buffer: str, checkpoint: Path, episode
 
 
 def _exercise(mem: MemoryClient, episodes: int, checkpoint: Path, console: Console) -> None:
+    import numpy as np
+    from rich.table import Table
+
     with mem:
         start = time.perf_counter()
         stored = fill_from_episodes(mem, DEMO_BUFFER, checkpoint, episodes)

@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-DEFAULT_PORT = 8750
+from .defaults import DEFAULT_PORT
 
 
 class Settings(BaseSettings):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -244,9 +244,11 @@ def sample_episode(
 
 
 def generate_set(
-    name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, episodes_per_map: int = 5
+    name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, episodes_per_map: int = 5,
+    on_episode: Callable[[Episode], None] | None = None,
 ) -> list[Episode]:
-    """Fixed evaluation set `id`, `ood` or `nocrowd` (deterministic in name, n, seed, config)."""
+    """Fixed evaluation set `id`, `ood` or `nocrowd` (deterministic in name, n, seed, config);
+    `on_episode` sees each episode as it is drawn (a progress bar)."""
     if name not in SET_NAMES:
         raise ValueError(f"unknown set {name!r}; choose from {SET_NAMES}")
     cfg = cfg or SimConfig()
@@ -265,6 +267,8 @@ def generate_set(
         ep = sample_episode(cfg, rng_geo, f"{name}-{seed}-{k:05d}", name, map_seed, beh, dens, params)
         ep.crowd_seed = int(rng_crowd.integers(2**31))
         out.append(ep)
+        if on_episode is not None:
+            on_episode(ep)
     return out
 
 

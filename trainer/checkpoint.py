@@ -36,9 +36,7 @@ def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, A
     dump_config(cfg, run_dir / "config.yaml")
     argv = list(sys.argv)
     if argv:  # never record this machine's paths: name the entry point, not where it lives
-        if argv[0].endswith("trainer/cli.py"):
-            argv[0] = "python -m scorecard.trainer.cli"
-        elif argv[0].endswith(("cli/main.py", "scorecard")):
+        if argv[0].endswith(("cli/main.py", "scorecard")):
             argv[0] = "scorecard"
         else:
             argv[0] = Path(argv[0]).name

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from scorecard.cli.main import serve_settings
+from scorecard.cli.serve import serve_settings
 from scorecard.service.api import create_app
 from scorecard.service.config import DEFAULT_PORT, Settings
 

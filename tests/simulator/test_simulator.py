@@ -503,22 +503,22 @@ def test_observation_frames() -> None:
 def test_cli_episodes_and_baselines(tmp_path) -> None:
     from typer.testing import CliRunner
 
-    from scorecard.simulator.cli import app
+    from scorecard.cli.main import app
 
-    r = CliRunner().invoke(app, ["episodes", "--out", str(tmp_path), "--n", "3", "--sets", "nocrowd"])
+    r = CliRunner().invoke(app, ["sim", "episodes", "--out", str(tmp_path), "--n", "3", "--sets", "nocrowd"])
     assert r.exit_code == 0, r.output
     eps, _ = load_episodes(tmp_path / "nocrowd_3_s0.json")
     assert len(eps) == 3
 
-    r = CliRunner().invoke(app, ["baselines", "--set-name", "nocrowd", "--n", "2", "--policies", "field_follower",
+    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "nocrowd", "--n", "2", "--policies", "field_follower",
                                  "--out", str(tmp_path / "b.json")])
     assert r.exit_code == 0, r.output
     assert list(json.loads((tmp_path / "b.json").read_text())) == ["field_follower@nocrowd"]
-    r = CliRunner().invoke(app, ["baselines", "--n", "2", "--policies", "follower,teleport"])
+    r = CliRunner().invoke(app, ["sim", "baselines", "--n", "2", "--policies", "follower,teleport"])
     assert r.exit_code != 0 and "teleport" in r.output
 
     # Per-episode records for `scorecard compare` (tests/trainer/test_evaluate.py pairs them).
-    r = CliRunner().invoke(app, ["baselines", "--set-name", "id", "--n", "3", "--num-envs", "3", "--policies",
+    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "id", "--n", "3", "--num-envs", "3", "--policies",
                                  "follower,field_follower", "--records-dir", str(tmp_path / "rec")])
     assert r.exit_code == 0, r.output
     follower = json.loads((tmp_path / "rec" / "follower.json").read_text())

@@ -30,7 +30,7 @@ from scorecard.client.local import free_loopback_port as free_port
 from scorecard.client.local import local_service
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.checkpoint import save_checkpoint
-from scorecard.trainer.cli import app
+from scorecard.cli.main import app
 from scorecard.trainer.cluster import connect
 from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
 from scorecard.trainer.config import TrainConfig

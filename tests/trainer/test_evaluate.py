@@ -34,15 +34,14 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
 
     from typer.testing import CliRunner
 
-    from scorecard.trainer.cli import app
+    from scorecard.cli.main import app
     res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "eval" / "id.json")])
     assert res.exit_code == 0 and "How the 4 episodes ended" in res.output
     res = CliRunner().invoke(app, ["outcomes", str(tmp_path / "model.pt")])
     assert res.exit_code == 2 and "Invalid value" in res.output  # a usage error, no traceback
 
     # `compare` pairs the agent with a scripted baseline on the same four episodes.
-    from scorecard.simulator.cli import app as sim_app
-    res = CliRunner().invoke(sim_app, ["baselines", "--set-name", "id", "--n", "4", "--num-envs", "2",
+    res = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "id", "--n", "4", "--num-envs", "2",
                                        "--policies", "follower", "--records-dir", str(tmp_path / "rec")])
     assert res.exit_code == 0, res.output
     res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),

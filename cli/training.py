@@ -1,4 +1,9 @@
-"""`scorecard train | eval | plot | table1` (mounted at the top level by `scorecard.cli`)."""
+"""`scorecard train | eval | compare | outcomes | plot | table1 | reproduce | fleet`: the agent's
+training and evaluation commands, mounted at the top level of the tree (cli/main.py).
+
+torch and the simulator are imported inside each command, so that mounting these costs
+`scorecard --help` nothing.
+"""
 
 from __future__ import annotations
 
@@ -7,23 +12,25 @@ from typing import Any
 
 import typer
 
+from scorecard.cli.progress import ProgressFlag, episode_bar
+
 app = typer.Typer(help="PPO-GRU navigation agent: training, evaluation, learning curves.",
                   no_args_is_help=True, pretty_exceptions_show_locals=False)
 
 
 @app.command()
 def train(
-    config: Path = typer.Argument(..., exists=True, help="YAML or TOML training config"),
-    set_: list[str] = typer.Option([], "--set", help="override, e.g. --set ppo.total_steps=1e5"),
-    run_dir: str | None = typer.Option(None, help="output directory (overrides run.run_dir)"),
-    seed: int | None = typer.Option(None, help="overrides run.seed"),
-    resume: bool = typer.Option(False, help="continue from RUN_DIR/last.pt if present"),
-    init_from: str | None = typer.Option(None, help="fine-tune from this checkpoint's weights"),
-    progress: bool = typer.Option(True, help="live progress bar"),
+    config: Path = typer.Argument(..., exists=True, help="YAML or TOML training config."),
+    set_: list[str] = typer.Option([], "--set", help="Override a config field, e.g. --set ppo.total_steps=1e5."),
+    run_dir: str | None = typer.Option(None, help="Output directory (overrides run.run_dir)."),
+    seed: int | None = typer.Option(None, help="Overrides run.seed."),
+    resume: bool = typer.Option(False, help="Continue from RUN_DIR/last.pt if present."),
+    init_from: str | None = typer.Option(None, help="Fine-tune from this checkpoint's weights."),
+    progress: bool = typer.Option(True, help="Live progress bar."),
 ) -> None:
     """Train the agent; writes config, meta, scalars.csv, last.pt and model.pt to the run dir."""
-    from .config import load_config
-    from .train import train as run_training
+    from scorecard.trainer.config import load_config
+    from scorecard.trainer.train import train as run_training
 
     overrides = list(set_)
     if run_dir is not None:
@@ -37,30 +44,30 @@ def train(
     typer.echo(f"{res.global_step} steps in {res.wall_time / 60:.1f} min -> {res.run_dir}")
 
 
-RayAddress = typer.Option(None, "--ray", help="run on Ray: the cluster's head host:port, "
+RayAddress = typer.Option(None, "--ray", help="Run on Ray: the cluster's head host:port, "
                           "auto (RAY_ADDRESS or a cluster on this machine), or local (start "
-                          "one here); see docs/cluster.md")
+                          "one here); see docs/cluster.md.")
 
 
 def _connect_ray(address: str | None) -> bool:
     if address is None:
         return False
-    from .cluster import connect
+    from scorecard.trainer.cluster import connect
 
     return connect(None if address == "local" else address)
 
 
 def _disconnect_ray(started: bool) -> None:
     if started:
-        from .cluster import disconnect
+        from scorecard.trainer.cluster import disconnect
 
         disconnect(started)
 
 
 def _sharded_job(job: Any, workers: int) -> dict[str, Any]:
     """A memory agent's evaluation split by episode over Ray actors, merged in set order."""
-    from .evaluate import summarize
-    from .ray_jobs import interleave, run_jobs
+    from scorecard.trainer.evaluate import summarize
+    from scorecard.trainer.ray_jobs import interleave, run_jobs
 
     parts = run_jobs([job.model_copy(update={"shard": (i, workers)}) for i in range(workers)])
     records = interleave([p["records"] for p in parts])
@@ -72,32 +79,33 @@ def _sharded_job(job: Any, workers: int) -> dict[str, Any]:
 
 @app.command("eval")
 def eval_(
-    checkpoint: Path = typer.Argument(..., exists=True),
-    episode_set: str = typer.Option("id", "--episode-set", "-e", help="id, ood or nocrowd"),
-    episodes: int | None = typer.Option(None, help="first N episodes of the set (default all)"),
-    envs: int = typer.Option(8, help="parallel worlds"),
-    deterministic: bool = typer.Option(True, "--deterministic/--sample", help="greedy or sampled"),
-    seed: int = typer.Option(0),
-    out: Path = typer.Option(Path("results/eval"), help="output directory"),
-    gifs: int = typer.Option(0, help="render the first N episodes to GIF"),
-    setting: str | None = typer.Option(None, help="memory agents: context0, trained, online "
-                                       "or both (default trained)"),
+    checkpoint: Path = typer.Argument(..., exists=True, help="A checkpoint (model.pt)."),
+    episode_set: str = typer.Option("id", "--episode-set", "-e", help="Episode set: id, ood or nocrowd."),
+    episodes: int | None = typer.Option(None, help="First N episodes of the set (default: 200)."),
+    envs: int = typer.Option(8, help="Parallel worlds."),
+    deterministic: bool = typer.Option(True, "--deterministic/--sample", help="Greedy or sampled actions."),
+    seed: int = typer.Option(0, help="Seed of the sampled actions."),
+    out: Path = typer.Option(Path("results/eval"), help="Output directory."),
+    gifs: int = typer.Option(0, help="Render the first N episodes to GIF."),
+    setting: str | None = typer.Option(None, help="Memory agents: context0, trained, online "
+                                       "or both (default: trained)."),
     memory: str = typer.Option("memory://", "--memory", "-m", envvar="SCORECARD_MEMORY",
-                               help="memory address for the memory settings"),
-    labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
+                               help="Memory address for the memory settings."),
+    labels: str = typer.Option("rule", help="Online labels: rule, value or sign_return."),
     set_sampling: str = typer.Option("standard", help="standard: the benchmark's maps and "
                                      "start/goal pairs; config: the checkpoint's own sampling "
-                                     "(e.g. its long-pairs curriculum)"),
-    sim_threads: int = typer.Option(1, min=1, help="simulator kernel threads; more than 1 "
-                                    "only pays on an otherwise idle machine"),
+                                     "(e.g. its long-pairs curriculum)."),
+    sim_threads: int = typer.Option(1, min=1, help="Simulator kernel threads; more than 1 "
+                                    "only pays on an otherwise idle machine."),
     ray: str | None = RayAddress,
-    workers: int = typer.Option(2, min=1, help="with --ray: actors the episodes are split over"),
+    workers: int = typer.Option(2, min=1, help="With --ray: actors the episodes are split over."),
+    progress: bool = ProgressFlag,
 ) -> None:
     """Evaluate a checkpoint on a fixed episode set; JSON + markdown with 95% CIs."""
     if set_sampling not in ("standard", "config"):
         raise typer.BadParameter("choose standard or config", param_hint="--set-sampling")
-    from .checkpoint import load_checkpoint
-    from .evaluate import evaluate_checkpoint, markdown_table, write_results
+    from scorecard.trainer.checkpoint import load_checkpoint
+    from scorecard.trainer.evaluate import evaluate_checkpoint, markdown_table, write_results
 
     has_memory = bool(load_checkpoint(checkpoint)["config"].get("memory", {}).get("enabled"))
     if not has_memory and setting not in (None, "baseline"):
@@ -111,22 +119,26 @@ def eval_(
                                  param_hint="--ray")
     started = _connect_ray(ray)
     try:
-        if has_memory:
-            from .memory.evaluate import EvalJob, run_job
-            from .memory.online import OnlineConfig
+        # Ray actors hand their records back at the end: a bar only for episodes played here.
+        with episode_bar(f"eval@{episode_set}", episodes or 200, progress and ray is None) as on_episode:
+            if has_memory:
+                from scorecard.trainer.memory.evaluate import EvalJob, run_job
+                from scorecard.trainer.memory.online import OnlineConfig
 
-            job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
-                          episode_set=episode_set, episodes=episodes or 200, envs=envs,
-                          memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
-            res = run_job(job) if ray is None else _sharded_job(job, workers)
-            name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
-            table = markdown_table({name: res["summary"]})
-            write_results(out, f"{episode_set}-{job.setting}", res, table)
-        else:
-            table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic,
-                                        seed, out, gifs, standard_set=set_sampling == "standard",
-                                        sim_threads=sim_threads,
-                                        ray_workers=workers if ray is not None else None)
+                job = EvalJob(checkpoint=str(checkpoint), setting=setting or "trained",  # type: ignore[arg-type]
+                              episode_set=episode_set, episodes=episodes or 200, envs=envs,
+                              memory=memory, online=OnlineConfig(labels=labels))  # type: ignore[arg-type]
+                res = (run_job(job, on_episode=on_episode) if ray is None
+                       else _sharded_job(job, workers))
+                name = f"{checkpoint.parent.name}@{episode_set}:{job.setting}"
+                table = markdown_table({name: res["summary"]})
+                write_results(out, f"{episode_set}-{job.setting}", res, table)
+            else:
+                table = evaluate_checkpoint(checkpoint, episode_set, episodes, envs, deterministic,
+                                            seed, out, gifs, standard_set=set_sampling == "standard",
+                                            sim_threads=sim_threads,
+                                            ray_workers=workers if ray is not None else None,
+                                            on_episode=on_episode)
     finally:
         _disconnect_ray(started)
     typer.echo(table)
@@ -135,12 +147,12 @@ def eval_(
 @app.command()
 def outcomes(
     results: list[Path] = typer.Argument(..., exists=True, dir_okay=False,
-                                         help="JSON files written by `scorecard eval`"),
+                                         help="JSON files written by `scorecard eval`."),
 ) -> None:
     """How the episodes of evaluation results ended: success, STOP away from the goal, time-out."""
     from scorecard.simulator.metrics import format_outcomes
 
-    from .evaluate import count_outcomes
+    from scorecard.trainer.evaluate import count_outcomes
 
     for path in results:
         typer.echo(f"{path}: {format_outcomes(count_outcomes(_read_results(path, 'RESULTS')['records']))}")
@@ -148,19 +160,19 @@ def outcomes(
 
 @app.command()
 def compare(
-    first: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON with per-episode records"),
-    second: Path = typer.Argument(..., exists=True, dir_okay=False, help="results JSON on the same episodes"),
-    metric: list[str] = typer.Option([], "--metric", help="metrics to compare: any numeric field of the "
+    first: Path = typer.Argument(..., exists=True, dir_okay=False, help="Results JSON with per-episode records."),
+    second: Path = typer.Argument(..., exists=True, dir_okay=False, help="Results JSON on the same episodes."),
+    metric: list[str] = typer.Option([], "--metric", help="Metrics to compare: any numeric field of the "
                                      "records, e.g. steps (default: success, spl, sct, human_collisions, "
-                                     "env_collisions, time_s)"),
-    resamples: int = typer.Option(2000, min=100, help="bootstrap resamples for the ratio's interval"),
-    names: str = typer.Option("", help="column names FIRST,SECOND (default: the baseline's name or the "
-                              "checkpoint's folder)"),
-    by_outcome: bool = typer.Option(False, help="also split each metric's difference by which of the two "
-                                    "succeeded"),
+                                     "env_collisions, time_s)."),
+    resamples: int = typer.Option(2000, min=100, help="Bootstrap resamples for the ratio's interval."),
+    names: str = typer.Option("", help="Column names FIRST,SECOND (default: the baseline's name or the "
+                              "checkpoint's folder)."),
+    by_outcome: bool = typer.Option(False, help="Also split each metric's difference by which of the two "
+                                    "succeeded."),
     also: list[Path] = typer.Option([], "--also", exists=True, dir_okay=False,
-                                    help="more runs of FIRST's recipe (other seeds) on the same episodes: "
-                                    "FIRST's value per episode becomes the mean over all its files"),
+                                    help="More runs of FIRST's recipe (other seeds) on the same episodes: "
+                                    "FIRST's value per episode becomes the mean over all its files."),
 ) -> None:
     """Two policies on the same episodes, paired: FIRST - SECOND per episode with a 95% t interval,
     and FIRST / SECOND of the means with a bootstrap 95% interval. Takes `scorecard eval` output or
@@ -168,7 +180,7 @@ def compare(
     from scorecard.simulator.metrics import (PAIRED, format_by_outcome, format_paired, paired_by_outcome,
                                              paired_difference_of_runs)
 
-    from .evaluate import episode_records
+    from scorecard.trainer.evaluate import episode_records
 
     if also and by_outcome:
         raise typer.BadParameter("--by-outcome splits by which policy succeeded, and a mean over runs "
@@ -221,53 +233,57 @@ def _read_results(path: Path, hint: str) -> dict:
 
 @app.command()
 def plot(
-    run_dirs: list[Path] = typer.Argument(..., help="one or more run directories"),
-    out: Path = typer.Option(Path("learning_curves.png")),
-    window: int = typer.Option(5, help="moving-average window (updates)"),
+    run_dirs: list[Path] = typer.Argument(..., help="One or more run directories."),
+    out: Path = typer.Option(Path("learning_curves.png"), help="PNG to write."),
+    window: int = typer.Option(5, help="Moving-average window (updates)."),
 ) -> None:
     """Draw learning curves (return, SR, collisions, losses) from scalars.csv to PNG."""
-    from .plots import plot_runs
+    from scorecard.trainer.plots import plot_runs
 
     typer.echo(str(plot_runs(list(run_dirs), out, window=window)))
 
 
 @app.command()
 def table1(
-    checkpoint: Path = typer.Argument(..., exists=True),
-    episodes: int | None = typer.Option(None, help="first N episodes of each set"),
-    envs: int = typer.Option(8),
-    seed: int = typer.Option(0),
-    out: Path = typer.Option(Path("results/table1")),
-    baseline: bool = typer.Option(True, help="add the scripted geodesic follower for scale"),
+    checkpoint: Path = typer.Argument(..., exists=True, help="A checkpoint (model.pt)."),
+    episodes: int | None = typer.Option(None, help="First N episodes of each set (default: 200)."),
+    envs: int = typer.Option(8, help="Parallel worlds."),
+    seed: int = typer.Option(0, help="Seed of the agent's action sampling."),
+    out: Path = typer.Option(Path("results/table1"), help="Output directory."),
+    baseline: bool = typer.Option(True, help="Add the scripted geodesic follower for scale."),
+    progress: bool = ProgressFlag,
 ) -> None:
     """Paper Table I: the crowd-trained baseline evaluated without and with crowd."""
-    from .evaluate import table_one
+    from scorecard.trainer.evaluate import table_one
 
-    typer.echo(table_one(checkpoint, episodes, envs, seed, out, baseline))
+    columns = 4 if baseline else 2
+    with episode_bar("table1", (episodes or 200) * columns, progress) as on_episode:
+        table = table_one(checkpoint, episodes, envs, seed, out, baseline, on_episode=on_episode)
+    typer.echo(table)
 
 
 MemoryAddress = typer.Option("serve", "--memory", "-m", envvar="SCORECARD_MEMORY",
-                             help="serve (start a local memory service), http://host:port, "
-                             "embedded:PATH or memory://")
+                             help="Memory address: serve (start a local memory service), "
+                             "http://host:port, embedded:PATH or memory://.")
 
 
 @app.command()
 def reproduce(
-    mode: str = typer.Option("quick", help="quick (README demo, minutes) or full (all tables)"),
+    mode: str = typer.Option("quick", help="quick (README demo, minutes) or full (all tables)."),
     memory: str = MemoryAddress,
-    episodes: int | None = typer.Option(None, help="episodes per seed and column "
-                                        "(default: quick 200, full 500)"),
-    seeds: str | None = typer.Option(None, help="comma-separated seeds (default: quick 1, full 1,2,3)"),
-    workers: int = typer.Option(2, help="evaluation processes side by side"),
-    out: Path | None = typer.Option(None, help="output directory (default results/<mode>)"),
-    checkpoints: Path = typer.Option(Path("checkpoints"), help="where the shipped runs are"),
-    progress: bool = typer.Option(True),
-    tables: str | None = typer.Option(None, help="comma-separated table names, only these "
-                                      "(table2, table3, table4, table5, table2_boost, ...)"),
+    episodes: int | None = typer.Option(None, help="Episodes per seed and column "
+                                        "(default: quick 200, full 500)."),
+    seeds: str | None = typer.Option(None, help="Comma-separated seeds (default: quick 1, full 1,2,3)."),
+    workers: int = typer.Option(2, help="Evaluation processes side by side."),
+    out: Path | None = typer.Option(None, help="Output directory (default: results/<mode>)."),
+    checkpoints: Path = typer.Option(Path("checkpoints"), help="Where the shipped runs are."),
+    progress: bool = typer.Option(True, help="Live progress bar."),
+    tables: str | None = typer.Option(None, help="Comma-separated table names, only these "
+                                      "(table2, table3, table4, table5, table2_boost, ...)."),
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/."""
-    from .reproduce import MODES, check_table_names, reproduce as run
+    from scorecard.trainer.reproduce import MODES, check_table_names, reproduce as run
 
     if mode not in MODES:
         raise typer.BadParameter(f"mode must be one of {sorted(MODES)}", param_hint="--mode")
@@ -286,20 +302,20 @@ def reproduce(
 @app.command()
 def fleet(
     checkpoint: Path = typer.Argument(Path("checkpoints/memory/seed1/model.pt"), exists=True,
-                                      help="a memory agent checkpoint"),
-    agents: int = typer.Option(2, min=1, help="agents (robots) sharing one buffer"),
-    episodes: int = typer.Option(40, min=1, help="episodes in all, split across the agents"),
-    episode_set: str = typer.Option("ood", "--episode-set", "-e"),
+                                      help="A memory agent's checkpoint."),
+    agents: int = typer.Option(2, min=1, help="Agents (robots) sharing one buffer."),
+    episodes: int = typer.Option(40, min=1, help="Episodes in all, split across the agents."),
+    episode_set: str = typer.Option("ood", "--episode-set", "-e", help="Episode set: id, ood or nocrowd."),
     memory: str = MemoryAddress,
     buffer_mode: str = typer.Option("online", help="online (start empty) or both (start from "
-                                    "the checkpoint's trained buffer)"),
-    labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
-    envs: int = typer.Option(8, help="parallel worlds per agent"),
+                                    "the checkpoint's trained buffer)."),
+    labels: str = typer.Option("rule", help="Online labels: rule, value or sign_return."),
+    envs: int = typer.Option(8, help="Parallel worlds per agent."),
     ray: str | None = RayAddress,
 ) -> None:
     """Several agents filling and reading one online buffer; per-agent and fleet metrics.
     With --ray every agent is a Ray actor; they reach the buffer over HTTP."""
-    from .memory.fleet import run_fleet
+    from scorecard.trainer.memory.fleet import run_fleet
 
     if buffer_mode not in ("online", "both"):
         raise typer.BadParameter("online or both", param_hint="--buffer-mode")
