@@ -83,6 +83,13 @@ def test_the_trainer_reaches_the_simulator_through_one_module() -> None:
     assert _imports(imports_of(SIMULATOR_GATE), "scorecard.simulator")
 
 
+def test_the_gate_exports_what_it_lists() -> None:
+    from scorecard.trainer import envs
+
+    missing = [name for name in envs.__all__ if getattr(envs, name, None) is None]
+    assert not missing, missing
+
+
 def test_the_import_scan_sees_every_spelling() -> None:
     """The rules above hold only if the scan catches each way of spelling an import."""
     spellings = ["import scorecard.simulator", "from scorecard.simulator.metrics import aggregate",
