@@ -81,12 +81,12 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
 
 
 def test_defaults_name_the_release_models():
-    from scorecard.trainer import cli as trainer_cli
+    from scorecard.cli import demo as demo_cli
+    from scorecard.cli import training as trainer_cli
 
     paper = model_path(DEFAULT_MODEL)
     for command in (trainer_cli.eval_, trainer_cli.table1):
         assert inspect.signature(command).parameters["checkpoint"].default.default == paper
-    demo = next(c for c in app.registered_commands if c.name == "demo").callback
-    assert inspect.signature(demo).parameters["checkpoint"].default == DEMO_MEMORY_AGENT
+    assert inspect.signature(demo_cli.demo).parameters["checkpoint"].default == DEMO_MEMORY_AGENT
     assert inspect.signature(trainer_cli.fleet).parameters["checkpoint"].default.default == DEMO_MEMORY_AGENT
     assert (ROOT / DEMO_MEMORY_AGENT).is_file()
