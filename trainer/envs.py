@@ -31,14 +31,16 @@ __all__ = [
     "sensor_layout", "set_sim_threads", "sim_config", "training_sim_overrides",
     # the simulator's own, re-exported
     "EpisodeRecord", "GeodesicFollower", "aggregate", "format_columns", "format_evaluation", "get_episode_set",
-    "make_vector_env", "outcomes", "records_from_dicts", "render_world", "run_episodes", "write_animation",
+    "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_from_dicts", "render_world",
+    "run_episodes", "write_animation",
 ]
 
 # Re-exported name -> the simulator module that defines it (imported on first access).
 _FROM_SIMULATOR = {
     "GeodesicFollower": "baselines", "get_episode_set": "episodes",
     "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
-    "outcomes": "metrics", "records_from_dicts": "metrics",
+    "outcomes": "metrics", "records_from_dicts": "metrics", "format_paired": "metrics",
+    "paired_difference": "metrics",
     "render_world": "render", "write_animation": "render",
     "make_vector_env": "vector_env", "run_episodes": "vector_env",
 }

@@ -304,8 +304,7 @@ PAIRED_METRICS = ("success", "spl", "human_collisions", "env_collisions")
 def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]) -> str:
     """The table's paired comparisons: per-episode differences of two columns, each seed of
     one against the same seed of the other on the same episodes, pooled over seeds."""
-    from scorecard.simulator.metrics import format_paired, paired_difference
-
+    from .envs import format_paired, paired_difference
     from .evaluate import episode_records
 
     def pooled(label: str) -> dict[int, list[dict[str, Any]]]:
