@@ -296,9 +296,23 @@ def fleet(
     labels: str = typer.Option("rule", help="online labels: rule, value or sign_return"),
     envs: int = typer.Option(8, help="parallel worlds per agent"),
     ray: str | None = RayAddress,
+    compare: bool = typer.Option(False, "--compare", help="compare, on the same episodes, the "
+                                 "shared buffer, one buffer per robot and no online memory: a "
+                                 "learning curve against the episode index, and paired differences"),
+    block: int | None = typer.Option(None, min=1, help="with --compare: episodes per point of the "
+                                     "curve (default agents x envs)"),
+    control: str | None = typer.Option(None, help="with --compare: the no-online-memory arm, "
+                                       "context0 or trained (default: the buffer the other arms "
+                                       "start from, read-only: context0 for online, trained for both)"),
+    out: Path = typer.Option(Path("results/fleet_compare"), help="with --compare: where "
+                             "fleet_compare.json, .md and .png go"),
+    json_: bool = typer.Option(False, "--json", help="with --compare: print the JSON summary "
+                               "(set-up, curve, paired differences) instead of markdown"),
 ) -> None:
     """Several agents filling and reading one online buffer; per-agent and fleet metrics.
-    With --ray every agent is a Ray actor; they reach the buffer over HTTP."""
+    With --ray every agent is a Ray actor; they reach the buffer over HTTP. With --compare,
+    the same robots also play the same episodes each with its own buffer and without online
+    memory (see docs/fleet-and-curators.md)."""
     from .memory.fleet import run_fleet
 
     if buffer_mode not in ("online", "both"):
@@ -306,8 +320,32 @@ def fleet(
     if ray is not None and not memory.startswith(("serve", "http://", "https://")):
         raise typer.BadParameter("Ray actors share a buffer over HTTP only: serve or "
                                  "http://host:port", param_hint="--memory")
+    if control not in (None, "context0", "trained"):
+        raise typer.BadParameter("context0 or trained", param_hint="--control")
+    if not compare and (block is not None or control is not None or json_):
+        raise typer.BadParameter("--block, --control and --json go with --compare")
+    if compare and episodes < agents:
+        raise typer.BadParameter(f"{episodes} episodes cannot give each of {agents} agents one",
+                                 param_hint="--episodes")
     started = _connect_ray(ray)
     try:
+        if compare:
+            from .memory.fleet_compare import run_fleet_compare
+            from .memory.fleet_report import report_markdown, write_report
+
+            payload = run_fleet_compare(str(checkpoint), agents, episodes, episode_set, memory,
+                                        buffer_mode, labels, envs, block, control,  # type: ignore[arg-type]
+                                        ray_actors=ray is not None)
+            paths = write_report(payload, out)
+            if json_:
+                import json
+
+                brief = {k: payload[k] for k in ("setup", "curve", "paired", "summary", "wall_s")}
+                typer.echo(json.dumps(brief, indent=1))
+            else:
+                typer.echo(report_markdown(payload))
+                typer.echo(f"-> {paths['json']}, {paths['md']}, {paths['png']}")
+            return
         res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
                         labels, envs, ray_actors=ray is not None)
     finally:
@@ -317,6 +355,45 @@ def fleet(
     typer.echo(res["table"])
     typer.echo(f"shared buffer: {b['size']} entries, {b['inserted_total']} inserted, "
                f"{b['queries_total']} queries; by agent: {b['by_agent']}")
+
+
+@app.command("curate-effect")
+def curate_effect(
+    checkpoint: Path = typer.Argument(Path("checkpoints/memory/seed1/model.pt"), exists=True,
+                                      help="a memory agent checkpoint with its trained buffer"),
+    episode_set: str = typer.Option("id", "--episode-set", "-e"),
+    episodes: int = typer.Option(16, min=1, help="episodes recorded, and played again relabelled"),
+    envs: int = typer.Option(8, min=1, help="parallel worlds"),
+    memory: str = MemoryAddress,
+    near: float = typer.Option(1.0, help="the situation: nearest observed person within this "
+                               "distance (m, centre to centre)"),
+    select: str = typer.Option("retrieved", help="retrieved: the entries the situation's queries "
+                               "retrieved; scene: the entries whose own scene has a person that near"),
+    q: float = typer.Option(-1.0, help="the curator's label for them, in [-1, 1]"),
+    replay_restored: bool = typer.Option(True, help="play the episodes once more after restoring"),
+    out: Path = typer.Option(Path("results/curate_effect"), help="where curate_effect.json and .md go"),
+    json_: bool = typer.Option(False, "--json", help="print the JSON payload instead of markdown"),
+) -> None:
+    """A curator relabels (q = -1 by default) the entries retrieved passing close to people, through
+    the service's relabel call; the agent's greedy choices at the same states before and after
+    (how often, which direction), the same episodes replayed, then the labels restored (the
+    choices must come back exactly). JSON + markdown with 95% intervals."""
+    import json
+
+    from .evaluate import write_results
+    from .memory.curate_effect import curate_effect as run, curate_markdown
+
+    if select not in ("retrieved", "scene"):
+        raise typer.BadParameter("retrieved or scene", param_hint="--select")
+    if not -1.0 <= q <= 1.0:
+        raise typer.BadParameter(f"a label lies in [-1, 1], got {q}", param_hint="--q")
+    if near <= 0:
+        raise typer.BadParameter(f"a distance in metres above 0, got {near}", param_hint="--near")
+    payload = run(str(checkpoint), episode_set, episodes, envs, memory, near, select, q,  # type: ignore[arg-type]
+                  replay_restored)
+    text = curate_markdown(payload)
+    write_results(out, "curate_effect", payload, text)
+    typer.echo(json.dumps(payload, indent=1) if json_ else text)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import nullcontext
 from multiprocessing import get_context
 from typing import Any
@@ -23,6 +23,30 @@ from ..evaluate import markdown_table, summarize
 from .deploy import BufferMode, open_eval_buffer
 from .evaluate import EvalJob, run_job, trained_buffer_of
 from .online import OnlineConfig
+
+
+def run_robots(jobs: list[EvalJob], address: str, client: MemoryClient, ray_actors: bool = False,
+               pool: Executor | None = None, processes: bool = True) -> list[dict[str, Any]]:
+    """Play the robots' jobs side by side, results in job order: over HTTP each robot is a
+    process (or a Ray actor; with `processes=False` a thread with its own HTTP client),
+    embedded they are threads sharing `client`'s engine. `pool`: a process pool to reuse (one
+    spawn for several runs of the same robots)."""
+    kind, _ = parse_address(address)
+    if ray_actors:
+        if kind != "http":
+            raise ValueError(f"Ray actors cannot share the embedded buffer {address!r}: "
+                             "use the memory service (serve or http://host:port)")
+        from ..ray_jobs import run_jobs
+
+        return run_jobs(jobs)
+    if kind == "http" and processes:
+        if pool is not None:
+            return list(pool.map(run_job, jobs))
+        with ProcessPoolExecutor(len(jobs), mp_context=get_context("spawn")) as own:
+            return list(own.map(run_job, jobs))
+    shared = client if kind != "http" else None  # embedded: one engine, so one client
+    with ThreadPoolExecutor(len(jobs)) as threads:
+        return list(threads.map(lambda j: run_job(j, shared), jobs))
 
 
 def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set: str = "ood",
@@ -37,7 +61,6 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
     start = time.time()
     server = local_service() if memory == "serve" else nullcontext(memory)
     with server as address:
-        kind, _ = parse_address(address)
         agent, _, _ = load_agent(checkpoint)
         buffer = f"fleet-{mode}-{uuid.uuid4().hex[:8]}"
         with MemoryClient(address, actor="fleet") as mem:
@@ -46,19 +69,7 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
                             episodes=episodes, envs=envs, memory=address, buffer=buffer,
                             online=OnlineConfig(labels=labels),  # type: ignore[arg-type]
                             agent_id=f"robot-{i}", shard=(i, agents)) for i in range(agents)]
-            if ray_actors:
-                if kind != "http":
-                    raise ValueError(f"Ray actors cannot share the embedded buffer {address!r}: "
-                                     "use the memory service (serve or http://host:port)")
-                from ..ray_jobs import run_jobs
-
-                results = run_jobs(jobs)
-            elif kind == "http":
-                with ProcessPoolExecutor(agents, mp_context=get_context("spawn")) as pool:
-                    results = list(pool.map(run_job, jobs))
-            else:  # one process: the agents share this client's engine
-                with ThreadPoolExecutor(agents) as pool:
-                    results = list(pool.map(lambda j: run_job(j, mem), jobs))
+            results = run_robots(jobs, address, mem, ray_actors)
             stats = mem.get_buffer(buffer)
             mem.delete_buffer(buffer)
     columns = {j.agent_id: r["summary"] for j, r in zip(jobs, results)}

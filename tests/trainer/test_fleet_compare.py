@@ -1,0 +1,82 @@
+"""`scorecard fleet --compare`: shared buffer, own buffers and no online memory on the same
+episodes, against a real memory service on loopback (a tiny untrained agent, short episodes)."""
+
+import json
+
+import torch
+from typer.testing import CliRunner
+
+from scorecard.trainer.cli import app
+
+
+def tiny_memory_checkpoint(tmp_path, max_steps=30):
+    """An untrained small memory agent on the real simulator, episodes cut at `max_steps`."""
+    from scorecard.simulator import make_vector_env
+    from scorecard.trainer.agent import Agent
+    from scorecard.trainer.checkpoint import save_checkpoint
+    from scorecard.trainer.config import TrainConfig
+    from scorecard.trainer.envs import obs_dims
+
+    cfg = TrainConfig.model_validate({
+        "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
+        "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6},
+        "env": {"sim": {"max_steps": max_steps}}})
+    dims = obs_dims(make_vector_env(1))
+    torch.manual_seed(0)
+    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
+    with torch.no_grad():
+        agent.actor.bias[0] = -10.0  # no early STOP: every episode stores online entries
+    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+
+
+def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):
+    from scorecard.simulator import get_episode_set
+    from scorecard.simulator.metrics import wilson
+    from scorecard.trainer.envs import sim_config
+    from scorecard.trainer.memory.fleet_compare import run_fleet_compare
+    from scorecard.trainer.memory.fleet_report import write_report
+
+    ckpt = tiny_memory_checkpoint(tmp_path)
+    res = run_fleet_compare(str(ckpt), robots=2, episodes=4, episode_set="ood", memory=server.url,
+                            envs=1, block=2, processes=False)  # robots: threads, own clients
+    expected = [e.episode_id for e in get_episode_set("ood", 4, 0, sim_config({"max_steps": 30}))]
+    assert res["episode_ids"] == expected
+    for arm in ("shared", "own", "none"):
+        assert [r["episode_id"] for r in res["records"][arm]] == expected, arm
+    assert res["setup"]["control"] == "context0" and res["setup"]["memory_kind"] == "http"
+    # Shared: one buffer on the service holding both robots' entries, read by both.
+    shared = res["memory"]["shared"]
+    robots = shared["robots"]
+    assert shared["buffer"]["by_agent"] == {r: robots[r]["online_stored"] for r in ("robot-0", "robot-1")}
+    assert all(robots[r]["online_stored"] > 0 for r in robots)
+    assert shared["buffer"]["size"] == sum(v["online_stored"] for v in robots.values())
+    # Own: each robot's buffer holds its own entries only.
+    for stats in res["memory"]["own"]["robots"].values():
+        assert stats["online_stored"] > 0 and stats["buffer_size"] == stats["online_stored"]
+    assert all(not s for s in res["memory"]["none"]["robots"].values())  # no buffer at all
+    # The curve: blocks of 2 episodes in set order, Wilson intervals for success.
+    for arm, points in res["curve"].items():
+        assert [(p["first"], p["last"], p["n"]) for p in points] == [(0, 1, 2), (2, 3, 2)]
+        wins = sum(r["success"] for r in res["records"][arm][:2])
+        assert points[0]["success"]["ci95"] == wilson(wins, 2)
+        hc = [r["human_collisions"] for r in res["records"][arm][2:]]
+        assert points[1]["human_collisions"]["mean"] == sum(hc) / 2
+    assert set(res["paired"]) == {"shared-own", "shared-none", "own-none"}
+    assert all(row["n"] == 4 for rows in res["paired"].values() for row in rows)
+    paths = write_report(res, tmp_path / "out")
+    assert paths["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads(paths["json"].read_text())["episode_ids"] == expected
+    text = paths["md"].read_text()
+    assert "| 0-1 | 2 |" in text and "shared buffer - own buffers" in text
+
+
+def test_fleet_compare_options_are_checked_before_anything_runs(tmp_path):
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"")
+    runner = CliRunner()
+    res = runner.invoke(app, ["fleet", str(ckpt), "--block", "4"])
+    assert res.exit_code == 2 and "--compare" in res.output
+    res = runner.invoke(app, ["fleet", str(ckpt), "--compare", "--control", "baseline"])
+    assert res.exit_code == 2 and "context0 or trained" in res.output
+    res = runner.invoke(app, ["fleet", str(ckpt), "--compare", "--agents", "4", "--episodes", "3"])
+    assert res.exit_code == 2 and "each of 4 agents" in res.output

@@ -1,0 +1,134 @@
+"""A fleet's learning curve without gradient steps, and its report: success and human
+collisions against the episode index, per arm (shared buffer, own buffers, no online memory),
+with 95% intervals, the arms' paired differences over all episodes, as JSON, markdown and PNG.
+
+The episode index is the episode's position in the set: with N robots, robot i plays episodes
+i, i + N, ... in that order, so a block of N * k episodes is k episodes of every robot.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ARM_LABELS = {"shared": "shared buffer", "own": "own buffers", "none": "no online memory"}
+CURVE_METRICS = ("success", "human_collisions")
+PAIRED_METRICS = ("success", "human_collisions", "spl")
+PAIRS = (("shared", "own"), ("shared", "none"), ("own", "none"))
+
+
+def learning_curve(records: list[dict[str, Any]], block: int) -> list[dict[str, Any]]:
+    """Per block of `block` episodes (in set order): the first and last index, n, the success
+    rate with a Wilson 95% interval and the mean human collisions with a Student-t one."""
+    from scorecard.simulator.metrics import t_interval, wilson
+
+    if block < 1:
+        raise ValueError(f"block must be at least 1 episode, got {block}")
+    points = []
+    for first in range(0, len(records), block):
+        part = records[first:first + block]
+        wins = sum(bool(r["success"]) for r in part)
+        hc = np.array([float(r["human_collisions"]) for r in part])
+        points.append({"first": first, "last": first + len(part) - 1, "n": len(part),
+                       "success": {"mean": wins / len(part), "ci95": wilson(wins, len(part))},
+                       "human_collisions": {"mean": float(hc.mean()), "ci95": t_interval(hc)}})
+    return points
+
+
+def paired_rows(arms: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
+    """`a - b` per episode with a paired t 95% interval, for each pair of arms that both ran."""
+    from scorecard.simulator.metrics import paired_difference
+
+    from ..evaluate import episode_records
+
+    out = {}
+    for a, b in PAIRS:
+        if a in arms and b in arms:
+            ra, rb = episode_records(arms[a]), episode_records(arms[b])
+            out[f"{a}-{b}"] = [paired_difference(ra, rb, key) for key in PAIRED_METRICS]
+    return out
+
+
+def _cell(point: dict[str, Any], key: str) -> str:
+    scale = 100.0 if key == "success" else 1.0
+    lo, hi = point[key]["ci95"]
+    return f"{point[key]['mean'] * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]"
+
+
+def curve_markdown(curves: dict[str, list[dict[str, Any]]]) -> str:
+    """One row per block, one column per arm and metric: "mean [95% CI]" (SR in %)."""
+    arms = list(curves)
+    head = " | ".join(f"{'SR (%)' if k == 'success' else '#HC'} {ARM_LABELS.get(a, a)}"
+                      for k in CURVE_METRICS for a in arms)
+    lines = [f"| episodes | n | {head} |", "|---|---|" + "---|" * (len(arms) * len(CURVE_METRICS))]
+    for i, point in enumerate(curves[arms[0]]):
+        cells = [_cell(curves[a][i], k) for k in CURVE_METRICS for a in arms]
+        lines.append(f"| {point['first']}-{point['last']} | {point['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def report_markdown(payload: dict[str, Any]) -> str:
+    """The whole comparison as markdown: set-up, summary table, curve, paired differences."""
+    from scorecard.simulator.metrics import format_paired
+
+    s = payload["setup"]
+    text = [f"Fleet of {s['robots']} robots, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` "
+            f"episodes (the same list in every arm), {s['envs']} worlds per robot, buffer mode "
+            f"`{s['buffer_mode']}`, labels `{s['labels']}`, control `{s['control']}`; "
+            f"memory over {s['memory_kind']}. Blocks of {s['block']} episodes.", "",
+            payload["table"], "Learning curve (no gradient step; episode index = position in the set):", "",
+            curve_markdown(payload["curve"])]
+    for pair, rows in payload["paired"].items():
+        a, b = pair.split("-")
+        text += [f"Paired, {ARM_LABELS[a]} - {ARM_LABELS[b]}, over all episodes:", "",
+                 format_paired(rows, a, b), ""]
+    return "\n".join(text)
+
+
+def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title: str = "") -> Path:
+    """Success and human collisions against the episode index, one line per arm with its
+    95% interval as a band (matplotlib, headless)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key in zip(axes, CURVE_METRICS):
+        scale = 100.0 if key == "success" else 1.0
+        for arm, points in curves.items():
+            x = [(p["first"] + p["last"]) / 2 for p in points]
+            y = np.array([p[key]["mean"] for p in points]) * scale
+            lo = np.array([p[key]["ci95"][0] for p in points]) * scale
+            hi = np.array([p[key]["ci95"][1] for p in points]) * scale
+            ax.plot(x, y, marker="o", label=ARM_LABELS.get(arm, arm))
+            ax.fill_between(x, lo, hi, alpha=0.15)
+        ax.set_xlabel("episode index (position in the set)")
+        ax.set_ylabel("success rate (%)" if key == "success" else "human collisions per episode")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "fleet_compare"
+                 ) -> dict[str, Path]:
+    """NAME.json (everything, per-episode records included), NAME.md and NAME.png."""
+    from ..evaluate import write_results
+
+    out = Path(out_dir)
+    paths = {"json": out / f"{name}.json", "md": out / f"{name}.md", "png": out / f"{name}.png"}
+    write_results(out, name, payload, report_markdown(payload))
+    s = payload["setup"]
+    plot_curves(payload["curve"], paths["png"],
+                title=f"{s['robots']} robots, {s['episodes']} {s['episode_set']} episodes, no gradient step")
+    return paths
+
