@@ -372,7 +372,8 @@ def curate_effect(
     q: float = typer.Option(-1.0, help="the curator's label for them, in [-1, 1]"),
     replay_restored: bool = typer.Option(True, help="play the episodes once more after restoring"),
     out: Path = typer.Option(Path("results/curate_effect"), help="where curate_effect.json and .md go"),
-    json_: bool = typer.Option(False, "--json", help="print the JSON payload instead of markdown"),
+    json_: bool = typer.Option(False, "--json", help="print the JSON payload (without the "
+                               "per-episode records) instead of markdown"),
 ) -> None:
     """A curator relabels (q = -1 by default) the entries retrieved passing close to people, through
     the service's relabel call; the agent's greedy choices at the same states before and after
@@ -393,7 +394,8 @@ def curate_effect(
                   replay_restored)
     text = curate_markdown(payload)
     write_results(out, "curate_effect", payload, text)
-    typer.echo(json.dumps(payload, indent=1) if json_ else text)
+    brief = {k: v for k, v in payload.items() if k != "records"}  # the records stay in the file
+    typer.echo(json.dumps(brief, indent=1) if json_ else text)
 
 
 if __name__ == "__main__":

@@ -219,8 +219,8 @@ def curate_markdown(p: dict[str, Any]) -> str:
              f"trained buffer ({s['buffer_size']} entries) on the memory service ({s['memory_kind']}).", "",
              f"Situation: nearest observed person within {s['near_m']:g} m: {d['close_to_people']} of "
              f"{d['recorded']} recorded decisions. Curator: q = {s['q']:g} for the {e['relabelled']} entries "
-             f"{s['select']} there ({e['label_changed']} had another label; old mean q {e['old_q_mean']:.3f}, "
-             f"{e['old_q_negative']} already negative).", "",
+             f"{s['select']} there (their old labels: mean {e['old_q_mean']:.3f}, {e['old_q_negative']} negative, "
+             f"{e['label_changed']} other than {s['q']:g}).", "",
              "| greedy action changed, same states | count / n [95% CI] |", "|---|---|",
              f"| close to people | {_pct(p['action_changed']['close_to_people'])} |",
              f"| elsewhere | {_pct(p['action_changed']['elsewhere'])} |", ""]
