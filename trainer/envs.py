@@ -32,7 +32,7 @@ __all__ = [
     # the simulator's own, re-exported
     "EpisodeRecord", "GeodesicFollower", "aggregate", "format_columns", "format_evaluation", "get_episode_set",
     "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_from_dicts", "render_world",
-    "run_episodes", "write_animation",
+    "run_episodes", "t_interval", "wilson", "write_animation", "STOP",
 ]
 
 # Re-exported name -> the simulator module that defines it (imported on first access).
@@ -40,7 +40,7 @@ _FROM_SIMULATOR = {
     "GeodesicFollower": "baselines", "get_episode_set": "episodes",
     "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
     "outcomes": "metrics", "records_from_dicts": "metrics", "format_paired": "metrics",
-    "paired_difference": "metrics",
+    "paired_difference": "metrics", "t_interval": "metrics", "wilson": "metrics", "STOP": "robot",
     "render_world": "render", "write_animation": "render",
     "make_vector_env": "vector_env", "run_episodes": "vector_env",
 }
