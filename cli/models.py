@@ -16,9 +16,9 @@ import typer
 
 MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints/
 DEFAULT_MODEL = "navigator"  # the best paper-faithful model: the default wherever one is needed
-# The memory agent that the demo and `scorecard fleet` play (a memory agent with the paper's
-# recipe); change it here when a memory agent joins the release models.
-DEMO_MEMORY_AGENT = Path("checkpoints/memory/seed1/model.pt")
+# The memory agent that the demo, `scorecard fleet` and `scorecard curate-effect` play: the
+# headline tables' memory agent (configs/memory_signal.yaml on models/navigator), seed 1.
+DEMO_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
 OBSERVATIONS = ("paper-faithful", "route-hint")
 # Result metrics in the order of the paper's tables: (card key, summary key, scale).
 CARD_METRICS = (("SR", "success", 100.0), ("SPL", "spl", 100.0), ("SCT", "sct", 100.0),

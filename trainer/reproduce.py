@@ -61,10 +61,6 @@ class TableSpec:
 
 MEM = "memory/seed{seed}"
 BASE = "continue_baseline/seed{seed}"
-MEM_INIT = "memory_init/seed{seed}"
-INIT = ("memory columns of the GRU starting non-zero: memory.column_gain 1 (their fresh "
-        "orthogonal init), otherwise configs/memory.yaml")
-INIT_NOTE = "the paper has no such row: it is our investigation of how the memory enters the GRU"
 
 
 def id_columns(base: str, memory: str) -> tuple[Column, ...]:
@@ -100,11 +96,6 @@ TABLE4_PAPER = ("paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64
                 "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61")
 TABLE5_PAPER = ("paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
                 "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70")
-SWEPT = ("seed 1, memory.column_gain 1 as in memory_init, each column changing one setting of "
-         "configs/memory.yaml")
-SWEEP_NOTE = ("the paper has no such rows: buffer size N, look-ahead k, stored fraction p and the "
-              "memory heads' learning rate, the memory recipe's levers")
-
 TABLE2_PAPER = ("paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
                 "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21")
 TABLE3_PAPER = ("paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
@@ -125,20 +116,6 @@ NO_NORM = "configs/memory_signal.yaml without the RMS norm of m_hat (memory.inpu
 NO_NORM_NOTE = "the paper has no such row: input_norm is our departure from its recipe"
 PAPER_AGENTS = ("the paper's memory recipe (configs/memory.yaml) fine-tuned from the "
                 "memory-free baseline (checkpoints/baseline), and its control")
-
-LR1E3 = "sweep/lr1e3/seed{seed}"
-LR_NOTE = "the paper has no such row: the lever sweep's follow-up with three seeds"
-
-
-def sweep_columns(setting: str) -> tuple[Column, ...]:
-    """The lever sweep: the control, memory_init (the sweep's centre), then one change each."""
-    return (Column("baseline (control)", BASE, "baseline"),
-            Column("k 6, N 512, p 5%, heads lr 3e-4", MEM_INIT, setting),
-            Column("k 12", "sweep/k12/seed{seed}", setting),
-            Column("N 2048", "sweep/n2048/seed{seed}", setting),
-            Column("p 20%", "sweep/p20/seed{seed}", setting),
-            Column("heads lr 1e-3", LR1E3, setting))
-
 
 TABLES = (
     TableSpec("table2", "Table II (in-distribution): explicit memory. " + SIGNAL_AGENTS, "id",
@@ -162,26 +139,11 @@ TABLES = (
               TABLE2_PAPER, full_only=True),
     TableSpec("table3_paper_recipe", "Table III with " + PAPER_AGENTS, "ood",
               ood_columns(BASE, MEM), TABLE3_PAPER, full_only=True),
-    TableSpec("table2_init", "Investigation, Table II again with the " + INIT, "id",
-              id_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
-    TableSpec("table3_init", "Investigation, Table III again with the " + INIT, "ood",
-              ood_columns(BASE, MEM_INIT), INIT_NOTE, full_only=True),
     TableSpec("table4", "Table IV (in-distribution): memory query features", "id",
               table4_columns("", MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
     TableSpec("table5_paper_recipe", "Table V (OOD): online labelling strategies, with "
               + PAPER_AGENTS, "ood", table5_columns(MEM), TABLE5_PAPER, full_only=True,
               pairs=TABLE5_PAIRS),
-    TableSpec("table2_sweep", "Investigation, the memory recipe's levers one at a time (" + SWEPT
-              + "), in distribution with the trained buffer", "id",
-              sweep_columns("trained"), SWEEP_NOTE, full_only=True, seeds=(1,)),
-    TableSpec("table3_sweep", "Investigation, the memory recipe's levers one at a time (" + SWEPT
-              + "), out of distribution with the online buffer", "ood",
-              sweep_columns("online"), SWEEP_NOTE, full_only=True, seeds=(1,)),
-    TableSpec("table2_lr", "Investigation, Table II again with the memory heads at lr 1e-3 and "
-              "memory.column_gain 1, the sweep's best lever in distribution", "id",
-              id_columns(BASE, LR1E3), LR_NOTE, full_only=True),
-    TableSpec("table3_lr", "Investigation, Table III again with the memory heads at lr 1e-3 and "
-              "memory.column_gain 1", "ood", ood_columns(BASE, LR1E3), LR_NOTE, full_only=True),
 )
 
 # Evaluation is cheap next to training, so the full mode plays 500 episodes per seed: 1,500 per

@@ -8,7 +8,7 @@ import torch
 from typer.testing import CliRunner
 
 from scorecard.client import MemoryClient
-from scorecard.trainer.cli import app
+from scorecard.cli.training import app
 from test_fleet_compare import tiny_memory_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]

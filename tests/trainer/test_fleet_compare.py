@@ -6,7 +6,7 @@ import json
 import torch
 from typer.testing import CliRunner
 
-from scorecard.trainer.cli import app
+from scorecard.cli.training import app
 
 
 def tiny_memory_checkpoint(tmp_path, max_steps=30):
