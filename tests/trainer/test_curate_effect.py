@@ -12,7 +12,7 @@ from scorecard.cli.training import app
 from test_fleet_compare import tiny_memory_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
-PROBE = ROOT / "checkpoints" / "memory_probe" / "model.pt"
+PROBE = ROOT / "models" / "memory-probe" / "model.pt"
 
 
 def test_relabelling_changes_the_probe_agents_choices_and_restoring_restores_them(shared_server):
