@@ -73,6 +73,7 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
     # Every figure in the front matter is what the committed results files say.
     assert model.card["metrics"] == card_metrics(model.folder / "results")
     assert {"id", "ood"} <= set(model.card["metrics"]["set_seed_0"])
+    assert {"id", "ood"} <= set(model.card["metrics"]["set_seed_1"])  # no headline rests on one list
     for path in (model.folder / "results").glob("seed*/*.json"):
         data = json.loads(path.read_text())
         assert data.get("set_seed", 0) == int(path.parent.name.removeprefix("seed")), path
