@@ -106,7 +106,7 @@ def run_jobs(jobs: list[Any]) -> list[dict[str, Any]]:
 def pooled_jobs(jobs: list[Any], workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
     """EvalJobs on a pool of `workers` actors (`scorecard reproduce --ray`): (index, result)
     pairs as jobs finish, so a caller can show progress; the actors are released at the end."""
-    ray = import_ray()
+    import_ray()  # a clear error without the `ray` extra
     from ray.util import ActorPool
 
     actors = runners(min(workers, len(jobs)))
