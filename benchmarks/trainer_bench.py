@@ -287,6 +287,14 @@ def main() -> None:
 
         set_sim_threads(1)
     factory = make_env_factory(args.env, args.map_pool, args.goals_per_map)
+    if args.env == "sim" and args.goals_per_map:
+        # Steady state, as for the map cache: the kept goal fields are computed once per map in
+        # a run's first minutes, so this process computes them before timing. Worker processes
+        # (pipelined, Ray) compute theirs when a goal is first drawn.
+        from scorecard.simulator.episodes import warm_goal_fields
+        from scorecard.trainer.envs import sim_config
+
+        warm_goal_fields(sim_config(factory.overrides))
     order = args.order.split(",")
     started_ray = False
     if any(n.startswith("ray") for n in order):

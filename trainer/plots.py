@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,13 +23,30 @@ def smooth(values: list[float], window: int) -> np.ndarray:
     return np.concatenate([head, np.convolve(v, kernel, mode="valid")])
 
 
-def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...] = DEFAULT_TAGS,
-              window: int = 5) -> Path:
+def headless_pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend: figures are files, never windows."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def save_figure(fig: Any, out: str | Path, dpi: int = 100) -> Path:
+    """Lay out, write (creating the folder) and close a figure."""
+    plt = headless_pyplot()
+    fig.tight_layout()
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...] = DEFAULT_TAGS,
+              window: int = 5) -> Path:
+    plt = headless_pyplot()
     data = {str(d): read_scalars(Path(d) / "scalars.csv") for d in run_dirs}
     present = [t for t in tags if any(t in s for s in data.values())]
     cols = 2 if len(present) > 1 else 1
@@ -46,9 +64,4 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...]
         ax.axis("off")
     if len(data) > 1:
         axes.flat[0].legend()
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=100)

@@ -300,11 +300,9 @@ def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
-    import matplotlib
+    from .plots import headless_pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
     labels = list(columns)
     for ax, key, title, scale in ((axes[0], "success", "SR (%)", 100),
@@ -316,10 +314,7 @@ def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
         ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
         ax.set_title(title)
     fig.suptitle(name)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)
 
 
 def influence_table(checkpoints: list[str], episodes: int = 30) -> str:
@@ -454,7 +449,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
             unique.setdefault(_job_key(job), job)
         done = kept_results(out, unique) if resume else {}
         todo = [key for key in unique if key not in done]
-        where = "Ray actors" if on_ray else "workers"
+        where = ("Ray actor" if on_ray else "worker") + ("s" if workers != 1 else "")
         echo(f"{len(unique)} evaluations ({len(planned)} table cells), {len(done)} kept from "
              f"an earlier run, {workers} {where}")
         done.update(zip(todo, _run_all([unique[k] for k in todo], workers, progress, on_ray)))
@@ -484,7 +479,8 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
                + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
                + (f" --out {out_dir}" if out_dir else "") + (" --resume" if resume else ""))
     (out / "README.md").write_text(
-        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {'Ray actors' if on_ray else 'workers'}.\n\n"
+        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {'Ray actor' if on_ray else 'worker'}"
+        f"{'s' if workers != 1 else ''}.\n\n"
         + "\n".join(texts[k] for k in texts if k not in ("latency", "influence", "probe"))
         + "\n## How much the memory moves the policy\n\n" + texts["influence"]
         + ("\n## The memory probe\n\n" + texts["probe"] if "probe" in texts else "")

@@ -40,6 +40,7 @@ from scorecard.trainer.ray_collector import RayCollector
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import train
+from memory_checkpoints import tiny_memory_checkpoint
 
 
 SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
@@ -243,25 +244,11 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
                 assert a[key] == value, key
 
 
-def _memory_checkpoint(tmp_path: Path) -> Path:
-    from scorecard.simulator import make_vector_env
-    from scorecard.trainer.envs import obs_dims, sim_config
-
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {"sim": SMALL_SIM},
-                                      "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
-    dims = obs_dims(make_vector_env(1, sim_config(SMALL_SIM)))
-    torch.manual_seed(0)
-    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
-    with torch.no_grad():
-        agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
-    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
-
-
 def test_reproduce_jobs_on_actors_give_the_records_of_local_runs(cluster, tmp_path):
     from scorecard.trainer.memory.evaluate import EvalJob, run_job
     from scorecard.trainer.reproduce import _run_all
 
-    mem = str(_memory_checkpoint(tmp_path))
+    mem = str(tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM))
     jobs = [EvalJob(checkpoint=mem, setting=setting, episode_set=episode_set, episodes=2, envs=2)
             for setting, episode_set in (("context0", "id"), ("online", "ood"), ("context0", "ood"))]
     on_ray = _run_all(jobs, workers=2, progress=False, on_ray=True)
@@ -274,7 +261,7 @@ def test_reproduce_jobs_on_actors_give_the_records_of_local_runs(cluster, tmp_pa
 def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, tmp_path):
     from scorecard.trainer.memory.fleet import run_fleet
 
-    ckpt = _memory_checkpoint(tmp_path)
+    ckpt = tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM)
     res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=service,
                     envs=2, ray_actors=True)
     assert len(set(res["nodes"].values())) == 2  # one robot per node

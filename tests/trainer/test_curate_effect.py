@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from scorecard.client import MemoryClient
 from scorecard.cli.training import app
-from test_fleet_compare import tiny_memory_checkpoint
+from memory_checkpoints import tiny_memory_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = ROOT / "models" / "memory-probe" / "model.pt"
@@ -56,7 +56,7 @@ def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_
     from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
     from scorecard.trainer.memory.runtime import ensure_buffer
 
-    ckpt = tiny_memory_checkpoint(tmp_path, max_steps=20)
+    ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 20})
     agent, _, _ = load_agent(ckpt)
     with MemoryClient("memory://") as client:  # a small "trained" buffer beside the checkpoint
         ensure_buffer(client, "t", agent)

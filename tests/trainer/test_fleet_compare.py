@@ -3,30 +3,10 @@ episodes, against a real memory service on loopback (a tiny untrained agent, sho
 
 import json
 
-import torch
 from typer.testing import CliRunner
 
 from scorecard.cli.training import app
-
-
-def tiny_memory_checkpoint(tmp_path, max_steps=30):
-    """An untrained small memory agent on the real simulator, episodes cut at `max_steps`."""
-    from scorecard.simulator import make_vector_env
-    from scorecard.trainer.agent import Agent
-    from scorecard.trainer.checkpoint import save_checkpoint
-    from scorecard.trainer.config import TrainConfig
-    from scorecard.trainer.envs import obs_dims
-
-    cfg = TrainConfig.model_validate({
-        "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
-        "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6},
-        "env": {"sim": {"max_steps": max_steps}}})
-    dims = obs_dims(make_vector_env(1))
-    torch.manual_seed(0)
-    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
-    with torch.no_grad():
-        agent.actor.bias[0] = -10.0  # no early STOP: every episode stores online entries
-    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
+from memory_checkpoints import tiny_memory_checkpoint
 
 
 def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):
@@ -36,7 +16,7 @@ def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robo
     from scorecard.trainer.memory.fleet_compare import run_fleet_compare
     from scorecard.trainer.memory.fleet_report import write_report
 
-    ckpt = tiny_memory_checkpoint(tmp_path)
+    ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 30})
     res = run_fleet_compare(str(ckpt), robots=2, episodes=4, episode_set="ood", memory=server.url,
                             envs=1, block=2, processes=False)  # robots: threads, own clients
     expected = [e.episode_id for e in get_episode_set("ood", 4, 0, sim_config({"max_steps": 30}))]

@@ -21,6 +21,7 @@ from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_frac
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 from test_encoders import _obs
+from memory_checkpoints import tiny_memory_checkpoint
 
 SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
 
@@ -294,25 +295,10 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
                  show_progress=False).global_step == 256
 
 
-def _sim_memory_checkpoint(tmp_path):
-    from scorecard.simulator import make_vector_env
-    from scorecard.trainer.checkpoint import save_checkpoint
-    from scorecard.trainer.envs import obs_dims
-
-    cfg = TrainConfig.model_validate({"agent": SMALL, "memory": {"enabled": True, "proj_dim": 8,
-                                                                 "feature_dim": 6}})
-    dims = obs_dims(make_vector_env(1))
-    torch.manual_seed(0)
-    agent = Agent(cfg.agent, **dims, memory=cfg.memory)
-    with torch.no_grad():
-        agent.actor.bias[0] = -10.0  # no early STOP: episodes long enough to score
-    return save_checkpoint(tmp_path / "mem" / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
-
-
 def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_path):
     from scorecard.trainer.memory.fleet import run_fleet
 
-    ckpt = _sim_memory_checkpoint(tmp_path)
+    ckpt = tiny_memory_checkpoint(tmp_path, SMALL)
     res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
                     envs=2)
     assert res["address"] == server.url
@@ -332,7 +318,7 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     from scorecard.trainer.reproduce import reproduce
 
     root = tmp_path / "checkpoints"
-    mem_ckpt = _sim_memory_checkpoint(tmp_path)
+    mem_ckpt = tiny_memory_checkpoint(tmp_path, SMALL)
     (root / "memory_signal" / "seed1").mkdir(parents=True)
     mem_ckpt.rename(root / "memory_signal" / "seed1" / "model.pt")
     agent, cfg, ckpt = load_agent(root / "memory_signal" / "seed1" / "model.pt")

@@ -90,11 +90,9 @@ def report_markdown(payload: dict[str, Any]) -> str:
 def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title: str = "") -> Path:
     """Success and human collisions against the episode index, one line per arm with its
     95% interval as a band (matplotlib, headless)."""
-    import matplotlib
+    from ..plots import headless_pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, key in zip(axes, CURVE_METRICS):
         scale = 100.0 if key == "success" else 1.0
@@ -111,12 +109,7 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title:
     axes[0].legend()
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out, dpi=110)
 
 
 def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "fleet_compare"
