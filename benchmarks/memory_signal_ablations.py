@@ -110,9 +110,10 @@ def _pct(d: dict[str, Any], scale: float = 100.0) -> str:
     return f"{scale * d['diff_mean']:+.2f} [{scale * lo:+.2f}, {scale * hi:+.2f}]"
 
 
-def markdown(rows: dict[str, dict[str, Any]], episodes: int) -> str:
+def markdown(rows: dict[str, dict[str, Any]], episodes: int, influence_episodes: int) -> str:
     lines = [f"First {episodes} `id` episodes (set seed 0), seed 1 of every row, deterministic "
-             "actions; paired differences in SR points with 95% t intervals.\n",
+             "actions; paired differences in SR points with 95% t intervals; the last two "
+             f"columns on the first {influence_episodes} of them.\n",
              "| row | SR m_hat | SR context = 0 | m_hat - full recipe | m_hat - context = 0 | "
              "greedy actions changed by m_hat | input share |",
              "|---|---:|---:|---:|---:|---:|---:|"]
@@ -161,7 +162,7 @@ def main() -> None:
         r["paired_vs_context0"] = paired(r["trained"]["records"], r["context0"]["records"])
         if name != names[0]:
             r["paired_vs_full"] = paired(r["trained"]["records"], full)
-    md = markdown(rows, args.episodes)
+    md = markdown(rows, args.episodes, args.influence_episodes)
     print(md)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

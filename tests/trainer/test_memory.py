@@ -24,6 +24,7 @@ from test_encoders import _obs
 from memory_checkpoints import tiny_memory_checkpoint
 
 SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
+SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agents never STOP
 
 
 def _agent(**memory) -> Agent:
@@ -298,7 +299,7 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
 def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_path):
     from scorecard.trainer.memory.fleet import run_fleet
 
-    ckpt = tiny_memory_checkpoint(tmp_path, SMALL)
+    ckpt = tiny_memory_checkpoint(tmp_path, SMALL, SHORT)
     res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
                     envs=2)
     assert res["address"] == server.url
@@ -318,7 +319,7 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     from scorecard.trainer.reproduce import reproduce
 
     root = tmp_path / "checkpoints"
-    mem_ckpt = tiny_memory_checkpoint(tmp_path, SMALL)
+    mem_ckpt = tiny_memory_checkpoint(tmp_path, SMALL, SHORT)
     (root / "memory_signal" / "seed1").mkdir(parents=True)
     mem_ckpt.rename(root / "memory_signal" / "seed1" / "model.pt")
     agent, cfg, ckpt = load_agent(root / "memory_signal" / "seed1" / "model.pt")
@@ -359,8 +360,8 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     # --resume keeps every evaluation the first run left, and builds the same tables from them.
     said: list[str] = []
     again = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, checkpoints=root,
-                      progress=False, echo=said.append, influence_episodes=2, probe_instances=2,
-                      resume=True, probe=probe)
+                      progress=False, echo=said.append, influence_episodes=2, resume=True,
+                      probe=None)  # the probe table was checked above
     assert "7 evaluations (7 table cells), 7 kept from an earlier run" in said[0]
     assert again["table2"] == tables["table2"] and again["table3"] == tables["table3"]
     with pytest.raises(FileNotFoundError, match="missing checkpoints"):
