@@ -3,8 +3,8 @@
 The limit is `trainer_bench.py`'s "environment alone" row: 16 worlds on 16 cached maps, uniform
 random actions, one kernel thread, rho_max 0.1. This runs that row on the simulator of git
 revision REF (checked out into a temporary worktree and imported through a shim, as
-simulator_bench.py --ref does) and on the current one, with and without `goals_per_map`,
-alternating, one process per measurement.
+simulator_bench.py --ref does) and on the current one: as it is, with the episode prefetch
+helper (`run.sim_prefetch`), and with `goals_per_map`; alternating, one process per measurement.
 
     .venv/bin/python benchmarks/env_limit_bench.py --ref bbfac50 --repeats 3 \
         --json benchmarks/results/env_limit.json
@@ -27,13 +27,16 @@ sys.path.insert(0, str(HERE))
 from simulator_bench import _import_shim  # noqa: E402  (the same shim as the simulator bench)
 
 
-def env_row(pythonpath: str | None, goals_per_map: int | None, map_pool: int) -> float:
+def env_row(pythonpath: str | None, goals_per_map: int | None, map_pool: int,
+            prefetch: bool = False) -> float:
     """Steps/s of trainer_bench.py's environment-alone row in a fresh process."""
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
         cmd = [sys.executable, str(HERE / "trainer_bench.py"), "--map-pool", str(map_pool),
                "--order", "env", "--skip-sb3", "--json", out.name]
         if goals_per_map:
             cmd += ["--goals-per-map", str(goals_per_map)]
+        if prefetch:
+            cmd.append("--prefetch")
         env = dict(os.environ)
         if pythonpath:
             env["PYTHONPATH"] = pythonpath
@@ -58,12 +61,13 @@ def main() -> None:
                        check=True, capture_output=True)
         try:
             _import_shim(tree, Path(tmp) / "shim")
-            variants = {args.ref: (str(Path(tmp) / "shim"), None), "current": (None, None),
-                        f"current, goals_per_map {args.goals_per_map}": (None, args.goals_per_map)}
+            variants = {args.ref: (str(Path(tmp) / "shim"), None, False),
+                        "current": (None, None, False), "current, prefetch": (None, None, True),
+                        f"current, goals_per_map {args.goals_per_map}": (None, args.goals_per_map, False)}
             runs: dict[str, list[float]] = {v: [] for v in variants}
             for r in range(args.repeats):
-                for name, (path, goals) in variants.items():
-                    runs[name].append(env_row(path, goals, args.map_pool))
+                for name, (path, goals, prefetch) in variants.items():
+                    runs[name].append(env_row(path, goals, args.map_pool, prefetch))
                 print(f"repeat {r + 1}/{args.repeats} done", flush=True)
         finally:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],

@@ -11,7 +11,7 @@ the full recipe (checkpoints/memory_signal/seed1) and against its own context = 
     .venv/bin/python benchmarks/memory_signal_ablations.py --train          # train missing rows first
     .venv/bin/python benchmarks/memory_signal_ablations.py --rows query,signed_action,input_norm
 
-The ablation runs go to runs/memory_signal_ablations/VARIANT/seed1 (36-39 minutes each with two
+The ablation runs go to runs/memory_signal_ablations/VARIANT/seed1 (35-39 minutes each with two
 trainings at once on 2 cores); they are not shipped (the tracked tree's size limit), each row's
 training command is in the JSON. The input_norm row is the shipped checkpoints/memory_signal_no_norm/seed1. Writes
 benchmarks/results/memory_signal_ablations.{json,md}.

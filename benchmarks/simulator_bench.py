@@ -7,7 +7,9 @@ step budget); "random-29" includes STOP, so episodes last ~29 decisions and epis
 dominate. "cold" draws maps from the default 256-map pool (most starts generate a map and its
 crowd fields, as in the first hours of training); "warm" uses a 16-map pool that is already
 cached (what `benchmarks/trainer_bench.py --map-pool 16` trains on). "+goals16" adds
-`goals_per_map: 16` (goal fields kept per map).
+`goals_per_map: 16` (goal fields kept per map); "+prefetch" makes the env prepare each world's
+next episode (its start/goal draw and goal field) in a helper process (`prefetch=True`), so that
+the stages it takes over run on the other core.
 
     python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1            # as in training
     python benchmarks/simulator_bench.py --rho-max 0.1 --threads 1 --ref REV  # REV side by side
@@ -25,7 +27,7 @@ people traces), world step (drive model, proxies, contacts, reward, termination)
 vector env's own bookkeeping), and for episode starts: map generation (maps and their crowd
 fields, cache misses), goal field (fast marching), start/goal sampling, crowd rebuild, physics
 rebuild, world reset (the rest of a world's reset), reset observation (observing the worlds that
-started again) and episode record (its T* path).
+started again), episode record (its T* path) and prefetch take (reading the helper's answers).
 """
 
 from __future__ import annotations
@@ -46,15 +48,18 @@ import numpy as np
 
 STAGES = ("crowd", "physics", "lidar", "observation", "world step", "env glue", "map generation",
           "goal field", "start/goal sampling", "crowd rebuild", "physics rebuild", "world reset",
-          "reset observation", "episode record")
-SCENARIOS = {  # name -> (worlds, policy, pool, goals_per_map)
-    "16 | random-28": (16, "random-28", 16, None),
-    "16 | random-29 warm": (16, "random-29", 16, None),
-    "16 | random-29 cold": (16, "random-29", 256, None),
-    "1 | random-29 warm": (1, "random-29", 16, None),
-    "16 | random-29 warm +goals16": (16, "random-29", 16, 16),
-    "16 | random-29 cold +goals16": (16, "random-29", 256, 16),
+          "reset observation", "episode record", "prefetch take")
+SCENARIOS = {  # name -> (worlds, policy, pool, goals_per_map, prefetch)
+    "16 | random-28": (16, "random-28", 16, None, False),
+    "16 | random-29 warm": (16, "random-29", 16, None, False),
+    "16 | random-29 cold": (16, "random-29", 256, None, False),
+    "1 | random-29 warm": (1, "random-29", 16, None, False),
+    "16 | random-29 warm +goals16": (16, "random-29", 16, 16, False),
+    "16 | random-29 cold +goals16": (16, "random-29", 256, 16, False),
+    "16 | random-29 warm +prefetch": (16, "random-29", 16, None, True),
+    "16 | random-29 cold +prefetch": (16, "random-29", 256, None, True),
 }
+CURRENT_ONLY = ("+goals", "+prefetch")  # options an earlier revision lacks
 DEFAULT_SCENARIOS = list(SCENARIOS)
 
 
@@ -133,7 +138,12 @@ def stage_timer() -> Iterator[StageTimer]:
     t.wrap(maps, "generate_map", "map generation")
     t.wrap(world, "crowd_context", "map generation")
     t.wrap(episodes, "distance_field", "goal field")
-    t.wrap(vector_env, "sample_episode", "start/goal sampling")
+    # Where the env draws its training episodes: by that name in vector_env in earlier
+    # revisions, through episodes.training_draw now.
+    t.wrap(vector_env if hasattr(vector_env, "sample_episode") else episodes, "sample_episode",
+           "start/goal sampling")
+    if hasattr(vector_env, "EpisodePrefetcher"):
+        t.wrap(vector_env.EpisodePrefetcher, "take", "prefetch take")
     for name in list(crowd.BEHAVIOURS):
         t.wrap(crowd.BEHAVIOURS, name, "crowd rebuild")
     t.wrap(crowd.CrowdBatch, "reset_world", "crowd rebuild")
@@ -153,7 +163,7 @@ def stage_timer() -> Iterator[StageTimer]:
 def _env(scenario: str, rho_max: float | None, seed: int):  # noqa: ANN202
     from scorecard.simulator import SimConfig, make_vector_env
 
-    n, _, pool, goals = SCENARIOS[scenario]
+    n, _, pool, goals, prefetch = SCENARIOS[scenario]
     extra = {} if goals is None else {"goals_per_map": goals}
     crowd = {"density": 0.2} if rho_max is None else {"rho_max": rho_max}
     cfg = SimConfig(crowd=crowd, map_pool_size=pool, **extra)
@@ -161,12 +171,14 @@ def _env(scenario: str, rho_max: float | None, seed: int):  # noqa: ANN202
         from scorecard.simulator.episodes import warm_goal_fields
 
         warm_goal_fields(cfg)
+    if prefetch:
+        return make_vector_env(n, cfg, seed=seed, prefetch=True)
     return make_vector_env(n, cfg, seed=seed)
 
 
 def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) -> dict[str, Any]:
     """Steps/s and episode-start times per world (clean pass), stage shares (timed pass)."""
-    n, policy, pool, _ = SCENARIOS[scenario]
+    n, policy, pool, _, prefetch = SCENARIOS[scenario]
     lo = 1 if policy == "random-28" else 0
 
     def ready_env(seed: int):  # noqa: ANN202
@@ -175,6 +187,8 @@ def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) ->
         rng = np.random.default_rng(seed)
         for _ in range(200 if pool <= 16 else 10):  # JIT, allocations; warm: fill the map cache
             env.step(rng.integers(lo, 29, n))
+        if prefetch and pool <= 16:  # warm: the prefetch helper's maps are cached too
+            env.prefetch_stats(settle=True)
         return env, rng
 
     env, rng = ready_env(seed)
@@ -188,6 +202,7 @@ def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) ->
         return ok
 
     env._start = timed_start
+    before = env.prefetch_stats() if prefetch else None
     t0 = time.perf_counter()
     for _ in range(steps):
         env.step(rng.integers(lo, 29, n))
@@ -198,6 +213,11 @@ def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) ->
         "start_ms_median": 1e3 * statistics.median(starts) if starts else float("nan"),
         "start_ms_p99": 1e3 * float(np.percentile(starts, 99)) if starts else float("nan"),
     }
+    if before is not None:  # starts the helper had prepared in time, and those it had not
+        after = env.prefetch_stats()
+        out["prefetch_hits"] = after["hits"] - before["hits"]
+        out["prefetch_misses"] = after["misses"] - before["misses"]
+    env.close()
     env, rng = ready_env(seed + 1000)  # other episodes: none of their goal fields is cached yet
     with stage_timer() as tm:
         t0 = time.perf_counter()
@@ -267,7 +287,7 @@ def compare_main(args: argparse.Namespace) -> None:
                 # make the next one warm.
                 run: dict = {}
                 for scen in args.scenarios:
-                    if name == "current" or "+goals" not in scen:
+                    if name == "current" or not any(tag in scen for tag in CURRENT_ONLY):
                         run.update(_run_child(args, [scen], path, seed=r))
                 runs[name].append(run)
                 print(f"repeat {r + 1}/{args.repeats}: {name} done", file=sys.stderr, flush=True)
@@ -299,6 +319,12 @@ def compare_main(args: argparse.Namespace) -> None:
         st = " ; ".join("-" if np.isnan(med(n, scen, "start_ms_median")) else
                         f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
         print(f"| {scen} | {cells}{rat} | {st} |")
+    for scen in args.scenarios:
+        hits = [run[scen]["prefetch_hits"] for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
+        misses = [run[scen]["prefetch_misses"] for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
+        if hits:
+            print(f"\n{scen}: episode starts prepared by the helper in time / not, per repeat: "
+                  + ", ".join(f"{h} / {m}" for h, m in zip(hits, misses)))
     print()
     print("Time shares (median over repeats, stages of 2% or more):")
     print()

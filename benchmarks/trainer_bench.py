@@ -28,9 +28,10 @@ import numpy as np
 import torch
 
 
-def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None = None) -> Any:
+def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None = None,
+                     prefetch: bool = False) -> Any:
     """An EnvFactory (num_envs, rho, seed) -> vector env that pickles (the pipelined worker
-    builds its own)."""
+    builds its own); `prefetch`: the simulator prepares next episodes in a helper process."""
     if kind == "fake":
         from scorecard.trainer.fake_env import FakeFactory
 
@@ -40,7 +41,8 @@ def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None 
     overrides: dict[str, Any] = {} if map_pool is None else {"map_pool_size": map_pool}
     if goals_per_map is not None:
         overrides["goals_per_map"] = goals_per_map
-    return SimulatorFactory(overrides)
+    # Without prefetch, the call an earlier revision's factory takes too (env_limit_bench --ref).
+    return SimulatorFactory(overrides, prefetch) if prefetch else SimulatorFactory(overrides)
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
@@ -121,6 +123,8 @@ def bench_env(factory: Any, rho: float, num_envs: int, num_steps: int, updates: 
             envs.step(rng.integers(0, n, num_envs))
         if i:
             times.append(time.perf_counter() - t0)
+        elif hasattr(envs, "prefetch_stats"):  # warm: the prefetch helper's maps too
+            envs.prefetch_stats(settle=True)
     envs.close()
     steps = num_envs * num_steps * len(times)
     return {"name": "environment alone (random actions)", "env_sps": steps / float(np.sum(times)),
@@ -266,6 +270,8 @@ def main() -> None:
                     "pool of 256, most of which are generated during a short benchmark)")
     ap.add_argument("--goals-per-map", type=int, default=None,
                     help="simulator goals_per_map (goal fields kept per map; default: any cell)")
+    ap.add_argument("--prefetch", action="store_true",
+                    help="the simulator prepares each world's next episode in a helper process")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--stop-logit-init", type=float, default=0.0,
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
@@ -286,7 +292,7 @@ def main() -> None:
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
-    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map)
+    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map, args.prefetch)
     if args.env == "sim" and args.goals_per_map:
         # Steady state, as for the map cache: the kept goal fields are computed once per map in
         # a run's first minutes, so this process computes them before timing. Worker processes
@@ -334,6 +340,7 @@ def main() -> None:
         disconnect(started_ray)
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
           f"map_pool={args.map_pool or 'default'} goals_per_map={args.goals_per_map or 'any'} "
+          f"prefetch={args.prefetch} "
           f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
           f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}")
     print(f"{'trainer':36s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "

@@ -96,6 +96,22 @@ def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> Geodes
     return f
 
 
+def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float,
+                       distance: np.ndarray) -> None:
+    """Put a goal field computed elsewhere (the prefetch helper's, the same numbers
+    `distance_field` gives) in the cache that `goal_field` reads."""
+    key = _field_key(m, goal, robot_radius)
+    if key in _pinned_fields(m) or key in _FIELDS:
+        return
+    nav = m.navigable(robot_radius)
+    if distance.shape != nav.shape or distance.dtype != np.float32:
+        raise ValueError(f"goal field of shape {distance.shape} / {distance.dtype} for a map grid "
+                         f"of {nav.shape} / float32")
+    _FIELDS[key] = GeodesicField(distance, nav, m.resolution, np.asarray(goal, float))
+    if len(_FIELDS) > _FIELD_CACHE:
+        _FIELDS.popitem(last=False)
+
+
 def _pinned_fields(m: Map) -> dict[tuple, GeodesicField]:
     """The goal fields kept with map `m` (its fixed goal cells'), by goal_field's key."""
     return m.__dict__.setdefault("_pinned_fields", {})
@@ -241,6 +257,13 @@ def sample_episode(
         crowd_behaviour=behaviour, crowd_density=float(density), crowd_seed=int(rng.integers(2**31)),
         crowd_params=params,
     )
+
+
+def training_draw(cfg: SimConfig, seed: int | None, world: int, count: int) -> Episode:
+    """World `world`'s `count`-th training episode of a vector env seeded `seed`: it depends
+    only on (seed, world, count), not on when it is drawn or how fast other worlds finish."""
+    rng = np.random.default_rng([0 if seed is None else seed, world, count])
+    return sample_episode(cfg, rng, f"train-{seed}-{world}-{count}")
 
 
 def generate_set(

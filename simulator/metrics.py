@@ -16,7 +16,6 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Iterable
 
 import numpy as np
-from scipy import stats
 
 
 @dataclass
@@ -103,6 +102,8 @@ def t_interval(values: np.ndarray) -> tuple[float, float]:
         m = float(values.mean()) if n else float("nan")
         return (m, m)
     m, se = float(values.mean()), float(values.std(ddof=1) / math.sqrt(n))
+    from scipy import stats  # here: importing scipy.stats costs a new process ~1 s
+
     h = float(stats.t.ppf(0.975, n - 1)) * se
     return (m - h, m + h)
 

@@ -24,13 +24,17 @@ from gymnasium.vector.utils import batch_space
 
 from .config import SimConfig
 from .env import observation_space, split_obs
-from .episodes import Episode, sample_episode
+from .episodes import Episode, episode_map, install_goal_field, training_draw
 from .metrics import EpisodeRecord
+from .prefetch import EpisodePrefetcher
 from .robot import NUM_ACTIONS, WAIT
 from .world import BatchedWorld
 
 # training_shaping: the part of each reward that shapes training only (SimConfig's failed-STOP
 # terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
+# Episodes asked of the prefetch helper ahead, per world: two, so that an episode that ends
+# within a few decisions still finds its successor prepared.
+PREFETCH_AHEAD = 2
 _INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions",
               "training_shaping")
 
@@ -45,6 +49,7 @@ class CrowdNavVectorEnv(VectorEnv):
         seed: int | None = None,
         episodes: list[Episode] | None = None,
         render_mode: str | None = None,
+        prefetch: bool = False,
     ) -> None:
         self.cfg = cfg = config or SimConfig()
         self.num_envs = num_envs
@@ -61,21 +66,45 @@ class CrowdNavVectorEnv(VectorEnv):
         self.active = np.ones(num_envs, bool)
         self.records: list[EpisodeRecord] = []
         self._obs: dict[str, np.ndarray] | None = None
+        # Each world's next episode prepared in a helper process (simulator/prefetch.py).
+        self._prefetch = EpisodePrefetcher(cfg) if prefetch else None
 
     # -- episode supply ------------------------------------------------------------------------
     def _episode_for(self, i: int) -> Episode | None:
+        pf = self._prefetch
         if self._fixed is not None:
-            if self._next >= len(self._fixed):
+            j = self._next
+            if j >= len(self._fixed):
                 return None
-            ep = self._fixed[self._next]
+            ep = self._fixed[j]
             self._next += 1
+            if pf is not None:
+                got = pf.take(("list", j)) if ("list", j) in pf else None
+                if got is not None:
+                    self._install(ep, got[1])
+                for ahead in range(j + 1, min(j + 1 + PREFETCH_AHEAD * self.num_envs, len(self._fixed))):
+                    if ("list", ahead) not in pf and ahead >= self.num_envs:
+                        pf.submit_field(("list", ahead), self._fixed[ahead])
             return ep
         # Training: world i's k-th episode depends only on (seed, i, k): reproducible and
-        # independent of how fast other worlds finish.
-        rng = np.random.default_rng([0 if self._seed is None else self._seed, i, int(self._counts[i])])
-        ep = sample_episode(self.cfg, rng, f"train-{self._seed}-{i}-{self._counts[i]}")
+        # independent of how fast other worlds finish (and of when it is drawn).
+        k = int(self._counts[i])
         self._counts[i] += 1
+        if pf is None:
+            return training_draw(self.cfg, self._seed, i, k)
+        got = pf.take(("draw", i, k)) if ("draw", i, k) in pf else None
+        if got is not None:
+            ep = got[0]
+            self._install(ep, got[1])
+        else:  # the helper is not there yet: the same draw, here
+            ep = training_draw(self.cfg, self._seed, i, k)
+        for ahead in range(k + 1, k + 1 + PREFETCH_AHEAD):
+            if ("draw", i, ahead) not in pf:
+                pf.submit_draw(("draw", i, ahead), self._seed, i, ahead)
         return ep
+
+    def _install(self, ep: Episode, distance: np.ndarray) -> None:
+        install_goal_field(episode_map(ep, self.cfg), ep.goal, self.cfg.robot_radius, distance)
 
     def _start(self, i: int) -> bool:
         ep = self._episode_for(i)
@@ -99,6 +128,10 @@ class CrowdNavVectorEnv(VectorEnv):
         self.active[:] = True
         if options and "episodes" in options:
             self._fixed = list(options["episodes"])
+        if self._prefetch is not None:  # what it prepared was for the old seed or list
+            self._prefetch.forget()
+            if self._fixed is None:
+                self._prefetch.warm_training_maps()
         for i in range(self.num_envs):
             self._start(i)
         self._obs = self.world.observe()
@@ -151,6 +184,20 @@ class CrowdNavVectorEnv(VectorEnv):
     def _copy(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {k: v.copy() for k, v in obs.items()}
 
+    def prefetch_stats(self, settle: bool = False) -> dict[str, int] | None:
+        """The prefetch helper's hits and misses so far (None without one); `settle`: first
+        wait until it has answered everything asked of it (a warm start before timing)."""
+        if self._prefetch is None:
+            return None
+        if settle:
+            self._prefetch.settle()
+        return {"hits": self._prefetch.hits, "misses": self._prefetch.misses}
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._prefetch is not None:
+            self._prefetch.close()
+            self._prefetch = None
+
     def render(self) -> np.ndarray | None:
         from .render import render_world
 
@@ -162,9 +209,12 @@ class CrowdNavVectorEnv(VectorEnv):
 
 
 def make_vector_env(
-    num_envs: int, config: SimConfig | None = None, seed: int | None = None, episodes: list[Episode] | None = None
+    num_envs: int, config: SimConfig | None = None, seed: int | None = None, episodes: list[Episode] | None = None,
+    prefetch: bool = False,
 ) -> CrowdNavVectorEnv:
-    return CrowdNavVectorEnv(num_envs, config, seed, episodes)
+    """`prefetch`: prepare each world's next episode (its draw and goal field) in a helper
+    process, on another core; the same episodes and numbers (simulator/prefetch.py)."""
+    return CrowdNavVectorEnv(num_envs, config, seed, episodes, prefetch=prefetch)
 
 
 Policy = Callable[[dict[str, np.ndarray], CrowdNavVectorEnv], np.ndarray]

@@ -133,6 +133,10 @@ class RunConfig(_Strict):
         1, ge=1, description="threads of the simulator's parallel crowd kernels; more than one "
         "per process only pays on an otherwise idle machine (spinning threads of two processes "
         "on 2 cores measured a 10x slowdown)")
+    sim_prefetch: bool = Field(
+        False, description="prepare each world's next episode (its start/goal draw and goal "
+        "field, most of an episode start) in a helper process on another core; the same "
+        "episodes and numbers")
     run_dir: str = "runs/baseline"
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")

@@ -79,15 +79,18 @@ def sim_config(overrides: dict[str, Any], rho_max: float | None = None) -> Any:
 
 
 class SimulatorFactory:
-    """Vector envs of the project's simulator (one process, batched worlds)."""
+    """Vector envs of the project's simulator (one process, batched worlds); `prefetch`: each
+    world's next episode is prepared in a helper process (the simulator's prefetch option)."""
 
-    def __init__(self, overrides: dict[str, Any]):
+    def __init__(self, overrides: dict[str, Any], prefetch: bool = False):
         self.overrides = overrides
+        self.prefetch = prefetch
 
     def __call__(self, num_envs: int, rho_max: float | None, seed: int) -> Any:
         from scorecard.simulator import make_vector_env
 
-        return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed)
+        return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed,
+                               prefetch=self.prefetch)
 
 
 def set_sim_threads(threads: int) -> None:

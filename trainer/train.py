@@ -141,7 +141,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     run_dir = Path(cfg.run.run_dir)
     if env_factory is None:
         set_sim_threads(cfg.run.sim_threads)
-        env_factory = SimulatorFactory(training_sim_overrides(cfg.env))
+        env_factory = SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch)
     else:
         check_factory_rewards(env_factory, cfg)
     curriculum = Curriculum(cfg.env.curriculum)

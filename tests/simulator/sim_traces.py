@@ -43,15 +43,19 @@ def _play(env: sim.CrowdNavVectorEnv, steps: int, seed: int) -> dict:
     return out
 
 
-def record_traces() -> dict:
-    """Training sampling (episode ends mid-batch, new maps and goals) and a fixed `ood` set."""
+def record_traces(prefetch: bool = False) -> dict:
+    """Training sampling (episode ends mid-batch, new maps and goals) and a fixed `ood` set;
+    `prefetch`: next episodes prepared by the vector env's helper process."""
     threads = kernels.get_threads()
     kernels.set_threads(1)  # the crowd kernel's sums depend on the thread count
     try:
         train_cfg = sim.SimConfig(crowd={"rho_max": 0.2}, map_pool_size=4)
-        train = _play(sim.make_vector_env(4, train_cfg, seed=7), 90, seed=1)
-        eps = sim.get_episode_set("ood", 3)
-        fixed = _play(sim.make_vector_env(2, sim.SimConfig(), episodes=eps), 400, seed=2)
+        envs = [sim.make_vector_env(4, train_cfg, seed=7, prefetch=prefetch),
+                sim.make_vector_env(2, sim.SimConfig(), episodes=sim.get_episode_set("ood", 3),
+                                    prefetch=prefetch)]
+        train, fixed = _play(envs[0], 90, seed=1), _play(envs[1], 400, seed=2)
+        for env in envs:
+            env.close()
     finally:
         kernels.set_threads(threads)
     return {"train": train, "ood": fixed}

@@ -10,9 +10,11 @@ import pytest
 from sim_traces import REFERENCE, record_traces
 
 
-@pytest.fixture(scope="module")
-def traces() -> tuple[dict, dict]:
-    return json.loads(REFERENCE.read_text()), record_traces()
+@pytest.fixture(scope="module", params=[False, True], ids=["in-process", "prefetched"])
+def traces(request: pytest.FixtureRequest) -> tuple[dict, dict]:
+    """The reference, and the traces played now: next episodes drawn in the env's process, or
+    prepared by its prefetch helper (which must not change a single number)."""
+    return json.loads(REFERENCE.read_text()), record_traces(prefetch=request.param)
 
 
 @pytest.mark.parametrize("name", ["train", "ood"])

@@ -146,3 +146,20 @@ def test_ray_memory_runs_need_the_memory_service():
     cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": "http://10.0.0.2:8750"},
                                       "run": {"collector": "ray"}})
     assert cfg.run.collector_kind == "ray"
+
+
+def test_sim_prefetch_reaches_the_worlds_of_every_collector(tmp_path):
+    """run.sim_prefetch gives the trainer's factory the simulator's prefetch helper, and the
+    factory still pickles (the pipelined worker and Ray actors build their worlds from it)."""
+    import pickle
+
+    from scorecard.trainer.envs import training_sim_overrides
+
+    cfg = _cfg(tmp_path, sim_prefetch=True)
+    factory = SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch)
+    envs = pickle.loads(pickle.dumps(factory))(2, None, 0)
+    try:
+        assert envs._prefetch is not None and envs._prefetch._proc.poll() is None
+    finally:
+        envs.close()
+    assert TrainConfig.model_validate({}).run.sim_prefetch is False
