@@ -171,7 +171,7 @@ def _env(scenario: str, rho_max: float | None, seed: int):  # noqa: ANN202
         from scorecard.simulator.episodes import warm_goal_fields
 
         warm_goal_fields(cfg)
-    if prefetch:
+    if prefetch:  # an earlier revision's make_vector_env (--ref) takes no prefetch argument
         return make_vector_env(n, cfg, seed=seed, prefetch=True)
     return make_vector_env(n, cfg, seed=seed)
 
@@ -320,11 +320,11 @@ def compare_main(args: argparse.Namespace) -> None:
                         f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
         print(f"| {scen} | {cells}{rat} | {st} |")
     for scen in args.scenarios:
-        hits = [run[scen]["prefetch_hits"] for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
-        misses = [run[scen]["prefetch_misses"] for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
-        if hits:
+        counts = [(run[scen]["prefetch_hits"], run[scen]["prefetch_misses"])
+                  for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
+        if counts:
             print(f"\n{scen}: episode starts prepared by the helper in time / not, per repeat: "
-                  + ", ".join(f"{h} / {m}" for h, m in zip(hits, misses)))
+                  + ", ".join(f"{h} / {m}" for h, m in counts))
     print()
     print("Time shares (median over repeats, stages of 2% or more):")
     print()

@@ -88,12 +88,17 @@ def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> Geodes
     f = _FIELDS.get(key)
     if f is None:
         f = distance_field(m.navigable(robot_radius), np.asarray(goal, float), m.resolution)
-        _FIELDS[key] = f
-        if len(_FIELDS) > _FIELD_CACHE:
-            _FIELDS.popitem(last=False)
+        _cache_field(key, f)
     else:
         _FIELDS.move_to_end(key)
     return f
+
+
+def _cache_field(key: tuple, f: GeodesicField) -> None:
+    """Keep `f` in the LRU of goal fields, dropping the least recently used beyond its size."""
+    _FIELDS[key] = f
+    if len(_FIELDS) > _FIELD_CACHE:
+        _FIELDS.popitem(last=False)
 
 
 def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float,
@@ -107,9 +112,7 @@ def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float,
     if distance.shape != nav.shape or distance.dtype != np.float32:
         raise ValueError(f"goal field of shape {distance.shape} / {distance.dtype} for a map grid "
                          f"of {nav.shape} / float32")
-    _FIELDS[key] = GeodesicField(distance, nav, m.resolution, np.asarray(goal, float))
-    if len(_FIELDS) > _FIELD_CACHE:
-        _FIELDS.popitem(last=False)
+    _cache_field(key, GeodesicField(distance, nav, m.resolution, np.asarray(goal, float)))
 
 
 def _pinned_fields(m: Map) -> dict[tuple, GeodesicField]:

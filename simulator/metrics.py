@@ -102,7 +102,7 @@ def t_interval(values: np.ndarray) -> tuple[float, float]:
         m = float(values.mean()) if n else float("nan")
         return (m, m)
     m, se = float(values.mean()), float(values.std(ddof=1) / math.sqrt(n))
-    from scipy import stats  # here: importing scipy.stats costs a new process ~1 s
+    from scipy import stats  # here, not at import: it is most of a fresh process's import time
 
     h = float(stats.t.ppf(0.975, n - 1)) * se
     return (m - h, m + h)

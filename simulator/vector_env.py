@@ -30,11 +30,11 @@ from .prefetch import EpisodePrefetcher
 from .robot import NUM_ACTIONS, WAIT
 from .world import BatchedWorld
 
-# training_shaping: the part of each reward that shapes training only (SimConfig's failed-STOP
-# terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
 # Episodes asked of the prefetch helper ahead, per world: two, so that an episode that ends
 # within a few decisions still finds its successor prepared.
 PREFETCH_AHEAD = 2
+# training_shaping: the part of each reward that shapes training only (SimConfig's failed-STOP
+# terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
 _INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions",
               "training_shaping")
 

@@ -479,8 +479,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
                + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
                + (f" --out {out_dir}" if out_dir else "") + (" --resume" if resume else ""))
     (out / "README.md").write_text(
-        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {'Ray actor' if on_ray else 'worker'}"
-        f"{'s' if workers != 1 else ''}.\n\n"
+        f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {where}.\n\n"
         + "\n".join(texts[k] for k in texts if k not in ("latency", "influence", "probe"))
         + "\n## How much the memory moves the policy\n\n" + texts["influence"]
         + ("\n## The memory probe\n\n" + texts["probe"] if "probe" in texts else "")
