@@ -18,7 +18,9 @@ the stages it takes over run on the other core.
 `--ref REV` runs the same scenarios on the simulator of git revision REV (checked out into a
 temporary folder) in alternating subprocesses, so both columns share the machine's state. Every
 scenario runs in a fresh process (caches of maps and goal fields start empty).
-`--json PATH` writes every repeat's raw figures.
+`--json PATH` writes every repeat's raw figures; `--from-json PATH` prints a saved run's tables
+again. A scenario with an option the ref lacks ("+goals16", "+prefetch") is compared with the
+ref's scenario without it.
 
 The breakdown comes from a second pass with timing wrappers around the simulator's functions
 (exclusive time: a function's share excludes the wrapped functions it calls):
@@ -61,6 +63,12 @@ SCENARIOS = {  # name -> (worlds, policy, pool, goals_per_map, prefetch)
 }
 CURRENT_ONLY = ("+goals", "+prefetch")  # options an earlier revision lacks
 DEFAULT_SCENARIOS = list(SCENARIOS)
+
+
+def _without_options(scenario: str) -> str:
+    """The scenario without its CURRENT_ONLY options ("16 | random-29 warm +prefetch" ->
+    "16 | random-29 warm"): what an earlier revision is compared on."""
+    return " ".join(w for w in scenario.split(" ") if not any(w.startswith(t) for t in CURRENT_ONLY))
 
 
 class StageTimer:
@@ -213,10 +221,10 @@ def run_scenario(scenario: str, steps: int, seed: int, rho_max: float | None) ->
         "start_ms_median": 1e3 * statistics.median(starts) if starts else float("nan"),
         "start_ms_p99": 1e3 * float(np.percentile(starts, 99)) if starts else float("nan"),
     }
-    if before is not None:  # starts the helper had prepared in time, and those it had not
+    if before is not None:  # starts the helper had prepared (or was finishing), and those not
         after = env.prefetch_stats()
-        out["prefetch_hits"] = after["hits"] - before["hits"]
-        out["prefetch_misses"] = after["misses"] - before["misses"]
+        for part in ("hits", "waits", "misses"):
+            out[f"prefetch_{part}"] = after.get(part, 0) - before.get(part, 0)
     env.close()
     env, rng = ready_env(seed + 1000)  # other episodes: none of their goal fields is cached yet
     with stage_timer() as tm:
@@ -296,6 +304,17 @@ def compare_main(args: argparse.Namespace) -> None:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(Path(tmp.name) / "tree")],
                            check=False, capture_output=True)
             tmp.cleanup()
+    report(runs, args.scenarios, args.ref)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({
+            "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
+            "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
+            "ref": args.ref, "scenarios": args.scenarios, "runs": runs}, indent=1))
+
+
+def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -> None:
+    """Print the tables of one run: `runs` maps each version (the ref first) to its repeats."""
 
     def med(name: str, scen: str, key: str) -> float:
         vals = [run[scen][key] for run in runs[name] if scen in run]
@@ -305,42 +324,50 @@ def compare_main(args: argparse.Namespace) -> None:
         rows = [run[scen]["shares"] for run in runs[name] if scen in run]
         return {k: statistics.median(r[k] for r in rows) for k in rows[0]} if rows else {}
 
-    names = list(versions)
+    names = list(runs)
     head = " | ".join(f"{n} steps/s" for n in names)
-    ratio = " | current / ref" if args.ref else ""
+    ratio = " | current / ref" if ref else ""
     print(f"| scenario | {head}{ratio} | start ms median / p99 ({' ; '.join(names)}) |")
-    print("|---|" + "---:|" * (len(names) + (1 if args.ref else 0)) + "---|")
-    for scen in args.scenarios:
+    print("|---|" + "---:|" * (len(names) + (1 if ref else 0)) + "---|")
+    for scen in scenarios:
         sps = [med(n, scen, "steps_per_s") for n in names]
         cells = " | ".join("-" if np.isnan(v) else f"{v:,.0f}" for v in sps)
         rat = ""
-        if args.ref:
-            rat = " | -" if np.isnan(sps[0]) else f" | {sps[-1] / sps[0]:.2f}x"
+        if ref:  # an option the ref lacks: against the ref's row without it
+            ref_scen = scen if scen in runs[names[0]][0] else _without_options(scen)
+            ref_sps = med(names[0], ref_scen, "steps_per_s")
+            rat = " | -" if np.isnan(ref_sps) else f" | {sps[-1] / ref_sps:.2f}x"
         st = " ; ".join("-" if np.isnan(med(n, scen, "start_ms_median")) else
                         f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
         print(f"| {scen} | {cells}{rat} | {st} |")
-    for scen in args.scenarios:
-        counts = [(run[scen]["prefetch_hits"], run[scen]["prefetch_misses"])
+    if ref:
+        print("\nPer repeat, current / ref (same repeat; options the ref lacks against its row "
+              "without them):")
+        for scen in scenarios:
+            ref_scen = scen if scen in runs[names[0]][0] else _without_options(scen)
+            pairs = [(cur[scen]["steps_per_s"], old[ref_scen]["steps_per_s"])
+                     for cur, old in zip(runs["current"], runs[names[0]])
+                     if scen in cur and ref_scen in old]
+            if pairs:
+                print(f"- {scen}: " + ", ".join(f"{c / r:.2f}x" for c, r in pairs))
+    for scen in scenarios:
+        counts = [(run[scen]["prefetch_hits"], run[scen].get("prefetch_waits", 0),
+                   run[scen]["prefetch_misses"])
                   for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
         if counts:
-            print(f"\n{scen}: episode starts prepared by the helper in time / not, per repeat: "
-                  + ", ".join(f"{h} / {m}" for h, m in counts))
+            print(f"\n{scen}: episode starts prepared by the helper (of which it was finishing) "
+                  "/ computed by the env, per repeat: "
+                  + ", ".join(f"{h} ({w}) / {m}" for h, w, m in counts))
     print()
     print("Time shares (median over repeats, stages of 2% or more):")
     print()
     print("| scenario | version | shares |")
     print("|---|---|---|")
-    for scen in args.scenarios:
+    for scen in scenarios:
         for n in names:
             sh = shares(n, scen)
             if sh:
                 print(f"| {scen} | {n} | {_fmt_share(sh)} |")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
-            "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
-            "ref": args.ref, "runs": runs}, indent=1))
 
 
 def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> dict[str, float]:
@@ -384,6 +411,8 @@ def main() -> None:
     ap.add_argument("--scenarios", type=lambda s: s.split(","), default=DEFAULT_SCENARIOS,
                     help="comma-separated scenario names (default: all)")
     ap.add_argument("--json", default=None, help="write the raw figures here")
+    ap.add_argument("--from-json", default=None, metavar="PATH",
+                    help="print the tables of a run saved with --json, measuring nothing")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     unknown = [s for s in args.scenarios if s not in SCENARIOS]
@@ -402,6 +431,10 @@ def main() -> None:
                 "ms_per_decision_median": medians}, indent=1))
     elif args.child:
         child_main(args)
+    elif args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        scenarios = saved.get("scenarios") or list(saved["runs"]["current"][0])
+        report(saved["runs"], scenarios, saved["ref"])
     else:
         compare_main(args)
 

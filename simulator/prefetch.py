@@ -17,6 +17,7 @@ threads; it exits when its pipe closes.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pickle
 import signal
@@ -42,16 +43,33 @@ def _get(conn: Connection) -> Any:
     return pickle.loads(conn.recv_bytes())
 
 
-class EpisodePrefetcher:
-    """One helper process answering requests in order; answers are kept until taken.
+# An answer (a goal field) is ~100 KB, more than a default pipe holds (64 KB): the helper would
+# block in mid-answer until the env next reads. With 1 MiB a step's worth of answers fits.
+_PIPE_BYTES = 1 << 20
 
-    `submit_draw(key, seed, world, count)` asks for a training episode and its goal field,
-    `submit_field(key, episode)` for the goal field of a given episode. `take(key)` returns
-    (episode or None, distance grid) if the helper has answered, else None and the request is
-    cancelled: the env then computes it itself, which costs what it would have cost without a
-    helper, where waiting could cost more (a helper behind by several requests). `forget()`
-    drops every request not taken yet (a reset: new seed, new list). `warm_training_maps()`
-    has the helper build the training map pool first (answered before any later request).
+
+def _widen(fd: int) -> None:
+    """Grow a pipe's buffer where the platform allows it (Linux; up to its pipe-max-size)."""
+    if hasattr(fcntl, "F_SETPIPE_SZ"):
+        try:
+            fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        except OSError:  # above this machine's limit: the default size still works, slower
+            pass
+
+
+class EpisodePrefetcher:
+    """One helper process answering requests by rank; answers are kept until taken.
+
+    `submit_draw(key, seed, world, count, rank)` asks for a training episode and its goal
+    field, `submit_field(key, episode)` for the goal field of a given episode. The helper answers
+    the lowest rank first, oldest first within a rank; `promote(key)` moves a request to rank 0
+    (its world's next episode is now the one it needs next). `take(key)` returns (episode or
+    None, distance grid) if the helper has answered; if the helper is computing it right now,
+    it waits for it (less than computing it again); else None and the request is cancelled: the
+    env then computes it itself, which costs what it would have cost without a helper, where
+    waiting could cost more (a helper behind by several requests). `forget()` drops every
+    request not taken yet (a reset: new seed, new list). `warm_training_maps()` has the helper
+    build the training map pool first (answered before any later request).
     """
 
     def __init__(self, cfg: SimConfig):
@@ -62,6 +80,8 @@ class EpisodePrefetcher:
             pass_fds=(child_reads, child_writes))
         os.close(child_reads)
         os.close(child_writes)
+        _widen(parent_reads)
+        _widen(parent_writes)
         self._recv = Connection(parent_reads, writable=False)
         self._send = Connection(parent_writes, readable=False)
         self._put(cfg.model_dump(mode="json"))
@@ -70,29 +90,37 @@ class EpisodePrefetcher:
         self._sent = 0
         self._warm_token: int | None = None  # the map-pool request, kept across forget()
         self._warm_done = False
+        self._working_on: int | None = None  # the token the helper said it has started
         self.hits = 0    # takes the helper had answered
+        self.waits = 0   # of those, takes that waited for the helper to finish it
         self.misses = 0  # takes it had not (computed by the env)
 
     def __contains__(self, key: Hashable) -> bool:
         return key in self._tokens
 
-    def submit_draw(self, key: Hashable, seed: int | None, world: int, count: int) -> None:
-        self._submit(key, ("draw", seed, world, count))
+    def submit_draw(self, key: Hashable, seed: int | None, world: int, count: int,
+                    rank: int = 0) -> None:
+        self._submit(key, rank, ("draw", seed, world, count))
 
-    def submit_field(self, key: Hashable, episode: Episode) -> None:
-        self._submit(key, ("field", episode))
+    def submit_field(self, key: Hashable, episode: Episode, rank: int = 0) -> None:
+        self._submit(key, rank, ("field", episode))
+
+    def promote(self, key: Hashable) -> None:
+        token = self._tokens.get(key)
+        if token is not None and token not in self._answers:
+            self._put(("promote", token))
 
     def warm_training_maps(self) -> None:
         if self._warm_token is None:
             self._sent += 1
-            self._put((self._sent, "maps"))
+            self._put((self._sent, -1, ("maps",)))
             self._warm_token = self._sent
 
-    def _submit(self, key: Hashable, request: tuple) -> None:
+    def _submit(self, key: Hashable, rank: int, request: tuple) -> None:
         if key in self._tokens:
             raise KeyError(f"{key!r} is already asked of the prefetch helper")
         self._sent += 1
-        self._put((self._sent, *request))
+        self._put((self._sent, rank, request))
         self._tokens[key] = self._sent
 
     def _put(self, obj: Any) -> None:
@@ -108,8 +136,9 @@ class EpisodePrefetcher:
         self._tokens.clear()
         self._answers.clear()
 
-    def _drain(self, timeout: float = 0.0) -> None:
-        """Keep every answer that has arrived (waiting up to `timeout` s for the first)."""
+    def _drain(self, timeout: float | None = 0.0) -> None:
+        """Keep every answer that has arrived (waiting up to `timeout` s for the first; None:
+        until it comes)."""
         wanted = set(self._tokens.values()) | {self._warm_token}
         while self._recv.poll(timeout):
             timeout = 0.0
@@ -117,16 +146,28 @@ class EpisodePrefetcher:
                 got, status, payload = _get(self._recv)
             except EOFError as exc:
                 raise RuntimeError(f"prefetch helper exited (code {self._proc.poll()})") from exc
-            if got == self._warm_token:
+            if status == "started":
+                self._working_on = got
+            elif got == self._warm_token:
                 self._warm_done = True
             elif got in wanted:  # else cancelled, or asked before a forget()
                 self._answers[got] = (status, payload)
+
+    def collect(self) -> None:
+        """Read the answers that have arrived (once a step), so that the helper does not wait
+        on a full pipe until the next episode start."""
+        self._drain()
 
     def take(self, key: Hashable) -> tuple[Episode | None, np.ndarray] | None:
         if key not in self._tokens:
             raise KeyError(f"nothing was asked of the prefetch helper under {key!r}")
         self._drain()
-        token = self._tokens.pop(key)
+        token = self._tokens[key]
+        if token not in self._answers and self._working_on == token:
+            self.waits += 1
+            while token not in self._answers:
+                self._drain(timeout=None)
+        del self._tokens[key]
         if token not in self._answers:
             self.misses += 1
             self._put(("cancel", token))
@@ -184,12 +225,14 @@ _HELPER = ("import sys; from scorecard.simulator.prefetch import helper_main; "
 
 
 def helper_main(read_fd: int, write_fd: int) -> None:
-    """Answer requests oldest first; before each, read what else has come in, so that a
-    cancelled request is skipped instead of computed late."""
+    """Answer requests lowest rank first, oldest first within a rank; before each, read what
+    else has come in, so that a cancelled request is skipped instead of computed late, and a
+    promoted one is not answered after lower-ranked ones. Each answer is preceded by a
+    "started" message, so that the env knows which request is being computed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the env's owner shuts the helper down
     recv = Connection(read_fd, writable=False)
     send = Connection(write_fd, readable=False)
-    queue: dict[int, tuple] = {}  # token -> request, in arrival order
+    queue: dict[int, tuple[int, tuple]] = {}  # token -> (rank, request)
     try:
         cfg = SimConfig.model_validate(_get(recv))
         while True:
@@ -197,13 +240,17 @@ def helper_main(read_fd: int, write_fd: int) -> None:
                 msg = _get(recv)
                 if msg is None:
                     return
-                token, *request = msg
-                if token == "cancel":
-                    queue.pop(request[0], None)
+                if msg[0] == "cancel":
+                    queue.pop(msg[1], None)
+                elif msg[0] == "promote":
+                    if msg[1] in queue:
+                        queue[msg[1]] = (0, queue[msg[1]][1])
                 else:
-                    queue[token] = tuple(request)
-            token = next(iter(queue))
-            request = queue.pop(token)
+                    token, rank, request = msg
+                    queue[token] = (rank, request)
+            token = min(queue, key=lambda t: (queue[t][0], t))
+            _, request = queue.pop(token)
+            _put(send, (token, "started", None))
             try:
                 _put(send, (token, "ok", _answer(cfg, request)))
             except Exception:  # noqa: BLE001 - the env raises it when it takes the answer

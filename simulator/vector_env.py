@@ -98,9 +98,12 @@ class CrowdNavVectorEnv(VectorEnv):
             self._install(ep, got[1])
         else:  # the helper is not there yet: the same draw, here
             ep = training_draw(self.cfg, self._seed, i, k)
+        # The next episode first: the helper answers every world's next one before any
+        # world's one after.
+        pf.promote(("draw", i, k + 1))
         for ahead in range(k + 1, k + 1 + PREFETCH_AHEAD):
             if ("draw", i, ahead) not in pf:
-                pf.submit_draw(("draw", i, ahead), self._seed, i, ahead)
+                pf.submit_draw(("draw", i, ahead), self._seed, i, ahead, rank=ahead - k - 1)
         return ep
 
     def _install(self, ep: Episode, distance: np.ndarray) -> None:
@@ -141,6 +144,8 @@ class CrowdNavVectorEnv(VectorEnv):
         acts = np.asarray(actions, np.int64).reshape(self.num_envs).copy()
         idle = ~self.active
         acts[idle] = WAIT
+        if self._prefetch is not None:
+            self._prefetch.collect()
         r = self.world.step(acts)
         obs = self.world.observe()
         reward = r["reward"].astype(np.float64)
@@ -185,13 +190,15 @@ class CrowdNavVectorEnv(VectorEnv):
         return {k: v.copy() for k, v in obs.items()}
 
     def prefetch_stats(self, settle: bool = False) -> dict[str, int] | None:
-        """The prefetch helper's hits and misses so far (None without one); `settle`: first
-        wait until it has answered everything asked of it (a warm start before timing)."""
+        """The prefetch helper's hits (waits: those among them that waited for it to finish) and
+        misses so far (None without one); `settle`: first wait until it has answered everything
+        asked of it (a warm start before timing)."""
         if self._prefetch is None:
             return None
         if settle:
             self._prefetch.settle()
-        return {"hits": self._prefetch.hits, "misses": self._prefetch.misses}
+        pf = self._prefetch
+        return {"hits": pf.hits, "waits": pf.waits, "misses": pf.misses}
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._prefetch is not None:

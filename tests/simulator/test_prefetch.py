@@ -13,6 +13,7 @@ import pytest
 
 import scorecard.simulator as sim
 from scorecard.simulator import episodes
+from scorecard.simulator.prefetch import EpisodePrefetcher
 from scorecard.simulator.robot import STOP
 
 CFG = sim.SimConfig(crowd={"rho_max": 0.1}, map_pool_size=3, map_size=(8.0, 10.0))
@@ -86,3 +87,38 @@ def test_a_failure_in_the_helper_is_raised_with_its_traceback(tmp_path) -> None:
         for _ in range(600):
             env.step(np.full(1, STOP))
     env.close()
+
+
+# A pool of large maps the helper has not built yet: building them keeps it busy long enough
+# for what the tests send meanwhile to be waiting in its queue.
+SLOW = sim.SimConfig(crowd={"rho_max": 0.1}, map_pool_size=2, map_size=(28.0, 30.0))
+
+
+def test_the_helper_answers_the_lowest_rank_first_and_a_promoted_request_with_it() -> None:
+    pf = EpisodePrefetcher(SLOW)
+    try:
+        pf.warm_training_maps()
+        for key, rank in (("a", 1), ("b", 0), ("c", 1), ("d", 1)):
+            pf.submit_draw(key, 5, 0, ord(key), rank=rank)
+        pf.promote("d")
+        tokens = {key: pf._tokens[key] for key in "abcd"}
+        pf.settle()
+        assert list(pf._answers) == [tokens[k] for k in "bdac"]
+    finally:
+        pf.close()
+
+
+def test_a_take_waits_for_the_episode_the_helper_is_computing() -> None:
+    pf = EpisodePrefetcher(SLOW)
+    try:
+        pf.submit_draw("next", 5, 0, 0)  # its map is built first: the answer takes a while
+        while pf._working_on is None:
+            pf._drain(timeout=0.01)
+        got = pf.take("next")
+        assert got is not None and (pf.hits, pf.waits, pf.misses) == (1, 1, 0)
+        ep, distance = got
+        assert ep == episodes.training_draw(SLOW, 5, 0, 0)
+        field = episodes.goal_field(episodes.episode_map(ep, SLOW), ep.goal, SLOW.robot_radius)
+        np.testing.assert_array_equal(distance, field.distance)
+    finally:
+        pf.close()
