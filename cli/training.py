@@ -349,11 +349,19 @@ def fleet(
                              "fleet_compare.json, .md and .png go"),
     json_: bool = typer.Option(False, "--json", help="with --compare: print the JSON summary "
                                "(set-up, curve, paired differences) instead of markdown"),
+    pool: list[Path] | None = typer.Option(None, "--pool", exists=True, dir_okay=False,
+                                           help="instead of running: pool saved --compare runs "
+                                           "of several checkpoints (seeds) on the same episodes, "
+                                           "their fleet_compare.json or .json.gz, once per run; "
+                                           "writes fleet_compare_pooled.json, .md and .png in --out"),
 ) -> None:
     """Several agents filling and reading one online buffer; per-agent and fleet metrics.
     With --ray every agent is a Ray actor; they reach the buffer over HTTP. With --compare,
     the same robots also play the same episodes each with its own buffer and without online
-    memory (see docs/fleet-and-curators.md)."""
+    memory (see docs/fleet-and-curators.md); --pool pools such comparisons over seeds."""
+    if pool:
+        _pool_fleet_comparisons(pool, out)
+        return
     from scorecard.trainer.memory.fleet import run_fleet
 
     if buffer_mode not in ("online", "both"):
@@ -396,6 +404,18 @@ def fleet(
     typer.echo(res["table"])
     typer.echo(f"shared buffer: {b['size']} entries, {b['inserted_total']} inserted, "
                f"{b['queries_total']} queries; by agent: {b['by_agent']}")
+
+
+def _pool_fleet_comparisons(paths: list[Path], out: Path) -> None:
+    from scorecard.trainer.memory.fleet_report import load_payload, pool_payloads, report_markdown, write_report
+
+    try:
+        payload = pool_payloads([load_payload(p) for p in paths], [str(p) for p in paths])
+    except (ValueError, OSError) as exc:  # not a comparison, not JSON, a broken gzip
+        raise typer.BadParameter(str(exc), param_hint="--pool") from exc
+    written = write_report(payload, out, name="fleet_compare_pooled")
+    typer.echo(report_markdown(payload))
+    typer.echo(f"-> {written['json']}, {written['md']}, {written['png']}")
 
 
 @app.command("curate-effect")

@@ -48,6 +48,38 @@ def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robo
     assert json.loads(paths["json"].read_text())["episode_ids"] == expected
     text = paths["md"].read_text()
     assert "| 0-1 | 2 |" in text and "shared buffer - own buffers" in text
+    _pool_with_a_second_run(paths["json"], tmp_path)
+
+
+def _pool_with_a_second_run(saved, tmp_path):
+    """`fleet --pool`: the saved run and a second one (its no-memory arm failing every episode,
+    gzipped) pooled: pairs within each run, blocks over both, and other episodes refused."""
+    import copy
+    import gzip
+
+    first = json.loads(saved.read_text())
+    second = copy.deepcopy(first)
+    for rec in second["records"]["none"]:
+        rec["success"] = False
+    (tmp_path / "second.json.gz").write_bytes(gzip.compress(json.dumps(second).encode()))
+    runner = CliRunner()
+    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(tmp_path / "second.json.gz"),
+                              "--out", str(tmp_path / "pooled")])
+    assert res.exit_code == 0, res.output
+    pooled = json.loads((tmp_path / "pooled" / "fleet_compare_pooled.json").read_text())
+    row = next(r for r in pooled["paired"]["shared-none"] if r["metric"] == "success")
+    shared = [float(r["success"]) for r in first["records"]["shared"]]
+    none = [float(r["success"]) for r in first["records"]["none"]]
+    assert row["n"] == 8
+    assert row["a_mean"] == sum(shared) / 4
+    assert row["b_mean"] == sum(none) / 8  # the second run's arm adds 4 failures
+    assert [(p["first"], p["last"], p["n"]) for p in pooled["curve"]["shared"]] == [(0, 1, 4), (2, 3, 4)]
+    assert "Pooled over 2 runs" in (tmp_path / "pooled" / "fleet_compare_pooled.md").read_text()
+    other = copy.deepcopy(first)
+    other["episode_ids"] = other["episode_ids"][::-1]
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(tmp_path / "other.json")])
+    assert res.exit_code == 2 and "played other episodes" in res.output
 
 
 def test_fleet_compare_options_are_checked_before_anything_runs(tmp_path):

@@ -51,6 +51,60 @@ def paired_rows(arms: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[st
     return out
 
 
+def load_payload(path: str | Path) -> dict[str, Any]:
+    """A saved comparison: fleet_compare.json, or the same gzipped (.json.gz)."""
+    import gzip
+    import json
+
+    path = Path(path)
+    raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+    payload = json.loads(raw)
+    if not {"setup", "episode_ids", "records"} <= set(payload):
+        raise ValueError(f"{path} is not a saved fleet comparison (no setup, episode_ids, records)")
+    return payload
+
+
+# Set-up fields that runs must share to be pooled: the same episodes, robots and arms.
+_POOLED_ALIKE = ("robots", "episodes", "episode_set", "envs", "buffer_mode", "labels", "control",
+                 "block", "arms")
+
+
+def pool_payloads(payloads: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]:
+    """Several comparisons on the same episodes (one per checkpoint, e.g. per seed) as one: the
+    paired differences over every (run, episode) pair, the curve per block of the set with every
+    run's episodes of that block, and the arms' summaries over all of them."""
+    from ..evaluate import markdown_table, summarize
+
+    if len(payloads) < 2:
+        raise ValueError("pooling needs at least two saved comparisons")
+    first = payloads[0]
+    for src, p in zip(sources[1:], payloads[1:]):
+        if p["episode_ids"] != first["episode_ids"]:
+            raise ValueError(f"{src} played other episodes than {sources[0]}")
+        differ = [k for k in _POOLED_ALIKE if p["setup"].get(k) != first["setup"].get(k)]
+        if differ:
+            raise ValueError(f"{src} differs from {sources[0]} in {', '.join(differ)}")
+    runs, arms = len(payloads), first["setup"]["arms"]
+    n = len(first["episode_ids"])
+    # Ids prefixed with the run keep each pair within its run; ordered by set position, then
+    # run, a block of the curve holds the same positions of every run.
+    records = {arm: [dict(p["records"][arm][i], episode_id=f"{r}:{p['records'][arm][i]['episode_id']}")
+                     for i in range(n) for r, p in enumerate(payloads)] for arm in arms}
+    block = first["setup"]["block"]
+    curve = {}
+    for arm, recs in records.items():
+        points = learning_curve(recs, block * runs)
+        for point in points:  # back to positions in the set
+            point["first"], point["last"] = point["first"] // runs, point["last"] // runs
+        curve[arm] = points
+    summaries = {ARM_LABELS[a]: summarize(r) for a, r in records.items()}
+    setup = dict(first["setup"], checkpoint=", ".join(p["setup"]["checkpoint"] for p in payloads),
+                 runs=runs, sources=sources)
+    return {"setup": setup, "episode_ids": first["episode_ids"], "summary": summaries,
+            "table": markdown_table(summaries), "curve": curve, "paired": paired_rows(records),
+            "records": records}
+
+
 def _cell(point: dict[str, Any], key: str) -> str:
     scale = 100.0 if key == "success" else 1.0
     lo, hi = point[key]["ci95"]
@@ -74,10 +128,12 @@ def report_markdown(payload: dict[str, Any]) -> str:
     from ..envs import format_paired
 
     s = payload["setup"]
+    pooled = (f" Pooled over {s['runs']} runs (every run's episodes of a block together; pairs "
+              f"within a run): {', '.join(s['sources'])}." if "runs" in s else "")
     text = [f"Fleet of {s['robots']} robots, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` "
             f"episodes (the same list in every arm), {s['envs']} worlds per robot, buffer mode "
             f"`{s['buffer_mode']}`, labels `{s['labels']}`, control `{s['control']}`; "
-            f"memory over {s['memory_kind']}. Blocks of {s['block']} episodes.", "",
+            f"memory over {s['memory_kind']}. Blocks of {s['block']} episodes.{pooled}", "",
             payload["table"], "Learning curve (no gradient step; episode index = position in the set):", "",
             curve_markdown(payload["curve"])]
     for pair, rows in payload["paired"].items():
