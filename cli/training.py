@@ -354,6 +354,7 @@ def fleet(
                                            "of several checkpoints (seeds) on the same episodes, "
                                            "their fleet_compare.json or .json.gz, once per run; "
                                            "writes fleet_compare_pooled.json, .md and .png in --out"),
+    progress: bool = ProgressFlag,
 ) -> None:
     """Several agents filling and reading one online buffer; per-agent and fleet metrics.
     With --ray every agent is a Ray actor; they reach the buffer over HTTP. With --compare,
@@ -382,9 +383,10 @@ def fleet(
             from scorecard.trainer.memory.fleet_compare import run_fleet_compare
             from scorecard.trainer.memory.fleet_report import report_markdown, write_report
 
-            payload = run_fleet_compare(str(checkpoint), agents, episodes, episode_set, memory,
-                                        buffer_mode, labels, envs, block, control,  # type: ignore[arg-type]
-                                        ray_actors=ray is not None)
+            with episode_bar("fleet arms (shared, own, none)", 3, progress) as on_arm:
+                payload = run_fleet_compare(str(checkpoint), agents, episodes, episode_set, memory,
+                                            buffer_mode, labels, envs, block, control,  # type: ignore[arg-type]
+                                            ray_actors=ray is not None, on_arm=on_arm)
             paths = write_report(payload, out)
             if json_:
                 import json

@@ -17,8 +17,11 @@ def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robo
     from scorecard.trainer.memory.fleet_report import write_report
 
     ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 30})
+    ended = []
     res = run_fleet_compare(str(ckpt), robots=2, episodes=4, episode_set="ood", memory=server.url,
-                            envs=1, block=2, processes=False)  # robots: threads, own clients
+                            envs=1, block=2, processes=False,  # robots: threads, own clients
+                            on_arm=ended.append)
+    assert ended == ["shared", "own", "none"]
     expected = [e.episode_id for e in get_episode_set("ood", 4, 0, sim_config({"max_steps": 30}))]
     assert res["episode_ids"] == expected
     for arm in ("shared", "own", "none"):

@@ -22,6 +22,7 @@ import uuid
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack, nullcontext
 from multiprocessing import get_context
+from collections.abc import Callable
 from typing import Any, Literal
 
 from scorecard.client import MemoryClient, parse_address
@@ -72,12 +73,14 @@ def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, epis
                       memory: str = "serve", mode: BufferMode = "online", labels: str = "rule",
                       envs: int = 8, block: int | None = None, control: Control | None = None,
                       arms: tuple[str, ...] = ARMS, ray_actors: bool = False,
-                      processes: bool = True) -> dict[str, Any]:
+                      processes: bool = True,
+                      on_arm: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Play every arm in turn on one memory service; the payload holds the set-up, per-arm
     summaries and records, the learning curve (blocks of `block` episodes, default
     robots * envs: one round of every robot's worlds), the paired differences, buffer stats.
     Over HTTP each robot is a process; `processes=False` makes them threads of this process,
-    each with its own HTTP client (cheaper to start, slower to run)."""
+    each with its own HTTP client (cheaper to start, slower to run). `on_arm(arm)` is called as
+    each arm ends (a progress bar)."""
     from scorecard.client.local import local_service
 
     if robots < 1:
@@ -121,6 +124,8 @@ def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, epis
             memory_stats.setdefault(arm, {})["robots"] = {j.agent_id: r["memory"]
                                                           for j, r in zip(jobs, results)}
             wall[arm] = time.time() - t0
+            if on_arm is not None:
+                on_arm(arm)
     ids = {arm: [r["episode_id"] for r in recs] for arm, recs in records.items()}
     first = next(iter(ids.values()))
     if any(v != first for v in ids.values()):  # the pairing rests on it: never report without
