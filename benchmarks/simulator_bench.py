@@ -304,13 +304,13 @@ def compare_main(args: argparse.Namespace) -> None:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(Path(tmp.name) / "tree")],
                            check=False, capture_output=True)
             tmp.cleanup()
-    report(runs, args.scenarios, args.ref)
-    if args.json:
+    if args.json:  # first: a run's figures outlive a failure to print them
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({
             "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
             "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
             "ref": args.ref, "scenarios": args.scenarios, "runs": runs}, indent=1))
+    report(runs, args.scenarios, args.ref)
 
 
 def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -> None:
