@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack, nullcontext
 from multiprocessing import get_context
-from collections.abc import Callable
 from typing import Any, Literal
 
 from scorecard.client import MemoryClient, parse_address
