@@ -295,7 +295,7 @@ def compare_main(args: argparse.Namespace) -> None:
                 # make the next one warm.
                 run: dict = {}
                 for scen in args.scenarios:
-                    if name == "current" or not any(tag in scen for tag in CURRENT_ONLY):
+                    if name == "current" or _without_options(scen) == scen:
                         run.update(_run_child(args, [scen], path, seed=r))
                 runs[name].append(run)
                 print(f"repeat {r + 1}/{args.repeats}: {name} done", file=sys.stderr, flush=True)

@@ -361,6 +361,9 @@ def fleet(
     the same robots also play the same episodes each with its own buffer and without online
     memory (see docs/fleet-and-curators.md); --pool pools such comparisons over seeds."""
     if pool:
+        if compare or ray is not None or block is not None or control is not None or json_:
+            raise typer.BadParameter("--pool runs nothing: it takes no --compare, --ray, "
+                                     "--block, --control or --json", param_hint="--pool")
         _pool_fleet_comparisons(pool, out)
         return
     from scorecard.trainer.memory.fleet import run_fleet

@@ -83,6 +83,8 @@ def _pool_with_a_second_run(saved, tmp_path):
     (tmp_path / "other.json").write_text(json.dumps(other))
     res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(tmp_path / "other.json")])
     assert res.exit_code == 2 and "played other episodes" in res.output
+    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(saved), "--compare"])
+    assert res.exit_code == 2 and "runs nothing" in res.output
 
 
 def test_fleet_compare_options_are_checked_before_anything_runs(tmp_path):
