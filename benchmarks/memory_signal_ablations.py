@@ -22,13 +22,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
+
+from _training import train_missing  # benchmarks/, shared with the other training benchmarks
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "memory_signal_ablations"
@@ -61,26 +62,6 @@ def train_command(name: str) -> list[str]:
 
 def checkpoint_of(name: str) -> str:
     return SHIPPED.get(name) or str(RUNS / slug(name) / "seed1" / "model.pt")
-
-
-def train_missing(names: list[str], jobs: int) -> None:
-    """Train the rows whose checkpoint is missing, `jobs` at a time, logs beside the runs."""
-    todo = [n for n in names if n in VARIANTS and not Path(checkpoint_of(n)).exists()]
-    running: list[subprocess.Popen] = []
-    bin_dir = Path(sys.executable).parent
-    for name in todo:
-        while len(running) >= jobs:
-            running = [p for p in running if p.poll() is None]
-            time.sleep(5)
-        log = RUNS / f"{slug(name)}.log"
-        log.parent.mkdir(parents=True, exist_ok=True)
-        cmd = train_command(name)
-        print(f"training {name}: {' '.join(cmd)}", flush=True)
-        running.append(subprocess.Popen([str(bin_dir / cmd[0]), *cmd[1:]],
-                                        stdout=log.open("w"), stderr=subprocess.STDOUT))
-    for p in running:
-        if p.wait() != 0:
-            raise SystemExit(f"a training failed (rc {p.returncode}); see {RUNS}/*.log")
 
 
 def evaluate_row(checkpoint: str, episodes: int, influence_episodes: int) -> dict[str, Any]:
@@ -143,7 +124,8 @@ def main() -> None:
         keep = set(args.rows.split(","))
         names = [names[0]] + [n for n in names[1:] if slug(n) in keep]
     if args.train:
-        train_missing(names, args.jobs)
+        train_missing([(train_command(n), checkpoint_of(n), RUNS / f"{slug(n)}.log")
+                       for n in names if n in VARIANTS], args.jobs)
     ckpts = {n: FULL if n == names[0] else checkpoint_of(n) for n in names}
     missing = [c for c in ckpts.values() if not Path(c).exists()]
     if missing:

@@ -5,7 +5,7 @@ from gymnasium.envs.registration import register, registry
 
 from .config import CrowdConfig, SimConfig
 from .env import ENV_ID, CrowdNavEnv, make_env
-from .episodes import Episode, generate_set, get_episode_set, load_episodes, save_episodes
+from .episodes import Episode, by_map_rounds, generate_set, get_episode_set, load_episodes, save_episodes
 from .metrics import EpisodeRecord, aggregate
 from .vector_env import CrowdNavVectorEnv, make_vector_env, run_episodes
 
@@ -14,6 +14,6 @@ if ENV_ID not in registry:
 
 __all__ = [
     "ENV_ID", "CrowdConfig", "CrowdNavEnv", "CrowdNavVectorEnv", "Episode", "EpisodeRecord", "SimConfig",
-    "aggregate", "generate_set", "get_episode_set", "load_episodes", "make_env", "make_vector_env",
+    "aggregate", "by_map_rounds", "generate_set", "get_episode_set", "load_episodes", "make_env", "make_vector_env",
     "run_episodes", "save_episodes",
 ]

@@ -27,6 +27,9 @@ from .maps import Map, cached_map, mixed_family, open_map
 from .trajectories import EXAMPLE_FILE, load_trajectories
 
 EVAL_SEED_BASE = 1_000_000
+# Fresh training maps (`SimConfig.map_repeat`) come from seeds far above the pool and the sets.
+FRESH_MAP_SEED_BASE = 1_000_000_000
+FRESH_MAP_SEED_RANGE = 1_000_000_000
 SET_NAMES = ("id", "ood", "nocrowd")
 
 
@@ -265,8 +268,17 @@ def sample_episode(
 def training_draw(cfg: SimConfig, seed: int | None, world: int, count: int) -> Episode:
     """World `world`'s `count`-th training episode of a vector env seeded `seed`: it depends
     only on (seed, world, count), not on when it is drawn or how fast other worlds finish."""
-    rng = np.random.default_rng([0 if seed is None else seed, world, count])
-    return sample_episode(cfg, rng, f"train-{seed}-{world}-{count}")
+    key = 0 if seed is None else seed
+    rng = np.random.default_rng([key, world, count])
+    map_seed = None if cfg.map_repeat is None else repeat_map_seed(key, world, count // cfg.map_repeat)
+    return sample_episode(cfg, rng, f"train-{seed}-{world}-{count}", map_seed=map_seed)
+
+
+def repeat_map_seed(seed: int, world: int, block: int) -> int:
+    """The fresh map of world `world`'s `block`-th block of episodes (`SimConfig.map_repeat`):
+    drawn from a range that neither the training pool nor the named sets use."""
+    rng = np.random.default_rng([seed, world, block, 0x6D6170])
+    return FRESH_MAP_SEED_BASE + int(rng.integers(FRESH_MAP_SEED_RANGE))
 
 
 def generate_set(
@@ -296,6 +308,18 @@ def generate_set(
         if on_episode is not None:
             on_episode(ep)
     return out
+
+
+def by_map_rounds(episodes: list[Episode]) -> list[Episode]:
+    """The same episodes, one per map per round: round r holds every map's r-th episode, maps in
+    the order they first appear. A set's episodes on one map are consecutive, so a batch of worlds
+    plays them side by side; in rounds, a map's later episodes start after its earlier ones, as a
+    robot that keeps working in the same building meets them (online memory can then hold them)."""
+    groups: dict[tuple[str, int], list[Episode]] = {}
+    for ep in episodes:
+        groups.setdefault((ep.map_family, ep.map_seed), []).append(ep)
+    rounds = max((len(g) for g in groups.values()), default=0)
+    return [g[r] for r in range(rounds) for g in groups.values() if r < len(g)]
 
 
 _SETS: dict[tuple, list[Episode]] = {}

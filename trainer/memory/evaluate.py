@@ -46,6 +46,9 @@ class EvalJob(BaseModel):
     buffer: str | None = Field(None, description="an existing buffer to use (a fleet's shared "
                                "one); None: a fresh buffer for this job, deleted after it")
     shard: tuple[int, int] = Field((0, 1), description="(i, n): play episodes i, i+n, ... only")
+    order: Literal["set", "map_rounds"] = Field(
+        "set", description="set: the set's order (a map's episodes side by side); map_rounds: one "
+        "episode per map per round, so a map's earlier episodes end before its later ones start")
 
 
 def trained_buffer_of(checkpoint: str | Path) -> Path:
@@ -58,14 +61,17 @@ def run_job(job: EvalJob, client: MemoryClient | None = None,
 
     `client` shares an open client (agents of one process); by default the job opens its own
     at `job.memory`. `on_episode` sees each EpisodeRecord as its episode ends."""
-    from ..envs import get_episode_set, set_sim_threads, sim_config
+    from ..envs import by_map_rounds, get_episode_set, set_sim_threads, sim_config
 
     torch.set_num_threads(1)
     set_sim_threads(1)
     agent, cfg, ckpt = load_agent(job.checkpoint)
     sim_cfg = sim_config(cfg.env.sim)
     index, count = job.shard
-    episodes = get_episode_set(job.episode_set, job.episodes, job.set_seed, sim_cfg)[index::count]
+    episodes = get_episode_set(job.episode_set, job.episodes, job.set_seed, sim_cfg)
+    if job.order == "map_rounds":
+        episodes = by_map_rounds(episodes)
+    episodes = episodes[index::count]
     memory_stats: dict[str, Any] = {}
     if job.setting == "baseline":
         policy: AgentPolicy = AgentPolicy(agent, deterministic=True)

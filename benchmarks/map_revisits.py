@@ -1,0 +1,183 @@
+"""Does online memory help a robot that comes back to the same map?
+
+The named sets hold 5 episodes per map, at consecutive positions, so a batch of worlds plays a
+map's episodes side by side and an online buffer rarely holds an earlier episode of the map an
+episode starts on. Here every set is played in map rounds (`EvalJob.order = "map_rounds"`:
+round r holds every map's r-th episode), so a map's later episodes start after its earlier ones
+have ended and been stored. The robot sees no map; what it met on earlier visits is the only
+thing that can tell it where a route goes.
+
+Two recipes, each a memory agent and its control trained as long without memory:
+  pool maps    the headline agents (configs/memory_signal.yaml and configs/continue_baseline.yaml
+               from models/navigator): training maps drawn from a pool of 256, episode by episode
+  map repeats  the same two fine-tunes with `env.sim.map_repeat=5`: each training world plays 5
+               episodes on a map, then a fresh map no other block uses, so remembering a map's
+               earlier episodes can pay and learning the maps into the weights cannot
+
+Arms, per recipe, seed and set, on the same episodes: the control; the memory agent with
+context = 0; the memory agent with an online buffer (empty at the start, filled as episodes end,
+no gradient step) in map rounds; the same in the set's order. Paired differences are pooled over
+seeds (memory seed s against control seed s).
+
+    .venv/bin/python benchmarks/map_revisits.py --train --seeds 1          # train missing runs first
+    .venv/bin/python benchmarks/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
+
+The map-repeat runs go to runs/map_repeat/{memory,control}/seedS (not shipped: the tracked tree's
+size limit; their training commands are in the JSON). Writes benchmarks/results/map_revisits.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from _training import train_missing
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "map_revisits"
+INIT = "models/navigator/model.pt"
+RUNS = Path("runs/map_repeat")
+REPEAT = 5
+RECIPES = ("pool maps", "map repeats")
+ARMS = ("control", "context0", "online", "online, set order")
+# (a, b): a - b, per episode.
+PAIRS = (("online", "control"), ("online", "context0"), ("online", "online, set order"),
+         ("context0", "control"))
+PAIRED_KEYS = ("success", "human_collisions", "spl")
+
+
+def checkpoints(recipe: str, seed: int) -> tuple[str, str]:
+    """(memory agent, control) of a recipe and seed."""
+    if recipe == "pool maps":
+        return (f"checkpoints/memory_signal/seed{seed}/model.pt",
+                f"checkpoints/continue_teacher/seed{seed}/model.pt")
+    return (str(RUNS / "memory" / f"seed{seed}" / "model.pt"),
+            str(RUNS / "control" / f"seed{seed}" / "model.pt"))
+
+
+def train_command(kind: str, seed: int) -> list[str]:
+    """A map-repeat run: kind 'memory' or 'control'."""
+    config = "configs/memory_signal.yaml" if kind == "memory" else "configs/continue_baseline.yaml"
+    return ["scorecard", "train", config, "--init-from", INIT, "--seed", str(seed),
+            "--set", f"env.sim.map_repeat={REPEAT}", "--run-dir", str(RUNS / kind / f"seed{seed}"),
+            "--no-progress"]
+
+
+def job_of(recipe: str, seed: int, arm: str, episode_set: str, episodes: int) -> Any:
+    from scorecard.trainer.memory.evaluate import EvalJob
+
+    memory, control = checkpoints(recipe, seed)
+    setting = {"control": "baseline", "context0": "context0"}.get(arm, "online")
+    return EvalJob(checkpoint=control if arm == "control" else memory, setting=setting,
+                   episode_set=episode_set, episodes=episodes,
+                   order="set" if arm == "online, set order" else "map_rounds",
+                   label=f"{recipe} | seed {seed} | {episode_set} | {arm}")
+
+
+def run(job: Any) -> dict[str, Any]:
+    from scorecard.trainer.memory.evaluate import run_job
+
+    res = run_job(job)
+    return {"job": res["job"], "summary": res["summary"], "records": res["records"],
+            "memory": res["memory"]}
+
+
+def paired(results: dict[str, dict[str, Any]], recipe: str, episode_set: str, seeds: list[int],
+           a: str, b: str) -> dict[str, Any]:
+    """a - b over every seed's episodes (ids prefixed by the seed: seed s against seed s)."""
+    from scorecard.trainer.envs import paired_difference
+    from scorecard.trainer.evaluate import episode_records
+
+    def pooled(arm: str) -> list[Any]:
+        recs = []
+        for s in seeds:
+            key = f"{recipe} | seed {s} | {episode_set} | {arm}"
+            recs += [r | {"episode_id": f"seed{s}/{r['episode_id']}"} for r in results[key]["records"]]
+        return episode_records(recs)
+
+    ra, rb = pooled(a), pooled(b)
+    return {key: paired_difference(ra, rb, key) for key in PAIRED_KEYS}
+
+
+def _diff(d: dict[str, Any], scale: float) -> str:
+    lo, hi = d["diff_ci95"]
+    return f"{scale * d['diff_mean']:+.2f} [{scale * lo:+.2f}, {scale * hi:+.2f}]"
+
+
+def markdown(results: dict[str, dict[str, Any]], pairs: dict[str, Any], recipes: list[str],
+             sets: list[str], seeds: list[int], episodes: int) -> str:
+    lines = [f"First {episodes} episodes of each set (set seed 0, 5 per map), played in map "
+             f"rounds unless said; seeds {seeds} of each recipe, deterministic actions; online "
+             "buffers start empty. SR in %, human collisions (HC) per episode, mean over the "
+             "pooled episodes; paired differences with 95% t intervals.\n",
+             "| recipe | set | " + " | ".join(f"SR {a}" for a in ARMS) + " | "
+             + " | ".join(f"{a} - {b} (SR)" for a, b in PAIRS) + " | online - control (HC) |",
+             "|---|---|" + "---:|" * (len(ARMS) + len(PAIRS) + 1)]
+    for recipe in recipes:
+        for episode_set in sets:
+            sr = []
+            for arm in ARMS:
+                vals = [results[f"{recipe} | seed {s} | {episode_set} | {arm}"]["summary"]["success"]["mean"]
+                        for s in seeds]
+                sr.append(f"{100 * sum(vals) / len(vals):.1f}")
+            block = pairs[f"{recipe} | {episode_set}"]
+            diffs = [_diff(block[f"{a} - {b}"]["success"], 100) for a, b in PAIRS]
+            hc = _diff(block["online - control"]["human_collisions"], 1)
+            lines.append(f"| {recipe} | {episode_set} | " + " | ".join(sr + diffs + [hc]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--train", action="store_true", help="train the map-repeat runs that are missing")
+    ap.add_argument("--seeds", default="1", help="comma-separated training seeds")
+    ap.add_argument("--recipes", default=",".join(RECIPES), help=f"comma-separated, of {RECIPES}")
+    ap.add_argument("--sets", default="ood,id", help="comma-separated named sets")
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--jobs", type=int, default=2, help="trainings / evaluations side by side")
+    ap.add_argument("--out", default=str(OUT), help="writes OUT.json and OUT.md")
+    args = ap.parse_args()
+
+    seeds = [int(s) for s in args.seeds.split(",")]
+    recipes = args.recipes.split(",")
+    sets = args.sets.split(",")
+    unknown = sorted(set(recipes) - set(RECIPES))
+    if unknown:
+        raise SystemExit(f"unknown recipe(s) {unknown}; choose from {RECIPES}")
+    if args.train and "map repeats" in recipes:
+        train_missing([(train_command(kind, s), checkpoints("map repeats", s)[i],
+                        RUNS / f"{kind}_seed{s}.log")
+                       for s in seeds for i, kind in enumerate(("memory", "control"))], args.jobs)
+    missing = [c for r in recipes for s in seeds for c in checkpoints(r, s) if not Path(c).exists()]
+    if missing:
+        raise SystemExit(f"missing checkpoints {missing}: run with --train")
+
+    t0 = time.time()
+    jobs = [job_of(r, s, arm, e, args.episodes) for r in recipes for s in seeds for e in sets
+            for arm in ARMS]
+    with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        results = {j.label: res for j, res in zip(jobs, pool.map(run, jobs))}
+    pairs = {f"{r} | {e}": {f"{a} - {b}": paired(results, r, e, seeds, a, b) for a, b in PAIRS}
+             for r in recipes for e in sets}
+    md = markdown(results, pairs, recipes, sets, seeds, args.episodes)
+    print(md)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".md").write_text(md)
+    out.with_suffix(".json").write_text(json.dumps({
+        "command": " ".join(["python", *sys.argv]), "episodes": args.episodes, "seeds": seeds,
+        "sets": sets, "recipes": recipes, "machine": platform.machine(), "wall_s": time.time() - t0,
+        "train_commands": {f"{k} seed {s}": " ".join(train_command(k, s))
+                           for s in seeds for k in ("memory", "control")},
+        "paired": pairs, "results": results}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
