@@ -21,19 +21,24 @@ seeds (memory seed s against control seed s).
 
     .venv/bin/python benchmarks/map_revisits.py --train --seeds 1          # train missing runs first
     .venv/bin/python benchmarks/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
+    .venv/bin/python benchmarks/map_revisits.py --seeds 1,2 --reuse benchmarks/results/map_revisits.json.gz
 
 The map-repeat runs go to runs/map_repeat/{memory,control}/seedS (not shipped: the tracked tree's
-size limit; their training commands are in the JSON). Writes benchmarks/results/map_revisits.{json,md}.
+size limit; their training commands are in the JSON). Writes benchmarks/results/map_revisits.md and
+.json.gz (every job's summary and per-episode records, to 4 decimals; the paired differences are
+computed before rounding).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import gzip
 import json
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -89,6 +94,47 @@ def run(job: Any) -> dict[str, Any]:
             "memory": res["memory"]}
 
 
+TRAINING_SCALARS = ("train/success", "train/human_collisions", "memory/action_change_rate",
+                    "memory/top_alpha", "memory/input_share")
+
+
+def training_tail(run_dir: Path, last_steps: int = 100_000) -> dict[str, float] | None:
+    """Means of a run's logged scalars over its last `last_steps` environment steps (the
+    rollouts' success, how much m_hat moved the policy), None where the run is not here."""
+    path = run_dir / "scalars.csv"
+    if not path.exists():
+        return None
+    with path.open() as f:
+        rows = [r for r in csv.DictReader(f) if r["tag"] in TRAINING_SCALARS]
+    end = max(int(r["step"]) for r in rows)
+    out: dict[str, float] = {}
+    for tag in TRAINING_SCALARS:
+        vals = [float(r["value"]) for r in rows if r["tag"] == tag and int(r["step"]) > end - last_steps]
+        if vals:
+            out[tag] = sum(vals) / len(vals)
+    return out
+
+
+def _rounded(value: Any) -> Any:
+    if isinstance(value, float):
+        return round(value, 4)
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    return value
+
+
+def kept_results(path: Path, jobs: list[Any]) -> dict[str, dict[str, Any]]:
+    """Results in an earlier output of the jobs in `jobs` (same label, same job settings)."""
+    from scorecard.trainer.memory.evaluate import EvalJob
+
+    raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+    earlier = json.loads(raw)["results"]
+    return {j.label: earlier[j.label] for j in jobs
+            if j.label in earlier and EvalJob.model_validate(earlier[j.label]["job"]) == j}
+
+
 def paired(results: dict[str, dict[str, Any]], recipe: str, episode_set: str, seeds: list[int],
            a: str, b: str) -> dict[str, Any]:
     """a - b over every seed's episodes (ids prefixed by the seed: seed s against seed s)."""
@@ -142,7 +188,9 @@ def main() -> None:
     ap.add_argument("--sets", default="ood,id", help="comma-separated named sets")
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--jobs", type=int, default=2, help="trainings / evaluations side by side")
-    ap.add_argument("--out", default=str(OUT), help="writes OUT.json and OUT.md")
+    ap.add_argument("--out", default=str(OUT), help="writes OUT.json.gz and OUT.md")
+    ap.add_argument("--reuse", default=None, help="an earlier OUT.json.gz: keep its results of jobs "
+                    "asked for again, identical in every setting, instead of playing them again")
     args = ap.parse_args()
 
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -162,8 +210,16 @@ def main() -> None:
     t0 = time.time()
     jobs = [job_of(r, s, arm, e, args.episodes) for r in recipes for s in seeds for e in sets
             for arm in ARMS]
+    results = kept_results(Path(args.reuse), jobs) if args.reuse else {}
+    kept = len(results)
+    todo = [j for j in jobs if j.label not in results]
+    print(f"{len(jobs)} evaluations, {kept} kept from {args.reuse}", flush=True)
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        results = {j.label: res for j, res in zip(jobs, pool.map(run, jobs))}
+        futures = {pool.submit(run, j): j.label for j in todo}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            print(f"[{len(results)}/{len(jobs)} {time.time() - t0:.0f} s] {futures[future]}: SR "
+                  f"{100 * results[futures[future]]['summary']['success']['mean']:.1f}", flush=True)
     pairs = {f"{r} | {e}": {f"{a} - {b}": paired(results, r, e, seeds, a, b) for a, b in PAIRS}
              for r in recipes for e in sets}
     md = markdown(results, pairs, recipes, sets, seeds, args.episodes)
@@ -171,12 +227,18 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".md").write_text(md)
-    out.with_suffix(".json").write_text(json.dumps({
-        "command": " ".join(["python", *sys.argv]), "episodes": args.episodes, "seeds": seeds,
-        "sets": sets, "recipes": recipes, "machine": platform.machine(), "wall_s": time.time() - t0,
-        "train_commands": {f"{k} seed {s}": " ".join(train_command(k, s))
-                           for s in seeds for k in ("memory", "control")},
-        "paired": pairs, "results": results}, indent=1))
+    for res in results.values():  # per-episode figures to 4 decimals: the file stays small
+        res["records"] = _rounded(res["records"])
+    payload = {"command": " ".join(["python", *sys.argv]), "episodes": args.episodes, "seeds": seeds,
+               "sets": sets, "recipes": recipes, "machine": platform.machine(),
+               "wall_s": time.time() - t0, "kept": kept,
+               "train_commands": {f"{k} seed {s}": " ".join(train_command(k, s))
+                                  for s in seeds for k in ("memory", "control")},
+               "training_last_100k_steps": {f"{k} seed {s}": training_tail(RUNS / k / f"seed{s}")
+                                            for s in seeds for k in ("memory", "control")},
+               "paired": pairs, "results": results}
+    out.with_suffix(".json.gz").write_bytes(
+        gzip.compress(json.dumps(payload, separators=(",", ":")).encode(), 9))
 
 
 if __name__ == "__main__":
