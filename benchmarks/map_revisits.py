@@ -100,14 +100,17 @@ TRAINING_SCALARS = ("train/success", "train/human_collisions", "memory/action_ch
 
 def training_tail(run_dir: Path, last_steps: int = 100_000) -> dict[str, float] | None:
     """Means of a run's logged scalars over its last `last_steps` environment steps (the
-    rollouts' success, how much m_hat moved the policy), None where the run is not here."""
+    rollouts' success, how much m_hat moved the policy) and its wall time in minutes; None
+    where the run is not here."""
     path = run_dir / "scalars.csv"
     if not path.exists():
         return None
     with path.open() as f:
-        rows = [r for r in csv.DictReader(f) if r["tag"] in TRAINING_SCALARS]
+        every = list(csv.DictReader(f))
+    rows = [r for r in every if r["tag"] in TRAINING_SCALARS]
     end = max(int(r["step"]) for r in rows)
-    out: dict[str, float] = {}
+    # From the first logged update to the last: the run's wall time, less its start-up.
+    out: dict[str, float] = {"wall_min": (float(every[-1]["wall_time"]) - float(every[0]["wall_time"])) / 60}
     for tag in TRAINING_SCALARS:
         vals = [float(r["value"]) for r in rows if r["tag"] == tag and int(r["step"]) > end - last_steps]
         if vals:

@@ -14,6 +14,6 @@ if ENV_ID not in registry:
 
 __all__ = [
     "ENV_ID", "CrowdConfig", "CrowdNavEnv", "CrowdNavVectorEnv", "Episode", "EpisodeRecord", "SimConfig",
-    "aggregate", "by_map_rounds", "generate_set", "get_episode_set", "load_episodes", "make_env", "make_vector_env",
-    "run_episodes", "save_episodes",
+    "aggregate", "by_map_rounds", "generate_set", "get_episode_set", "load_episodes", "make_env",
+    "make_vector_env", "run_episodes", "save_episodes",
 ]

@@ -38,9 +38,9 @@ class SimConfig(BaseModel):
     map_pool_size: int = Field(256, ge=1, description="training maps are drawn from this many seeds")
     map_repeat: int | None = Field(
         None, ge=1, description="training: each world plays this many consecutive episodes on one "
-        "map, then moves to a fresh one no other block uses (not from the pool), so what a map is "
-        "like can be remembered from its earlier episodes but not learned into the weights. None: "
-        "every episode draws its map from the pool")
+        "map, then moves to a fresh one no other block uses (not from the pool): a map's earlier "
+        "episodes tell about its later ones, but no map comes back in another block. None: every "
+        "episode draws its map from the pool")
     grid_resolution: float = Field(0.1, gt=0.0, description="navigable grid / geodesic cell, m")
     geodesic_range: tuple[float, float] = (2.0, 12.0)
     min_geodesic_ratio: float = 1.1  # geodesic / Euclidean below this is "trivially straight"

@@ -314,7 +314,7 @@ def by_map_rounds(episodes: list[Episode]) -> list[Episode]:
     """The same episodes, one per map per round: round r holds every map's r-th episode, maps in
     the order they first appear. A set's episodes on one map are consecutive, so a batch of worlds
     plays them side by side; in rounds, a map's later episodes start after its earlier ones, as a
-    robot that keeps working in the same building meets them (online memory can then hold them)."""
+    robot that keeps working in the same building meets them."""
     groups: dict[tuple[str, int], list[Episode]] = {}
     for ep in episodes:
         groups.setdefault((ep.map_family, ep.map_seed), []).append(ep)
