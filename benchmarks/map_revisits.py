@@ -17,11 +17,13 @@ Two recipes, each a memory agent and its control trained as long without memory:
 Arms, per recipe, seed and set, on the same episodes: the control; the memory agent with
 context = 0; the memory agent with an online buffer (empty at the start, filled as episodes end,
 no gradient step) in map rounds; the same in the set's order. Paired differences are pooled over
-seeds (memory seed s against control seed s).
+seeds (memory seed s against control seed s). `--neighbours` also asks whether the buffer's keys
+put a map's states together (`same_map_neighbours`).
 
     .venv/bin/python benchmarks/map_revisits.py --train --seeds 1          # train missing runs first
     .venv/bin/python benchmarks/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
     .venv/bin/python benchmarks/map_revisits.py --seeds 1,2 --reuse benchmarks/results/map_revisits.json.gz
+    .venv/bin/python benchmarks/map_revisits.py --seeds 1,2 --neighbours --reuse benchmarks/results/map_revisits.json.gz
 
 The map-repeat runs go to runs/map_repeat/{memory,control}/seedS (not shipped: the tracked tree's
 size limit; their training commands are in the JSON). Writes benchmarks/results/map_revisits.md and
@@ -92,6 +94,40 @@ def run(job: Any) -> dict[str, Any]:
     res = run_job(job)
     return {"job": res["job"], "summary": res["summary"], "records": res["records"],
             "memory": res["memory"]}
+
+
+def same_map_neighbours(checkpoint: str, episode_set: str, episodes: int, k: int = 5) -> dict[str, Any]:
+    """Does the buffer's key space put a map's states together? Plays the online arm in map
+    rounds into a buffer kept open, then, for every entry left in it (the last FIFO capacity's
+    worth), takes its k most cosine-similar entries from other episodes, as a query there would
+    retrieve them, and counts how many lie on the entry's own map, against the share of
+    other-episode entries on that map (what a retrieval blind to the map would give)."""
+    import numpy as np
+
+    from scorecard.client import MemoryClient
+    from scorecard.trainer.checkpoint import load_agent
+    from scorecard.trainer.memory.deploy import open_eval_buffer
+    from scorecard.trainer.memory.evaluate import EvalJob, run_job
+
+    with MemoryClient("memory://") as mem:
+        agent, _, _ = load_agent(checkpoint)
+        name = open_eval_buffer(mem, agent, "online", None)
+        run_job(EvalJob(checkpoint=checkpoint, setting="online", episode_set=episode_set,
+                        episodes=episodes, order="map_rounds", buffer=name), client=mem)
+        entries = list(mem.iter_entries(name))
+    keys = np.array([e.key for e in entries], np.float64)
+    keys /= np.maximum(np.linalg.norm(keys, axis=1, keepdims=True), 1e-12)
+    maps = np.array([e.meta["scene"]["map"] for e in entries])
+    episode_of = np.array([e.meta["scene"]["episode"] for e in entries])
+    same_episode = episode_of[:, None] == episode_of[None, :]
+    same_map = (maps[:, None] == maps[None, :]) & ~same_episode
+    sims = np.where(same_episode, -np.inf, keys @ keys.T)
+    top = np.argsort(-sims, axis=1)[:, :k]
+    hit = np.take_along_axis(same_map, top, axis=1).mean(1)
+    chance = same_map.sum(1) / np.maximum((~same_episode).sum(1), 1)
+    return {"checkpoint": checkpoint, "episode_set": episode_set, "entries": len(entries),
+            "maps": int(len(set(maps))), "k": k, "same_map_top_k": float(hit.mean()),
+            "same_map_chance": float(chance.mean())}
 
 
 TRAINING_SCALARS = ("train/success", "train/human_collisions", "memory/action_change_rate",
@@ -183,6 +219,18 @@ def markdown(results: dict[str, dict[str, Any]], pairs: dict[str, Any], recipes:
     return "\n".join(lines) + "\n"
 
 
+def neighbours_markdown(neighbours: dict[str, dict[str, Any]]) -> str:
+    lines = ["\nThe online buffer's key space (online arm in map rounds, the entries left at the end, "
+             "memory agent of the first seed): share of each entry's top K keys from other episodes "
+             "that lie on its own map, against the share of other-episode entries on that map.\n",
+             "| recipe | set | entries | maps | K | same map in the top K | same map by chance |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for recipe, n in neighbours.items():
+        lines.append(f"| {recipe} | {n['episode_set']} | {n['entries']} | {n['maps']} | {n['k']} | "
+                     f"{100 * n['same_map_top_k']:.1f}% | {100 * n['same_map_chance']:.1f}% |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--train", action="store_true", help="train the map-repeat runs that are missing")
@@ -192,6 +240,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--jobs", type=int, default=2, help="trainings / evaluations side by side")
     ap.add_argument("--out", default=str(OUT), help="writes OUT.json.gz and OUT.md")
+    ap.add_argument("--neighbours", action="store_true", help="also measure how often a buffer "
+                    "entry's nearest keys lie on its own map (seed 1's memory agents, first set)")
     ap.add_argument("--reuse", default=None, help="an earlier OUT.json.gz: keep its results of jobs "
                     "asked for again, identical in every setting, instead of playing them again")
     args = ap.parse_args()
@@ -226,6 +276,13 @@ def main() -> None:
     pairs = {f"{r} | {e}": {f"{a} - {b}": paired(results, r, e, seeds, a, b) for a, b in PAIRS}
              for r in recipes for e in sets}
     md = markdown(results, pairs, recipes, sets, seeds, args.episodes)
+    neighbours: dict[str, Any] = {}
+    if args.neighbours:
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+            found = {r: pool.submit(same_map_neighbours, checkpoints(r, seeds[0])[0], sets[0],
+                                    args.episodes) for r in recipes}
+            neighbours = {r: f.result() for r, f in found.items()}
+        md += neighbours_markdown(neighbours)
     print(md)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -239,7 +296,7 @@ def main() -> None:
                                   for s in seeds for k in ("memory", "control")},
                "training_last_100k_steps": {f"{k} seed {s}": training_tail(RUNS / k / f"seed{s}")
                                             for s in seeds for k in ("memory", "control")},
-               "paired": pairs, "results": results}
+               "paired": pairs, "same_map_neighbours": neighbours, "results": results}
     out.with_suffix(".json.gz").write_bytes(
         gzip.compress(json.dumps(payload, separators=(",", ":")).encode(), 9))
 
