@@ -241,7 +241,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="trainings / evaluations side by side")
     ap.add_argument("--out", default=str(OUT), help="writes OUT.json.gz and OUT.md")
     ap.add_argument("--neighbours", action="store_true", help="also measure how often a buffer "
-                    "entry's nearest keys lie on its own map (seed 1's memory agents, first set)")
+                    "entry's nearest keys lie on its own map (the first seed's memory agents, first set)")
     ap.add_argument("--reuse", default=None, help="an earlier OUT.json.gz: keep its results of jobs "
                     "asked for again, identical in every setting, instead of playing them again")
     args = ap.parse_args()
