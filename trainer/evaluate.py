@@ -70,6 +70,14 @@ def episode_records(records: list[dict[str, Any]]) -> list[Any]:
     return records_from_dicts(records)
 
 
+def seed_matched_records(by_seed: dict[int, list[dict[str, Any]]]) -> list[Any]:
+    """Several seeds' JSON records on the same episodes as one list of EpisodeRecords, each id
+    prefixed with its seed ("seed1/id-0-00000"): pairing two such lists matches seed s of one
+    with seed s of the other, episode by episode."""
+    return episode_records([rec | {"episode_id": f"seed{s}/{rec['episode_id']}"}
+                            for s, recs in by_seed.items() for rec in recs])
+
+
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The simulator's aggregate: means with 95% CIs (Wilson for SR, Student-t otherwise)."""
     from .envs import aggregate

@@ -267,20 +267,19 @@ def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]
     """The table's paired comparisons: per-episode differences of two columns, each seed of
     one against the same seed of the other on the same episodes, pooled over seeds."""
     from .envs import format_paired, paired_difference
-    from .evaluate import episode_records
+    from .evaluate import seed_matched_records
 
-    def pooled(label: str) -> dict[int, list[dict[str, Any]]]:
-        return {s: [rec | {"episode_id": f"seed{s}/{rec['episode_id']}"} for rec in r["records"]]
-                for c, s, r in rows if c.label == label}
+    def by_seed(label: str) -> dict[int, list[dict[str, Any]]]:
+        return {s: r["records"] for c, s, r in rows if c.label == label}
 
     parts = []
     for first, second in table.paired():
-        a, b = pooled(first), pooled(second)
+        a, b = by_seed(first), by_seed(second)
         seeds = sorted(a.keys() & b.keys())
         if not seeds:
             continue
-        ra = episode_records([rec for s in seeds for rec in a[s]])
-        rb = episode_records([rec for s in seeds for rec in b[s]])
+        ra = seed_matched_records({s: a[s] for s in seeds})
+        rb = seed_matched_records({s: b[s] for s in seeds})
         diffs = [paired_difference(ra, rb, key) for key in PAIRED_METRICS]
         parts.append(f"Paired, {first} minus {second} (seeds {seeds} matched, same episodes):\n\n"
                      + format_paired(diffs, first, second) + "\n")
