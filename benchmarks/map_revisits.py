@@ -18,7 +18,8 @@ Arms, per recipe, seed and set, on the same episodes: the control; the memory ag
 context = 0; the memory agent with an online buffer (empty at the start, filled as episodes end,
 no gradient step) in map rounds; the same in the set's order. Paired differences are pooled over
 seeds (memory seed s against control seed s). `--neighbours` also asks whether the buffer's keys
-put a map's states together (`same_map_neighbours`).
+put a map's states together (`same_map_neighbours` of the first seed's online jobs on the first
+set, measured on their buffers as they end).
 
     .venv/bin/python benchmarks/map_revisits.py --train --seeds 1          # train missing runs first
     .venv/bin/python benchmarks/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
@@ -88,33 +89,34 @@ def job_of(recipe: str, seed: int, arm: str, episode_set: str, episodes: int) ->
                    label=f"{recipe} | seed {seed} | {episode_set} | {arm}")
 
 
-def run(job: Any) -> dict[str, Any]:
+def run(job: Any, neighbours: bool = False) -> dict[str, Any]:
+    """One evaluation; `neighbours` (an online job): its buffer is kept until the end and
+    `same_map_neighbours` measured on what it holds."""
     from scorecard.trainer.memory.evaluate import run_job
 
-    res = run_job(job)
-    return {"job": res["job"], "summary": res["summary"], "records": res["records"],
-            "memory": res["memory"]}
+    found: dict[str, Any] = {}
+    if neighbours:
+        from scorecard.client import MemoryClient
+        from scorecard.trainer.checkpoint import load_agent
+        from scorecard.trainer.memory.deploy import open_eval_buffer
+
+        with MemoryClient("memory://") as mem:
+            name = open_eval_buffer(mem, load_agent(job.checkpoint)[0], "online", None)
+            res = run_job(job.model_copy(update={"buffer": name}), client=mem)
+            found["same_map_neighbours"] = same_map_neighbours(list(mem.iter_entries(name)))
+    else:
+        res = run_job(job)
+    return {"job": job.model_dump(), "summary": res["summary"], "records": res["records"],
+            "memory": res["memory"], **found}
 
 
-def same_map_neighbours(checkpoint: str, episode_set: str, episodes: int, k: int = 5) -> dict[str, Any]:
-    """Does the buffer's key space put a map's states together? Plays the online arm in map
-    rounds into a buffer kept open, then, for every entry left in it (the last FIFO capacity's
-    worth), takes its k most cosine-similar entries from other episodes, as a query there would
-    retrieve them, and counts how many lie on the entry's own map, against the share of
-    other-episode entries on that map (what a retrieval blind to the map would give)."""
+def same_map_neighbours(entries: list[Any], k: int = 5) -> dict[str, Any]:
+    """Does the buffer's key space put a map's states together? For every entry of an online
+    buffer (the last FIFO capacity's worth), its k most cosine-similar entries from other
+    episodes, as a query there would retrieve them: the share of them on the entry's own map,
+    against the share of other-episode entries on that map (a retrieval blind to the map)."""
     import numpy as np
 
-    from scorecard.client import MemoryClient
-    from scorecard.trainer.checkpoint import load_agent
-    from scorecard.trainer.memory.deploy import open_eval_buffer
-    from scorecard.trainer.memory.evaluate import EvalJob, run_job
-
-    with MemoryClient("memory://") as mem:
-        agent, _, _ = load_agent(checkpoint)
-        name = open_eval_buffer(mem, agent, "online", None)
-        run_job(EvalJob(checkpoint=checkpoint, setting="online", episode_set=episode_set,
-                        episodes=episodes, order="map_rounds", buffer=name), client=mem)
-        entries = list(mem.iter_entries(name))
     keys = np.array([e.key for e in entries], np.float64)
     keys /= np.maximum(np.linalg.norm(keys, axis=1, keepdims=True), 1e-12)
     maps = np.array([e.meta["scene"]["map"] for e in entries])
@@ -125,9 +127,8 @@ def same_map_neighbours(checkpoint: str, episode_set: str, episodes: int, k: int
     top = np.argsort(-sims, axis=1)[:, :k]
     hit = np.take_along_axis(same_map, top, axis=1).mean(1)
     chance = same_map.sum(1) / np.maximum((~same_episode).sum(1), 1)
-    return {"checkpoint": checkpoint, "episode_set": episode_set, "entries": len(entries),
-            "maps": int(len(set(maps))), "k": k, "same_map_top_k": float(hit.mean()),
-            "same_map_chance": float(chance.mean())}
+    return {"entries": len(entries), "maps": int(len(set(maps))), "k": k,
+            "same_map_top_k": float(hit.mean()), "same_map_chance": float(chance.mean())}
 
 
 TRAINING_SCALARS = ("train/success", "train/human_collisions", "memory/action_change_rate",
@@ -176,16 +177,13 @@ def kept_results(path: Path, jobs: list[Any]) -> dict[str, dict[str, Any]]:
 
 def paired(results: dict[str, dict[str, Any]], recipe: str, episode_set: str, seeds: list[int],
            a: str, b: str) -> dict[str, Any]:
-    """a - b over every seed's episodes (ids prefixed by the seed: seed s against seed s)."""
+    """a - b over every seed's episodes (seed s against seed s)."""
     from scorecard.trainer.envs import paired_difference
-    from scorecard.trainer.evaluate import episode_records
+    from scorecard.trainer.evaluate import seed_matched_records
 
     def pooled(arm: str) -> list[Any]:
-        recs = []
-        for s in seeds:
-            key = f"{recipe} | seed {s} | {episode_set} | {arm}"
-            recs += [r | {"episode_id": f"seed{s}/{r['episode_id']}"} for r in results[key]["records"]]
-        return episode_records(recs)
+        return seed_matched_records({s: results[f"{recipe} | seed {s} | {episode_set} | {arm}"]["records"]
+                                     for s in seeds})
 
     ra, rb = pooled(a), pooled(b)
     return {key: paired_difference(ra, rb, key) for key in PAIRED_KEYS}
@@ -219,14 +217,16 @@ def markdown(results: dict[str, dict[str, Any]], pairs: dict[str, Any], recipes:
     return "\n".join(lines) + "\n"
 
 
-def neighbours_markdown(neighbours: dict[str, dict[str, Any]]) -> str:
+def neighbours_markdown(probed: dict[str, dict[str, Any]]) -> str:
+    """`probed`: recipe -> the result of its online job that measured `same_map_neighbours`."""
     lines = ["\nThe online buffer's key space (online arm in map rounds, the entries left at the end, "
              "memory agent of the first seed): share of each entry's top K keys from other episodes "
              "that lie on its own map, against the share of other-episode entries on that map.\n",
              "| recipe | set | entries | maps | K | same map in the top K | same map by chance |",
              "|---|---|---:|---:|---:|---:|---:|"]
-    for recipe, n in neighbours.items():
-        lines.append(f"| {recipe} | {n['episode_set']} | {n['entries']} | {n['maps']} | {n['k']} | "
+    for recipe, res in probed.items():
+        n = res["same_map_neighbours"]
+        lines.append(f"| {recipe} | {res['job']['episode_set']} | {n['entries']} | {n['maps']} | {n['k']} | "
                      f"{100 * n['same_map_top_k']:.1f}% | {100 * n['same_map_chance']:.1f}% |")
     return "\n".join(lines) + "\n"
 
@@ -263,12 +263,16 @@ def main() -> None:
     t0 = time.time()
     jobs = [job_of(r, s, arm, e, args.episodes) for r in recipes for s in seeds for e in sets
             for arm in ARMS]
+    # --neighbours: measured on the online buffer of the first seed and set, as that job plays.
+    probed = {f"{r} | seed {seeds[0]} | {sets[0]} | online": r for r in recipes} if args.neighbours else {}
     results = kept_results(Path(args.reuse), jobs) if args.reuse else {}
+    results = {label: res for label, res in results.items()
+               if label not in probed or "same_map_neighbours" in res}
     kept = len(results)
     todo = [j for j in jobs if j.label not in results]
     print(f"{len(jobs)} evaluations, {kept} kept from {args.reuse}", flush=True)
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run, j): j.label for j in todo}
+        futures = {pool.submit(run, j, j.label in probed): j.label for j in todo}
         for future in as_completed(futures):
             results[futures[future]] = future.result()
             print(f"[{len(results)}/{len(jobs)} {time.time() - t0:.0f} s] {futures[future]}: SR "
@@ -276,13 +280,8 @@ def main() -> None:
     pairs = {f"{r} | {e}": {f"{a} - {b}": paired(results, r, e, seeds, a, b) for a, b in PAIRS}
              for r in recipes for e in sets}
     md = markdown(results, pairs, recipes, sets, seeds, args.episodes)
-    neighbours: dict[str, Any] = {}
-    if args.neighbours:
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-            found = {r: pool.submit(same_map_neighbours, checkpoints(r, seeds[0])[0], sets[0],
-                                    args.episodes) for r in recipes}
-            neighbours = {r: f.result() for r, f in found.items()}
-        md += neighbours_markdown(neighbours)
+    if probed:
+        md += neighbours_markdown({r: results[label] for label, r in probed.items()})
     print(md)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -296,7 +295,7 @@ def main() -> None:
                                   for s in seeds for k in ("memory", "control")},
                "training_last_100k_steps": {f"{k} seed {s}": training_tail(RUNS / k / f"seed{s}")
                                             for s in seeds for k in ("memory", "control")},
-               "paired": pairs, "same_map_neighbours": neighbours, "results": results}
+               "paired": pairs, "results": results}
     out.with_suffix(".json.gz").write_bytes(
         gzip.compress(json.dumps(payload, separators=(",", ":")).encode(), 9))
 
