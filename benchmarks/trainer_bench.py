@@ -46,26 +46,29 @@ def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None 
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
-                  threads: int, collector: str, workers: int = 1) -> Any:
+                  threads: int, collector: str, workers: int = 1,
+                  compile_acting: bool = False) -> Any:
     from scorecard.trainer.config import TrainConfig
 
     return TrainConfig.model_validate({
         "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
         "ppo": {"num_envs": num_envs, "num_steps": num_steps},
         "run": {"torch_threads": threads, "sim_threads": 1, "collector": collector,
-                "ray": {"workers": workers}}})
+                "ray": {"workers": workers}, "compile_acting": compile_acting}})
 
 
 COLLECTOR_NAMES = {"inline": "ours (PPO-GRU)", "pipeline": "ours-pipelined (2 processes)",
                    "ray": "ours-ray ({} worker{})"}
+COMPILED = ", compiled acting"  # name suffix of the rows with run.compile_acting
 
 
 def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
                stop_logit_init: float = 0.0, threads: int = 1, collector: str = "inline",
-               workers: int = 1) -> dict:
+               workers: int = 1, compile_acting: bool = False) -> dict:
     """Our trainer's loop: rollouts from the worlds in this process, from a worker process one
     update ahead (pipeline), or from Ray actors one update ahead (ray, the worlds split over
-    `workers`), then GAE and the PPO update."""
+    `workers`), then GAE and the PPO update. `compile_acting`: run.compile_acting (the compile
+    happens in the warm-up rollout, which is not timed)."""
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.collector import RolloutPlan
     from scorecard.trainer.gae import compute_gae
@@ -73,7 +76,8 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
     from scorecard.trainer.rollout import RolloutStorage
     from scorecard.trainer.train import make_collector
 
-    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers)
+    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers,
+                        compile_acting)
     plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
     source = make_collector(cfg, factory, plan, torch_seed=0)
     broadcast: list[float] = []
@@ -101,10 +105,12 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
     finally:
         source.close()
     name = COLLECTOR_NAMES[collector].format(workers, "s" if workers > 1 else "")
+    name += COMPILED if compile_acting else ""
     out = _result(name, num_envs * num_steps, t_roll, t_upd,
                   sum(p.numel() for p in agent.parameters()),
                   t_wall if collector != "inline" else None)
-    out |= {"collector": collector, "workers": workers, "worlds_per_worker": num_envs // workers}
+    out |= {"collector": collector, "workers": workers, "worlds_per_worker": num_envs // workers,
+            "compile_acting": compile_acting}
     if collector == "ray":
         out["put_s"] = float(np.median(broadcast))
     return out
@@ -279,7 +285,11 @@ def main() -> None:
     ap.add_argument("--order", default="ours,sb3,ours",
                     help="comma-separated runs, in order: ours, sb3, pipelined, ray1, ray2 "
                     "(Ray actors, the worlds split over 1 or 2 workers; a local Ray instance), "
-                    "env (the environment alone, random actions)")
+                    "env (the environment alone, random actions); a -c suffix on ours, "
+                    "pipelined, ray1 or ray2 turns on run.compile_acting")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="play the whole order this many times; the summary gives medians, and "
+                    "each row's ratio to the environment alone of its own repeat")
     ap.add_argument("--budget-steps", type=float, default=100e6,
                     help="training budget the scaling model sizes a machine for (the paper "
                     "states none; 100M env steps is an assumption)")
@@ -312,25 +322,33 @@ def main() -> None:
     results, broadcasts = [], []
     common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
               args.stop_logit_init, args.threads)
-    for name in order:
-        if name == "ours":
-            results.append(bench_ours(*common))
-        elif name == "pipelined":
-            results.append(bench_ours(*common, collector="pipeline"))
-        elif name in ("ray1", "ray2"):
-            results.append(bench_ours(*common, collector="ray", workers=int(name[-1])))
-        elif name == "env":
-            results.append(bench_env(factory, args.rho, args.envs, args.steps, args.updates))
-        elif name == "sb3":
-            if not args.skip_sb3:
-                results.append(bench_sb3(factory, args.rho, args.envs, args.steps,
-                                         args.updates, args.hidden))
-        else:
-            raise SystemExit(f"unknown run {name!r} in --order")
+    for token in order:
+        if token.removesuffix("-c") not in ("ours", "pipelined", "ray1", "ray2", "env", "sb3") or (
+                token in ("env-c", "sb3-c")):
+            raise SystemExit(f"unknown run {token!r} in --order")
+    for repeat in range(args.repeats):
+        for token in order:
+            name, compiled = token.removesuffix("-c"), token.endswith("-c")
+            row: dict | None = None
+            if name == "ours":
+                row = bench_ours(*common, compile_acting=compiled)
+            elif name == "pipelined":
+                row = bench_ours(*common, collector="pipeline", compile_acting=compiled)
+            elif name in ("ray1", "ray2"):
+                row = bench_ours(*common, collector="ray", workers=int(name[-1]),
+                                 compile_acting=compiled)
+            elif name == "env":
+                row = bench_env(factory, args.rho, args.envs, args.steps, args.updates)
+            elif not args.skip_sb3:
+                row = bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
+                                args.hidden)
+            if row is not None:
+                results.append(row | {"repeat": repeat})
     if started_ray or any(n.startswith("ray") for n in order):
         broadcasts = [bench_broadcast(args.hidden, n) for n in (1, 2)]
     model = None
-    ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1]
+    ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1
+            and not r["compile_acting"]]
     if ray1 and broadcasts:
         model = scaling_model(ray1[-1], broadcasts, rollout_bytes_per_step(factory, args),
                               args.budget_steps, args.link_gbps)
@@ -343,41 +361,92 @@ def main() -> None:
           f"prefetch={args.prefetch} "
           f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
           f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}")
-    print(f"{'trainer':36s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
+    print(f"{'trainer':46s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
           f"{'total sps':>10s}")
     env_rows = [r for r in results if "env_sps" in r]
     for r in results:
         if "skipped" in r:
-            print(f"{r['name']:36s} skipped: {r['skipped']}")
+            print(f"{r['name']:46s} skipped: {r['skipped']}")
         elif "env_sps" in r:
-            print(f"{r['name']:36s} {'':8s} {'':12s} {'':11s} {r['env_sps']:10.0f}")
+            print(f"{r['name']:46s} {'':8s} {'':12s} {'':11s} {r['env_sps']:10.0f}")
         else:
-            print(f"{r['name']:36s} {r['params']:8d} {r['rollout_sps']:12.0f} "
+            print(f"{r['name']:46s} {r['params']:8d} {r['rollout_sps']:12.0f} "
                   f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}")
     peer = [r for r in results if r["name"].startswith("sb3") and "skipped" not in r]
-    for prefix in ("ours (", "ours-pipelined", "ours-ray (1", "ours-ray (2"):
-        ours = [r for r in results if r["name"].startswith(prefix)]
-        if ours and peer:
+    for name in dict.fromkeys(r["name"] for r in results if "rollout_sps" in r
+                              and r.get("collector")):
+        ours = [r for r in results if r["name"] == name]
+        if peer:
             o, q = ours[-1], peer[-1]
             print(f"speed-up, last {o['name']} vs peer: "
                   f"rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
                   f"update {o['update_sps'] / q['update_sps']:.2f}x, "
                   f"total {o['total_sps'] / q['total_sps']:.2f}x")
-        if ours and env_rows:
+        if env_rows:
             print(f"{ours[-1]['name']}: {ours[-1]['total_sps'] / env_rows[-1]['env_sps']:.2f} "
                   "of the environment alone")
-    rays = {r["workers"]: r for r in results if r.get("collector") == "ray"}
+    rays = {r["workers"]: r for r in results if r.get("collector") == "ray"
+            and not r["compile_acting"]}
     if 1 in rays and 2 in rays:
         print(f"ray, 2 workers vs 1: {rays[2]['total_sps'] / rays[1]['total_sps']:.2f}x "
               "(linear: 2x)")
+    summary = summarize(results) if args.repeats > 1 else None
+    if summary is not None:
+        print_summary(summary, args.repeats)
     if model is not None:
         print_model(model)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"args": vars(args), "machine": {"cores": os.cpu_count(),
                                                        "load_1min": os.getloadavg()[0]},
-                       "results": results, "broadcast": broadcasts, "scaling_model": model},
-                      f, indent=2)
+                       "results": results, "summary": summary, "broadcast": broadcasts,
+                       "scaling_model": model}, f, indent=2)
+
+
+def summarize(results: list[dict]) -> list[dict]:
+    """Per run (in order of first appearance): medians over the repeats, and the median of its
+    ratio to the environment alone of the same repeat (the mean of that repeat's env rows), so
+    that the machine's drift between repeats cancels out of the ratio."""
+    env_of: dict[int, float] = {}
+    for rep in {r["repeat"] for r in results}:
+        env = [r["env_sps"] for r in results if r["repeat"] == rep and "env_sps" in r]
+        if env:
+            env_of[rep] = float(np.mean(env))
+    out = []
+    for name in dict.fromkeys(r["name"] for r in results if "skipped" not in r):
+        rows = [r for r in results if r["name"] == name]
+        total = [r.get("total_sps", r.get("env_sps")) for r in rows]
+        entry: dict[str, Any] = {"name": name, "runs": len(rows),
+                                 "total_sps_median": float(np.median(total)),
+                                 "total_sps_min": float(np.min(total)),
+                                 "total_sps_max": float(np.max(total))}
+        if "rollout_sps" in rows[0]:
+            entry["rollout_sps_median"] = float(np.median([r["rollout_sps"] for r in rows]))
+            entry["update_sps_median"] = float(np.median([r["update_sps"] for r in rows]))
+            ratios = [r["total_sps"] / env_of[r["repeat"]] for r in rows if r["repeat"] in env_of]
+            if ratios:
+                entry |= {"of_env_median": float(np.median(ratios)),
+                          "of_env_min": float(np.min(ratios)), "of_env_max": float(np.max(ratios))}
+        out.append(entry)
+    return out
+
+
+def print_summary(summary: list[dict], repeats: int) -> None:
+    print(f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
+          "of the same repeat")
+    print(f"{'trainer':46s} {'rollout sps':>11s} {'update sps':>10s} {'total sps':>16s} "
+          f"{'of env alone':>17s}")
+    for e in summary:
+        total = (f"{e['total_sps_median']:.0f} ({e['total_sps_min']:.0f}-"
+                 f"{e['total_sps_max']:.0f})")
+        line = f"{e['name']:46s} "
+        line += (f"{e['rollout_sps_median']:11.0f} {e['update_sps_median']:10.0f} "
+                 if "rollout_sps_median" in e else f"{'':11s} {'':10s} ")
+        line += f"{total:>16s}"
+        if "of_env_median" in e:
+            line += (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-"
+                     f"{e['of_env_max']:.2f})").rjust(18)
+        print(line)
 
 
 def rollout_bytes_per_step(factory: Any, args: argparse.Namespace) -> float:

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 import torch
 
+from .acting import StepFn, acting_fn
 from .agent import Agent
 from .config import TrainConfig
 from .envs import (EnvFactory, SimulatorFactory, Teacher, goal_progress, make_teacher, obs_dims,
@@ -76,6 +77,8 @@ class _Worlds:
         self.cfg, self.factory = cfg, factory
         self.envs: Any = None
         self.rho: float | None = None
+        self._act: StepFn | None = None
+        self._act_agent: Agent | None = None
         self._build(plan)
 
     def _build(self, plan: RolloutPlan) -> None:
@@ -97,8 +100,17 @@ class _Worlds:
         teacher = self.teacher if plan.teacher_weight > 0 else None
         self.state, finished = collect_rollout(
             self.envs, agent, storage, self.state, extra_fn=extra_fn,
-            action_mask=plan.action_mask(a.num_actions, a.stop_action), teacher=teacher)
+            action_mask=plan.action_mask(a.num_actions, a.stop_action), teacher=teacher,
+            act=self._acting(agent))
         return finished
+
+    def _acting(self, agent: Agent) -> StepFn:
+        # Built once per agent (one compile per process); a rebuild on a new rho keeps it,
+        # since the number of worlds stays.
+        if self._act is None or self._act_agent is not agent:
+            self._act = acting_fn(agent, self.cfg.ppo.num_envs, self.cfg.run.compile_acting)
+            self._act_agent = agent
+        return self._act
 
     def close(self) -> None:
         self.envs.close()

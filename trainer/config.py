@@ -137,6 +137,10 @@ class RunConfig(_Strict):
         False, description="prepare each world's next episode (its start/goal draw and goal "
         "field, most of an episode start) in a helper process on another core; the same "
         "episodes and numbers")
+    compile_acting: bool = Field(
+        False, description="the rollout's decisions through torch.compile (trainer/acting.py): "
+        "about half the forward's cost, after a compile at the start of each collecting process "
+        "(~1 min with a cold cache); agrees with eager to float rounding, not bit for bit")
     run_dir: str = "runs/baseline"
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .acting import StepFn
 from .agent import Agent
 
 Obs = dict[str, torch.Tensor]
@@ -154,18 +155,24 @@ def final_obs(infos: dict[str, Any], idx: np.ndarray) -> dict[str, np.ndarray]:
     return {k: np.stack([np.asarray(it[k]) for it in items]) for k in items[0]}
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: RolloutState,
                     extra_fn: ExtraFn | None = None, deterministic: bool = False,
                     action_mask: torch.Tensor | None = None,
                     teacher: Callable[[dict[str, np.ndarray], Any], Any] | None = None,
+                    act: StepFn | None = None,
                     ) -> tuple[RolloutState, list[dict[str, Any]]]:
     """Fill `storage` with num_steps steps of every world; return new state and ended episodes.
 
     `action_mask` (A,) bool, False = forbidden: used by curriculum stages without STOP; the
     PPO update must apply the same mask so log-probabilities match. `teacher(obs, envs)`, if
     given, is asked for its action in every state before the step; the answers go to
-    `storage.aux["teacher_action"]` (the agent's own actions drive the worlds)."""
+    `storage.aux["teacher_action"]` (the agent's own actions drive the worlds). `act`, if given,
+    replaces `agent.step` for the decisions (trainer/acting.py: the compiled forward).
+
+    Inference mode rather than no_grad: the same numbers, ~4% less per rollout step (no
+    version counters on the forward's tensors). What leaves it (the rollout state, the storage
+    written in place) is never differentiated through."""
     storage.roll_history()
     storage.final_values.zero_()  # only truncated steps get one; no stale values from before
     storage.successes.zero_()
@@ -173,6 +180,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     finished: list[dict[str, Any]] = []
     if teacher is not None and TEACHER_ACTION not in storage.aux:
         storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
+    step = act or agent.step
     obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
                                       state.episode_step, state.episode_return)
     for t in range(storage.num_steps):
@@ -182,7 +190,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.episode_step[t] = ep_step
         h_in = h * (~start).float()[:, None]
         extra = extra_fn(h_in, obs, t) if extra_fn is not None else None
-        out = agent.step(obs, h_in, start, extra)
+        out = step(obs, h_in, start, extra)
         logp_all = torch.log_softmax(masked_logits(out.logits, action_mask), dim=-1)
         # Gumbel-max sampling: same distribution as Categorical.sample, a fraction of the cost.
         noise = 0.0 if deterministic else -torch.log(-torch.log(torch.rand_like(logp_all)))
@@ -219,7 +227,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
             fo = obs_to_torch(final_obs(infos, cut))
             h_cut = out.hidden[cut]
             x_cut = extra_fn(h_cut, fo, None) if extra_fn is not None else None
-            v = agent.step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
+            v = step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
             storage.final_values[t, torch.as_tensor(cut)] = v
 
         # Logged returns are the task's: the simulator's training-only shaping (its failed-STOP
@@ -238,5 +246,5 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         obs, start, h = obs_to_torch(next_obs), done_t, out.hidden
 
     extra = extra_fn(h * (~start).float()[:, None], obs, None) if extra_fn is not None else None
-    storage.next_value = agent.step(obs, h, start, extra).value
+    storage.next_value = step(obs, h, start, extra).value
     return RolloutState(obs, start, h, ep_step, ep_ret), finished
