@@ -137,6 +137,40 @@ def bench_env(factory: Any, rho: float, num_envs: int, num_steps: int, updates: 
             "iterations": len(times)}
 
 
+def bench_forward(factory: Any, rho: float, num_envs: int, hidden: int, stop_logit_init: float,
+                  threads: int, steps: int = 200, rounds: int = 7) -> dict:
+    """The acting forward alone, eager against compiled (run.compile_acting): one batch of real
+    observations of `num_envs` worlds, `steps` decisions per round, the two interleaved over
+    `rounds` rounds; ms per decision of all the worlds, medians over the rounds."""
+    from scorecard.trainer.acting import CompiledActing
+    from scorecard.trainer.agent import Agent
+    from scorecard.trainer.envs import obs_dims
+    from scorecard.trainer.rollout import obs_to_torch
+
+    envs = factory(num_envs, rho, 0)
+    obs, _ = envs.reset(seed=0)
+    cfg = _train_config(num_envs, 2, hidden, stop_logit_init, threads, "inline")
+    agent = Agent(cfg.agent, **obs_dims(envs))
+    envs.close()
+    o, h = obs_to_torch(obs), torch.zeros(num_envs, hidden)
+    start = torch.zeros(num_envs, dtype=torch.bool)
+    acts = {"eager": agent.step, "compiled": CompiledActing(agent, num_envs)}
+    ms: dict[str, list[float]] = {k: [] for k in acts}
+    with torch.inference_mode():
+        for act in acts.values():  # warm-up: the compile, first allocations
+            act(o, h, start)
+        for _ in range(rounds):
+            for k, act in acts.items():
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    act(o, h, start)
+                ms[k].append((time.perf_counter() - t0) / steps * 1e3)
+    eager, compiled = float(np.median(ms["eager"])), float(np.median(ms["compiled"]))
+    return {"name": f"acting forward alone, {num_envs} worlds", "forward_ms_eager": eager,
+            "forward_ms_compiled": compiled, "compiled_over_eager": compiled / eager,
+            "rounds_ms": ms}
+
+
 def bench_broadcast(hidden: int, actors: int, repeats: int = 20) -> dict:
     """What one weight broadcast costs: ray.put of the agent's state dict, then every actor
     receiving and unpickling it (on one machine, through the shared-memory object store)."""
@@ -285,8 +319,9 @@ def main() -> None:
     ap.add_argument("--order", default="ours,sb3,ours",
                     help="comma-separated runs, in order: ours, sb3, pipelined, ray1, ray2 "
                     "(Ray actors, the worlds split over 1 or 2 workers; a local Ray instance), "
-                    "env (the environment alone, random actions); a -c suffix on ours, "
-                    "pipelined, ray1 or ray2 turns on run.compile_acting")
+                    "env (the environment alone, random actions), forward (the acting "
+                    "forward alone, eager and compiled); a -c suffix on ours, pipelined, ray1 "
+                    "or ray2 turns on run.compile_acting")
     ap.add_argument("--repeats", type=int, default=1,
                     help="play the whole order this many times; the summary gives medians, and "
                     "each row's ratio to the environment alone of its own repeat")
@@ -296,7 +331,13 @@ def main() -> None:
     ap.add_argument("--link-gbps", type=float, default=10.0,
                     help="network bandwidth between nodes assumed by the scaling model")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--from-json", default=None, metavar="PATH",
+                    help="print the summary of an earlier --repeats run from its JSON (with "
+                    "--json, write the JSON again with the summary recomputed); runs nothing")
     args = ap.parse_args()
+    if args.from_json:
+        reprint(args.from_json, args.json)
+        return
     torch.set_num_threads(args.threads)
     if args.env == "sim":  # as in training (run.sim_threads = 1); numba would take both cores
         from scorecard.trainer.envs import set_sim_threads
@@ -323,8 +364,8 @@ def main() -> None:
     common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
               args.stop_logit_init, args.threads)
     for token in order:
-        if token.removesuffix("-c") not in ("ours", "pipelined", "ray1", "ray2", "env", "sb3") or (
-                token in ("env-c", "sb3-c")):
+        if token.removesuffix("-c") not in ("ours", "pipelined", "ray1", "ray2", "env", "sb3",
+                                            "forward") or token in ("env-c", "sb3-c", "forward-c"):
             raise SystemExit(f"unknown run {token!r} in --order")
     for repeat in range(args.repeats):
         for token in order:
@@ -339,6 +380,9 @@ def main() -> None:
                                  compile_acting=compiled)
             elif name == "env":
                 row = bench_env(factory, args.rho, args.envs, args.steps, args.updates)
+            elif name == "forward":
+                row = bench_forward(factory, args.rho, args.envs, args.hidden,
+                                    args.stop_logit_init, args.threads)
             elif not args.skip_sb3:
                 row = bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
                                 args.hidden)
@@ -369,6 +413,9 @@ def main() -> None:
             print(f"{r['name']:46s} skipped: {r['skipped']}")
         elif "env_sps" in r:
             print(f"{r['name']:46s} {'':8s} {'':12s} {'':11s} {r['env_sps']:10.0f}")
+        elif "forward_ms_eager" in r:
+            print(f"{r['name']:46s} eager {r['forward_ms_eager']:.2f} ms, compiled "
+                  f"{r['forward_ms_compiled']:.2f} ms per decision ({r['compiled_over_eager']:.2f}x)")
         else:
             print(f"{r['name']:46s} {r['params']:8d} {r['rollout_sps']:12.0f} "
                   f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}")
@@ -403,6 +450,16 @@ def main() -> None:
                        "scaling_model": model}, f, indent=2)
 
 
+def reprint(path: str, out: str | None) -> None:
+    with open(path) as f:
+        data = json.load(f)
+    data["summary"] = summarize(data["results"])
+    print_summary(data["summary"], data["args"].get("repeats", 1))
+    if out:
+        with open(out, "w") as f:
+            json.dump(data, f, indent=2)
+
+
 def summarize(results: list[dict]) -> list[dict]:
     """Per run (in order of first appearance): medians over the repeats, and the median of its
     ratio to the environment alone of the same repeat (the mean of that repeat's env rows), so
@@ -415,6 +472,11 @@ def summarize(results: list[dict]) -> list[dict]:
     out = []
     for name in dict.fromkeys(r["name"] for r in results if "skipped" not in r):
         rows = [r for r in results if r["name"] == name]
+        if "forward_ms_eager" in rows[0]:
+            out.append({"name": name, "runs": len(rows)} | {
+                k: float(np.median([r[k] for r in rows]))
+                for k in ("forward_ms_eager", "forward_ms_compiled", "compiled_over_eager")})
+            continue
         total = [r.get("total_sps", r.get("env_sps")) for r in rows]
         entry: dict[str, Any] = {"name": name, "runs": len(rows),
                                  "total_sps_median": float(np.median(total)),
@@ -427,16 +489,28 @@ def summarize(results: list[dict]) -> list[dict]:
             if ratios:
                 entry |= {"of_env_median": float(np.median(ratios)),
                           "of_env_min": float(np.min(ratios)), "of_env_max": float(np.max(ratios))}
+            eager = {r["repeat"]: r["total_sps"] for r in results
+                     if r["name"] == name.removesuffix(COMPILED) and name.endswith(COMPILED)}
+            paired = [r["total_sps"] / eager[r["repeat"]] for r in rows if r["repeat"] in eager]
+            if paired:  # compiled over eager, the same collector in the same repeat
+                entry |= {"vs_eager_median": float(np.median(paired)),
+                          "vs_eager_min": float(np.min(paired)),
+                          "vs_eager_max": float(np.max(paired))}
         out.append(entry)
     return out
 
 
 def print_summary(summary: list[dict], repeats: int) -> None:
     print(f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
-          "of the same repeat")
+          "of the same repeat; compiled rows also over the eager row of the same repeat")
     print(f"{'trainer':46s} {'rollout sps':>11s} {'update sps':>10s} {'total sps':>16s} "
           f"{'of env alone':>17s}")
     for e in summary:
+        if "forward_ms_eager" in e:
+            print(f"{e['name']:46s} eager {e['forward_ms_eager']:.2f} ms, compiled "
+                  f"{e['forward_ms_compiled']:.2f} ms per decision "
+                  f"({e['compiled_over_eager']:.2f}x, median of the repeats)")
+            continue
         total = (f"{e['total_sps_median']:.0f} ({e['total_sps_min']:.0f}-"
                  f"{e['total_sps_max']:.0f})")
         line = f"{e['name']:46s} "
@@ -446,6 +520,9 @@ def print_summary(summary: list[dict], repeats: int) -> None:
         if "of_env_median" in e:
             line += (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-"
                      f"{e['of_env_max']:.2f})").rjust(18)
+        if "vs_eager_median" in e:
+            line += (f"  {e['vs_eager_median']:.2f}x eager ({e['vs_eager_min']:.2f}-"
+                     f"{e['vs_eager_max']:.2f})")
         print(line)
 
 

@@ -2,14 +2,15 @@
 
 Acting is one forward pass of the agent per step for all the rollout's worlds: a few hundred
 small ops, whose per-op dispatch costs more than their arithmetic on a CPU. torch.compile
-(inductor) fuses them into a handful of generated kernels, which roughly halves the forward's
-cost on 16 worlds (BENCHMARKS.md has the figure and its command).
+(inductor) fuses them into a handful of generated kernels: on 16 worlds the forward then takes
+0.56x of the eager time (BENCHMARKS.md, "Trainer and Ray", has the figure and its command).
 
 The compiled graph is built for one batch size, the rollout's worlds. Any other batch (the
 bootstrap values of the few worlds a time limit cut) goes through the eager forward, so nothing
 recompiles mid-run. Compiled and eager agree to float rounding (~1e-6 in the logits), not bit
-for bit, so a run that compiles samples trajectories of its own; it is reproducible with itself.
-The first call compiles: about a minute on 2 cores with a cold cache, some seconds once
+for bit, so a run that compiles samples trajectories of its own (the same ones each time, on
+the same machine).
+The first call compiles: one to two minutes on 2 cores with a cold cache, some seconds once
 inductor's on-disk cache holds the graph.
 """
 

@@ -140,7 +140,7 @@ class RunConfig(_Strict):
     compile_acting: bool = Field(
         False, description="the rollout's decisions through torch.compile (trainer/acting.py): "
         "about half the forward's cost, after a compile at the start of each collecting process "
-        "(~1 min with a cold cache); agrees with eager to float rounding, not bit for bit")
+        "(1-2 min with a cold cache); agrees with eager to float rounding, not bit for bit")
     run_dir: str = "runs/baseline"
     checkpoint_every: int = Field(100_000, description="env steps between checkpoints")
     init_from: str | None = Field(None, description="checkpoint to fine-tune from (weights only)")

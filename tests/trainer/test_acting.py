@@ -1,6 +1,10 @@
-"""The compiled acting forward (`run.compile_acting`): the eager forward's numbers to float
-rounding, the same decisions in a rollout, eager for other batch sizes, and the current
-weights after an in-place update."""
+"""The compiled acting forward (`run.compile_acting`): the eager rollout's decisions and the
+eager forward's numbers to float rounding, the current weights after an in-place update, and
+the eager forward itself for other batch sizes.
+
+Compiling the agent takes ~1-1.5 min on 2 cores with a cold cache, so the tests that compile
+are `slow` (run them with `pytest -m slow tests/trainer/test_acting.py`); the dispatch that
+needs no compile is in the default suite."""
 
 import pytest
 import torch
@@ -14,11 +18,12 @@ from scorecard.trainer.rollout import RolloutStorage, obs_to_torch
 
 SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
+WORLDS = 4
 
 
 def _cfg(tmp_path, compile_acting: bool) -> TrainConfig:
     return TrainConfig.model_validate({
-        "agent": SMALL_AGENT, "ppo": {"num_envs": 4, "num_steps": 16},
+        "agent": SMALL_AGENT, "ppo": {"num_envs": WORLDS, "num_steps": 16},
         "run": {"run_dir": str(tmp_path / "run"), "compile_acting": compile_acting}})
 
 
@@ -34,6 +39,18 @@ def _rollout(cfg: TrainConfig) -> RolloutStorage:
     return storage
 
 
+def _inputs():
+    envs = FakeFactory(8)(WORLDS, None, 0)
+    obs, _ = envs.reset(seed=0)
+    envs.close()
+    torch.manual_seed(0)
+    agent = Agent(TrainConfig.model_validate({"agent": SMALL_AGENT}).agent,
+                  trace_len=obs["humans"].shape[-2])
+    h = torch.randn(WORLDS, agent.hidden_size)
+    return agent, obs_to_torch(obs), h, torch.tensor([True, False, False, True])
+
+
+@pytest.mark.slow
 def test_compiled_rollout_takes_the_eager_rollouts_decisions(tmp_path):
     eager, compiled = _rollout(_cfg(tmp_path, False)), _rollout(_cfg(tmp_path, True))
     torch.testing.assert_close(compiled.actions, eager.actions, rtol=0, atol=0)
@@ -41,19 +58,16 @@ def test_compiled_rollout_takes_the_eager_rollouts_decisions(tmp_path):
         torch.testing.assert_close(getattr(compiled, name), getattr(eager, name),
                                    rtol=1e-4, atol=1e-5, msg=name)
     assert not torch.equal(eager.values, torch.zeros_like(eager.values))
+    again = _rollout(_cfg(tmp_path, True))  # a compiled run repeats itself bit for bit
+    for name in ("actions", "logprobs", "values", "hiddens", "next_value"):
+        torch.testing.assert_close(getattr(again, name), getattr(compiled, name), rtol=0, atol=0,
+                                   msg=name)
 
 
-def test_compiled_forward_follows_the_weights_and_leaves_other_batches_eager():
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT})
-    envs = FakeFactory(8)(4, None, 0)
-    obs, _ = envs.reset(seed=0)
-    envs.close()
-    torch.manual_seed(0)
-    agent = Agent(cfg.agent, trace_len=obs["humans"].shape[-2])
-    o = obs_to_torch(obs)
-    h = torch.randn(4, cfg.agent.hidden_size)
-    start = torch.tensor([True, False, False, True])
-    act = CompiledActing(agent, batch=4)  # the rollout test's graph
+@pytest.mark.slow
+def test_compiled_forward_follows_the_weights_changed_in_place():
+    agent, o, h, start = _inputs()
+    act = CompiledActing(agent, batch=WORLDS)  # the rollout test's graph: a cache hit
     with torch.inference_mode():
         for _ in range(2):  # the second pass: after the weights changed in place
             got, want = act(o, h, start), agent.step(o, h, start)
@@ -62,10 +76,15 @@ def test_compiled_forward_follows_the_weights_and_leaves_other_batches_eager():
                                            rtol=1e-4, atol=1e-5, msg=name)
             for p in agent.parameters():
                 p.mul_(0.5)
-        # Three worlds, not four: the eager forward itself, bit for bit.
-        part = {k: v[:3] for k, v in o.items()}
+
+
+def test_other_batch_sizes_take_the_eager_forward():
+    agent, o, h, start = _inputs()
+    act = CompiledActing(agent, batch=WORLDS)  # compiles on its first batch of WORLDS only
+    part = {k: v[:3] for k, v in o.items()}
+    with torch.inference_mode():
         got, want = act(part, h[:3], start[:3]), agent.step(part, h[:3], start[:3])
-        assert torch.equal(got.logits, want.logits) and torch.equal(got.hidden, want.hidden)
+    assert torch.equal(got.logits, want.logits) and torch.equal(got.hidden, want.hidden)
 
 
 def test_acting_is_the_agents_step_unless_compiled():
