@@ -414,8 +414,7 @@ def main() -> None:
         elif "env_sps" in r:
             print(f"{r['name']:46s} {'':8s} {'':12s} {'':11s} {r['env_sps']:10.0f}")
         elif "forward_ms_eager" in r:
-            print(f"{r['name']:46s} eager {r['forward_ms_eager']:.2f} ms, compiled "
-                  f"{r['forward_ms_compiled']:.2f} ms per decision ({r['compiled_over_eager']:.2f}x)")
+            print(forward_line(r))
         else:
             print(f"{r['name']:46s} {r['params']:8d} {r['rollout_sps']:12.0f} "
                   f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}")
@@ -500,6 +499,11 @@ def summarize(results: list[dict]) -> list[dict]:
     return out
 
 
+def forward_line(r: dict) -> str:
+    return (f"{r['name']:46s} eager {r['forward_ms_eager']:.2f} ms, compiled "
+            f"{r['forward_ms_compiled']:.2f} ms per decision ({r['compiled_over_eager']:.2f}x)")
+
+
 def print_summary(summary: list[dict], repeats: int) -> None:
     print(f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
           "of the same repeat; compiled rows also over the eager row of the same repeat")
@@ -507,9 +511,7 @@ def print_summary(summary: list[dict], repeats: int) -> None:
           f"{'of env alone':>17s}")
     for e in summary:
         if "forward_ms_eager" in e:
-            print(f"{e['name']:46s} eager {e['forward_ms_eager']:.2f} ms, compiled "
-                  f"{e['forward_ms_compiled']:.2f} ms per decision "
-                  f"({e['compiled_over_eager']:.2f}x, median of the repeats)")
+            print(forward_line(e) + f" (median of {e['runs']})")
             continue
         total = (f"{e['total_sps_median']:.0f} ({e['total_sps_min']:.0f}-"
                  f"{e['total_sps_max']:.0f})")
