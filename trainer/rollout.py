@@ -170,9 +170,9 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     `storage.aux["teacher_action"]` (the agent's own actions drive the worlds). `act`, if given,
     replaces `agent.step` for the decisions (trainer/acting.py: the compiled forward).
 
-    Inference mode rather than no_grad: the same numbers, ~4% less per rollout step (no
-    version counters on the forward's tensors). What leaves it (the rollout state, the storage
-    written in place) is never differentiated through."""
+    Inference mode rather than no_grad: the same numbers at a little less cost (no version
+    counters or autograd bookkeeping on the forward's tensors). What leaves it (the rollout
+    state, the storage written in place) is read by the update, never differentiated through."""
     storage.roll_history()
     storage.final_values.zero_()  # only truncated steps get one; no stale values from before
     storage.successes.zero_()
