@@ -2,12 +2,13 @@
 eager forward's numbers to float rounding, the current weights after an in-place update, and
 the eager forward itself for other batch sizes.
 
-Compiling the agent takes ~1-1.5 min on 2 cores with a cold cache, so the tests that compile
+Compiling the agent takes 1-2 min on 2 cores with a cold cache, so the tests that compile
 are `slow` (run them with `pytest -m slow tests/trainer/test_acting.py`); the dispatch that
 needs no compile is in the default suite."""
 
 import pytest
 import torch
+from torch._dynamo.utils import counters
 
 from scorecard.trainer.acting import CompiledActing, acting_fn
 from scorecard.trainer.agent import Agent
@@ -67,15 +68,18 @@ def test_compiled_rollout_takes_the_eager_rollouts_decisions(tmp_path):
 @pytest.mark.slow
 def test_compiled_forward_follows_the_weights_changed_in_place():
     agent, o, h, start = _inputs()
-    act = CompiledActing(agent, batch=WORLDS)  # the rollout test's graph: a cache hit
+    act = CompiledActing(agent, batch=WORLDS)  # the rollout test's graph (cached after it)
+    graphs = []
     with torch.inference_mode():
         for _ in range(2):  # the second pass: after the weights changed in place
             got, want = act(o, h, start), agent.step(o, h, start)
             for name in ("logits", "value", "hidden"):
                 torch.testing.assert_close(getattr(got, name), getattr(want, name),
                                            rtol=1e-4, atol=1e-5, msg=name)
+            graphs.append(counters["stats"]["unique_graphs"])
             for p in agent.parameters():
                 p.mul_(0.5)
+    assert graphs[0] >= 1 and graphs[1] == graphs[0]  # the new weights: no recompile
 
 
 def test_other_batch_sizes_take_the_eager_forward():
