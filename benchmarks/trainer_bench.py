@@ -60,6 +60,8 @@ def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: f
 COLLECTOR_NAMES = {"inline": "ours (PPO-GRU)", "pipeline": "ours-pipelined (2 processes)",
                    "ray": "ours-ray ({} worker{})"}
 COMPILED = ", compiled acting"  # name suffix of the rows with run.compile_acting
+COMPILABLE = ("ours", "pipelined", "ray1", "ray2")  # --order runs that take a -c suffix
+RUNS = (*COMPILABLE, "env", "sb3", "forward")
 
 
 def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
@@ -364,8 +366,8 @@ def main() -> None:
     common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
               args.stop_logit_init, args.threads)
     for token in order:
-        if token.removesuffix("-c") not in ("ours", "pipelined", "ray1", "ray2", "env", "sb3",
-                                            "forward") or token in ("env-c", "sb3-c", "forward-c"):
+        name = token.removesuffix("-c")
+        if name not in RUNS or (token.endswith("-c") and name not in COMPILABLE):
             raise SystemExit(f"unknown run {token!r} in --order")
     for repeat in range(args.repeats):
         for token in order:
