@@ -283,7 +283,23 @@ def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]
         diffs = [paired_difference(ra, rb, key) for key in PAIRED_METRICS]
         parts.append(f"Paired, {first} minus {second} (seeds {seeds} matched, same episodes):\n\n"
                      + format_paired(diffs, first, second) + "\n")
+        if len(seeds) > 1:
+            parts.append(seed_level_text(first, second, {s: a[s] for s in seeds}, {s: b[s] for s in seeds}))
     return ("\n" + "\n".join(parts)) if parts else ""
+
+
+def seed_level_text(first: str, second: str, a: dict[int, list[dict[str, Any]]],
+                    b: dict[int, list[dict[str, Any]]]) -> str:
+    """The same comparison with an interval over training seeds as well as episodes (stratified
+    bootstrap, trainer/stats.py) and each seed's own difference."""
+    from .evaluate import episode_records
+    from .stats import format_seed_level, seed_level_difference
+
+    ra = {s: episode_records(r) for s, r in a.items()}
+    rb = {s: episode_records(r) for s, r in b.items()}
+    rows = [seed_level_difference(ra, rb, key) for key in PAIRED_METRICS]
+    return (f"Over seeds and episodes, {first} minus {second} (what another seed of each recipe would "
+            "give):\n\n" + format_seed_level(rows) + "\n")
 
 
 def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
