@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 
 Dynamics = Literal["second_order", "instant"]
 MapFamily = Literal["rooms", "corridors", "open", "mixed"]
@@ -25,6 +25,37 @@ class CrowdConfig(BaseModel):
     density: float | None = Field(None, ge=0.0, le=1.0)
     max_people: int = Field(64, ge=0, description="hard cap so large maps stay tractable")
     params: dict[str, Any] = Field(default_factory=dict, description="behaviour-specific knobs")
+
+
+class SiteConfig(BaseModel):
+    """Site facts: lasting hidden facts of a building (blind doors that people step out of,
+    glass panes the LiDAR sees through), drawn per map from its seed. Off by default."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(False, description="training episodes carry site facts, and the "
+                          "observation gains 'site_pose' (the robot's pose in the map frame)")
+    seed: int = Field(0, ge=0, description="mixed with each map's seed: another building on the same plan")
+    # Blind doors: alcoves of identical geometry in walls; people step out of the active ones.
+    n_doors: int = Field(4, ge=0, description="door sites per map (all look the same)")
+    n_active: int = Field(1, ge=0, description="doors people step out of (a lasting fact of the map)")
+    door_rate: float = Field(3.0, ge=0.0, description="people per minute per active door (Poisson)")
+    door_stay: float = Field(30.0, gt=0.0, description="s an emerged person walks the map (mean, "
+                             "exponential) before leaving through another door")
+    max_emerged: int = Field(8, ge=1, description="emerged people present at once per world; "
+                             "arrivals beyond it wait behind their door")
+    # Glass: thin panes across main routes; the robot collides with them, LiDAR rays pass through.
+    glass_panes: int = Field(2, ge=0, description="panes per map (fewer where no place fits)")
+
+    @model_validator(mode="after")
+    def _check(self) -> "SiteConfig":
+        if self.n_active > self.n_doors:
+            raise ValueError("site.n_active must not exceed site.n_doors")
+        return self
+
+    def facts_key(self) -> tuple:
+        """What decides a map's site facts (the geometry and which doors are active)."""
+        return (self.seed, self.n_doors, self.n_active, self.glass_panes)
 
 
 class SimConfig(BaseModel):
@@ -110,6 +141,9 @@ class SimConfig(BaseModel):
     crowd_waypoints: int = Field(8, ge=2, description="waypoint distance fields per map")
     person_radius: tuple[float, float] = (0.2, 0.3)
 
+    # --- site facts (off by default) --------------------------------------------------------
+    site: SiteConfig = Field(default_factory=SiteConfig)
+
     @model_validator(mode="after")
     def _check(self) -> "SimConfig":
         if self.map_size[0] > self.map_size[1] or self.map_size[0] < 4.0:
@@ -117,6 +151,15 @@ class SimConfig(BaseModel):
         if self.geodesic_range[0] >= self.geodesic_range[1]:
             raise ValueError("geodesic_range must be increasing")
         return self
+
+    @model_serializer(mode="wrap")
+    def _serialise(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # Default site settings are left out, so a config without site facts dumps (and hashes,
+        # and saves) exactly as it did before the field existed.
+        data = handler(self)
+        if isinstance(data, dict) and self.site == SiteConfig():
+            data.pop("site", None)
+        return data
 
     @property
     def decision_dt(self) -> float:
@@ -149,11 +192,11 @@ class SimConfig(BaseModel):
         return cls.from_dict(yaml.safe_load(text) or {})
 
     def with_overrides(self, **overrides: Any) -> "SimConfig":
-        """Copy with top-level overrides; `crowd` may be a dict merged into the current one."""
+        """Copy with top-level overrides; `crowd` and `site` may be dicts merged into the current ones."""
         data = self.to_dict()
         for key, value in overrides.items():
-            if key == "crowd" and isinstance(value, dict):
-                data["crowd"].update(value)
+            if key in ("crowd", "site") and isinstance(value, dict):
+                data.setdefault(key, {}).update(value)
             elif isinstance(value, BaseModel):
                 data[key] = value.model_dump(mode="json")
             else:

@@ -22,6 +22,9 @@ from .maps import Map, largest_component
 from .trajectories import Trajectories
 
 WALK, IDLE, FOLLOW, REPLAY = 0, 1, 2, 3
+# Walks to an exit (site facts' doors) and takes no part in waypoint arrivals and jams; the
+# kernels walk it like WALK (they special-case IDLE, FOLLOW and REPLAY only).
+LEAVE = 4
 PARK = np.array([-50.0, -50.0])  # where absent people wait (outside every map)
 
 # Social-force constants (Helbing & Molnar 1995 style; chosen for 0.2-0.3 m radii).
@@ -55,6 +58,8 @@ class CrowdMapContext:
     passages: np.ndarray  # (N', 2) navigable cells with little clearance (doors, corridors)
     floor_area: float  # m^2 of floor not covered by obstacles
     resolution: float
+    exits: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (D, 2) doors people leave by
+    exit_direction: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 1), np.uint8))  # (D, H, W)
 
 
 def crowd_context(m: Map, person_radius: float = 0.25, n_waypoints: int = 8) -> CrowdMapContext:
@@ -81,24 +86,14 @@ def crowd_context(m: Map, person_radius: float = 0.25, n_waypoints: int = 8) -> 
     # 0.5 m of clearance): routes keep to the middle of corridors and doors instead of hugging
     # corners, where the wall repulsion would stall them.
     speed = np.clip((clear - person_radius) / 0.5, 0.05, 1.0)
-    xs = (np.arange(nav.shape[1]) + 0.5) * res
-    ys = (np.arange(nav.shape[0]) + 0.5) * res
     for k, p in enumerate(waypoints):
-        phi = np.hypot(xs[None, :] - p[0], ys[:, None] - p[1]) - res
-        tt = skfmm.travel_time(np.ma.MaskedArray(phi, ~nav), np.where(nav, speed, 1.0), dx=res)
-        valid = ~np.ma.getmaskarray(tt)
-        d = np.where(valid, np.ma.getdata(tt), 0.0)
-        if (~valid).any() and valid.any():
-            edt, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
-            d = d[ri, ci] + 2.0 * edt * res  # rises outside the walkable area: leads back in
-        gy, gx = np.gradient(d)
-        # Smooth the descent direction (sigma 1.5 cells): the raw gradient of a first-arrival
-        # field jumps by tens of degrees between neighbouring cells near walls and cut loci, and
-        # people would zig-zag across such a seam instead of walking.
-        gx = ndimage.gaussian_filter(gx, 1.5)
-        gy = ndimage.gaussian_filter(gy, 1.5)
-        ang = np.arctan2(-gy, -gx)
-        direction[k] = np.round((ang % (2 * np.pi)) / (2 * np.pi) * 256).astype(np.int64) % 256
+        direction[k] = _direction_field(nav, speed, p, res)
+    # Exits (the doors of a map with site facts): people who leave walk to one of them. They
+    # are not among the waypoints that walkers pick at random.
+    exits = np.zeros((0, 2)) if m.site is None else np.asarray(m.site.doors, float).reshape(-1, 2)
+    exit_direction = np.empty((len(exits),) + nav.shape, np.uint8)
+    for k, p in enumerate(exits):
+        exit_direction[k] = _direction_field(nav, speed, p, res)
     gy, gx = np.gradient(clear.astype(np.float64))
     n = np.hypot(gx, gy) + 1e-9
     clear_grad = np.stack([gx / n, gy / n], -1).astype(np.float32)
@@ -106,10 +101,31 @@ def crowd_context(m: Map, person_radius: float = 0.25, n_waypoints: int = 8) -> 
     passages = spawn[(cval < person_radius + 0.6)]
     ctx = CrowdMapContext(
         waypoints, direction, clear, clear_grad, spawn, passages if len(passages) else spawn,
-        float((clear >= 0).sum()) * res * res, res,
+        float((clear >= 0).sum()) * res * res, res, exits, exit_direction,
     )
     cache[key] = ctx
     return ctx
+
+
+def _direction_field(nav: np.ndarray, speed: np.ndarray, p: np.ndarray, res: float) -> np.ndarray:
+    """(H, W) uint8 heading (256 levels) of the fastest descent towards point `p` over `nav`."""
+    xs = (np.arange(nav.shape[1]) + 0.5) * res
+    ys = (np.arange(nav.shape[0]) + 0.5) * res
+    phi = np.hypot(xs[None, :] - p[0], ys[:, None] - p[1]) - res
+    tt = skfmm.travel_time(np.ma.MaskedArray(phi, ~nav), np.where(nav, speed, 1.0), dx=res)
+    valid = ~np.ma.getmaskarray(tt)
+    d = np.where(valid, np.ma.getdata(tt), 0.0)
+    if (~valid).any() and valid.any():
+        edt, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
+        d = d[ri, ci] + 2.0 * edt * res  # rises outside the walkable area: leads back in
+    gy, gx = np.gradient(d)
+    # Smooth the descent direction (sigma 1.5 cells): the raw gradient of a first-arrival
+    # field jumps by tens of degrees between neighbouring cells near walls and cut loci, and
+    # people would zig-zag across such a seam instead of walking.
+    gx = ndimage.gaussian_filter(gx, 1.5)
+    gy = ndimage.gaussian_filter(gy, 1.5)
+    ang = np.arctan2(-gy, -gx)
+    return np.round((ang % (2 * np.pi)) / (2 * np.pi) * 256).astype(np.int64) % 256
 
 
 # ---------------------------------------------------------------------------------------------
@@ -398,10 +414,13 @@ class CrowdBatch:
     def reset_world(self, i: int, ctx: CrowdMapContext, init: PeopleInit, rng: np.random.Generator) -> None:
         n = len(init.pos)
         K, (H, Wd) = ctx.direction.shape[0], ctx.clearance.shape
-        self.ensure(n, K, H, Wd)
+        E = len(ctx.exits)  # exits follow the waypoints (indices K..K+E-1); walkers never pick them
+        self.ensure(n, K + E, H, Wd)
         self.res = ctx.resolution
         self.direction[i] = 0
         self.direction[i, :K, :H, :Wd] = ctx.direction
+        if E:
+            self.direction[i, K : K + E, :H, :Wd] = ctx.exit_direction
         self.clearance[i] = 10.0
         self.clearance[i, :H, :Wd] = ctx.clearance
         self.clear_grad[i] = 0
@@ -409,6 +428,8 @@ class CrowdBatch:
         self.waypoints[i] = 0
         self.waypoints[i, :K] = ctx.waypoints
         self.waypoints[i, K:] = ctx.waypoints[0]
+        if E:
+            self.waypoints[i, K : K + E] = ctx.exits
         self.n_waypoints_i = getattr(self, "n_waypoints_i", np.ones(self.W, np.int64))
         if len(self.n_waypoints_i) != self.W:
             self.n_waypoints_i = np.ones(self.W, np.int64)
@@ -443,6 +464,30 @@ class CrowdBatch:
         if init.replay is not None:
             self.replays[i] = (init.replay, init.replay_t0)
             self._apply_replay(i, 0.0)
+
+    def spawn(self, i: int, j: int, pos: np.ndarray, vel: np.ndarray, radius: float, v_pref: float,
+              a_max: float, waypoint: int) -> None:
+        """Bring inactive slot j of world i in as a walker (a person stepping out of a door)."""
+        for name in self._FLOAT:
+            getattr(self, name)[i, j] = 0.0
+        self.active[i, j] = True
+        self.pos[i, j] = pos
+        self.vel[i, j] = vel
+        self.offset[i, j] = 0.0
+        self.radius[i, j] = radius
+        self.v_pref[i, j] = v_pref
+        self.v_max[i, j] = 1.3 * v_pref + 0.1
+        self.a_max[i, j] = a_max
+        self.mode[i, j] = WALK
+        self.waypoint[i, j] = waypoint
+        self.leader[i, j] = -1
+
+    def remove(self, i: int, j: int) -> None:
+        """Take person j of world i out (through a door): inactive, parked outside the map."""
+        self.active[i, j] = False
+        self.pos[i, j] = PARK
+        self.vel[i, j] = 0.0
+        self.mode[i, j] = WALK
 
     def _apply_replay(self, i: int, dt: float) -> None:
         traj, t0 = self.replays[i]

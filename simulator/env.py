@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import SimConfig
-from .episodes import Episode, sample_episode
+from .episodes import Episode, sample_episode, training_site
 from .robot import NUM_ACTIONS
 from .world import BatchedWorld
 
@@ -21,6 +21,9 @@ def observation_space(cfg: SimConfig) -> spaces.Dict:
     big = np.float32(1e3)
     polar = spaces.Box(np.array([0, -1, -1], np.float32), np.array([big, 1, 1], np.float32), dtype=np.float32)
     route = {} if cfg.route_hint is None else {"route": polar}
+    # [x, y, cos, sin] of the robot in the map frame: a fleet localises on its site's map.
+    pose = {} if not cfg.site.enabled else {"site_pose": spaces.Box(
+        np.array([-big, -big, -1, -1], np.float32), np.array([big, big, 1, 1], np.float32), dtype=np.float32)}
     return spaces.Dict(
         {
             "scan": spaces.Box(0.0, cfg.lidar_max_range, (cfg.lidar_beams,), np.float32),
@@ -30,6 +33,7 @@ def observation_space(cfg: SimConfig) -> spaces.Dict:
             "humans": spaces.Box(-big, big, (M, T, 2), np.float32),
             "humans_mask": spaces.Box(0.0, 1.0, (M,), np.float32),
             **route,
+            **pose,
         }
     )
 
@@ -65,7 +69,7 @@ class CrowdNavEnv(gym.Env):
             self._count = 0  # episode ids restart with the generator
         ep = (options or {}).get("episode")
         if ep is None:
-            ep = sample_episode(self.cfg, self.np_random, f"train-{self._count}")
+            ep = sample_episode(self.cfg, self.np_random, f"train-{self._count}", site=training_site(self.cfg))
         elif isinstance(ep, dict):
             ep = Episode.model_validate(ep)
         self._count += 1

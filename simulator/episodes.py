@@ -6,7 +6,10 @@ set therefore sees the same episodes. Sets:
 
 - ``id``: random waypoints, density ~ U[0, 0.2] per episode (the end of the training curriculum);
 - ``ood``: density 0.2, the ``ood_mix`` crowd (grouping + idling + wild speeds/accelerations);
-- ``nocrowd``: the same kind of maps and start/goal pairs, no people.
+- ``nocrowd``: the same kind of maps and start/goal pairs, no people;
+- ``site-id`` / ``site-ood``: deployments on maps with site facts (blind doors, glass; see
+  site.py): per map, `SITE_ROBOTS` robots play `SITE_ROUNDS` rounds, with the ``id`` crowd, or
+  the ``ood`` crowd with busier doors.
 
 Evaluation maps are drawn from seeds >= 1_000_000, disjoint from the training pool [0, pool).
 """
@@ -15,22 +18,30 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, SerializerFunctionWrapHandler, model_serializer
 
-from .config import SimConfig
+from .config import SimConfig, SiteConfig
 from .geodesic import GeodesicField, distance_field
 from .maps import Map, cached_map, mixed_family, open_map
+from .site import cached_site_map
 from .trajectories import EXAMPLE_FILE, load_trajectories
 
 EVAL_SEED_BASE = 1_000_000
 # Fresh training maps (`SimConfig.map_repeat`) come from seeds far above the pool and the sets.
 FRESH_MAP_SEED_BASE = 1_000_000_000
 FRESH_MAP_SEED_RANGE = 1_000_000_000
-SET_NAMES = ("id", "ood", "nocrowd")
+SET_NAMES = ("id", "ood", "nocrowd", "site-id", "site-ood")
+SITE_SETS = ("site-id", "site-ood")
+SITE_SEED_BASE = 2_000_000  # the site sets' maps, apart from the other sets'
+SITE_ROBOTS, SITE_ROUNDS = 2, 5  # a site set's deployment: robots per map, rounds each
+# The site sets' site facts: the defaults, and for site-ood more doors active and busier.
+SITE_SET_FACTS = {"site-id": SiteConfig(enabled=True),
+                  "site-ood": SiteConfig(enabled=True, n_active=2, door_rate=6.0)}
 
 
 class Episode(BaseModel):
@@ -48,6 +59,17 @@ class Episode(BaseModel):
     crowd_params: dict[str, Any] = Field(default_factory=dict)
     replay_file: str | None = None  # crowd replay: trajectories file (frame, id, x, y)
     replay_fps: float = 25.0
+    # Site facts of the map (doors, glass: site.py); None: the plain map. Part of the episode,
+    # so a set played under any config meets the same building.
+    site: SiteConfig | None = None
+
+    @model_serializer(mode="wrap")
+    def _serialise(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # An episode without site facts dumps exactly as before the field existed.
+        data = handler(self)
+        if isinstance(data, dict) and self.site is None:
+            data.pop("site", None)
+        return data
 
 
 # ---------------------------------------------------------------------------------------------
@@ -61,7 +83,19 @@ _FIELD_CACHE = 256
 def episode_map(ep: Episode, cfg: SimConfig) -> Map:
     if ep.replay_file is not None:
         return replay_map(ep.replay_file, ep.replay_fps, cfg.grid_resolution)
-    return cached_map(ep.map_family, ep.map_seed, tuple(ep.map_size), cfg.grid_resolution, cfg.robot_radius)
+    return _map(ep.map_family, ep.map_seed, tuple(ep.map_size), cfg, ep.site)
+
+
+def _map(family: str, seed: int, size: tuple[float, float], cfg: SimConfig, site: SiteConfig | None) -> Map:
+    """The generated map, with the site facts `site` decides where given."""
+    if site is None:
+        return cached_map(family, seed, size, cfg.grid_resolution, cfg.robot_radius)
+    return cached_site_map(family, seed, size, cfg.grid_resolution, cfg.robot_radius, site.facts_key())
+
+
+def training_site(cfg: SimConfig) -> SiteConfig | None:
+    """The site facts training episodes carry: the config's, where enabled."""
+    return cfg.site if cfg.site.enabled else None
 
 
 _REPLAY_MAPS: dict[tuple, Map] = {}
@@ -78,7 +112,9 @@ def replay_map(path: str, fps: float, resolution: float) -> Map:
 
 
 def _field_key(m: Map, goal: tuple[float, float], robot_radius: float) -> tuple:
-    return (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    key = (m.family, m.seed, m.width, m.height, m.resolution, robot_radius, round(goal[0], 4), round(goal[1], 4))
+    # A map with site facts has other walls (glass, door frames) than its plain twin.
+    return key if m.site is None else key + m.site.key
 
 
 def goal_field(m: Map, goal: tuple[float, float], robot_radius: float) -> GeodesicField:
@@ -163,7 +199,7 @@ def warm_goal_fields(cfg: SimConfig, map_seeds: Iterable[int] | None = None) -> 
     done = 0
     for seed in range(cfg.map_pool_size) if map_seeds is None else map_seeds:
         family = cfg.map_family if cfg.map_family != "mixed" else mixed_family(seed)
-        m = cached_map(family, seed, tuple(cfg.map_size), cfg.grid_resolution, cfg.robot_radius)
+        m = _map(family, seed, tuple(cfg.map_size), cfg, training_site(cfg))
         rows, cols = _start_goal_cells(m, cfg)
         before = len(_pinned_fields(m))
         for g in goal_cells(m, cfg, cfg.goals_per_map):
@@ -231,8 +267,10 @@ def sample_episode(
     behaviour: str | None = None,
     density: float | None = None,
     crowd_params: dict[str, Any] | None = None,
+    site: SiteConfig | None = None,
 ) -> Episode:
-    """Draw one episode. Training: map from the pool, density ~ U[density_min, rho_max]."""
+    """Draw one episode. Training: map from the pool, density ~ U[density_min, rho_max]. `site`:
+    on that map with these site facts (starts and goals then avoid glass and door frames)."""
     cc = cfg.crowd
     if map_seed is None:
         map_seed = int(rng.integers(cfg.map_pool_size))
@@ -253,7 +291,7 @@ def sample_episode(
             crowd_behaviour="replay", crowd_seed=int(rng.integers(2**31)), crowd_params=params,
             replay_file=path, replay_fps=fps,
         )
-    m = cached_map(family, map_seed, tuple(cfg.map_size), cfg.grid_resolution, cfg.robot_radius)
+    m = _map(family, map_seed, tuple(cfg.map_size), cfg, site)
     start, goal, geo = sample_start_goal(m, cfg, rng)
     if density is None:
         density = cc.density if cc.density is not None else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min)))
@@ -261,7 +299,7 @@ def sample_episode(
         episode_id=episode_id, scenario=scenario, map_family=family, map_seed=map_seed,
         map_size=tuple(cfg.map_size), start=start, goal=goal, geodesic_distance=geo,
         crowd_behaviour=behaviour, crowd_density=float(density), crowd_seed=int(rng.integers(2**31)),
-        crowd_params=params,
+        crowd_params=params, site=site,
     )
 
 
@@ -271,7 +309,7 @@ def training_draw(cfg: SimConfig, seed: int | None, world: int, count: int) -> E
     key = 0 if seed is None else seed
     rng = np.random.default_rng([key, world, count])
     map_seed = None if cfg.map_repeat is None else repeat_map_seed(key, world, count // cfg.map_repeat)
-    return sample_episode(cfg, rng, f"train-{seed}-{world}-{count}", map_seed=map_seed)
+    return sample_episode(cfg, rng, f"train-{seed}-{world}-{count}", map_seed=map_seed, site=training_site(cfg))
 
 
 def repeat_map_seed(seed: int, world: int, block: int) -> int:
@@ -285,24 +323,30 @@ def generate_set(
     name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, episodes_per_map: int = 5,
     on_episode: Callable[[Episode], None] | None = None,
 ) -> list[Episode]:
-    """Fixed evaluation set `id`, `ood` or `nocrowd` (deterministic in name, n, seed, config);
-    `on_episode` sees each episode as it is drawn (a progress bar)."""
+    """Fixed evaluation set `id`, `ood`, `nocrowd`, `site-id` or `site-ood` (deterministic in
+    name, n, seed, config); `on_episode` sees each episode as it is drawn (a progress bar). The
+    site sets hold deployments: SITE_ROBOTS x SITE_ROUNDS episodes per map, round by round
+    (`deployments`), whatever `episodes_per_map` says."""
     if name not in SET_NAMES:
         raise ValueError(f"unknown set {name!r}; choose from {SET_NAMES}")
     cfg = cfg or SimConfig()
-    # Same maps and start/goal pairs for all three sets (same rng stream for geometry).
-    rng_geo = np.random.default_rng([seed, 4242])
+    site = SITE_SET_FACTS.get(name)
+    if site is not None:
+        episodes_per_map = SITE_ROBOTS * SITE_ROUNDS
+    # Same maps and start/goal pairs for all three plain sets (same rng stream for geometry).
+    rng_geo = np.random.default_rng([seed, 4242] if site is None else [seed, 4242, SET_NAMES.index(name)])
     rng_crowd = np.random.default_rng([seed, 99, SET_NAMES.index(name)])
+    base = EVAL_SEED_BASE if site is None else SITE_SEED_BASE
     out = []
     for k in range(n):
-        map_seed = EVAL_SEED_BASE + seed * 10_000 + k // episodes_per_map
-        if name == "id":
+        map_seed = base + seed * 10_000 + k // episodes_per_map
+        if name in ("id", "site-id"):
             beh, dens, params = "random_waypoints", float(rng_crowd.uniform(0.0, 0.2)), {}
-        elif name == "ood":
+        elif name in ("ood", "site-ood"):
             beh, dens, params = "ood_mix", 0.2, {}
         else:
             beh, dens, params = "random_waypoints", 0.0, {}
-        ep = sample_episode(cfg, rng_geo, f"{name}-{seed}-{k:05d}", name, map_seed, beh, dens, params)
+        ep = sample_episode(cfg, rng_geo, f"{name}-{seed}-{k:05d}", name, map_seed, beh, dens, params, site)
         ep.crowd_seed = int(rng_crowd.integers(2**31))
         out.append(ep)
         if on_episode is not None:
@@ -310,16 +354,41 @@ def generate_set(
     return out
 
 
-def by_map_rounds(episodes: list[Episode]) -> list[Episode]:
+def by_map_rounds(episodes: list[Episode], robots: int = 1) -> list[Episode]:
     """The same episodes, one per map per round: round r holds every map's r-th episode, maps in
     the order they first appear. A set's episodes on one map are consecutive, so a batch of worlds
     plays them side by side; in rounds, a map's later episodes start after its earlier ones, as a
-    robot that keeps working in the same building meets them."""
+    robot that keeps working in the same building meets them. `robots`: a round holds each map's
+    next `robots` episodes (a site set's deployment: `by_map_rounds(eps, SITE_ROBOTS)`)."""
     groups: dict[tuple[str, int], list[Episode]] = {}
     for ep in episodes:
         groups.setdefault((ep.map_family, ep.map_seed), []).append(ep)
-    rounds = max((len(g) for g in groups.values()), default=0)
-    return [g[r] for r in range(rounds) for g in groups.values() if r < len(g)]
+    rounds = max(((len(g) + robots - 1) // robots for g in groups.values()), default=0)
+    return [e for r in range(rounds) for g in groups.values() for e in g[r * robots : (r + 1) * robots]]
+
+
+@dataclass
+class Deployment:
+    """A fleet on one map: `rounds[r][j]` is robot j's episode of round r (new start, goal and
+    crowd each round; the same building, site facts included)."""
+
+    map_family: str
+    map_seed: int
+    rounds: list[list[Episode]]
+
+    def episodes(self) -> list[Episode]:
+        """The deployment's episodes in round order."""
+        return [ep for episodes in self.rounds for ep in episodes]
+
+
+def deployments(episodes: list[Episode], robots: int = SITE_ROBOTS) -> list[Deployment]:
+    """A set's episodes as deployments, one per map (in order of first appearance): each map's
+    episodes, in set order, are round 0's `robots` episodes, then round 1's, and so on."""
+    groups: dict[tuple[str, int], list[Episode]] = {}
+    for ep in episodes:
+        groups.setdefault((ep.map_family, ep.map_seed), []).append(ep)
+    return [Deployment(family, seed, [g[r : r + robots] for r in range(0, len(g), robots)])
+            for (family, seed), g in groups.items()]
 
 
 _SETS: dict[tuple, list[Episode]] = {}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -29,6 +30,10 @@ class Map:
     family: str = "open"
     seed: int = 0
     resolution: float = 0.1
+    # Glass panes (G, 4) boxes: walls for the robot's body, the crowd and the navigable grid, but
+    # not for the LiDAR (site facts, simulator/site.py); empty on a plain map.
+    glass: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    site: Any = field(default=None, repr=False)  # site.SiteFacts of a map with site facts
     _clearance: np.ndarray | None = field(default=None, repr=False)
     # radius -> (the clearance grid it was computed from, navigable mask): episode sampling and
     # goal fields ask for the same mask at every episode start.
@@ -51,7 +56,8 @@ class Map:
         if self._clearance is None:
             xs, ys = self.cell_centers()
             gx, gy = np.meshgrid(xs, ys)
-            self._clearance = signed_distance(np.stack([gx.ravel(), gy.ravel()], 1), self.boxes, self.circles).reshape(
+            solid = self.boxes if not len(self.glass) else np.vstack([self.boxes, self.glass])
+            self._clearance = signed_distance(np.stack([gx.ravel(), gy.ravel()], 1), solid, self.circles).reshape(
                 gx.shape
             ).astype(np.float32)
         return self._clearance

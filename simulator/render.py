@@ -1,5 +1,6 @@
 """Top-down rgb_array rendering with matplotlib (Agg): walls, robot + heading, goal, geodesic
-path, trajectory, people with their recent traces, LiDAR hits."""
+path, trajectory, people with their recent traces, LiDAR hits; on a map with site facts also the
+glass (light blue) and the doors (a red opening: active, people step out; grey: inactive)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ def render_world(world: "BatchedWorld", i: int = 0, trail: np.ndarray | None = N
     for cx, cy, r in world.circles[i]:
         if r > 0:
             ax.add_patch(Circle((cx, cy), r, color="0.2"))
+    facts = None if world.site is None else world.site.facts[i]
+    if facts is not None:
+        _draw_site(ax, facts)
     path = f.path(world.start[i, :2])
     ax.plot(path[:, 0], path[:, 1], "--", color="tab:green", lw=1)
     if trail is not None and len(trail) > 1:
@@ -55,6 +59,18 @@ def render_world(world: "BatchedWorld", i: int = 0, trail: np.ndarray | None = N
     ax.plot([p[0], p[0] + 0.5 * np.cos(th)], [p[1], p[1] + 0.5 * np.sin(th)], color="white", lw=2)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _draw_site(ax, facts) -> None:  # noqa: ANN001 - matplotlib Axes, site.SiteFacts
+    """Glass panes and doors, for the human viewer (the robot cannot tell the doors apart)."""
+    from matplotlib.patches import Rectangle
+
+    for x0, y0, x1, y1 in facts.glass:
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:cyan", alpha=0.9))
+    for door, normal, active in zip(facts.doors, facts.normals, facts.active):
+        tangent = np.array([-normal[1], normal[0]]) * 0.5
+        ends = np.stack([door - tangent, door + tangent]) - normal * 0.3
+        ax.plot(ends[:, 0], ends[:, 1], color="tab:red" if active else "0.6", lw=3, solid_capstyle="butt")
 
 
 def write_animation(frames: list[np.ndarray], path: str | Path, fps: int = 6) -> Path:

@@ -37,6 +37,8 @@ PREFETCH_AHEAD = 2
 # terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
 _INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions",
               "training_shaping")
+# Only once some world has played a map with site facts (glass contacts, among env_collisions).
+_SITE_INFO_KEYS = ("glass_collisions",)
 
 
 class CrowdNavVectorEnv(VectorEnv):
@@ -154,7 +156,8 @@ class CrowdNavVectorEnv(VectorEnv):
         term[idle] = False
         trunc[idle] = False
         infos: dict[str, Any] = {}
-        for k in _INFO_KEYS:
+        keys = _INFO_KEYS + (_SITE_INFO_KEYS if "glass_collisions" in r else ())
+        for k in keys:
             infos[k] = r[k].copy()
             infos[f"_{k}"] = np.ones(self.num_envs, bool)
         infos["training_shaping"][idle] = 0.0  # as the reward of an idle world
@@ -165,7 +168,7 @@ class CrowdNavVectorEnv(VectorEnv):
             for i in done:
                 rec = self.world.record(int(i), bool(r["success"][i]), bool(r["stopped"][i]), bool(trunc[i]))
                 self.records.append(rec)
-                fi = {k: (r[k][i].item()) for k in _INFO_KEYS}
+                fi = {k: (r[k][i].item()) for k in keys}
                 fi["episode"] = rec.to_dict()
                 last = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in split_obs(obs, int(i)).items()}
                 final.append((int(i), last, fi))

@@ -17,9 +17,11 @@ from .crowd import BEHAVIOURS, PARK, CrowdBatch, crowd_context
 from .episodes import Episode, episode_map, goal_field
 from .geodesic import GeodesicField
 from .lidar import FAR, scan
+from .maps import Map
 from .metrics import EpisodeRecord, fastest_time, sct, spl
 from .physics import PROXY_PARK, PhysicsSpace
 from .robot import ACTIONS, STOP, WAIT, heading_profile, velocity_profile
+from .site import SiteState, box_distance
 
 # People per world mirrored into pymunk each decision. Each proxy costs ~3 us per pymunk step for
 # 16 worlds; 6 covers the people within one decision's reach at density 0.2 (overflows counted).
@@ -86,6 +88,9 @@ class BatchedWorld:
         self.hist = np.zeros((W, T, 0, 2))
         self.last_scan = np.zeros((W, cfg.lidar_beams))
         self.last_walls = np.zeros((W, cfg.lidar_beams))
+        # Site facts (glass, doors): created by the first episode on a map with them, so that a
+        # world without site facts does no work for them at all.
+        self.site: SiteState | None = None
 
     # ------------------------------------------------------------------------------------------
     # Reset
@@ -112,7 +117,9 @@ class BatchedWorld:
         if self.W == 1:
             # Fresh space: pymunk keeps solver caches that would make a replay differ slightly.
             self.physics = PhysicsSpace(1, PROXIES, cfg.robot_radius)
-        self.physics.set_geometry(i, m.boxes, m.circles, key=(m.boxes.tobytes(), m.circles.tobytes()))
+        # The robot's body meets the glass too (the LiDAR, reading self.boxes, does not).
+        solid = m.boxes if not len(m.glass) else np.vstack([m.boxes, m.glass])
+        self.physics.set_geometry(i, solid, m.circles, key=(solid.tobytes(), m.circles.tobytes()))
         self.physics.place_robots(np.array([i]), np.asarray(ep.start[:2], float)[None])
         H, Wd = f.distance.shape
         if H > self.geo.shape[1] or Wd > self.geo.shape[2]:
@@ -158,6 +165,8 @@ class BatchedWorld:
             params = dict(ep.crowd_params, radius=cfg.person_radius, avoid=np.array([ep.start[:2]]))
         init = BEHAVIOURS[ep.crowd_behaviour](rng, ctx, n, params)
         self.crowd.reset_world(i, ctx, init, rng)
+        if m.site is not None or self.site is not None:
+            self._reset_site(i, m, ep, len(init.pos))
         self._sync_people_arrays()
         self.contact_people[i] = False
         self.hist[i] = self.crowd.pos[i][None]
@@ -165,6 +174,23 @@ class BatchedWorld:
         self.geo_prev[i] = d
         self.geo_start[i] = ep.geodesic_distance
         self.timers.reset += time.perf_counter() - t0
+
+    def _reset_site(self, i: int, m: Map, ep: Episode, n_people: int) -> None:
+        """World i's site facts for its new episode: glass for the contacts, and crowd slots for
+        the people who will step out of its doors (none on a map without site facts)."""
+        if self.site is None:
+            self.site = SiteState(self.W)
+        cr = self.crowd
+        if m.site is not None and ep.site is not None:
+            cr.ensure(n_people + ep.site.max_emerged, cr.K, cr.H, cr.Wd)
+        speed = (ep.crowd_params.get("speed_mean", 1.2), ep.crowd_params.get("speed_std", 0.2))
+        self.site.reset_world(i, m, ep.site, cr, n_people, np.random.default_rng([ep.crowd_seed, 3]), speed,
+                              self.cfg.person_radius)
+
+    def _emerged(self, i: int, j: int) -> None:
+        """Person j of world i has just stepped out of a door: no history before it, no contact."""
+        self.hist[i, :, j] = self.crowd.pos[i, j]
+        self.contact_people[i, j] = False
 
     def _sync_people_arrays(self) -> None:
         P = self.crowd.P
@@ -225,6 +251,8 @@ class BatchedWorld:
         reward and termination -> state and history."""
         tm = self.timers
         t0 = time.perf_counter()
+        if self.site is not None:  # doors: people leave, and step out, before the crowd moves
+            self.site.step(self.crowd, self.cfg.decision_dt, self._emerged)
         actions = np.asarray(actions, np.int64).reshape(self.W)
         stop = actions == STOP
         th, vxy = self._drive(actions, stop)
@@ -330,6 +358,11 @@ class BatchedWorld:
         nboxes = self._near_boxes(nb)
         sd = self._static_distance(traj[1:].reshape(-1, 2), np.repeat(nboxes[None], S, 0).reshape(S * W, nb, 4),
                                    np.repeat(self.circles[None], S, 0).reshape(S * W, -1, 3)).reshape(S, W)
+        site = self.site
+        if site is not None:  # glass is a wall for the body: an environment contact of its own kind
+            G = site.glass.shape[1]
+            sg = box_distance(traj[1:].reshape(-1, 2), np.repeat(site.glass[None], S, 0).reshape(S * W, G, 4)).reshape(S, W)
+            sd = np.minimum(sd, sg)
         squeezed = sd[-1] < r_robot - SQUEEZE
         if squeezed.any():  # pushed into a wall by a person: put the robot back where it started
             traj[-1, squeezed] = traj[0, squeezed]
@@ -339,6 +372,10 @@ class BatchedWorld:
         env_start_k = ce & ~prev_ce
         self.env_collisions += env_start_k.sum(0)
         self.contact_env = ce[-1]
+        if site is not None:
+            cg = self._hysteresis(sg - r_robot, site.contact)
+            site.collisions += (cg & ~np.concatenate([site.contact[None], cg[:-1]], 0)).sum(0)
+            site.contact = cg[-1]
         hits = {"env_started": env_start_k.any(0), "env_any": ce.any(0), "hum_started": np.zeros(W, bool),
                 "hum_any": np.zeros(W, bool), "nearest": np.full(W, np.inf)}  # nearest: smallest gap to a person
         if K:
@@ -409,7 +446,7 @@ class BatchedWorld:
         self.prev_action = actions
         self.hist[:, :-1] = self.hist[:, 1:]
         self.hist[:, -1] = self.crowd.pos[:, : self.hist.shape[2]]
-        return {
+        out = {
             "reward": reward,
             "training_shaping": shaping,
             "terminated": terminated,
@@ -423,6 +460,9 @@ class BatchedWorld:
             "env_collisions": self.env_collisions.copy(),
             "human_collisions": self.human_collisions.copy(),
         }
+        if self.site is not None:
+            out["glass_collisions"] = self.site.collisions.copy()
+        return out
 
     def _odometry(self, prev_pos: np.ndarray, prev_theta: np.ndarray) -> None:
         st, sr = self.cfg.odom_noise_std
@@ -495,6 +535,8 @@ class BatchedWorld:
         if cfg.route_hint is not None:
             idx = np.arange(self.W)[w]
             out["route"] = self._route(idx, cfg.route_hint, np.arctan2(gy, gx))
+        if cfg.site.enabled:  # a fleet localises on the site map: the pose in the map frame
+            out["site_pose"] = np.stack([pos[:, 0], pos[:, 1], c, s], 1).astype(np.float32)
         self.timers.observation += time.perf_counter() - t1
         return out
 
@@ -585,4 +627,13 @@ class BatchedWorld:
             final_geodesic_distance=float(self.geo_prev[i]),
             stopped=bool(stopped),
             truncated=bool(truncated),
+            extra=self._site_record(i) if ep is not None and ep.site is not None else {},
         )
+
+    def _site_record(self, i: int) -> dict[str, int]:
+        """What an episode with site facts adds to its record (glass contacts are among the
+        environment contacts too)."""
+        site = self.site
+        if site is None:
+            return {"glass_collisions": 0, "emerged_people": 0}
+        return {"glass_collisions": int(site.collisions[i]), "emerged_people": int(site.emerged(i).sum())}
