@@ -15,7 +15,7 @@ import numpy as np
 from scorecard.service.engine import EngineError, EntryBatch, MemoryEngine
 from scorecard.service.schemas import BufferConfig, BufferStats, Entry, EntryPage, RekeyResponse, StoreResponse
 
-from ._backend import Columns, EntryFilters
+from ._backend import Columns, EntryFilters, Near
 from ._exceptions import error_for_status
 from .types import Retrieval
 
@@ -94,14 +94,15 @@ class EmbeddedBackend:
         return StoreResponse.model_construct(ids=outcome.ids, evicted=outcome.evicted, replayed=outcome.replayed)
 
     def query(self, name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool,
-              include_states: bool) -> Retrieval:  # fmt: skip
+              include_states: bool, near: Near | None = None) -> Retrieval:  # fmt: skip
+        positions, radius = (None, None) if near is None else near
         with _as_sdk_errors():
-            out = self.engine.buffer(name).query(queries, k, tau, include_keys, include_states)
+            out = self.engine.buffer(name).query(queries, k, tau, include_keys, include_states, positions, radius)
         r = out.result
         return Retrieval(
             ids=r.ids, similarities=r.similarities, weights=r.weights, actions=r.actions, q=r.q,
             pooled_key=r.pooled_key, pooled_action_hist=r.pooled_action_hist, pooled_q=r.pooled_q,
-            keys=out.keys, states=out.states,
+            keys=out.keys, states=out.states, found=r.found,
         )  # fmt: skip
 
     def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:
@@ -170,8 +171,8 @@ class AsyncEmbeddedBackend:
         return await asyncio.to_thread(self._sync.store, name, columns, idempotency_key)
 
     async def query(self, name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool,
-                    include_states: bool) -> Retrieval:  # fmt: skip
-        return self._sync.query(name, queries, k, tau, include_keys, include_states)
+                    include_states: bool, near: Near | None = None) -> Retrieval:  # fmt: skip
+        return self._sync.query(name, queries, k, tau, include_keys, include_states, near)
 
     async def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:
         return await asyncio.to_thread(self._sync.list_entries, name, filters)

@@ -17,7 +17,8 @@ from scorecard.service.schemas import (
     StoreResponse,
 )
 
-from ._backend import Columns, EntryFilters
+from ._backend import Columns, EntryFilters, Near
+from ._exceptions import InvalidInputError
 from ._http import AsyncHTTPTransport, Call, HTTPTransport
 from .types import Retrieval
 
@@ -30,7 +31,13 @@ def _columns_payload(cols: Columns | dict[str, Any]) -> dict[str, Any]:
         "q": np.asarray(cols["q"], dtype=np.float64).tolist(),
     }
     if cols.get("states") is not None:  # `_store_columns` gives a (B, state_dim) array or None
+        if not isinstance(cols["states"], np.ndarray):  # `store_entries` with a state on some entries only
+            raise InvalidInputError("over HTTP the SDK stores states for every entry of a batch or for none; "
+                                    "store those with a state and those without in separate calls",
+                                    status_code=422, code="invalid_input", field="entries.state")  # fmt: skip
         payload["state"] = np.ascontiguousarray(cols["states"], np.float32)
+    if cols.get("positions") is not None:  # plain floats: the wire's arrays are float32, positions float64
+        payload["position"] = _position_rows(cols["positions"])
     for wire, name in (("advantage", "advantages"), ("source", "sources"), ("agent_id", "agent_ids"),
                        ("episode_id", "episode_ids"), ("step", "steps"), ("meta", "metas")):  # fmt: skip
         value = cols.get(name)
@@ -38,6 +45,12 @@ def _columns_payload(cols: Columns | dict[str, Any]) -> dict[str, Any]:
             payload[wire] = value if isinstance(value, str) else [
                 v.item() if isinstance(v, np.generic) else v for v in value]
     return payload
+
+
+def _position_rows(positions: Any) -> list[Any]:
+    if isinstance(positions, np.ndarray):
+        return positions.tolist()
+    return [p.tolist() if isinstance(p, np.ndarray) else p for p in positions]
 
 
 class HTTPOps:
@@ -75,12 +88,15 @@ class HTTPOps:
                     parse=StoreResponse.model_validate)  # fmt: skip
 
     @staticmethod
-    def query(name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool, include_states: bool) -> Call:
+    def query(name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool, include_states: bool,
+              near: Near | None = None) -> Call:  # fmt: skip
         payload: dict[str, Any] = {"queries": queries, "k": k, "tau": tau}
         if include_keys:
             payload["include_keys"] = True
         if include_states:
             payload["include_states"] = True
+        if near is not None:
+            payload["near"] = {"positions": _position_rows(np.asarray(near[0], np.float64)), "radius": near[1]}
         return Call("POST", f"/v1/buffers/{name}/query", payload=payload, safe=True,
                     parse=Retrieval.from_payload)
 
@@ -147,8 +163,8 @@ class HTTPBackend:
         return self._transport.send(HTTPOps.store(name, columns, idempotency_key))
 
     def query(self, name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool,
-              include_states: bool) -> Retrieval:  # fmt: skip
-        return self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states))
+              include_states: bool, near: Near | None = None) -> Retrieval:  # fmt: skip
+        return self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states, near))
 
     def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:
         return self._transport.send(HTTPOps.list_entries(name, filters))
@@ -203,8 +219,9 @@ class AsyncHTTPBackend:
         return await self._transport.send(HTTPOps.store(name, columns, idempotency_key))
 
     async def query(self, name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool,
-                    include_states: bool) -> Retrieval:  # fmt: skip
-        return await self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states))
+                    include_states: bool, near: Near | None = None) -> Retrieval:  # fmt: skip
+        return await self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states,
+                                                        near))
 
     async def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:
         return await self._transport.send(HTTPOps.list_entries(name, filters))

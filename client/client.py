@@ -22,8 +22,9 @@ from scorecard.service.config import DEFAULT_PORT
 from scorecard.service.schemas import BufferConfig, BufferStats, Entry, EntryIn, EntryPage, RekeyResponse, StoreResponse
 
 from ._arrays import to_numpy, to_numpy_or_none
-from ._backend import AsyncBackend, Backend, Columns, EntryFilters
+from ._backend import AsyncBackend, Backend, Columns, EntryFilters, Near
 from ._embedded import AsyncEmbeddedBackend, EmbeddedBackend, open_engine
+from ._exceptions import InvalidInputError
 from ._http import AsyncHTTPTransport, HTTPTransport, RetryPolicy
 from ._http_backend import AsyncHTTPBackend, HTTPBackend
 from .types import Retrieval
@@ -52,7 +53,7 @@ def parse_address(address: str | os.PathLike[str] | None) -> tuple[str, Any]:
 def _store_columns(
     keys: Any, actions: Any, q: Any, advantages: Any, sources: Sequence[str] | str,
     agent_ids: Sequence[str | None] | str | None, episode_ids: Sequence[str | None] | str | None,
-    steps: Any, states: Any, metas: Sequence[dict[str, Any] | None] | None,
+    steps: Any, states: Any, metas: Sequence[dict[str, Any] | None] | None, positions: Any = None,
 ) -> Columns:  # fmt: skip
     keys_arr = to_numpy(keys)
     if keys_arr.ndim == 1:
@@ -67,8 +68,40 @@ def _store_columns(
     return {
         "keys": keys_arr, "actions": actions_arr, "q": q_arr, "advantages": adv, "sources": sources,
         "agent_ids": agent_ids, "episode_ids": episode_ids, "steps": step_list,
-        "states": states_arr, "metas": metas,
+        "states": states_arr, "metas": metas, "positions": _positions(positions),
     }  # fmt: skip
+
+
+def _positions(value: Any) -> Any:
+    """(B, 2) float64, or the rows as given when some are None or not numbers: the engine (or the
+    service) checks each row and names it."""
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple)) and any(p is None for p in value):
+        return [p.detach().cpu().numpy() if hasattr(p, "detach") else p for p in value]
+    try:
+        array = to_numpy(value, np.float64)
+    except (TypeError, ValueError):
+        return list(value)
+    return array[None, :] if array.ndim == 1 else array
+
+
+def _near(positions: Any, radius: Any, rows: int) -> Near | None:
+    """A query's `near` filter; the engine (or the service) checks it and names the field."""
+    if positions is None and radius is None:
+        return None
+    if positions is None or radius is None:
+        missing = "near.positions" if positions is None else "near.radius"
+        raise InvalidInputError(f"a near query needs both positions and radius; {missing} is missing",
+                                status_code=422, code="invalid_input", field=missing)  # fmt: skip
+    try:
+        array = to_numpy(positions, np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"expected (B, 2) numbers ({exc})", status_code=422, code="invalid_input",
+                                field="near.positions") from None  # fmt: skip
+    if array.ndim == 1 and rows == 1:
+        array = array[None, :]
+    return array, radius.item() if isinstance(radius, np.generic) else radius
 
 
 def _columns_from_entries(entries: Sequence[EntryIn | dict[str, Any]]) -> Columns:
@@ -83,8 +116,19 @@ def _columns_from_entries(entries: Sequence[EntryIn | dict[str, Any]]) -> Column
         "q": np.asarray([m.q for m in models], np.float64), "advantages": [m.advantage for m in models],
         "sources": [m.source for m in models], "agent_ids": [m.agent_id for m in models],
         "episode_ids": [m.episode_id for m in models], "steps": [m.step for m in models],
-        "states": [m.state for m in models], "metas": [m.meta for m in models],
+        "states": _entry_states([m.state for m in models]), "metas": [m.meta for m in models],
+        "positions": [m.position for m in models] if any(m.position is not None for m in models) else None,
     }  # fmt: skip
+
+
+def _entry_states(states: list[np.ndarray | None]) -> Any:
+    """None when no entry has a state, one (B, state_dim) matrix when all do (what the wire's
+    columns carry); the rows as they are otherwise (the embedded engine takes them)."""
+    if all(s is None for s in states):
+        return None
+    if all(s is not None for s in states) and len({s.shape for s in states}) == 1:
+        return np.stack(states)
+    return states
 
 
 def _query_matrix(queries: Any) -> np.ndarray:
@@ -167,14 +211,18 @@ class MemoryClient(_Base):
     def store(self, name: str, keys: Any, actions: Any, q: Any, *, advantages: Any = None,
               sources: Sequence[str] | str = "train", agent_ids: Sequence[str | None] | str | None = None,
               episode_ids: Sequence[str | None] | str | None = None, steps: Any = None, states: Any = None,
-              metas: Sequence[dict[str, Any] | None] | None = None,
+              metas: Sequence[dict[str, Any] | None] | None = None, positions: Any = None,
               idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
         """Store a batch atomically (columns: one row per entry; a str broadcasts to all rows).
+
+        `positions`: (B, 2) [x, y] in the site map's frame, metres, or one [x, y] or None per row
+        (None: that entry has no position, and a `near` query never finds it).
 
         A retry of the same call (same idempotency key, generated when not given) never
         inserts twice, so it is retried safely after a lost answer.
         """
-        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
+        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas,
+                              positions)  # fmt: skip
         return self._backend.store(name, cols, idempotency_key or uuid.uuid4().hex)
 
     def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
@@ -182,9 +230,16 @@ class MemoryClient(_Base):
         return self._backend.store(name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
 
     def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
-              include_states: bool = False) -> Retrieval:  # fmt: skip
-        """Top-K cosine retrieval for a batch of queries (B, dim) or one query (dim,)."""
-        return self._backend.query(name, _query_matrix(queries), k, tau, include_keys, include_states)
+              include_states: bool = False, near: Any = None, radius: float | None = None) -> Retrieval:  # fmt: skip
+        """Top-K cosine retrieval for a batch of queries (B, dim) or one query (dim,).
+
+        `near` ((B, 2) positions, one per query; (2,) for one query) with `radius` (metres): each
+        row only among the entries stored with a position within `radius` of its own. Rows may
+        then find fewer than k: see `Retrieval.found`.
+        """
+        matrix = _query_matrix(queries)
+        return self._backend.query(name, matrix, k, tau, include_keys, include_states,
+                                   _near(near, radius, matrix.shape[0]))  # fmt: skip
 
     def list_entries(self, name: str, *, after: int | None = None, limit: int = 100, source: str | None = None,
                      agent_id: str | None = None, episode_id: str | None = None, q_min: float | None = None,
@@ -285,9 +340,10 @@ class AsyncMemoryClient(_Base):
     async def store(self, name: str, keys: Any, actions: Any, q: Any, *, advantages: Any = None,
                     sources: Sequence[str] | str = "train", agent_ids: Sequence[str | None] | str | None = None,
                     episode_ids: Sequence[str | None] | str | None = None, steps: Any = None, states: Any = None,
-                    metas: Sequence[dict[str, Any] | None] | None = None,
+                    metas: Sequence[dict[str, Any] | None] | None = None, positions: Any = None,
                     idempotency_key: str | None = None) -> StoreResponse:  # fmt: skip
-        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas)
+        cols = _store_columns(keys, actions, q, advantages, sources, agent_ids, episode_ids, steps, states, metas,
+                              positions)  # fmt: skip
         return await self._backend.store(name, cols, idempotency_key or uuid.uuid4().hex)
 
     async def store_entries(self, name: str, entries: Sequence[EntryIn | dict[str, Any]],
@@ -295,8 +351,10 @@ class AsyncMemoryClient(_Base):
         return await self._backend.store(name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
 
     async def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
-                    include_states: bool = False) -> Retrieval:  # fmt: skip
-        return await self._backend.query(name, _query_matrix(queries), k, tau, include_keys, include_states)
+                    include_states: bool = False, near: Any = None, radius: float | None = None) -> Retrieval:  # fmt: skip
+        matrix = _query_matrix(queries)
+        return await self._backend.query(name, matrix, k, tau, include_keys, include_states,
+                                         _near(near, radius, matrix.shape[0]))  # fmt: skip
 
     async def list_entries(self, name: str, *, after: int | None = None, limit: int = 100,
                            source: str | None = None, agent_id: str | None = None, episode_id: str | None = None,

@@ -18,6 +18,7 @@ from pydantic import (
     Field,
     PlainSerializer,
     WithJsonSchema,
+    model_validator,
 )
 
 # Documented limits (also in the README): they bound memory per request and keep latency flat.
@@ -71,14 +72,16 @@ def _numbers_only(value: Any, ndim: int) -> bool:
         return True
 
 
-def _as_float_array(ndim: int) -> Any:
+def _as_float_array(ndim: int, dtype: type = np.float32, columns: int | None = None) -> Any:
+    precision = "float32" if dtype is np.float32 else "float64"
+
     def convert(value: Any) -> np.ndarray:
         if isinstance(value, (str, bytes, dict)):
             raise ValueError(f"expected an array of numbers, got {type(value).__name__}")
         if isinstance(value, (list, tuple)) and not _numbers_only(value, ndim):
             raise ValueError("expected an array of numbers (not strings, booleans or nulls)")
         try:
-            array = np.asarray(value, dtype=np.float32)
+            array = np.asarray(value, dtype=dtype)
         except (TypeError, ValueError, OverflowError) as exc:
             if "inhomogeneous" in str(exc):
                 raise ValueError("rows have different lengths") from None
@@ -86,8 +89,11 @@ def _as_float_array(ndim: int) -> Any:
         if array.ndim != ndim:
             shape = "a list of numbers" if ndim == 1 else "a list of equal-length lists of numbers"
             raise ValueError(f"expected {shape}, got an array of shape {array.shape}")
+        if columns is not None and array.shape[-1] != columns:
+            raise ValueError(f"expected {columns} numbers (x, y) per {'row' if ndim == 2 else 'position'}, "
+                             f"got an array of shape {array.shape}")
         if array.size and not np.isfinite(array).all():
-            raise ValueError("contains NaN or infinite values (after float32 conversion)")
+            raise ValueError(f"contains NaN or infinite values (after {precision} conversion)")
         return array
 
     return convert
@@ -132,6 +138,24 @@ def _rows(row: dict[str, Any], max_rows: int) -> Any:
     schema = {"type": "array", "items": row, "minItems": 1, "maxItems": max_rows}
     return Annotated[np.ndarray, BeforeValidator(_as_float_array(2)), WithJsonSchema(schema)]
 
+
+# Positions are float64: a site map in metres needs more than float32's 7 digits far from its
+# origin, and a radius test on rounded coordinates would move entries across the boundary.
+_POSITION = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+
+Position = Annotated[
+    np.ndarray,
+    BeforeValidator(_as_float_array(1, np.float64, columns=2)),
+    WithJsonSchema(_POSITION),
+]
+"""A robot's (x, y) in the site map's frame, metres (finite float64)."""
+
+PositionRows = Annotated[
+    np.ndarray,
+    BeforeValidator(_as_float_array(2, np.float64, columns=2)),
+    WithJsonSchema({"type": "array", "items": _POSITION, "minItems": 1, "maxItems": MAX_QUERY_BATCH}),
+]
+"""(B, 2) positions, one row per query."""
 
 QueryRows = _rows(_KEY, MAX_QUERY_BATCH)
 KeyRows = _rows(_KEY, MAX_STORE_BATCH)
@@ -204,6 +228,10 @@ class EntryIn(_Model):
     episode_id: Label | None = None
     step: Step | None = None
     state: StateVector | None = Field(default=None, description="Raw hidden state h, for re-keying.")
+    position: Position | None = Field(
+        default=None, description="[x, y]: where the robot was, metres in the site map's frame; a `near` query "
+        "finds only entries that have one."
+    )
     meta: dict[str, Any] | None = Field(default=None, description=f"Free-form JSON, at most {MAX_META_BYTES} bytes.")
 
 
@@ -246,6 +274,11 @@ class EntryColumns(_Model):
         {"type": "integer", "minimum": 0, "maximum": INT64_MAX}, {"type": "null"}]})] = None  # fmt: skip
     state: StateRows | None = Field(
         default=None, description="(B, state_dim) raw hidden states, for every row or none."
+    )
+    # Checked by the engine (entries[i].position), like the ranges above.
+    position: Annotated[Any, _column({"anyOf": [_POSITION, {"type": "null"}]})] = Field(
+        default=None, description="(B, 2) positions [x, y] in the site map's frame, metres; a row may be null "
+        "(that entry has no position)."
     )
     meta: list[dict[str, Any] | None] | None = Field(
         default=None, description=f"Free-form JSON objects, at most {MAX_META_BYTES} bytes each."
@@ -296,6 +329,9 @@ class Entry(_Model):
     episode_id: str | None
     step: int | None
     state: Vector | None
+    position: list[float] | None = Field(
+        default=None, min_length=2, max_length=2, description="[x, y] in the site map's frame, metres; None: none."
+    )
     meta: dict[str, Any] | None
     created_at: float
     history: list[Relabel] = Field(default_factory=list)
@@ -324,16 +360,35 @@ class RekeyResponse(_Model):
 # Queries
 
 
+class NearFilter(_Model):
+    """Retrieval near a place: each query row looks only at the entries stored with a position
+    within `radius` of that row's position (Euclidean, inclusive, in float64)."""
+
+    positions: PositionRows = Field(
+        description="(B, 2): one [x, y] per query row, in the order of `queries`; metres in the site map's frame."
+    )
+    radius: float = Field(gt=0.0, description="Metres, > 0 and finite.")
+
+
 class QueryRequest(_Model):
     queries: QueryRows = Field(description="One row per query, each of the buffer's `dim`.")
     k: Integer = Field(default=5, ge=1, le=MAX_K, description="Top-K (paper: 5).")
     tau: float = Field(default=1.0, gt=0.0, le=1e6, description="Softmax temperature (paper: 1.0).")
     include_keys: bool = False
     include_states: bool = False
+    near: NearFilter | None = Field(
+        default=None, description="Take each row's top-K only among the entries with a position within `radius` "
+        "of the row's position; entries without a position are never found. A row may then find fewer than k "
+        "entries, or none (all-zero pooled features, as for an empty buffer)."
+    )
 
 
 class QueryResult(_Model):
-    """Top-K entries for one query, best first; `weights` is the paper's alpha over the top-K."""
+    """Top-K entries for one query, best first; `weights` is the paper's alpha over the top-K.
+
+    Every list holds what the row found: min(k, buffer size) entries, or fewer (possibly none)
+    with `near`.
+    """
 
     ids: list[int]
     similarities: Vector
@@ -345,7 +400,8 @@ class QueryResult(_Model):
 
 
 class Pooled(_Model):
-    """Alpha-weighted pooled features, one row per query; all zeros for an empty buffer."""
+    """Alpha-weighted pooled features over what each row found, one row per query; all zeros for a
+    row that found nothing (an empty buffer, or nothing near)."""
 
     key: Matrix
     action_hist: Matrix
@@ -397,7 +453,8 @@ class WhoAmI(_Model):
 # its own sensors. Frame "robot": metres, x straight ahead, y to the left, angles in radians
 # counter-clockwise from x; the robot at (0, 0) heading 0 unless `robot` says otherwise.
 
-SCENE_VERSION = 1
+SCENE_VERSION = 2  # what this service writes and documents; it reads SCENE_VERSIONS
+SCENE_VERSIONS = (1, 2)
 MAX_SCENE_PEOPLE = 64
 MAX_SCENE_BEAMS = 1440
 MAX_SCENE_WALLS = 256
@@ -457,6 +514,16 @@ class SceneWall(_Model):
     y1: float
 
 
+class SceneDoor(SceneWall):
+    """A doorway across the segment from (x0, y0) to (x1, y1): people may step out of it unseen."""
+
+    active: bool | None = Field(default=None, description="Whether the door is releasing people now; None: not known.")
+
+
+class SceneGlass(SceneWall):
+    """A glass wall from (x0, y0) to (x1, y1): solid, but the LiDAR does not see it."""
+
+
 class SceneOutcome(_Model):
     """What labelled the entry: the step t_n its label comes from, and how things went there."""
 
@@ -470,9 +537,10 @@ class SceneOutcome(_Model):
 
 
 class Scene(_Model):
-    """Version 1 of the scene snapshot kept in an entry's `meta["scene"]`."""
+    """The scene snapshot kept in an entry's `meta["scene"]`, version 2 (version 1 is the same
+    without `doors`, `glass` and `site_pose`)."""
 
-    version: Literal[1] = SCENE_VERSION
+    version: Literal[1, 2] = SCENE_VERSION
     frame: Literal["robot"] = "robot"
     robot: SceneRobot = Field(default_factory=SceneRobot)
     goal: ScenePoint | None = None
@@ -480,11 +548,23 @@ class Scene(_Model):
     people: list[ScenePerson] = Field(default_factory=list, max_length=MAX_SCENE_PEOPLE)
     lidar: SceneLidar | None = None
     walls: list[SceneWall] = Field(default_factory=list, max_length=MAX_SCENE_WALLS)
+    doors: list[SceneDoor] = Field(default_factory=list, max_length=MAX_SCENE_WALLS, description="Version 2.")
+    glass: list[SceneGlass] = Field(default_factory=list, max_length=MAX_SCENE_WALLS, description="Version 2.")
+    site_pose: ScenePose | None = Field(
+        default=None, description="Version 2: the robot's pose in the site map's frame (metres, radians)."
+    )
     outcome: SceneOutcome | None = None
     map: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
     episode: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
     step: int | None = Field(default=None, ge=0, description="The step shown, t_n - k.")
     agent: str | None = Field(default=None, max_length=MAX_LABEL_LENGTH)
+
+    @model_validator(mode="after")
+    def _fields_of_its_version(self) -> Scene:
+        # A version-1 reader draws none of these: a scene that carries them must say version 2.
+        if self.version == 1 and (self.doors or self.glass or self.site_pose is not None):
+            raise ValueError("doors, glass and site_pose need scene version 2")
+        return self
 
 
 BufferStats.model_rebuild()

@@ -79,7 +79,9 @@ Admin = Annotated[Context, Depends(context("admin"))]
 async def query(request: Request, name: BufferName, ctx: Agent) -> Response:
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, QueryRequest, ctx.settings.max_body_bytes)
-    args = (body.queries, body.k, body.tau, body.include_keys, body.include_states)
+    near = body.near
+    args = (body.queries, body.k, body.tau, body.include_keys, body.include_states,
+            None if near is None else near.positions, None if near is None else near.radius)
     # Small searches run inline (a thread hop costs more than they do); big ones must not stall the loop.
     if body.queries.shape[0] * buffer.index.size <= ctx.settings.inline_query_work:
         outcome = buffer.query(*args)
@@ -95,6 +97,8 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
     # for ~7% more bytes. float32 values survive the float64 round trip exactly.
     ids, sims, weights = r.ids.tolist(), r.similarities.tolist(), r.weights.tolist()
     actions, q = r.actions.tolist(), r.q.tolist()
+    if r.found is not None and int(r.found.min()) < r.ids.shape[1]:
+        return _short_rows_payload(outcome, ids, sims, weights, actions, q)
     results = []
     for i in range(len(ids)):
         item: dict[str, Any] = {"ids": ids[i], "similarities": sims[i], "weights": weights[i],
@@ -103,6 +107,26 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
             item["keys"] = outcome.keys[i]
         if outcome.states is not None:
             item["states"] = outcome.states[i]
+        results.append(item)
+    return {
+        "results": results,
+        "pooled": {"key": r.pooled_key, "action_hist": r.pooled_action_hist, "q": r.pooled_q},
+    }
+
+
+def _short_rows_payload(outcome: QueryOutcome, ids: list[list[int]], sims: list[list[float]],
+                        weights: list[list[float]], actions: list[list[int]], q: list[list[float]]) -> dict[str, Any]:
+    """A `near` answer whose rows found fewer entries than others: each row's lists hold only what
+    it found (the padding stays in the engine)."""
+    r = outcome.result
+    results = []
+    for i, n in enumerate(r.found.tolist()):
+        item: dict[str, Any] = {"ids": ids[i][:n], "similarities": sims[i][:n], "weights": weights[i][:n],
+                                "actions": actions[i][:n], "q": q[i][:n]}
+        if outcome.keys is not None:
+            item["keys"] = outcome.keys[i, :n]
+        if outcome.states is not None:
+            item["states"] = outcome.states[i, :n]
         results.append(item)
     return {
         "results": results,

@@ -9,7 +9,7 @@
 const KEY_STORE = "scorecard.console.key";
 const ROLE_RANK = { agent: 0, curator: 1, admin: 2 };
 const SVG_NS = "http://www.w3.org/2000/svg";
-const SCENE_VERSION = 1;
+const SCENE_VERSIONS = [1, 2];  // version 2 adds doors, glass and site_pose
 const NEIGHBOURS = 6;
 
 const state = {
@@ -521,6 +521,8 @@ function renderDetail() {
         fact("scene step", scene && scene.step !== undefined ? scene.step : "–"),
         fact("map", scene && scene.map ? scene.map : "–"),
         fact("sim episode", scene && scene.episode ? scene.episode : "–"),
+        fact("map position", entry.position ? `(${fmt(entry.position[0], 2)}, ${fmt(entry.position[1], 2)}) m` : "–"),
+        fact("site pose", poseText(scene && scene.site_pose)),
         fact("stored", time(entry.created_at)),
         fact("FIFO", ahead === null ? "–" : `≈ ${ahead} more stores until evicted`))),
     relabelForm(entry),
@@ -612,8 +614,9 @@ const n3 = (v) => Number(v).toFixed(3);
 
 function drawScene(scene) {
   if (!scene) return el("p", { class: "muted scene-none" }, "No scene snapshot with this entry (meta.scene).");
-  if (scene.version !== SCENE_VERSION) {
-    return el("p", { class: "muted scene-none" }, `Scene version ${scene.version}: this console draws version ${SCENE_VERSION}.`);
+  if (!SCENE_VERSIONS.includes(scene.version)) {
+    return el("p", { class: "muted scene-none" },
+      `Scene version ${scene.version}: this console draws versions ${SCENE_VERSIONS.join(" and ")}.`);
   }
   const people = Array.isArray(scene.people) ? scene.people : [];
   const goal = scene.goal || null;
@@ -634,6 +637,11 @@ function drawScene(scene) {
   for (const w of Array.isArray(scene.walls) ? scene.walls : []) {
     append(root, svg("line", { x1: n3(-w.y0), y1: n3(-w.x0), x2: n3(-w.y1), y2: n3(-w.x1), class: "scene-wall" }));
   }
+  const glass = Array.isArray(scene.glass) ? scene.glass : [];
+  glass.forEach((g, i) => append(root, svg("line", { x1: n3(-g.y0), y1: n3(-g.x0), x2: n3(-g.y1), y2: n3(-g.x1),
+    class: "scene-glass", "data-index": i }, svg("title", {}, "glass wall (the LiDAR does not see it)"))));
+  const doors = Array.isArray(scene.doors) ? scene.doors : [];
+  doors.forEach((d, i) => append(root, drawDoor(d, i)));
   people.forEach((p, i) => {
     const r = p.radius || 0.25;
     append(root, svg("circle", { cx: n3(sx(p)), cy: n3(sy(p)), r: n3(r), class: "scene-person", "data-index": i },
@@ -659,8 +667,31 @@ function drawScene(scene) {
   const legend = el("ul", { class: "legend" },
     el("li", { class: "lg-robot" }, "robot"), el("li", { class: "lg-goal" }, "goal"),
     el("li", { class: "lg-person" }, `people (${people.length}), arrow: 1 s`),
-    el("li", { class: "lg-lidar" }, "LiDAR"), el("li", { class: "lg-action" }, "action taken, 1 s ahead"));
+    el("li", { class: "lg-lidar" }, "LiDAR"), el("li", { class: "lg-action" }, "action taken, 1 s ahead"),
+    doors.length ? el("li", { class: "lg-door" }, `doors (${doors.length})`) : null,
+    doors.some((d) => d.active === true) ? el("li", { class: "lg-door-active" }, "active door") : null,
+    glass.length ? el("li", { class: "lg-glass" }, "glass") : null);
   return [root, legend];
+}
+
+function drawDoor(door, i) {
+  // A doorway: a dashed gap between two jambs; an active one (releasing people) in the warning colour.
+  const active = door.active === true;
+  const known = door.active === true || door.active === false;
+  const a = { x: door.x0, y: door.y0 }, b = { x: door.x1, y: door.y1 };
+  const g = svg("g", { class: active ? "scene-door active" : "scene-door", "data-index": i,
+    "data-active": known ? String(door.active) : "unknown" },
+    svg("title", {}, `door ${i}: ${active ? "active" : known ? "inactive" : "state not known"}`));
+  append(g,
+    svg("line", { x1: n3(sx(a)), y1: n3(sy(a)), x2: n3(sx(b)), y2: n3(sy(b)), class: "door-gap" }),
+    svg("circle", { cx: n3(sx(a)), cy: n3(sy(a)), r: 0.07, class: "door-jamb" }),
+    svg("circle", { cx: n3(sx(b)), cy: n3(sy(b)), r: 0.07, class: "door-jamb" }));
+  return g;
+}
+
+function poseText(pose) {
+  if (!pose) return "–";
+  return `(${fmt(pose.x, 2)}, ${fmt(pose.y, 2)}) m, ${fmt(((pose.heading || 0) * 180) / Math.PI, 0)}°`;
 }
 
 function marker(id, cls) {

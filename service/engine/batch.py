@@ -7,6 +7,7 @@ is written, so a batch with one bad entry changes nothing.
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from collections.abc import Sequence
@@ -17,7 +18,8 @@ import numpy as np
 
 from pydantic import ValidationError
 
-from ..schemas import (INT64_MAX, LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, SCENE_VERSION, EntryColumns,
+from ..schemas import (INT64_MAX, LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, SCENE_VERSION,
+                       SCENE_VERSIONS, EntryColumns,
                        EntryIn, Scene)
 from .errors import InvalidInput
 
@@ -36,6 +38,7 @@ class EntryBatch:
     steps: list[int | None]
     states: list[np.ndarray | None]
     metas: list[str | None]  # JSON text, already size-checked
+    positions: np.ndarray  # (B, 2) float64, NaN for an entry without a position
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -58,6 +61,7 @@ class EntryBatch:
             steps=[e.step for e in entries],
             states=[e.state for e in entries],
             metas=[e.meta for e in entries],
+            positions=[e.position for e in entries],
         )
 
     @classmethod
@@ -77,7 +81,7 @@ class EntryBatch:
         return cls.from_columns(
             keys=columns.key, actions=columns.action, q=columns.q, advantages=columns.advantage,
             sources=columns.source, agent_ids=columns.agent_id, episode_ids=columns.episode_id,
-            steps=columns.step, states=columns.state, metas=columns.meta,
+            steps=columns.step, states=columns.state, metas=columns.meta, positions=columns.position,
         )  # fmt: skip
 
     @classmethod
@@ -93,6 +97,7 @@ class EntryBatch:
         steps: Sequence[int | None] | np.ndarray | None = None,
         states: Sequence[np.ndarray | None] | np.ndarray | None = None,
         metas: Sequence[dict[str, Any] | None] | None = None,
+        positions: Sequence[Any] | np.ndarray | None = None,
     ) -> EntryBatch:
         keys = float_matrix(keys, "keys")
         n = keys.shape[0]
@@ -123,6 +128,7 @@ class EntryBatch:
             steps=_optional_steps(steps, n),
             states=_optional_vectors(states, n),
             metas=_metas(metas, n),
+            positions=_optional_positions(positions, n),
         )
 
     def validate(self, dim: int, num_actions: int, state_dim: int | None) -> None:
@@ -235,6 +241,61 @@ def _optional_vectors(value: Any, n: int) -> list[np.ndarray | None]:
     return out
 
 
+def _optional_positions(value: Any, n: int) -> np.ndarray:
+    """(n, 2) float64 from a (n, 2) array or one [x, y] (or None) per row; NaN marks none."""
+    out = np.full((n, 2), np.nan)
+    if value is None:
+        return out
+    if isinstance(value, np.ndarray) and value.ndim == 2:
+        if value.shape != (n, 2):
+            raise InvalidInput(f"expected {n} positions [x, y], got shape {value.shape}", field="entries.position")
+        if not np.issubdtype(value.dtype, np.number) or np.issubdtype(value.dtype, np.complexfloating):
+            raise InvalidInput(f"positions must be numbers, got dtype {value.dtype}", field="entries.position")
+        out[:] = value
+        bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
+        if bad.size:
+            raise InvalidInput("position contains NaN or infinite values", field=f"entries[{bad[0]}].position")
+        return out
+    if isinstance(value, list) and len(value) == n and all(type(p) is list and len(p) == 2 for p in value):
+        # The wire's usual form, [[x, y], ...] of plain numbers: one conversion, not one per row.
+        if set(map(type, itertools.chain.from_iterable(value))) <= {int, float}:
+            try:
+                out[:] = value
+            except OverflowError:  # an int beyond float64: the row loop below names it
+                pass
+            else:
+                bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
+                if bad.size:
+                    raise InvalidInput("position contains NaN or infinite values", f"entries[{bad[0]}].position")
+                return out
+    items = _broadcast(value, n, "position")
+    for i, item in enumerate(items):
+        if item is None:
+            continue
+        where = f"entries[{i}].position"
+        if isinstance(item, np.ndarray):
+            if not np.issubdtype(item.dtype, np.number) or np.issubdtype(item.dtype, np.complexfloating):
+                raise InvalidInput(f"position must be two numbers [x, y], got dtype {item.dtype}", where)
+            item = item.tolist()
+        # As on the wire: numbers only, not booleans or numeric strings.
+        if not isinstance(item, (list, tuple)) or len(item) != 2 or not all(
+            isinstance(c, (int, float, np.integer, np.floating)) and not isinstance(c, (bool, np.bool_)) for c in item
+        ):
+            raise InvalidInput(f"position must be two numbers [x, y], got {_short(item)}", where)
+        try:
+            out[i] = (float(item[0]), float(item[1]))
+        except OverflowError:  # an int beyond float64
+            raise InvalidInput("position is out of range", where) from None
+        if not np.isfinite(out[i]).all():
+            raise InvalidInput("position contains NaN or infinite values", where)
+    return out
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _metas(value: Any, n: int) -> list[str | None]:
     items = _broadcast(value, n, "meta")
     out: list[str | None] = []
@@ -261,8 +322,9 @@ def _check_scene(scene: Any, field: str) -> None:
     if not isinstance(scene, dict):
         raise InvalidInput("a scene must be a JSON object", field=field)
     version = scene.get("version", SCENE_VERSION)
-    if version != SCENE_VERSION:
-        raise InvalidInput(f"scene version {version!r} is unknown here (this service knows {SCENE_VERSION})",
+    if isinstance(version, bool) or version not in SCENE_VERSIONS:
+        known = " and ".join(map(str, SCENE_VERSIONS))
+        raise InvalidInput(f"scene version {version!r} is unknown here (this service knows {known})",
                            field=f"{field}.version")  # fmt: skip
     try:
         Scene.model_validate(scene)

@@ -135,11 +135,14 @@ class Buffer:
             # Column-wise conversions, one call each: per-entry numpy calls cost more than SQLite.
             key_blobs = split_blobs(batch.keys)
             actions, q = batch.actions.tolist(), batch.q.tolist()
+            # None for NaN (no position): SQLite NULL
+            pos = [[None if c != c else c for c in row] for row in batch.positions.tolist()]
             rows: list[EntryRow] = [
                 (
                     ids[i], key_blobs[i], actions[i], q[i], batch.advantages[i],
                     batch.sources[i], batch.agent_ids[i], batch.episode_ids[i], batch.steps[i],
                     None if batch.states[i] is None else to_blob(batch.states[i]), batch.metas[i], now,
+                    pos[i][0], pos[i][1],
                 )
                 for i in range(skip, n)
             ]  # fmt: skip
@@ -165,7 +168,8 @@ class Buffer:
             with self._rw.write():
                 if evict_old:
                     self._apply_remove(evict_old)
-                self._apply_insert(rows, keys=batch.keys[skip:], states=batch.states[skip:])
+                self._apply_insert(rows, keys=batch.keys[skip:], states=batch.states[skip:],
+                                   positions=batch.positions[skip:])
                 self.row = counters
             if idempotency_key is not None:
                 self._idempotency[idempotency_key] = replace(outcome, replayed=True)
@@ -174,14 +178,17 @@ class Buffer:
             return outcome
 
     def _apply_insert(
-        self, rows: list[EntryRow], keys: np.ndarray | None = None, states: list[np.ndarray | None] | None = None
+        self, rows: list[EntryRow], keys: np.ndarray | None = None, states: list[np.ndarray | None] | None = None,
+        positions: np.ndarray | None = None,
     ) -> None:
         if keys is None:
             keys = np.stack([from_blob(r[1]) for r in rows])
+        if positions is None:  # NULL (None) becomes NaN: no position
+            positions = np.array([(r[12], r[13]) for r in rows], np.float64)
         ids = np.fromiter((r[0] for r in rows), np.int64, len(rows))
         actions = np.fromiter((r[2] for r in rows), np.int64, len(rows))
         q = np.fromiter((r[3] for r in rows), np.float32, len(rows))
-        self.index.add(ids, keys, actions, q)
+        self.index.add(ids, keys, actions, q, positions)
         for i, r in enumerate(rows):
             state = states[i] if states is not None else (None if r[9] is None else from_blob(r[9]))
             self.records[r[0]] = EntryRecord(
@@ -207,17 +214,25 @@ class Buffer:
     # -- query ---------------------------------------------------------------------------------
 
     def query(
-        self, queries: Any, k: int = 5, tau: float = 1.0, include_keys: bool = False, include_states: bool = False
+        self, queries: Any, k: int = 5, tau: float = 1.0, include_keys: bool = False, include_states: bool = False,
+        near_positions: Any = None, near_radius: Any = None,
     ) -> QueryOutcome:
+        """Top-k per query row; with `near_positions` ((B, 2)) and `near_radius`, each row only
+        among the entries whose position lies within the radius of its own."""
         q = _query_matrix(queries, self.row.dim)
         if not (isinstance(k, (int, np.integer)) and 1 <= k <= MAX_K):
             raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}", field="k")
         if not (np.isfinite(tau) and tau > 0):
             raise InvalidInput(f"tau must be a positive finite number, got {tau!r}", field="tau")
+        near = None
+        if near_positions is not None or near_radius is not None:
+            near = _near_filter(near_positions, near_radius, q.shape[0])
         with self._rw.read():
             self._check_alive()
-            result = self.index.search(q, int(k), float(tau))
+            result = self.index.search(q, int(k), float(tau), near)
             keys = self.index.keys[result.slots] if include_keys else None
+            if keys is not None and result.found is not None:
+                keys[result.ids < 0] = 0.0  # padding gathered slot 0
             states = self._gather_states(result.ids) if include_states else None
         with self._count_lock:
             self.queries_total += q.shape[0]
@@ -229,6 +244,8 @@ class Buffer:
             return None
         out = np.zeros((*ids.shape, state_dim), np.float32)
         for pos, entry_id in np.ndenumerate(ids):
+            if entry_id < 0:  # padding of a row that found fewer
+                continue
             state = self.records[int(entry_id)].state
             if state is not None:
                 out[pos] = state
@@ -257,6 +274,7 @@ class Buffer:
             "episode_id": record.episode_id,
             "step": record.step,
             "state": None if record.state is None else record.state.copy(),
+            "position": self.index.position(slot),
             "meta": None if record.meta is None else json.loads(record.meta),
             "created_at": record.created_at,
             "history": [
@@ -393,6 +411,32 @@ def _decrement(counter: Counter[Any], key: Any) -> None:
     counter[key] -= 1
     if counter[key] <= 0:
         del counter[key]
+
+
+def _near_filter(positions: Any, radius: Any, rows: int) -> tuple[np.ndarray, float]:
+    """A `near` filter checked against a batch of `rows` queries: ((rows, 2) float64, radius)."""
+    if positions is None:
+        raise InvalidInput("a near filter needs positions, one [x, y] per query", field="near.positions")
+    if radius is None:
+        raise InvalidInput("a near filter needs a radius", field="near.radius")
+    if isinstance(radius, (bool, np.bool_)) or not isinstance(radius, (int, float, np.integer, np.floating)):
+        raise InvalidInput(f"radius must be a number, got {type(radius).__name__}", field="near.radius")
+    if not (np.isfinite(radius) and radius > 0):
+        raise InvalidInput(f"radius must be a positive finite number of metres, got {radius!r}", field="near.radius")
+    try:
+        array = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"expected (B, 2) numbers ({exc})", field="near.positions") from None
+    if array.ndim == 1 and array.shape == (2,):
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != 2:
+        raise InvalidInput(f"expected one [x, y] per query, shape (B, 2), got shape {array.shape}",
+                           field="near.positions")  # fmt: skip
+    if array.shape[0] != rows:
+        raise InvalidInput(f"{array.shape[0]} positions for {rows} queries; give one per query", "near.positions")
+    if not np.isfinite(array).all():
+        raise InvalidInput("contains NaN or infinite values", field="near.positions")
+    return np.ascontiguousarray(array), float(radius)
 
 
 def _query_matrix(value: Any, dim: int, field: str = "queries") -> np.ndarray:

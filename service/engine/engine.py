@@ -122,12 +122,13 @@ class MemoryEngine:
                 inserted_total=snap.inserted_total, evicted_total=snap.evicted_total,
                 relabeled_total=snap.relabeled_total, queries_total=snap.queries_total,
             )  # fmt: skip
+            positions = [[None if c != c else c for c in p] for p in snap.positions.tolist()]  # NaN: NULL
             rows = [
                 (
                     int(snap.ids[i]), to_blob(snap.keys[i]), int(snap.actions[i]), float(snap.q[i]),
                     snap.advantages[i], snap.sources[i], snap.agent_ids[i], snap.episode_ids[i], snap.steps[i],
                     None if snap.states[i] is None else to_blob(snap.states[i]), snap.metas[i],
-                    float(snap.created_ats[i]),
+                    float(snap.created_ats[i]), *positions[i],
                 )
                 for i in range(len(snap.ids))
             ]  # fmt: skip

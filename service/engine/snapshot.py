@@ -1,7 +1,8 @@
 """Buffer snapshots: one self-describing file per buffer (msgpack, arrays as raw float32).
 
 A trained buffer ships beside a checkpoint and is imported at deployment; ids, FIFO order,
-labels, relabel history and counters all survive the round trip.
+labels, relabel history and counters all survive the round trip. Version 2 adds the entries'
+positions; a version-1 file (none) still loads.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ if TYPE_CHECKING:
     from .buffer import Buffer
 
 FORMAT = "scorecard-buffer"
-VERSION = 1
+VERSION = 2  # written; READS are accepted
+READS = (1, 2)
 
 
 @dataclass
@@ -43,6 +45,7 @@ class Snapshot:
     steps: list[int | None]
     states: list[np.ndarray | None]
     metas: list[str | None]
+    positions: np.ndarray  # (n, 2) float64, NaN for none
     relabels: list[tuple[int, float, float, str, float, str]]
 
 
@@ -77,6 +80,8 @@ def dump(buffer: Buffer) -> bytes:
             "step": [r.step for r in records],
             "state": [r.state for r in records],
             "meta": [r.meta for r in records],
+            # Plain floats, not an array: the codec's arrays are float32.
+            "position": [buffer.index.position(int(s)) for s in slots],
         },
         "relabels": [
             [entry_id, h.old_q, h.new_q, h.who, h.at, h.reason]
@@ -94,8 +99,9 @@ def load(data: bytes) -> Snapshot:
         raise InvalidInput(f"not a buffer snapshot: {exc}", field="file") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InvalidInput("not a buffer snapshot (missing format marker)", field="file")
-    if doc.get("version") != VERSION:
-        raise InvalidInput(f"snapshot version {doc.get('version')!r}; this build reads {VERSION}", "file")
+    if doc.get("version") not in READS or isinstance(doc.get("version"), bool):
+        raise InvalidInput(f"snapshot version {doc.get('version')!r}; this build reads {' and '.join(map(str, READS))}",
+                           "file")  # fmt: skip
     try:
         config = BufferConfig.model_validate(doc["config"])
         counters = doc["counters"]
@@ -123,6 +129,7 @@ def load(data: bytes) -> Snapshot:
             steps=list(e["step"]),
             states=[None if s is None else np.asarray(s, np.float32) for s in e["state"]],
             metas=list(e["meta"]),
+            positions=_positions(e.get("position"), n),
             relabels=[tuple(r) for r in doc["relabels"]],
         )
     except (KeyError, TypeError, ValueError) as exc:
@@ -136,4 +143,19 @@ def load(data: bytes) -> Snapshot:
         raise InvalidInput("corrupt buffer snapshot: keys or actions out of range", field="file")
     if np.any(~np.isfinite(snap.q) | (np.abs(snap.q) > 1.0)):
         raise InvalidInput("corrupt buffer snapshot: q outside [-1, 1]", field="file")
+    if np.isinf(snap.positions).any() or (np.isnan(snap.positions[:, 0]) != np.isnan(snap.positions[:, 1])).any():
+        raise InvalidInput("corrupt buffer snapshot: positions not finite", field="file")
     return snap
+
+
+def _positions(column: Any, n: int) -> np.ndarray:
+    """(n, 2) float64 from one [x, y] or None per entry; a version-1 snapshot has no column."""
+    out = np.full((n, 2), np.nan)
+    if column is None:
+        return out
+    if len(column) != n:
+        raise ValueError("position column differs in length")
+    for i, p in enumerate(column):
+        if p is not None:
+            out[i] = np.asarray(p, np.float64).reshape(2)
+    return out

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: entries.pos_x, pos_y (a version-1 file is migrated on open)
 DB_FILENAME = "scorecard.db"
 LOCK_FILENAME = "scorecard.lock"
 Durability = Literal["full", "normal", "off"]
@@ -54,6 +54,8 @@ CREATE TABLE IF NOT EXISTS entries (
     state BLOB,
     meta TEXT,
     created_at REAL NOT NULL,
+    pos_x REAL,
+    pos_y REAL,
     PRIMARY KEY (buffer, id)
 );
 CREATE TABLE IF NOT EXISTS relabels (
@@ -115,8 +117,10 @@ class BufferRow:
 EntryRow = tuple[Any, ...]  # column order of ENTRY_COLUMNS
 ENTRY_COLUMNS = (
     "id", "key", "action", "q", "advantage", "source", "agent_id",
-    "episode_id", "step", "state", "meta", "created_at",
+    "episode_id", "step", "state", "meta", "created_at", "pos_x", "pos_y",
 )  # fmt: skip
+# Columns added after version 1, in order: (schema version, column, SQL type).
+_ADDED_COLUMNS = ((2, "pos_x", "REAL"), (2, "pos_y", "REAL"))
 
 
 def to_blob(vector: np.ndarray) -> bytes:
@@ -157,8 +161,19 @@ class SqliteStore:
         row = self._conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
         if row is None:
             self._conn.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-        elif int(row[0]) != SCHEMA_VERSION:
-            raise RuntimeError(f"{self.path}: schema version {row[0]}, this build reads {SCHEMA_VERSION}")
+        elif int(row[0]) > SCHEMA_VERSION or int(row[0]) < 1:
+            raise RuntimeError(f"{self.path}: schema version {row[0]}, this build reads 1 to {SCHEMA_VERSION}")
+        elif int(row[0]) < SCHEMA_VERSION:
+            self._migrate(int(row[0]))
+
+    def _migrate(self, version: int) -> None:
+        """Bring an older file up to SCHEMA_VERSION in one transaction: a failure leaves it as it was."""
+        with self.transaction() as conn:
+            present = {r[1] for r in conn.execute("PRAGMA table_info(entries)")}
+            for since, column, sql_type in _ADDED_COLUMNS:
+                if since > version and column not in present:
+                    conn.execute(f"ALTER TABLE entries ADD COLUMN {column} {sql_type}")
+            conn.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION),))
 
     def close(self) -> None:
         with self._lock:

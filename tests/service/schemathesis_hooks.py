@@ -2,12 +2,12 @@
 
 A store, query or rekey request is valid only for the buffer it names: its keys have the
 buffer's `dim` values, its actions lie below `num_actions`, its states have the buffer's state
-size, and the columns of one batch have as many rows as its key matrix. A schema can say none of
-that, so a request drawn from the schema alone is, almost always, rightly refused with 422.
+size, the columns of one batch have as many rows as its key matrix, and a query's `near` filter
+has one position per query row. A schema can say none of that, so a request drawn from the schema alone is, almost always, rightly refused with 422.
 
 Before each *positive* case (one the schema calls valid) is sent, this hook reads the named
 buffer's config from the server and fits the drawn body to it: vectors cut or padded with
-zeros, columns to the batch's row count, actions folded into range. What the schema says is
+zeros, columns (and near positions) to the batch's row count, actions folded into range. What the schema says is
 left as drawn. So the server must accept every such request, and schemathesis's
 positive_data_acceptance check still judges every one of them. Negative cases are sent as drawn.
 """
@@ -25,7 +25,7 @@ import schemathesis
 BASE_URL = os.environ["SCORECARD_CONFORMANCE_URL"]
 CALL_LOG = os.environ["SCORECARD_CONFORMANCE_LOG"]  # one line per answer: phase, method, route, status
 MAX_META_BYTES = 8192
-_ROW_COLUMNS = ("action", "q", "advantage", "source", "agent_id", "episode_id", "step", "meta")
+_ROW_COLUMNS = ("action", "q", "advantage", "source", "agent_id", "episode_id", "step", "meta", "position")
 
 
 @schemathesis.hook
@@ -44,6 +44,10 @@ def before_call(ctx: Any, case: Any, **kwargs: Any) -> None:
     body = case.body
     if path.endswith("/query"):
         body["queries"] = [_fit(row, config["dim"]) for row in body["queries"]]
+        near = body.get("near")
+        if isinstance(near, dict) and isinstance(near.get("positions"), list) and near["positions"]:
+            rows = len(body["queries"])
+            near["positions"] = (near["positions"] + [near["positions"][-1]] * rows)[:rows]
     elif path.endswith("/rekey"):
         ids = _held_ids(body["ids"], str(case.path_parameters["name"]))
         n = min(len(ids), len(body["keys"]))

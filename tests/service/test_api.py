@@ -273,15 +273,25 @@ def test_a_scene_in_meta_is_checked_against_its_schema(http: httpx.Client, buffe
     assert r.status_code == 200, r.text
     got = http.get(f"/v1/buffers/{buffer}/entries/{r.json()['ids'][0]}").json()["meta"]
     assert got == {"scene": scene, "note": "kept"}  # stored as sent: the service draws nothing
+    door = {"x0": 2.0, "y0": 1.0, "x1": 2.0, "y1": 2.0}
+    v2 = {**scene, "version": 2, "doors": [{**door, "active": True}, door], "glass": [{**door, "x0": 3.0}],
+          "site_pose": {"x": 12.5, "y": -3.0, "heading": 1.5}}
+    r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": v2})]})
+    assert r.status_code == 200, r.text
+    assert http.get(f"/v1/buffers/{buffer}/entries/{r.json()['ids'][0]}").json()["meta"] == {"scene": v2}
     bad = [({**scene, "people": [{"x": "near", "y": 0}]}, "entries[0].meta.scene.people[0].x"),
            ({**scene, "outcome": {"event": "exploded"}}, "entries[0].meta.scene.outcome.event"),
-           ({**scene, "version": 2}, "entries[0].meta.scene.version"),
+           ({**scene, "version": 3}, "entries[0].meta.scene.version"),
            ({**scene, "colour": "red"}, "entries[0].meta.scene.colour"),
+           ({**scene, "doors": [door]}, "entries[0].meta.scene"),  # version 1 has no doors
+           ({**v2, "doors": [{**door, "active": "maybe"}]}, "entries[0].meta.scene.doors[0].active"),
+           ({**v2, "glass": [{"x0": 1.0}]}, "entries[0].meta.scene.glass[0].y0"),
+           ({**v2, "site_pose": {"x": 1.0}}, "entries[0].meta.scene.site_pose.y"),
            ("a door", "entries[0].meta.scene")]
     for value, field in bad:
         r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": value})]})
         assert r.status_code == 422 and r.json()["error"]["field"] == field, (field, r.text)
-    assert http.get(f"/v1/buffers/{buffer}").json()["size"] == 1  # nothing else was stored
+    assert http.get(f"/v1/buffers/{buffer}").json()["size"] == 2  # nothing else was stored
 
 
 def test_whoami_names_the_key_and_its_role(http: httpx.Client) -> None:

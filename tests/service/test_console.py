@@ -44,6 +44,12 @@ def scene_for(i: int) -> dict:
              "outcome": {"event": "human_collision" if i % 5 == 0 else "none", "success": i % 2 == 0,
                          "label_step": 10 + i, "q": 0.5, "value": 1.2, "advantage": -0.3},
              "map": "rooms-7", "episode": f"ood-0-{i:05d}", "step": 4 + i, "agent": "robot-a"}  # fmt: skip
+    if i % 2:  # version 2: doors (one active, one not, one unknown), glass, the pose on the site map
+        scene |= {"version": 2, "doors": [{"x0": 2.0, "y0": 1.5, "x1": 2.0, "y1": 2.5, "active": True},
+                                          {"x0": -1.0, "y0": -2.0, "x1": -2.0, "y1": -2.0, "active": False},
+                                          {"x0": 1.0, "y0": -2.5, "x1": 1.8, "y1": -2.5}],
+                  "glass": [{"x0": 3.0, "y0": -1.0, "x1": 3.0, "y1": 1.0}],
+                  "site_pose": {"x": 12.25, "y": -3.5, "heading": math.pi / 2}}  # fmt: skip
     return Scene.model_validate(scene).model_dump(mode="json", exclude_none=True)
 
 
@@ -63,7 +69,7 @@ def console_server(tmp_path_factory) -> Iterator[ServerProcess]:
         metas[-1] = {"scene": {**scene_for(n - 1), "map": XSS["img"], "episode": XSS["note"]}, **XSS}
         mem.store(BUFFER, rng.normal(size=(n, DIM)), np.arange(n) % 29, np.linspace(-0.9, 0.9, n),
                   agent_ids=agents, episode_ids=[f"ep-{i // 10}" for i in range(n)], steps=list(range(n)),
-                  sources="online", metas=metas)  # fmt: skip
+                  sources="online", metas=metas, positions=[[0.5 * i, -1.25] for i in range(n)])  # fmt: skip
     yield server
     server.stop()
 
@@ -295,3 +301,32 @@ def test_markup_in_an_entry_is_shown_as_text_and_never_runs(driver, console_serv
     assert '<img src="x" onerror="window.__xss = 3">' in text
     assert not detail.find_elements(By.TAG_NAME, "img") and not detail.find_elements(By.TAG_NAME, "script")
     assert driver.execute_script("return window.__xss === undefined")
+
+
+def test_doors_glass_and_the_site_pose_are_drawn(driver, console_server) -> None:
+    sign_in(driver, console_server, "curator")
+    wait_for(driver, lambda d: len(rows(d)) == 50)
+    with MemoryClient(console_server.url, api_key=KEYS["curator"]) as mem:
+        target = next(e for e in mem.iter_entries(BUFFER) if e.meta["scene"]["version"] == 2)
+    scene = target.meta["scene"]
+    open_entry(driver, target.id)
+    svg = driver.find_element(By.CSS_SELECTOR, "#detail svg.scene")
+    doors = svg.find_elements(By.CSS_SELECTOR, "g.scene-door")
+    assert [d.get_attribute("data-active") for d in doors] == ["true", "false", "unknown"]
+    assert [("active" in d.get_attribute("class").split()) for d in doors] == [True, False, False]
+    for group, door in zip(doors, scene["doors"]):  # robot frame, ahead up: an SVG point is (-y, -x)
+        gap = group.find_element(By.CSS_SELECTOR, "line.door-gap")
+        assert floats(gap, "x1", "y1", "x2", "y2") == pytest.approx(
+            (-door["y0"], -door["x0"], -door["y1"], -door["x1"]), abs=1e-3)
+        assert len(group.find_elements(By.CSS_SELECTOR, "circle.door-jamb")) == 2
+    active, inactive = (d.find_element(By.CSS_SELECTOR, "line.door-gap") for d in doors[:2])
+    assert active.value_of_css_property("stroke") != inactive.value_of_css_property("stroke")  # told apart
+    (glass,) = svg.find_elements(By.CSS_SELECTOR, "line.scene-glass")
+    g = scene["glass"][0]
+    assert floats(glass, "x1", "y1", "x2", "y2") == pytest.approx((-g["y0"], -g["x0"], -g["y1"], -g["x1"]), abs=1e-3)
+    assert glass.value_of_css_property("stroke") == "rgb(143, 211, 244)"  # light blue
+    legend = driver.find_element(By.CSS_SELECTOR, "#detail .legend").text
+    assert "doors (3)" in legend and "active door" in legend and "glass" in legend
+    detail = driver.find_element(By.ID, "detail").text
+    assert "(12.25, -3.50) m, 90°" in detail  # the site pose
+    assert f"({target.position[0]:.2f}, -1.25) m" in detail  # the entry's position on the site map
