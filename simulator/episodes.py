@@ -38,7 +38,7 @@ FRESH_MAP_SEED_RANGE = 1_000_000_000
 SET_NAMES = ("id", "ood", "nocrowd", "site-id", "site-ood")
 SITE_SETS = ("site-id", "site-ood")
 SITE_SEED_BASE = 2_000_000  # the site sets' maps, apart from the other sets'
-SITE_ROBOTS, SITE_ROUNDS = 2, 5  # a site set's deployment: robots per map, rounds each
+SITE_ROBOTS, SITE_ROUNDS = 4, 6  # a site set's deployment: robots per map, rounds each
 # The site sets' site facts: the defaults, and for site-ood more doors active and busier.
 SITE_SET_FACTS = {"site-id": SiteConfig(enabled=True),
                   "site-ood": SiteConfig(enabled=True, n_active=2, door_rate=6.0)}

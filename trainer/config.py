@@ -227,6 +227,12 @@ class MemoryConfig(_Strict):
         False, description="learn the retrieval temperature (log tau, starting at `tau`); the "
         "service is queried with the current value")
     tau_min: float = Field(0.01, gt=0, description="lower bound of a learned tau")
+    site_radius: float | None = Field(
+        None, gt=0, description="site memory: every entry is stored with the robot's position in "
+        "the site map's frame (the simulator's `site_pose` observation, env.sim.site.enabled) "
+        "and every query retrieves its top-K only among the entries within this many metres of "
+        "the robot (the service's `near` filter). A query that finds none reads m_hat = 0, as "
+        "with an empty buffer. None: retrieval over the whole buffer (the paper)")
 
 
 class TeacherConfig(_Strict):

@@ -108,7 +108,7 @@ def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: 
         client.import_buffer(saved, name=name, replace=True)
     elif name in {b.name for b in client.list_buffers()}:
         client.delete_buffer(name)  # a fresh run starts from an empty buffer
-    return TrainingMemory(agent, client, name, agent_id=f"seed{cfg.run.seed}")
+    return TrainingMemory(agent, client, name, agent_id=f"seed{cfg.run.seed}", map_repeat=cfg.env.sim.get("map_repeat"))
 
 
 def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, float]:

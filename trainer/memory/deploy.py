@@ -26,7 +26,7 @@ from ..agent import Agent
 from ..evaluate import AgentPolicy
 from ..rollout import episode_records, obs_to_torch
 from .online import EpisodeTrace, OnlineConfig, select_online
-from .runtime import ensure_buffer, heads_of, retrieve_pooled
+from .runtime import ensure_buffer, heads_of, retrieve_pooled, site_positions
 from .scene import observation_row, online_scenes
 
 BufferMode = Literal["trained", "online", "both"]
@@ -56,11 +56,17 @@ class MemoryPolicy(AgentPolicy):
 
     def __init__(self, agent: Agent, client: MemoryClient | None, buffer: str | None,
                  deterministic: bool = True, seed: int = 0, online: OnlineConfig | None = None,
-                 agent_id: str = "agent-0"):
+                 agent_id: str = "agent-0", robots: list[tuple[str, str]] | None = None):
+        """`robots`: (buffer, agent id) of each world, where the worlds are robots that read and
+        fill buffers of their own (a fleet whose robots keep apart); None: every world reads and
+        fills `buffer` as `agent_id`."""
         heads_of(agent)
         self.client, self.buffer, self.online, self.agent_id = client, buffer, online, agent_id
+        self.robots = robots
         extra_fn = None
-        if client is not None and buffer is not None:
+        if client is not None and robots is not None:
+            extra_fn = self._retrieve_per_robot
+        elif client is not None and buffer is not None:
             extra_fn = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
         super().__init__(agent, deterministic, extra_fn=extra_fn, seed=seed)
         self.traces: list[EpisodeTrace] = []
@@ -70,7 +76,35 @@ class MemoryPolicy(AgentPolicy):
 
     def reset(self, num_envs: int) -> None:
         super().reset(num_envs)
+        if self.robots is not None and len(self.robots) != num_envs:
+            raise ValueError(f"{len(self.robots)} robots' buffers for {num_envs} worlds")
         self.traces = [EpisodeTrace() for _ in range(num_envs)]
+
+    def _retrieve_per_robot(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
+        """m_hat of each world from its robot's buffer: one query per buffer, for its worlds."""
+        assert self.client is not None and self.robots is not None
+        worlds_of: dict[str, list[int]] = {}
+        for i, (buffer, _) in enumerate(self.robots):
+            worlds_of.setdefault(buffer, []).append(i)
+        if len(worlds_of) == 1:
+            return retrieve_pooled(self.client, self.robots[0][0], self.agent, h_prev, obs)[0]
+        out: torch.Tensor | None = None
+        for buffer, worlds in worlds_of.items():
+            idx = torch.as_tensor(worlds)
+            m_hat = retrieve_pooled(self.client, buffer, self.agent, h_prev.index_select(-2, idx),
+                                    {k: v[idx] for k, v in obs.items()})[0]
+            if out is None:
+                out = m_hat.new_zeros((len(self.robots), m_hat.shape[-1]))
+            out[idx] = m_hat
+        assert out is not None
+        return out
+
+    def _robot(self, i: int) -> tuple[str, str]:
+        """(buffer, agent id) of world i."""
+        if self.robots is not None:
+            return self.robots[i]
+        assert self.buffer is not None
+        return self.buffer, self.agent_id
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], episode_start: np.ndarray) -> np.ndarray:
@@ -105,27 +139,31 @@ class MemoryPolicy(AgentPolicy):
             trace.env_collision.append(bool(ec[i]))
             trace.rewards.append(float(reward[i]))
             if terminated[i] or truncated[i]:
-                self._store(trace, bool(success[i]), bool(terminated[i]), records.get(i, {}))
+                self._store(trace, bool(success[i]), bool(terminated[i]), records.get(i, {}), *self._robot(i))
                 self.traces[i] = EpisodeTrace()
                 self.episodes_seen += 1
 
     def _store(self, trace: EpisodeTrace, success: bool, terminated: bool,
-               record: dict[str, Any] | None = None) -> None:
-        assert self.online is not None and self.client is not None and self.buffer is not None
+               record: dict[str, Any] | None, buffer: str, agent_id: str) -> None:
+        assert self.online is not None and self.client is not None
         picked = select_online(trace, success, terminated, self.online)
         if picked is None:
             return
         heads = heads_of(self.agent)
         with torch.no_grad():
             keys = heads.project(picked.states).numpy()
-        episode = f"{self.agent_id}-ep{self.episodes_seen}"
+        episode = f"{agent_id}-ep{self.episodes_seen}"
         sim_episode = _text((record or {}).get("episode_id"))
         scenes = online_scenes(trace, picked.back, picked.steps, picked.q, picked.advantages, success,
                                terminated, episode=sim_episode, map_name=self.maps.get(sim_episode or ""),
-                               agent=self.agent_id)
+                               agent=agent_id)
+        positions = None
+        if heads.cfg.site_radius is not None:  # where each entry's state was taken, step t_n - k
+            positions = site_positions({"site_pose": np.stack([trace.observations[t]["site_pose"]
+                                                               for t in picked.back.tolist()])})
         self.client.store(
-            self.buffer, keys, picked.actions, picked.q, sources="online", agent_ids=self.agent_id,
-            episode_ids=episode, steps=picked.steps, states=picked.states.numpy(),
+            buffer, keys, picked.actions, picked.q, sources="online", agent_ids=agent_id,
+            episode_ids=episode, steps=picked.steps, states=picked.states.numpy(), positions=positions,
             metas=[{"success": success, "human_collision": bool(c), **scene}
                    for c, scene in zip(picked.collided, scenes)],
             idempotency_key=f"{episode}-online")  # a replayed episode (restarted robot) stores once

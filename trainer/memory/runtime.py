@@ -16,6 +16,7 @@ Deployment (`retrieve_pooled`): m_hat_t straight from the service's pooled featu
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +46,32 @@ def ensure_buffer(client: MemoryClient, name: str, agent: Agent) -> None:
                          capacity=heads.cfg.capacity, state_dim=heads.query_dim)
 
 
+def site_positions(obs: Mapping[str, Any]) -> np.ndarray:
+    """(B, 2) robot positions in the site map's frame, from the `site_pose` observation."""
+    if "site_pose" not in obs:
+        raise KeyError("memory.site_radius needs the simulator's 'site_pose' observation: run the "
+                       "agent with the site facts on (env.sim.site.enabled)")
+    pose = obs["site_pose"]
+    pose = pose.numpy() if isinstance(pose, torch.Tensor) else np.asarray(pose)
+    return np.asarray(pose[..., :2], np.float64)
+
+
+def site_filter(cfg: MemoryConfig, obs: Mapping[str, Any]) -> dict[str, Any]:
+    """The query's `near` filter under site memory (memory.site_radius); none without it."""
+    if cfg.site_radius is None:
+        return {}
+    return {"near": site_positions(obs), "radius": cfg.site_radius}
+
+
 def retrieve_pooled(client: MemoryClient, buffer: str, agent: Agent, h_prev: torch.Tensor,
                     obs: Obs) -> tuple[torch.Tensor, Retrieval]:
     """Deployment path: m_hat_t (B, M) from the service's pooled features."""
     heads = heads_of(agent)
     with torch.no_grad():
         query = heads.project(agent.query_features(h_prev, obs))
-        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.tau_value())
-        nonempty = torch.full((query.shape[0],), r.k > 0)
+        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.tau_value(),
+                         **site_filter(heads.cfg, obs))
+        nonempty = torch.as_tensor(r.found > 0)  # a near query may find nothing for some rows
         m_hat = heads.pooled_from_service(torch.as_tensor(r.pooled_key),
                                           torch.as_tensor(r.pooled_action_hist),
                                           torch.as_tensor(r.pooled_q), nonempty,
@@ -84,14 +103,17 @@ def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
         states[:, :k] = torch.as_tensor(r.states)
         actions[:, :k] = torch.as_tensor(r.actions)
         q[:, :k] = torch.as_tensor(r.q)
-        valid[:, :k] = True
+        valid[:, :k] = torch.as_tensor(r.valid)  # short rows of a near query are padded
     return states, actions, q, valid
 
 
 class TrainingMemory:
     """One training run's buffer and the hooks that plug it into rollout, GAE and PPO."""
 
-    def __init__(self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer"):
+    def __init__(self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer",
+                 map_repeat: int | None = None):
+        """`map_repeat`: the training worlds' episodes per map (env.sim.map_repeat), needed by
+        site memory (memory.site_radius) to tell one world's maps apart."""
         self.agent = agent
         self.heads = heads_of(agent)
         self.cfg: MemoryConfig = self.heads.cfg
@@ -100,6 +122,11 @@ class TrainingMemory:
         self.agent_id = agent_id
         self.storage: RolloutStorage | None = None
         self.scenes = TrainingScenes(self.cfg.lookahead, agent_id, within_rollout=self.cfg.query != "hidden")
+        if self.cfg.site_radius is not None and map_repeat is None:
+            raise ValueError("site memory (memory.site_radius) trains on repeated maps: set "
+                             "env.sim.map_repeat, so that a world's earlier episodes on a map can "
+                             "tell about its later ones")
+        self.regions = SiteRegions(map_repeat) if self.cfg.site_radius is not None else None
         ensure_buffer(client, buffer, agent)
 
     # -- rollout -------------------------------------------------------------------------------
@@ -113,14 +140,24 @@ class TrainingMemory:
             "mem_valid": torch.zeros(t, b, k, dtype=torch.bool), "mem_alpha": torch.zeros(t, b, k),
         })
         self.scenes.attach(storage)
+        if self.regions is not None:
+            self.regions.attach(storage)
         self.storage = storage
+
+    def _near(self, obs: Obs, t: int | None) -> dict[str, Any]:
+        """Site memory's `near` filter for this step's query (none without site memory)."""
+        if self.regions is None:
+            return {}
+        if t is not None and self.storage is not None:
+            self.regions.step(self.storage, t)
+        return {"near": self.regions.place(site_positions(obs)), "radius": self.cfg.site_radius}
 
     @torch.no_grad()
     def rollout_extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
         """ExtraFn for `collect_rollout`: m_hat_t for every world; records step t's retrieval."""
         feats = self.agent.query_features(h_prev, obs)
         r = self.client.query(self.buffer, self.heads.project(feats).numpy(), k=self.cfg.top_k,
-                              tau=self.heads.tau_value(), include_states=True)
+                              tau=self.heads.tau_value(), include_states=True, **self._near(obs, t))
         states, actions, q, valid = entries_from_retrieval(r, self.cfg.top_k, self.heads.query_dim)
         m_hat, alpha = self.heads.pooled_from_entries(feats, states, actions, q, valid)
         if t is not None and self.storage is not None:
@@ -164,6 +201,17 @@ class TrainingMemory:
         cols = torch.arange(storage.num_envs)[None, :].expand_as(idx)
         return storage.aux["mem_query"][idx, cols], storage.actions[idx, cols]
 
+    def entry_positions(self, storage: RolloutStorage, t_idx: torch.Tensor,
+                        b_idx: torch.Tensor) -> np.ndarray | None:
+        """Site memory: the map position of step t - k of every picked (t, b), where its state
+        comes from (clamped to the rollout's first step: observations keep no history across
+        rollouts, so an entry whose state is older gets the position of up to k steps later)."""
+        if self.regions is None:
+            return None
+        back = storage.lookback_steps(self.cfg.lookahead)[t_idx, b_idx]
+        xy = site_positions({"site_pose": storage.obs["site_pose"][back, b_idx]})
+        return self.regions.place(xy, storage.aux[SiteRegions.AUX][back, b_idx].numpy())
+
     @torch.no_grad()
     def fill_from_rollout(self, storage: RolloutStorage, step: int | None = None) -> int:
         """Store the top p% of the rollout's steps by |A| (call after GAE). Returns the count."""
@@ -178,7 +226,7 @@ class TrainingMemory:
             self.buffer, self.heads.project(s).numpy(), actions[t_idx, b_idx].numpy(),
             q.numpy().astype(np.float64), advantages=storage.advantages[t_idx, b_idx].numpy(),
             sources="train", agent_ids=self.agent_id, steps=storage.episode_step[t_idx, b_idx].numpy(),
-            states=s.numpy(), metas=metas)
+            states=s.numpy(), metas=metas, positions=self.entry_positions(storage, t_idx, b_idx))
         return len(t_idx)
 
     # -- maintenance ---------------------------------------------------------------------------
@@ -191,6 +239,43 @@ class TrainingMemory:
     def export(self, path: str | Path) -> Path:
         self.client.export_buffer(self.buffer, path)
         return Path(path)
+
+
+class SiteRegions:
+    """Site memory in training: one buffer holds every training world's sites, so each (world,
+    map) gets a region of the position frame of its own, `SPACING` metres from any other. A
+    `near` query (radius << SPACING) then only ever finds entries of the map the robot is on,
+    as with a buffer per site. A world plays `map_repeat` episodes on a map before it moves to
+    a fresh one (env.sim.map_repeat): its episode starts, counted here, tell which map it is on."""
+
+    SPACING = 1000.0  # m between regions: maps are at most 30 m on a side
+    AUX = "site_region"  # (T, B) the region of every rollout step, for the stored entries
+
+    def __init__(self, map_repeat: int):
+        self.map_repeat = map_repeat
+        self.starts: np.ndarray | None = None  # episodes started per world
+
+    def attach(self, storage: RolloutStorage) -> None:
+        storage.aux[self.AUX] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
+        self.starts = np.zeros(storage.num_envs, np.int64)
+
+    def step(self, storage: RolloutStorage, t: int) -> None:
+        """Count step t's episode starts and record every world's region at t."""
+        assert self.starts is not None
+        self.starts += storage.episode_starts[t].numpy().astype(np.int64)
+        storage.aux[self.AUX][t] = torch.as_tensor(self.current())
+
+    def current(self) -> np.ndarray:
+        """(B,) the region each world is in now: its world index and its map block."""
+        assert self.starts is not None
+        blocks = np.maximum(self.starts - 1, 0) // self.map_repeat
+        return np.arange(len(self.starts)) * 100_000 + blocks
+
+    def place(self, xy: np.ndarray, regions: np.ndarray | None = None) -> np.ndarray:
+        """(N, 2) map positions moved into their regions (default: every world's current one)."""
+        region = self.current() if regions is None else np.asarray(regions)
+        offset = np.stack([region * self.SPACING, np.zeros(len(region))], axis=1)
+        return np.asarray(xy, np.float64) + offset
 
 
 @torch.no_grad()

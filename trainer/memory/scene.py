@@ -28,7 +28,7 @@ from scorecard.client import Scene
 
 from ..rollout import EVENT_FLAGS, RolloutStorage
 
-SCENE_OBS = ("scan", "goal", "odom", "prev_action", "humans", "humans_mask")
+SCENE_OBS = ("scan", "goal", "odom", "prev_action", "humans", "humans_mask", "site_pose")
 
 
 @lru_cache(maxsize=1)
@@ -61,6 +61,10 @@ def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mappi
         ox, oy, c, s = (float(v) for v in np.asarray(obs["odom"], np.float64)[:4])
         robot["odometry"] = {"x": _r(ox), "y": _r(oy), "heading": _r(math.atan2(s, c))}
     scene["robot"] = robot
+    if "site_pose" in obs:  # a site's robot localises on its map: version 2 carries the pose
+        x, y, c, s = (float(v) for v in np.asarray(obs["site_pose"], np.float64)[:4])
+        scene["version"] = 2
+        scene["site_pose"] = {"x": _r(x), "y": _r(y), "heading": _r(math.atan2(s, c))}
     if "goal" in obs:
         d, c, s = (float(v) for v in np.asarray(obs["goal"], np.float64)[:3])
         scene["goal"] = {"x": _r(d * c), "y": _r(d * s)}
