@@ -148,9 +148,14 @@ class TrainingMemory:
         """Site memory's `near` filter for this step's query (none without site memory)."""
         if self.regions is None:
             return {}
-        if t is not None and self.storage is not None:
+        assert self.storage is not None
+        xy = site_positions(obs)
+        if t is not None:
             self.regions.step(self.storage, t)
-        return {"near": self.regions.place(site_positions(obs)), "radius": self.cfg.site_radius}
+            regions = None
+        else:  # a bootstrap value: every world after the rollout, or the worlds just truncated
+            regions = self.regions.of_bootstrap(self.storage, len(xy))
+        return {"near": self.regions.place(xy, regions), "radius": self.cfg.site_radius}
 
     @torch.no_grad()
     def rollout_extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
@@ -254,6 +259,7 @@ class SiteRegions:
     def __init__(self, map_repeat: int):
         self.map_repeat = map_repeat
         self.starts: np.ndarray | None = None  # episodes started per world
+        self.last_t = 0  # the rollout step last queried
 
     def attach(self, storage: RolloutStorage) -> None:
         storage.aux[self.AUX] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
@@ -264,6 +270,20 @@ class SiteRegions:
         assert self.starts is not None
         self.starts += storage.episode_starts[t].numpy().astype(np.int64)
         storage.aux[self.AUX][t] = torch.as_tensor(self.current())
+        self.last_t = t
+
+    def of_bootstrap(self, storage: RolloutStorage, rows: int) -> np.ndarray:
+        """Regions of a bootstrap query: all worlds (the value after the rollout) or, for fewer
+        rows, the worlds the time limit cut at the last step queried, in world order (as
+        `collect_rollout` asks for their values right after that step)."""
+        regions = self.current()
+        if rows == len(regions):
+            return regions
+        t = self.last_t
+        cut = np.flatnonzero((storage.truncated[t] & ~storage.terminated[t]).numpy())
+        if len(cut) != rows:
+            raise RuntimeError(f"a bootstrap query of {rows} rows, but {len(cut)} worlds were truncated at step {t}")
+        return regions[cut]
 
     def current(self) -> np.ndarray:
         """(B,) the region each world is in now: its world index and its map block."""

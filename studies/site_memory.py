@@ -1,0 +1,167 @@
+"""Site memory: does a fleet learn a building's hidden hazards through its shared buffer?
+
+Two questions, each a command writing its result files under results/site_memory/:
+
+  neighbours  Does retrieval find an entry's own place? A memory agent's fleet plays site
+              deployments with a buffer per site; for every stored entry, its top-5 neighbours
+              from other episodes under three retrievals: keys alone over all sites pooled, keys
+              within the site's buffer, and the site buffer's near filter (2 m). The design is
+              kept if >= 80% of the top-5 lie on the same site within 2 m.
+  deploy      A fleet of robots on sites it has never seen, round by round (each robot one episode
+              per round), online buffers empty at the start. Arms on the same episodes: shared
+              buffer, own buffer per robot, context = 0, and the control fine-tune without
+              memory; per round SR, human and glass collisions; shared and own against context = 0
+              from round 3 on, memory seed s against seed s, with intervals over seeds and episodes.
+
+    .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
+    .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
+    .venv/bin/python studies/site_memory.py deploy --from-json results/site_memory/deploy-site-ood.json.gz
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import typer
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "results" / "site_memory"
+MEMORY_RUN = "checkpoints/site_memory/seed{seed}/model.pt"
+CONTROL_RUN = "checkpoints/site_control/seed{seed}/model.pt"
+FROM_ROUND = 3
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.split("\n\n")[0])
+
+
+def _run(job_dict: dict[str, Any]) -> dict[str, Any]:
+    from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job
+
+    start = time.time()
+    result = run_site_job(SiteJob.model_validate(job_dict))
+    result["wall_s"] = time.time() - start
+    return result
+
+
+@app.command()
+def neighbours(checkpoint: str = typer.Option("checkpoints/memory_signal/seed1/model.pt"),
+               episode_set: str = typer.Option("site-ood", "--set"), deployments: int = 6,
+               radius: float = 2.0, out: Path = OUT) -> None:
+    """The neighbour measurement that decides the retrieval (the gate before training)."""
+    from scorecard.trainer.memory.site_deploy import site_neighbours
+
+    job = {"checkpoint": checkpoint, "arm": "shared", "episode_set": episode_set, "deployments": deployments,
+           "site_radius": radius, "keep_entries": True}
+    result = _run(job)
+    found = site_neighbours(result["entries"], k=5, radius=radius)
+    payload = {"command": "studies/site_memory.py neighbours " + f"--checkpoint {checkpoint} --set {episode_set} "
+               f"--deployments {deployments} --radius {radius}", "job": job, "wall_s": result["wall_s"],
+               "machine": platform.platform(), "neighbours": found}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "neighbours.json").write_text(json.dumps(payload, indent=1))
+    (out / "neighbours.md").write_text(neighbours_markdown(payload))
+    typer.echo(neighbours_markdown(payload))
+
+
+def neighbours_markdown(payload: dict[str, Any]) -> str:
+    n = payload["neighbours"]
+    rows = [("keys alone, every site in one buffer", n["pooled_keys"]),
+            ("keys alone, a buffer per site", n["site_buffer_keys"]),
+            (f"a buffer per site, near filter {n['radius']:g} m", n["site_buffer_near"])]
+    lines = [f"# `{payload['command']}`", "",
+             f"{n['entries']} entries of {n['sites']} sites; for each, its top-{n['k']} neighbours from other "
+             f"episodes. Chance of a same-site entry lying within {n['radius']:g} m: "
+             f"{n['chance_within_radius'] * 100:.1f}%.", "",
+             f"| retrieval | on the same site | same site, within {n['radius']:g} m | neighbours found (mean) | "
+             f"queries finding any | finding all {n['k']} |", "|---|---|---|---|---|---|"]
+    for name, m in rows:
+        lines.append(f"| {name} | {m['same_site'] * 100:.1f}% | {m['same_site_within_radius'] * 100:.1f}% | "
+                     f"{m['mean_found']:.2f} | {m['found_any'] * 100:.1f}% | {m['found_k'] * 100:.1f}% |")
+    return "\n".join(lines) + "\n"
+
+
+@app.command()
+def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.Option("site-ood", "--set"),
+           memory_run: str = MEMORY_RUN, control_run: str = CONTROL_RUN, radius: float = 2.0,
+           workers: int = 2, arms: str = "shared,own,context0,control", out: Path = OUT,
+           from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again.")) -> None:
+    """The fleet's deployment on unseen sites, every arm and seed on the same episodes."""
+    if from_json is not None:
+        payload = json.loads(gzip.decompress(from_json.read_bytes()))
+    else:
+        seed_list = [int(s) for s in seeds.split(",")]
+        jobs = [{"checkpoint": (control_run if arm == "control" else memory_run).format(seed=s), "arm": arm,
+                 "episode_set": episode_set, "deployments": deployments, "site_radius": radius,
+                 "label": f"{arm}/seed{s}"} for s in seed_list for arm in arms.split(",")]
+        start = time.time()
+        results: dict[str, dict[str, Any]] = {}
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_run, job): job["label"] for job in jobs}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
+        payload = {"command": f"studies/site_memory.py deploy --seeds {seeds} --deployments {deployments} "
+                   f"--set {episode_set} --radius {radius} --arms {arms}",
+                   "memory_run": memory_run, "control_run": control_run, "seeds": seed_list,
+                   "episode_set": episode_set, "deployments": deployments, "radius": radius,
+                   "machine": platform.platform(), "wall_s": time.time() - start,
+                   "runs": {label: {"job": r["job"], "wall_s": r["wall_s"], "records": r["records"]}
+                            for label, r in sorted(results.items())}}
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"deploy-{episode_set}.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
+    text = deploy_report(payload, out)
+    (out / f"deploy-{payload['episode_set']}.md").write_text(text)
+    typer.echo(text)
+
+
+def deploy_report(payload: dict[str, Any], out: Path) -> str:
+    from scorecard.trainer.memory.site_report import (ARM_LABELS, markdown_rounds, per_round, plot_rounds,
+                                                      round_slope, rounds_to_reach, seed_level_pairs)
+    from scorecard.trainer.stats import format_seed_level
+
+    by_arm: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    for run in payload["runs"].values():
+        arm, seed = run["job"]["arm"], int(run["job"]["checkpoint"].split("seed")[-1].split("/")[0])
+        by_arm.setdefault(arm, {})[seed] = run["records"]
+    pooled = {arm: [r for s in sorted(runs) for r in runs[s]] for arm, runs in by_arm.items()}
+    curves = {arm: per_round(rows) for arm, rows in pooled.items()}
+    name = payload["episode_set"]
+    plot_rounds(curves, out / f"deploy-{name}.png",
+                f"{name}: {payload['deployments']} sites x seeds {payload['seeds']}, fleet of 4, online buffers "
+                "empty at the start")
+    lines = [f"# `{payload['command']}`", "",
+             f"Memory agents `{payload['memory_run']}`, controls `{payload['control_run']}`, seeds "
+             f"{payload['seeds']}; {payload['deployments']} sites of `{name}`, each a fleet of 4 robots over "
+             f"its rounds (round r: every robot's r-th episode there); retrieval within {payload['radius']:g} m "
+             f"on a buffer per site. Wall time {payload['wall_s'] / 60:.1f} min. Cells: mean [95% CI] over the "
+             "pooled episodes of every seed.", "", markdown_rounds(curves), "",
+             f"![learning curve](deploy-{name}.png)", ""]
+    for arm in ("shared", "own"):
+        if arm in by_arm and "context0" in by_arm:
+            rows = seed_level_pairs(by_arm, arm, "context0", FROM_ROUND)
+            rel = "; ".join(f"{r['metric']}: {r['relative'] * 100:+.1f}%" for r in rows if r["metric"] != "success")
+            lines += [f"{ARM_LABELS[arm]} minus context = 0, rounds {FROM_ROUND} on (seed s against seed s, "
+                      "same episodes; relative change of the means: " + rel + "):", "", format_seed_level(rows), ""]
+    if "control" in by_arm and "context0" in by_arm:
+        rows = seed_level_pairs(by_arm, "context0", "control", 1)
+        lines += ["context = 0 minus control, every round:", "", format_seed_level(rows), ""]
+    if "shared" in curves and "own" in curves:
+        target = curves["own"][-1]["success"]["mean"]
+        reach = rounds_to_reach(curves["shared"], target)
+        lines += [f"Own buffers' last-round SR: {target * 100:.1f}%; the shared buffer first reaches it in round "
+                  f"{reach if reach is not None else 'none'} of {len(curves['own'])}.", ""]
+    for arm in pooled:
+        s = round_slope(pooled[arm])
+        lines.append(f"- {ARM_LABELS.get(arm, arm)}: SR slope over rounds {s['slope'] * 100:+.2f} points per round "
+                     f"[{s['ci95'][0] * 100:+.2f}, {s['ci95'][1] * 100:+.2f}]")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    app()
