@@ -1,0 +1,125 @@
+"""Site memory in the trainer: positions stored with entries, retrieval within a radius, one
+region of the position frame per training world and map, deployments round by round, and the
+neighbour measurement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from scorecard.client import MemoryClient
+from scorecard.trainer.memory.runtime import SiteRegions, TrainingMemory, entries_from_retrieval
+from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job, site_neighbours
+from scorecard.trainer.rollout import RolloutStorage
+
+from helpers import memory_agent, tiny_memory_checkpoint
+
+
+def storage(num_steps: int = 4, num_envs: int = 3) -> RolloutStorage:
+    shapes = {"site_pose": ((4,), torch.float32)}
+    return RolloutStorage(num_steps, num_envs, shapes, hidden_size=16, history=6)
+
+
+def test_regions_follow_each_worlds_maps():
+    st = storage()
+    regions = SiteRegions(map_repeat=2)
+    regions.attach(st)
+    starts = [[1, 1, 1], [0, 1, 0], [1, 0, 0], [0, 1, 1]]  # world 1 starts a 3rd episode at t = 3
+    for t, row in enumerate(starts):
+        st.episode_starts[t] = torch.tensor(row, dtype=torch.bool)
+        regions.step(st, t)
+    blocks = st.aux[SiteRegions.AUX] % 100_000
+    worlds = st.aux[SiteRegions.AUX] // 100_000
+    assert worlds.tolist() == [[0, 1, 2]] * 4
+    # episodes 1-2 on a world's first map, episode 3 on its second
+    assert blocks[:, 1].tolist() == [0, 0, 0, 1] and blocks[:, 0].tolist() == [0, 0, 0, 0]
+    placed = regions.place(np.zeros((3, 2)))
+    gaps = np.diff(placed[:, 0])
+    assert (gaps >= SiteRegions.SPACING).all() and (placed[:, 1] == 0).all()
+
+
+def test_bootstrap_rows_are_the_truncated_worlds():
+    st = storage()
+    regions = SiteRegions(map_repeat=1)
+    regions.attach(st)
+    st.episode_starts[0] = torch.tensor([True, True, True])
+    regions.step(st, 0)
+    st.truncated[0] = torch.tensor([False, True, True])
+    st.terminated[0] = torch.tensor([False, False, True])  # ended at the goal: no bootstrap
+    assert regions.of_bootstrap(st, 1).tolist() == [regions.current()[1]]
+    assert regions.of_bootstrap(st, 3).tolist() == regions.current().tolist()
+    with pytest.raises(RuntimeError, match="2 rows, but 1 worlds"):
+        regions.of_bootstrap(st, 2)
+
+
+def test_site_memory_needs_repeated_maps():
+    with MemoryClient("memory://") as client:
+        with pytest.raises(ValueError, match="env.sim.map_repeat"):
+            TrainingMemory(memory_agent(site_radius=2.0), client, "b")
+        assert TrainingMemory(memory_agent(site_radius=2.0), client, "b", map_repeat=3).regions is not None
+
+
+def test_short_rows_of_a_near_query_are_masked():
+    agent = memory_agent()
+    heads = agent.memory
+    with MemoryClient("memory://") as client:
+        client.create_buffer("b", dim=heads.cfg.proj_dim, num_actions=29, state_dim=heads.query_dim)
+        states = torch.randn(6, heads.query_dim)
+        client.store("b", heads.project(states).detach().numpy(), np.arange(6), np.zeros(6),
+                     states=states.numpy(), positions=[[0, 0], [0, 1], [0, 2], [10, 0], [10, 1], [50, 50]])
+        q = heads.project(torch.randn(3, heads.query_dim)).detach().numpy()
+        r = client.query("b", q, k=5, include_states=True, near=[[0, 0], [10, 0], [90, 90]], radius=1.5)
+    assert r.found.tolist() == [2, 2, 0]
+    st, actions, qv, valid = entries_from_retrieval(r, 5, heads.query_dim)
+    assert valid.sum(1).tolist() == [2, 2, 0]
+    assert set(actions[0][valid[0]].tolist()) == {0, 1} and set(actions[1][valid[1]].tolist()) == {3, 4}
+    # masked entries give no weight to m_hat: a row that found nothing reads the empty buffer's m_hat
+    feats = torch.randn(3, heads.query_dim)
+    m_hat, alpha = heads.pooled_from_entries(feats, st, actions, qv, valid)
+    assert torch.all(alpha[~valid] == 0) and torch.count_nonzero(m_hat[2]) == 0
+
+
+def test_a_deployment_plays_rounds_and_fills_site_buffers(tmp_path):
+    ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 25}))
+    out = {}
+    for arm in ("shared", "own", "context0"):
+        out[arm] = run_site_job(SiteJob(checkpoint=ckpt, arm=arm, episode_set="site-ood", deployments=1,
+                                        site_radius=2.0, keep_entries=True))
+    ids = [r["episode_id"] for r in out["shared"]["records"]]
+    assert len(ids) == 24 and len(set(ids)) == 24
+    for arm in ("own", "context0"):  # same episodes, same order
+        assert [r["episode_id"] for r in out[arm]["records"]] == ids
+    rounds = [(r["round"], r["robot"]) for r in out["shared"]["records"]]
+    assert sorted(rounds) == [(k, j) for k in range(1, 7) for j in range(4)]
+    shared, own = out["shared"]["entries"], out["own"]["entries"]
+    assert shared and own and not out["context0"]["entries"]
+    pos = np.array([e["position"] for e in shared])
+    assert (pos > 0).all() and (pos < 31).all()  # map-frame metres
+    assert {e["agent"] for e in shared} == {f"robot-{j}" for j in range(4)}
+    with MemoryClient("memory://") as client:  # the job's buffers are gone afterwards
+        assert not [b for b in client.list_buffers() if b.name.startswith("site-")]
+
+
+def test_site_jobs_refuse_other_sets_and_memoryless_agents(tmp_path):
+    ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 5}))
+    with pytest.raises(ValueError, match="site set"):
+        run_site_job(SiteJob(checkpoint=ckpt, arm="shared", episode_set="ood", deployments=1))
+
+
+def test_neighbours_of_the_three_retrievals():
+    rng = np.random.default_rng(0)
+    entries = []
+    for site in ("a", "b"):
+        for ep in range(4):
+            for i in range(5):
+                xy = [float(i * 3), 0.0]  # entries i of every episode share a place
+                key = rng.normal(size=4).tolist()
+                entries.append({"site": site, "episode": f"e{ep}", "key": key, "position": xy})
+    n = site_neighbours(entries, k=3, radius=1.0)
+    assert n["site_buffer_keys"]["same_site"] == 1.0
+    assert n["site_buffer_near"]["same_site_within_radius"] == 1.0
+    assert n["site_buffer_near"]["mean_found"] == 3.0  # 3 other episodes at each place
+    assert n["pooled_keys"]["same_site"] < 1.0
+    assert n["site_buffer_keys"]["same_site_within_radius"] < 1.0
+    assert n["chance_within_radius"] == pytest.approx(3 / 15)  # 3 of the 15 same-site entries
