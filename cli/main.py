@@ -6,7 +6,7 @@ one its commands sit at the top level (`scorecard serve`, `scorecard train ...`)
 one module with an `app` and one `add_typer` line below.
 
 The modules import their heavy parts (torch, the simulator, the web server) inside the commands:
-`scorecard --help` and `scorecard serve --help` load neither (tests/test_cli_tree.py checks it).
+`scorecard --help` and `scorecard serve --help` load neither (tests/cli/test_cli_tree.py checks it).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from selenium.webdriver.support.ui import WebDriverWait
 
 from scorecard.client import MemoryClient, Scene
 
-from conftest import ServerProcess
+from servers import ServerProcess
 
 CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 KEYS = {"admin": "admin-secret-key", "curator": "curator-secret-key", "agent": "agent-secret-key"}
@@ -188,21 +188,37 @@ def test_curator_signs_in_filters_and_sees_the_scene_of_an_entry(driver, console
     assert scene["map"] in detail and scene["episode"] in detail and "robot-b" in detail
 
 
+def shown(driver: webdriver.Chrome) -> tuple[list[int], list[int], int | None]:
+    """What the console shows, read in one script: the page's entry ids, the rows marked
+    current, and the id of the open entry (None while no entry is open)."""
+    ids, current, entry = driver.execute_script("""
+        const ids = (sel) => [...document.querySelectorAll(sel)].map((r) => Number(r.dataset.id));
+        const h2 = document.querySelector("#detail h2");
+        const m = h2 && /^Entry #(\\d+)/.exec(h2.textContent);
+        return [ids("#entries tbody tr[data-id]"), ids("#entries tbody tr[data-id].current"),
+                m ? Number(m[1]) : null];""")
+    return ids, current, entry
+
+
 def test_keyboard_moves_through_entries_and_pages(driver, console_server) -> None:
+    with MemoryClient(console_server.url, api_key=KEYS["curator"]) as mem:
+        ids = [e.id for e in mem.iter_entries(BUFFER)]
+    assert len(ids) == 60
+    first_page, second_page = ids[:50], ids[50:]
     sign_in(driver, console_server, "curator")
-    wait_for(driver, lambda d: len(rows(d)) == 50)
+    wait_for(driver, lambda d: (lambda ids, _, entry: len(ids) == 50 and entry is not None)(*shown(d)))
+    assert shown(driver) == (first_page, [ids[0]], ids[0])  # the page opens on its first entry
     body = driver.find_element(By.TAG_NAME, "body")
-    first = int(rows(driver)[0].get_attribute("data-id"))
-    wait_for(driver, lambda d: d.find_element(By.CSS_SELECTOR, "#detail h2").text.startswith(f"Entry #{first}"))
-    body.send_keys("j")
-    body.send_keys("j")
-    wait_for(driver, lambda d: d.find_element(By.CSS_SELECTOR, "#detail h2").text.startswith(f"Entry #{first + 2}"))
-    body.send_keys("k")
-    wait_for(driver, lambda d: d.find_element(By.CSS_SELECTOR, "tr.current").get_attribute("data-id") == str(first + 1))
-    body.send_keys("n")  # the next page: the 10 entries after the first 50
-    wait_for(driver, lambda d: len(rows(d)) == 10 and rows(d)[0].get_attribute("data-id") == str(first + 50))
-    body.send_keys("p")
-    wait_for(driver, lambda d: len(rows(d)) == 50)
+    # Each key, then what must be shown: the page, the one current row, the open entry.
+    for key, page, entry in [("j", first_page, ids[1]), ("j", first_page, ids[2]), ("k", first_page, ids[1]),
+                             ("n", second_page, ids[50]),  # the next page: the 10 entries after the first 50
+                             ("k", first_page, ids[49]),  # up from a page's first row: the previous page's last
+                             ("j", second_page, ids[50]),  # down from a page's last row: the next page's first
+                             ("p", first_page, ids[0])]:  # fmt: skip
+        before = shown(driver)[2]
+        body.send_keys(key)
+        wait_for(driver, lambda d: shown(d)[2] not in (None, before))  # the detail is redrawn last
+        assert shown(driver) == (page, [entry], entry), key
 
 
 def test_relabel_shows_the_history_and_the_next_query_sees_the_label(driver, console_server) -> None:

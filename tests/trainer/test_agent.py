@@ -3,7 +3,7 @@ import torch
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import AgentConfig
 
-from test_encoders import _obs
+from helpers import fake_obs
 
 
 def _step_loop(agent, obs, h0, starts, extra=None):
@@ -21,7 +21,7 @@ def test_unroll_matches_step_loop_with_resets_inside_sequence():
     torch.manual_seed(0)
     agent = Agent(AgentConfig(hidden_size=32, extra_features=5))
     T, B = 12, 4
-    obs = _obs(T, B)
+    obs = fake_obs(T, B)
     starts = torch.zeros(T, B, dtype=torch.bool)
     starts[0, 1] = True          # column 1 begins with a new episode: h0 ignored
     starts[4, 0] = True          # resets inside the sequence
@@ -40,7 +40,7 @@ def test_reset_cuts_dependence_on_the_past():
     torch.manual_seed(1)
     agent = Agent(AgentConfig(hidden_size=16))
     T, B = 6, 2
-    obs = _obs(T, B)
+    obs = fake_obs(T, B)
     starts = torch.zeros(T, B, dtype=torch.bool)
     starts[3] = True
     a = agent.unroll(obs, torch.randn(B, 16), starts).hidden
@@ -51,15 +51,41 @@ def test_reset_cuts_dependence_on_the_past():
     torch.testing.assert_close(a[3:], b[3:])
 
 
-def test_gradients_flow_through_unroll():
+def test_gradients_flow_through_unroll_and_stop_at_resets():
+    torch.manual_seed(3)
     agent = Agent(AgentConfig(hidden_size=16))
     T, B = 5, 3
     starts = torch.zeros(T, B, dtype=torch.bool)
-    starts[2, 1] = True
-    out = agent.unroll(_obs(T, B), torch.zeros(B, 16), starts)
+    starts[2, 1] = True  # column 1: a new episode begins at t = 2
+    obs = fake_obs(T, B)
+    obs["goal"].requires_grad_(True)
+    h0 = torch.randn(B, 16, requires_grad=True)
+    out = agent.unroll(obs, h0, starts)
     (out.value.sum() + out.logits.sum()).backward()
-    assert agent.gru.weight_hh_l0.grad is not None
-    assert agent.encoder.humans.crowd_token.grad is not None
+    # Every parameter takes part in the forward: each gets a finite, non-zero gradient.
+    for name, p in agent.named_parameters():
+        assert p.grad is not None, name
+        assert torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+    assert (h0.grad.abs().sum(-1) > 0).all()  # every column's first episode reads h0
+
+    # From the outputs of column 1's second episode alone, the gradient reaches that episode's
+    # inputs and nothing before the reset (h0, the first episode's observations) nor any other
+    # column; while the GRU's recurrence still carries it back through the episode's steps.
+    obs["goal"].grad, h0.grad = None, None
+    agent.zero_grad()
+    out = agent.unroll(obs, h0, starts)
+    (out.value[2:, 1].sum() + out.logits[2:, 1].sum()).backward()
+    goal = obs["goal"].grad.abs().sum(-1)  # (T, B)
+    assert (goal[2:, 1] > 0).all() and torch.isfinite(obs["goal"].grad).all()
+    assert (goal[:2, 1] == 0).all() and (goal[:, [0, 2]] == 0).all()
+    assert (h0.grad == 0).all()
+    assert agent.gru.weight_hh_l0.grad.abs().sum() > 0
+    # The last step's outputs reach back to the episode's first step only through the GRU.
+    obs["goal"].grad = None
+    out = agent.unroll(obs, h0, starts)
+    (out.value[4, 1] + out.logits[4, 1].sum()).backward()
+    goal = obs["goal"].grad.abs().sum(-1)
+    assert (goal[2:, 1] > 0).all() and (goal[:2, 1] == 0).all() and (goal[:, [0, 2]] == 0).all()
 
 
 def test_route_hint_is_an_extra_input_that_starts_silent_when_fine_tuned(tmp_path):
@@ -79,7 +105,7 @@ def test_route_hint_is_an_extra_input_that_starts_silent_when_fine_tuned(tmp_pat
         if k.startswith("encoder."):
             torch.testing.assert_close(hinted.state_dict()[k], v, msg=k)
     assert hinted.encoder.out_features == base.encoder.out_features + cfg.goal_features
-    obs, h, start = _obs(3), torch.zeros(3, 16), torch.ones(3, dtype=torch.bool)
+    obs, h, start = fake_obs(3), torch.zeros(3, 16), torch.ones(3, dtype=torch.bool)
     with pytest.raises(KeyError, match="route"):
         hinted.step(obs, h, start)
     obs["route"] = torch.randn(3, 3)

@@ -40,10 +40,10 @@ from scorecard.trainer.ray_collector import RayCollector
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import train
-from memory_checkpoints import tiny_memory_checkpoint
+
+from helpers import SMALL_AGENT, tiny_memory_checkpoint
 
 
-SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
 START_TIMEOUT = 120  # s for each `ray start`

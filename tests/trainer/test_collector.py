@@ -13,7 +13,8 @@ from scorecard.trainer.fake_env import FakeFactory
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.train import train
 
-SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
+from helpers import SMALL_AGENT
+
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
 NEXT = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5 + 4 * 16)
 FIELDS = ("actions", "logprobs", "rewards", "terminated", "truncated", "values", "final_values",

@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from scorecard.client import MemoryClient
 from scorecard.cli.training import app
-from memory_checkpoints import tiny_memory_checkpoint
+
+from helpers import tiny_memory_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = ROOT / "models" / "memory-probe" / "model.pt"

@@ -3,25 +3,14 @@ import torch
 from scorecard.trainer.config import AgentConfig
 from scorecard.trainer.encoders import HumanEncoder, ObservationEncoder, ScanEncoder
 
-
-def _obs(*lead, people=8):
-    mask = torch.zeros(*lead, 8)
-    mask[..., :people] = 1
-    return {
-        "scan": torch.rand(*lead, 72) * 8,
-        "goal": torch.randn(*lead, 3).abs(),
-        "odom": torch.randn(*lead, 4),
-        "prev_action": torch.randint(0, 29, lead),
-        "humans": torch.randn(*lead, 8, 4, 2),
-        "humans_mask": mask,
-    }
+from helpers import fake_obs
 
 
 def test_observation_encoder_shapes_any_leading_dims():
     cfg = AgentConfig()
     enc = ObservationEncoder(cfg)
-    assert enc(_obs(5)).shape == (5, enc.out_features)
-    assert enc(_obs(3, 4)).shape == (3, 4, enc.out_features)
+    assert enc(fake_obs(5)).shape == (5, enc.out_features)
+    assert enc(fake_obs(3, 4)).shape == (3, 4, enc.out_features)
 
 
 def test_scan_encoder_is_circular():
@@ -69,7 +58,7 @@ def test_circular_conv_matches_torch_circular_padding_on_both_paths():
 
 def test_encoder_outputs_are_finite_for_edge_inputs():
     enc = ObservationEncoder(AgentConfig())
-    obs = _obs(4, people=0)
+    obs = fake_obs(4, people=0)
     obs["scan"][:] = 0.0      # touching a wall everywhere
     obs["goal"][:, 0] = 0.0   # at the goal
     assert torch.isfinite(enc(obs)).all()

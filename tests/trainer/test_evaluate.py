@@ -1,16 +1,15 @@
-"""Evaluation harness on a handful of real simulator episodes (skipped without the simulator)."""
+"""Evaluation harness on a handful of real simulator episodes (the suite installs the simulator:
+without it these fail at import, never skip)."""
 
 import json
 
-import pytest
 import torch
 
-pytest.importorskip("scorecard.simulator.vector_env")
-
-from scorecard.trainer.agent import Agent  # noqa: E402
-from scorecard.trainer.checkpoint import save_checkpoint  # noqa: E402
-from scorecard.trainer.config import TrainConfig  # noqa: E402
-from scorecard.trainer.evaluate import evaluate_checkpoint, markdown_table  # noqa: E402
+import scorecard.simulator.vector_env  # noqa: F401  (the real simulator the episodes play in)
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.checkpoint import save_checkpoint
+from scorecard.trainer.config import TrainConfig
+from scorecard.trainer.evaluate import evaluate_checkpoint, markdown_table
 
 SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
 

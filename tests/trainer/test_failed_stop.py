@@ -18,10 +18,11 @@ from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 from scorecard.trainer.train import train
 
+from helpers import TINY_AGENT
+
 ROOT = Path(__file__).resolve().parents[2]
 SMALL_SIM = {"max_steps": 40, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.2}}
-SMALL_AGENT = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8,
-               "stop_logit_init": 2.0}  # STOP often: many failed STOPs in a short rollout
+STOPPING_AGENT = {**TINY_AGENT, "stop_logit_init": 2.0}  # STOP often: many failed STOPs in a short rollout
 
 
 def old_apply_failed_stop_penalty(storage: RolloutStorage, penalty: float, per_metre: float = 0.0) -> None:
@@ -45,7 +46,7 @@ def _rollout(cfg: TrainConfig, overrides: dict, seed: int) -> tuple[RolloutStora
 @pytest.mark.parametrize("sim", [SMALL_SIM, {**SMALL_SIM, "end_on_collision": True}],
                          ids=["stop", "end_on_collision"])
 def test_the_simulator_penalty_gives_the_rewards_the_trainer_gave(sim: dict) -> None:
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {
+    cfg = TrainConfig.model_validate({"agent": STOPPING_AGENT, "env": {
         "sim": sim, "failed_stop_penalty": 2.0, "failed_stop_penalty_per_m": 1.0}})
     for seed in (1, 2):
         old, old_episodes = _rollout(cfg, cfg.env.sim, seed)
@@ -87,7 +88,7 @@ def test_shipped_configs_with_the_penalty_still_load() -> None:
 
 
 def test_a_factory_from_outside_must_carry_the_penalty(tmp_path: Path) -> None:
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {"failed_stop_penalty": 2.0},
+    cfg = TrainConfig.model_validate({"agent": STOPPING_AGENT, "env": {"failed_stop_penalty": 2.0},
                                       "run": {"run_dir": str(tmp_path / "run")}})
     with pytest.raises(ValueError, match="simulator's reward terms"):
         train(cfg, lambda n, rho, seed: make_fake_vector_env(n, 16, seed), show_progress=False)

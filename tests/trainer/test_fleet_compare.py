@@ -6,7 +6,8 @@ import json
 from typer.testing import CliRunner
 
 from scorecard.cli.training import app
-from memory_checkpoints import tiny_memory_checkpoint
+
+from helpers import tiny_memory_checkpoint
 
 
 def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):

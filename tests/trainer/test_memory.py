@@ -11,7 +11,7 @@ import torch
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
-from scorecard.trainer.config import AgentConfig, MemoryConfig, TrainConfig
+from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.envs import obs_layout
 from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.memory.heads import orthogonality_loss
@@ -20,17 +20,10 @@ from scorecard.trainer.memory.runtime import TrainingMemory, retrieve_pooled
 from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_fraction
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-from test_encoders import _obs
-from memory_checkpoints import tiny_memory_checkpoint
 
-SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
+from helpers import TINY_AGENT, fake_obs, memory_agent, tiny_memory_checkpoint
+
 SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agents never STOP
-
-
-def _agent(**memory) -> Agent:
-    torch.manual_seed(0)
-    mem = MemoryConfig(enabled=True, proj_dim=8, proj_hidden=16, feature_dim=6, **memory)
-    return Agent(AgentConfig(**SMALL, extra_features=6), memory=mem)
 
 
 def _filled(agent: Agent, client: MemoryClient, n: int = 12, name: str = "buf") -> TrainingMemory:
@@ -71,7 +64,7 @@ def test_top_fraction_takes_ceil_p_largest_stably():
 
 
 def test_fill_selects_top_p_by_abs_advantage_with_k_step_offset():
-    agent = _agent(lookahead=2, top_p=0.25)
+    agent = memory_agent(lookahead=2, top_p=0.25)
     storage = RolloutStorage(4, 2, {"goal": ((3,), torch.float32)}, 16, 6, history=8)
     storage.hiddens = torch.arange(8.0)[:, None].repeat(1, 16).reshape(4, 2, 16)  # h = 2t + b
     storage.actions = torch.arange(8).reshape(4, 2)                                # a = 2t + b
@@ -98,7 +91,7 @@ def test_fill_selects_top_p_by_abs_advantage_with_k_step_offset():
 # --- retrieval and gradients --------------------------------------------------------------------
 
 def test_alpha_recomputed_in_update_equals_service_alpha_at_rollout():
-    agent = _agent(top_k=3)
+    agent = memory_agent(top_k=3)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
         storage = _rollout(mem, agent, steps=6, envs=3, seed=2)
@@ -119,7 +112,7 @@ def test_alpha_recomputed_in_update_equals_service_alpha_at_rollout():
 
 
 def test_gradients_reach_f_c_f_m_f_v_and_action_embedding():
-    agent = _agent(top_k=3)
+    agent = memory_agent(top_k=3)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
         mb = make_sequences(_rollout(mem, agent, steps=4, envs=2, seed=3), None)
@@ -136,12 +129,12 @@ def test_gradients_reach_f_c_f_m_f_v_and_action_embedding():
 
 
 def test_empty_buffer_gives_zero_context():
-    agent = _agent()
+    agent = memory_agent()
     with MemoryClient("memory://") as client:
         mem = TrainingMemory(agent, client, "empty")
-        m = mem.rollout_extra(torch.randn(4, 16), _obs(4), None)
+        m = mem.rollout_extra(torch.randn(4, 16), fake_obs(4), None)
         assert m.shape == (4, 6) and m.abs().sum() == 0
-        m2, r = retrieve_pooled(client, "empty", agent, torch.randn(4, 16), _obs(4))
+        m2, r = retrieve_pooled(client, "empty", agent, torch.randn(4, 16), fake_obs(4))
         assert r.k == 0 and m2.abs().sum() == 0
 
 
@@ -169,10 +162,10 @@ def test_memory_config_sets_the_gru_extra_input():
 
 @pytest.mark.parametrize("query,dim", [("obs", None), ("human", 8)])
 def test_observation_query_ablations(query, dim):
-    agent = _agent(query=query, top_k=2)
+    agent = memory_agent(query=query, top_k=2)
     d = agent.memory.query_dim
     assert d == (dim or agent.encoder.out_features)
-    assert agent.query_features(torch.zeros(3, 16), _obs(3)).shape == (3, d)
+    assert agent.query_features(torch.zeros(3, 16), fake_obs(3)).shape == (3, d)
     with MemoryClient("memory://") as client:
         mem = _filled(agent, client)
         storage = _rollout(mem, agent, steps=5, envs=2, seed=4)
@@ -232,8 +225,8 @@ def test_context_zero_policy_matches_agent_without_memory_feature():
     from scorecard.trainer.evaluate import AgentPolicy
     from scorecard.trainer.memory.deploy import MemoryPolicy
 
-    agent = _agent()
-    obs = {k: v.numpy() for k, v in _obs(3).items()}
+    agent = memory_agent()
+    obs = {k: v.numpy() for k, v in fake_obs(3).items()}
     a = MemoryPolicy(agent, None, None)
     b = AgentPolicy(agent)
     a.reset(3)
@@ -246,7 +239,7 @@ def test_context_zero_policy_matches_agent_without_memory_feature():
 # --- the real service ---------------------------------------------------------------------------
 
 def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
-    agent = _agent(top_k=3)
+    agent = memory_agent(top_k=3)
     with torch.no_grad():  # give f_v a visible effect on m_hat
         agent.memory.f_v.weight.fill_(1.0)
     with MemoryClient(server.url) as client:
@@ -273,7 +266,7 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
     from scorecard.trainer.train import RESUME_BUFFER, TRAINED_BUFFER, train
 
     cfg = TrainConfig.model_validate({
-        "agent": SMALL,
+        "agent": TINY_AGENT,
         "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
         "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5},
         "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
@@ -299,7 +292,7 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
 def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_path):
     from scorecard.trainer.memory.fleet import run_fleet
 
-    ckpt = tiny_memory_checkpoint(tmp_path, SMALL, SHORT)
+    ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
     res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
                     envs=2)
     assert res["address"] == server.url
@@ -319,7 +312,7 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     from scorecard.trainer.reproduce import reproduce
 
     root = tmp_path / "checkpoints"
-    mem_ckpt = tiny_memory_checkpoint(tmp_path, SMALL, SHORT)
+    mem_ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
     (root / "memory_signal" / "seed1").mkdir(parents=True)
     mem_ckpt.rename(root / "memory_signal" / "seed1" / "model.pt")
     agent, cfg, ckpt = load_agent(root / "memory_signal" / "seed1" / "model.pt")

@@ -9,7 +9,7 @@ import torch
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
-from scorecard.trainer.config import AgentConfig, MemoryConfig, TrainConfig
+from scorecard.trainer.config import MemoryConfig, TrainConfig
 from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.memory.gradients import MemoryGradClip
 from scorecard.trainer.memory.runtime import (TrainingMemory, entries_from_retrieval,
@@ -17,15 +17,8 @@ from scorecard.trainer.memory.runtime import (TrainingMemory, entries_from_retri
 from scorecard.trainer.memory.usage import alpha_stats, decision_usage
 from scorecard.trainer.ppo import clip_global
 from scorecard.trainer.train import param_groups
-from test_encoders import _obs
 
-SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
-
-
-def _agent(**memory) -> Agent:
-    torch.manual_seed(0)
-    mem = MemoryConfig(enabled=True, proj_dim=8, proj_hidden=16, feature_dim=6, **memory)
-    return Agent(AgentConfig(**SMALL, extra_features=6), memory=mem)
+from helpers import TINY_AGENT, fake_obs, memory_agent
 
 
 def _store(agent: Agent, client: MemoryClient, actions, q, name: str = "buf") -> None:
@@ -39,7 +32,7 @@ def test_options_are_off_by_default_and_validated():
     cfg = MemoryConfig()
     assert (cfg.input_norm, cfg.max_grad_norm, cfg.adam_eps, cfg.learn_tau, cfg.signed_action) == (
         False, None, None, False, False)
-    agent = _agent()
+    agent = memory_agent()
     names = {n for n, _ in agent.named_parameters()}
     assert not any(n.startswith(("memory.log_tau", "memory.input_norm")) for n in names)
     for bad in ({"max_grad_norm": 0}, {"adam_eps": -1e-8}, {"tau_min": 0}, {"signed_action": "x"}):
@@ -48,16 +41,16 @@ def test_options_are_off_by_default_and_validated():
 
 
 def test_input_norm_scales_m_hat_to_unit_rms_and_keeps_zero():
-    agent = _agent(input_norm=True)
+    agent = memory_agent(input_norm=True)
     m = torch.randn(5, 6) * 0.3
     out = agent.memory.gru_feature(m)
     torch.testing.assert_close(out.pow(2).mean(-1), torch.ones(5), rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(agent.memory.gru_feature(m * 100), out, rtol=1e-4, atol=1e-4)
     assert agent.memory.gru_feature(torch.zeros(2, 6)).abs().sum() == 0  # context = 0 stays 0
     # Without the option, the GRU reads m_hat as it is.
-    torch.testing.assert_close(_agent().memory.gru_feature(m), m)
+    torch.testing.assert_close(memory_agent().memory.gru_feature(m), m)
     # The gain is learned with the heads (their parameter group) and gets a gradient.
-    obs, h = _obs(3), torch.zeros(3, 16)
+    obs, h = fake_obs(3), torch.zeros(3, 16)
     agent.step(obs, h, torch.zeros(3, dtype=torch.bool), torch.randn(3, 6)).logits.sum().backward()
     assert agent.memory.input_norm.weight.grad.abs().sum() > 0
     cfg = TrainConfig.model_validate({"memory": {"enabled": True, "input_norm": True,
@@ -71,7 +64,7 @@ def test_signed_action_tells_which_retrieved_action_went_well():
     # service's pooled action histogram and mean label are equal, so the paper's m_hat is too.
     pairs = {"good_first": ([1, 2], [1.0, -1.0]), "good_second": ([1, 2], [-1.0, 1.0])}
     for signed, should_differ in ((False, False), (True, True)):
-        agent = _agent(signed_action=signed, top_k=2)
+        agent = memory_agent(signed_action=signed, top_k=2)
         with torch.no_grad():  # equal keys: alpha is exactly 1/2 for both entries
             agent.memory.f_c[2].weight.zero_()
             agent.memory.f_c[2].bias.fill_(1.0)
@@ -93,7 +86,7 @@ def test_signed_action_tells_which_retrieved_action_went_well():
 
 
 def test_learned_tau_is_a_parameter_used_by_the_service_query_and_clamped():
-    agent = _agent(learn_tau=True, tau=0.5, top_k=4)
+    agent = memory_agent(learn_tau=True, tau=0.5, top_k=4)
     heads = agent.memory
     assert heads.tau_value() == pytest.approx(0.5)
     with torch.no_grad():
@@ -117,7 +110,7 @@ def _gradients(agent: Agent) -> None:
     """A loss whose gradient is dominated by the critic's (as in PPO)."""
     agent.zero_grad()
     torch.manual_seed(3)
-    obs, h = _obs(4), torch.zeros(4, 16)
+    obs, h = fake_obs(4), torch.zeros(4, 16)
     with torch.no_grad():
         agent.gru.weight_ih_l0[:, -6:] = 0.3
     m = agent.memory.scorecards(agent.memory.project(torch.randn(4, 16)),
@@ -127,7 +120,7 @@ def _gradients(agent: Agent) -> None:
 
 
 def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
-    agent = _agent()
+    agent = memory_agent()
     _gradients(agent)
     before = agent.memory.f_m.weight.grad.clone()
     f_m_norm = float(torch.cat([before.flatten(), agent.memory.f_m.bias.grad]).norm())
@@ -138,7 +131,7 @@ def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
     torch.testing.assert_close(agent.memory.f_m.weight.grad, before * scale)
     assert stats["memory/grad_norm/f_m"] == pytest.approx(f_m_norm, rel=1e-5)
 
-    agent = _agent()
+    agent = memory_agent()
     _gradients(agent)
     rest_norm = math.sqrt(sum(float(p.grad.pow(2).sum()) for n, p in agent.named_parameters()
                               if not n.startswith("memory.") and p.grad is not None
@@ -154,7 +147,7 @@ def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
                         + float(agent.gru.weight_ih_l0.grad[:, :-6].pow(2).sum()))
     assert rest_norm > 0.5 and clipped == pytest.approx(0.5, rel=1e-4)
     # And the memory's own clip bites when its norm is exceeded.
-    agent = _agent()
+    agent = memory_agent()
     _gradients(agent)
     memory_norm = math.sqrt(sum(v ** 2 for k, v in MemoryGradClip(None)(agent, 1e9).items()
                                 if k.startswith("memory/grad_norm/")))
@@ -167,7 +160,7 @@ def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
 
 
 def test_adam_eps_of_the_memory_group():
-    agent = _agent()
+    agent = memory_agent()
     cfg = TrainConfig.model_validate({"memory": {"enabled": True, "feature_dim": 6,
                                                  "adam_eps": 1e-10}})
     groups = param_groups(agent, cfg)
@@ -186,8 +179,8 @@ def test_adam_eps_of_the_memory_group():
 
 
 def test_usage_diagnostics_measure_what_they_name():
-    agent = _agent()
-    obs, h = _obs(6), torch.randn(6, 16)
+    agent = memory_agent()
+    obs, h = fake_obs(6), torch.randn(6, 16)
     m = torch.randn(6, 6)
     with torch.no_grad():
         agent.gru.weight_ih_l0[:, -6:] = 0.0
@@ -217,7 +210,7 @@ def test_training_logs_the_memory_usage_scalars(tmp_path):
     from scorecard.trainer.train import train
 
     cfg = TrainConfig.model_validate({
-        "agent": SMALL,
+        "agent": TINY_AGENT,
         "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
         "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 5},
         "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6,

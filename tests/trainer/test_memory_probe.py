@@ -75,10 +75,15 @@ def test_shipped_probe_agent_solves_the_probe_only_through_its_memory(shipped):
     chance = res["chance"]  # returns as a fraction of the optimal return: chance is 0
     # At least 90% of the optimal return, on instances no training step saw.
     assert res["memory"]["mean"] >= 0.9, res["memory"]
-    # Without the memory, or with the labels scrambled, nothing tells the maps' answers apart
-    # (0.2 of the optimal return is a hit rate of chance +- 0.1).
-    assert abs(res["context0"]["mean"] - chance) < 0.2, res["context0"]
-    assert res["shuffled"]["mean"] < 0.5, res["shuffled"]
+    # Without the memory, or with the labels scrambled, nothing tells the maps' answers apart:
+    # both score chance as the model card defines it (0 of the optimal return, a hit rate of
+    # 1 / num_choices), within 0.2 of the optimal return (a hit rate of chance +- 0.1). An agent
+    # that still read its answers through the scrambled labels would score near 1 (or near -1
+    # had it learnt the labels' sign backwards).
+    assert chance == 0.0 and res["chance_hit_rate"] == 0.5
+    for mode in ("context0", "shuffled"):
+        assert abs(res[mode]["mean"] - chance) < 0.2, (mode, res[mode])
+        assert abs(res[mode]["hit_rate"] - res["chance_hit_rate"]) < 0.1, (mode, res[mode])
     assert res["usage"]["input_share"] > 0.1  # m_hat drives the GRU next to the observations
     assert res["stored_mean"] > 0
 

@@ -12,12 +12,13 @@ from scorecard.trainer.envs import obs_dims, sim_config
 from scorecard.trainer.memory.deploy import open_eval_buffer
 from scorecard.trainer.memory.evaluate import EvalJob, run_job
 
-SMALL_AGENT = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
+from helpers import TINY_AGENT
+
 SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
 
 
 def test_a_replayed_shard_stores_nothing_twice(tmp_path):
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "env": {"sim": SMALL_SIM},
+    cfg = TrainConfig.model_validate({"agent": TINY_AGENT, "env": {"sim": SMALL_SIM},
                                       "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
     dims = obs_dims(make_vector_env(1, sim_config(SMALL_SIM)))
     torch.manual_seed(0)

@@ -10,7 +10,8 @@ from scorecard.client import MemoryClient, Scene
 from scorecard.trainer.memory.runtime import TrainingMemory
 from scorecard.trainer.memory.scene import TrainingScenes, default_layout, scene_from_observation
 from scorecard.trainer.rollout import RolloutStorage
-from test_memory import _agent
+
+from helpers import TINY_AGENT, memory_agent
 
 
 def _robot_frame(points: np.ndarray, pos: np.ndarray, theta: float) -> np.ndarray:
@@ -106,7 +107,7 @@ def test_training_scenes_show_step_t_minus_k_even_across_rollouts():
 
 
 def test_stored_training_entries_carry_their_scene():
-    agent = _agent(lookahead=1, top_p=0.5)
+    agent = memory_agent(lookahead=1, top_p=0.5)
     storage = _storage(3, 2)
     _mark(storage, 0)
     storage.episode_step = torch.arange(3)[:, None].repeat(1, 2)
@@ -131,9 +132,7 @@ def _short_episode_checkpoint(tmp_path, max_steps: int):
     from scorecard.trainer.config import TrainConfig
     from scorecard.trainer.envs import obs_dims
 
-    from test_memory import SMALL
-
-    cfg = TrainConfig.model_validate({"agent": SMALL, "env": {"sim": {"max_steps": max_steps}},
+    cfg = TrainConfig.model_validate({"agent": TINY_AGENT, "env": {"sim": {"max_steps": max_steps}},
                                       "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
     dims = obs_dims(make_vector_env(1))
     torch.manual_seed(0)

@@ -11,8 +11,9 @@ from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_roll
 from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, WhenLost, combine
 from scorecard.trainer.train import train
 
+from helpers import SMALL_AGENT
+
 SMALL_SIM = {"max_steps": 60, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.0}}
-SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 
 
 def test_weight_schedule():

@@ -1,14 +1,19 @@
+import copy
+import importlib
+import json
+
 import numpy as np
 import torch
 
 from scorecard.trainer.checkpoint import load_agent, load_checkpoint
 from scorecard.trainer.config import TrainConfig
+from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import load_pretrained, train
 
 from scorecard.trainer.fake_env import make_fake_vector_env
-from test_encoders import _obs
+from helpers import SMALL_AGENT, fake_obs
 
-SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
+train_module = importlib.import_module("scorecard.trainer.train")  # the module, for its loop
 
 
 def _cfg(tmp_path, total, **ppo):
@@ -37,24 +42,59 @@ def test_ppo_smoke_improves_trivial_task(tmp_path):
         assert (run / name).exists(), name
 
 
-def test_checkpoint_round_trip_and_resume(tmp_path):
+def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
     res = train(_cfg(tmp_path, 8 * 32 * 2), _factory, show_progress=False)
     agent, cfg, ckpt = load_agent(res.run_dir / "model.pt")
     assert ckpt["global_step"] == 512 and "optimizer" not in ckpt
     assert cfg.agent.hidden_size == 32
     last = load_checkpoint(res.run_dir / "last.pt")
+    assert last["global_step"] == 512
     for k, v in last["agent"].items():
         torch.testing.assert_close(agent.state_dict()[k], v)
     # Same inputs, same outputs after reload.
-    obs = _obs(3)
+    obs = fake_obs(3)
     agent2, _, _ = load_agent(res.run_dir / "model.pt")
     h, start = torch.zeros(3, 32), torch.ones(3, dtype=torch.bool)
     torch.testing.assert_close(agent.step(obs, h, start).logits, agent2.step(obs, h, start).logits)
-    # Resume continues from the saved step to the new budget.
-    cfg2 = _cfg(tmp_path, 8 * 32 * 3)
-    res2 = train(cfg2, _factory, resume=True, show_progress=False)
-    assert res2.global_step == 768
-    assert len(res2.episodes) < len(res.episodes) * 1.0 + 200  # only one more rollout ran
+
+    # Resume: the first update of the resumed run starts from exactly what last.pt holds (step,
+    # weights, Adam moments and step counts, torch RNG), runs only the one missing rollout and
+    # appends to the run's scalars. The worlds restart with a step-derived seed, so the resumed
+    # run is equivalent to an uninterrupted one, not bit-identical: compared state, not curves.
+    seen = []
+
+    def first_iteration(loop, global_step):
+        if not seen:
+            seen.append({"step": global_step, "agent": copy.deepcopy(loop.agent.state_dict()),
+                         "optimizer": copy.deepcopy(loop.optimizer.state_dict()),
+                         "rng": torch.get_rng_state()})
+        return iteration(loop, global_step)
+
+    iteration = train_module._iteration
+    monkeypatch.setattr(train_module, "_iteration", first_iteration)
+    res2 = train(_cfg(tmp_path, 8 * 32 * 3), _factory, resume=True, show_progress=False)
+    assert res2.global_step == 768 and len(seen) == 1
+    resumed = seen[0]
+    assert resumed["step"] == 512
+    for k, v in last["agent"].items():
+        torch.testing.assert_close(resumed["agent"][k], v, rtol=0, atol=0, msg=k)
+    saved_opt = last["optimizer"]["state"]
+    assert saved_opt and resumed["optimizer"]["state"].keys() == saved_opt.keys()
+    for i, moments in saved_opt.items():
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(resumed["optimizer"]["state"][i][name], moments[name],
+                                       rtol=0, atol=0, msg=f"{i} {name}")
+    torch.testing.assert_close(resumed["rng"], last["rng"], rtol=0, atol=0)
+    # One rollout ran (its 4 epochs x 2 minibatches of Adam steps on top of the 16 restored).
+    last2 = load_checkpoint(res2.run_dir / "last.pt")
+    assert last2["global_step"] == 768
+    updates_per_rollout = 4 * 2
+    assert float(saved_opt[0]["step"]) == 2 * updates_per_rollout
+    assert float(last2["optimizer"]["state"][0]["step"]) == 3 * updates_per_rollout
+    assert all(e["length"] > 0 for e in res2.episodes) and len(res2.episodes) < len(res.episodes)
+    logged_steps = read_scalars(res2.run_dir / "scalars.csv")["charts/learning_rate"][0]
+    assert logged_steps == [256, 512, 768]
+    assert json.loads((res2.run_dir / "meta.json").read_text())["resumed_from_step"] == 512
 
 
 def test_fine_tune_with_grown_gru_input_starts_identical(tmp_path):
@@ -65,7 +105,7 @@ def test_fine_tune_with_grown_gru_input_starts_identical(tmp_path):
 
     grown = Agent(grown_cfg)
     load_pretrained(grown, ckpt["agent"])
-    obs = _obs(4)
+    obs = fake_obs(4)
     h, start = torch.zeros(4, 32), torch.ones(4, dtype=torch.bool)
     out_base = base.step(obs, h, start)
     out_grown = grown.step(obs, h, start, extra=torch.randn(4, 6))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -14,9 +15,34 @@ from scorecard.cli.main import app
 from scorecard.cli.models import (DEFAULT_MODEL, DEMO_MEMORY_AGENT, card_metrics, find_model,
                                   model_path, release_models)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 RELEASES = sorted(d.name for d in MODELS.iterdir() if d.is_dir())
+
+
+def probe_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
+    """What the probe agent's card must say, from the benchmark's record of the run: the metrics
+    block (scores to 3 decimals), the headline (2 decimals) and the rows of the results table
+    (embedded and over HTTP)."""
+    run = json.loads(path.read_text())
+    embedded, http = run["scores"]["embedded"], run["scores"]["http"]
+    figures = {"instances": embedded["instances"],
+               "memory": round(embedded["memory"]["mean"], 3),
+               "context0": round(embedded["context0"]["mean"], 3),
+               "labels_shuffled": round(embedded["shuffled"]["mean"], 3),
+               "memory_over_http": round(http["memory"]["mean"], 3),
+               "input_share": round(embedded["usage"]["input_share"], 3),
+               "greedy_actions_changed_by_m_hat": round(embedded["usage"]["greedy_action_changed"], 3)}
+    headline = (f"probe: {embedded['memory']['mean']:.2f} of the optimal return, "
+                f"{embedded['context0']['mean']:.2f} with m_hat zeroed")
+    rows = [f"| {label} | {embedded[mode]['mean']:.3f} | {http[mode]['mean']:.3f} |"
+            for label, mode in (("with its memory", "memory"), ("m_hat zeroed (context = 0)", "context0"),
+                                ("labels shuffled by a curator", "shuffled"))]
+    return figures, headline, rows
+
+
+# A memory agent's metrics block -> what its card must say, from results/<block>.json.
+MEMORY_RESULTS = {"probe": probe_results}
 
 
 def invoke(*args: str):
@@ -69,7 +95,19 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
                     "## Results", "## Limits"):
         assert heading in model.text, heading
     if config["memory"]["enabled"]:
-        return  # memory agents are scored on their own task (their card names the results)
+        # Memory agents are scored on their own task: each block of the card's metrics is read
+        # from results/<block>.json, and the front matter, headline and results table say what
+        # that file says.
+        blocks = model.card.get("metrics") or {}
+        assert blocks, f"{name}: the card of a memory agent lists no metrics"
+        for block, figures in blocks.items():
+            assert block in MEMORY_RESULTS, f"{name}: no check reads metrics block {block!r} from results"
+            expected, headline, rows = MEMORY_RESULTS[block](model.folder / "results" / f"{block}.json")
+            assert figures == expected, block
+            assert model.card["headline"] == headline
+            for row in rows:
+                assert row in model.text.splitlines(), row
+        return
     # Every figure in the front matter is what the committed results files say.
     assert model.card["metrics"] == card_metrics(model.folder / "results")
     assert {"id", "ood"} <= set(model.card["metrics"]["set_seed_0"])
