@@ -295,6 +295,8 @@ def reproduce(
     ray: str | None = RayAddress,
     resume: bool = typer.Option(False, help="Keep the results of evaluations that an earlier "
                                 "run left in the output directory (same job, same settings)."),
+    set_seed: int = typer.Option(0, min=0, help="Which list of the named sets' episodes: 0 the "
+                                 "standard one, another seed other episodes on other maps."),
 ) -> None:
     """The paper's Tables II-V and the latency figure on our simulator, from the shipped
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/. With --ray
@@ -317,7 +319,7 @@ def reproduce(
     started = _connect_ray(ray)
     try:
         texts = run(mode, out, memory, episodes, seed_tuple, workers, checkpoints, progress,
-                    echo=typer.echo, tables=names, on_ray=ray is not None, resume=resume)
+                    echo=typer.echo, tables=names, on_ray=ray is not None, resume=resume, set_seed=set_seed)
     finally:
         _disconnect_ray(started)
     for text in texts.values():

@@ -1,6 +1,6 @@
 """Site memory: does a fleet learn a building's hidden hazards through its shared buffer?
 
-Two questions, each a command writing its result files under results/site_memory/:
+Three questions, each a command writing its result files under results/site_memory/:
 
   neighbours  Does retrieval find an entry's own place? A memory agent's fleet plays site
               deployments with a buffer per site; for every stored entry, its top-5 neighbours
@@ -12,10 +12,14 @@ Two questions, each a command writing its result files under results/site_memory
               buffer, own buffer per robot, context = 0, and the control fine-tune without
               memory; per round SR, human and glass collisions; shared and own against context = 0
               from round 3 on, memory seed s against seed s, with intervals over seeds and episodes.
+  curators    Before the fleet's second round on a site, a curator labels the entries stored near
+              the site's active doors -1; that round is played from the buffer as surveyed,
+              curated, and curated then restored, on the same episodes.
 
     .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
     .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py deploy --from-json results/site_memory/deploy-site-ood.json.gz
+    .venv/bin/python studies/site_memory.py curators --seeds 1,2,3 --deployments 6 --set site-ood
 """
 
 from __future__ import annotations
@@ -160,6 +164,58 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
         s = round_slope(pooled[arm])
         lines.append(f"- {ARM_LABELS.get(arm, arm)}: SR slope over rounds {s['slope'] * 100:+.2f} points per round "
                      f"[{s['ci95'][0] * 100:+.2f}, {s['ci95'][1] * 100:+.2f}]")
+    return "\n".join(lines) + "\n"
+
+
+@app.command()
+def curators(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.Option("site-ood", "--set"),
+             memory_run: str = MEMORY_RUN, radius: float = 2.0, door_radius: float = 1.5, workers: int = 2,
+             out: Path = OUT) -> None:
+    """Curators label the entries at a site's active doors before the fleet's next round."""
+    seed_list = [int(s) for s in seeds.split(",")]
+    start = time.time()
+    results: dict[int, dict[str, Any]] = {}
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(_curate, {"checkpoint": memory_run.format(seed=s), "arm": "shared",
+                                         "episode_set": episode_set, "deployments": deployments,
+                                         "site_radius": radius}, door_radius): s for s in seed_list}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+    payload = {"command": f"studies/site_memory.py curators --seeds {seeds} --deployments {deployments} "
+               f"--set {episode_set} --radius {radius} --door-radius {door_radius}",
+               "memory_run": memory_run, "seeds": seed_list, "wall_s": time.time() - start,
+               "machine": platform.platform(), "runs": {str(s): results[s] for s in sorted(results)}}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"curators-{episode_set}.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
+    text = curators_report(payload)
+    (out / f"curators-{episode_set}.md").write_text(text)
+    typer.echo(text)
+
+
+def _curate(job_dict: dict[str, Any], door_radius: float) -> dict[str, Any]:
+    from scorecard.trainer.memory.site_deploy import SiteJob, run_curator_job
+
+    return run_curator_job(SiteJob.model_validate(job_dict), door_radius)
+
+
+def curators_report(payload: dict[str, Any]) -> str:
+    from scorecard.trainer.memory.site_report import seed_level_pairs
+    from scorecard.trainer.stats import format_seed_level
+
+    by_arm: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    labelled = 0
+    for seed, run in payload["runs"].items():
+        labelled += sum(run["labelled"].values())
+        for rec in run["records"]:
+            by_arm.setdefault(rec["arm"], {}).setdefault(int(seed), []).append(rec)
+    lines = [f"# `{payload['command']}`", "",
+             f"Memory agents `{payload['memory_run']}`, seeds {payload['seeds']}; on every site the fleet's first "
+             "round fills the buffer, then its second round is played from three copies of it. Entries labelled "
+             f"-1 by the curator: {labelled} over all seeds and sites. Wall time {payload['wall_s'] / 60:.1f} min.",
+             ""]
+    for a, b in (("curated", "surveyed"), ("restored", "surveyed")):
+        rows = seed_level_pairs(by_arm, a, b, 1)
+        lines += [f"{a} minus {b}, the fleet's arrival round:", "", format_seed_level(rows), ""]
     return "\n".join(lines) + "\n"
 
 

@@ -19,7 +19,8 @@ from .config import EnvConfig
 
 if TYPE_CHECKING:
     from scorecard.simulator.baselines import GeodesicFollower
-    from scorecard.simulator.episodes import SITE_ROBOTS, SITE_ROUNDS, SITE_SETS, by_map_rounds, deployments, get_episode_set
+    from scorecard.simulator.episodes import (SITE_ROBOTS, SITE_ROUNDS, SITE_SETS, by_map_rounds, deployments,
+                                             episode_map, get_episode_set)
     from scorecard.simulator.metrics import (EpisodeRecord, aggregate, format_columns, format_evaluation,
                                              outcomes, records_from_dicts)
     from scorecard.simulator.render import render_world, write_animation
@@ -31,7 +32,7 @@ __all__ = [
     "sensor_layout", "set_sim_threads", "sim_config", "training_sim_overrides",
     # the simulator's own, re-exported
     "EpisodeRecord", "GeodesicFollower", "aggregate", "by_map_rounds", "format_columns", "format_evaluation",
-    "get_episode_set", "deployments", "SITE_ROBOTS", "SITE_ROUNDS", "SITE_SETS",
+    "get_episode_set", "deployments", "episode_map", "SITE_ROBOTS", "SITE_ROUNDS", "SITE_SETS",
     "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_from_dicts", "render_world",
     "run_episodes", "t_interval", "wilson", "write_animation", "STOP",
 ]
@@ -39,7 +40,7 @@ __all__ = [
 # Re-exported name -> the simulator module that defines it (imported on first access).
 _FROM_SIMULATOR = {
     "GeodesicFollower": "baselines", "get_episode_set": "episodes", "by_map_rounds": "episodes",
-    "deployments": "episodes", "SITE_ROBOTS": "episodes", "SITE_ROUNDS": "episodes", "SITE_SETS": "episodes",
+    "deployments": "episodes", "episode_map": "episodes", "SITE_ROBOTS": "episodes", "SITE_ROUNDS": "episodes", "SITE_SETS": "episodes",
     "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
     "outcomes": "metrics", "records_from_dicts": "metrics", "format_paired": "metrics",
     "paired_difference": "metrics", "t_interval": "metrics", "wilson": "metrics", "STOP": "robot",

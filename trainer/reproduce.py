@@ -158,9 +158,10 @@ def check_table_names(names: tuple[str, ...]) -> None:
 
 
 def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
-         checkpoints: Path = CHECKPOINTS, tables: tuple[str, ...] | None = None,
+         checkpoints: Path = CHECKPOINTS, tables: tuple[str, ...] | None = None, set_seed: int = 0,
          ) -> list[tuple[TableSpec, Column, int, EvalJob]]:
-    """Every evaluation the mode's tables need (`tables`: only these, by name)."""
+    """Every evaluation the mode's tables need (`tables`: only these, by name; `set_seed`: which
+    list of the named sets' episodes, 0 the standard one)."""
     m = MODES[mode]
     n = episodes or m["episodes"]
     check_table_names(tables or ())
@@ -174,7 +175,7 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
             for seed in table.seeds or seeds or m["seeds"]:
                 ckpt = checkpoints / col.run.format(seed=seed) / "model.pt"
                 job = EvalJob(checkpoint=str(ckpt), setting=col.setting,
-                              episode_set=table.episode_set, episodes=n, memory=memory,
+                              episode_set=table.episode_set, episodes=n, memory=memory, set_seed=set_seed,
                               online=OnlineConfig(labels=col.labels),  # type: ignore[arg-type]
                               agent_id=f"{table.name}-s{seed}", label=col.label)
                 out.append((table, col, seed, job))
@@ -249,7 +250,9 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
                                    for s, r in mine]
         seeds = sorted({s for _, s, _ in rows})
         n = rows[0][2]["job"]["episodes"]
-        text = (f"{table.title}; set `{table.episode_set}`, first {n} episodes per seed, "
+        set_seed = rows[0][2]["job"].get("set_seed", 0)
+        listed = "" if not set_seed else f" (set seed {set_seed})"
+        text = (f"{table.title}; set `{table.episode_set}`{listed}, first {n} episodes per seed, "
                 f"seeds {seeds}, deterministic actions; cells are mean [95% CI] over the pooled "
                 f"episodes.\n\n" + markdown_table(columns)
                 + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
@@ -434,7 +437,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
               echo: Any = print, influence_episodes: int = 30,
               tables: tuple[str, ...] | None = None, on_ray: bool = False,
               probe_instances: int = 8, resume: bool = False,
-              probe: Path | None = PROBE_CHECKPOINT) -> dict[str, str]:
+              probe: Path | None = PROBE_CHECKPOINT, set_seed: int = 0) -> dict[str, str]:
     """Evaluate every column of the tables and write them under `out_dir`. `on_ray`: the jobs
     run on actors of the connected Ray cluster, `workers` of them; their buffers must then be
     reachable from every node (`memory://`: in each actor; http://: a shared service).
@@ -454,7 +457,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     with server as address:
         if memory == "serve":
             echo(f"memory service started at {address}")
-        planned = plan(mode, episodes, seeds, address, checkpoints, tables)
+        planned = plan(mode, episodes, seeds, address, checkpoints, tables, set_seed)
         missing = sorted({j.checkpoint for *_, j in planned if not Path(j.checkpoint).exists()})
         if missing:
             raise FileNotFoundError("missing checkpoints: " + ", ".join(missing))
@@ -492,6 +495,7 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     command = (f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
                + (f" --episodes {episodes}" if episodes else "")
                + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
+               + (f" --set-seed {set_seed}" if set_seed else "")
                + (f" --out {out_dir}" if out_dir else "") + (" --resume" if resume else ""))
     (out / "README.md").write_text(
         f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {where}.\n\n"

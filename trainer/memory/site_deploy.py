@@ -179,3 +179,69 @@ def site_neighbours(entries: list[dict[str, Any]], k: int = 5, radius: float = 2
             "site_buffer_keys": measure(other & same_site),
             "site_buffer_near": measure(other & same_site & near),
             "chance_within_radius": float((other & same_site & near).sum() / max((other & same_site).sum(), 1))}
+
+
+CURATOR_ARMS = ("surveyed", "curated", "restored")
+
+
+def door_entries(client: MemoryClient, buffer: str, doors: np.ndarray, radius: float) -> list[int]:
+    """Ids of the entries stored within `radius` metres of a door opening (map frame)."""
+    if len(doors) == 0:
+        return []
+    out = []
+    for e in client.iter_entries(buffer):
+        if e.position is not None and np.min(np.linalg.norm(doors - np.asarray(e.position), axis=1)) <= radius:
+            out.append(e.id)
+    return out
+
+
+def run_curator_job(job: SiteJob, door_radius: float = 1.5) -> dict[str, Any]:
+    """Curators before the fleet arrives: on every site, the fleet's first round (a survey) fills
+    the site's buffer; a curator then labels the entries within `door_radius` of the site's
+    active blind doors -1 through the relabel call the console makes. The fleet's next round is
+    played three times on the same episodes, each from its own copy of the surveyed buffer:
+    as surveyed, curated, and curated then restored (the labels put back). Records are tagged
+    with that arm; only the arrival round is recorded."""
+    from ..envs import episode_map, set_sim_threads
+    from .curator import relabel_entries, restore_labels
+
+    torch.set_num_threads(1)
+    set_sim_threads(1)
+    agent, cfg, _ = load_agent(job.checkpoint)
+    if agent.memory is None:
+        raise ValueError(f"curators label a memory agent's buffer; {job.checkpoint} has no memory")
+    sim_cfg = _site_sim_config(cfg)
+    _with_site_radius(agent, job.site_radius)
+    records: list[dict[str, Any]] = []
+    labelled: dict[str, int] = {}
+    with MemoryClient(job.memory, actor="curator-study") as mem:
+        for dep in site_episodes(job):
+            site = f"{dep.map_family}-{dep.map_seed}"
+            facts = episode_map(dep.rounds[0][0], sim_cfg).site
+            active_doors = facts.doors[facts.active]
+            survey = f"site-{site}-survey-{uuid.uuid4().hex[:8]}"
+            ensure_buffer(mem, survey, agent)
+            robots = [(survey, f"robot-{j}") for j in range(len(dep.rounds[0]))]
+            policy = MemoryPolicy(agent, mem, survey, online=job.online, robots=robots)
+            policy.maps = {e.episode_id: site for e in dep.episodes()}
+            play_episodes(policy, dep.rounds[0], len(dep.rounds[0]), sim_cfg)
+            snapshot = mem.export_buffer(survey)
+            mem.delete_buffer(survey)
+            for arm in CURATOR_ARMS:
+                buffer = f"site-{site}-{arm}-{uuid.uuid4().hex[:8]}"
+                mem.import_buffer(snapshot, name=buffer)
+                try:
+                    if arm != "surveyed":
+                        ids = door_entries(mem, buffer, active_doors, door_radius)
+                        before = relabel_entries(mem, buffer, ids, -1.0, reason="people step out of this door")
+                        labelled[site] = len(ids)
+                        if arm == "restored":
+                            restore_labels(mem, buffer, before)
+                    robots = [(buffer, f"robot-{j}") for j in range(len(dep.rounds[1]))]
+                    policy = MemoryPolicy(agent, mem, buffer, online=job.online, robots=robots)
+                    policy.maps = {e.episode_id: site for e in dep.episodes()}
+                    for rec in play_episodes(policy, dep.rounds[1], len(dep.rounds[1]), sim_cfg):
+                        records.append({**rec.to_dict(), "site": site, "round": 2, "arm": arm})
+                finally:
+                    mem.delete_buffer(buffer)
+    return {"job": job.model_dump(), "records": records, "labelled": labelled}
