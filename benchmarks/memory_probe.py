@@ -3,7 +3,7 @@ carry information that the policy uses?
 
 For every variant (the probe recipe, configs/memory_probe.yaml, with some --set overrides) and
 seed: train a probe agent with the project's trainer, then score it on fresh probe instances
-(trainer/memory/probe.py): hit rate of the decisions that can pay with the memory (1 = optimal
+(src/scorecard/trainer/memory/probe.py): hit rate of the decisions that can pay with the memory (1 = optimal
 return), with m_hat zeroed (context = 0; chance = 1 / choices), and with the buffer's labels
 shuffled by a curator; plus the usage diagnostics (input share, greedy actions changed by
 m_hat, alpha entropy). Scored on the embedded backend, and for seed 1 of every variant also over

@@ -249,13 +249,15 @@ def child_main(args: argparse.Namespace) -> None:
 
 
 def _import_shim(tree: Path, shim: Path) -> None:
-    """A folder whose scorecard package maps onto `tree`'s source folders (as pyproject does)."""
+    """A folder whose scorecard package maps onto `tree`'s source folders: src/scorecard/<part>,
+    or <part> at the top of a tree from before the src layout."""
     pkg = shim / "scorecard"
     pkg.mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
+    source = tree / "src" / "scorecard" if (tree / "src" / "scorecard").is_dir() else tree
     for part in ("simulator", "service", "client", "trainer", "cli"):
-        if (tree / part).is_dir():
-            (pkg / part).symlink_to(tree / part, target_is_directory=True)
+        if (source / part).is_dir():
+            (pkg / part).symlink_to(source / part, target_is_directory=True)
 
 
 def _run_child(args: argparse.Namespace, scenarios: list[str], pythonpath: str | None, seed: int) -> dict:

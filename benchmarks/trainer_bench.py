@@ -11,7 +11,7 @@ imported lazily: without it the peer is skipped with a message.
     python benchmarks/trainer_bench.py --json bench.json  # also write the numbers
 
 "ours-pipelined" is our trainer with `run.pipeline: true`: rollouts in a worker process, one
-update ahead of the PPO update in this one (trainer/collector.py), so it uses both cores where
+update ahead of the PPO update in this one (src/scorecard/trainer/collector.py), so it uses both cores where
 the others use one. Its rollout column is the worker's own time; its total is wall time.
 """
 

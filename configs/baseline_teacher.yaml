@@ -1,5 +1,5 @@
 # The navigator release model (models/navigator): the baseline recipe from scratch with the
-# simulator's scripted field follower as a teacher (trainer/config.py, TeacherConfig): PPO plus the cross-entropy of the policy to the
+# simulator's scripted field follower as a teacher (src/scorecard/trainer/config.py, TeacherConfig): PPO plus the cross-entropy of the policy to the
 # follower's action in every state the agent visits, its weight falling from 1 to 0 over the
 # first 1.6M steps; the last 0.8M steps are plain PPO. The agent still observes only LiDAR, goal,
 # odometry, people and its last action. No navigator warm-up without STOP: the teacher shows

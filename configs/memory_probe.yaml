@@ -1,4 +1,4 @@
-# The memory probe's agent (trainer/memory/probe.py, trainer/probe_env.py): a small PPO-GRU
+# The memory probe's agent (src/scorecard/trainer/memory/probe.py, src/scorecard/trainer/probe_env.py): a small PPO-GRU
 # agent with the scorecard memory, trained from scratch on the probe env, where only the memory
 # holds the answer. The memory settings are the paper's (configs/memory.yaml) except where the
 # probe needs its own sizes: k = 0 (the probe's outcome is the decision's own reward), half of

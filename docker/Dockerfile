@@ -15,11 +15,7 @@ COPY pyproject.toml README.md ./
 # The whole package is built (one distribution), but only the service's extra is installed:
 # no torch, pymunk or numba in the image (the service never imports them; without numba its
 # top-K runs the numpy path, with the same results).
-COPY service ./service
-COPY client ./client
-COPY simulator ./simulator
-COPY trainer ./trainer
-COPY cli ./cli
+COPY src ./src
 RUN pip install '.[service]'
 
 USER scorecard

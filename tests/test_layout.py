@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "scorecard"
 
 FORBIDDEN = {
     "service": ("scorecard.trainer", "scorecard.simulator", "scorecard.client", "torch"),
@@ -21,12 +22,12 @@ FORBIDDEN = {
 
 
 # The trainer reaches the simulator through this one module (it re-exports what the rest needs).
-SIMULATOR_GATE = ROOT / "trainer" / "envs.py"
+SIMULATOR_GATE = PACKAGE / "trainer" / "envs.py"
 
 
 def module_name(path: Path) -> str:
-    """The dotted name a project file installs as: trainer/memory/fleet.py -> scorecard.trainer.memory.fleet."""
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    """The dotted name a project file installs as: src/scorecard/trainer/memory/fleet.py -> scorecard.trainer.memory.fleet."""
+    parts = list(path.relative_to(PACKAGE).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(["scorecard", *parts])
@@ -68,7 +69,7 @@ def _imports(names: set[str], prefix: str) -> bool:
 @pytest.mark.parametrize("folder", sorted(FORBIDDEN))
 def test_forbidden_imports(folder: str) -> None:
     bad = []
-    for path in sorted((ROOT / folder).rglob("*.py")):
+    for path in sorted((PACKAGE / folder).rglob("*.py")):
         for name in imports_of(path):
             if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
                 bad.append(f"{path.relative_to(ROOT)} imports {name}")
@@ -76,8 +77,8 @@ def test_forbidden_imports(folder: str) -> None:
 
 
 def test_the_trainer_reaches_the_simulator_through_one_module() -> None:
-    bad = [f"{path.relative_to(ROOT)} imports the simulator (go through trainer/envs.py)"
-           for path in sorted((ROOT / "trainer").rglob("*.py"))
+    bad = [f"{path.relative_to(ROOT)} imports the simulator (go through src/scorecard/trainer/envs.py)"
+           for path in sorted((PACKAGE / "trainer").rglob("*.py"))
            if path != SIMULATOR_GATE and _imports(imports_of(path), "scorecard.simulator")]
     assert not bad, "\n".join(bad)
     assert _imports(imports_of(SIMULATOR_GATE), "scorecard.simulator")
@@ -99,26 +100,13 @@ def test_the_import_scan_sees_every_spelling() -> None:
         assert _imports(imports_in(code, "scorecard.trainer.memory"), "scorecard.simulator"), code
     assert not _imports(imports_in("from ..envs import get_episode_set", "scorecard.trainer.memory"),
                         "scorecard.simulator")
-    assert not _imports(imports_of(ROOT / "trainer" / "train.py"), "scorecard.simulator")
+    assert not _imports(imports_of(PACKAGE / "trainer" / "train.py"), "scorecard.simulator")
 
 
 def test_client_import_does_not_pull_the_web_stack() -> None:
     code = "import sys, scorecard.client; print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
-
-
-def test_every_package_folder_is_installed() -> None:
-    """pyproject lists subpackages by hand (package-dir renames); a new one must be added there."""
-    import tomllib
-
-    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    mapping = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
-    for package, folder in mapping.items():
-        for init in (ROOT / folder).rglob("__init__.py"):
-            rel = init.parent.relative_to(ROOT / folder)
-            name = ".".join([package, *rel.parts]) if rel.parts else package
-            assert name in listed, f"{name} ({init.parent}) is missing from [tool.setuptools] packages"
 
 
 def test_dockerfile_and_compose() -> None:

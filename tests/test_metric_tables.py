@@ -1,4 +1,4 @@
-"""The metric tables have one home (simulator/metrics.py) and keep their text: the expected
+"""The metric tables have one home (src/scorecard/simulator/metrics.py) and keep their text: the expected
 strings below are what `scorecard eval`, `table1` and `scorecard sim baselines` printed for these
 records before the trainer's own formatter was folded into it."""
 

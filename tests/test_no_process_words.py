@@ -56,8 +56,8 @@ def test_the_pattern_leaves_ordinary_words(text: str):
 
 def test_the_scan_reads_every_tracked_product_file():
     names = {p.relative_to(ROOT).as_posix() for p in tracked_text_files()}
-    for expected in ("README.md", "RESULTS.md", "BENCHMARKS.md", "trainer/config.py",
-                     "trainer/reproduce.py", "configs/memory.yaml", "docs/service.md",
+    for expected in ("README.md", "RESULTS.md", "BENCHMARKS.md", "src/scorecard/trainer/config.py",
+                     "src/scorecard/trainer/reproduce.py", "configs/memory.yaml", "docs/service.md",
                      "models/navigator/README.md"):
         assert expected in names, expected
 

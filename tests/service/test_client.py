@@ -279,7 +279,7 @@ def test_address_parsing() -> None:
 
 def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each request reaches the socket as one write on both clients: a head and a body sent
-    apart wake the server twice, which costs more than a small query (client/_wire.py)."""
+    apart wake the server twice, which costs more than a small query (src/scorecard/client/_wire.py)."""
     import asyncio.selector_events as selector_events
 
     writes: list[bytes] = []

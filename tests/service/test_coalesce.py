@@ -1,4 +1,4 @@
-"""The server's coalescing transport: each response leaves in one write (service/api/coalesce.py).
+"""The server's coalescing transport: each response leaves in one write (src/scorecard/service/api/coalesce.py).
 
 Every API test runs through it too, since `scorecard serve` uses it; these pin down the merging.
 """

@@ -1,4 +1,4 @@
-"""The vector env's prefetch helper (simulator/prefetch.py): next episodes and their goal fields
+"""The vector env's prefetch helper (src/scorecard/simulator/prefetch.py): next episodes and their goal fields
 come from another process, and a helper that fails or dies is an error that names it. That
 prefetching changes no number is `test_traces.py`'s prefetched case; here, that the helper's
 answers are what gets played, after a reset too."""

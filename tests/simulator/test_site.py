@@ -1,4 +1,4 @@
-"""Site facts (simulator/site.py): blind doors and glass, lasting per map, off by default."""
+"""Site facts (src/scorecard/simulator/site.py): blind doors and glass, lasting per map, off by default."""
 
 from __future__ import annotations
 

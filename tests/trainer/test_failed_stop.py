@@ -25,7 +25,7 @@ SMALL_AGENT = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_fe
 
 
 def old_apply_failed_stop_penalty(storage: RolloutStorage, penalty: float, per_metre: float = 0.0) -> None:
-    """trainer/train.py before the penalty moved into the simulator's reward, verbatim."""
+    """src/scorecard/trainer/train.py before the penalty moved into the simulator's reward, verbatim."""
     if penalty or per_metre:
         failed = (storage.terminated & ~storage.successes).float()
         storage.rewards -= failed * (penalty + per_metre * storage.goal_distances)

@@ -1,4 +1,4 @@
-"""Scene snapshots of stored scorecards (trainer/memory/scene.py): what the robot saw, in its frame."""
+"""Scene snapshots of stored scorecards (src/scorecard/trainer/memory/scene.py): what the robot saw, in its frame."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Seed-level comparisons (trainer/stats.py): the (seed, episode) matrix, rliable's stratified
+"""Seed-level comparisons (src/scorecard/trainer/stats.py): the (seed, episode) matrix, rliable's stratified
 bootstrap against a reference written here, and the checks on the records."""
 
 from __future__ import annotations

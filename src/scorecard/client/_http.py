@@ -150,7 +150,7 @@ class _Requests:
 
 
 class HTTPTransport:
-    """Synchronous transport over a pool of keep-alive http.client connections (client/_wire.py)."""
+    """Synchronous transport over a pool of keep-alive http.client connections (src/scorecard/client/_wire.py)."""
 
     def __init__(self, base_url: str, api_key: str | None, timeout: float, retry: RetryPolicy, binary: bool) -> None:
         self._requests = _Requests(base_url, api_key, binary)

@@ -1,6 +1,6 @@
 """`scorecard`: one command tree for the service, the demo, the simulator and the trainer.
 
-Every part of the tree is a typer app in its own module of cli/, mounted here one way,
+Every part of the tree is a typer app in its own module of src/scorecard/cli/, mounted here one way,
 `app.add_typer`: with a name it is a group (`scorecard sim ...`, `scorecard memory ...`), without
 one its commands sit at the top level (`scorecard serve`, `scorecard train ...`). A new group is
 one module with an `app` and one `add_typer` line below.

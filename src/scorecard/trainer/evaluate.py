@@ -3,7 +3,7 @@ SR / SPL / SCT / #HC / #EC with 95% confidence intervals, write JSON and a markd
 
 A policy is anything with `reset(num_envs)` and `act(obs, episode_start) -> actions`; the
 trained agent (`AgentPolicy`) and the simulator's scripted baselines both fit. Aggregation and
-the tables are the simulator's metrics module's (reached through trainer/envs.py).
+the tables are the simulator's metrics module's (reached through src/scorecard/trainer/envs.py).
 """
 
 from __future__ import annotations
@@ -191,7 +191,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
     simulator's kernel threads: more than one per process thrashes when anything else runs.
     `ray_workers`: play the episodes on that many Ray actors of the connected cluster
-    (trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order.
+    (src/scorecard/trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order.
     `set_seed` draws another list of episodes of the same set (0: the standard list); `seed`
     only seeds sampled actions. `on_episode` sees each episode played here as it ends."""
     from .checkpoint import load_agent

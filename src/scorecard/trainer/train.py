@@ -210,7 +210,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
 
 def make_collector(cfg: TrainConfig, factory: EnvFactory, plan: RolloutPlan, torch_seed: int
                    ) -> Collector:
-    """The collector `run.collector` names (trainer/collector.py, trainer/ray_collector.py)."""
+    """The collector `run.collector` names (src/scorecard/trainer/collector.py, src/scorecard/trainer/ray_collector.py)."""
     kind = cfg.run.collector_kind
     if kind == "pipeline":
         return PipelinedCollector(cfg, factory, plan, torch_seed=torch_seed)

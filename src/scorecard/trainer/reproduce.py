@@ -291,7 +291,7 @@ def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]
 def seed_level_text(first: str, second: str, a: dict[int, list[dict[str, Any]]],
                     b: dict[int, list[dict[str, Any]]]) -> str:
     """The same comparison with an interval over training seeds as well as episodes (stratified
-    bootstrap, trainer/stats.py) and each seed's own difference."""
+    bootstrap, src/scorecard/trainer/stats.py) and each seed's own difference."""
     from .evaluate import episode_records
     from .stats import format_seed_level, seed_level_difference
 
@@ -391,7 +391,7 @@ PROBE_CHECKPOINT = Path("models/memory-probe/model.pt")  # the release probe age
 
 
 def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
-    """The memory probe (trainer/memory/probe.py): the shipped probe agent on fresh instances
+    """The memory probe (src/scorecard/trainer/memory/probe.py): the shipped probe agent on fresh instances
     through the client at `address`, with its memory, with context = 0, and with the buffer's
     labels shuffled by curator relabels. 1 = the optimal return, 0 = chance."""
     import torch

@@ -25,7 +25,7 @@ Obs = dict[str, torch.Tensor]
 ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
-TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels (trainer/teacher.py)
+TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels (src/scorecard/trainer/teacher.py)
 # (info key, storage.aux key): per-step event flags copied when the aux tensor exists
 EVENT_FLAGS = (("collision_human", "scene_collision_human"), ("collision_env", "scene_collision_env"))
 
@@ -168,7 +168,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     PPO update must apply the same mask so log-probabilities match. `teacher(obs, envs)`, if
     given, is asked for its action in every state before the step; the answers go to
     `storage.aux["teacher_action"]` (the agent's own actions drive the worlds). `act`, if given,
-    replaces `agent.step` for the decisions (trainer/acting.py: the compiled forward).
+    replaces `agent.step` for the decisions (src/scorecard/trainer/acting.py: the compiled forward).
 
     Inference mode rather than no_grad: the same numbers at a little less cost (no version
     counters or autograd bookkeeping on the forward's tensors). What leaves it (the rollout

@@ -90,7 +90,7 @@ class StageConfig(_Strict):
 class EnvConfig(_Strict):
     """Simulator settings: `sim` is passed to the simulator's SimConfig (validated there), for
     training and evaluation alike; the failed-STOP terms are the simulator's reward terms too,
-    set only in the worlds the run trains in (trainer/envs.py `training_sim_overrides`)."""
+    set only in the worlds the run trains in (src/scorecard/trainer/envs.py `training_sim_overrides`)."""
 
     sim: dict[str, Any] = Field(default_factory=dict)
     curriculum: list[StageConfig] = Field(default_factory=list)
@@ -138,7 +138,7 @@ class RunConfig(_Strict):
         "field, most of an episode start) in a helper process on another core; the same "
         "episodes and numbers")
     compile_acting: bool = Field(
-        False, description="the rollout's decisions through torch.compile (trainer/acting.py): "
+        False, description="the rollout's decisions through torch.compile (src/scorecard/trainer/acting.py): "
         "about half the forward's cost, after a compile at the start of each collecting process "
         "(1-2 min with a cold cache); agrees with eager to float rounding, not bit for bit")
     run_dir: str = "runs/baseline"
@@ -147,7 +147,7 @@ class RunConfig(_Strict):
     eval_episodes: int = Field(0, description="episodes of the `id` set after training (0: none)")
     pipeline: bool = Field(
         False, description="collect each rollout in a worker process while the previous one "
-        "trains (one update of policy lag; trainer/collector.py): pays when the run has two "
+        "trains (one update of policy lag; src/scorecard/trainer/collector.py): pays when the run has two "
         "cores to itself, not beside another run. The older spelling of collector: pipeline")
     collector: Literal["inline", "pipeline", "ray"] | None = Field(
         None, description="where rollouts come from: inline (this process), pipeline (one "

@@ -1,5 +1,5 @@
 """`scorecard train | eval | compare | outcomes | plot | table1 | reproduce | fleet`: the agent's
-training and evaluation commands, mounted at the top level of the tree (cli/main.py).
+training and evaluation commands, mounted at the top level of the tree (src/scorecard/cli/main.py).
 
 torch and the simulator are imported inside each command, so that mounting these costs
 `scorecard --help` nothing.

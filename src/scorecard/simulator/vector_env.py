@@ -68,7 +68,7 @@ class CrowdNavVectorEnv(VectorEnv):
         self.active = np.ones(num_envs, bool)
         self.records: list[EpisodeRecord] = []
         self._obs: dict[str, np.ndarray] | None = None
-        # Each world's next episode prepared in a helper process (simulator/prefetch.py).
+        # Each world's next episode prepared in a helper process (src/scorecard/simulator/prefetch.py).
         self._prefetch = EpisodePrefetcher(cfg) if prefetch else None
 
     # -- episode supply ------------------------------------------------------------------------
@@ -223,7 +223,7 @@ def make_vector_env(
     prefetch: bool = False,
 ) -> CrowdNavVectorEnv:
     """`prefetch`: prepare each world's next episode (its draw and goal field) in a helper
-    process, on another core; the same episodes and numbers (simulator/prefetch.py)."""
+    process, on another core; the same episodes and numbers (src/scorecard/simulator/prefetch.py)."""
     return CrowdNavVectorEnv(num_envs, config, seed, episodes, prefetch=prefetch)
 
 

@@ -1,6 +1,6 @@
 """The memory probe: can the scorecard memory carry information that the policy uses, end to end?
 
-On the probe env (`trainer/probe_env.py`) only the memory holds the answer: which action pays
+On the probe env (`src/scorecard/trainer/probe_env.py`) only the memory holds the answer: which action pays
 on a map is hidden, and new maps come with new answers. A probe agent is trained with the
 project's own PPO trainer and memory module (`configs/memory_probe.yaml`, departures as
 `--set` overrides; 32 maps per block of answers, so that weights cannot fit them) and then
@@ -41,7 +41,7 @@ from .deploy import MemoryPolicy
 from .influence import InfluencePolicy
 from .runtime import TrainingMemory
 
-RECIPE = Path(__file__).resolve().parents[2] / "configs" / "memory_probe.yaml"
+RECIPE = Path(__file__).resolve().parents[4] / "configs" / "memory_probe.yaml"
 EVAL_INSTANCES = 1_000_000  # evaluation instances start here; training ones are run seeds
 EVAL_PROBE = ProbeConfig(num_maps=8, block_steps=None)
 Mode = Literal["memory", "context0", "shuffled"]

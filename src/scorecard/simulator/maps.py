@@ -31,7 +31,7 @@ class Map:
     seed: int = 0
     resolution: float = 0.1
     # Glass panes (G, 4) boxes: walls for the robot's body, the crowd and the navigable grid, but
-    # not for the LiDAR (site facts, simulator/site.py); empty on a plain map.
+    # not for the LiDAR (site facts, src/scorecard/simulator/site.py); empty on a plain map.
     glass: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     site: Any = field(default=None, repr=False)  # site.SiteFacts of a map with site facts
     _clearance: np.ndarray | None = field(default=None, repr=False)
