@@ -1,8 +1,11 @@
-"""The folder layout is the architecture: these import rules keep it so."""
+"""The folder layout is the architecture. The import rules are import-linter contracts in
+pyproject.toml (`[tool.importlinter]`, run by tests/test_tools.py); this file checks that they
+catch what they are meant to, and what a static import graph cannot see."""
 
 from __future__ import annotations
 
 import ast
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,75 +16,53 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "scorecard"
 
-FORBIDDEN = {
-    "service": ("scorecard.trainer", "scorecard.simulator", "scorecard.client", "torch"),
-    "client": ("scorecard.trainer", "scorecard.simulator", "fastapi", "uvicorn", "starlette", "scorecard.service.api"),
-    "simulator": ("scorecard.trainer", "scorecard.service", "scorecard.client", "torch"),
-    "trainer": ("scorecard.service",),  # memory only through scorecard.client
+# One import that each contract (by its id) forbids, written into a copy of the package (file, line).
+BROKEN = {
+    "layers": ("trainer/train.py", "import scorecard.cli.main"),
+    "service": ("service/codec.py", "import torch"),
+    "client": ("client/types.py", "from scorecard.service.api import create_app"),
+    "simulator": ("simulator/metrics.py", "import torch"),
+    "trainer-memory": ("trainer/memory/runtime.py", "from scorecard.service.engine import topk"),
+    "trainer-simulator": ("trainer/memory/probe.py", "def f():\n    from ... import simulator"),
 }
 
-
-# The trainer reaches the simulator through this one module (it re-exports what the rest needs).
-SIMULATOR_GATE = PACKAGE / "trainer" / "envs.py"
-
-
-def module_name(path: Path) -> str:
-    """The dotted name a project file installs as: src/scorecard/trainer/memory/fleet.py -> scorecard.trainer.memory.fleet."""
-    parts = list(path.relative_to(PACKAGE).with_suffix("").parts)
-    if parts[-1] == "__init__":
-        parts.pop()
-    return ".".join(["scorecard", *parts])
+_LINT_COPY = """
+import sys
+from pathlib import Path
+sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path({src!r})]
+sys.path.insert(0, {copy!r})
+from importlinter.cli import lint_imports
+sys.exit(lint_imports(config_filename={config!r}, limit_to_contracts=({contract!r},), no_cache=True, no_logo=True))
+"""
 
 
-def imports_of(path: Path) -> set[str]:
-    package = module_name(path) if path.name == "__init__.py" else module_name(path).rpartition(".")[0]
-    return imports_in(path.read_text(), package, str(path))
+@pytest.mark.parametrize("contract", sorted(BROKEN))
+def test_a_broken_import_breaks_its_contract(contract: str, tmp_path: Path) -> None:
+    """lint-imports, this contract alone, on a copy of the package with one import it forbids."""
+    copy = tmp_path / "scorecard"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    file, line = BROKEN[contract]
+    with open(copy / file, "a") as f:
+        f.write("\n" + line + "\n")
+    code = _LINT_COPY.format(src=str(PACKAGE.parent), copy=str(tmp_path), config=str(ROOT / "pyproject.toml"),
+                             contract=contract)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert out.returncode == 1 and "1 broken" in out.stdout, out.stdout + out.stderr
 
 
-def imports_in(source: str, package: str, filename: str = "<source>") -> set[str]:
-    """Every module the source imports, relative imports resolved against `package` and
-    `from A import B` counted as A and A.B (B may be a module: `from scorecard import simulator`);
-    `importlib.import_module` and `__import__` with a literal name count too."""
-    tree = ast.parse(source, filename=filename)
-    parts = package.split(".")
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = ".".join(parts[: len(parts) - node.level + 1] + ([node.module] if node.module else [])) \
-                if node.level else (node.module or "")
-            names.add(base)
-            names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
-        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
-                and isinstance(node.args[0].value, str):
-            func = node.func
-            called = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
-            if called in ("import_module", "__import__"):
-                names.add(node.args[0].value)
-    return names
-
-
-def _imports(names: set[str], prefix: str) -> bool:
-    return any(name == prefix or name.startswith(prefix + ".") for name in names)
-
-
-@pytest.mark.parametrize("folder", sorted(FORBIDDEN))
-def test_forbidden_imports(folder: str) -> None:
+def test_only_the_gate_imports_by_name() -> None:
+    """Imports spelled as a call (`importlib.import_module`, `__import__`) are invisible to the
+    import graph: only the trainer's simulator gate uses them."""
+    gate = PACKAGE / "trainer" / "envs.py"
     bad = []
-    for path in sorted((PACKAGE / folder).rglob("*.py")):
-        for name in imports_of(path):
-            if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
-                bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Call):
+                func = node.func
+                called = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+                if called in ("import_module", "__import__") and path != gate:
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno} imports by name")
     assert not bad, "\n".join(bad)
-
-
-def test_the_trainer_reaches_the_simulator_through_one_module() -> None:
-    bad = [f"{path.relative_to(ROOT)} imports the simulator (go through src/scorecard/trainer/envs.py)"
-           for path in sorted((PACKAGE / "trainer").rglob("*.py"))
-           if path != SIMULATOR_GATE and _imports(imports_of(path), "scorecard.simulator")]
-    assert not bad, "\n".join(bad)
-    assert _imports(imports_of(SIMULATOR_GATE), "scorecard.simulator")
 
 
 def test_the_gate_exports_what_it_lists() -> None:
@@ -89,18 +70,6 @@ def test_the_gate_exports_what_it_lists() -> None:
 
     missing = [name for name in envs.__all__ if getattr(envs, name, None) is None]
     assert not missing, missing
-
-
-def test_the_import_scan_sees_every_spelling() -> None:
-    """The rules above hold only if the scan catches each way of spelling an import."""
-    spellings = ["import scorecard.simulator", "from scorecard.simulator.metrics import aggregate",
-                 "from scorecard import simulator", "from ...simulator import SimConfig",
-                 "def f():\n    from ... import simulator", "importlib.import_module('scorecard.simulator.vector_env')"]
-    for code in spellings:  # as if in trainer/memory/
-        assert _imports(imports_in(code, "scorecard.trainer.memory"), "scorecard.simulator"), code
-    assert not _imports(imports_in("from ..envs import get_episode_set", "scorecard.trainer.memory"),
-                        "scorecard.simulator")
-    assert not _imports(imports_of(PACKAGE / "trainer" / "train.py"), "scorecard.simulator")
 
 
 def test_client_import_does_not_pull_the_web_stack() -> None:
