@@ -15,6 +15,7 @@ from pathlib import Path
 
 import chromadb
 import numpy as np
+
 from _concurrency import concurrent_key, run_together  # benchmarks/ is this script's folder
 
 K = 5
@@ -77,7 +78,8 @@ def _client_process(port: int, batch: int, clients: int, seconds: float, data: s
 
 def concurrent(port: int, batch: int, processes: int, clients: int, seconds: float, data: Path) -> float:
     """Queries per second for processes x clients concurrent AsyncHttpClients, all connected first."""
-    return run_together(_client_process, (port, batch, clients, seconds, str(data)), processes, seconds) * batch / seconds
+    done = run_together(_client_process, (port, batch, clients, seconds, str(data)), processes, seconds)
+    return done * batch / seconds
 
 
 def main() -> None:

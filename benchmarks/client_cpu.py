@@ -19,8 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from memory_bench import DIM, K, RawHTTP, start_server
 
+from memory_bench import DIM, K, RawHTTP, start_server
 from scorecard.client import AsyncMemoryClient, MemoryClient
 from scorecard.service import codec
 

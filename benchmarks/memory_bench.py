@@ -403,10 +403,12 @@ def markdown(results: dict) -> str:
                      f"{row['SDK over HTTP']['p50_ms'] / small_http:.2f} |")  # fmt: skip
         if "N=4096 batch=1" in chroma:
             ours = lat["N=4096 batch=1"]["SDK over HTTP"]["req_per_s"]
-            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 1 | {ours / chroma['N=4096 batch=1']['req_per_s']:.2f} |")
+            ratio = ours / chroma["N=4096 batch=1"]["req_per_s"]
+            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 1 | {ratio:.2f} |")
         if "N=4096 batch=64" in chroma:
             ours = lat["N=4096 batch=64"]["SDK over HTTP"]["req_per_s"]
-            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 64 | {ours / chroma['N=4096 batch=64']['req_per_s']:.2f} |")
+            ratio = ours / chroma["N=4096 batch=64"]["req_per_s"]
+            lines.append(f"| SDK over HTTP / Chroma queries/s, N=4096 batch 64 | {ratio:.2f} |")
     chroma_conc = chroma.get("concurrent", {})
     for key, value in results["concurrent_queries_per_s"].items():
         lines.append(f"| concurrent SDK clients, N=4096, {key}: queries/s | {value:.0f} |")

@@ -6,7 +6,8 @@ Prints medians of: the server's own work per request, measured in-process throug
 (a batch-1 query against N=512 versus /healthz); msgpack encoding and decoding of a batch-64
 answer, and the server's encoding and the SDK's decoding of it in the previous and the current
 answer layout side by side; a 1,000-entry store request's encoding (SDK) and decoding and
-validation (server) as a list of entry objects and as columns; the N=4096 x 128 product with one and with two BLAS threads; and the
+validation (server) as a list of entry objects and as columns; the N=4096 x 128 product with one
+and with two BLAS threads; and the
 loopback round trip of a hello-world route under uvicorn with http.client, the floor of any
 Python HTTP call here.
 """

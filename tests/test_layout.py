@@ -73,7 +73,8 @@ def test_the_gate_exports_what_it_lists() -> None:
 
 
 def test_client_import_does_not_pull_the_web_stack() -> None:
-    code = "import sys, scorecard.client; print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))"
+    code = ("import sys, scorecard.client; "
+            "print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

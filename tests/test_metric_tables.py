@@ -6,8 +6,15 @@ from __future__ import annotations
 
 import math
 
-from scorecard.simulator.metrics import (EpisodeRecord, aggregate, format_columns, format_evaluation, format_table,
-                                         outcomes, records_from_dicts)
+from scorecard.simulator.metrics import (
+    EpisodeRecord,
+    aggregate,
+    format_columns,
+    format_evaluation,
+    format_table,
+    outcomes,
+    records_from_dicts,
+)
 from scorecard.trainer.evaluate import count_outcomes, markdown_table, summarize
 
 FIELDS = ("episode_id", "success", "spl", "sct", "human_collisions", "env_collisions", "path_length", "time_s",
@@ -53,7 +60,7 @@ BASELINES = """\
 | run | n | SR % | SPL % | SCT % | HC | EC |
 |---|---|---|---|---|---|---|
 | follower@id | 6 | 50.0 [18.8, 81.2] | 36.7 [0.0, 80.5] | 24.5 [0.0, 53.9] | 1.33 [0.00, 3.40] | 1.00 [0.00, 2.33] |
-| avoider@id | 3 | 66.7 [20.8, 93.9] | 55.0 [0.0, 100.0] | 36.7 [0.0, 100.0] | 1.00 [0.00, 3.48] | 0.33 [0.00, 1.77] |"""
+| avoider@id | 3 | 66.7 [20.8, 93.9] | 55.0 [0.0, 100.0] | 36.7 [0.0, 100.0] | 1.00 [0.00, 3.48] | 0.33 [0.00, 1.77] |"""  # noqa: E501
 
 
 def test_eval_text_is_unchanged() -> None:

@@ -11,8 +11,7 @@ import yaml
 from typer.testing import CliRunner
 
 from scorecard.cli.main import app
-from scorecard.cli.models import (DEFAULT_MODEL, DEMO_MEMORY_AGENT, card_metrics, find_model,
-                                  model_path, release_models)
+from scorecard.cli.models import DEFAULT_MODEL, DEMO_MEMORY_AGENT, card_metrics, find_model, model_path, release_models
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -82,8 +81,7 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
 
 
 def test_defaults_name_the_release_models():
-    from scorecard.cli import demo as demo_cli
-    from scorecard.cli import training as trainer_cli
+    from scorecard.cli import demo as demo_cli, training as trainer_cli
 
     paper = model_path(DEFAULT_MODEL)
     for command in (trainer_cli.eval_, trainer_cli.table1):

@@ -38,12 +38,12 @@ def hits(text: str) -> list[str]:
     return [m.group(0) for m in PROCESS_WORDS.finditer(text)]
 
 
-S, I = "sess" + "ion", "iss" + "ue"
+S, ISS = "sess" + "ion", "iss" + "ue"
 
 
-@pytest.mark.parametrize("text", [f"{S} 7", f"{S.title()} 8, {I} 4:", f"{S}s 10-11",
-                                  f"the {S}-11 control", f"{I} 5", f"{I} #4", f"{I.upper()} 12",
-                                  f"{I}s 4 and 5", f"({S} 12)"])
+@pytest.mark.parametrize("text", [f"{S} 7", f"{S.title()} 8, {ISS} 4:", f"{S}s 10-11",
+                                  f"the {S}-11 control", f"{ISS} 5", f"{ISS} #4", f"{ISS.upper()} 12",
+                                  f"{ISS}s 4 and 5", f"({S} 12)"])
 def test_the_pattern_catches_process_words(text: str):
     assert hits(text), text
 

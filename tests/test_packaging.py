@@ -1,7 +1,8 @@
 """Packaging by role: the memory service and the SDK install and run without the training stack.
 
 Each role runs in a fresh interpreter in which the training stack, and every other library that
-the role's install would not bring, cannot be imported (as if it were not installed): the service builds its app through its own entry point's module, the SDK
+the role's install would not bring, cannot be imported (as if it were not installed): the service
+builds its app through its own entry point's module, the SDK
 stores and queries (embedded) and builds its async client. Then every library that the run
 loaded must come from what `pip install 'scorecard[<role>]'` installs: the base, that extra,
 and their own requirements.

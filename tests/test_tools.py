@@ -18,3 +18,7 @@ def run_tool(*args: str) -> None:
 
 def test_import_contracts() -> None:
     run_tool("lint-imports", "--no-logo", "--no-cache")
+
+
+def test_ruff() -> None:
+    run_tool("ruff", "check", "--no-cache", "src", "tests", "benchmarks", "scripts")

@@ -3,7 +3,8 @@
 A store, query or rekey request is valid only for the buffer it names: its keys have the
 buffer's `dim` values, its actions lie below `num_actions`, its states have the buffer's state
 size, the columns of one batch have as many rows as its key matrix, and a query's `near` filter
-has one position per query row. A schema can say none of that, so a request drawn from the schema alone is, almost always, rightly refused with 422.
+has one position per query row. A schema can say none of that, so a request drawn from the schema
+alone is, almost always, rightly refused with 422.
 
 Before each *positive* case (one the schema calls valid) is sent, this hook reads the named
 buffer's config from the server and fits the drawn body to it: vectors cut or padded with

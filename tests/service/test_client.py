@@ -58,7 +58,8 @@ def test_same_scenario_on_every_backend(address, request) -> None:
 
         keys = torch.randn(12, DIM)  # tensors are accepted
         out = mem.store(name, keys, torch.arange(12) % ACTIONS, np.linspace(-1, 1, 12),
-                        states=rng.normal(size=(12, 8)), agent_ids="robot-7", episode_ids=[f"ep{i // 4}" for i in range(12)],
+                        states=rng.normal(size=(12, 8)), agent_ids="robot-7",
+                        episode_ids=[f"ep{i // 4}" for i in range(12)],
                         steps=list(range(12)), metas=[{"i": i} for i in range(12)])  # fmt: skip
         assert out.ids == list(range(1, 13)) and out.evicted == [1, 2]
 

@@ -20,9 +20,8 @@ from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.remote.webelement import WebElement
 from selenium.webdriver.support.ui import WebDriverWait
 
-from scorecard.client import MemoryClient, Scene
-
 from conftest import ServerProcess
+from scorecard.client import MemoryClient, Scene
 
 CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 KEYS = {"admin": "admin-secret-key", "curator": "curator-secret-key", "agent": "agent-secret-key"}
@@ -104,7 +103,8 @@ def sign_in(driver: webdriver.Chrome, server: ServerProcess, role: str) -> None:
     driver.get(f"{server.url}/ui/")
     driver.execute_script("sessionStorage.clear()")
     driver.get(f"{server.url}/ui/")
-    key = wait_for(driver, lambda d: d.find_element(By.ID, "key") if d.find_element(By.ID, "key").is_displayed() else None)
+    key = wait_for(driver, lambda d: d.find_element(By.ID, "key") if d.find_element(By.ID, "key").is_displayed()
+                   else None)
     key.send_keys(KEYS[role])
     driver.find_element(By.CSS_SELECTOR, "#login-form button").click()
     wait_for(driver, lambda d: d.find_element(By.ID, "who-role").text == role)
@@ -169,7 +169,8 @@ def test_curator_signs_in_filters_and_sees_the_scene_of_an_entry(driver, console
     people = svg.find_elements(By.CSS_SELECTOR, "circle.scene-person")
     assert len(people) == len(scene["people"])
     for circle, person in zip(people, scene["people"]):
-        assert floats(circle, "cx", "cy", "r") == pytest.approx((-person["y"], -person["x"], person["radius"]), abs=1e-3)
+        assert floats(circle, "cx", "cy", "r") == pytest.approx((-person["y"], -person["x"], person["radius"]),
+                                                                abs=1e-3)
     arrows = svg.find_elements(By.CSS_SELECTOR, "line.scene-velocity")
     for arrow, person in zip(arrows, scene["people"]):
         end = (-(person["y"] + person["vy"]), -(person["x"] + person["vx"]))
@@ -265,11 +266,13 @@ def test_bulk_delete_needs_a_second_click(driver, console_server) -> None:
 
 def test_an_agent_key_sees_what_it_cannot_do_and_the_server_refuses(driver, console_server) -> None:
     sign_in(driver, console_server, "agent")
-    notice = wait_for(driver, lambda d: d.find_element(By.ID, "notice") if d.find_element(By.ID, "notice").is_displayed() else None)
+    notice = wait_for(driver, lambda d: d.find_element(By.ID, "notice")
+                      if d.find_element(By.ID, "notice").is_displayed() else None)
     assert "cannot view entries, relabel, delete" in notice.text and "curator" in notice.text
     assert not rows(driver)
     assert driver.find_element(By.ID, "bulk-relabel").get_attribute("disabled") is not None
-    assert "60 of 1000" in driver.find_element(By.ID, "stats").text or "of 1000" in driver.find_element(By.ID, "stats").text
+    stats = driver.find_element(By.ID, "stats").text
+    assert "60 of 1000" in stats or "of 1000" in stats
     # The page only says so: the service itself refuses, whatever a client sends.
     headers = {"Authorization": f"Bearer {KEYS['agent']}"}
     r = httpx.patch(f"{console_server.url}/v1/buffers/{BUFFER}/entries/1", json={"q": -1, "reason": "x"},
@@ -290,7 +293,8 @@ def test_an_agent_key_sees_what_it_cannot_do_and_the_server_refuses(driver, cons
 def test_markup_in_an_entry_is_shown_as_text_and_never_runs(driver, console_server) -> None:
     with MemoryClient(console_server.url, api_key=KEYS["curator"]) as mem:
         target = max(e.id for e in mem.iter_entries(BUFFER))
-        mem.relabel(BUFFER, target, 0.0, reason='<img src="x" onerror="window.__xss = 3"><script>window.__xss = 4</script>')
+        mem.relabel(BUFFER, target, 0.0,
+                    reason='<img src="x" onerror="window.__xss = 3"><script>window.__xss = 4</script>')
     sign_in(driver, console_server, "curator")
     driver.find_element(By.ID, "goto-id").send_keys(str(target), Keys.ENTER)
     wait_for(driver, lambda d: d.find_element(By.CSS_SELECTOR, "#detail h2").text.startswith(f"Entry #{target}"))

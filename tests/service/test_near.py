@@ -18,8 +18,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from scorecard.client import AsyncMemoryClient, InvalidInputError, MemoryClient
 from scorecard.service.engine import MemoryEngine, topk
@@ -325,7 +324,8 @@ def test_a_version_1_data_directory_migrates_and_keeps_its_entries(tmp_path: Pat
         assert mem.query("legacy", [1, 0, 0, 0], k=2, near=[2, 3], radius=0.5).ids.tolist() == [new.ids]
     with sqlite3.connect(data / DB_FILENAME) as conn:
         assert conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone() == (str(SCHEMA_VERSION),)
-        assert conn.execute("SELECT pos_x, pos_y FROM entries ORDER BY id").fetchall() == [(None, None)] * 3 + [(2.0, 3.0)]
+        positions = conn.execute("SELECT pos_x, pos_y FROM entries ORDER BY id").fetchall()
+        assert positions == [(None, None)] * 3 + [(2.0, 3.0)]
     conn.close()
     with MemoryClient(f"embedded:{data}") as mem:  # and it opens again as it is now
         assert mem.get_entry("legacy", 4).position == [2.0, 3.0] and mem.get_buffer("legacy").size == 4

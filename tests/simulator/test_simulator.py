@@ -13,14 +13,25 @@ from gymnasium.utils.env_checker import check_env
 import scorecard.simulator as sim
 import scorecard.simulator.kernels  # noqa: F401
 from scorecard.simulator.config import SimConfig
-from scorecard.simulator.episodes import (Episode, generate_set, get_episode_set, load_episodes,
-                                          save_episodes)
+from scorecard.simulator.episodes import Episode, generate_set, get_episode_set, load_episodes, save_episodes
 from scorecard.simulator.geodesic import dijkstra_distance, distance_field, path_length
 from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import FAMILIES, generate_map
-from scorecard.simulator.metrics import (EpisodeRecord, aggregate, fastest_time, format_by_outcome,
-                                         format_outcomes, format_paired, outcomes, paired_by_outcome,
-                                         paired_difference, paired_difference_of_runs, sct, spl, wilson)
+from scorecard.simulator.metrics import (
+    EpisodeRecord,
+    aggregate,
+    fastest_time,
+    format_by_outcome,
+    format_outcomes,
+    format_paired,
+    outcomes,
+    paired_by_outcome,
+    paired_difference,
+    paired_difference_of_runs,
+    sct,
+    spl,
+    wilson,
+)
 from scorecard.simulator.robot import ACTIONS, STOP, WAIT, second_order_step
 from scorecard.simulator.trajectories import EXAMPLE_FILE, load_trajectories
 from scorecard.simulator.world import BatchedWorld, wrap_angle
@@ -447,7 +458,8 @@ def test_kernels_match_numpy() -> None:
     w = env.world
     cr = w.crowd
     cr._refresh_neighbours()
-    state = {k: getattr(cr, k).copy() for k in ("pos", "vel", "v_pref", "v_max", "mode", "waypoint", "err_angle", "idle_timer")}
+    state = {k: getattr(cr, k).copy()
+             for k in ("pos", "vel", "v_pref", "v_max", "mode", "waypoint", "err_angle", "idle_timer")}
     res = {}
     for use in (True, False):
         for k, v in state.items():
@@ -510,8 +522,8 @@ def test_cli_episodes_and_baselines(tmp_path) -> None:
     eps, _ = load_episodes(tmp_path / "nocrowd_3_s0.json")
     assert len(eps) == 3
 
-    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "nocrowd", "--n", "2", "--policies", "field_follower",
-                                 "--out", str(tmp_path / "b.json")])
+    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "nocrowd", "--n", "2",
+                                 "--policies", "field_follower", "--out", str(tmp_path / "b.json")])
     assert r.exit_code == 0, r.output
     assert list(json.loads((tmp_path / "b.json").read_text())) == ["field_follower@nocrowd"]
     r = CliRunner().invoke(app, ["sim", "baselines", "--n", "2", "--policies", "follower,teleport"])

@@ -10,8 +10,15 @@ import yaml
 
 import scorecard.simulator as sim
 from scorecard.simulator.config import SimConfig, SiteConfig
-from scorecard.simulator.episodes import (SITE_ROBOTS, SITE_ROUNDS, Episode, by_map_rounds, deployments,
-                                          episode_map, get_episode_set)
+from scorecard.simulator.episodes import (
+    SITE_ROBOTS,
+    SITE_ROUNDS,
+    Episode,
+    by_map_rounds,
+    deployments,
+    episode_map,
+    get_episode_set,
+)
 from scorecard.simulator.lidar import scan
 from scorecard.simulator.maps import signed_distance
 from scorecard.simulator.site import cached_site_map

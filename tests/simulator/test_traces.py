@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from sim_traces import REFERENCE, record_traces
 
 

@@ -1,9 +1,8 @@
 import torch
+from test_encoders import _obs
 
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import AgentConfig
-
-from test_encoders import _obs
 
 
 def _step_loop(agent, obs, h0, starts, extra=None):

@@ -23,14 +23,14 @@ from pathlib import Path
 import pytest
 import ray
 import torch
+from memory_checkpoints import tiny_memory_checkpoint
 from typer.testing import CliRunner
 
+from scorecard.cli.main import app
 from scorecard.client import MemoryClient
-from scorecard.client.local import free_loopback_port as free_port
-from scorecard.client.local import local_service
+from scorecard.client.local import free_loopback_port as free_port, local_service
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.checkpoint import save_checkpoint
-from scorecard.cli.main import app
 from scorecard.trainer.cluster import connect
 from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
 from scorecard.trainer.config import TrainConfig
@@ -40,8 +40,6 @@ from scorecard.trainer.ray_collector import RayCollector
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import train
-from memory_checkpoints import tiny_memory_checkpoint
-
 
 SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}

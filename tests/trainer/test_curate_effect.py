@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from memory_checkpoints import tiny_memory_checkpoint
 from typer.testing import CliRunner
 
-from scorecard.client import MemoryClient
 from scorecard.cli.training import app
-from memory_checkpoints import tiny_memory_checkpoint
+from scorecard.client import MemoryClient
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = ROOT / "models" / "memory-probe" / "model.pt"

@@ -44,8 +44,9 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     res = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "id", "--n", "4", "--num-envs", "2",
                                        "--policies", "follower", "--records-dir", str(tmp_path / "rec")])
     assert res.exit_code == 0, res.output
-    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
-                                   "--metric", "success", "--metric", "human_collisions"])
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"),
+                                   str(tmp_path / "rec" / "follower.json"), "--metric", "success",
+                                   "--metric", "human_collisions"])
     assert res.exit_code == 0, res.output
     follower = json.loads((tmp_path / "rec" / "follower.json").read_text())["records"]
     mine = sum(r["human_collisions"] for r in data["records"]) / 4
@@ -59,20 +60,23 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     res = CliRunner().invoke(app, ["compare", str(moved / "id.json"), str(tmp_path / "rec" / "follower.json"),
                                    "--metric", "success"])
     assert res.exit_code == 0 and "| metric | n | stage9 | follower |" in res.output, res.output
-    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
-                                   "--metric", "success", "--names", "agent, scripted", "--by-outcome"])
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"),
+                                   str(tmp_path / "rec" / "follower.json"), "--metric", "success",
+                                   "--names", "agent, scripted", "--by-outcome"])
     assert res.exit_code == 0 and "| metric | n | agent | scripted |" in res.output, res.output
     assert "| success: episodes where | n | agent | scripted |" in res.output
     # --also averages FIRST over runs (here the same run twice: the same means), not with --by-outcome.
-    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
-                                   "--metric", "human_collisions", "--also", str(tmp_path / "eval" / "id.json")])
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"),
+                                   str(tmp_path / "rec" / "follower.json"), "--metric", "human_collisions",
+                                   "--also", str(tmp_path / "eval" / "id.json")])
     assert res.exit_code == 0 and f"| {ckpt.parent.name} (mean of 2 runs) | follower |" in res.output, res.output
     assert f"| human_collisions | 4 | {mine:.2f} | {theirs:.2f} | {mine - theirs:+.2f}" in res.output
-    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
-                                   "--also", str(tmp_path / "eval" / "id.json"), "--by-outcome"])
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"),
+                                   str(tmp_path / "rec" / "follower.json"), "--also",
+                                   str(tmp_path / "eval" / "id.json"), "--by-outcome"])
     assert res.exit_code == 2 and "Invalid value for --by-outcome" in res.output
-    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "rec" / "follower.json"),
-                                   "--names", "agent"])
+    res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"),
+                                   str(tmp_path / "rec" / "follower.json"), "--names", "agent"])
     assert res.exit_code == 2 and "two comma-separated names" in res.output
     res = CliRunner().invoke(app, ["compare", str(tmp_path / "eval" / "id.json"), str(tmp_path / "model.pt")])
     assert res.exit_code == 2 and "Invalid value for SECOND" in res.output

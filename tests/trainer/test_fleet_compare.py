@@ -3,10 +3,10 @@ episodes, against a real memory service on loopback (a tiny untrained agent, sho
 
 import json
 
+from memory_checkpoints import tiny_memory_checkpoint
 from typer.testing import CliRunner
 
 from scorecard.cli.training import app
-from memory_checkpoints import tiny_memory_checkpoint
 
 
 def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):

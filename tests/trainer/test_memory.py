@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from memory_checkpoints import tiny_memory_checkpoint
+from test_encoders import _obs
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
@@ -20,8 +22,6 @@ from scorecard.trainer.memory.runtime import TrainingMemory, retrieve_pooled
 from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_fraction
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-from test_encoders import _obs
-from memory_checkpoints import tiny_memory_checkpoint
 
 SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
 SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agents never STOP

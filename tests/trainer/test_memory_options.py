@@ -6,18 +6,17 @@ import math
 import numpy as np
 import pytest
 import torch
+from test_encoders import _obs
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import AgentConfig, MemoryConfig, TrainConfig
 from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.memory.gradients import MemoryGradClip
-from scorecard.trainer.memory.runtime import (TrainingMemory, entries_from_retrieval,
-                                              retrieve_pooled)
+from scorecard.trainer.memory.runtime import entries_from_retrieval, retrieve_pooled
 from scorecard.trainer.memory.usage import alpha_stats, decision_usage
 from scorecard.trainer.ppo import clip_global
 from scorecard.trainer.train import param_groups
-from test_encoders import _obs
 
 SMALL = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
 

@@ -3,9 +3,8 @@ import torch
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import AgentConfig
 from scorecard.trainer.envs import obs_layout
-from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-
 from scorecard.trainer.fake_env import make_fake_vector_env
+from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 
 
 def test_rollout_keeps_hidden_states_and_bootstraps_truncation():

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from test_memory import _agent
 
 from scorecard.client import MemoryClient, Scene
 from scorecard.trainer.memory.runtime import TrainingMemory
 from scorecard.trainer.memory.scene import TrainingScenes, default_layout, scene_from_observation
 from scorecard.trainer.rollout import RolloutStorage
-from test_memory import _agent
 
 
 def _robot_frame(points: np.ndarray, pos: np.ndarray, theta: float) -> np.ndarray:
@@ -125,13 +125,13 @@ def test_stored_training_entries_carry_their_scene():
 
 def _short_episode_checkpoint(tmp_path, max_steps: int):
     """A small untrained memory agent whose episodes time out after `max_steps`."""
+    from test_memory import SMALL
+
     from scorecard.simulator import make_vector_env
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.checkpoint import save_checkpoint
     from scorecard.trainer.config import TrainConfig
     from scorecard.trainer.envs import obs_dims
-
-    from test_memory import SMALL
 
     cfg = TrainConfig.model_validate({"agent": SMALL, "env": {"sim": {"max_steps": max_steps}},
                                       "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
@@ -164,4 +164,5 @@ def test_online_entries_carry_the_scene_of_their_episode(tmp_path):
         assert scene.outcome.q == pytest.approx(e.q) and scene.outcome.value is not None
         assert scene.lidar is not None and len(scene.lidar.ranges) == 72
     ends = [e for e in entries if e.step == 29]  # time-outs at max_steps = 30
-    assert ends and all(e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision") for e in ends)
+    assert ends and all(e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision")
+                        for e in ends)

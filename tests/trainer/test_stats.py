@@ -8,8 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from scorecard.trainer.stats import (difference_matrix, format_seed_level, seed_level_difference,
-                                     stratified_interval)
+from scorecard.trainer.stats import difference_matrix, format_seed_level, seed_level_difference, stratified_interval
 
 
 @dataclass
@@ -106,9 +105,9 @@ def test_reproduce_tables_of_several_seeds_add_the_seed_level_comparison():
     import json
     from pathlib import Path
 
+    from scorecard.simulator.metrics import paired_difference
     from scorecard.trainer.evaluate import episode_records
     from scorecard.trainer.reproduce import TABLES, paired_text
-    from scorecard.simulator.metrics import paired_difference
 
     root = Path(__file__).resolve().parents[2] / "results" / "memory_signal" / "records" / "table2"
     table = next(t for t in TABLES if t.name == "table2")

@@ -1,12 +1,11 @@
 import numpy as np
 import torch
+from test_encoders import _obs
 
 from scorecard.trainer.checkpoint import load_agent, load_checkpoint
 from scorecard.trainer.config import TrainConfig
-from scorecard.trainer.train import load_pretrained, train
-
 from scorecard.trainer.fake_env import make_fake_vector_env
-from test_encoders import _obs
+from scorecard.trainer.train import load_pretrained, train
 
 SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 

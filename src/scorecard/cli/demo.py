@@ -109,7 +109,8 @@ def _exercise(mem: MemoryClient, episodes: int, checkpoint: Path, console: Conso
         start = time.perf_counter()
         stored = fill_from_episodes(mem, DEMO_BUFFER, checkpoint, episodes)
         console.print(f"played {episodes} episodes of {checkpoint.parent} (ood set, {len(stored)} robots) in "
-                      f"{time.perf_counter() - start:.1f} s; stored {sum(stored.values())} scorecards with their scenes")
+                      f"{time.perf_counter() - start:.1f} s; stored {sum(stored.values())} scorecards with their "
+                      "scenes")
         sample = mem.list_entries(DEMO_BUFFER, limit=8).entries
         if not sample:
             console.print("no scorecards were stored")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Optional
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -18,8 +18,8 @@ if TYPE_CHECKING:
 
 app = typer.Typer(help="Inspect and curate scorecard buffers (service or embedded).", no_args_is_help=True)
 Address = Annotated[str, typer.Option("--memory", "-m", envvar="SCORECARD_MEMORY",
-                                      help="Memory address: http://host:port, embedded:PATH or memory://.")]  # fmt: skip
-ApiKey = Annotated[Optional[str], typer.Option(envvar="SCORECARD_API_KEY", help="API key.")]
+                                      help="Memory address: http://host:port, embedded:PATH or memory://.")]
+ApiKey = Annotated[str | None, typer.Option(envvar="SCORECARD_API_KEY", help="API key.")]
 BufferName = Annotated[str, typer.Argument(help="Name of the buffer.")]
 
 
@@ -70,7 +70,7 @@ def export(buffer: BufferName, out: Annotated[Path, typer.Argument(help="Snapsho
 @app.command("import")
 def import_(
     snapshot: Annotated[Path, typer.Argument(help="Snapshot file (from `scorecard memory export`).")],
-    name: Annotated[Optional[str], typer.Option(help="Import under this name.")] = None,
+    name: Annotated[str | None, typer.Option(help="Import under this name.")] = None,
     replace: Annotated[bool, typer.Option(help="Overwrite a buffer of that name.")] = False,
     memory: Address = "http://127.0.0.1:8750",
     api_key: ApiKey = None,

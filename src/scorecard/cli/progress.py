@@ -19,8 +19,14 @@ ProgressFlag = typer.Option(True, "--progress/--no-progress", help="Live progres
 def episode_bar(label: str, total: int, enabled: bool = True) -> Iterator[Callable[[Any], None]]:
     """A bar counting finished episodes; yields the callback to hand on as `on_episode`."""
     from rich.console import Console
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     console = Console(stderr=True)
     with Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -7,7 +7,7 @@ so that `scorecard serve --help` stays fast.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Optional
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -21,16 +21,16 @@ app = typer.Typer(help="The memory service.")
 
 @app.command()
 def serve(
-    host: Annotated[Optional[str], typer.Option(help="Address to bind; beyond loopback needs API keys.",
+    host: Annotated[str | None, typer.Option(help="Address to bind; beyond loopback needs API keys.",
                                                 show_default="127.0.0.1")] = None,
-    port: Annotated[Optional[int], typer.Option(help="TCP port.", show_default=str(DEFAULT_PORT))] = None,
-    data_dir: Annotated[Optional[Path], typer.Option(help="SQLite store directory.", show_default="data")] = None,
+    port: Annotated[int | None, typer.Option(help="TCP port.", show_default=str(DEFAULT_PORT))] = None,
+    data_dir: Annotated[Path | None, typer.Option(help="SQLite store directory.", show_default="data")] = None,
     in_memory: Annotated[bool, typer.Option("--in-memory", help="Keep nothing on disk.")] = False,
-    keys_file: Annotated[Optional[Path], typer.Option(help="YAML file of API keys with roles.")] = None,
+    keys_file: Annotated[Path | None, typer.Option(help="YAML file of API keys with roles.")] = None,
     insecure: Annotated[bool, typer.Option("--insecure", help="Allow a non-loopback bind without keys.")] = False,
-    durability: Annotated[Optional[str], typer.Option(help="SQLite sync: full (fsync each commit), normal, off.",
+    durability: Annotated[str | None, typer.Option(help="SQLite sync: full (fsync each commit), normal, off.",
                                                       show_default="full")] = None,
-    log_level: Annotated[Optional[str], typer.Option(help="Log level.", show_default="info")] = None,
+    log_level: Annotated[str | None, typer.Option(help="Log level.", show_default="info")] = None,
     access_log: Annotated[bool, typer.Option("--access-log", help="Log every request.")] = False,
 ) -> None:
     """Run the memory service (FastAPI under uvicorn). Each flag falls back to its SCORECARD_*

@@ -160,7 +160,6 @@ def outcomes(
 ) -> None:
     """How the episodes of evaluation results ended: success, STOP away from the goal, time-out."""
     from scorecard.simulator.metrics import format_outcomes
-
     from scorecard.trainer.evaluate import count_outcomes
 
     for path in results:
@@ -186,9 +185,13 @@ def compare(
     """Two policies on the same episodes, paired: FIRST - SECOND per episode with a 95% t interval,
     and FIRST / SECOND of the means with a bootstrap 95% interval. Takes `scorecard eval` output or
     `scorecard sim baselines --records-dir` files."""
-    from scorecard.simulator.metrics import (PAIRED, format_by_outcome, format_paired, paired_by_outcome,
-                                             paired_difference_of_runs)
-
+    from scorecard.simulator.metrics import (
+        PAIRED,
+        format_by_outcome,
+        format_paired,
+        paired_by_outcome,
+        paired_difference_of_runs,
+    )
     from scorecard.trainer.evaluate import episode_records
 
     if also and by_outcome:

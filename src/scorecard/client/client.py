@@ -351,7 +351,8 @@ class AsyncMemoryClient(_Base):
         return await self._backend.store(name, _columns_from_entries(entries), idempotency_key or uuid.uuid4().hex)
 
     async def query(self, name: str, queries: Any, k: int = 5, tau: float = 1.0, *, include_keys: bool = False,
-                    include_states: bool = False, near: Any = None, radius: float | None = None) -> Retrieval:  # fmt: skip
+                    include_states: bool = False, near: Any = None,
+                    radius: float | None = None) -> Retrieval:  # fmt: skip
         matrix = _query_matrix(queries)
         return await self._backend.query(name, matrix, k, tau, include_keys, include_states,
                                          _near(near, radius, matrix.shape[0]))  # fmt: skip

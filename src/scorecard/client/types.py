@@ -144,5 +144,5 @@ def _matrix(value: Any, dtype: type, name: str, rows: int | None = None) -> np.n
 
 
 __all__ = [
-    "BufferConfig", "BufferStats", "Entry", "EntryPage", "RekeyResponse", "Retrieval", "StoreResponse",
+    "BufferConfig", "BufferStats", "Entry", "EntryPage", "RekeyResponse", "Retrieval", "Scene", "StoreResponse",
 ]  # fmt: skip

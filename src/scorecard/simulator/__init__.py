@@ -5,8 +5,16 @@ from gymnasium.envs.registration import register, registry
 
 from .config import CrowdConfig, SimConfig, SiteConfig
 from .env import ENV_ID, CrowdNavEnv, make_env
-from .episodes import (Deployment, Episode, by_map_rounds, deployments, generate_set, get_episode_set, load_episodes,
-                       save_episodes)
+from .episodes import (
+    Deployment,
+    Episode,
+    by_map_rounds,
+    deployments,
+    generate_set,
+    get_episode_set,
+    load_episodes,
+    save_episodes,
+)
 from .metrics import EpisodeRecord, aggregate
 from .vector_env import CrowdNavVectorEnv, make_vector_env, run_episodes
 

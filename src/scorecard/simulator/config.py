@@ -48,7 +48,7 @@ class SiteConfig(BaseModel):
     glass_panes: int = Field(2, ge=0, description="panes per map (fewer where no place fits)")
 
     @model_validator(mode="after")
-    def _check(self) -> "SiteConfig":
+    def _check(self) -> SiteConfig:
         if self.n_active > self.n_doors:
             raise ValueError("site.n_active must not exceed site.n_doors")
         return self
@@ -145,7 +145,7 @@ class SimConfig(BaseModel):
     site: SiteConfig = Field(default_factory=SiteConfig)
 
     @model_validator(mode="after")
-    def _check(self) -> "SimConfig":
+    def _check(self) -> SimConfig:
         if self.map_size[0] > self.map_size[1] or self.map_size[0] < 4.0:
             raise ValueError("map_size must be an increasing range with sides >= 4 m")
         if self.geodesic_range[0] >= self.geodesic_range[1]:
@@ -174,7 +174,7 @@ class SimConfig(BaseModel):
         return self.model_dump(mode="json")
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "SimConfig":
+    def from_dict(cls, data: dict[str, Any]) -> SimConfig:
         return cls.model_validate(data)
 
     def to_yaml(self, path: str | Path | None = None) -> str:
@@ -184,14 +184,14 @@ class SimConfig(BaseModel):
         return text
 
     @classmethod
-    def from_yaml(cls, source: str | Path) -> "SimConfig":
+    def from_yaml(cls, source: str | Path) -> SimConfig:
         """Load from a YAML file path or a YAML string."""
         text = str(source)
         if isinstance(source, Path) or ("\n" not in text and len(text) < 1024 and Path(text).is_file()):
             text = Path(source).read_text()
         return cls.from_dict(yaml.safe_load(text) or {})
 
-    def with_overrides(self, **overrides: Any) -> "SimConfig":
+    def with_overrides(self, **overrides: Any) -> SimConfig:
         """Copy with top-level overrides; `crowd` and `site` may be dicts merged into the current ones."""
         data = self.to_dict()
         for key, value in overrides.items():

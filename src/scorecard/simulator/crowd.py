@@ -10,8 +10,9 @@ idling, wild, replay, ...) are named samplers of per-person parameters and modes
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import skfmm
@@ -355,7 +356,7 @@ class CrowdBatch:
             return dist, np.argpartition(dist, k - 1, axis=1)[:, :k]
         return dist, np.broadcast_to(np.arange(self.P), (self.W, self.P)).copy()
 
-    def fork(self) -> "CrowdBatch":
+    def fork(self) -> CrowdBatch:
         """An independent copy to look ahead with: advancing it leaves this crowd untouched.
 
         The crowd ignores the robot, so a fork advanced n decisions shows exactly where people
@@ -495,7 +496,8 @@ class CrowdBatch:
         p, present = traj.at(t0 + self.time[i])
         old = self.pos[i, :n].copy()
         self.pos[i, :n] = np.where(present[:, None], p, PARK)
-        self.vel[i, :n] = np.where(present[:, None] & self.active[i, :n, None], (self.pos[i, :n] - old) / dt, 0) if dt else 0
+        self.vel[i, :n] = (np.where(present[:, None] & self.active[i, :n, None], (self.pos[i, :n] - old) / dt, 0)
+                           if dt else 0)
         self.active[i, :n] = present
 
     # -- dynamics --------------------------------------------------------------------------
@@ -508,7 +510,8 @@ class CrowdBatch:
             ok = np.empty((self.W, P, n), np.bool_)
             kernels.neighbours_kernel(self.pos, self.active, n, nbr, ok)
         else:
-            d = (self.pos[:, :, None, 0] - self.pos[:, None, :, 0]) ** 2 + (self.pos[:, :, None, 1] - self.pos[:, None, :, 1]) ** 2
+            d = ((self.pos[:, :, None, 0] - self.pos[:, None, :, 0]) ** 2
+                 + (self.pos[:, :, None, 1] - self.pos[:, None, :, 1]) ** 2)
             valid = self.active[:, :, None] & self.active[:, None, :]
             valid &= ~np.eye(P, dtype=bool)[None]
             d = np.where(valid, d, np.inf)

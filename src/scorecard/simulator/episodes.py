@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, Field, SerializerFunctionWrapHandler, model_serializer
@@ -76,7 +77,7 @@ class Episode(BaseModel):
 # Maps and goal fields for an episode (cached: both are pure functions of their keys)
 # ---------------------------------------------------------------------------------------------
 
-_FIELDS: "OrderedDict[tuple, GeodesicField]" = OrderedDict()
+_FIELDS: OrderedDict[tuple, GeodesicField] = OrderedDict()
 _FIELD_CACHE = 256
 
 
@@ -294,7 +295,8 @@ def sample_episode(
     m = _map(family, map_seed, tuple(cfg.map_size), cfg, site)
     start, goal, geo = sample_start_goal(m, cfg, rng)
     if density is None:
-        density = cc.density if cc.density is not None else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min)))
+        density = (cc.density if cc.density is not None
+                   else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min))))
     return Episode(
         episode_id=episode_id, scenario=scenario, map_family=family, map_seed=map_seed,
         map_size=tuple(cfg.map_size), start=start, goal=goal, geodesic_distance=geo,

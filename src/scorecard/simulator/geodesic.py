@@ -64,7 +64,7 @@ def distance_field(navigable: np.ndarray, goal: np.ndarray, resolution: float) -
 # goal itself: every goal in a map's main component shares one distance transform. Kept per
 # read-only navigable mask (the per-map cached ones; the mask is held to keep its id unique).
 _Extension = tuple[np.ndarray, np.ndarray, np.ndarray]
-_EXTENSIONS: "OrderedDict[int, tuple[np.ndarray, list[tuple[np.ndarray, _Extension]]]]" = OrderedDict()
+_EXTENSIONS: OrderedDict[int, tuple[np.ndarray, list[tuple[np.ndarray, _Extension]]]] = OrderedDict()
 _KEPT_EXTENSIONS = 64
 _EXTENSIONS_PER_MASK = 2
 
@@ -179,7 +179,7 @@ def _descent(d: np.ndarray, r: int, c: int, stop: float, max_cells: int) -> list
 
 # Navigable masks grown by one cell, by the mask they grow: the masks are cached per map, so
 # every T* path on a map shares one dilation. The mask itself is held to keep its id unique.
-_GRAZING: "OrderedDict[int, tuple[np.ndarray, np.ndarray]]" = OrderedDict()
+_GRAZING: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
 
 def _grazing(nav: np.ndarray) -> np.ndarray:

@@ -12,8 +12,9 @@ second-order dynamics; SCT values are only comparable under the same T* definiti
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class EpisodeRecord:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "EpisodeRecord":
+    def from_dict(cls, d: dict[str, Any]) -> EpisodeRecord:
         return cls(**d)
 
 
@@ -283,7 +284,8 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
         cells = []
         for key, _, scale in cols:
             m, (lo, hi) = agg[key]["mean"], agg[key]["ci95"]
-            cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100 else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
+            cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100
+                         else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
         lines.append(f"| {name} | {agg['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -18,7 +18,7 @@ construction, so the batched buffer order stays fixed.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Hashable
+from collections.abc import Hashable
 
 import numpy as np
 import pymunk
@@ -64,7 +64,7 @@ class PhysicsSpace:
             self.controls.append(ctrl)
         for i in range(num_worlds):
             row = []
-            for k in range(proxies):
+            for _ in range(proxies):
                 b = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
                 b.position = tuple(self.offset[i] + PROXY_PARK)
                 s = pymunk.Circle(b, 0.25)
@@ -141,7 +141,8 @@ class PhysicsSpace:
         sb = self.space.static_body
         shapes: list[pymunk.Shape] = []
         for x0, y0, x1, y1 in boxes:
-            shapes.append(pymunk.Poly(sb, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1), (ox + x0, oy + y1)]))
+            shapes.append(pymunk.Poly(sb, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1),
+                                           (ox + x0, oy + y1)]))
         for cx, cy, r in circles:
             shapes.append(pymunk.Circle(sb, float(r), (ox + cx, oy + cy)))
         for s in shapes:

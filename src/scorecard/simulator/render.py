@@ -13,12 +13,12 @@ if TYPE_CHECKING:
     from .world import BatchedWorld
 
 
-def render_world(world: "BatchedWorld", i: int = 0, trail: np.ndarray | None = None, size_px: int = 480) -> np.ndarray:
+def render_world(world: BatchedWorld, i: int = 0, trail: np.ndarray | None = None, size_px: int = 480) -> np.ndarray:
     import matplotlib
 
     matplotlib.use("Agg")
-    from matplotlib.figure import Figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Rectangle
 
     f = world.fields[i]

@@ -16,9 +16,9 @@ family, seed, size, grid, the robot radius) and the site settings that decide fa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 
@@ -341,7 +341,8 @@ class SiteState:
             crowd.waypoint[i, s[k]] = wd.first_exit + wd.exit_door[k]
             wd.since[k] = now
 
-    def _arrive(self, i: int, wd: _WorldDoors, crowd: CrowdBatch, dt: float, on_spawn: Callable[[int, int], None]) -> None:
+    def _arrive(self, i: int, wd: _WorldDoors, crowd: CrowdBatch, dt: float,
+                on_spawn: Callable[[int, int], None]) -> None:
         f, cfg, rng = wd.facts, wd.config, wd.rng
         lam = cfg.door_rate / 60.0 * dt
         wd.pending[f.active] += rng.poisson(lam, int(f.active.sum()))

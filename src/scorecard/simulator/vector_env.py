@@ -15,7 +15,8 @@ every episode has finished. See `run_episodes` for the evaluator's loop.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces

@@ -361,7 +361,8 @@ class BatchedWorld:
         site = self.site
         if site is not None:  # glass is a wall for the body: an environment contact of its own kind
             G = site.glass.shape[1]
-            sg = box_distance(traj[1:].reshape(-1, 2), np.repeat(site.glass[None], S, 0).reshape(S * W, G, 4)).reshape(S, W)
+            sg = box_distance(traj[1:].reshape(-1, 2),
+                              np.repeat(site.glass[None], S, 0).reshape(S * W, G, 4)).reshape(S, W)
             sd = np.minimum(sd, sg)
         squeezed = sd[-1] < r_robot - SQUEEZE
         if squeezed.any():  # pushed into a wall by a person: put the robot back where it started
@@ -512,7 +513,8 @@ class BatchedWorld:
         rel = self.goal[w] - pos
         gx, gy = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
         gd = np.hypot(gx, gy)
-        goal = np.stack([gd, np.where(gd > 1e-9, gx / np.maximum(gd, 1e-9), 1.0), np.where(gd > 1e-9, gy / np.maximum(gd, 1e-9), 0.0)], 1)
+        goal = np.stack([gd, np.where(gd > 1e-9, gx / np.maximum(gd, 1e-9), 1.0),
+                         np.where(gd > 1e-9, gy / np.maximum(gd, 1e-9), 0.0)], 1)
         if cfg.odom_noise_std == (0.0, 0.0):
             start = self.start[w]
             c0, s0 = np.cos(start[:, 2]), np.sin(start[:, 2])
@@ -609,12 +611,12 @@ class BatchedWorld:
         # Completion time: decisions before the STOP decision, each decision_dt long.
         steps = int(self.steps[i])
         time_s = (steps - 1 if stopped else steps) * cfg.decision_dt
-        l = float(self.geo_start[i])
+        geo_start = float(self.geo_start[i])
         return EpisodeRecord(
             episode_id=ep.episode_id if ep else "",
             scenario=ep.scenario if ep else "",
             success=bool(success),
-            spl=spl(bool(success), l, float(self.path_length[i])),
+            spl=spl(bool(success), geo_start, float(self.path_length[i])),
             sct=sct(bool(success), float(self.optimal_time[i]), time_s),
             human_collisions=int(self.human_collisions[i]),
             env_collisions=int(self.env_collisions[i]),
@@ -622,7 +624,7 @@ class BatchedWorld:
             time_s=float(time_s),
             steps=steps,
             min_person_distance=float(self.min_person[i]),
-            geodesic_start_distance=l,
+            geodesic_start_distance=geo_start,
             optimal_time_s=float(self.optimal_time[i]),
             final_geodesic_distance=float(self.geo_prev[i]),
             stopped=bool(stopped),

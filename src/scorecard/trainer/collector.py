@@ -21,8 +21,8 @@ import subprocess
 import sys
 import time
 import traceback
-from multiprocessing.connection import Connection
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
 import torch
@@ -30,8 +30,16 @@ import torch
 from .acting import StepFn, acting_fn
 from .agent import Agent
 from .config import TrainConfig
-from .envs import (EnvFactory, SimulatorFactory, Teacher, goal_progress, make_teacher, obs_dims,
-                   obs_layout, set_sim_threads)
+from .envs import (
+    EnvFactory,
+    SimulatorFactory,
+    Teacher,
+    goal_progress,
+    make_teacher,
+    obs_dims,
+    obs_layout,
+    set_sim_threads,
+)
 from .rollout import ExtraFn, RolloutState, RolloutStorage, collect_rollout
 from .teacher import ClearOfPeople, WhenLost
 

@@ -64,7 +64,7 @@ class PPOConfig(_Strict):
     hidden_history: int = Field(8, ge=1, description="hidden states kept across rollouts (h_{t-k})")
 
     @model_validator(mode="after")
-    def _divisible(self) -> "PPOConfig":
+    def _divisible(self) -> PPOConfig:
         if self.num_envs % self.num_minibatches:
             raise ValueError("num_envs must be divisible by num_minibatches")
         if self.bptt_len is not None and self.num_steps % self.bptt_len:
@@ -105,7 +105,7 @@ class EnvConfig(_Strict):
         "SimConfig.failed_stop_penalty_per_m")
 
     @model_validator(mode="after")
-    def _training_only_terms_stay_out_of_sim(self) -> "EnvConfig":
+    def _training_only_terms_stay_out_of_sim(self) -> EnvConfig:
         inside = sorted({"failed_stop_penalty", "failed_stop_penalty_per_m"} & set(self.sim))
         if inside:
             raise ValueError(f"set env.{inside[0]}, not env.sim.{inside[0]}: the penalty shapes "
@@ -160,7 +160,7 @@ class RunConfig(_Strict):
         return self.collector or ("pipeline" if self.pipeline else "inline")
 
     @model_validator(mode="after")
-    def _one_collector(self) -> "RunConfig":
+    def _one_collector(self) -> RunConfig:
         if self.pipeline and self.collector not in (None, "pipeline"):
             raise ValueError(f"run.pipeline is true but run.collector is {self.collector!r}: "
                              "set one of them")
@@ -268,7 +268,7 @@ class TeacherConfig(_Strict):
         "(None: every state): the teacher shows the way back, the reward decides the rest")
 
     @model_validator(mode="after")
-    def _floor_below_coef(self) -> "TeacherConfig":
+    def _floor_below_coef(self) -> TeacherConfig:
         if self.floor > self.coef:
             raise ValueError(f"teacher.floor ({self.floor}) must not exceed teacher.coef ({self.coef})")
         return self
@@ -290,7 +290,7 @@ class TrainConfig(_Strict):
     teacher: TeacherConfig = Field(default_factory=TeacherConfig)
 
     @model_validator(mode="after")
-    def _memory_input(self) -> "TrainConfig":
+    def _memory_input(self) -> TrainConfig:
         # The memory feature is the GRU's extra input: its size follows the memory config.
         if self.memory.enabled:
             extra = self.agent.extra_features
@@ -313,7 +313,7 @@ class TrainConfig(_Strict):
         return self
 
     @model_validator(mode="after")
-    def _worlds_per_worker(self) -> "TrainConfig":
+    def _worlds_per_worker(self) -> TrainConfig:
         if self.run.collector_kind == "ray" and self.ppo.num_envs % self.run.ray.workers:
             raise ValueError(f"ppo.num_envs={self.ppo.num_envs} does not split evenly over "
                              f"run.ray.workers={self.run.ray.workers}")

@@ -19,9 +19,22 @@ from .config import EnvConfig
 
 if TYPE_CHECKING:
     from scorecard.simulator.baselines import GeodesicFollower
-    from scorecard.simulator.episodes import SITE_ROBOTS, SITE_ROUNDS, SITE_SETS, by_map_rounds, deployments, get_episode_set
-    from scorecard.simulator.metrics import (EpisodeRecord, aggregate, format_columns, format_evaluation,
-                                             outcomes, records_from_dicts)
+    from scorecard.simulator.episodes import (
+        SITE_ROBOTS,
+        SITE_ROUNDS,
+        SITE_SETS,
+        by_map_rounds,
+        deployments,
+        get_episode_set,
+    )
+    from scorecard.simulator.metrics import (
+        EpisodeRecord,
+        aggregate,
+        format_columns,
+        format_evaluation,
+        outcomes,
+        records_from_dicts,
+    )
     from scorecard.simulator.render import render_world, write_animation
     from scorecard.simulator.vector_env import make_vector_env, run_episodes
 

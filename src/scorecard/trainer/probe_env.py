@@ -2,7 +2,8 @@
 the answer (the scorecard memory's end-to-end test and benchmark, `src/scorecard/trainer/memory/probe.py`).
 
 Every episode plays on one of `num_maps` maps, and the map is observable: each map has its own
-scan (a room of random walls) and goal bearing, and the observation shows nothing else. On each map one of `num_choices` actions pays,
+scan (a room of random walls) and goal bearing, and the observation shows nothing else. On each
+map one of `num_choices` actions pays,
 and which one is hidden: no observation shows it and nothing within an episode reveals it (the
 reward is not observed). Maps and answers are drawn from the probe instance and drawn afresh
 every `block_steps` steps, so weights can memorise neither: only scorecards stored from earlier
@@ -48,7 +49,7 @@ class ProbeConfig(BaseModel):
         "None keeps one set for the whole instance (evaluation)")
 
     @model_validator(mode="after")
-    def _enough_actions(self) -> "ProbeConfig":
+    def _enough_actions(self) -> ProbeConfig:
         if self.num_actions < self.num_choices:
             raise ValueError(f"num_actions ({self.num_actions}) must be at least num_choices "
                              f"({self.num_choices})")

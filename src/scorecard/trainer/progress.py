@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                           TimeElapsedColumn, TimeRemainingColumn)
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 
 class TrainProgress:
@@ -14,7 +13,7 @@ class TrainProgress:
             TimeRemainingColumn(), TextColumn("{task.fields[info]}"), disable=not enabled)
         self._task = self._progress.add_task("train", total=total, completed=start, info="")
 
-    def __enter__(self) -> "TrainProgress":
+    def __enter__(self) -> TrainProgress:
         self._progress.__enter__()
         return self
 

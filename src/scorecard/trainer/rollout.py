@@ -113,7 +113,7 @@ class RolloutState:
     episode_return: torch.Tensor = field(default_factory=lambda: torch.zeros(0))
 
     @classmethod
-    def initial(cls, obs: dict[str, np.ndarray], agent: Agent) -> "RolloutState":
+    def initial(cls, obs: dict[str, np.ndarray], agent: Agent) -> RolloutState:
         o = obs_to_torch(obs)
         b = next(iter(o.values())).shape[0]
         return cls(o, torch.ones(b, dtype=torch.bool), agent.initial_state(b),

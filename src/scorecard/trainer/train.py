@@ -19,8 +19,8 @@ from scorecard.client import MemoryClient
 
 from .agent import Agent
 from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
-from .config import TrainConfig
 from .collector import Collector, InlineCollector, PipelinedCollector, RolloutPlan, plan_at
+from .config import TrainConfig
 from .curriculum import Curriculum
 from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_sim_overrides
 from .gae import compute_gae
@@ -32,7 +32,6 @@ from .progress import TrainProgress
 from .rollout import RolloutStorage
 from .scalars import ScalarLogger
 from .teacher import TeacherLoss, agreement, combine, labelled_share
-
 
 TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
 RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
@@ -210,7 +209,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
 
 def make_collector(cfg: TrainConfig, factory: EnvFactory, plan: RolloutPlan, torch_seed: int
                    ) -> Collector:
-    """The collector `run.collector` names (src/scorecard/trainer/collector.py, src/scorecard/trainer/ray_collector.py)."""
+    """The collector `run.collector` names (src/scorecard/trainer/collector.py,
+    src/scorecard/trainer/ray_collector.py)."""
     kind = cfg.run.collector_kind
     if kind == "pipeline":
         return PipelinedCollector(cfg, factory, plan, torch_seed=torch_seed)

@@ -75,7 +75,8 @@ Admin = Annotated[Context, Depends(context("admin"))]
 
 
 @router.post("/buffers/{name}/query", response_model=QueryResponse, openapi_extra=_body_doc(QueryRequest),
-             tags=["query"], summary="Batched top-K cosine retrieval with softmax weights and pooled features")  # fmt: skip
+             tags=["query"],
+             summary="Batched top-K cosine retrieval with softmax weights and pooled features")  # fmt: skip
 async def query(request: Request, name: BufferName, ctx: Agent) -> Response:
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, QueryRequest, ctx.settings.max_body_bytes)
@@ -251,7 +252,8 @@ async def export_buffer(name: BufferName, ctx: Admin) -> Response:
 
 @router.post("/buffers/import", response_model=BufferStats, status_code=201, tags=["snapshots"],
              summary="Import a snapshot file",
-             openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {}}}})  # fmt: skip
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/octet-stream": {}}}})  # fmt: skip
 async def import_buffer(
     request: Request,
     ctx: Admin,

@@ -15,12 +15,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from pydantic import ValidationError
 
-from ..schemas import (INT64_MAX, LABEL_PATTERN, MAX_META_BYTES, MAX_STORE_BATCH, SCENE_VERSION,
-                       SCENE_VERSIONS, EntryColumns,
-                       EntryIn, Scene)
+from ..schemas import (
+    INT64_MAX,
+    LABEL_PATTERN,
+    MAX_META_BYTES,
+    MAX_STORE_BATCH,
+    SCENE_VERSION,
+    SCENE_VERSIONS,
+    EntryColumns,
+    EntryIn,
+    Scene,
+)
 from .errors import InvalidInput
 
 _LABEL = re.compile(LABEL_PATTERN)

@@ -131,12 +131,9 @@ def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, 
     from contextlib import nullcontext
 
     from scorecard.client.local import local_service
-    from ..envs import get_episode_set
-    from ..envs import paired_difference
-    from ..envs import STOP
 
     from ..checkpoint import git_revision, load_agent
-    from ..envs import sensor_layout, set_sim_threads, sim_config
+    from ..envs import STOP, get_episode_set, paired_difference, sensor_layout, set_sim_threads, sim_config
     from ..evaluate import episode_records, play_episodes, summarize
     from .deploy import MemoryPolicy, open_eval_buffer
     from .evaluate import trained_buffer_of

@@ -40,7 +40,6 @@ def learning_curve(records: list[dict[str, Any]], block: int) -> list[dict[str, 
 def paired_rows(arms: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
     """`a - b` per episode with a paired t 95% interval, for each pair of arms that both ran."""
     from ..envs import paired_difference
-
     from ..evaluate import episode_records
 
     out = {}
