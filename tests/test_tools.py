@@ -22,3 +22,7 @@ def test_import_contracts() -> None:
 
 def test_ruff() -> None:
     run_tool("ruff", "check", "--no-cache", "src", "tests", "benchmarks", "scripts")
+
+
+def test_mypy() -> None:
+    run_tool("mypy")

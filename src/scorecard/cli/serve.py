@@ -7,7 +7,7 @@ so that `scorecard serve --help` stays fast.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -63,7 +63,7 @@ def serve_settings(*, in_memory: bool = False, insecure: bool = False, access_lo
     defaults (pydantic-settings gives init arguments precedence, so absent flags are left out)."""
     from scorecard.service.config import Settings
 
-    given: dict[str, object] = {name: value for name, value in flags.items() if value is not None}
+    given: dict[str, Any] = {name: value for name, value in flags.items() if value is not None}
     if in_memory:
         given["data_dir"] = None
     given.update({name: True for name, on in (("insecure", insecure), ("access_log", access_log)) if on})

@@ -7,6 +7,7 @@ All take and return the same types, so the facade neither knows nor cares which 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol, TypedDict
 
 import numpy as np
@@ -28,7 +29,7 @@ class Columns(TypedDict):
     episode_ids: Any
     steps: list[int | None] | None
     states: Any  # (B, state_dim) array, one vector (or None) per row, or None
-    metas: list[dict[str, Any] | None] | None
+    metas: Sequence[dict[str, Any] | None] | None
     positions: Any  # (B, 2) float64 array, one [x, y] (or None) per row, or None
 
 

@@ -102,7 +102,7 @@ class EmbeddedBackend:
         return Retrieval(
             ids=r.ids, similarities=r.similarities, weights=r.weights, actions=r.actions, q=r.q,
             pooled_key=r.pooled_key, pooled_action_hist=r.pooled_action_hist, pooled_q=r.pooled_q,
-            keys=out.keys, states=out.states, found=r.found,
+            keys=out.keys, states=out.states, found=r.found,  # type: ignore[arg-type]  # None: k for every row
         )  # fmt: skip
 
     def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:

@@ -40,7 +40,7 @@ def _columns_payload(cols: Columns | dict[str, Any]) -> dict[str, Any]:
         payload["position"] = _position_rows(cols["positions"])
     for wire, name in (("advantage", "advantages"), ("source", "sources"), ("agent_id", "agent_ids"),
                        ("episode_id", "episode_ids"), ("step", "steps"), ("meta", "metas")):  # fmt: skip
-        value = cols.get(name)
+        value: Any = cols.get(name)
         if value is not None:
             payload[wire] = value if isinstance(value, str) else [
                 v.item() if isinstance(v, np.generic) else v for v in value]

@@ -126,8 +126,9 @@ def _entry_states(states: list[np.ndarray | None]) -> Any:
     columns carry); the rows as they are otherwise (the embedded engine takes them)."""
     if all(s is None for s in states):
         return None
-    if all(s is not None for s in states) and len({s.shape for s in states}) == 1:
-        return np.stack(states)
+    present = [s for s in states if s is not None]
+    if len(present) == len(states) and len({s.shape for s in present}) == 1:
+        return np.stack(present)
     return states
 
 

@@ -85,7 +85,7 @@ class Retrieval:
                 """(B, k, *tail) from the rows; tail None: one trailing axis of any size (states)."""
                 if k == 0:
                     return np.zeros((b, 0, *(tail if tail is not None else (0,))), dtype)
-                out = np.array([r[name] for r in rows], dtype)
+                out: np.ndarray = np.array([r[name] for r in rows], dtype)
                 ndim = 3 if tail is None else 2 + len(tail)
                 if out.ndim != ndim or out.shape[:2] != (b, k) or (tail and out.shape[2:] != tail):
                     raise ValueError(f"`{name}` has shape {out.shape}, expected (B, k) = {(b, k)} "
@@ -111,9 +111,9 @@ class Retrieval:
         b, dim, k = len(rows), pooled_key.shape[1], max(lengths)
 
         def column(name: str, dtype: type, fill: int = 0, tail: tuple[int, ...] = ()) -> np.ndarray:
-            out = np.full((b, k, *tail), fill, dtype)
+            out: np.ndarray = np.full((b, k, *tail), fill, dtype)
             for i, (row, n) in enumerate(zip(rows, lengths)):
-                value = np.asarray(row[name], dtype)
+                value: np.ndarray = np.asarray(row[name], dtype)
                 if n == 0 and value.size == 0:
                     continue
                 if value.shape != (n, *tail):
@@ -135,7 +135,7 @@ class Retrieval:
 
 
 def _matrix(value: Any, dtype: type, name: str, rows: int | None = None) -> np.ndarray:
-    out = np.asarray(value, dtype)
+    out: np.ndarray = np.asarray(value, dtype)
     if out.ndim != 2:
         raise ValueError(f"`{name}` is not a matrix (shape {out.shape})")
     if rows is not None and out.shape[0] != rows:

@@ -20,7 +20,7 @@ JSON = "application/json"
 
 _ARRAY_EXT = 1
 _F4, _I8 = np.dtype("<f4"), np.dtype("<i8")
-_DTYPE_BY_CODE = {ord("f"): _F4, ord("i"): _I8}
+_DTYPE_BY_CODE: dict[int, np.dtype] = {ord("f"): _F4, ord("i"): _I8}
 # Precompiled headers: a query answer carries hundreds of small arrays, so per-array overhead counts.
 _HEADERS = {ndim: struct.Struct(f"<cB{ndim}I") for ndim in range(0, 9)}
 

@@ -8,7 +8,7 @@ Everything here is plain pydantic: no FastAPI, so the client can import it cheap
 from __future__ import annotations
 
 import itertools
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
 
 import numpy as np
 from pydantic import (
@@ -81,7 +81,7 @@ def _as_float_array(ndim: int, dtype: type = np.float32, columns: int | None = N
         if isinstance(value, (list, tuple)) and not _numbers_only(value, ndim):
             raise ValueError("expected an array of numbers (not strings, booleans or nulls)")
         try:
-            array = np.asarray(value, dtype=dtype)
+            array: np.ndarray = np.asarray(value, dtype=dtype)
         except (TypeError, ValueError, OverflowError) as exc:
             if "inhomogeneous" in str(exc):
                 raise ValueError("rows have different lengths") from None
@@ -157,14 +157,22 @@ PositionRows = Annotated[
 ]
 """(B, 2) positions, one row per query."""
 
-QueryRows = _rows(_KEY, MAX_QUERY_BATCH)
-KeyRows = _rows(_KEY, MAX_STORE_BATCH)
-StateRows = _rows(_STATE, MAX_STORE_BATCH)
+if TYPE_CHECKING:  # what the validators below produce
+    QueryRows = np.ndarray
+    KeyRows = np.ndarray
+    StateRows = np.ndarray
+    EntryId = int
+    StateDim = int
+    Step = int
+else:
+    QueryRows = _rows(_KEY, MAX_QUERY_BATCH)
+    KeyRows = _rows(_KEY, MAX_STORE_BATCH)
+    StateRows = _rows(_STATE, MAX_STORE_BATCH)
 
-EntryId = _bounded_integer(-INT64_MAX - 1, INT64_MAX)
-"""An entry id (ids start at 1; any other int64 names no entry: 404)."""
-StateDim = _bounded_integer(1, MAX_DIM)
-Step = _bounded_integer(0, INT64_MAX)
+    EntryId = _bounded_integer(-INT64_MAX - 1, INT64_MAX)
+    """An entry id (ids start at 1; any other int64 names no entry: 404)."""
+    StateDim = _bounded_integer(1, MAX_DIM)
+    Step = _bounded_integer(0, INT64_MAX)
 
 BufferName = Annotated[str, Field(pattern=NAME_PATTERN, description="Letters, digits, '_', '.', '-'; 1-64 chars.")]
 Label = Annotated[str, Field(pattern=LABEL_PATTERN, max_length=MAX_LABEL_LENGTH)]
@@ -453,7 +461,7 @@ class WhoAmI(_Model):
 # its own sensors. Frame "robot": metres, x straight ahead, y to the left, angles in radians
 # counter-clockwise from x; the robot at (0, 0) heading 0 unless `robot` says otherwise.
 
-SCENE_VERSION = 2  # what this service writes and documents; it reads SCENE_VERSIONS
+SCENE_VERSION: Final = 2  # what this service writes and documents; it reads SCENE_VERSIONS
 SCENE_VERSIONS = (1, 2)
 MAX_SCENE_PEOPLE = 64
 MAX_SCENE_BEAMS = 1440

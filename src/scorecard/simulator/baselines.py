@@ -26,6 +26,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .episodes import episode_map
@@ -216,5 +218,6 @@ def ConstantVelocityLookahead() -> LookaheadAvoider:  # noqa: N802 (a baseline c
     return LookaheadAvoider(horizon=3, future="constant_velocity")
 
 
-BASELINES = {"follower": GeodesicFollower, "field_follower": FieldFollower, "lookahead": LookaheadAvoider,
-             "lookahead_cv": ConstantVelocityLookahead, "avoider": ReactiveAvoider}
+BASELINES: dict[str, Callable[[], GeodesicFollower]] = {
+    "follower": GeodesicFollower, "field_follower": FieldFollower, "lookahead": LookaheadAvoider,
+    "lookahead_cv": ConstantVelocityLookahead, "avoider": ReactiveAvoider}

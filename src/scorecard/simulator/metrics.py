@@ -12,7 +12,7 @@ second-order dynamics; SCT values are only comparable under the same T* definiti
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -155,7 +155,7 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     return paired_difference_of_runs([a], b, key, resamples, seed)
 
 
-def paired_difference_of_runs(runs: list[Iterable[EpisodeRecord]], b: Iterable[EpisodeRecord],
+def paired_difference_of_runs(runs: Sequence[Iterable[EpisodeRecord]], b: Iterable[EpisodeRecord],
                               key: str, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
     """`paired_difference` with the first policy's value per episode averaged over several runs
     of it (seeds of one recipe) on the same episodes: a recipe against a fixed policy. The

@@ -53,7 +53,7 @@ class CircularConv1d(nn.Conv1d):
 class ScanEncoder(nn.Module):
     """1D-CNN over the LiDAR ranges with circular padding: beam 0 and beam 71 are neighbours."""
 
-    def __init__(self, num_beams: int, channels: tuple[int, int, int], out: int, max_range: float):
+    def __init__(self, num_beams: int, channels: tuple[int, ...], out: int, max_range: float):
         super().__init__()
         self.max_range = max_range
         layers: list[nn.Module] = []

@@ -13,6 +13,7 @@ from typing import Any
 from fastapi import FastAPI, Request, Response
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, disable_created_metrics, generate_latest
+from pydantic import BaseModel
 
 from ..auth import Keyring
 from ..config import Settings
@@ -131,7 +132,7 @@ def _telemetry_option(enabled: bool) -> dict[str, Any]:
     return {"telemetry": {"tracing": False, "metrics": False, "logs": False, "operation_spans": False}}
 
 
-def _register_schemas(app: FastAPI, models: list[type]) -> None:
+def _register_schemas(app: FastAPI, models: list[type[BaseModel]]) -> None:
     original = app.openapi
 
     def openapi() -> dict:

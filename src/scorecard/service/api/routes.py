@@ -120,6 +120,7 @@ def _short_rows_payload(outcome: QueryOutcome, ids: list[list[int]], sims: list[
     """A `near` answer whose rows found fewer entries than others: each row's lists hold only what
     it found (the padding stays in the engine)."""
     r = outcome.result
+    assert r.found is not None  # a near answer counts each row's entries
     results = []
     for i, n in enumerate(r.found.tolist()):
         item: dict[str, Any] = {"ids": ids[i][:n], "similarities": sims[i][:n], "weights": weights[i][:n],

@@ -141,7 +141,7 @@ class Buffer:
                 (
                     ids[i], key_blobs[i], actions[i], q[i], batch.advantages[i],
                     batch.sources[i], batch.agent_ids[i], batch.episode_ids[i], batch.steps[i],
-                    None if batch.states[i] is None else to_blob(batch.states[i]), batch.metas[i], now,
+                    None if (state := batch.states[i]) is None else to_blob(state), batch.metas[i], now,
                     pos[i][0], pos[i][1],
                 )
                 for i in range(skip, n)

@@ -127,7 +127,7 @@ class MemoryEngine:
                 (
                     int(snap.ids[i]), to_blob(snap.keys[i]), int(snap.actions[i]), float(snap.q[i]),
                     snap.advantages[i], snap.sources[i], snap.agent_ids[i], snap.episode_ids[i], snap.steps[i],
-                    None if snap.states[i] is None else to_blob(snap.states[i]), snap.metas[i],
+                    None if (state := snap.states[i]) is None else to_blob(state), snap.metas[i],
                     float(snap.created_ats[i]), *positions[i],
                 )
                 for i in range(len(snap.ids))

@@ -95,7 +95,7 @@ class VectorIndex:
         overflow = self.size + incoming - self.capacity
         if overflow <= 0:
             return []
-        out = []
+        out: list[int] = []
         for entry_id in self._order:
             if len(out) == overflow:
                 break

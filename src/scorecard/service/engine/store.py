@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import IO, Any, Literal
 
 import numpy as np
 
@@ -83,7 +83,7 @@ class StoreLockedError(RuntimeError):
     """Another process has this data directory open."""
 
 
-def _lock_directory(directory: Path):  # noqa: ANN202 - a text file object
+def _lock_directory(directory: Path) -> IO[str]:
     """One process per data directory: two in-memory indexes over one file would diverge."""
     handle = open(directory / LOCK_FILENAME, "a+")
     try:
