@@ -251,7 +251,7 @@ def child_main(args: argparse.Namespace) -> None:
 
 def _import_shim(tree: Path, shim: Path) -> None:
     """A folder whose scorecard package maps onto `tree`'s source folders: src/scorecard/<part>,
-    or <part> at the top of a tree from before the src layout."""
+    or <part> at the top of the tree where a revision keeps it there."""
     pkg = shim / "scorecard"
     pkg.mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
