@@ -42,9 +42,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -249,13 +250,15 @@ def child_main(args: argparse.Namespace) -> None:
 
 
 def _import_shim(tree: Path, shim: Path) -> None:
-    """A folder whose scorecard package maps onto `tree`'s source folders (as pyproject does)."""
+    """A folder whose scorecard package maps onto `tree`'s source folders: src/scorecard/<part>,
+    or <part> at the top of the tree where a revision keeps it there."""
     pkg = shim / "scorecard"
     pkg.mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
+    source = tree / "src" / "scorecard" if (tree / "src" / "scorecard").is_dir() else tree
     for part in ("simulator", "service", "client", "trainer", "cli"):
-        if (tree / part).is_dir():
-            (pkg / part).symlink_to(tree / part, target_is_directory=True)
+        if (source / part).is_dir():
+            (pkg / part).symlink_to(source / part, target_is_directory=True)
 
 
 def _run_child(args: argparse.Namespace, scenarios: list[str], pythonpath: str | None, seed: int) -> dict:

@@ -3,7 +3,7 @@
 `scorecard reproduce` keeps every cell's per-episode records under <out>/records/<table>/. For
 every table there with at least two seeds, and every pair of columns the table compares, this
 writes the pooled paired difference (episodes of all seeds, seed s against seed s, Student-t)
-beside the stratified bootstrap over seeds and episodes (trainer/stats.py) and each seed's own
+beside the stratified bootstrap over seeds and episodes (src/scorecard/trainer/stats.py) and each seed's own
 difference: what three seeds say about a fourth.
 
     .venv/bin/python studies/seed_level.py results/memory_signal

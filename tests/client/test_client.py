@@ -58,7 +58,8 @@ def test_same_scenario_on_every_backend(address, request) -> None:
 
         keys = torch.randn(12, DIM)  # tensors are accepted
         out = mem.store(name, keys, torch.arange(12) % ACTIONS, np.linspace(-1, 1, 12),
-                        states=rng.normal(size=(12, 8)), agent_ids="robot-7", episode_ids=[f"ep{i // 4}" for i in range(12)],
+                        states=rng.normal(size=(12, 8)), agent_ids="robot-7",
+                        episode_ids=[f"ep{i // 4}" for i in range(12)],
                         steps=list(range(12)), metas=[{"i": i} for i in range(12)])  # fmt: skip
         assert out.ids == list(range(1, 13)) and out.evicted == [1, 2]
 
@@ -279,7 +280,7 @@ def test_address_parsing() -> None:
 
 def test_request_head_and_body_leave_in_one_write(shared_server, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each request reaches the socket as one write on both clients: a head and a body sent
-    apart wake the server twice, which costs more than a small query (client/_wire.py)."""
+    apart wake the server twice, which costs more than a small query (src/scorecard/client/_wire.py)."""
     import asyncio.selector_events as selector_events
 
     writes: list[bytes] = []

@@ -8,6 +8,7 @@ needs no compile is in the default suite."""
 
 import pytest
 import torch
+from helpers import SMALL_AGENT
 from torch._dynamo.utils import counters
 
 from scorecard.trainer.acting import CompiledActing, acting_fn
@@ -16,8 +17,6 @@ from scorecard.trainer.collector import InlineCollector, RolloutPlan
 from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.fake_env import FakeFactory
 from scorecard.trainer.rollout import RolloutStorage, obs_to_torch
-
-from helpers import SMALL_AGENT
 
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
 WORLDS = 4

@@ -1,9 +1,8 @@
 import torch
+from helpers import fake_obs
 
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import AgentConfig
-
-from helpers import fake_obs
 
 
 def _step_loop(agent, obs, h0, starts, extra=None):

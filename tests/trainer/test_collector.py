@@ -4,6 +4,7 @@ one update behind, and reports its failures."""
 import numpy as np
 import pytest
 import torch
+from helpers import SMALL_AGENT
 
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.collector import InlineCollector, PipelinedCollector, RolloutPlan
@@ -12,8 +13,6 @@ from scorecard.trainer.envs import SimulatorFactory
 from scorecard.trainer.fake_env import FakeFactory
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.train import train
-
-from helpers import SMALL_AGENT
 
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
 NEXT = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5 + 4 * 16)

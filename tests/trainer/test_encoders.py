@@ -1,9 +1,8 @@
 import torch
+from helpers import fake_obs
 
 from scorecard.trainer.config import AgentConfig
 from scorecard.trainer.encoders import HumanEncoder, ObservationEncoder, ScanEncoder
-
-from helpers import fake_obs
 
 
 def test_observation_encoder_shapes_any_leading_dims():

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import TINY_AGENT
 
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import TrainConfig
@@ -18,15 +19,13 @@ from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 from scorecard.trainer.train import train
 
-from helpers import TINY_AGENT
-
 ROOT = Path(__file__).resolve().parents[2]
 SMALL_SIM = {"max_steps": 40, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.2}}
 STOPPING_AGENT = {**TINY_AGENT, "stop_logit_init": 2.0}  # STOP often: many failed STOPs in a short rollout
 
 
 def old_apply_failed_stop_penalty(storage: RolloutStorage, penalty: float, per_metre: float = 0.0) -> None:
-    """trainer/train.py before the penalty moved into the simulator's reward, verbatim."""
+    """src/scorecard/trainer/train.py before the penalty moved into the simulator's reward, verbatim."""
     if penalty or per_metre:
         failed = (storage.terminated & ~storage.successes).float()
         storage.rewards -= failed * (penalty + per_metre * storage.goal_distances)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import TINY_AGENT, fake_obs, memory_agent, tiny_memory_checkpoint
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
@@ -20,8 +21,6 @@ from scorecard.trainer.memory.runtime import TrainingMemory, retrieve_pooled
 from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_fraction
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-
-from helpers import TINY_AGENT, fake_obs, memory_agent, tiny_memory_checkpoint
 
 SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agents never STOP
 

@@ -6,19 +6,17 @@ import math
 import numpy as np
 import pytest
 import torch
+from helpers import TINY_AGENT, fake_obs, memory_agent
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import MemoryConfig, TrainConfig
 from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.memory.gradients import MemoryGradClip
-from scorecard.trainer.memory.runtime import (TrainingMemory, entries_from_retrieval,
-                                              retrieve_pooled)
+from scorecard.trainer.memory.runtime import entries_from_retrieval, retrieve_pooled
 from scorecard.trainer.memory.usage import alpha_stats, decision_usage
 from scorecard.trainer.ppo import clip_global
 from scorecard.trainer.train import param_groups
-
-from helpers import TINY_AGENT, fake_obs, memory_agent
 
 
 def _store(agent: Agent, client: MemoryClient, actions, q, name: str = "buf") -> None:

@@ -2,6 +2,7 @@
 entries once: the stores carry an idempotency key per robot and episode."""
 
 import torch
+from helpers import TINY_AGENT
 
 from scorecard.client import MemoryClient
 from scorecard.simulator import make_vector_env
@@ -11,8 +12,6 @@ from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.envs import obs_dims, sim_config
 from scorecard.trainer.memory.deploy import open_eval_buffer
 from scorecard.trainer.memory.evaluate import EvalJob, run_job
-
-from helpers import TINY_AGENT
 
 SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0]}
 

@@ -1,17 +1,16 @@
-"""Scene snapshots of stored scorecards (trainer/memory/scene.py): what the robot saw, in its frame."""
+"""Scene snapshots of stored scorecards (src/scorecard/trainer/memory/scene.py): what the robot saw, in its frame."""
 
 import math
 
 import numpy as np
 import pytest
 import torch
+from helpers import TINY_AGENT, memory_agent
 
 from scorecard.client import MemoryClient, Scene
 from scorecard.trainer.memory.runtime import TrainingMemory
 from scorecard.trainer.memory.scene import TrainingScenes, default_layout, scene_from_observation
 from scorecard.trainer.rollout import RolloutStorage
-
-from helpers import TINY_AGENT, memory_agent
 
 
 def _robot_frame(points: np.ndarray, pos: np.ndarray, theta: float) -> np.ndarray:
@@ -163,4 +162,5 @@ def test_online_entries_carry_the_scene_of_their_episode(tmp_path):
         assert scene.outcome.q == pytest.approx(e.q) and scene.outcome.value is not None
         assert scene.lidar is not None and len(scene.lidar.ranges) == 72
     ends = [e for e in entries if e.step == 29]  # time-outs at max_steps = 30
-    assert ends and all(e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision") for e in ends)
+    assert ends and all(e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision")
+                        for e in ends)

@@ -7,13 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from helpers import memory_agent, tiny_memory_checkpoint
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.memory.runtime import SiteRegions, TrainingMemory, entries_from_retrieval
 from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job, site_neighbours
 from scorecard.trainer.rollout import RolloutStorage
-
-from helpers import memory_agent, tiny_memory_checkpoint
 
 
 def storage(num_steps: int = 4, num_envs: int = 3) -> RolloutStorage:

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from helpers import SMALL_AGENT
 
 from scorecard.trainer.agent import Agent, AgentConfig
 from scorecard.trainer.config import TeacherConfig, TrainConfig
@@ -10,8 +11,6 @@ from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, WhenLost, combine
 from scorecard.trainer.train import train
-
-from helpers import SMALL_AGENT
 
 SMALL_SIM = {"max_steps": 60, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.0}}
 

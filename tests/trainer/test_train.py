@@ -4,14 +4,13 @@ import json
 
 import numpy as np
 import torch
+from helpers import SMALL_AGENT, fake_obs
 
 from scorecard.trainer.checkpoint import load_agent, load_checkpoint
 from scorecard.trainer.config import TrainConfig
+from scorecard.trainer.fake_env import make_fake_vector_env
 from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import load_pretrained, train
-
-from scorecard.trainer.fake_env import make_fake_vector_env
-from helpers import SMALL_AGENT, fake_obs
 
 train_module = importlib.import_module("scorecard.trainer.train")  # the module, for its loop
 

@@ -1,0 +1,38 @@
+"""`scorecard`: one command tree for the service, the demo, the simulator and the trainer.
+
+Every part of the tree is a typer app in its own module of src/scorecard/cli/, mounted here one way,
+`app.add_typer`: with a name it is a group (`scorecard sim ...`, `scorecard memory ...`), without
+one its commands sit at the top level (`scorecard serve`, `scorecard train ...`). A new group is
+one module with an `app` and one `add_typer` line below.
+
+The modules import their heavy parts (torch, the simulator, the web server) inside the commands:
+`scorecard --help` and `scorecard serve --help` load neither (tests/cli/test_cli_tree.py checks it).
+"""
+
+from __future__ import annotations
+
+import typer
+
+from scorecard.cli.demo import app as demo_app
+from scorecard.cli.memory import app as memory_app
+from scorecard.cli.models import app as models_app
+from scorecard.cli.serve import app as serve_app
+from scorecard.cli.sim import app as sim_app
+from scorecard.cli.training import app as training_app
+
+app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.",
+                  no_args_is_help=True, pretty_exceptions_show_locals=False)
+app.add_typer(serve_app)     # serve
+app.add_typer(demo_app)      # demo
+app.add_typer(training_app)  # train, eval, compare, outcomes, plot, table1, reproduce, fleet
+app.add_typer(sim_app, name="sim")
+app.add_typer(memory_app, name="memory")
+app.add_typer(models_app, name="models")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()
