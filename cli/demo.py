@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from scorecard.client import MemoryClient
 
 DEMO_CHECKPOINT = DEMO_MEMORY_AGENT  # a memory agent (paper defaults)
+SITE_DEMO_AGENT = Path("models/site-memory/model.pt")
 DEMO_BUFFER = "demo"
 DEMO_AGENTS = 2
 
@@ -36,10 +37,20 @@ def demo(
     episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 8,
     checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = DEMO_CHECKPOINT,
     wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
+    site: Annotated[bool, typer.Option(help="The site-memory demo instead: a fleet of 4 on a building with blind "
+                                       "doors and glass, round by round, with its shared buffer and without "
+                                       "memory; the per-round table, a PNG, and the console on the site's "
+                                       "buffer.")] = False,  # fmt: skip
+    site_checkpoint: Annotated[Path, typer.Option(help="The site-memory agent (with --site).")] = SITE_DEMO_AGENT,
+    rounds: Annotated[int, typer.Option(min=1, max=6, help="Rounds of the site demo's deployment.")] = 4,
+    out: Annotated[Path, typer.Option(help="Where the site demo writes its PNG and table.")] = Path("results/site_demo"),
 ) -> None:
     """The main demo: start the memory service, fill a buffer with the scorecards of a memory agent's
     episodes (each with its scene), query it, relabel an entry, print stats, open the console."""
     try:
+        if site:
+            run_site_demo(memory, site_checkpoint, rounds, out, wait)
+            return
         run_memory_demo(memory, episodes, checkpoint, wait)
     except FileNotFoundError as exc:
         typer.echo(f"error: {exc}", err=True)
@@ -79,6 +90,81 @@ def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path =
                 except KeyboardInterrupt:
                     console.print("stopped")
             return address
+
+
+def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_DEMO_AGENT, rounds: int = 4,
+                  out: Path = Path("results/site_demo"), wait: bool = True, console: Console | None = None,
+                  sites: int = 1) -> str | None:
+    """A fleet of 4 on a site it has never seen, round by round: the shared buffer against
+    context = 0 on the same episodes; prints the per-round table, writes a PNG, and (with
+    `memory="serve"`) leaves the site's buffer on the service for the console. Returns the
+    console's address (None without a server)."""
+    from rich.console import Console
+
+    from scorecard.client import MemoryClient
+    from scorecard.client.local import local_service
+
+    console = console or Console()
+    if not Path(checkpoint).exists():
+        raise FileNotFoundError(f"the site demo plays a site-memory agent, not found: {checkpoint} "
+                                "(run from the repository root, or pass --site-checkpoint)")
+    if memory != "serve":
+        with MemoryClient(memory) as mem:
+            _site_round_trip(mem, checkpoint, rounds, out, console, sites)
+        return None
+    admin, curator = secrets.token_urlsafe(12), secrets.token_urlsafe(12)
+    keys = f"admin:demo:{admin},curator:curator:{curator}"
+    with tempfile.TemporaryDirectory(prefix="scorecard-site-demo-") as tmp:
+        with local_service(Path(tmp) / "data", api_keys=keys) as url:
+            console.print(f"[bold]memory service[/] started at {url}")
+            with MemoryClient(url, api_key=admin) as mem:
+                buffers = _site_round_trip(mem, checkpoint, rounds, out, console, sites)
+            address = f"{url}/ui/"
+            console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key [bold]{curator}[/] "
+                          f"and open buffer [bold]{buffers[0]}[/]: entries labelled -1 near the red (active) "
+                          "doors are the hazards the fleet learnt")
+            if wait:
+                console.print("  Ctrl-C stops the service.")
+                try:
+                    while True:
+                        time.sleep(3600)
+                except KeyboardInterrupt:
+                    console.print("stopped")
+            return address
+
+
+def _site_round_trip(mem: MemoryClient, checkpoint: Path, rounds: int, out: Path, console: Console,
+                     sites: int) -> list[str]:
+    from rich.table import Table
+
+    from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job
+    from scorecard.trainer.memory.site_report import markdown_rounds, per_round, plot_rounds
+
+    start = time.perf_counter()
+    runs = {arm: run_site_job(SiteJob(checkpoint=str(checkpoint), arm=arm, deployments=sites, rounds=rounds,
+                                      keep_buffers=arm == "shared"), client=mem)
+            for arm in ("shared", "context0")}
+    curves = {arm: per_round(r["records"]) for arm, r in runs.items()}
+    console.print(f"played {sum(len(r['records']) for r in runs.values())} episodes ({sites} site of `site-ood`, "
+                  f"4 robots, {rounds} rounds, 2 arms) in {time.perf_counter() - start:.0f} s")
+    table = Table(title="per round: SR % / human collisions / glass collisions (mean over the fleet's episodes)")
+    table.add_column("round", justify="right")
+    for arm in curves:
+        table.add_column("shared buffer" if arm == "shared" else "context = 0", justify="right")
+    for i, point in enumerate(curves["shared"]):
+        cells = [f"{c[i]['success']['mean'] * 100:.0f} / {c[i]['human_collisions']['mean']:.1f} / "
+                 f"{c[i]['glass_collisions']['mean']:.1f}" for c in curves.values()]
+        table.add_row(str(point["round"]), *cells)
+    console.print(table)
+    out.mkdir(parents=True, exist_ok=True)
+    png = plot_rounds(curves, out / "site_demo.png", f"{checkpoint}: a fleet of 4 on an unseen site")
+    (out / "site_demo.md").write_text(markdown_rounds(curves) + "\n")
+    console.print(f"wrote {png} and {out / 'site_demo.md'}")
+    buffers = runs["shared"]["buffers"]
+    hazards = sum(1 for e in mem.iter_entries(buffers[0]) if e.q < 0 and e.position is not None)
+    console.print(f"the site's shared buffer {buffers[0]!r} holds {mem.get_buffer(buffers[0]).size} scorecards, "
+                  f"{hazards} of them labelled bad")
+    return buffers
 
 
 def fill_from_episodes(mem: MemoryClient, buffer: str, checkpoint: Path, episodes: int,

@@ -12,9 +12,9 @@ Three questions, each a command writing its result files under results/site_memo
               buffer, own buffer per robot, context = 0, and the control fine-tune without
               memory; per round SR, human and glass collisions; shared and own against context = 0
               from round 3 on, memory seed s against seed s, with intervals over seeds and episodes.
-  curators    Before the fleet's second round on a site, a curator labels the entries stored near
-              the site's active doors -1; that round is played from the buffer as surveyed,
-              curated, and curated then restored, on the same episodes.
+  curators    After the fleet's first rounds on a site (a survey), a curator labels the entries
+              stored near the site's active doors -1; the next round is played from the buffer as
+              surveyed, curated, and curated then restored, on the same episodes.
 
     .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
     .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
@@ -169,8 +169,8 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
 
 @app.command()
 def curators(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.Option("site-ood", "--set"),
-             memory_run: str = MEMORY_RUN, radius: float = 2.0, door_radius: float = 1.5, workers: int = 2,
-             out: Path = OUT) -> None:
+             memory_run: str = MEMORY_RUN, radius: float = 2.0, door_radius: float = 2.0, survey_rounds: int = 2,
+             workers: int = 2, out: Path = OUT) -> None:
     """Curators label the entries at a site's active doors before the fleet's next round."""
     seed_list = [int(s) for s in seeds.split(",")]
     start = time.time()
@@ -178,11 +178,11 @@ def curators(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = type
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         futures = {pool.submit(_curate, {"checkpoint": memory_run.format(seed=s), "arm": "shared",
                                          "episode_set": episode_set, "deployments": deployments,
-                                         "site_radius": radius}, door_radius): s for s in seed_list}
+                                         "site_radius": radius}, door_radius, survey_rounds): s for s in seed_list}
         for fut in as_completed(futures):
             results[futures[fut]] = fut.result()
     payload = {"command": f"studies/site_memory.py curators --seeds {seeds} --deployments {deployments} "
-               f"--set {episode_set} --radius {radius} --door-radius {door_radius}",
+               f"--set {episode_set} --radius {radius} --door-radius {door_radius} --survey-rounds {survey_rounds}",
                "memory_run": memory_run, "seeds": seed_list, "wall_s": time.time() - start,
                "machine": platform.platform(), "runs": {str(s): results[s] for s in sorted(results)}}
     out.mkdir(parents=True, exist_ok=True)
@@ -192,10 +192,10 @@ def curators(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = type
     typer.echo(text)
 
 
-def _curate(job_dict: dict[str, Any], door_radius: float) -> dict[str, Any]:
+def _curate(job_dict: dict[str, Any], door_radius: float, survey_rounds: int) -> dict[str, Any]:
     from scorecard.trainer.memory.site_deploy import SiteJob, run_curator_job
 
-    return run_curator_job(SiteJob.model_validate(job_dict), door_radius)
+    return run_curator_job(SiteJob.model_validate(job_dict), door_radius, survey_rounds)
 
 
 def curators_report(payload: dict[str, Any]) -> str:
@@ -210,7 +210,7 @@ def curators_report(payload: dict[str, Any]) -> str:
             by_arm.setdefault(rec["arm"], {}).setdefault(int(seed), []).append(rec)
     lines = [f"# `{payload['command']}`", "",
              f"Memory agents `{payload['memory_run']}`, seeds {payload['seeds']}; on every site the fleet's first "
-             "round fills the buffer, then its second round is played from three copies of it. Entries labelled "
+             "rounds fill the buffer, then its next round is played from three copies of it. Entries labelled "
              f"-1 by the curator: {labelled} over all seeds and sites. Wall time {payload['wall_s'] / 60:.1f} min.",
              ""]
     for a, b in (("curated", "surveyed"), ("restored", "surveyed")):

@@ -123,3 +123,38 @@ def test_neighbours_of_the_three_retrievals():
     assert n["pooled_keys"]["same_site"] < 1.0
     assert n["site_buffer_keys"]["same_site_within_radius"] < 1.0
     assert n["chance_within_radius"] == pytest.approx(3 / 15)  # 3 of the 15 same-site entries
+
+
+def test_the_site_demo_prints_rounds_writes_the_figure_and_keeps_the_buffer(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from scorecard.cli.demo import run_site_demo
+
+    ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 20})
+    printed = io.StringIO()
+    address = run_site_demo("memory://", ckpt, rounds=2, out=tmp_path / "demo", wait=False,
+                            console=Console(file=printed, width=120))
+    text = printed.getvalue()
+    assert address is None and "played 16 episodes" in text
+    assert "shared buffer" in text and "context = 0" in text
+    assert (tmp_path / "demo" / "site_demo.png").stat().st_size > 0
+    table = (tmp_path / "demo" / "site_demo.md").read_text()
+    assert "| 1 (n 4) |" in table and "| 2 (n 4) |" in table
+    assert "holds" in text and "labelled bad" in text
+
+
+def test_scenes_of_a_site_carry_its_doors_and_glass_in_the_robot_frame():
+    from scorecard.trainer.memory.scene import SiteGeometry, site_in_robot_frame
+
+    site = SiteGeometry(doors=np.array([[3.0, 1.0]]), normals=np.array([[0.0, 1.0]]), active=np.array([True]),
+                        glass=np.array([[2.0, 2.0, 2.0, 4.0]]))
+    # robot at (2, 1) facing +y: the door 1 m to its right, the pane from 1 m to 3 m ahead
+    got = site_in_robot_frame(site, (2.0, 1.0), (0.0, 1.0))
+    door = got["doors"][0]
+    assert door["active"] is True
+    assert sorted([door["y0"], door["y1"]]) == pytest.approx([-1.5, -0.5])
+    assert door["x0"] == pytest.approx(0.0) and door["x1"] == pytest.approx(0.0)
+    pane = got["glass"][0]
+    assert (pane["x0"], pane["y0"], pane["x1"], pane["y1"]) == pytest.approx((1.0, 0.0, 3.0, 0.0))

@@ -27,7 +27,7 @@ from ..evaluate import AgentPolicy
 from ..rollout import episode_records, obs_to_torch
 from .online import EpisodeTrace, OnlineConfig, select_online
 from .runtime import ensure_buffer, heads_of, retrieve_pooled, site_positions
-from .scene import observation_row, online_scenes
+from .scene import SiteGeometry, observation_row, online_scenes
 
 BufferMode = Literal["trained", "online", "both"]
 
@@ -73,6 +73,7 @@ class MemoryPolicy(AgentPolicy):
         self.stored = 0
         self.episodes_seen = 0
         self.maps: dict[str, str] = {}  # episode id -> map name, for the scene snapshots
+        self.sites: dict[str, SiteGeometry] = {}  # map name -> its doors and glass, for the scenes
 
     def reset(self, num_envs: int) -> None:
         super().reset(num_envs)
@@ -156,7 +157,7 @@ class MemoryPolicy(AgentPolicy):
         sim_episode = _text((record or {}).get("episode_id"))
         scenes = online_scenes(trace, picked.back, picked.steps, picked.q, picked.advantages, success,
                                terminated, episode=sim_episode, map_name=self.maps.get(sim_episode or ""),
-                               agent=agent_id)
+                               agent=agent_id, site=self.sites.get(self.maps.get(sim_episode or "", "")))
         positions = None
         if heads.cfg.site_radius is not None:  # where each entry's state was taken, step t_n - k
             positions = site_positions({"site_pose": np.stack([trace.observations[t]["site_pose"]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -46,8 +47,9 @@ def _r(x: float, digits: int = 3) -> float:
 def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mapping[str, Any] | None = None,
                            step: int | None = None, outcome: dict[str, Any] | None = None,
                            episode: str | None = None, map_name: str | None = None,
-                           agent: str | None = None) -> dict[str, Any]:
-    """One world's observation (arrays without the batch axis) -> a Scene as JSON."""
+                           agent: str | None = None, site: SiteGeometry | None = None) -> dict[str, Any]:
+    """One world's observation (arrays without the batch axis) -> a Scene as JSON; `site` (with
+    a `site_pose` observation): the site's doors and glass, drawn in the robot's frame."""
     lay = layout or default_layout()
     commands = lay["commands"]
     scene: dict[str, Any] = {"version": 1, "frame": "robot", "step": step, "agent": agent,
@@ -65,6 +67,8 @@ def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mappi
         x, y, c, s = (float(v) for v in np.asarray(obs["site_pose"], np.float64)[:4])
         scene["version"] = 2
         scene["site_pose"] = {"x": _r(x), "y": _r(y), "heading": _r(math.atan2(s, c))}
+        if site is not None:
+            scene.update(site_in_robot_frame(site, (x, y), (c, s)))
     if "goal" in obs:
         d, c, s = (float(v) for v in np.asarray(obs["goal"], np.float64)[:3])
         scene["goal"] = {"x": _r(d * c), "y": _r(d * s)}
@@ -85,6 +89,40 @@ def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mappi
         scene["outcome"] = outcome
     # Validated here, where a mistake is the trainer's, rather than as a 422 from the service.
     return Scene.model_validate(scene).model_dump(mode="json", exclude_none=True)
+
+
+@dataclass(frozen=True)
+class SiteGeometry:
+    """A site map's doors and glass in the map frame (the simulator's site facts), for a curator's
+    view of a scene: which doors people step out of is a fact of the site that no sensor shows."""
+
+    doors: np.ndarray  # (D, 2) door openings
+    normals: np.ndarray  # (D, 2) out of the wall into the room
+    active: np.ndarray  # (D,) bool
+    glass: np.ndarray  # (G, 4) panes [x0, y0, x1, y1]
+    door_width: float = 1.0
+
+
+def site_in_robot_frame(site: SiteGeometry, xy: tuple[float, float], cs: tuple[float, float]) -> dict[str, Any]:
+    """Doors (the segment across each opening) and glass panes in the robot's frame."""
+    (x, y), (c, s) = xy, cs
+
+    def frame(px: float, py: float) -> tuple[float, float]:
+        dx, dy = px - x, py - y
+        return _r(c * dx + s * dy), _r(-s * dx + c * dy)
+
+    doors = []
+    for (dx, dy), (nx, ny), active in zip(site.doors, site.normals, site.active):
+        half = site.door_width / 2  # across the opening: perpendicular to the wall's normal
+        x0, y0 = frame(dx - ny * half, dy + nx * half)
+        x1, y1 = frame(dx + ny * half, dy - nx * half)
+        doors.append({"x0": x0, "y0": y0, "x1": x1, "y1": y1, "active": bool(active)})
+    glass = []
+    for gx0, gy0, gx1, gy1 in site.glass:
+        x0, y0 = frame(gx0, gy0)
+        x1, y1 = frame(gx1, gy1)
+        glass.append({"x0": x0, "y0": y0, "x1": x1, "y1": y1})
+    return {"doors": doors, "glass": glass}
 
 
 def _people(tracks: np.ndarray, mask: np.ndarray, dt: float, radius: float) -> list[dict[str, float]]:
@@ -181,7 +219,7 @@ class TrainingScenes:
 def online_scenes(trace: Any, back: np.ndarray, picks: np.ndarray, q: np.ndarray,
                   advantages: np.ndarray | None, success: bool, terminated: bool, *,
                   episode: str | None, map_name: str | None, agent: str,
-                  layout: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+                  layout: Mapping[str, Any] | None = None, site: SiteGeometry | None = None) -> list[dict[str, Any]]:
     """Scenes of an online episode's stored entries: step `back[j]` shown, labelled at `picks[j]`."""
     last = len(trace) - 1
     metas = []
@@ -196,7 +234,7 @@ def online_scenes(trace: Any, back: np.ndarray, picks: np.ndarray, q: np.ndarray
                    "reward": _maybe(float(trace.rewards[t]))}
         scene = scene_from_observation(trace.observations[src], trace.actions[src], layout=layout,
                                        step=int(src), outcome=outcome, episode=episode, map_name=map_name,
-                                       agent=agent)
+                                       agent=agent, site=site)
         metas.append({"scene": scene})
     return metas
 

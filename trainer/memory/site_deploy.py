@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Callable
+from contextlib import nullcontext
 from typing import Any, Literal
 
 import numpy as np
@@ -32,6 +33,7 @@ from ..evaluate import AgentPolicy, play_episodes
 from .deploy import MemoryPolicy
 from .online import OnlineConfig
 from .runtime import ensure_buffer
+from .scene import SiteGeometry
 
 SiteArm = Literal["shared", "own", "context0", "control"]
 SITE_ARMS: tuple[SiteArm, ...] = ("shared", "own", "context0", "control")
@@ -52,6 +54,9 @@ class SiteJob(BaseModel):
     online: OnlineConfig = Field(default_factory=OnlineConfig)
     keep_entries: bool = Field(False, description="return every buffer's entries as it ends "
                                "(keys, positions, episodes) for the neighbour measurement")
+    rounds: int | None = Field(None, ge=1, description="play only each site's first rounds (None: all)")
+    keep_buffers: bool = Field(False, description="leave the sites' buffers on the service "
+                               "(for the curator console) instead of deleting them")
     label: str = ""
 
 
@@ -79,10 +84,12 @@ def _with_site_radius(agent: Any, radius: float) -> None:
     agent.memory.cfg = agent.memory.cfg.model_copy(update={"site_radius": float(radius)})
 
 
-def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = None,
+                 client: MemoryClient | None = None) -> dict[str, Any]:
     """Play every deployment of the job, round by round; per-episode records tagged with their
     site, round and robot, and (keep_entries) each buffer's entries. `on_round(site, round)`
-    is called after every round (a progress bar)."""
+    is called after every round (a progress bar); `client`: an open client to use (its buffers
+    then outlive the call with `keep_buffers`)."""
     from ..envs import set_sim_threads
 
     torch.set_num_threads(1)
@@ -95,14 +102,17 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
         _with_site_radius(agent, job.site_radius)
     records: list[dict[str, Any]] = []
     entries: list[dict[str, Any]] = []
-    with MemoryClient(job.memory, actor=f"site-{job.arm}") as mem:
+    kept: list[str] = []
+    with (nullcontext(client) if client is not None else MemoryClient(job.memory, actor=f"site-{job.arm}")) as mem:
         for d, dep in enumerate(site_episodes(job)):
             site = f"{dep.map_family}-{dep.map_seed}"
             robots = len(dep.rounds[0])
             policy, buffers = _policy(job, agent, mem, site, robots)
             policy.maps = {e.episode_id: site for e in dep.episodes()}
+            if isinstance(policy, MemoryPolicy):
+                policy.sites = {site: site_geometry(dep, sim_cfg)}
             try:
-                for r, round_episodes in enumerate(dep.rounds):
+                for r, round_episodes in enumerate(dep.rounds[:job.rounds]):
                     played = play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
                     by_id = {e.episode_id: j for j, e in enumerate(round_episodes)}
                     for rec in played:
@@ -114,8 +124,19 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
                     entries += [_entry_row(e, site) for b in buffers for e in mem.iter_entries(b)]
             finally:
                 for b in buffers:
-                    mem.delete_buffer(b)
-    return {"job": job.model_dump(), "records": records, "entries": entries}
+                    if job.keep_buffers:
+                        kept.append(b)
+                    else:
+                        mem.delete_buffer(b)
+    return {"job": job.model_dump(), "records": records, "entries": entries, "buffers": kept}
+
+
+def site_geometry(dep: Any, sim_cfg: Any) -> SiteGeometry:
+    """A deployment's doors and glass (the simulator's site facts of its map)."""
+    from ..envs import episode_map
+
+    facts = episode_map(dep.rounds[0][0], sim_cfg).site
+    return SiteGeometry(facts.doors, facts.normals, facts.active, facts.glass)
 
 
 def _policy(job: SiteJob, agent: Any, mem: MemoryClient, site: str,
@@ -195,14 +216,14 @@ def door_entries(client: MemoryClient, buffer: str, doors: np.ndarray, radius: f
     return out
 
 
-def run_curator_job(job: SiteJob, door_radius: float = 1.5) -> dict[str, Any]:
-    """Curators before the fleet arrives: on every site, the fleet's first round (a survey) fills
-    the site's buffer; a curator then labels the entries within `door_radius` of the site's
-    active blind doors -1 through the relabel call the console makes. The fleet's next round is
-    played three times on the same episodes, each from its own copy of the surveyed buffer:
-    as surveyed, curated, and curated then restored (the labels put back). Records are tagged
-    with that arm; only the arrival round is recorded."""
-    from ..envs import episode_map, set_sim_threads
+def run_curator_job(job: SiteJob, door_radius: float = 2.0, survey_rounds: int = 2) -> dict[str, Any]:
+    """Curators before the fleet arrives: on every site, the fleet's first `survey_rounds` rounds
+    (a survey) fill the site's buffer; a curator then labels the entries within `door_radius` of
+    the site's active blind doors -1 through the relabel call the console makes. The fleet's next
+    round is played three times on the same episodes, each from its own copy of the surveyed
+    buffer: as surveyed, curated, and curated then restored (the labels put back). Records are
+    tagged with that arm; only that round (the arrival) is recorded."""
+    from ..envs import set_sim_threads
     from .curator import relabel_entries, restore_labels
 
     torch.set_num_threads(1)
@@ -217,14 +238,17 @@ def run_curator_job(job: SiteJob, door_radius: float = 1.5) -> dict[str, Any]:
     with MemoryClient(job.memory, actor="curator-study") as mem:
         for dep in site_episodes(job):
             site = f"{dep.map_family}-{dep.map_seed}"
-            facts = episode_map(dep.rounds[0][0], sim_cfg).site
-            active_doors = facts.doors[facts.active]
+            geometry = site_geometry(dep, sim_cfg)
+            active_doors = geometry.doors[geometry.active]
             survey = f"site-{site}-survey-{uuid.uuid4().hex[:8]}"
             ensure_buffer(mem, survey, agent)
             robots = [(survey, f"robot-{j}") for j in range(len(dep.rounds[0]))]
             policy = MemoryPolicy(agent, mem, survey, online=job.online, robots=robots)
             policy.maps = {e.episode_id: site for e in dep.episodes()}
-            play_episodes(policy, dep.rounds[0], len(dep.rounds[0]), sim_cfg)
+            policy.sites = {site: geometry}
+            for survey_round in dep.rounds[:survey_rounds]:
+                play_episodes(policy, survey_round, len(survey_round), sim_cfg)
+            arrival = dep.rounds[survey_rounds]
             snapshot = mem.export_buffer(survey)
             mem.delete_buffer(survey)
             for arm in CURATOR_ARMS:
@@ -237,11 +261,12 @@ def run_curator_job(job: SiteJob, door_radius: float = 1.5) -> dict[str, Any]:
                         labelled[site] = len(ids)
                         if arm == "restored":
                             restore_labels(mem, buffer, before)
-                    robots = [(buffer, f"robot-{j}") for j in range(len(dep.rounds[1]))]
+                    robots = [(buffer, f"robot-{j}") for j in range(len(arrival))]
                     policy = MemoryPolicy(agent, mem, buffer, online=job.online, robots=robots)
                     policy.maps = {e.episode_id: site for e in dep.episodes()}
-                    for rec in play_episodes(policy, dep.rounds[1], len(dep.rounds[1]), sim_cfg):
-                        records.append({**rec.to_dict(), "site": site, "round": 2, "arm": arm})
+                    policy.sites = {site: geometry}
+                    for rec in play_episodes(policy, arrival, len(arrival), sim_cfg):
+                        records.append({**rec.to_dict(), "site": site, "round": survey_rounds + 1, "arm": arm})
                 finally:
                     mem.delete_buffer(buffer)
     return {"job": job.model_dump(), "records": records, "labelled": labelled}
