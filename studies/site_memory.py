@@ -94,7 +94,9 @@ def neighbours_markdown(payload: dict[str, Any]) -> str:
 def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.Option("site-ood", "--set"),
            memory_run: str = MEMORY_RUN, control_run: str = CONTROL_RUN, radius: float = 2.0,
            workers: int = 2, arms: str = "shared,own,context0,control", out: Path = OUT,
-           from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again.")) -> None:
+           from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
+           reuse: Path | None = typer.Option(None, help="A saved run whose arm/seed runs of the same job "
+                                             "are kept instead of played again.")) -> None:
     """The fleet's deployment on unseen sites, every arm and seed on the same episodes."""
     if from_json is not None:
         payload = json.loads(gzip.decompress(from_json.read_bytes()))
@@ -105,8 +107,16 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
                  "label": f"{arm}/seed{s}"} for s in seed_list for arm in arms.split(",")]
         start = time.time()
         results: dict[str, dict[str, Any]] = {}
+        if reuse is not None:
+            saved = json.loads(gzip.decompress(reuse.read_bytes()))["runs"]
+            for job in jobs:
+                run = saved.get(job["label"])
+                if run is not None and {k: run["job"].get(k) for k in job} == job:
+                    results[job["label"]] = run
+        todo = [job for job in jobs if job["label"] not in results]
+        typer.echo(f"{len(jobs)} runs, {len(jobs) - len(todo)} kept from {reuse}")
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run, job): job["label"] for job in jobs}
+            futures = {pool.submit(_run, job): job["label"] for job in todo}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
                 typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
