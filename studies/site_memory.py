@@ -95,8 +95,8 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
            memory_run: str = MEMORY_RUN, control_run: str = CONTROL_RUN, radius: float = 2.0,
            workers: int = 2, arms: str = "shared,own,context0,control", out: Path = OUT,
            from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
-           reuse: Path | None = typer.Option(None, help="A saved run whose arm/seed runs of the same job "
-                                             "are kept instead of played again.")) -> None:
+           reuse: list[Path] = typer.Option([], help="Saved runs whose arm/seed runs of the same job are "
+                                            "kept instead of played again (repeatable).")) -> None:
     """The fleet's deployment on unseen sites, every arm and seed on the same episodes."""
     if from_json is not None:
         payload = json.loads(gzip.decompress(from_json.read_bytes()))
@@ -107,21 +107,23 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
                  "label": f"{arm}/seed{s}"} for s in seed_list for arm in arms.split(",")]
         start = time.time()
         results: dict[str, dict[str, Any]] = {}
-        if reuse is not None:
-            saved = json.loads(gzip.decompress(reuse.read_bytes()))["runs"]
+        for path in reuse:
+            saved = json.loads(gzip.decompress(path.read_bytes()))["runs"]
             for job in jobs:
                 run = saved.get(job["label"])
                 if run is not None and {k: run["job"].get(k) for k in job} == job:
-                    results[job["label"]] = run
+                    results.setdefault(job["label"], run)
         todo = [job for job in jobs if job["label"] not in results]
-        typer.echo(f"{len(jobs)} runs, {len(jobs) - len(todo)} kept from {reuse}")
+        typer.echo(f"{len(jobs)} runs, {len(jobs) - len(todo)} kept from {', '.join(map(str, reuse)) or 'none'}")
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
             futures = {pool.submit(_run, job): job["label"] for job in todo}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
                 typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
         payload = {"command": f"studies/site_memory.py deploy --seeds {seeds} --deployments {deployments} "
-                   f"--set {episode_set} --radius {radius} --arms {arms}",
+                   f"--set {episode_set} --radius {radius} --arms {arms}"
+                   + "".join(f" --reuse {Path(p).name}" for p in reuse),
+                   "kept": sorted(set(results) - {job["label"] for job in todo}),
                    "memory_run": memory_run, "control_run": control_run, "seeds": seed_list,
                    "episode_set": episode_set, "deployments": deployments, "radius": radius,
                    "machine": platform.platform(), "wall_s": time.time() - start,
@@ -153,8 +155,8 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
              f"Memory agents `{payload['memory_run']}`, controls `{payload['control_run']}`, seeds "
              f"{payload['seeds']}; {payload['deployments']} sites of `{name}`, each a fleet of 4 robots over "
              f"its rounds (round r: every robot's r-th episode there); retrieval within {payload['radius']:g} m "
-             f"on a buffer per site. Wall time {payload['wall_s'] / 60:.1f} min. Cells: mean [95% CI] over the "
-             "pooled episodes of every seed.", "", markdown_rounds(curves), "",
+             f"on a buffer per site. The runs took {sum(r['wall_s'] for r in payload['runs'].values()) / 60:.1f} min "
+             "of one worker each. Cells: mean [95% CI] over the pooled episodes of every seed.", "", markdown_rounds(curves), "",
              f"![learning curve](deploy-{name}.png)", ""]
     for arm in ("shared", "own"):
         if arm in by_arm and "context0" in by_arm:
@@ -227,6 +229,48 @@ def curators_report(payload: dict[str, Any]) -> str:
         rows = seed_level_pairs(by_arm, a, b, 1)
         lines += [f"{a} minus {b}, the fleet's arrival round:", "", format_seed_level(rows), ""]
     return "\n".join(lines) + "\n"
+
+
+@app.command()
+def ship(seed: int = typer.Option(..., help="The memory seed to release."),
+         deploy_json: Path = typer.Option(OUT / "deploy-site-ood.json.gz", exists=True, dir_okay=False),
+         memory_run: str = MEMORY_RUN, to: Path = ROOT / "models" / "site-memory") -> None:
+    """Copy a site-memory seed to a release folder with results/site.json, its own deployment
+    figures (rounds 3 on) read from a saved `deploy` run: what its model card states."""
+    import shutil
+
+    payload = json.loads(gzip.decompress(deploy_json.read_bytes()))
+    run_dir = (ROOT / memory_run.format(seed=seed)).parent
+    to.mkdir(parents=True, exist_ok=True)
+    for name in ("model.pt", "config.yaml", "meta.json", "buffer.scorecard", "scalars.csv"):
+        shutil.copy(run_dir / name, to / name)
+    summary = release_figures(payload, seed)
+    (to / "results").mkdir(exist_ok=True)
+    (to / "results" / "site.json").write_text(json.dumps(summary, indent=1))
+    typer.echo(json.dumps(summary, indent=1))
+
+
+def release_figures(payload: dict[str, Any], seed: int) -> dict[str, Any]:
+    """One seed's arms from round FROM_ROUND on: SR, human and glass collisions per episode, and
+    its memory arms against context = 0 and the control, paired on the same episodes."""
+    from scorecard.simulator.metrics import paired_difference
+    from scorecard.trainer.memory.site_report import _as_records, from_round, glass_collisions
+
+    arms = {run["job"]["arm"]: from_round(run["records"], FROM_ROUND) for label, run in payload["runs"].items()
+            if label.endswith(f"/seed{seed}")}
+    figures: dict[str, Any] = {"seed": seed, "episode_set": payload["episode_set"],
+                               "deployments": payload["deployments"], "from_round": FROM_ROUND,
+                               "command": payload["command"], "arms": {}, "paired": {}}
+    for arm, rows in sorted(arms.items()):
+        figures["arms"][arm] = {"n": len(rows), "success": sum(bool(r["success"]) for r in rows) / len(rows),
+                                "human_collisions": sum(float(r["human_collisions"]) for r in rows) / len(rows),
+                                "glass_collisions": sum(glass_collisions(r) for r in rows) / len(rows)}
+    for a, b in (("shared", "context0"), ("shared", "control"), ("own", "context0")):
+        if a in arms and b in arms:
+            figures["paired"][f"{a}-{b}"] = {
+                key: {k: paired_difference(_as_records(arms[a]), _as_records(arms[b]), key)[k]
+                      for k in ("diff_mean", "diff_ci95")} for key in ("success", "human_collisions")}
+    return figures
 
 
 if __name__ == "__main__":
