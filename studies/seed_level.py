@@ -31,6 +31,11 @@ def _records(folder: Path, label: str) -> dict[int, list[dict[str, Any]]]:
     return out
 
 
+def _interval(row: dict[str, Any], scale: float) -> str:
+    lo, hi = row["diff_ci95"]
+    return f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}]"
+
+
 def seed_level_tables(results: Path) -> tuple[str, list[dict[str, Any]]]:
     from scorecard.simulator.metrics import paired_difference
     from scorecard.trainer.evaluate import episode_records, seed_matched_records
@@ -61,9 +66,7 @@ def seed_level_tables(results: Path) -> tuple[str, list[dict[str, Any]]]:
         p, s = r["pooled"], r["seed_level"]
         per = ", ".join(f"{x['diff_mean'] * scale:+.2f}" for x in s["per_seed"])
         lines.append(f"| {r['table']} | {r['comparison']} | {r['metric']} | {len(r['seeds'])} x {r['episodes']} | "
-                     f"{p['diff_mean'] * scale:+.2f} [{p['diff_ci95'][0] * scale:+.2f}, {p['diff_ci95'][1] * scale:+.2f}] | "
-                     f"{s['diff_mean'] * scale:+.2f} [{s['diff_ci95'][0] * scale:+.2f}, {s['diff_ci95'][1] * scale:+.2f}] | "
-                     f"{per} |")
+                     f"{_interval(p, scale)} | {_interval(s, scale)} | {per} |")
     return "\n".join(lines) + "\n", rows
 
 

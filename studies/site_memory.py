@@ -137,8 +137,15 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
 
 
 def deploy_report(payload: dict[str, Any], out: Path) -> str:
-    from scorecard.trainer.memory.site_report import (ARM_LABELS, markdown_rounds, per_round, plot_rounds,
-                                                      round_slope, rounds_to_reach, seed_level_pairs)
+    from scorecard.trainer.memory.site_report import (
+        ARM_LABELS,
+        markdown_rounds,
+        per_round,
+        plot_rounds,
+        round_slope,
+        rounds_to_reach,
+        seed_level_pairs,
+    )
     from scorecard.trainer.stats import format_seed_level
 
     by_arm: dict[str, dict[int, list[dict[str, Any]]]] = {}
@@ -156,7 +163,8 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
              f"{payload['seeds']}; {payload['deployments']} sites of `{name}`, each a fleet of 4 robots over "
              f"its rounds (round r: every robot's r-th episode there); retrieval within {payload['radius']:g} m "
              f"on a buffer per site. The runs took {sum(r['wall_s'] for r in payload['runs'].values()) / 60:.1f} min "
-             "of one worker each. Cells: mean [95% CI] over the pooled episodes of every seed.", "", markdown_rounds(curves), "",
+             "of one worker each. Cells: mean [95% CI] over the pooled episodes of every seed.", "",
+             markdown_rounds(curves), "",
              f"![learning curve](deploy-{name}.png)", ""]
     for arm in ("shared", "own"):
         if arm in by_arm and "context0" in by_arm:

@@ -21,7 +21,7 @@ def test_import_contracts() -> None:
 
 
 def test_ruff() -> None:
-    run_tool("ruff", "check", "--no-cache", "src", "tests", "benchmarks", "scripts")
+    run_tool("ruff", "check", "--no-cache", "src", "tests", "benchmarks", "scripts", "studies")
 
 
 def test_mypy() -> None:

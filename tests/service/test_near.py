@@ -14,6 +14,7 @@ import itertools
 import math
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -352,6 +353,15 @@ def test_a_version_1_snapshot_still_imports() -> None:
 # -- the two search paths -------------------------------------------------------------------------
 
 
+def _tie_order(result: Any, name: str) -> np.ndarray:
+    """`result.<name>` with each row reordered by (similarity to 1e-5, descending; then id)."""
+    out = getattr(result, name).copy()
+    for r in range(out.shape[0]):
+        order = np.lexsort((result.ids[r], -np.round(result.similarities[r].astype(np.float64), 5)))
+        out[r] = getattr(result, name)[r][order]
+    return out
+
+
 @pytest.mark.skipif(topk.search_kernel is None, reason="numba not available")
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(1, 60), k=st.integers(1, 8), rows=st.integers(1, 7), radius=st.sampled_from([0.5, 1.0, 2.0, 5.0]),
@@ -379,9 +389,11 @@ def test_numpy_and_kernel_paths_agree_on_near_queries(n: int, k: int, rows: int,
         VectorIndex.use_kernel = True
     got = index.search(queries, k, tau, (places, radius))
     np.testing.assert_array_equal(got.found, ref.found)
-    np.testing.assert_array_equal(got.ids, ref.ids)
-    np.testing.assert_array_equal(got.slots, ref.slots)
-    np.testing.assert_array_equal(got.actions, ref.actions)
+    # Exact duplicates of a key can come out one float32 step apart on the two paths (BLAS and the
+    # compiled product sum in other orders), which orders them differently: entries whose
+    # similarities agree to 1e-5 are compared in id order.
+    for name in ("ids", "slots", "actions"):
+        np.testing.assert_array_equal(_tie_order(got, name), _tie_order(ref, name), err_msg=name)
     np.testing.assert_allclose(got.similarities, ref.similarities, rtol=0, atol=2e-6)
     for field in ("weights", "q", "pooled_key", "pooled_action_hist", "pooled_q"):
         np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=2e-6, atol=1e-6, err_msg=field)

@@ -252,13 +252,21 @@ def test_site_off_changes_nothing() -> None:
     assert "site" not in cfg.to_dict() and SimConfig.from_yaml(cfg.to_yaml()) == cfg
     on = cfg.with_overrides(site={"enabled": True})
     assert SimConfig.from_yaml(on.to_yaml()).site.enabled
-    # Configs written before site facts existed still load.
+    # Configs written before site facts existed still load, with the site off; those that turn
+    # it on say so.
     files = sorted((ROOT / "configs").glob("*.yaml")) + sorted((ROOT / "checkpoints").glob("**/config.yaml"))
     assert files
+    on_files = []
     for path in files:
         doc = yaml.safe_load(path.read_text()) or {}
         sim_part = (doc.get("env") or {}).get("sim") or {}
-        assert SimConfig.from_dict(sim_part).site == SiteConfig()
+        site = SimConfig.from_dict(sim_part).site
+        if "site" in sim_part:
+            assert site.enabled == bool(sim_part["site"].get("enabled", False)), path
+            on_files.append(path)
+        else:
+            assert site == SiteConfig(), path
+    assert len(on_files) < len(files)
     # A plain episode: no site key in its JSON, no pose observation, no site work in the world.
     ep = get_episode_set("id", 1)[0]
     assert "site" not in ep.model_dump() and ep.site is None
