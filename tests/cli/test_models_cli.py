@@ -40,8 +40,30 @@ def probe_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
     return figures, headline, rows
 
 
+SITE_ARMS = (("shared", "shared buffer"), ("own", "own buffer per robot"), ("context0", "context = 0"),
+             ("control", "control (no memory)"))
+
+
+def site_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
+    """What the site-memory agent's card must say, from its deployment figures (rounds 3 on,
+    `studies/site_memory.py ship`): SR %, human and glass collisions per arm, and the paired
+    shared - context = 0 differences."""
+    run = json.loads(path.read_text())
+    arms, paired = run["arms"], run["paired"]["shared-context0"]
+    figures = {"episode_set": run["episode_set"], "sites": run["deployments"], "from_round": run["from_round"],
+               **{f"{arm}_SR": round(arms[arm]["success"] * 100, 1) for arm, _ in SITE_ARMS},
+               **{f"{arm}_HC": round(arms[arm]["human_collisions"], 2) for arm, _ in SITE_ARMS},
+               "shared_minus_context0_SR": round(paired["success"]["diff_mean"] * 100, 1),
+               "shared_minus_context0_HC": round(paired["human_collisions"]["diff_mean"], 2)}
+    headline = (f"{run['episode_set']} rounds {run['from_round']}+: SR {figures['shared_SR']:.1f} with the shared "
+                f"buffer, {figures['context0_SR']:.1f} with context = 0")
+    rows = [f"| {label} | {arms[arm]['n']} | {arms[arm]['success'] * 100:.1f} | {arms[arm]['human_collisions']:.2f} | "
+            f"{arms[arm]['glass_collisions']:.2f} |" for arm, label in SITE_ARMS]
+    return figures, headline, rows
+
+
 # A memory agent's metrics block -> what its card must say, from results/<block>.json.
-MEMORY_RESULTS = {"probe": probe_results}
+MEMORY_RESULTS = {"probe": probe_results, "site": site_results}
 
 
 def invoke(*args: str):

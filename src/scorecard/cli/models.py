@@ -19,7 +19,8 @@ DEFAULT_MODEL = "navigator"  # the best paper-faithful model: the default wherev
 # The memory agent that the demo, `scorecard fleet` and `scorecard curate-effect` play: the
 # headline tables' memory agent (configs/memory_signal.yaml on models/navigator), seed 1.
 DEMO_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
-OBSERVATIONS = ("paper-faithful", "route-hint")
+# site-pose: the paper-faithful observation, plus the robot's pose on the site's map for its memory
+OBSERVATIONS = ("paper-faithful", "route-hint", "site-pose")
 # Result metrics in the order of the paper's tables: (card key, summary key, scale).
 CARD_METRICS = (("SR", "success", 100.0), ("SPL", "spl", 100.0), ("SCT", "sct", 100.0),
                 ("HC", "human_collisions", 1.0), ("EC", "env_collisions", 1.0))
