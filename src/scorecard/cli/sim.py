@@ -36,7 +36,7 @@ def episodes(out: Path = typer.Option(Path("episodes"), help="Output folder."),
 
 @app.command()
 def render(out: Path = typer.Option(Path("episode.gif"), help="GIF (or MP4, with ffmpeg) to write."),
-           set_name: str = typer.Option("id", help="Episode set: id, ood or nocrowd."),
+           set_name: str = typer.Option("id", help="Episode set: id, ood, nocrowd, site-id or site-ood."),
            index: int = typer.Option(0, min=0, help="Episode of the set."),
            policy: str = typer.Option("avoider", help="Scripted baseline that plays it."),
            max_steps: int = typer.Option(300, min=1, help="Decisions at most."),
@@ -68,7 +68,7 @@ def render(out: Path = typer.Option(Path("episode.gif"), help="GIF (or MP4, with
 
 
 @app.command()
-def baselines(set_name: str = typer.Option("id", help="Episode set: id, ood or nocrowd."),
+def baselines(set_name: str = typer.Option("id", help="Episode set: id, ood, nocrowd, site-id or site-ood."),
               n: int = typer.Option(100, min=1, help="First N episodes of the set."),
               num_envs: int = typer.Option(16, min=1, help="Parallel worlds."),
               seed: int = typer.Option(0, help="Seed of the set."),
