@@ -12,11 +12,12 @@ RUN useradd --create-home --uid 10001 scorecard \
 
 WORKDIR /app
 COPY pyproject.toml README.md ./
-# The whole package is built (one distribution), but only the service's extra is installed:
-# no torch, pymunk or numba in the image (the service never imports them; without numba its
-# top-K runs the numpy path, with the same results).
+# The whole package is built (one distribution), with the service's extra and `fast` (numba,
+# the compiled top-K: the product path): no torch or pymunk in the image, which the service
+# never imports. `scorecard[service]` alone stays lean and runs the numpy top-K, with the same
+# results.
 COPY src ./src
-RUN pip install '.[service]'
+RUN pip install '.[service,fast]'
 
 USER scorecard
 VOLUME ["/data"]
