@@ -87,8 +87,6 @@ def test_dockerfile_and_compose() -> None:
     assert user and user[-1].strip() not in ("root", "0"), "the service must not run as root"
     assert "HEALTHCHECK" in keywords and "/readyz" in dockerfile
     assert 'VOLUME ["/data"]' in dockerfile and "--data-dir\", \"/data\"" in dockerfile
-    # the image runs the compiled top-K, the product path, without the trainer's stack
-    assert "pip install '.[service,fast]'" in dockerfile
     for kw, rest in instructions:
         if kw == "COPY":
             for src in rest.split()[:-1]:

@@ -125,10 +125,12 @@ def test_training_extra_installs_the_whole_stack() -> None:
     assert _installed_by({"all"}) >= _installed_by({"train"})
 
 
-def test_docker_image_installs_the_service_extra_only_and_checks_readiness() -> None:
+def test_docker_image_installs_the_service_with_the_compiled_top_k_and_checks_readiness() -> None:
     dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
     installs = [line for line in dockerfile.splitlines() if "pip install" in line]
-    assert installs == ["RUN pip install '.[service]'"], installs
+    assert installs == ["RUN pip install '.[service,fast]'"], installs
+    image = _installed_by({"service", "fast"})
+    assert "numba" in image and not image & {"torch", "pymunk", "gymnasium"}, image
     assert "torch" not in dockerfile.replace("no torch", "")
     entrypoint_line = next(line for line in dockerfile.splitlines() if line.startswith("ENTRYPOINT"))
     entrypoint = json.loads(entrypoint_line.split(None, 1)[1])
