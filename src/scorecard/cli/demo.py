@@ -10,6 +10,8 @@ from __future__ import annotations
 import secrets
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -65,7 +67,6 @@ def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path =
     from rich.console import Console
 
     from scorecard.client import MemoryClient
-    from scorecard.client.local import local_service
 
     console = console or Console()
     if not Path(checkpoint).exists():
@@ -74,23 +75,38 @@ def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path =
     if memory != "serve":
         _exercise(MemoryClient(memory), episodes, checkpoint, console)
         return None
+    with demo_service(console, "scorecard-demo-") as (url, admin, curator):
+        _exercise(MemoryClient(url, api_key=admin), episodes, checkpoint, console)
+        address = f"{url}/ui/"
+        console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key "
+                      f"[bold]{curator}[/] (it lasts as long as this demo)")
+        hold_open(console, wait)
+        return address
+
+
+@contextmanager
+def demo_service(console: Console, prefix: str) -> Iterator[tuple[str, str, str]]:
+    """A local memory service on a temporary data dir with fresh admin and curator keys, for as
+    long as the demo runs: yields (url, admin key, curator key)."""
+    from scorecard.client.local import local_service
+
     admin, curator = secrets.token_urlsafe(12), secrets.token_urlsafe(12)
     keys = f"admin:demo:{admin},curator:curator:{curator}"
-    with tempfile.TemporaryDirectory(prefix="scorecard-demo-") as tmp:
-        with local_service(Path(tmp) / "data", api_keys=keys) as url:
-            console.print(f"[bold]memory service[/] started at {url}")
-            _exercise(MemoryClient(url, api_key=admin), episodes, checkpoint, console)
-            address = f"{url}/ui/"
-            console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key "
-                          f"[bold]{curator}[/] (it lasts as long as this demo)")
-            if wait:
-                console.print("  Ctrl-C stops the service.")
-                try:
-                    while True:
-                        time.sleep(3600)
-                except KeyboardInterrupt:
-                    console.print("stopped")
-            return address
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp, local_service(Path(tmp) / "data", api_keys=keys) as url:
+        console.print(f"[bold]memory service[/] started at {url}")
+        yield url, admin, curator
+
+
+def hold_open(console: Console, wait: bool) -> None:
+    """With `wait`, keep the demo's service up for the console until Ctrl-C."""
+    if not wait:
+        return
+    console.print("  Ctrl-C stops the service.")
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        console.print("stopped")
 
 
 def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_DEMO_AGENT, rounds: int = 4,
@@ -103,7 +119,6 @@ def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_DEMO_AGENT, rou
     from rich.console import Console
 
     from scorecard.client import MemoryClient
-    from scorecard.client.local import local_service
 
     console = console or Console()
     if not Path(checkpoint).exists():
@@ -113,25 +128,15 @@ def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_DEMO_AGENT, rou
         with MemoryClient(memory) as mem:
             _site_round_trip(mem, checkpoint, rounds, out, console, sites)
         return None
-    admin, curator = secrets.token_urlsafe(12), secrets.token_urlsafe(12)
-    keys = f"admin:demo:{admin},curator:curator:{curator}"
-    with tempfile.TemporaryDirectory(prefix="scorecard-site-demo-") as tmp:
-        with local_service(Path(tmp) / "data", api_keys=keys) as url:
-            console.print(f"[bold]memory service[/] started at {url}")
-            with MemoryClient(url, api_key=admin) as mem:
-                buffers = _site_round_trip(mem, checkpoint, rounds, out, console, sites)
-            address = f"{url}/ui/"
-            console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key [bold]{curator}[/] "
-                          f"and open buffer [bold]{buffers[0]}[/]: entries labelled -1 near the red (active) "
-                          "doors are the hazards the fleet learnt")
-            if wait:
-                console.print("  Ctrl-C stops the service.")
-                try:
-                    while True:
-                        time.sleep(3600)
-                except KeyboardInterrupt:
-                    console.print("stopped")
-            return address
+    with demo_service(console, "scorecard-site-demo-") as (url, admin, curator):
+        with MemoryClient(url, api_key=admin) as mem:
+            buffers = _site_round_trip(mem, checkpoint, rounds, out, console, sites)
+        address = f"{url}/ui/"
+        console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key [bold]{curator}[/] "
+                      f"and open buffer [bold]{buffers[0]}[/]: entries labelled -1 near the red (active) "
+                      "doors are the hazards the fleet learnt")
+        hold_open(console, wait)
+        return address
 
 
 def _site_round_trip(mem: MemoryClient, checkpoint: Path, rounds: int, out: Path, console: Console,
