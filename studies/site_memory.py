@@ -149,9 +149,9 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
     from scorecard.trainer.stats import format_seed_level
 
     by_arm: dict[str, dict[int, list[dict[str, Any]]]] = {}
-    for run in payload["runs"].values():
-        arm, seed = run["job"]["arm"], int(run["job"]["checkpoint"].split("seed")[-1].split("/")[0])
-        by_arm.setdefault(arm, {})[seed] = run["records"]
+    for label, run in payload["runs"].items():  # labels are "<arm>/seed<seed>"
+        arm, seed = label.split("/seed")
+        by_arm.setdefault(arm, {})[int(seed)] = run["records"]
     pooled = {arm: [r for s in sorted(runs) for r in runs[s]] for arm, runs in by_arm.items()}
     curves = {arm: per_round(rows) for arm, rows in pooled.items()}
     name = payload["episode_set"]
