@@ -100,7 +100,7 @@ def test_a_deployment_plays_rounds_and_fills_site_buffers(tmp_path):
         assert not [b for b in client.list_buffers() if b.name.startswith("site-")]
 
 
-def test_site_jobs_refuse_other_sets_and_memoryless_agents(tmp_path):
+def test_site_jobs_refuse_sets_without_sites(tmp_path):
     ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 5}))
     with pytest.raises(ValueError, match="site set"):
         run_site_job(SiteJob(checkpoint=ckpt, arm="shared", episode_set="ood", deployments=1))
