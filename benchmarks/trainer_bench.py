@@ -9,10 +9,21 @@ imported lazily: without it the peer is skipped with a message.
     python benchmarks/trainer_bench.py --map-pool 16      # worlds on 16 maps, cached after warm-up
     python benchmarks/trainer_bench.py --map-pool 16 --goals-per-map 16   # goal fields kept too
     python benchmarks/trainer_bench.py --json bench.json  # also write the numbers
+    # latency-bound workers: every step takes >= 0.1 s (10 Hz robots), 4 worlds per worker
+    python benchmarks/trainer_bench.py --step-period 0.1 --worlds-per-worker 4 \
+        --cpus-per-worker 0.25 --order ray1,ray2,ray4,ray8 --skip-sb3
 
 "ours-pipelined" is our trainer with `run.pipeline: true`: rollouts in a worker process, one
 update ahead of the PPO update in this one (src/scorecard/trainer/collector.py), so it uses both cores where
 the others use one. Its rollout column is the worker's own time; its total is wall time.
+
+"rayN" rows collect on N Ray actors. By default they split `--envs` worlds between them; with
+`--worlds-per-worker W` every actor brings W worlds of its own (N x W in all: weak scaling, as
+robots joining a fleet would), and the summary gives each row's throughput over N times the
+one-worker row of the same repeat ("of linear"). `--step-period S` makes every step of a
+vector env take at least S seconds (`env.step_period_s`): workers that mostly wait, as a robot
+at its control period or a remote simulator would, so that what is measured is the collector's
+own overhead per worker and the learner's cap, not the sharing of this machine's cores.
 """
 
 from __future__ import annotations
@@ -21,6 +32,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import time
 from typing import Any
 
@@ -29,10 +41,13 @@ import torch
 
 
 def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None = None,
-                     prefetch: bool = False) -> Any:
+                     prefetch: bool = False, step_period: float = 0.0) -> Any:
     """An EnvFactory (num_envs, rho, seed) -> vector env that pickles (the pipelined worker
-    builds its own); `prefetch`: the simulator prepares next episodes in a helper process."""
+    builds its own); `prefetch`: the simulator prepares next episodes in a helper process;
+    `step_period`: every step takes at least this many seconds (env.step_period_s)."""
     if kind == "fake":
+        if step_period:
+            raise SystemExit("--step-period paces the simulator's worlds: use --env sim")
         from scorecard.trainer.fake_env import FakeFactory
 
         return FakeFactory(500)
@@ -41,36 +56,47 @@ def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None 
     overrides: dict[str, Any] = {} if map_pool is None else {"map_pool_size": map_pool}
     if goals_per_map is not None:
         overrides["goals_per_map"] = goals_per_map
+    if step_period:
+        return SimulatorFactory(overrides, prefetch, step_period)
     # Without prefetch, the call an earlier revision's factory takes too (env_limit_bench --ref).
     return SimulatorFactory(overrides, prefetch) if prefetch else SimulatorFactory(overrides)
 
 
 def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
                   threads: int, collector: str, workers: int = 1,
-                  compile_acting: bool = False) -> Any:
+                  compile_acting: bool = False, cpus_per_worker: float = 1.0) -> Any:
     from scorecard.trainer.config import TrainConfig
 
     return TrainConfig.model_validate({
         "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
         "ppo": {"num_envs": num_envs, "num_steps": num_steps},
         "run": {"torch_threads": threads, "sim_threads": 1, "collector": collector,
-                "ray": {"workers": workers}, "compile_acting": compile_acting}})
+                "ray": {"workers": workers, "cpus_per_worker": cpus_per_worker},
+                "compile_acting": compile_acting}})
 
 
 COLLECTOR_NAMES = {"inline": "ours (PPO-GRU)", "pipeline": "ours-pipelined (2 processes)",
                    "ray": "ours-ray ({} worker{})"}
 COMPILED = ", compiled acting"  # name suffix of the rows with run.compile_acting
-COMPILABLE = ("ours", "pipelined", "ray1", "ray2")  # --order runs that take a -c suffix
+COMPILABLE = ("ours", "pipelined", "rayN")  # --order runs that take a -c suffix
 RUNS = (*COMPILABLE, "env", "sb3", "forward")
+RAY_RUN = re.compile(r"ray([1-9][0-9]*)")  # rayN: N Ray workers
+
+
+def run_kind(name: str) -> str:
+    """The kind of an --order run: rayN for any N, else the name itself."""
+    return "rayN" if RAY_RUN.fullmatch(name) else name
 
 
 def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
                stop_logit_init: float = 0.0, threads: int = 1, collector: str = "inline",
-               workers: int = 1, compile_acting: bool = False) -> dict:
+               workers: int = 1, compile_acting: bool = False,
+               cpus_per_worker: float = 1.0) -> dict:
     """Our trainer's loop: rollouts from the worlds in this process, from a worker process one
     update ahead (pipeline), or from Ray actors one update ahead (ray, the worlds split over
     `workers`), then GAE and the PPO update. `compile_acting`: run.compile_acting (the compile
-    happens in the warm-up rollout, which is not timed)."""
+    happens in the warm-up rollout, which is not timed); `cpus_per_worker`: run.ray's
+    reservation per actor (below 1 for workers that mostly wait)."""
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.collector import RolloutPlan
     from scorecard.trainer.gae import compute_gae
@@ -79,7 +105,7 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
     from scorecard.trainer.train import make_collector
 
     cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers,
-                        compile_acting)
+                        compile_acting, cpus_per_worker)
     plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
     source = make_collector(cfg, factory, plan, torch_seed=0)
     broadcast: list[float] = []
@@ -315,15 +341,24 @@ def main() -> None:
     ap.add_argument("--prefetch", action="store_true",
                     help="the simulator prepares each world's next episode in a helper process")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--step-period", type=float, default=0.0, metavar="S",
+                    help="every step of a vector env takes at least S seconds (env.step_period_s:"
+                    " latency-bound worlds; simulator only)")
+    ap.add_argument("--worlds-per-worker", type=int, default=None, metavar="W",
+                    help="rayN rows: every worker brings W worlds of its own (N x W in all, "
+                    "weak scaling); default: the --envs worlds split between the N workers")
+    ap.add_argument("--cpus-per-worker", type=float, default=1.0,
+                    help="run.ray.cpus_per_worker of the rayN rows (below 1 lets more workers "
+                    "than cores start, for latency-bound workers)")
     ap.add_argument("--stop-logit-init", type=float, default=0.0,
                     help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
     ap.add_argument("--skip-sb3", action="store_true")
     ap.add_argument("--order", default="ours,sb3,ours",
-                    help="comma-separated runs, in order: ours, sb3, pipelined, ray1, ray2 "
-                    "(Ray actors, the worlds split over 1 or 2 workers; a local Ray instance), "
+                    help="comma-separated runs, in order: ours, sb3, pipelined, rayN (N Ray "
+                    "actors on a local Ray instance: ray1, ray2, ray8, ...), "
                     "env (the environment alone, random actions), forward (the acting "
-                    "forward alone, eager and compiled); a -c suffix on ours, pipelined, ray1 "
-                    "or ray2 turns on run.compile_acting")
+                    "forward alone, eager and compiled); a -c suffix on ours, pipelined or "
+                    "rayN turns on run.compile_acting")
     ap.add_argument("--repeats", type=int, default=1,
                     help="play the whole order this many times; the summary gives medians, and "
                     "each row's ratio to the environment alone of its own repeat")
@@ -345,7 +380,8 @@ def main() -> None:
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
-    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map, args.prefetch)
+    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map, args.prefetch,
+                               args.step_period)
     if args.env == "sim" and args.goals_per_map:
         # Steady state, as for the map cache: the kept goal fields are computed once per map in
         # a run's first minutes, so this process computes them before timing. Worker processes
@@ -366,8 +402,8 @@ def main() -> None:
     common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
               args.stop_logit_init, args.threads)
     for token in order:
-        name = token.removesuffix("-c")
-        if name not in RUNS or (token.endswith("-c") and name not in COMPILABLE):
+        kind = run_kind(token.removesuffix("-c"))
+        if kind not in RUNS or (token.endswith("-c") and kind not in COMPILABLE):
             raise SystemExit(f"unknown run {token!r} in --order")
     for repeat in range(args.repeats):
         for token in order:
@@ -377,9 +413,14 @@ def main() -> None:
                 row = bench_ours(*common, compile_acting=compiled)
             elif name == "pipelined":
                 row = bench_ours(*common, collector="pipeline", compile_acting=compiled)
-            elif name in ("ray1", "ray2"):
-                row = bench_ours(*common, collector="ray", workers=int(name[-1]),
-                                 compile_acting=compiled)
+            elif run_kind(name) == "rayN":
+                workers = int(name[3:])
+                envs = args.envs if args.worlds_per_worker is None else (
+                    workers * args.worlds_per_worker)
+                row = bench_ours(factory, args.rho, envs, args.steps, args.updates, args.hidden,
+                                 args.stop_logit_init, args.threads, collector="ray",
+                                 workers=workers, compile_acting=compiled,
+                                 cpus_per_worker=args.cpus_per_worker)
             elif name == "env":
                 row = bench_env(factory, args.rho, args.envs, args.steps, args.updates)
             elif name == "forward":
@@ -396,15 +437,22 @@ def main() -> None:
     ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1
             and not r["compile_acting"]]
     if ray1 and broadcasts:
+        # The learner's cap: its update rate in the largest Ray row (the biggest batch it
+        # updated on), median over the repeats.
+        most = max(r["workers"] for r in results if r.get("collector") == "ray")
+        cap = float(np.median([r["update_sps"] for r in results if r.get("collector") == "ray"
+                               and r["workers"] == most and not r["compile_acting"]]))
         model = scaling_model(ray1[-1], broadcasts, rollout_bytes_per_step(factory, args),
-                              args.budget_steps, args.link_gbps)
+                              args.budget_steps, args.link_gbps, learner_update_sps=cap,
+                              learner_workers=most)
     if started_ray:
         from scorecard.trainer.cluster import disconnect
 
         disconnect(started_ray)
     print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
           f"map_pool={args.map_pool or 'default'} goals_per_map={args.goals_per_map or 'any'} "
-          f"prefetch={args.prefetch} "
+          f"prefetch={args.prefetch} step_period={args.step_period} "
+          f"worlds_per_worker={args.worlds_per_worker or 'split'} "
           f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
           f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}")
     print(f"{'trainer':46s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
@@ -435,9 +483,10 @@ def main() -> None:
                   "of the environment alone")
     rays = {r["workers"]: r for r in results if r.get("collector") == "ray"
             and not r["compile_acting"]}
-    if 1 in rays and 2 in rays:
-        print(f"ray, 2 workers vs 1: {rays[2]['total_sps'] / rays[1]['total_sps']:.2f}x "
-              "(linear: 2x)")
+    for n in sorted(rays):
+        if n > 1 and 1 in rays:
+            print(f"ray, {n} workers vs 1: {rays[n]['total_sps'] / rays[1]['total_sps']:.2f}x "
+                  f"(linear: {n}x)")
     summary = summarize(results) if args.repeats > 1 else None
     if summary is not None:
         print_summary(summary, args.repeats)
@@ -497,8 +546,23 @@ def summarize(results: list[dict]) -> list[dict]:
                 entry |= {"vs_eager_median": float(np.median(paired)),
                           "vs_eager_min": float(np.min(paired)),
                           "vs_eager_max": float(np.max(paired))}
+            linear = [r["total_sps"] / (r["workers"] * one[r["repeat"]]["total_sps"])
+                      for r in rows if r.get("collector") == "ray"
+                      and (one := _one_worker_rows(results, r)).get(r["repeat"])]
+            if linear:  # weak scaling: over N x the one-worker row of the same repeat
+                entry |= {"of_linear_median": float(np.median(linear)),
+                          "of_linear_min": float(np.min(linear)),
+                          "of_linear_max": float(np.max(linear))}
         out.append(entry)
     return out
+
+
+def _one_worker_rows(results: list[dict], row: dict) -> dict[int, dict]:
+    """Per repeat, the one-worker Ray row that `row` scales from: the same worlds per worker
+    and the same acting (weak scaling), else none."""
+    return {r["repeat"]: r for r in results if r.get("collector") == "ray" and r["workers"] == 1
+            and r["worlds_per_worker"] == row["worlds_per_worker"]
+            and r["compile_acting"] == row["compile_acting"]}
 
 
 def forward_line(r: dict) -> str:
@@ -510,7 +574,7 @@ def print_summary(summary: list[dict], repeats: int) -> None:
     print(f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
           "of the same repeat; compiled rows also over the eager row of the same repeat")
     print(f"{'trainer':46s} {'rollout sps':>11s} {'update sps':>10s} {'total sps':>16s} "
-          f"{'of env alone':>17s}")
+          f"{'of env alone':>17s} {'of linear':>17s}")
     for e in summary:
         if "forward_ms_eager" in e:
             print(forward_line(e) + f" (median of {e['runs']})")
@@ -521,9 +585,11 @@ def print_summary(summary: list[dict], repeats: int) -> None:
         line += (f"{e['rollout_sps_median']:11.0f} {e['update_sps_median']:10.0f} "
                  if "rollout_sps_median" in e else f"{'':11s} {'':10s} ")
         line += f"{total:>16s}"
-        if "of_env_median" in e:
-            line += (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-"
-                     f"{e['of_env_max']:.2f})").rjust(18)
+        line += (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-"
+                 f"{e['of_env_max']:.2f})").rjust(18) if "of_env_median" in e else " " * 18
+        if "of_linear_median" in e:
+            line += (f" {e['of_linear_median']:.2f} ({e['of_linear_min']:.2f}-"
+                     f"{e['of_linear_max']:.2f})").rjust(18)
         if "vs_eager_median" in e:
             line += (f"  {e['vs_eager_median']:.2f}x eager ({e['vs_eager_min']:.2f}-"
                      f"{e['vs_eager_max']:.2f})")
@@ -546,14 +612,17 @@ def rollout_bytes_per_step(factory: Any, args: argparse.Namespace) -> float:
 
 def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget: float,
                   link_gbps: float, workers: tuple[int, ...] = (1, 2, 8, 32, 128),
-                  workers_per_node: int = 16) -> dict:
+                  workers_per_node: int = 16, learner_update_sps: float | None = None,
+                  learner_workers: int = 1) -> dict:
     """Throughput projected from measured costs, weak scaling (every worker keeps its worlds):
     per update, N workers collect N x w x T steps in parallel (one worker's measured time), and
     the learner, one update behind, updates on them (its measured steps/s), broadcasts the
     weights (ray.put + a measured cost per receiving actor + one copy per node over the link)
     and receives the rollouts (their pickled bytes over the link). An iteration takes the
-    longer of the two sides."""
+    longer of the two sides. `learner_update_sps`: the learner's measured cap (its update rate
+    in the row of `learner_workers` workers), else the one-worker row's update rate."""
     w, t = ray1["worlds_per_worker"], ray1["steps_per_rollout"] // ray1["worlds_per_worker"]
+    update_sps = learner_update_sps or ray1["update_sps"]
     collect_s = w * t / ray1["rollout_sps"]
     per_actor = max(broadcasts[1]["broadcast_s"] - broadcasts[0]["broadcast_s"], 0.0) / (
         broadcasts[1]["actors"] - broadcasts[0]["actors"])
@@ -563,7 +632,7 @@ def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget:
     for n in workers:
         steps = n * w * t
         nodes = -(-n // workers_per_node)
-        update_s = steps / ray1["update_sps"]
+        update_s = steps / update_sps
         broadcast_s = put_s + n * per_actor + (nodes - 1) * weight_bytes / link
         gather_s = steps * step_bytes / link if n > workers_per_node else 0.0
         learner_s = update_s + broadcast_s + gather_s
@@ -577,7 +646,9 @@ def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget:
                      "gather_s": gather_s, "sps": sps, "of_linear": sps / (n * ray1["rollout_sps"]),
                      "limit": limit, "budget_hours": budget / sps / 3600})
     return {"worlds_per_worker": w, "rollout_len": t, "worker_rollout_sps": ray1["rollout_sps"],
-            "learner_update_sps": ray1["update_sps"], "put_s": put_s,
+            "learner_update_sps": update_sps, "learner_measured_at_workers": learner_workers,
+            "collect_s": collect_s,
+            "workers_at_cap": collect_s * update_sps / (w * t), "put_s": put_s,
             "per_actor_receive_s": per_actor, "weight_bytes": weight_bytes,
             "rollout_bytes_per_step": step_bytes, "link_gbps": link_gbps,
             "workers_per_node": workers_per_node, "budget_steps": budget, "rows": rows}
@@ -586,7 +657,10 @@ def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget:
 def print_model(m: dict) -> None:
     print(f"\nscaling model: {m['worlds_per_worker']} worlds x {m['rollout_len']} steps per "
           f"worker, worker {m['worker_rollout_sps']:.0f} steps/s, learner update "
-          f"{m['learner_update_sps']:.0f} steps/s, ray.put {m['put_s'] * 1e3:.2f} ms + "
+          f"{m['learner_update_sps']:.0f} steps/s (measured with "
+          f"{m.get('learner_measured_at_workers', 1)} workers; the update alone becomes the "
+          f"limit from {m.get('workers_at_cap', float('nan')):.0f} workers), "
+          f"ray.put {m['put_s'] * 1e3:.2f} ms + "
           f"{m['per_actor_receive_s'] * 1e3:.2f} ms per actor, weights "
           f"{m['weight_bytes'] / 1e6:.2f} MB, rollout {m['rollout_bytes_per_step']:.0f} B/step, "
           f"{m['link_gbps']:.0f} Gb/s links, {m['workers_per_node']} workers per node")

@@ -501,6 +501,30 @@ def test_vector_env_reproducible() -> None:
     assert np.array_equal(roll(), roll())
 
 
+def test_step_period_paces_wall_time_only() -> None:
+    """A paced env takes at least its period per step and plays exactly the unpaced episodes."""
+    import time
+
+    def roll(period: float) -> tuple[np.ndarray, float]:
+        v = sim.make_vector_env(2, SimConfig(map_size=(8.0, 10.0), crowd={"density": 0.1}), seed=5,
+                                step_period=period)
+        v.reset()
+        rng = np.random.default_rng(1)
+        took = []
+        for _ in range(4):
+            t0 = time.perf_counter()
+            obs, *_ = v.step(rng.integers(1, 29, 2))
+            took.append(time.perf_counter() - t0)
+        return obs["scan"], min(took)
+
+    fast, _ = roll(0.0)
+    paced, shortest = roll(0.05)
+    assert np.array_equal(fast, paced)
+    assert shortest >= 0.05
+    with pytest.raises(ValueError, match="step_period"):
+        sim.make_vector_env(1, SimConfig(map_size=(8.0, 10.0)), step_period=-0.1)
+
+
 def test_observation_frames() -> None:
     env = sim.make_env(map_size=(10.0, 12.0))
     ep = _ep((3.0, 6.0, math.pi / 2), (3.0, 9.0), 3.0)

@@ -267,3 +267,46 @@ def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, 
     assert by_agent == res["per_agent_stored"] and all(v > 0 for v in by_agent.values())
     assert res["buffer"]["inserted_total"] == res["buffer"]["size"] == sum(by_agent.values())
     assert "| episodes | 2 | 2 | 4 |" in res["table"]
+
+
+def test_a_robot_killed_mid_episode_replays_without_storing_twice(cluster, service, tmp_path):
+    """A robot actor killed after its first store replays its episodes on the restarted actor:
+    the buffer holds every episode once, none missing, no entry twice."""
+    from scorecard.trainer.memory.fleet import run_fleet
+
+    ckpt = tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM)
+    outcome: dict = {}
+
+    def run() -> None:
+        try:
+            outcome["result"] = run_fleet(str(ckpt), agents=2, episodes=6, episode_set="ood",
+                                          memory=service, envs=1, ray_actors=True,
+                                          step_period=0.02, cpus_per_robot=0.5,
+                                          actor_prefix="killable")
+        except BaseException as exc:  # noqa: BLE001 - reported by the test thread
+            outcome["error"] = exc
+
+    fleet = threading.Thread(target=run)
+    fleet.start()
+    killed = False
+    deadline = time.monotonic() + 90
+    with MemoryClient(service) as client:
+        while not killed and fleet.is_alive():
+            assert time.monotonic() < deadline, "robot-0 never stored"
+            for b in client.list_buffers():
+                if b.name.startswith("fleet-online-") and b.by_agent.get("robot-0"):
+                    ray.kill(ray.get_actor("killable-0"), no_restart=False)  # mid-shard
+                    killed = True
+            time.sleep(0.02)
+    fleet.join(180)
+    assert not fleet.is_alive() and "error" not in outcome, outcome.get("error")
+    assert killed
+    res = outcome["result"]
+    check, load = res["check"], res["load"]
+    assert check["episodes_stored"] == load["store_requests"] > 0
+    assert (check["entries_missing"], check["entries_unexpected"],
+            check["episodes_mismatched"], check["entries_evicted"]) == (0, 0, 0, 0)
+    assert check["stores_replayed"] > 0  # the restarted robot's first stores were its replays
+    # One world per robot: one query row per request of the final runs, so the service
+    # having seen more rows means the killed run's queries happened, and were replayed.
+    assert res["buffer"]["queries_total"] > load["query_requests"]

@@ -148,18 +148,20 @@ def test_ray_memory_runs_need_the_memory_service():
     assert cfg.run.collector_kind == "ray"
 
 
-def test_sim_prefetch_reaches_the_worlds_of_every_collector(tmp_path):
-    """run.sim_prefetch gives the trainer's factory the simulator's prefetch helper, and the
+def test_sim_prefetch_and_pacing_reach_the_worlds_of_every_collector(tmp_path):
+    """run.sim_prefetch and env.step_period_s reach the worlds of the trainer's factory, and the
     factory still pickles (the pipelined worker and Ray actors build their worlds from it)."""
     import pickle
 
-    from scorecard.trainer.envs import training_sim_overrides
+    from scorecard.trainer.envs import training_factory
 
     cfg = _cfg(tmp_path, sim_prefetch=True)
-    factory = SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch)
-    envs = pickle.loads(pickle.dumps(factory))(2, None, 0)
+    cfg.env.step_period_s = 0.25
+    envs = pickle.loads(pickle.dumps(training_factory(cfg)))(2, None, 0)
     try:
         assert envs._prefetch is not None and envs._prefetch._proc.poll() is None
+        assert envs.step_period == 0.25
     finally:
         envs.close()
-    assert TrainConfig.model_validate({}).run.sim_prefetch is False
+    default = TrainConfig.model_validate({})
+    assert default.run.sim_prefetch is False and default.env.step_period_s == 0.0

@@ -302,6 +302,29 @@ def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_p
     assert "| episodes | 2 | 2 | 4 |" in res["table"]
     # Every agent read the shared buffer at every step.
     assert res["buffer"]["queries_total"] > 0
+    load = res["load"]
+    # One query request per decision of a robot's 2 worlds, each a row of queries_total.
+    assert load["robots"] == 2 and 2 * load["query_requests"] == res["buffer"]["queries_total"]
+    assert 0 < load["query_ms_p50"] <= load["query_ms_p99"] and load["store_requests"] > 0
+    assert res["check"] == {"entries": res["buffer"]["size"],
+                            "episodes_stored": load["store_requests"], "stores_replayed": 0,
+                            "entries_missing": 0, "entries_unexpected": 0,
+                            "episodes_mismatched": 0, "entries_evicted": 0}
+
+
+def test_fleet_split_over_site_buffers_keeps_each_robot_on_its_own(server, tmp_path):
+    """buffers=2: robots 0 and 2 fill one buffer, 1 and 3 the other; each is checked whole."""
+    from scorecard.trainer.memory.fleet import run_fleet
+
+    ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
+    res = run_fleet(str(ckpt), agents=4, episodes=4, episode_set="ood", memory=server.url,
+                    envs=1, buffers=2)
+    assert [set(b["by_agent"]) for b in res["buffers"]] == [{"robot-0", "robot-2"},
+                                                            {"robot-1", "robot-3"}]
+    assert res["check"]["entries_missing"] == res["check"]["entries_unexpected"] == 0
+    assert res["check"]["entries"] == sum(b["size"] for b in res["buffers"])
+    with pytest.raises(ValueError, match="buffers"):
+        run_fleet(str(ckpt), agents=2, episodes=2, memory=server.url, buffers=3)
 
 
 def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):

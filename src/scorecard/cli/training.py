@@ -341,6 +341,15 @@ def fleet(
                                     "the checkpoint's trained buffer)."),
     labels: str = typer.Option("rule", help="Online labels: rule, value or sign_return."),
     envs: int = typer.Option(8, help="Parallel worlds per agent."),
+    buffers: int = typer.Option(1, min=1, help="Shared buffers the robots are split over (one "
+                                "per site: robot i fills buffer i mod n)."),
+    step_period: float = typer.Option(0.0, min=0.0, help="Every step of a robot's worlds takes "
+                                      "at least this many seconds (robots at a control period)."),
+    cpus_per_robot: float = typer.Option(1.0, min=0.01, help="with --ray: CPUs Ray reserves per "
+                                         "robot (below 1 for robots that mostly wait)."),
+    save: Path | None = typer.Option(None, dir_okay=False, help="Also write the run's figures "
+                                     "(metrics table, buffers, memory load, buffers' check) "
+                                     "to this JSON file."),
     ray: str | None = RayAddress,
     compare: bool = typer.Option(False, "--compare", help="compare, on the same episodes, the "
                                  "shared buffer, one buffer per robot and no online memory: a "
@@ -382,6 +391,11 @@ def fleet(
         raise typer.BadParameter("context0 or trained", param_hint="--control")
     if not compare and (block is not None or control is not None or json_):
         raise typer.BadParameter("--block, --control and --json go with --compare")
+    if compare and (buffers != 1 or step_period or save is not None):
+        raise typer.BadParameter("--buffers, --step-period and --save run a fleet, not a "
+                                 "--compare (which writes its files in --out)")
+    if buffers > agents:
+        raise typer.BadParameter(f"{buffers} buffers for {agents} agents", param_hint="--buffers")
     if compare and episodes < agents:
         raise typer.BadParameter(f"{episodes} episodes cannot give each of {agents} agents one",
                                  param_hint="--episodes")
@@ -406,14 +420,47 @@ def fleet(
                 typer.echo(f"-> {paths['json']}, {paths['md']}, {paths['png']}")
             return
         res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
-                        labels, envs, ray_actors=ray is not None)
+                        labels, envs, ray_actors=ray is not None, buffers=buffers,
+                        step_period=step_period, cpus_per_robot=cpus_per_robot)
     finally:
         _disconnect_ray(started)
-    b = res["buffer"]
     typer.echo(f"fleet of {agents} on {res['address']}, {res['wall_s']:.0f} s\n")
     typer.echo(res["table"])
-    typer.echo(f"shared buffer: {b['size']} entries, {b['inserted_total']} inserted, "
-               f"{b['queries_total']} queries; by agent: {b['by_agent']}")
+    for b in res["buffers"]:
+        typer.echo(f"buffer {b['name']}: {b['size']} entries, {b['inserted_total']} inserted, "
+                   f"{b['queries_total']} queries; by agent: {b['by_agent']}")
+    typer.echo(fleet_load_lines(res["load"], res["check"]))
+    if save is not None:
+        import json
+
+        setup = {"checkpoint": str(checkpoint), "agents": agents, "episodes": episodes,
+                 "episode_set": episode_set, "buffer_mode": buffer_mode, "labels": labels,
+                 "envs": envs, "buffers": buffers, "step_period": step_period,
+                 "cpus_per_robot": cpus_per_robot, "ray": ray}
+        save.parent.mkdir(parents=True, exist_ok=True)
+        save.write_text(json.dumps({"setup": setup} | res, indent=1))
+        typer.echo(f"-> {save}")
+
+
+def fleet_load_lines(load: dict | None, check: dict | None) -> str:
+    """The fleet's load on the memory and the buffers' check, as `scorecard fleet` prints them."""
+    lines = []
+    if load:
+        lines.append(f"memory load: {load['query_requests']} queries, p50 "
+                     f"{load['query_ms_p50']:.1f} ms, p99 {load['query_ms_p99']:.1f} ms; "
+                     f"{load['store_requests']} stores"
+                     + (f", p50 {load['store_ms_p50']:.1f} ms, p99 {load['store_ms_p99']:.1f} ms"
+                        if load["store_requests"] else "")
+                     + (f"; {load['query_requests_per_s']:.0f} queries/s, "
+                        f"{load['store_requests_per_s']:.2f} stores/s over {load['span_s']:.0f} s"
+                        if load["span_s"] else ""))
+    if check:
+        lines.append(f"buffers checked: {check['entries']} entries of {check['episodes_stored']} "
+                     f"stored episodes ({check['stores_replayed']} stores replayed); entries "
+                     f"{check['entries_missing']} missing, {check['entries_unexpected']} "
+                     f"unexpected, {check['entries_evicted']} evicted (FIFO); "
+                     f"{check['episodes_mismatched']} episodes mismatched")
+    return "\n".join(lines)
 
 
 def _pool_fleet_comparisons(paths: list[Path], out: Path) -> None:

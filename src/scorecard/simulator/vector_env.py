@@ -15,6 +15,7 @@ every episode has finished. See `run_episodes` for the evaluator's loop.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -53,8 +54,13 @@ class CrowdNavVectorEnv(VectorEnv):
         episodes: list[Episode] | None = None,
         render_mode: str | None = None,
         prefetch: bool = False,
+        step_period: float = 0.0,
     ) -> None:
+        if step_period < 0:
+            raise ValueError(f"step_period must be >= 0 s, got {step_period}")
         self.cfg = cfg = config or SimConfig()
+        # A floor on the wall time of one step of all the worlds (see make_vector_env).
+        self.step_period = float(step_period)
         self.num_envs = num_envs
         self.world = BatchedWorld(num_envs, cfg)
         self.single_observation_space = observation_space(cfg)
@@ -144,6 +150,15 @@ class CrowdNavVectorEnv(VectorEnv):
         return self._copy(self._obs), {"active": self.active.copy(), "_active": np.ones(self.num_envs, bool)}
 
     def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        started = time.perf_counter()
+        out = self._step(actions)
+        if self.step_period > 0:  # a robot's control period or a remote simulator's latency
+            left = self.step_period - (time.perf_counter() - started)
+            if left > 0:
+                time.sleep(left)
+        return out
+
+    def _step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         acts = np.asarray(actions, np.int64).reshape(self.num_envs).copy()
         idle = ~self.active
         acts[idle] = WAIT
@@ -221,11 +236,17 @@ class CrowdNavVectorEnv(VectorEnv):
 
 def make_vector_env(
     num_envs: int, config: SimConfig | None = None, seed: int | None = None, episodes: list[Episode] | None = None,
-    prefetch: bool = False,
+    prefetch: bool = False, step_period: float = 0.0,
 ) -> CrowdNavVectorEnv:
     """`prefetch`: prepare each world's next episode (its draw and goal field) in a helper
-    process, on another core; the same episodes and numbers (src/scorecard/simulator/prefetch.py)."""
-    return CrowdNavVectorEnv(num_envs, config, seed, episodes, prefetch=prefetch)
+    process, on another core; the same episodes and numbers (src/scorecard/simulator/prefetch.py).
+
+    `step_period`: every step returns no sooner than this many seconds after it was called, the
+    worlds stepping together (a fleet of robots at a control period, or a remote or
+    hardware-in-the-loop simulator that answers a batch of worlds per call). The simulation is
+    unchanged; only the wall time is padded, the process sleeping (not computing) meanwhile.
+    0: as fast as the CPU allows."""
+    return CrowdNavVectorEnv(num_envs, config, seed, episodes, prefetch=prefetch, step_period=step_period)
 
 
 Policy = Callable[[dict[str, np.ndarray], CrowdNavVectorEnv], np.ndarray]
@@ -235,7 +256,7 @@ def run_episodes(
     policy: Policy, episodes: list[Episode], num_envs: int = 16, config: SimConfig | None = None,
     reset_fn: Callable[[np.ndarray], None] | None = None,
     on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict, np.ndarray], None] | None = None,
-    on_episode: Callable[[EpisodeRecord], None] | None = None,
+    on_episode: Callable[[EpisodeRecord], None] | None = None, step_period: float = 0.0,
 ) -> list[EpisodeRecord]:
     """Play a fixed set over `num_envs` worlds; returns exactly len(episodes) records (set order).
 
@@ -243,9 +264,9 @@ def run_episodes(
     episode (e.g. to zero recurrent state); `on_step(reward, terminated, truncated, infos,
     active)` sees every step's outcome, `active` marking the worlds that were playing an episode
     (not idle) when it was taken; `on_episode(record)` sees each episode as it ends (a progress
-    bar).
+    bar). `step_period`: every step takes at least this many seconds (see make_vector_env).
     """
-    env = make_vector_env(min(num_envs, len(episodes)), config, episodes=episodes)
+    env = make_vector_env(min(num_envs, len(episodes)), config, episodes=episodes, step_period=step_period)
     obs, _ = env.reset()
     seen = 0
     while not env.all_done:

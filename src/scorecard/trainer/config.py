@@ -103,6 +103,11 @@ class EnvConfig(_Strict):
         "metre of geodesic distance left, so giving up far from the goal forfeits the progress "
         "reward it still owes (see docs/trainer.md); the training worlds' "
         "SimConfig.failed_stop_penalty_per_m")
+    step_period_s: float = Field(
+        0.0, ge=0, description="every step of the training worlds takes at least this many "
+        "seconds of wall time (the worlds of one process stepping together), as robots at a "
+        "control period or a remote simulator would; the simulation itself is unchanged. "
+        "0: as fast as the CPU allows. Evaluation is never paced")
 
     @model_validator(mode="after")
     def _training_only_terms_stay_out_of_sim(self) -> EnvConfig:

@@ -15,7 +15,7 @@ import importlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from .config import EnvConfig
+from .config import EnvConfig, TrainConfig
 
 if TYPE_CHECKING:
     from scorecard.simulator.baselines import GeodesicFollower
@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 __all__ = [
     # built here
     "EnvFactory", "SimulatorFactory", "Teacher", "goal_progress", "make_teacher", "obs_dims", "obs_layout",
-    "sensor_layout", "set_sim_threads", "sim_config", "training_sim_overrides",
+    "sensor_layout", "set_sim_threads", "sim_config", "training_factory", "training_sim_overrides",
     # the simulator's own, re-exported
     "EpisodeRecord", "GeodesicFollower", "aggregate", "by_map_rounds", "format_columns", "format_evaluation",
     "get_episode_set", "deployments", "episode_map", "SITE_ROBOTS", "SITE_ROUNDS", "SITE_SETS",
@@ -85,6 +85,13 @@ def training_sim_overrides(env: EnvConfig) -> dict[str, Any]:
     return {**env.sim, **{name: float(value) for name, value in terms.items() if value}}
 
 
+def training_factory(cfg: TrainConfig) -> SimulatorFactory:
+    """The factory of the worlds a run trains in: its simulator overrides with the training-only
+    terms, the prefetch helper (run.sim_prefetch) and the step pacing (env.step_period_s)."""
+    return SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch,
+                            cfg.env.step_period_s)
+
+
 def sim_config(overrides: dict[str, Any], rho_max: float | None = None) -> Any:
     """The simulator's SimConfig from config-file overrides, with the curriculum's rho_max."""
     from scorecard.simulator import SimConfig  # imported lazily: the trainer's tests do not need it
@@ -99,15 +106,18 @@ class SimulatorFactory:
     """Vector envs of the project's simulator (one process, batched worlds); `prefetch`: each
     world's next episode is prepared in a helper process (the simulator's prefetch option)."""
 
-    def __init__(self, overrides: dict[str, Any], prefetch: bool = False):
+    def __init__(self, overrides: dict[str, Any], prefetch: bool = False,
+                 step_period: float = 0.0):
         self.overrides = overrides
         self.prefetch = prefetch
+        self.step_period = step_period  # env.step_period_s: a floor on each step's wall time
 
     def __call__(self, num_envs: int, rho_max: float | None, seed: int) -> Any:
         from scorecard.simulator import make_vector_env
 
         return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed,
-                               prefetch=self.prefetch)
+                               prefetch=self.prefetch,
+                               step_period=self.step_period)
 
 
 def set_sim_threads(threads: int) -> None:

@@ -129,14 +129,15 @@ def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
 
 
 def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any,
-                  on_episode: OnEpisode | None = None) -> list[Any]:
+                  on_episode: OnEpisode | None = None, step_period: float = 0.0) -> list[Any]:
     """EpisodeRecords of an AgentPolicy on the given episodes; the policy's `observe` sees
-    every step's outcome (a memory policy fills its online buffer from it)."""
+    every step's outcome (a memory policy fills its online buffer from it). `step_period`:
+    every step takes at least this many seconds (robots at a control period)."""
     from .envs import run_episodes
 
     act, reset = _agent_runner(policy)
     return run_episodes(act, episodes, num_envs, sim_cfg, reset_fn=reset, on_step=policy.observe,
-                        on_episode=on_episode)
+                        on_episode=on_episode, step_period=step_period)
 
 
 def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,

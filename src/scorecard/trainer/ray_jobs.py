@@ -54,12 +54,19 @@ class JobRunner:
         return index, self.run_job(job)
 
 
-def runners(count: int, max_restarts: int = 1) -> list[Any]:
-    """`count` JobRunner actors, spread over the nodes; a dead one restarts and reruns."""
+def runners(count: int, max_restarts: int = 1, cpus: float = 1.0,
+            names: list[str] | None = None) -> list[Any]:
+    """`count` JobRunner actors, spread over the nodes; a dead one restarts and reruns.
+    `cpus`: what Ray reserves for each (below 1 for robots that mostly wait); `names`: Ray
+    actor names (`ray.get_actor` finds them)."""
     ray = import_ray()
-    remote = ray.remote(JobRunner).options(num_cpus=1, max_restarts=max_restarts,
-                                           max_task_retries=max_restarts, **spread())
-    return [remote.remote() for _ in range(count)]
+    if names is not None and len(names) != count:
+        raise ValueError(f"{len(names)} names for {count} actors")
+    options = {"num_cpus": cpus, "max_restarts": max_restarts, "max_task_retries": max_restarts,
+               **spread()}
+    runner = ray.remote(JobRunner)
+    return [runner.options(**options, **({"name": names[i]} if names else {})).remote()
+            for i in range(count)]
 
 
 def release(actors: list[Any]) -> None:
@@ -93,10 +100,12 @@ def sharded_records(checkpoint: str, episode_set: str, episodes: int, num_envs: 
     return interleave([p["records"] for p in parts]), [p["node"] for p in parts]
 
 
-def run_jobs(jobs: list[Any]) -> list[dict[str, Any]]:
-    """Memory EvalJobs, one actor each, results in job order."""
+def run_jobs(jobs: list[Any], cpus: float = 1.0, names: list[str] | None = None
+             ) -> list[dict[str, Any]]:
+    """Memory EvalJobs, one actor each (`cpus` and `names` as in `runners`), results in job
+    order."""
     ray = import_ray()
-    actors = runners(len(jobs))
+    actors = runners(len(jobs), cpus=cpus, names=names)
     try:
         return ray.get([a.run_job.remote(j) for a, j in zip(actors, jobs)])
     finally:

@@ -22,7 +22,7 @@ from .checkpoint import load_checkpoint, save_checkpoint, write_run_metadata
 from .collector import Collector, InlineCollector, PipelinedCollector, RolloutPlan, plan_at
 from .config import TrainConfig
 from .curriculum import Curriculum
-from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_sim_overrides
+from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_factory, training_sim_overrides
 from .gae import compute_gae
 from .memory.gradients import MemoryGradClip
 from .memory.runtime import TrainingMemory
@@ -140,7 +140,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     run_dir = Path(cfg.run.run_dir)
     if env_factory is None:
         set_sim_threads(cfg.run.sim_threads)
-        env_factory = SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch)
+        env_factory = training_factory(cfg)
     else:
         check_factory_rewards(env_factory, cfg)
     curriculum = Curriculum(cfg.env.curriculum)

@@ -13,7 +13,9 @@ and `context = 0`: the memory agent with its memory feature zeroed (no buffer at
 
 from __future__ import annotations
 
+import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -30,6 +32,30 @@ from .runtime import ensure_buffer, heads_of, retrieve_pooled, site_positions
 from .scene import SiteGeometry, observation_row, online_scenes
 
 BufferMode = Literal["trained", "online", "both"]
+
+
+@dataclass
+class RequestLog:
+    """What a policy asked of the memory: the seconds of each query (one per decision of all
+    its worlds) and each store (one per stored episode), the entry ids the service acknowledged
+    for each stored episode, how many stores it answered from their idempotency record (a
+    replayed episode), and the wall clock (time.time) of the first request's start and the
+    last request's end."""
+
+    query_s: list[float] = field(default_factory=list)
+    store_s: list[float] = field(default_factory=list)
+    stored: dict[str, list[int]] = field(default_factory=dict)
+    replayed: int = 0
+    first_at: float | None = None
+    last_at: float | None = None
+
+    def add(self, kind: Literal["query", "store"], started: float, ended: float) -> None:
+        """One request that ran from `started` to `ended` (time.perf_counter)."""
+        (self.query_s if kind == "query" else self.store_s).append(ended - started)
+        now = time.time()
+        if self.first_at is None:
+            self.first_at = now - (ended - started)
+        self.last_at = now
 
 
 def open_eval_buffer(client: MemoryClient, agent: Agent, mode: BufferMode,
@@ -63,12 +89,14 @@ class MemoryPolicy(AgentPolicy):
         heads_of(agent)
         self.client, self.buffer, self.online, self.agent_id = client, buffer, online, agent_id
         self.robots = robots
-        extra_fn = None
+        self._retrieve: Any = None
         if client is not None and robots is not None:
-            extra_fn = self._retrieve_per_robot
+            self._retrieve = self._retrieve_per_robot
         elif client is not None and buffer is not None:
-            extra_fn = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
-        super().__init__(agent, deterministic, extra_fn=extra_fn, seed=seed)
+            self._retrieve = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
+        super().__init__(agent, deterministic, seed=seed,
+                         extra_fn=self._timed_retrieve if self._retrieve is not None else None)
+        self.requests = RequestLog()
         self.traces: list[EpisodeTrace] = []
         self.stored = 0
         self.episodes_seen = 0
@@ -80,6 +108,12 @@ class MemoryPolicy(AgentPolicy):
         if self.robots is not None and len(self.robots) != num_envs:
             raise ValueError(f"{len(self.robots)} robots' buffers for {num_envs} worlds")
         self.traces = [EpisodeTrace() for _ in range(num_envs)]
+
+    def _timed_retrieve(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
+        started = time.perf_counter()
+        m_hat = self._retrieve(h_prev, obs, t)
+        self.requests.add("query", started, time.perf_counter())
+        return m_hat
 
     def _retrieve_per_robot(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
         """m_hat of each world from its robot's buffer: one query per buffer, for its worlds."""
@@ -153,8 +187,10 @@ class MemoryPolicy(AgentPolicy):
         heads = heads_of(self.agent)
         with torch.no_grad():
             keys = heads.project(picked.states).numpy()
-        episode = f"{agent_id}-ep{self.episodes_seen}"
         sim_episode = _text((record or {}).get("episode_id"))
+        # Named by the set's episode where there is one: a restarted robot that replays its
+        # episodes may end them in another order, and must still store each of them once.
+        episode = f"{agent_id}-{sim_episode}" if sim_episode else f"{agent_id}-ep{self.episodes_seen}"
         scenes = online_scenes(trace, picked.back, picked.steps, picked.q, picked.advantages, success,
                                terminated, episode=sim_episode, map_name=self.maps.get(sim_episode or ""),
                                agent=agent_id, site=self.sites.get(self.maps.get(sim_episode or "", "")))
@@ -162,12 +198,16 @@ class MemoryPolicy(AgentPolicy):
         if heads.cfg.site_radius is not None:  # where each entry's state was taken, step t_n - k
             positions = site_positions({"site_pose": np.stack([trace.observations[t]["site_pose"]
                                                                for t in picked.back.tolist()])})
-        self.client.store(
+        started = time.perf_counter()
+        ack = self.client.store(
             buffer, keys, picked.actions, picked.q, sources="online", agent_ids=agent_id,
             episode_ids=episode, steps=picked.steps, states=picked.states.numpy(), positions=positions,
             metas=[{"success": success, "human_collision": bool(c), **scene}
                    for c, scene in zip(picked.collided, scenes)],
             idempotency_key=f"{episode}-online")  # a replayed episode (restarted robot) stores once
+        self.requests.add("store", started, time.perf_counter())
+        self.requests.stored[episode] = list(ack.ids)
+        self.requests.replayed += int(ack.replayed)
         self.stored += len(picked.q)
 
 

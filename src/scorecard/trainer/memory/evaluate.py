@@ -11,6 +11,7 @@ Settings (the columns of the paper's Tables II-V):
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Literal
 
@@ -49,6 +50,10 @@ class EvalJob(BaseModel):
     order: Literal["set", "map_rounds"] = Field(
         "set", description="set: the set's order (a map's episodes side by side); map_rounds: one "
         "episode per map per round, so a map's earlier episodes end before its later ones start")
+    step_period: float = Field(0.0, ge=0, description="every step takes at least this many "
+                               "seconds: robots at a control period (0: as fast as the CPU)")
+    request_log: bool = Field(False, description="also return the seconds of every memory query "
+                              "and store, and the episodes stored (a fleet's load figures)")
 
 
 def trained_buffer_of(checkpoint: str | Path) -> Path:
@@ -75,10 +80,10 @@ def run_job(job: EvalJob, client: MemoryClient | None = None,
     memory_stats: dict[str, Any] = {}
     if job.setting == "baseline":
         policy: AgentPolicy = AgentPolicy(agent, deterministic=True)
-        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode, job.step_period)
     elif job.setting == "context0":
         policy = MemoryPolicy(agent, None, None)
-        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
+        records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode, job.step_period)
     else:
         own = client is None
         mem = MemoryClient(job.memory, actor=job.agent_id) if own else client
@@ -90,10 +95,13 @@ def run_job(job: EvalJob, client: MemoryClient | None = None,
             policy = MemoryPolicy(agent, mem, buffer, online=online, agent_id=job.agent_id)
             policy.maps = {e.episode_id: f"{e.map_family}-{e.map_seed}" for e in episodes}
             try:
-                records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode)
+                records = play_episodes(policy, episodes, job.envs, sim_cfg, on_episode,
+                                        job.step_period)
                 stats = mem.get_buffer(buffer)
                 memory_stats = {"buffer_size": stats.size, "online_stored": policy.stored,
                                 "queries": stats.queries_total}
+                if job.request_log:
+                    memory_stats["requests"] = asdict(policy.requests)
             finally:
                 if job.buffer is None:
                     mem.delete_buffer(buffer)

@@ -1,0 +1,144 @@
+"""A fleet at scale: `scorecard fleet --ray` with many latency-bound robots against a memory
+service, one robot process killed (SIGKILL) mid-episode.
+
+Each robot is a Ray actor on a local Ray instance, reserving a fraction of a CPU, stepping its
+world at a control period (`--step-period`, 10 Hz by default), reading and filling the buffer of
+its site (`--buffers`: robot i on buffer i mod n). The script runs the real CLI in a child
+process, waits until every robot's process is up and `--kill-after` seconds more, kills one
+robot's process with SIGKILL, and lets Ray restart it: the restarted robot replays its episodes,
+and the buffers' check of `scorecard fleet` says whether any entry was stored twice or lost.
+The figures are the CLI's own (`scorecard fleet --save`): query and store latency p50/p99 over
+every robot's requests and requests per second.
+
+    python benchmarks/fleet_scale.py --memory http://127.0.0.1:8750      # a running service
+    python benchmarks/fleet_scale.py --shards 2    # N shards behind nginx, started here
+    python benchmarks/fleet_scale.py --robots 32 --json benchmarks/results/fleet_scale.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import AbstractContextManager, nullcontext
+from pathlib import Path
+from typing import Any
+
+ROBOT_TASK = "JobRunner.run_job"  # the process title of a Ray actor playing a robot's episodes
+
+
+def robot_pids() -> list[int]:
+    """Processes of Ray actors that are playing a robot's episodes right now."""
+    out = subprocess.run(["pgrep", "-f", ROBOT_TASK], capture_output=True, text=True)
+    return sorted(int(p) for p in out.stdout.split())
+
+
+def memory_service(args: argparse.Namespace) -> AbstractContextManager[str]:
+    """The service the robots use: the one at --memory, or --shards shards behind nginx."""
+    if args.memory:
+        return nullcontext(args.memory)
+    if args.shards:
+        from scorecard.service.shards import local_sharded_service
+
+        return local_sharded_service(args.shards)
+    raise SystemExit("give --memory URL or --shards N")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    with memory_service(args) as url, tempfile.TemporaryDirectory() as tmp:
+        saved = Path(tmp) / "fleet.json"
+        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet",
+               *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
+               "--episodes", str(args.episodes), "-e", args.set,
+               "--envs", "1", "--buffers", str(args.buffers), "--step-period",
+               str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
+               "--ray", "local", "--memory", url, "--save", str(saved), "--no-progress"]
+        started = time.time()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        kill: dict[str, Any] = {"killed_pid": None}
+        while proc.poll() is None and kill["killed_pid"] is None:
+            pids = robot_pids()
+            if len(pids) >= args.robots:
+                kill["all_robots_up_s"] = time.time() - started
+                time.sleep(args.kill_after)
+                pids = robot_pids()
+                if pids:
+                    os.kill(pids[0], signal.SIGKILL)
+                    kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started}
+                break
+            time.sleep(0.5)
+        out, _ = proc.communicate(timeout=args.timeout)
+        if proc.returncode != 0:
+            raise SystemExit(f"scorecard fleet failed ({proc.returncode}):\n{out[-4000:]}")
+        result = json.loads(saved.read_text())
+    shown = [("FILE" if c == str(saved) else "URL" if c == url else c) for c in cmd[2:]]
+    return {"command": " ".join(shown), "memory": "given" if args.memory else
+            f"{args.shards} shards behind nginx", "kill": kill, "output": out,
+            "machine": {"cores": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
+                        "load_1min": os.getloadavg()[0]}, "wall_s": time.time() - started,
+            "fleet": {k: result[k] for k in ("setup", "load", "check", "buffers", "table",
+                                              "wall_s")}}
+
+
+def summary(data: dict[str, Any]) -> str:
+    load, check, kill = data["fleet"]["load"], data["fleet"]["check"], data["kill"]
+    setup = data["fleet"]["setup"]
+    rows = [("robots (Ray actors)", setup["agents"]), ("buffers (sites)", setup["buffers"]),
+            ("step period (s)", setup["step_period"]), ("memory", data["memory"]),
+            ("query requests", load["query_requests"]),
+            ("query p50 / p99 (ms)", f"{load['query_ms_p50']:.1f} / {load['query_ms_p99']:.1f}"),
+            ("queries per second", f"{load['query_requests_per_s']:.0f}"),
+            ("store requests (episodes)", load["store_requests"]),
+            ("store p50 / p99 (ms)", f"{load['store_ms_p50']:.1f} / {load['store_ms_p99']:.1f}"),
+            ("stores per second", f"{load['store_requests_per_s']:.2f}"),
+            ("robot process killed at (s)", f"{kill.get('killed_at_s', float('nan')):.0f}"),
+            ("stores answered by their idempotency record", check["stores_replayed"]),
+            ("entries in the buffers", check["entries"]),
+            ("entries missing / unexpected", f"{check['entries_missing']} / "
+                                             f"{check['entries_unexpected']}"),
+            ("episodes mismatched", check["episodes_mismatched"]),
+            ("entries evicted (FIFO)", check["entries_evicted"]),
+            ("wall (s)", f"{data['wall_s']:.0f}")]
+    lines = [f"`{data['command']}`, {data['machine']['cores']} cores", "",
+             "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("checkpoint", nargs="?", default=None,
+                    help="a memory agent (default: the one `scorecard fleet` takes)")
+    ap.add_argument("--memory", default=None, help="a running service (http://host:port)")
+    ap.add_argument("--shards", type=int, default=None, help="start N shards behind nginx here")
+    ap.add_argument("--robots", type=int, default=32)
+    ap.add_argument("--episodes", type=int, default=64, help="in all, split over the robots")
+    ap.add_argument("--set", default="ood")
+    ap.add_argument("--buffers", type=int, default=4)
+    ap.add_argument("--step-period", type=float, default=0.1)
+    ap.add_argument("--cpus-per-robot", type=float, default=None,
+                    help="default: this machine's cores over the robots")
+    ap.add_argument("--kill-after", type=float, default=30.0,
+                    help="s after every robot is up before one robot's process is killed")
+    ap.add_argument("--timeout", type=float, default=1800.0)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--md", default=None)
+    args = ap.parse_args()
+    if args.cpus_per_robot is None:
+        args.cpus_per_robot = round((os.cpu_count() or 1) / args.robots, 4)
+    data = run(args)
+    text = summary(data)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps(data, indent=1))
+    if args.md:
+        Path(args.md).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
