@@ -15,10 +15,10 @@ from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.envs import obs_layout
 from scorecard.trainer.fake_env import make_fake_vector_env
-from scorecard.trainer.memory.heads import orthogonality_loss
 from scorecard.trainer.memory.online import EpisodeTrace, OnlineConfig, select_online
 from scorecard.trainer.memory.runtime import TrainingMemory, retrieve_pooled
 from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_fraction
+from scorecard.trainer.memory_heads import orthogonality_loss
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 

@@ -19,6 +19,7 @@ from torch.distributions import Categorical
 
 from .config import AgentConfig, MemoryConfig
 from .encoders import ObservationEncoder, layer_init
+from .memory_heads import MemoryHeads
 
 
 @dataclass
@@ -37,8 +38,6 @@ class Agent(nn.Module):
         # The memory's learned heads live in the agent: one state dict, one optimizer.
         self.memory = None
         if memory is not None and memory.enabled:
-            from .memory.heads import MemoryHeads
-
             if cfg.extra_features != memory.feature_dim:
                 raise ValueError("agent.extra_features must equal memory.feature_dim")
             self.memory = MemoryHeads(memory, self.query_dim(memory.query), cfg.num_actions)

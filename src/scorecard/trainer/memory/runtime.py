@@ -27,8 +27,8 @@ from scorecard.client import MemoryClient, Retrieval
 
 from ..agent import Agent, AgentOutput
 from ..config import MemoryConfig
+from ..memory_heads import MemoryHeads, orthogonality_loss
 from ..rollout import Obs, RolloutStorage
-from .heads import MemoryHeads, orthogonality_loss
 from .scene import TrainingScenes
 from .selection import saturated_q, top_fraction
 

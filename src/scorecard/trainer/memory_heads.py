@@ -1,5 +1,9 @@
 """The learned parts of the scorecard memory: f_c, f_m, f_v and the action embeddings E.
 
+They are part of the agent's network (one state dict, one optimizer), so they sit beside the
+encoders, below `agent.py`; the rest of the method (`trainer/memory/`) sits above the agent and
+reaches them through it (`agent.memory`).
+
     sigma_{t,n} = cos(f_c(h_{t-1}), f_c(h_n))                 retrieval similarity
     alpha_{t,n} = softmax_{top-K}(sigma_{t,n} / tau)           the paper's alpha
     m_n         = f_m( f_c(h_n) .. E[a_n] .. f_v(Q_bar_n) )    a scorecard
@@ -26,7 +30,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..config import MemoryConfig
+from .config import MemoryConfig
 
 
 class MemoryHeads(nn.Module):
