@@ -70,9 +70,10 @@ def _disconnect_ray(started: bool) -> None:
 def _sharded_job(job: Any, workers: int) -> dict[str, Any]:
     """A memory agent's evaluation split by episode over Ray actors, merged in set order."""
     from scorecard.trainer.evaluate import summarize
-    from scorecard.trainer.ray_jobs import interleave, run_jobs
+    from scorecard.trainer.memory.evaluate import run_job
+    from scorecard.trainer.ray_jobs import interleave, run_calls
 
-    parts = run_jobs([job.model_copy(update={"shard": (i, workers)}) for i in range(workers)])
+    parts = run_calls(run_job, [(job.model_copy(update={"shard": (i, workers)}),) for i in range(workers)])
     records = interleave([p["records"] for p in parts])
     return {"job": job.model_dump(), "summary": summarize(records), "records": records,
             "memory": {"shards": [p["memory"] for p in parts]},

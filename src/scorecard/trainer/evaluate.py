@@ -179,6 +179,24 @@ def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides
     return paths
 
 
+def shard_records(checkpoint: str, episode_set: str, episodes: int, num_envs: int,
+                  deterministic: bool, seed: int, standard_set: bool, shard: tuple[int, int]
+                  ) -> dict[str, Any]:
+    """Episode records (dicts) of shard (i, n) of a plain checkpoint's evaluation on the
+    standard episode list: what one Ray actor plays (`ray_jobs.run_calls`)."""
+    from .checkpoint import load_agent
+    from .envs import get_episode_set, set_sim_threads, sim_config
+
+    torch.set_num_threads(1)
+    set_sim_threads(1)
+    agent, cfg, _ = load_agent(checkpoint)
+    sim_cfg = sim_config(cfg.env.sim)
+    index, count = shard
+    chosen = get_episode_set(episode_set, episodes, 0, sim_cfg, standard_set)[index::count]
+    policy = AgentPolicy(agent, deterministic, seed=seed)
+    return {"records": [r.to_dict() for r in play_episodes(policy, chosen, num_envs, sim_cfg)]}
+
+
 def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
                         num_episodes: int | None = None, num_envs: int = 8,
                         deterministic: bool = True, seed: int = 0,
@@ -191,7 +209,8 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
     simulator's kernel threads: more than one per process thrashes when anything else runs.
     `ray_workers`: play the episodes on that many Ray actors of the connected cluster
-    (src/scorecard/trainer/ray_jobs.py), with `num_envs` worlds each; the records come back in set order.
+    (`shard_records` each, src/scorecard/trainer/ray_jobs.py), with `num_envs` worlds each; the
+    records come back in set order.
     `set_seed` draws another list of episodes of the same set (0: the standard list); `seed`
     only seeds sampled actions. `on_episode` sees each episode played here as it ends."""
     from .checkpoint import load_agent
@@ -206,10 +225,11 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     policy = AgentPolicy(agent, deterministic, seed=seed)
     nodes: list[str] = []
     if ray_workers is not None:
-        from .ray_jobs import sharded_records
+        from .ray_jobs import interleave, run_calls
 
-        rows, nodes = sharded_records(str(checkpoint), episode_set, n, num_envs, deterministic,
-                                      seed, standard_set, ray_workers)
+        parts = run_calls(shard_records, [(str(checkpoint), episode_set, n, num_envs, deterministic,
+                                           seed, standard_set, (i, ray_workers)) for i in range(ray_workers)])
+        rows, nodes = interleave([p["records"] for p in parts]), [p["node"] for p in parts]
         records = episode_records(rows)
     else:
         records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,

@@ -1,57 +1,41 @@
-"""Evaluation shards, evaluation jobs and fleet robots as Ray actors (`scorecard eval --ray`,
+"""Work on Ray actors: evaluation shards, evaluation jobs and fleet robots (`scorecard eval --ray`,
 `scorecard reproduce --ray`, `scorecard fleet --ray`).
+
+An actor runs the module-level function it is handed (Ray pickles such a function by reference,
+module and name), so the caller says what runs: `evaluate.py` a shard of a plain checkpoint's
+evaluation, the memory its `run_job`. This module imports neither of them: both sit above it.
 
 An evaluation is split by episode: shard i of n plays episodes i, i+n, ... of the set, each on
 its own actor (spread over the cluster's nodes), and the records are merged back into set
-order. Deterministic actions make the sharded records those of one process (up to float
-rounding: the simulator's batched kernels see other world batches). A fleet robot is an actor
-that plays its shard against the shared buffer of one memory service.
+order (`interleave`). Deterministic actions make the sharded records those of one process (up
+to float rounding: the simulator's batched kernels see other world batches). A fleet robot is
+an actor that plays its shard against the shared buffer of one memory service.
 
-Actors that die are restarted and their job runs again (`max_restarts`); a robot's online
+Actors that die are restarted and their call runs again (`max_restarts`); a robot's online
 stores carry idempotency keys per episode, so a replayed episode is not stored twice.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from .cluster import import_ray, node_id, spread
 
+Call = Callable[..., dict[str, Any]]  # a module-level function: what an actor runs
+
 
 class JobRunner:
-    """One actor: plays one shard of an evaluation, or one robot of a fleet."""
+    """One actor: runs one call at a time (a shard of an evaluation, one robot of a fleet)."""
 
-    def records(self, checkpoint: str, episode_set: str, episodes: int, num_envs: int,
-                deterministic: bool, seed: int, standard_set: bool, shard: tuple[int, int]
-                ) -> dict[str, Any]:
-        """Episode records (dicts) of shard (i, n) of a plain checkpoint's evaluation."""
-        import torch
+    def call(self, fn: Call, *args: Any) -> dict[str, Any]:
+        """`fn(*args)`, tagged with the node and the process it ran in."""
+        return fn(*args) | {"node": node_id(), "pid": os.getpid()}
 
-        from .checkpoint import load_agent
-        from .envs import get_episode_set, set_sim_threads, sim_config
-        from .evaluate import AgentPolicy, play_episodes
-
-        torch.set_num_threads(1)
-        set_sim_threads(1)
-        agent, cfg, _ = load_agent(checkpoint)
-        sim_cfg = sim_config(cfg.env.sim)
-        index, count = shard
-        chosen = get_episode_set(episode_set, episodes, 0, sim_cfg, standard_set)[index::count]
-        policy = AgentPolicy(agent, deterministic, seed=seed)
-        rows = [r.to_dict() for r in play_episodes(policy, chosen, num_envs, sim_cfg)]
-        return {"records": rows, "node": node_id(), "pid": os.getpid()}
-
-    def run_job(self, job: Any) -> dict[str, Any]:
-        """A memory agent's EvalJob (a shard of an evaluation, or one robot of a fleet)."""
-        from .memory.evaluate import run_job
-
-        return run_job(job) | {"node": node_id(), "pid": os.getpid()}
-
-    def run_indexed(self, index: int, job: Any) -> tuple[int, dict[str, Any]]:
-        """`run_job`, tagged with the job's place in its list (results come back unordered)."""
-        return index, self.run_job(job)
+    def call_indexed(self, index: int, fn: Call, *args: Any) -> tuple[int, dict[str, Any]]:
+        """`call`, tagged with the call's place in its list (results come back unordered)."""
+        return index, self.call(fn, *args)
 
 
 def runners(count: int, max_restarts: int = 1) -> list[Any]:
@@ -77,42 +61,28 @@ def interleave(shards: list[list[Any]]) -> list[Any]:
     return out
 
 
-def sharded_records(checkpoint: str, episode_set: str, episodes: int, num_envs: int,
-                    deterministic: bool, seed: int, standard_set: bool, workers: int
-                    ) -> tuple[list[dict[str, Any]], list[str]]:
-    """A plain checkpoint's evaluation split over `workers` actors: records in set order, and
-    the node each shard ran on."""
+def run_calls(fn: Call, calls: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+    """`fn(*args)` for every `args` in `calls`, one actor each, results in call order."""
     ray = import_ray()
-    actors = runners(workers)
+    actors = runners(len(calls))
     try:
-        parts = ray.get([a.records.remote(checkpoint, episode_set, episodes, num_envs,
-                                          deterministic, seed, standard_set, (i, workers))
-                         for i, a in enumerate(actors)])
-    finally:
-        release(actors)
-    return interleave([p["records"] for p in parts]), [p["node"] for p in parts]
-
-
-def run_jobs(jobs: list[Any]) -> list[dict[str, Any]]:
-    """Memory EvalJobs, one actor each, results in job order."""
-    ray = import_ray()
-    actors = runners(len(jobs))
-    try:
-        return ray.get([a.run_job.remote(j) for a, j in zip(actors, jobs)])
+        return ray.get([a.call.remote(fn, *args) for a, args in zip(actors, calls)])
     finally:
         release(actors)
 
 
-def pooled_jobs(jobs: list[Any], workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
-    """EvalJobs on a pool of `workers` actors (`scorecard reproduce --ray`): (index, result)
-    pairs as jobs finish, so a caller can show progress; the actors are released at the end."""
+def pooled_calls(fn: Call, calls: list[tuple[Any, ...]], workers: int
+                 ) -> Iterator[tuple[int, dict[str, Any]]]:
+    """`fn(*args)` for every `args` in `calls` on a pool of `workers` actors (`scorecard
+    reproduce --ray`): (index, result) pairs as calls finish, so a caller can show progress;
+    the actors are released at the end."""
     import_ray()  # a clear error without the `ray` extra
     from ray.util import ActorPool
 
-    actors = runners(min(workers, len(jobs)))
+    actors = runners(min(workers, len(calls)))
     try:
         pool = ActorPool(actors)
-        yield from pool.map_unordered(lambda actor, item: actor.run_indexed.remote(*item),
-                                      list(enumerate(jobs)))
+        yield from pool.map_unordered(lambda actor, item: actor.call_indexed.remote(item[0], fn, *item[1]),
+                                      list(enumerate(calls)))
     finally:
         release(actors)

@@ -211,9 +211,9 @@ def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = F
     with Progress(disable=not progress) as bar:
         task = bar.add_task("evaluations", total=len(jobs))
         if on_ray:
-            from .ray_jobs import pooled_jobs
+            from .ray_jobs import pooled_calls
 
-            for k, result in pooled_jobs([jobs[i] for i in order], workers):
+            for k, result in pooled_calls(run_job, [(jobs[i],) for i in order], workers):
                 results[order[k]] = result
                 bar.advance(task)
         else:

@@ -20,6 +20,7 @@ from scorecard.client import MemoryClient, parse_address
 
 from ..checkpoint import load_agent
 from ..evaluate import markdown_table, summarize
+from ..ray_jobs import run_calls
 from .deploy import BufferMode, open_eval_buffer
 from .evaluate import EvalJob, run_job, trained_buffer_of
 from .online import OnlineConfig
@@ -36,9 +37,7 @@ def run_robots(jobs: list[EvalJob], address: str, client: MemoryClient, ray_acto
         if kind != "http":
             raise ValueError(f"Ray actors cannot share the embedded buffer {address!r}: "
                              "use the memory service (serve or http://host:port)")
-        from ..ray_jobs import run_jobs
-
-        return run_jobs(jobs)
+        return run_calls(run_job, [(job,) for job in jobs])
     if kind == "http" and processes:
         if pool is not None:
             return list(pool.map(run_job, jobs))
