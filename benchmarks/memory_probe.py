@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from scorecard.trainer.checkpoint import git_revision, load_agent
-from scorecard.trainer.memory.probe import evaluate_probe, probe_config, train_probe
+from scorecard.studies.probe import evaluate_probe, probe_config, train_probe
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "memory_probe.json"

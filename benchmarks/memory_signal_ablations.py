@@ -67,7 +67,7 @@ def checkpoint_of(name: str) -> str:
 def evaluate_row(checkpoint: str, episodes: int, influence_episodes: int) -> dict[str, Any]:
     """Context = m_hat and context = 0 on the same `id` episodes, and the influence."""
     from scorecard.trainer.memory.evaluate import EvalJob, run_job
-    from scorecard.trainer.memory.influence import memory_influence
+    from scorecard.studies.influence import memory_influence
 
     out: dict[str, Any] = {"checkpoint": checkpoint}
     for setting in ("trained", "context0"):

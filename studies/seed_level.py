@@ -38,8 +38,8 @@ def _interval(row: dict[str, Any], scale: float) -> str:
 
 def seed_level_tables(results: Path) -> tuple[str, list[dict[str, Any]]]:
     from scorecard.simulator.metrics import paired_difference
+    from scorecard.studies.reproduce import TABLES
     from scorecard.trainer.evaluate import episode_records, seed_matched_records
-    from scorecard.trainer.reproduce import TABLES
     from scorecard.trainer.stats import seed_level_difference
 
     rows: list[dict[str, Any]] = []

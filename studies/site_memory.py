@@ -58,7 +58,7 @@ def neighbours(checkpoint: str = typer.Option("checkpoints/memory_signal/seed1/m
                episode_set: str = typer.Option("site-ood", "--set"), deployments: int = 6,
                radius: float = 2.0, out: Path = OUT) -> None:
     """The neighbour measurement that decides the retrieval (the gate before training)."""
-    from scorecard.trainer.memory.site_deploy import site_neighbours
+    from scorecard.studies.site_neighbours import site_neighbours
 
     job = {"checkpoint": checkpoint, "arm": "shared", "episode_set": episode_set, "deployments": deployments,
            "site_radius": radius, "keep_entries": True}
@@ -137,7 +137,7 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
 
 
 def deploy_report(payload: dict[str, Any], out: Path) -> str:
-    from scorecard.trainer.memory.site_report import (
+    from scorecard.studies.site_report import (
         ARM_LABELS,
         markdown_rounds,
         per_round,
@@ -213,13 +213,14 @@ def curators(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = type
 
 
 def _curate(job_dict: dict[str, Any], door_radius: float, survey_rounds: int) -> dict[str, Any]:
-    from scorecard.trainer.memory.site_deploy import SiteJob, run_curator_job
+    from scorecard.studies.site_curators import run_curator_job
+    from scorecard.trainer.memory.site_deploy import SiteJob
 
     return run_curator_job(SiteJob.model_validate(job_dict), door_radius, survey_rounds)
 
 
 def curators_report(payload: dict[str, Any]) -> str:
-    from scorecard.trainer.memory.site_report import seed_level_pairs
+    from scorecard.studies.site_report import seed_level_pairs
     from scorecard.trainer.stats import format_seed_level
 
     by_arm: dict[str, dict[int, list[dict[str, Any]]]] = {}
@@ -262,7 +263,7 @@ def release_figures(payload: dict[str, Any], seed: int) -> dict[str, Any]:
     """One seed's arms from round FROM_ROUND on: SR, human and glass collisions per episode, and
     its memory arms against context = 0 and the control, paired on the same episodes."""
     from scorecard.simulator.metrics import paired_difference
-    from scorecard.trainer.memory.site_report import _as_records, from_round, glass_collisions
+    from scorecard.studies.site_report import _as_records, from_round, glass_collisions
 
     arms = {run["job"]["arm"]: from_round(run["records"], FROM_ROUND) for label, run in payload["runs"].items()
             if label.endswith(f"/seed{seed}")}

@@ -22,8 +22,11 @@ BROKEN = {
     "service": ("service/codec.py", "import torch"),
     "client": ("client/types.py", "from scorecard.service.api import create_app"),
     "simulator": ("simulator/metrics.py", "import torch"),
+    "memory-layers": ("trainer/memory/runtime.py", "from .deploy import MemoryPolicy"),
+    "studies": ("trainer/memory/runtime.py", "import scorecard.studies.reproduce"),
+    "trainer-layers": ("trainer/ray_jobs.py", "from .memory.evaluate import run_job"),
     "trainer-memory": ("trainer/memory/runtime.py", "from scorecard.service.engine import topk"),
-    "trainer-simulator": ("trainer/memory/probe.py", "def f():\n    from ... import simulator"),
+    "trainer-simulator": ("trainer/memory/deploy.py", "def f():\n    from ... import simulator"),
 }
 
 _LINT_COPY = """

@@ -57,7 +57,7 @@ def test_the_pattern_leaves_ordinary_words(text: str):
 def test_the_scan_reads_every_tracked_product_file():
     names = {p.relative_to(ROOT).as_posix() for p in tracked_text_files()}
     for expected in ("README.md", "RESULTS.md", "BENCHMARKS.md", "src/scorecard/trainer/config.py",
-                     "src/scorecard/trainer/reproduce.py", "configs/memory.yaml", "docs/service.md",
+                     "src/scorecard/studies/reproduce.py", "configs/memory.yaml", "docs/service.md",
                      "models/navigator/README.md"):
         assert expected in names, expected
 
@@ -72,7 +72,7 @@ def test_no_tracked_file_names_a_session_or_an_issue():
 
 
 def test_reproduce_captions_name_no_issue():
-    from scorecard.trainer.reproduce import TABLES
+    from scorecard.studies.reproduce import TABLES
 
     for table in TABLES:
         for text in (table.title, table.paper, *(c.label for c in table.columns)):

@@ -242,8 +242,8 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
 
 
 def test_reproduce_jobs_on_actors_give_the_records_of_local_runs(cluster, tmp_path):
+    from scorecard.studies.reproduce import _run_all
     from scorecard.trainer.memory.evaluate import EvalJob, run_job
-    from scorecard.trainer.reproduce import _run_all
 
     mem = str(tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM))
     jobs = [EvalJob(checkpoint=mem, setting=setting, episode_set=episode_set, episodes=2, envs=2)

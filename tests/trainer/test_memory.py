@@ -1,9 +1,6 @@
 """The scorecard memory module of the agent, on the embedded backend unless noted."""
 
-import json
 import math
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -302,76 +299,3 @@ def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_p
     assert "| episodes | 2 | 2 | 4 |" in res["table"]
     # Every agent read the shared buffer at every step.
     assert res["buffer"]["queries_total"] > 0
-
-
-def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
-    from scorecard.trainer.checkpoint import load_agent, save_checkpoint
-    from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
-    from scorecard.trainer.memory.runtime import ensure_buffer
-    from scorecard.trainer.reproduce import reproduce
-
-    root = tmp_path / "checkpoints"
-    mem_ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
-    (root / "memory_signal" / "seed1").mkdir(parents=True)
-    mem_ckpt.rename(root / "memory_signal" / "seed1" / "model.pt")
-    agent, cfg, ckpt = load_agent(root / "memory_signal" / "seed1" / "model.pt")
-    with MemoryClient("memory://") as client:  # a small "trained" buffer
-        ensure_buffer(client, "t", agent)
-        states = torch.randn(20, agent.memory.query_dim)
-        client.store("t", agent.memory.project(states).detach().numpy(), np.arange(20) % 29,
-                     np.linspace(-1, 1, 20), states=states.numpy())
-        client.export_buffer("t", root / "memory_signal" / "seed1" / TRAINED_BUFFER_FILE)
-    base_cfg = cfg.model_copy(deep=True)
-    base_cfg.memory.enabled = False
-    base_cfg.agent.extra_features = 0
-    save_checkpoint(root / "continue_teacher" / "seed1" / "model.pt", Agent(base_cfg.agent),
-                    base_cfg, 0, extra=ckpt["extra"])
-    probe = tmp_path / "memory-probe" / "model.pt"
-    probe.parent.mkdir()
-    shutil.copy(Path(__file__).resolve().parents[2] / "models" / "memory-probe" / "model.pt", probe)
-    tables = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, workers=2,
-                       checkpoints=root, progress=False, echo=lambda *_: None,
-                       influence_episodes=2, probe_instances=2, probe=probe)
-    assert set(tables) == {"table2", "table3", "latency", "influence", "probe"}
-    assert "over 2 fresh instances" in tables["probe"]
-    assert "## The memory probe" in (tmp_path / "out" / "README.md").read_text()
-    assert "| memory_signal/seed1 |" in tables["influence"]
-    for name in ("table2.md", "table3.md", "table2.png", "table3.png", "latency.md",
-                 "influence.md", "results.json", "README.md"):
-        assert (tmp_path / "out" / name).exists(), name
-    assert "| metric | baseline | context = 0 | context = m_hat (trained buffer) |" in tables["table2"]
-    assert "| episodes | 2 | 2 | 2 | 2 |" in tables["table3"]
-    # Paired, seed-matched on the same episodes; every cell's records are kept for compare.
-    assert "Paired, online buffer minus trained buffer (seeds [1] matched" in tables["table3"]
-    assert "| success | 2 |" in tables["table2"]
-    kept = json.loads((tmp_path / "out" / "records" / "table3" / "online_buffer-seed1.json").read_text())
-    assert kept["job"]["setting"] == "online" and len(kept["records"]) == 2
-    assert "Failed episodes: baseline: " in tables["table3"] and "out of decisions" in tables["table3"]
-    assert "scorecard reproduce --mode quick --episodes 2 --out " in (tmp_path / "out" / "README.md").read_text()
-    assert "| 4096 |" in tables["latency"]
-    # --resume keeps every evaluation the first run left, and builds the same tables from them.
-    said: list[str] = []
-    again = reproduce("quick", tmp_path / "out", memory="memory://", episodes=2, checkpoints=root,
-                      progress=False, echo=said.append, influence_episodes=2, resume=True,
-                      probe=None)  # the probe table was checked above
-    assert "7 evaluations (7 table cells), 7 kept from an earlier run" in said[0]
-    assert again["table2"] == tables["table2"] and again["table3"] == tables["table3"]
-    with pytest.raises(FileNotFoundError, match="missing checkpoints"):
-        reproduce("quick", tmp_path / "out2", memory="memory://", checkpoints=tmp_path / "none",
-                  progress=False, echo=lambda *_: None)
-
-
-def test_reproduce_plans_only_the_tables_asked_for():
-    from scorecard.trainer.reproduce import plan
-
-    planned = plan("full", 3, None, "memory://", tables=("table3", "table5", "table4"))
-    assert {t.name for t, *_ in planned} == {"table3", "table5", "table4"}
-    assert {s for t, _, s, _ in planned if t.name != "table4"} == {1, 2, 3}
-    assert {s for t, _, s, _ in planned if t.name == "table4"} == {1}  # one seed per ablation
-    assert all("memory_signal/" in j.checkpoint or "continue_teacher/" in j.checkpoint
-               for t, *_, j in planned if t.name in ("table3", "table5"))  # the headline agents
-    # Every table reads a folder that ships under checkpoints/.
-    root = Path(__file__).resolve().parents[2]
-    assert all((root / j.checkpoint).exists() for *_, j in plan("full", 3, None, "memory://"))
-    with pytest.raises(ValueError, match="unknown tables"):
-        plan("full", 3, None, "memory://", tables=("table9",))

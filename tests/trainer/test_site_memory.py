@@ -1,6 +1,5 @@
 """Site memory in the trainer: positions stored with entries, retrieval within a radius, one
-region of the position frame per training world and map, deployments round by round, and the
-neighbour measurement."""
+region of the position frame per training world and map, deployments round by round."""
 
 from __future__ import annotations
 
@@ -11,7 +10,7 @@ from helpers import memory_agent, tiny_memory_checkpoint
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.memory.runtime import SiteRegions, TrainingMemory, entries_from_retrieval
-from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job, site_neighbours
+from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job
 from scorecard.trainer.rollout import RolloutStorage
 
 
@@ -104,24 +103,6 @@ def test_site_jobs_refuse_sets_without_sites(tmp_path):
     ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 5}))
     with pytest.raises(ValueError, match="site set"):
         run_site_job(SiteJob(checkpoint=ckpt, arm="shared", episode_set="ood", deployments=1))
-
-
-def test_neighbours_of_the_three_retrievals():
-    rng = np.random.default_rng(0)
-    entries = []
-    for site in ("a", "b"):
-        for ep in range(4):
-            for i in range(5):
-                xy = [float(i * 3), 0.0]  # entries i of every episode share a place
-                key = rng.normal(size=4).tolist()
-                entries.append({"site": site, "episode": f"e{ep}", "key": key, "position": xy})
-    n = site_neighbours(entries, k=3, radius=1.0)
-    assert n["site_buffer_keys"]["same_site"] == 1.0
-    assert n["site_buffer_near"]["same_site_within_radius"] == 1.0
-    assert n["site_buffer_near"]["mean_found"] == 3.0  # 3 other episodes at each place
-    assert n["pooled_keys"]["same_site"] < 1.0
-    assert n["site_buffer_keys"]["same_site_within_radius"] < 1.0
-    assert n["chance_within_radius"] == pytest.approx(3 / 15)  # 3 of the 15 same-site entries
 
 
 def test_the_site_demo_prints_rounds_writes_the_figure_and_keeps_the_buffer(tmp_path):

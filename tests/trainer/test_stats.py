@@ -97,28 +97,3 @@ def test_seed_level_difference_reports_each_seed():
     assert lo < 0.0 < hi
     table = format_seed_level([row])
     assert "| human_collisions | 2 x 3 | +0.50 [" in table and "1: +1.00 [+1.00, +1.00]" in table
-
-
-def test_reproduce_tables_of_several_seeds_add_the_seed_level_comparison():
-    """On the committed Table II records of two seeds: the paired table pools the seeds, the
-    seed-level table gives each seed's own difference, which is that seed's paired difference."""
-    import json
-    from pathlib import Path
-
-    from scorecard.simulator.metrics import paired_difference
-    from scorecard.trainer.evaluate import episode_records
-    from scorecard.trainer.reproduce import TABLES, paired_text
-
-    root = Path(__file__).resolve().parents[2] / "results" / "memory_signal" / "records" / "table2"
-    table = next(t for t in TABLES if t.name == "table2")
-    slugs = {"baseline": "baseline", "context = 0": "context___0"}
-    columns = {c.label: c for c in table.columns}
-    rows = [(columns[label], s, json.loads((root / f"{slug}-seed{s}.json").read_text()))
-            for label, slug in slugs.items() for s in (1, 2)]
-    text = paired_text(table, rows)
-    assert "Over seeds and episodes, context = 0 minus baseline" in text
-    by = {(c.label, s): r["records"] for c, s, r in rows}
-    seed2 = paired_difference(episode_records(by[("context = 0", 2)]), episode_records(by[("baseline", 2)]),
-                              "success")["diff_mean"]
-    assert f"2: {seed2 * 100:+.2f} [" in text
-    assert "| success | 2 x 100 |" in text

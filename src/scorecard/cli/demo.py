@@ -143,8 +143,8 @@ def _site_round_trip(mem: MemoryClient, checkpoint: Path, rounds: int, out: Path
                      sites: int) -> list[str]:
     from rich.table import Table
 
+    from scorecard.studies.site_report import markdown_rounds, per_round, plot_rounds
     from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job
-    from scorecard.trainer.memory.site_report import markdown_rounds, per_round, plot_rounds
 
     start = time.perf_counter()
     runs = {arm: run_site_job(SiteJob(checkpoint=str(checkpoint), arm=arm, deployments=sites, rounds=rounds,

@@ -306,7 +306,7 @@ def reproduce(
     checkpoints and trained buffers: markdown, JSON and PNG under results/<mode>/. With --ray
     the evaluations run on the cluster's actors (--workers of them; --memory memory:// or a
     service every node reaches)."""
-    from scorecard.trainer.reproduce import MODES, check_table_names, reproduce as run
+    from scorecard.studies.reproduce import MODES, check_table_names, reproduce as run
 
     if mode not in MODES:
         raise typer.BadParameter(f"mode must be one of {sorted(MODES)}", param_hint="--mode")
@@ -389,8 +389,8 @@ def fleet(
     started = _connect_ray(ray)
     try:
         if compare:
-            from scorecard.trainer.memory.fleet_compare import run_fleet_compare
-            from scorecard.trainer.memory.fleet_report import report_markdown, write_report
+            from scorecard.studies.fleet_compare import run_fleet_compare
+            from scorecard.studies.fleet_report import report_markdown, write_report
 
             with episode_bar("fleet arms (shared, own, none)", 3, progress) as on_arm:
                 payload = run_fleet_compare(str(checkpoint), agents, episodes, episode_set, memory,
@@ -418,7 +418,7 @@ def fleet(
 
 
 def _pool_fleet_comparisons(paths: list[Path], out: Path) -> None:
-    from scorecard.trainer.memory.fleet_report import load_payload, pool_payloads, report_markdown, write_report
+    from scorecard.studies.fleet_report import load_payload, pool_payloads, report_markdown, write_report
 
     try:
         payload = pool_payloads([load_payload(p) for p in paths], [str(p) for p in paths])
@@ -453,8 +453,8 @@ def curate_effect(
     choices must come back exactly). JSON + markdown with 95% intervals."""
     import json
 
+    from scorecard.studies.curate_effect import curate_effect as run, curate_markdown
     from scorecard.trainer.evaluate import write_results
-    from scorecard.trainer.memory.curate_effect import curate_effect as run, curate_markdown
 
     if select not in ("retrieved", "scene"):
         raise typer.BadParameter("retrieved or scene", param_hint="--select")

@@ -70,7 +70,7 @@ def site_episodes(job: SiteJob) -> list[Any]:
     return deployments(episodes, SITE_ROBOTS)
 
 
-def _site_sim_config(cfg: Any) -> Any:
+def site_sim_config(cfg: Any) -> Any:
     """The agent's own worlds with the site facts' observation (`site_pose`) on."""
     from ..envs import sim_config
 
@@ -79,7 +79,7 @@ def _site_sim_config(cfg: Any) -> Any:
     return sim_config(overrides)
 
 
-def _with_site_radius(agent: Any, radius: float) -> None:
+def with_site_radius(agent: Any, radius: float) -> None:
     """Retrieval within `radius` of the robot: a deployment choice, not a weight."""
     agent.memory.cfg = agent.memory.cfg.model_copy(update={"site_radius": float(radius)})
 
@@ -95,11 +95,11 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
     torch.set_num_threads(1)
     set_sim_threads(1)
     agent, cfg, _ = load_agent(job.checkpoint)
-    sim_cfg = _site_sim_config(cfg)
+    sim_cfg = site_sim_config(cfg)
     if job.arm in ("shared", "own", "context0") and agent.memory is None:
         raise ValueError(f"arm {job.arm!r} needs a memory agent; {job.checkpoint} has no memory")
     if agent.memory is not None:
-        _with_site_radius(agent, job.site_radius)
+        with_site_radius(agent, job.site_radius)
     records: list[dict[str, Any]] = []
     entries: list[dict[str, Any]] = []
     kept: list[str] = []
@@ -164,109 +164,3 @@ def _entry_row(entry: Any, site: str) -> dict[str, Any]:
             "key": np.asarray(entry.key, np.float32).tolist(),
             "position": None if entry.position is None else [float(v) for v in entry.position],
             "event": (scene.get("outcome") or {}).get("event")}
-
-
-def site_neighbours(entries: list[dict[str, Any]], k: int = 5, radius: float = 2.0) -> dict[str, Any]:
-    """Does retrieval find an entry's own place? For every buffer entry (the `keep_entries` rows
-    of a shared arm: one buffer per site), its k nearest entries from *other episodes*, under three
-    retrievals: keys alone over every site's entries pooled in one buffer (the paper's buffer);
-    keys alone within the entry's own site buffer; and the site buffer's `near` filter (keys
-    among the entries within `radius` metres). For each: the share of neighbours on the same
-    site and within `radius` metres of the entry, and how many neighbours a query finds."""
-    keys = np.asarray([e["key"] for e in entries], np.float64)
-    keys /= np.maximum(np.linalg.norm(keys, axis=1, keepdims=True), 1e-12)
-    pos = np.asarray([e["position"] for e in entries], np.float64)
-    site = np.asarray([e["site"] for e in entries])
-    episode = np.asarray([f"{e['site']}/{e['episode']}" for e in entries])
-    other = episode[:, None] != episode[None, :]
-    same_site = site[:, None] == site[None, :]
-    near = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1) <= radius
-    sims = keys @ keys.T
-
-    def measure(allowed: np.ndarray) -> dict[str, float]:
-        scored = np.where(allowed, sims, -np.inf)
-        top = np.argsort(-scored, axis=1, kind="stable")[:, :k]
-        found = np.take_along_axis(allowed, top, axis=1)
-        n = found.sum(1)
-        hit_site = (np.take_along_axis(same_site, top, axis=1) & found).sum(1)
-        hit_near = (np.take_along_axis(same_site & near, top, axis=1) & found).sum(1)
-        has = n > 0
-        return {"same_site": float(hit_site[has].sum() / max(n[has].sum(), 1)),
-                "same_site_within_radius": float(hit_near[has].sum() / max(n[has].sum(), 1)),
-                "mean_found": float(n.mean()), "found_any": float(has.mean()), "found_k": float((n == k).mean())}
-
-    return {"entries": len(entries), "sites": int(len(set(site.tolist()))), "k": k, "radius": radius,
-            "pooled_keys": measure(other),
-            "site_buffer_keys": measure(other & same_site),
-            "site_buffer_near": measure(other & same_site & near),
-            "chance_within_radius": float((other & same_site & near).sum() / max((other & same_site).sum(), 1))}
-
-
-CURATOR_ARMS = ("surveyed", "curated", "restored")
-
-
-def door_entries(client: MemoryClient, buffer: str, doors: np.ndarray, radius: float) -> list[int]:
-    """Ids of the entries stored within `radius` metres of a door opening (map frame)."""
-    if len(doors) == 0:
-        return []
-    out = []
-    for e in client.iter_entries(buffer):
-        if e.position is not None and np.min(np.linalg.norm(doors - np.asarray(e.position), axis=1)) <= radius:
-            out.append(e.id)
-    return out
-
-
-def run_curator_job(job: SiteJob, door_radius: float = 2.0, survey_rounds: int = 2) -> dict[str, Any]:
-    """Curators before the fleet arrives: on every site, the fleet's first `survey_rounds` rounds
-    (a survey) fill the site's buffer; a curator then labels the entries within `door_radius` of
-    the site's active blind doors -1 through the relabel call the console makes. The fleet's next
-    round is played three times on the same episodes, each from its own copy of the surveyed
-    buffer: as surveyed, curated, and curated then restored (the labels put back). Records are
-    tagged with that arm; only that round (the arrival) is recorded."""
-    from ..envs import set_sim_threads
-    from .curator import relabel_entries, restore_labels
-
-    torch.set_num_threads(1)
-    set_sim_threads(1)
-    agent, cfg, _ = load_agent(job.checkpoint)
-    if agent.memory is None:
-        raise ValueError(f"curators label a memory agent's buffer; {job.checkpoint} has no memory")
-    sim_cfg = _site_sim_config(cfg)
-    _with_site_radius(agent, job.site_radius)
-    records: list[dict[str, Any]] = []
-    labelled: dict[str, int] = {}
-    with MemoryClient(job.memory, actor="curator-study") as mem:
-        for dep in site_episodes(job):
-            site = f"{dep.map_family}-{dep.map_seed}"
-            geometry = site_geometry(dep, sim_cfg)
-            active_doors = geometry.doors[geometry.active]
-            survey = f"site-{site}-survey-{uuid.uuid4().hex[:8]}"
-            ensure_buffer(mem, survey, agent)
-            robots = [(survey, f"robot-{j}") for j in range(len(dep.rounds[0]))]
-            policy = MemoryPolicy(agent, mem, survey, online=job.online, robots=robots)
-            policy.maps = {e.episode_id: site for e in dep.episodes()}
-            policy.sites = {site: geometry}
-            for survey_round in dep.rounds[:survey_rounds]:
-                play_episodes(policy, survey_round, len(survey_round), sim_cfg)
-            arrival = dep.rounds[survey_rounds]
-            snapshot = mem.export_buffer(survey)
-            mem.delete_buffer(survey)
-            for arm in CURATOR_ARMS:
-                buffer = f"site-{site}-{arm}-{uuid.uuid4().hex[:8]}"
-                mem.import_buffer(snapshot, name=buffer)
-                try:
-                    if arm != "surveyed":
-                        ids = door_entries(mem, buffer, active_doors, door_radius)
-                        before = relabel_entries(mem, buffer, ids, -1.0, reason="people step out of this door")
-                        labelled[site] = len(ids)
-                        if arm == "restored":
-                            restore_labels(mem, buffer, before)
-                    robots = [(buffer, f"robot-{j}") for j in range(len(arrival))]
-                    policy = MemoryPolicy(agent, mem, buffer, online=job.online, robots=robots)
-                    policy.maps = {e.episode_id: site for e in dep.episodes()}
-                    policy.sites = {site: geometry}
-                    for rec in play_episodes(policy, arrival, len(arrival), sim_cfg):
-                        records.append({**rec.to_dict(), "site": site, "round": survey_rounds + 1, "arm": arm})
-                finally:
-                    mem.delete_buffer(buffer)
-    return {"job": job.model_dump(), "records": records, "labelled": labelled}

@@ -8,7 +8,7 @@
                    and o_t, and the mean KL(with || without)
 
 Logged per update in training (`memory/...` scalars) and per checkpoint by
-`memory/influence.py` (the reproduce influence table).
+the influence study (`scorecard.studies.influence`, the reproduce influence table).
 """
 
 from __future__ import annotations

@@ -24,9 +24,9 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from .evaluate import count_outcomes, markdown_table, summarize
-from .memory.evaluate import EvalJob, Setting, run_job
-from .memory.online import OnlineConfig
+from scorecard.trainer.evaluate import count_outcomes, markdown_table, summarize
+from scorecard.trainer.memory.evaluate import EvalJob, Setting, run_job
+from scorecard.trainer.memory.online import OnlineConfig
 
 CHECKPOINTS = Path("checkpoints")
 
@@ -211,7 +211,7 @@ def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = F
     with Progress(disable=not progress) as bar:
         task = bar.add_task("evaluations", total=len(jobs))
         if on_ray:
-            from .ray_jobs import pooled_calls
+            from scorecard.trainer.ray_jobs import pooled_calls
 
             for k, result in pooled_calls(run_job, [(jobs[i],) for i in order], workers):
                 results[order[k]] = result
@@ -269,8 +269,8 @@ PAIRED_METRICS = ("success", "spl", "human_collisions", "env_collisions")
 def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]) -> str:
     """The table's paired comparisons: per-episode differences of two columns, each seed of
     one against the same seed of the other on the same episodes, pooled over seeds."""
-    from .envs import format_paired, paired_difference
-    from .evaluate import seed_matched_records
+    from scorecard.trainer.envs import format_paired, paired_difference
+    from scorecard.trainer.evaluate import seed_matched_records
 
     def by_seed(label: str) -> dict[int, list[dict[str, Any]]]:
         return {s: r["records"] for c, s, r in rows if c.label == label}
@@ -295,8 +295,8 @@ def seed_level_text(first: str, second: str, a: dict[int, list[dict[str, Any]]],
                     b: dict[int, list[dict[str, Any]]]) -> str:
     """The same comparison with an interval over training seeds as well as episodes (stratified
     bootstrap, src/scorecard/trainer/stats.py) and each seed's own difference."""
-    from .evaluate import episode_records
-    from .stats import format_seed_level, seed_level_difference
+    from scorecard.trainer.evaluate import episode_records
+    from scorecard.trainer.stats import format_seed_level, seed_level_difference
 
     ra = {s: episode_records(r) for s, r in a.items()}
     rb = {s: episode_records(r) for s, r in b.items()}
@@ -318,7 +318,7 @@ def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
-    from .plots import headless_pyplot, save_figure
+    from scorecard.trainer.plots import headless_pyplot, save_figure
 
     plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -337,7 +337,7 @@ def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
 
 def influence_table(checkpoints: list[str], episodes: int = 30) -> str:
     """`memory_influence` of every memory checkpoint evaluated (first 30 `id` episodes)."""
-    from .memory.influence import memory_influence
+    from .influence import memory_influence
 
     lines = ["| run | decisions | greedy action changed by m_hat | mean KL(with, without) | "
              "input share | alpha entropy / top weight | GRU memory / observation column norm | "
@@ -394,13 +394,14 @@ PROBE_CHECKPOINT = Path("models/memory-probe/model.pt")  # the release probe age
 
 
 def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
-    """The memory probe (src/scorecard/trainer/memory/probe.py): the shipped probe agent on fresh instances
+    """The memory probe (src/scorecard/studies/probe.py): the shipped probe agent on fresh instances
     through the client at `address`, with its memory, with context = 0, and with the buffer's
     labels shuffled by curator relabels. 1 = the optimal return, 0 = chance."""
     import torch
 
-    from .checkpoint import load_agent
-    from .memory.probe import evaluate_probe
+    from scorecard.trainer.checkpoint import load_agent
+
+    from .probe import evaluate_probe
 
     torch.set_num_threads(1)
     agent, cfg, _ = load_agent(checkpoint)

@@ -1,6 +1,6 @@
 """The memory probe: can the scorecard memory carry information that the policy uses, end to end?
 
-On the probe env (`src/scorecard/trainer/probe_env.py`) only the memory holds the answer: which action pays
+On the probe env (`src/scorecard/studies/probe_env.py`) only the memory holds the answer: which action pays
 on a map is hidden, and new maps come with new answers. A probe agent is trained with the
 project's own PPO trainer and memory module (`configs/memory_probe.yaml`, departures as
 `--set` overrides; 32 maps per block of answers, so that weights cannot fit them) and then
@@ -30,18 +30,18 @@ import numpy as np
 import torch
 
 from scorecard.client import MemoryClient
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.config import TrainConfig, load_config
+from scorecard.trainer.envs import obs_layout
+from scorecard.trainer.gae import compute_gae
+from scorecard.trainer.memory.deploy import MemoryPolicy
+from scorecard.trainer.memory.runtime import TrainingMemory
+from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
 
-from ..agent import Agent
-from ..config import TrainConfig, load_config
-from ..envs import obs_layout
-from ..gae import compute_gae
-from ..probe_env import ProbeConfig, ProbeFactory, make_probe_vector_env
-from ..rollout import RolloutState, RolloutStorage, collect_rollout
-from .deploy import MemoryPolicy
 from .influence import InfluencePolicy
-from .runtime import TrainingMemory
+from .probe_env import ProbeConfig, ProbeFactory, make_probe_vector_env
 
-RECIPE = Path(__file__).resolve().parents[4] / "configs" / "memory_probe.yaml"
+RECIPE = Path(__file__).resolve().parents[3] / "configs" / "memory_probe.yaml"
 EVAL_INSTANCES = 1_000_000  # evaluation instances start here; training ones are run seeds
 EVAL_PROBE = ProbeConfig(num_maps=8, block_steps=None)
 Mode = Literal["memory", "context0", "shuffled"]
@@ -56,7 +56,7 @@ def probe_config(overrides: list[str] | None = None, path: str | Path | None = N
 def train_probe(cfg: TrainConfig, probe: ProbeConfig | None = None, progress: bool = False
                 ) -> Any:
     """Train a probe agent with the project's trainer (`scorecard.trainer.train.train`)."""
-    from ..train import train
+    from scorecard.trainer.train import train
 
     return train(cfg, ProbeFactory(probe or ProbeConfig()), show_progress=progress)
 

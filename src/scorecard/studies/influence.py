@@ -18,15 +18,14 @@ import numpy as np
 import torch
 
 from scorecard.client import MemoryClient
-
-from ..checkpoint import load_agent
-from ..evaluate import play_episodes
-from ..rollout import obs_to_torch
-from ..scalars import read_scalars
-from .deploy import MemoryPolicy, open_eval_buffer
-from .evaluate import trained_buffer_of
-from .runtime import retrieve_pooled
-from .usage import alpha_stats, decision_usage
+from scorecard.trainer.checkpoint import load_agent
+from scorecard.trainer.evaluate import play_episodes
+from scorecard.trainer.memory.deploy import MemoryPolicy, open_eval_buffer
+from scorecard.trainer.memory.evaluate import trained_buffer_of
+from scorecard.trainer.memory.runtime import retrieve_pooled
+from scorecard.trainer.memory.usage import alpha_stats, decision_usage
+from scorecard.trainer.rollout import obs_to_torch
+from scorecard.trainer.scalars import read_scalars
 
 
 class InfluencePolicy(MemoryPolicy):
@@ -96,7 +95,7 @@ def last_grad_norms(run_dir: str | Path) -> dict[str, float]:
 
 def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 50,
                      envs: int = 16) -> dict[str, float]:
-    from ..envs import get_episode_set, set_sim_threads, sim_config
+    from scorecard.trainer.envs import get_episode_set, set_sim_threads, sim_config
 
     torch.set_num_threads(1)
     set_sim_threads(1)

@@ -16,12 +16,12 @@ PROBE = ROOT / "models" / "memory-probe" / "model.pt"
 
 
 def test_relabelling_changes_the_probe_agents_choices_and_restoring_restores_them(shared_server):
+    from scorecard.studies.curate_effect import relabel_effect, retrieved_ids
+    from scorecard.studies.decisions import RecordingPolicy
+    from scorecard.studies.probe import EVAL_INSTANCES, EVAL_PROBE, fill_buffer, measure
+    from scorecard.studies.probe_env import make_probe_vector_env
     from scorecard.trainer.checkpoint import load_agent
-    from scorecard.trainer.memory.curate_effect import relabel_effect, retrieved_ids
-    from scorecard.trainer.memory.decisions import RecordingPolicy
     from scorecard.trainer.memory.deploy import MemoryPolicy
-    from scorecard.trainer.memory.probe import EVAL_INSTANCES, EVAL_PROBE, fill_buffer, measure
-    from scorecard.trainer.probe_env import make_probe_vector_env
 
     torch.set_num_threads(1)
     agent, cfg, _ = load_agent(PROBE)
@@ -51,8 +51,8 @@ def test_relabelling_changes_the_probe_agents_choices_and_restoring_restores_the
 
 
 def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_path):
+    from scorecard.studies.curate_effect import curate_effect, curate_markdown
     from scorecard.trainer.checkpoint import load_agent
-    from scorecard.trainer.memory.curate_effect import curate_effect, curate_markdown
     from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
     from scorecard.trainer.memory.runtime import ensure_buffer
 

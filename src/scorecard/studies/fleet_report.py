@@ -22,7 +22,7 @@ PAIRS = (("shared", "own"), ("shared", "none"), ("own", "none"))
 def learning_curve(records: list[dict[str, Any]], block: int) -> list[dict[str, Any]]:
     """Per block of `block` episodes (in set order): the first and last index, n, the success
     rate with a Wilson 95% interval and the mean human collisions with a Student-t one."""
-    from ..envs import t_interval, wilson
+    from scorecard.trainer.envs import t_interval, wilson
 
     if block < 1:
         raise ValueError(f"block must be at least 1 episode, got {block}")
@@ -39,8 +39,8 @@ def learning_curve(records: list[dict[str, Any]], block: int) -> list[dict[str, 
 
 def paired_rows(arms: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
     """`a - b` per episode with a paired t 95% interval, for each pair of arms that both ran."""
-    from ..envs import paired_difference
-    from ..evaluate import episode_records
+    from scorecard.trainer.envs import paired_difference
+    from scorecard.trainer.evaluate import episode_records
 
     out = {}
     for a, b in PAIRS:
@@ -72,7 +72,7 @@ def pool_payloads(payloads: list[dict[str, Any]], sources: list[str]) -> dict[st
     """Several comparisons on the same episodes (one per checkpoint, e.g. per seed) as one: the
     paired differences over every (run, episode) pair, the curve per block of the set with every
     run's episodes of that block, and the arms' summaries over all of them."""
-    from ..evaluate import markdown_table, summarize
+    from scorecard.trainer.evaluate import markdown_table, summarize
 
     if len(payloads) < 2:
         raise ValueError("pooling needs at least two saved comparisons")
@@ -124,7 +124,7 @@ def curve_markdown(curves: dict[str, list[dict[str, Any]]]) -> str:
 
 def report_markdown(payload: dict[str, Any]) -> str:
     """The whole comparison as markdown: set-up, summary table, curve, paired differences."""
-    from ..envs import format_paired
+    from scorecard.trainer.envs import format_paired
 
     s = payload["setup"]
     pooled = (f" Pooled over {s['runs']} runs (every run's episodes of a block together; pairs "
@@ -145,7 +145,7 @@ def report_markdown(payload: dict[str, Any]) -> str:
 def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title: str = "") -> Path:
     """Success and human collisions against the episode index, one line per arm with its
     95% interval as a band (matplotlib, headless)."""
-    from ..plots import headless_pyplot, save_figure
+    from scorecard.trainer.plots import headless_pyplot, save_figure
 
     plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -170,7 +170,7 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title:
 def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "fleet_compare"
                  ) -> dict[str, Path]:
     """NAME.json (everything, per-episode records included), NAME.md and NAME.png."""
-    from ..evaluate import write_results
+    from scorecard.trainer.evaluate import write_results
 
     out = Path(out_dir)
     paths = {"json": out / f"{name}.json", "md": out / f"{name}.md", "png": out / f"{name}.png"}

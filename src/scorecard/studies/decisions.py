@@ -15,11 +15,10 @@ import numpy as np
 import torch
 
 from scorecard.client import MemoryClient
-
-from ..agent import Agent
-from ..rollout import obs_to_torch
-from .deploy import MemoryPolicy
-from .runtime import retrieve_pooled
+from scorecard.trainer.agent import Agent
+from scorecard.trainer.memory.deploy import MemoryPolicy
+from scorecard.trainer.memory.runtime import retrieve_pooled
+from scorecard.trainer.rollout import obs_to_torch
 
 
 @dataclass

@@ -12,9 +12,9 @@ from scorecard.cli.training import app
 def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):
     from scorecard.simulator import get_episode_set
     from scorecard.simulator.metrics import wilson
+    from scorecard.studies.fleet_compare import run_fleet_compare
+    from scorecard.studies.fleet_report import write_report
     from scorecard.trainer.envs import sim_config
-    from scorecard.trainer.memory.fleet_compare import run_fleet_compare
-    from scorecard.trainer.memory.fleet_report import write_report
 
     ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 30})
     ended = []

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import torch
 
+from scorecard.studies.probe import evaluate_probe, probe_config, train_probe
+from scorecard.studies.probe_env import ProbeConfig, draw_maps, make_probe_vector_env
 from scorecard.trainer.checkpoint import load_agent
-from scorecard.trainer.memory.probe import evaluate_probe, probe_config, train_probe
-from scorecard.trainer.probe_env import ProbeConfig, draw_maps, make_probe_vector_env
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "models" / "memory-probe" / "model.pt"

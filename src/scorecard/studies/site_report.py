@@ -31,7 +31,7 @@ def _metric(record: dict[str, Any], key: str) -> float:
 
 def per_round(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per round: n, SR with a Wilson interval, mean human and glass collisions with t intervals."""
-    from ..envs import t_interval, wilson
+    from scorecard.trainer.envs import t_interval, wilson
 
     rounds = sorted({int(r["round"]) for r in records})
     out = []
@@ -65,7 +65,7 @@ def seed_level_pairs(by_arm: dict[str, dict[int, list[dict[str, Any]]]], a: str,
     """a - b from `first_round` on, memory seed s of a against seed s of b, on the same episodes:
     the stratified (seed, episode) interval and each seed's own difference; plus the ratio of
     the means a / b (pooled) for collisions."""
-    from ..stats import seed_level_difference
+    from scorecard.trainer.stats import seed_level_difference
 
     seeds = sorted(set(by_arm[a]) & set(by_arm[b]))
     ra = {s: _as_records(from_round(by_arm[a][s], first_round)) for s in seeds}
@@ -123,7 +123,7 @@ def markdown_rounds(curves: dict[str, list[dict[str, Any]]]) -> str:
 
 def plot_rounds(curves: dict[str, list[dict[str, Any]]], out: str | Path, title: str) -> Path:
     """SR and human collisions against the round, one line per arm, 95% bands."""
-    from ..plots import headless_pyplot, save_figure
+    from scorecard.trainer.plots import headless_pyplot, save_figure
 
     plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))

@@ -30,8 +30,8 @@ import numpy as np
 import torch
 
 from scorecard.client import MemoryClient
+from scorecard.trainer.agent import Agent
 
-from ..agent import Agent
 from .curator import current_labels, entries_near_people, relabel_entries, restore_labels
 from .decisions import DecisionStates, RecordingPolicy, greedy_decisions
 
@@ -92,7 +92,7 @@ def nearest_person(obs: dict[str, torch.Tensor]) -> tuple[np.ndarray, np.ndarray
 
 
 def rate(count: int, n: int) -> dict[str, Any]:
-    from ..envs import wilson
+    from scorecard.trainer.envs import wilson
 
     return {"count": int(count), "n": int(n), "rate": count / n if n else float("nan"),
             "ci95": wilson(int(count), int(n))}
@@ -103,7 +103,7 @@ def directions(before: np.ndarray, after: np.ndarray, bearing: np.ndarray,
     """How the choices at the same states moved: counts among the changed ones (Wilson 95%
     intervals) and the mean change of speed and of the turn towards the nearest person over all
     of them (Student-t 95%). Turning towards: omega with the sign of the person's bearing."""
-    from ..envs import t_interval
+    from scorecard.trainer.envs import t_interval
 
     changed = before != after
     n = int(changed.sum())
@@ -131,12 +131,18 @@ def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, 
     from contextlib import nullcontext
 
     from scorecard.client.local import local_service
-
-    from ..checkpoint import git_revision, load_agent
-    from ..envs import STOP, get_episode_set, paired_difference, sensor_layout, set_sim_threads, sim_config
-    from ..evaluate import episode_records, play_episodes, summarize
-    from .deploy import MemoryPolicy, open_eval_buffer
-    from .evaluate import trained_buffer_of
+    from scorecard.trainer.checkpoint import git_revision, load_agent
+    from scorecard.trainer.envs import (
+        STOP,
+        get_episode_set,
+        paired_difference,
+        sensor_layout,
+        set_sim_threads,
+        sim_config,
+    )
+    from scorecard.trainer.evaluate import episode_records, play_episodes, summarize
+    from scorecard.trainer.memory.deploy import MemoryPolicy, open_eval_buffer
+    from scorecard.trainer.memory.evaluate import trained_buffer_of
 
     if near <= 0:
         raise ValueError(f"near must be a positive distance in metres, got {near}")
@@ -209,7 +215,7 @@ def _pct(r: dict[str, Any]) -> str:
 
 def curate_markdown(p: dict[str, Any]) -> str:
     """The benchmark's payload as markdown: counts with 95% intervals."""
-    from ..envs import format_paired
+    from scorecard.trainer.envs import format_paired
 
     s, d, e, r = p["setup"], p["decisions"], p["entries"], p["restore"]
     lines = [f"Curator relabelling, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` episodes, "

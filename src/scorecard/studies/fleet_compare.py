@@ -26,14 +26,14 @@ from multiprocessing import get_context
 from typing import Any, Literal
 
 from scorecard.client import MemoryClient, parse_address
+from scorecard.trainer.checkpoint import git_revision, load_agent
+from scorecard.trainer.evaluate import markdown_table, summarize
+from scorecard.trainer.memory.deploy import BufferMode, open_eval_buffer
+from scorecard.trainer.memory.evaluate import EvalJob, trained_buffer_of
+from scorecard.trainer.memory.fleet import run_robots
+from scorecard.trainer.memory.online import OnlineConfig
 
-from ..checkpoint import git_revision, load_agent
-from ..evaluate import markdown_table, summarize
-from .deploy import BufferMode, open_eval_buffer
-from .evaluate import EvalJob, trained_buffer_of
-from .fleet import run_robots
 from .fleet_report import ARM_LABELS, learning_curve, paired_rows
-from .online import OnlineConfig
 
 Control = Literal["context0", "trained"]
 ARMS = ("shared", "own", "none")
@@ -64,7 +64,7 @@ def fleet_jobs(arm: str, checkpoint: str, robots: int, episodes: int, episode_se
 
 def merge_shards(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The robots' records (robot i: episodes i, i + N, ...) back in set order."""
-    from ..ray_jobs import interleave
+    from scorecard.trainer.ray_jobs import interleave
 
     return interleave([r["records"] for r in results])
 
