@@ -1,4 +1,4 @@
-"""Trainings a benchmark needs before it can evaluate: run the missing ones, a few at a time."""
+"""Trainings a study needs before it can evaluate: run the missing ones, a few at a time."""
 
 from __future__ import annotations
 

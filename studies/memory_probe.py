@@ -1,19 +1,19 @@
-"""Memory probe benchmark: which departures from the paper's memory recipe let the memory
+"""Memory probe study: which departures from the paper's memory recipe let the memory
 carry information that the policy uses?
 
 For every variant (the probe recipe, configs/memory_probe.yaml, with some --set overrides) and
 seed: train a probe agent with the project's trainer, then score it on fresh probe instances
-(src/scorecard/trainer/memory/probe.py): hit rate of the decisions that can pay with the memory (1 = optimal
+(src/scorecard/studies/probe.py): hit rate of the decisions that can pay with the memory (1 = optimal
 return), with m_hat zeroed (context = 0; chance = 1 / choices), and with the buffer's labels
 shuffled by a curator; plus the usage diagnostics (input share, greedy actions changed by
 m_hat, alpha entropy). Scored on the embedded backend, and for seed 1 of every variant also over
 a real `scorecard serve` (uvicorn) on loopback.
 
-    .venv/bin/python benchmarks/memory_probe.py                                  # every variant, seeds 1-3
-    .venv/bin/python benchmarks/memory_probe.py --variants paper,signed --seeds 1 --instances 8
-    .venv/bin/python benchmarks/memory_probe.py --variants probe_agent --seeds 1 --ship models/memory-probe
+    .venv/bin/python studies/memory_probe.py                                  # every variant, seeds 1-3
+    .venv/bin/python studies/memory_probe.py --variants paper,signed --seeds 1 --instances 8
+    .venv/bin/python studies/memory_probe.py --variants probe_agent --seeds 1 --ship models/memory-probe
 
-Prints a markdown table and writes benchmarks/results/memory_probe.json (every seed's scores).
+Prints a markdown table and writes results/memory_probe/memory_probe.json (every seed's scores).
 Training runs go to runs/memory_probe/VARIANT-seedN; `--ship DIR` copies the first variant's
 first seed to DIR (the checkpoint the test suite evaluates).
 """
@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from scorecard.trainer.checkpoint import git_revision, load_agent
 from scorecard.studies.probe import evaluate_probe, probe_config, train_probe
+from scorecard.trainer.checkpoint import git_revision, load_agent
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "benchmarks" / "results" / "memory_probe.json"
+OUT = ROOT / "results" / "memory_probe" / "memory_probe.json"
 
 # Each variant: the probe recipe plus these overrides. `paper` is the recipe with every
 # departure off (the paper's hidden-state query); then each departure alone; then the query of
@@ -159,7 +159,7 @@ def main() -> None:
                 shutil.copytree(row["run_dir"], args.ship, ignore=shutil.ignore_patterns("last*"))
             row.pop("run_dir")
             rows.append(row)
-    command = "python benchmarks/memory_probe.py " + " ".join(sys.argv[1:])
+    command = "python studies/memory_probe.py " + " ".join(sys.argv[1:])
     invocation = {"command": command.strip(), "git_revision": git_revision(ROOT),
                   "machine": f"{platform.machine()}, {platform.python_version()}, "
                              f"torch {torch.__version__}",

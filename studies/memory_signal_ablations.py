@@ -8,13 +8,13 @@ models/navigator on seed 1 exactly as the headline agents, then evaluated on the
 greedy action, its input share at the GRU). Every row is paired on the same episodes against
 the full recipe (checkpoints/memory_signal/seed1) and against its own context = 0.
 
-    .venv/bin/python benchmarks/memory_signal_ablations.py --train          # train missing rows first
-    .venv/bin/python benchmarks/memory_signal_ablations.py --rows query,signed_action,input_norm
+    .venv/bin/python studies/memory_signal_ablations.py --train          # train missing rows first
+    .venv/bin/python studies/memory_signal_ablations.py --rows query,signed_action,input_norm
 
 The ablation runs go to runs/memory_signal_ablations/VARIANT/seed1 (35-39 minutes each with two
 trainings at once on 2 cores); they are not shipped (the tracked tree's size limit), each row's
 training command is in the JSON. The input_norm row is the shipped checkpoints/memory_signal_no_norm/seed1. Writes
-benchmarks/results/memory_signal_ablations.{json,md}.
+results/memory_signal_ablations/memory_signal_ablations.{json,md}.
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from _training import train_missing  # benchmarks/, shared with the other training benchmarks
+from _training import train_missing  # studies/, shared with the other studies that train
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "benchmarks" / "results" / "memory_signal_ablations"
+OUT = ROOT / "results" / "memory_signal_ablations" / "memory_signal_ablations"
 RUNS = Path("runs/memory_signal_ablations")
 FULL = "checkpoints/memory_signal/seed1/model.pt"
 INIT = "models/navigator/model.pt"
@@ -66,8 +66,8 @@ def checkpoint_of(name: str) -> str:
 
 def evaluate_row(checkpoint: str, episodes: int, influence_episodes: int) -> dict[str, Any]:
     """Context = m_hat and context = 0 on the same `id` episodes, and the influence."""
-    from scorecard.trainer.memory.evaluate import EvalJob, run_job
     from scorecard.studies.influence import memory_influence
+    from scorecard.trainer.memory.evaluate import EvalJob, run_job
 
     out: dict[str, Any] = {"checkpoint": checkpoint}
     for setting in ("trained", "context0"):

@@ -21,13 +21,13 @@ seeds (memory seed s against control seed s). `--neighbours` also asks whether t
 put a map's states together (`same_map_neighbours` of the first seed's online jobs on the first
 set, measured on their buffers as they end).
 
-    .venv/bin/python benchmarks/map_revisits.py --train --seeds 1          # train missing runs first
-    .venv/bin/python benchmarks/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
-    .venv/bin/python benchmarks/map_revisits.py --seeds 1,2 --reuse benchmarks/results/map_revisits.json.gz
-    .venv/bin/python benchmarks/map_revisits.py --seeds 1,2 --neighbours --reuse benchmarks/results/map_revisits.json.gz
+    .venv/bin/python studies/map_revisits.py --train --seeds 1          # train missing runs first
+    .venv/bin/python studies/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
+    .venv/bin/python studies/map_revisits.py --seeds 1,2 --reuse results/map_revisits/map_revisits.json.gz
+    .venv/bin/python studies/map_revisits.py --seeds 1,2 --neighbours --reuse results/map_revisits/map_revisits.json.gz
 
 The map-repeat runs go to runs/map_repeat/{memory,control}/seedS (not shipped: the tracked tree's
-size limit; their training commands are in the JSON). Writes benchmarks/results/map_revisits.md and
+size limit; their training commands are in the JSON). Writes results/map_revisits/map_revisits.md and
 .json.gz (every job's summary and per-episode records, to 4 decimals; the paired differences are
 computed before rounding).
 """
@@ -49,7 +49,7 @@ from typing import Any
 from _training import train_missing
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "benchmarks" / "results" / "map_revisits"
+OUT = ROOT / "results" / "map_revisits" / "map_revisits"
 INIT = "models/navigator/model.pt"
 RUNS = Path("runs/map_repeat")
 REPEAT = 5
