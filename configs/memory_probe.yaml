@@ -1,10 +1,10 @@
-# The memory probe's agent (src/scorecard/trainer/memory/probe.py, src/scorecard/trainer/probe_env.py): a small PPO-GRU
+# The memory probe's agent (src/scorecard/studies/probe.py, src/scorecard/studies/probe_env.py): a small PPO-GRU
 # agent with the scorecard memory, trained from scratch on the probe env, where only the memory
 # holds the answer. The memory settings are the paper's (configs/memory.yaml) except where the
 # probe needs its own sizes: k = 0 (the probe's outcome is the decision's own reward), half of
 # the steps stored so that each of the 32 maps has scorecards, N = one rollout's entries, and
 # gamma = 0 (each decision is scored alone, so its label Q_bar = tanh(r) says how it went).
-# Departures from the paper's memory recipe are --set overrides (benchmarks/memory_probe.py).
+# Departures from the paper's memory recipe are --set overrides (studies/memory_probe.py).
 agent:
   hidden_size: 32
   scan_channels: [4, 8, 8]

@@ -1,5 +1,5 @@
 # The memory agent with the departures from the paper's recipe that let the memory carry
-# information on the memory probe (benchmarks/memory_probe.py, benchmarks/results/
+# information on the memory probe (studies/memory_probe.py, results/memory_probe/
 # memory_probe.json), on the strongest base: models/navigator
 # (configs/baseline_teacher.yaml, 92.6% SR on `id`). Run with
 #   --init-from models/navigator/model.pt

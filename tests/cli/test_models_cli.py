@@ -20,7 +20,7 @@ RELEASES = sorted(d.name for d in MODELS.iterdir() if d.is_dir())
 
 
 def probe_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
-    """What the probe agent's card must say, from the benchmark's record of the run: the metrics
+    """What the probe agent's card must say, from the probe study's record of the run: the metrics
     block (scores to 3 decimals), the headline (2 decimals) and the rows of the results table
     (embedded and over HTTP)."""
     run = json.loads(path.read_text())

@@ -127,7 +127,7 @@ def directions(before: np.ndarray, after: np.ndarray, bearing: np.ndarray,
 def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, envs: int = 8,
                   memory: str = "serve", near: float = 1.0, select: Select = "retrieved",
                   q: float = -1.0, replay_restored: bool = True) -> dict[str, Any]:
-    """The whole benchmark on a navigation memory agent (see the module); a JSON-ready payload."""
+    """The whole study on a navigation memory agent (see the module); a JSON-ready payload."""
     from contextlib import nullcontext
 
     from scorecard.client.local import local_service
@@ -214,7 +214,7 @@ def _pct(r: dict[str, Any]) -> str:
 
 
 def curate_markdown(p: dict[str, Any]) -> str:
-    """The benchmark's payload as markdown: counts with 95% intervals."""
+    """The study's payload as markdown: counts with 95% intervals."""
     from scorecard.trainer.envs import format_paired
 
     s, d, e, r = p["setup"], p["decisions"], p["entries"], p["restore"]

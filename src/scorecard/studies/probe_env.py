@@ -1,5 +1,5 @@
 """A memory probe: a tiny batched env with the simulator's spaces in which only the memory holds
-the answer (the scorecard memory's end-to-end test and benchmark, `src/scorecard/studies/probe.py`).
+the answer (the scorecard memory's end-to-end test and study, `src/scorecard/studies/probe.py`).
 
 Every episode plays on one of `num_maps` maps, and the map is observable: each map has its own
 scan (a room of random walls) and goal bearing, and the observation shows nothing else. On each
