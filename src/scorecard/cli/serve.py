@@ -32,6 +32,7 @@ def serve(
                                                       show_default="full")] = None,
     log_level: Annotated[str | None, typer.Option(help="Log level.", show_default="info")] = None,
     access_log: Annotated[bool, typer.Option("--access-log", help="Log every request.")] = False,
+    shard: Annotated[str | None, typer.Option(help="This server's shard name (sent as X-Scorecard-Shard).")] = None,
 ) -> None:
     """Run the memory service (FastAPI under uvicorn). Each flag falls back to its SCORECARD_*
     environment variable, then to the default shown."""
@@ -43,7 +44,7 @@ def serve(
     try:
         settings = serve_settings(host=host, port=port, data_dir=data_dir, in_memory=in_memory, keys_file=keys_file,
                                   insecure=insecure, durability=durability, log_level=log_level,
-                                  access_log=access_log)  # fmt: skip
+                                  access_log=access_log, shard=shard)  # fmt: skip
     except ValidationError as exc:
         typer.echo(f"error: invalid setting: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -10,6 +10,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from .defaults import DEFAULT_PORT
+from .schemas import NAME_PATTERN
 
 
 class Settings(BaseSettings):
@@ -39,6 +40,12 @@ class Settings(BaseSettings):
         "providers on every request.",
     )
     access_log: bool = False
+    shard: str | None = Field(
+        default=None,
+        pattern=NAME_PATTERN,
+        description="This server's name in a shard map: sent back in an X-Scorecard-Shard header on every "
+        "response, so a client behind the shard proxy can see which shard answered.",
+    )
 
 
 def is_loopback(host: str) -> bool:

@@ -34,6 +34,10 @@ MAX_LABEL_LENGTH = 128
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 LABEL_PATTERN = r"^[A-Za-z0-9_.:\-/@]{1,128}$"
 Q_HISTOGRAM_BINS = 10
+# Behind a shard proxy: the buffer a create or import acts on, sent by the SDK (the proxy routes
+# by it and the shard checks it against the body), and the shard that answered.
+BUFFER_HEADER = "X-Scorecard-Buffer"
+SHARD_HEADER = "X-Scorecard-Shard"
 
 INT64_MAX = 2**63 - 1  # ids and steps are SQLite integers
 Role = Literal["agent", "curator", "admin"]

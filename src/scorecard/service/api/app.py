@@ -34,6 +34,7 @@ from .errors import install_error_handlers
 from .fastlane import QueryFastLane
 from .metrics import Metrics, MetricsMiddleware
 from .routes import router
+from .shard import ShardHeader
 
 log = logging.getLogger("scorecard.service")
 disable_created_metrics()  # the *_created series only add noise to every scrape
@@ -121,6 +122,8 @@ def create_app(
     query_route = next(r for r in router.routes if getattr(r, "path", "") == "/v1/buffers/{name}/query")
     app.add_middleware(QueryFastLane, state=app.state, route=query_route)  # inside the metrics
     app.add_middleware(MetricsMiddleware, metrics=metrics)
+    if settings.shard is not None:
+        app.add_middleware(ShardHeader, name=settings.shard)
     return app
 
 

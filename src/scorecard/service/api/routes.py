@@ -8,8 +8,9 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from ..codec import JSON, MSGPACK
-from ..engine import EntryBatch, QueryOutcome
+from ..engine import EntryBatch, QueryOutcome, snapshot
 from ..schemas import (
+    BUFFER_HEADER,
     INT64_MAX,
     MAX_PAGE_LIMIT,
     NAME_PATTERN,
@@ -30,6 +31,7 @@ from ..schemas import (
 )
 from .deps import Context, context
 from .encoding import read_body, read_model, respond
+from .shard import check_routed_buffer
 
 
 def _body_doc(model: type) -> dict[str, Any]:
@@ -165,6 +167,7 @@ async def whoami(request: Request, ctx: Agent) -> Response:
              summary="Create a buffer (idempotent for an identical config; 409 otherwise)")  # fmt: skip
 async def create_buffer(request: Request, ctx: Admin) -> Response:
     config = await read_model(request, BufferConfig, ctx.settings.max_body_bytes)
+    check_routed_buffer(request, config.name, "name")
     buffer, created = await run_in_threadpool(ctx.engine.create_buffer, config)
     return respond(request, buffer.stats(), status=201 if created else 200)
 
@@ -262,5 +265,7 @@ async def import_buffer(
     replace: Annotated[bool, Query(description="Overwrite an existing buffer of that name")] = False,
 ) -> Response:
     data = await read_body(request, ctx.settings.max_body_bytes)
+    if BUFFER_HEADER.lower() in request.headers:  # the name it would take: the query's, else the file's
+        check_routed_buffer(request, name or snapshot.peek_name(data), "name" if name else "file")
     buffer = await run_in_threadpool(ctx.engine.import_buffer, data, name, replace)
     return respond(request, buffer.stats(), status=201)

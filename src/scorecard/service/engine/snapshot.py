@@ -7,9 +7,11 @@ positions; a version-1 file (none) still loads.
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import msgpack
 import numpy as np
 
 from .. import codec
@@ -90,6 +92,23 @@ def dump(buffer: Buffer) -> bytes:
         ],
     }  # fmt: skip
     return codec.packb(doc)
+
+
+def peek_name(data: bytes) -> str:
+    """The name a snapshot was exported under, read without decoding its entries (a shard proxy
+    routes an import by it before the body is read in full)."""
+    unpacker = msgpack.Unpacker(io.BytesIO(data), raw=False)
+    try:
+        for _ in range(unpacker.read_map_header()):
+            if unpacker.unpack() == "config":
+                name = unpacker.unpack().get("name")
+                if isinstance(name, str):
+                    return name
+                break
+            unpacker.skip()
+    except (msgpack.UnpackException, ValueError, AttributeError) as exc:
+        raise InvalidInput(f"not a buffer snapshot: {exc}", field="file") from None
+    raise InvalidInput("not a buffer snapshot (no config name)", field="file")
 
 
 def load(data: bytes) -> Snapshot:
