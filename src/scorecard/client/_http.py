@@ -37,6 +37,7 @@ class Call:
     params: dict[str, Any] | None = None
     safe: bool = False  # may be repeated after a broken exchange
     raw: bool = False  # return the response bytes undecoded
+    headers: dict[str, str] | None = None  # beside the fixed ones (the buffer a create or import names)
     parse: Callable[[Any], Any] = field(default=lambda data: data)
 
 
@@ -142,6 +143,8 @@ class _Requests:
         target = call.path
         if call.params:
             target += "?" + urllib.parse.urlencode(call.params)
+        if call.headers:
+            headers.update(call.headers)
         return target, body, {**self._fixed, **headers}
 
     def answer(self, call: Call, response: Reply | None) -> Any:

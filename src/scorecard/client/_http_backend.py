@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from scorecard.service.schemas import (
+    BUFFER_HEADER,
     BufferConfig,
     BufferList,
     BufferStats,
@@ -53,6 +54,22 @@ def _position_rows(positions: Any) -> list[Any]:
     return [p.tolist() if isinstance(p, np.ndarray) else p for p in positions]
 
 
+def _routed_to(buffer: str) -> dict[str, str]:
+    """The two calls whose path names no buffer say which one they act on: a shard proxy routes
+    them by it (docs/sharding.md); a server on its own only checks it against the body."""
+    return {BUFFER_HEADER: buffer}
+
+
+def _snapshot_name(data: bytes) -> str | None:
+    from scorecard.service.engine.errors import InvalidInput  # on import only
+    from scorecard.service.engine.snapshot import peek_name
+
+    try:
+        return peek_name(data)
+    except InvalidInput:  # not a snapshot: the server says so, with its own error
+        return None
+
+
 class HTTPOps:
     """The request of each operation, and how its answer is read."""
 
@@ -66,7 +83,8 @@ class HTTPOps:
 
     @staticmethod
     def create_buffer(config: BufferConfig) -> Call:
-        return Call("POST", "/v1/buffers", payload=config.model_dump(), safe=True, parse=BufferStats.model_validate)
+        return Call("POST", "/v1/buffers", payload=config.model_dump(), safe=True, parse=BufferStats.model_validate,
+                    headers=_routed_to(config.name))  # fmt: skip
 
     @staticmethod
     def list_buffers() -> Call:
@@ -132,7 +150,9 @@ class HTTPOps:
         params: dict[str, Any] = {"replace": "true" if replace else "false"}
         if name is not None:
             params["name"] = name
-        return Call("POST", "/v1/buffers/import", content=data, params=params, parse=BufferStats.model_validate)
+        target = name if name is not None else _snapshot_name(data)
+        return Call("POST", "/v1/buffers/import", content=data, params=params, parse=BufferStats.model_validate,
+                    headers=None if target is None else _routed_to(target))  # fmt: skip
 
 
 class HTTPBackend:
