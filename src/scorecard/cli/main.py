@@ -17,6 +17,7 @@ from scorecard.cli.demo import app as demo_app
 from scorecard.cli.memory import app as memory_app
 from scorecard.cli.models import app as models_app
 from scorecard.cli.serve import app as serve_app
+from scorecard.cli.shards import app as shards_app
 from scorecard.cli.sim import app as sim_app
 from scorecard.cli.training import app as training_app
 
@@ -28,6 +29,7 @@ app.add_typer(training_app)  # train, eval, compare, outcomes, plot, table1, rep
 app.add_typer(sim_app, name="sim")
 app.add_typer(memory_app, name="memory")
 app.add_typer(models_app, name="models")
+app.add_typer(shards_app, name="shards")
 
 
 def main() -> None:
