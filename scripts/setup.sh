@@ -10,5 +10,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e '.[all,dev,ray]'  # every role: the suite tests them all
-# The console's browser tests drive Debian's chromium: installed here when root, else a hint.
+# The console's browser tests drive Debian's chromium, the sharding tests Debian's nginx:
+# installed here when root, else a hint.
 bash scripts/install-browser.sh || true
+bash scripts/install-nginx.sh || true
