@@ -4,26 +4,20 @@ against a real `scorecard serve` on loopback, with keys of each role."""
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 from selenium import webdriver
-from selenium.common.exceptions import StaleElementReferenceException
-from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.remote.webelement import WebElement
-from selenium.webdriver.support.ui import WebDriverWait
 
+from browser import headless_chromium, wait_for
 from scorecard.client import MemoryClient, Scene
 from servers import ServerProcess
 
-CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 KEYS = {"admin": "admin-secret-key", "curator": "curator-secret-key", "agent": "agent-secret-key"}
 BUFFER = "console"
 DIM = 8
@@ -75,28 +69,8 @@ def console_server(tmp_path_factory) -> Iterator[ServerProcess]:
 
 @pytest.fixture(scope="module")
 def driver() -> Iterator[webdriver.Chrome]:
-    if not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
-        pytest.fail("the console tests need Debian's chromium and chromium-driver (.ci/run installs them: "
-                    "apt-get install -y chromium chromium-driver)")
-    profile = tempfile.mkdtemp(prefix="scorecard-chromium-")
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-dev-shm-usage", "--window-size=1600,1000", f"--user-data-dir={profile}"):
-        options.add_argument(flag)
-    # The driver's path is given, so Selenium Manager never looks for (or downloads) one.
-    browser = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    browser.implicitly_wait(0)
-    browser.set_script_timeout(30)
-    yield browser
-    browser.quit()
-    shutil.rmtree(profile, ignore_errors=True)
-
-
-def wait_for(driver: webdriver.Chrome, condition, timeout: float = 30.0):
-    # The page re-renders as answers come in: an element read mid-render is simply read again.
-    return WebDriverWait(driver, timeout, ignored_exceptions=(StaleElementReferenceException,)).until(condition)
+    with headless_chromium() as browser:
+        yield browser
 
 
 def sign_in(driver: webdriver.Chrome, server: ServerProcess, role: str) -> None:
