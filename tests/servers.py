@@ -10,8 +10,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
+
+if TYPE_CHECKING:
+    from scorecard.service.sharding import ShardMap
 
 
 def free_port() -> int:
@@ -74,3 +78,59 @@ class ServerProcess:
                 self.proc.kill()
                 self.proc.wait(10)
         self.proc = None
+
+
+@dataclass
+class NginxProxy:
+    """The shard proxy: nginx in the foreground over a folder written from a shard map."""
+
+    shard_map: ShardMap
+    directory: Path
+    proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.shard_map.proxy.listen}"
+
+    def start(self, timeout: float = 20.0) -> NginxProxy:
+        from scorecard.service.sharding import nginx_command, write_proxy_dir
+        from scorecard.service.sharding.fleet import FleetError, find_nginx
+
+        try:
+            nginx = find_nginx()
+        except FleetError as exc:  # CI installs it (scripts/install-nginx.sh): missing is a failure
+            raise RuntimeError(f"the sharding tests need nginx: {exc}") from None
+        write_proxy_dir(self.shard_map, self.directory)
+        log = open(self.directory / "nginx.log", "ab")
+        self.proc = subprocess.Popen(nginx_command(nginx, self.directory), stdout=log, stderr=subprocess.STDOUT)
+        host, port = self.shard_map.proxy.listen.rsplit(":", 1)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"nginx exited with {self.proc.returncode}:\n"
+                                   + (self.directory / "nginx.log").read_text())  # fmt: skip
+            try:
+                socket.create_connection((host, int(port)), timeout=1.0).close()
+                return self
+            except OSError:
+                time.sleep(0.05)
+        self.stop()
+        raise RuntimeError("nginx did not start listening")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGQUIT)  # graceful: the workers finish what they hold
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self.proc = None
+
+
+def start_all(servers: list[ServerProcess]) -> list[ServerProcess]:
+    """Start servers side by side (each start mostly waits for its process to import)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(len(servers)) as pool:
+        return list(pool.map(lambda s: s.start(), servers))
