@@ -95,7 +95,7 @@ def nginx_config(shard_map: ShardMap, source: str = "the shard map", modules: Pa
 # Run: nginx -p DIR/ -c DIR/nginx.conf -g 'daemon off;'  (relative paths are under DIR)
 worker_processes {proxy.workers};
 pid nginx.pid;
-error_log stderr notice;
+error_log stderr warn;
 load_module {modules / "ngx_http_js_module.so"};
 
 events {{
