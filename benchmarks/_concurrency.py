@@ -16,6 +16,11 @@ def concurrent_key(batch: int, processes: int, clients: int) -> str:
 def run_together(target: Callable[..., None], args: tuple[Any, ...], processes: int, seconds: float) -> int:
     """Run `processes` spawned `target(*args, ready, go, out)`: each connects, releases `ready`,
     waits for `go`, runs for `seconds` and puts its request count on `out`. Returns the sum."""
+    return sum(gather_together(target, args, processes, seconds))
+
+
+def gather_together(target: Callable[..., None], args: tuple[Any, ...], processes: int, seconds: float) -> list[Any]:
+    """The same, returning what each process put on `out` (in the order they finished)."""
     ctx = multiprocessing.get_context("spawn")
     out, ready, go = ctx.Queue(), ctx.Semaphore(0), ctx.Event()
     procs = [ctx.Process(target=target, args=(*args, ready, go, out)) for _ in range(processes)]
@@ -24,7 +29,7 @@ def run_together(target: Callable[..., None], args: tuple[Any, ...], processes: 
     for _ in procs:
         ready.acquire(timeout=120)
     go.set()
-    requests = sum(out.get(timeout=seconds + 60) for _ in procs)
+    results = [out.get(timeout=seconds + 60) for _ in procs]
     for p in procs:
         p.join()
-    return requests
+    return results
