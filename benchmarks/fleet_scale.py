@@ -26,7 +26,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import AbstractContextManager, nullcontext
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -39,19 +40,37 @@ def robot_pids() -> list[int]:
     return sorted(int(p) for p in out.stdout.split())
 
 
-def memory_service(args: argparse.Namespace) -> AbstractContextManager[str]:
-    """The service the robots use: the one at --memory, or --shards shards behind nginx."""
-    if args.memory:
-        return nullcontext(args.memory)
-    if args.shards:
-        from scorecard.service.shards import local_sharded_service
+Located = tuple[str, Callable[[str], str] | None]  # the service's URL; a buffer's shard
 
-        return local_sharded_service(args.shards)
+
+def memory_service(args: argparse.Namespace) -> AbstractContextManager[Located]:
+    """The service the robots use: the one at --memory, or --shards shards behind nginx (with
+    the shard each buffer name maps to)."""
+    if args.memory:
+        return nullcontext((args.memory, None))
+    if args.shards:
+        return sharded_service(args.shards)
     raise SystemExit("give --memory URL or --shards N")
 
 
+@contextmanager
+def sharded_service(count: int) -> Iterator[Located]:
+    """`count` shards on loopback, each with a data dir of its own, behind nginx."""
+    from scorecard.client.local import free_loopback_port
+    from scorecard.service.sharding import Proxy, Shard, ShardMap, shard_for
+    from scorecard.service.sharding.fleet import Fleet
+
+    with tempfile.TemporaryDirectory() as tmp:
+        shards = [Shard(name=f"shard{i}", address=f"127.0.0.1:{free_loopback_port()}",
+                        data_dir=Path(tmp) / f"shard{i}") for i in range(count)]
+        proxy = Proxy(listen=f"127.0.0.1:{free_loopback_port()}")
+        shard_map = ShardMap(proxy=proxy, shards=shards)
+        with Fleet(shard_map, run_dir=Path(tmp) / "nginx") as fleet:
+            yield fleet.url, lambda name: shard_for(shard_map, name)
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    with memory_service(args) as url, tempfile.TemporaryDirectory() as tmp:
+    with memory_service(args) as (url, shard_of), tempfile.TemporaryDirectory() as tmp:
         saved = Path(tmp) / "fleet.json"
         cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet",
                *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
@@ -77,6 +96,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if proc.returncode != 0:
             raise SystemExit(f"scorecard fleet failed ({proc.returncode}):\n{out[-4000:]}")
         result = json.loads(saved.read_text())
+        for b in result["buffers"]:
+            b["shard"] = shard_of(b["name"]) if shard_of else None
     shown = [("FILE" if c == str(saved) else "URL" if c == url else c) for c in cmd[2:]]
     return {"command": " ".join(shown), "memory": "given" if args.memory else
             f"{args.shards} shards behind nginx", "kill": kill, "output": out,
@@ -105,6 +126,9 @@ def summary(data: dict[str, Any]) -> str:
             ("episodes mismatched", check["episodes_mismatched"]),
             ("entries evicted (FIFO)", check["entries_evicted"]),
             ("wall (s)", f"{data['wall_s']:.0f}")]
+    rows[4:4] = [(f"buffer {b['name'][-1]}", f"{b['size']} entries, {len(b['by_agent'])} robots"
+                  + (f", on {b['shard']}" if b.get("shard") else ""))
+                 for b in data["fleet"]["buffers"]]
     lines = [f"`{data['command']}`, {data['machine']['cores']} cores", "",
              "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
