@@ -293,6 +293,11 @@ def test_shards_run_starts_the_fleet_and_ctrl_c_stops_all_of_it(tmp_path: Path) 
             assert mem.store("run-check", np.eye(4), [0, 1, 2, 0], [0.1, 0.2, 0.3, 0.4]).ids == [1, 2, 3, 4]
         holder = shard_for(ShardMap.model_validate(shard_map), "run-check")
         assert (tmp_path / "data" / holder).is_dir()  # relative to the shard map's folder
+        # The proxy can answer before `run` has seen it ready: Ctrl-C then interrupts the
+        # start-up (exit 130). The line it prints once up is the moment to press it.
+        while "proxy at" not in (tmp_path / "run.log").read_text():
+            assert time.monotonic() < deadline and proc.poll() is None, (tmp_path / "run.log").read_text()
+            time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(30) == 0, (tmp_path / "run.log").read_text()
     finally:
