@@ -4,9 +4,11 @@ service, one robot process killed (SIGKILL) mid-episode.
 Each robot is a Ray actor on a local Ray instance, reserving a fraction of a CPU, stepping its
 world at a control period (`--step-period`, 10 Hz by default), reading and filling the buffer of
 its site (`--buffers`: robot i on buffer i mod n). The script runs the real CLI in a child
-process, waits until every robot's process is up and `--kill-after` seconds more, kills one
-robot's process with SIGKILL, and lets Ray restart it: the restarted robot replays its episodes,
-and the buffers' check of `scorecard fleet` says whether any entry was stored twice or lost.
+process, waits until every robot has stored an episode (read from the service's buffer list),
+kills one robot's process that is still playing with SIGKILL, and lets Ray restart it: the
+restarted robot replays its episodes (the ones it stored before are answered from their
+idempotency records), and the buffers' check of `scorecard fleet` says whether any entry was
+stored twice or lost.
 The figures are the CLI's own (`scorecard fleet --save`): query and store latency p50/p99 over
 every robot's requests and requests per second.
 
@@ -31,7 +33,9 @@ from contextlib import AbstractContextManager, contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
-ROBOT_TASK = "JobRunner.run_job"  # the process title of a Ray actor playing a robot's episodes
+from scorecard.client import MemoryClient, ScorecardError
+
+ROBOT_TASK = "JobRunner.call"  # the process title of a Ray actor playing a robot's episodes
 
 
 def robot_pids() -> list[int]:
@@ -41,6 +45,15 @@ def robot_pids() -> list[int]:
 
 
 Located = tuple[str, Callable[[str], str] | None]  # the service's URL; a buffer's shard
+
+
+def fleet_buffers(mem: MemoryClient) -> list[Any]:
+    """The fleet's buffers as the service lists them (every shard's, through the proxy); none
+    while a shard does not answer."""
+    try:
+        return [b for b in mem.list_buffers() if b.name.startswith("fleet-online-")]
+    except ScorecardError:
+        return []
 
 
 def memory_service(args: argparse.Namespace) -> AbstractContextManager[Located]:
@@ -81,17 +94,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         started = time.time()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         kill: dict[str, Any] = {"killed_pid": None}
-        while proc.poll() is None and kill["killed_pid"] is None:
-            pids = robot_pids()
-            if len(pids) >= args.robots:
-                kill["all_robots_up_s"] = time.time() - started
-                time.sleep(args.kill_after)
+        with MemoryClient(url) as mem:
+            while proc.poll() is None and kill["killed_pid"] is None:
+                robots = {agent for b in fleet_buffers(mem) for agent in b.by_agent}
                 pids = robot_pids()
-                if pids:
+                if len(robots) >= args.robots and pids:  # every robot has stored: kill one
                     os.kill(pids[0], signal.SIGKILL)
-                    kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started}
-                break
-            time.sleep(0.5)
+                    kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started,
+                             "robots_playing": len(pids)}
+                time.sleep(1.0)
         out, _ = proc.communicate(timeout=args.timeout)
         if proc.returncode != 0:
             raise SystemExit(f"scorecard fleet failed ({proc.returncode}):\n{out[-4000:]}")
@@ -147,8 +158,6 @@ def main() -> None:
     ap.add_argument("--step-period", type=float, default=0.1)
     ap.add_argument("--cpus-per-robot", type=float, default=None,
                     help="default: this machine's cores over the robots")
-    ap.add_argument("--kill-after", type=float, default=30.0,
-                    help="s after every robot is up before one robot's process is killed")
     ap.add_argument("--timeout", type=float, default=1800.0)
     ap.add_argument("--json", default=None)
     ap.add_argument("--md", default=None)

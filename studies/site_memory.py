@@ -15,11 +15,17 @@ Three questions, each a command writing its result files under results/site_memo
   curators    After the fleet's first rounds on a site (a survey), a curator labels the entries
               stored near the site's active doors -1; the next round is played from the buffer as
               surveyed, curated, and curated then restored, on the same episodes.
+  standard    Does the site-memory agent keep its control's skill on the standard sets (plain
+              maps, no site facts, every episode on a new map)? The memory agent with an online
+              buffer and with context = 0 against the control, seed s against seed s, paired on
+              the same episodes of `id` and `ood`, with intervals over seeds and episodes.
 
     .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
     .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py deploy --from-json results/site_memory/deploy-site-ood.json.gz
     .venv/bin/python studies/site_memory.py curators --seeds 1,2,3 --deployments 6 --set site-ood
+    .venv/bin/python studies/site_memory.py standard --seeds 1,2,3 --episodes 100
+    .venv/bin/python studies/site_memory.py standard --from-json results/site_memory/standard.json.gz
 """
 
 from __future__ import annotations
@@ -134,6 +140,76 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
     text = deploy_report(payload, out)
     (out / f"deploy-{payload['episode_set']}.md").write_text(text)
     typer.echo(text)
+
+
+STANDARD_ARMS = {"online": ("memory", "online"), "context0": ("memory", "context0"),
+                  "control": ("control", "baseline")}
+
+
+def _evaluate(job_dict: dict[str, Any]) -> dict[str, Any]:
+    from scorecard.trainer.memory.evaluate import EvalJob, run_job
+
+    start = time.time()
+    result = run_job(EvalJob.model_validate(job_dict))
+    return {"job": result["job"], "records": result["records"], "wall_s": time.time() - start}
+
+
+@app.command()
+def standard(seeds: str = "1,2,3", episodes: int = 100, sets: str = "id,ood", envs: int = 8,
+             memory_run: str = MEMORY_RUN, control_run: str = CONTROL_RUN, workers: int = 2,
+             out: Path = OUT,
+             from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again.")
+             ) -> None:
+    """The site-memory agent against its control on the standard sets, paired by episode."""
+    if from_json is not None:
+        payload = json.loads(gzip.decompress(from_json.read_bytes()))
+    else:
+        seed_list = [int(x) for x in seeds.split(",")]
+        jobs = [{"checkpoint": (memory_run if run == "memory" else control_run).format(seed=seed),
+                 "setting": setting, "episode_set": name, "episodes": episodes, "envs": envs,
+                 "label": f"{name}/{arm}/seed{seed}"}
+                for name in sets.split(",") for seed in seed_list
+                for arm, (run, setting) in STANDARD_ARMS.items()]
+        start = time.time()
+        results: dict[str, dict[str, Any]] = {}
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_evaluate, job): job["label"] for job in jobs}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
+        payload = {"command": f"studies/site_memory.py standard --seeds {seeds} --episodes {episodes} "
+                   f"--sets {sets} --envs {envs}", "memory_run": memory_run, "control_run": control_run,
+                   "seeds": seed_list, "sets": sets.split(","), "episodes": episodes,
+                   "machine": platform.platform(), "wall_s": time.time() - start,
+                   "runs": dict(sorted(results.items()))}
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "standard.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
+    text = standard_report(payload)
+    (out / "standard.md").write_text(text)
+    typer.echo(text)
+
+
+def standard_report(payload: dict[str, Any]) -> str:
+    from scorecard.trainer.envs import records_from_dicts
+    from scorecard.trainer.stats import format_seed_level, seed_level_difference
+
+    runs = payload["runs"]
+    lines = ["# Site memory on the standard sets", "",
+             f"`{payload['command']}`: {payload['memory_run']} against {payload['control_run']}, "
+             f"seed s against seed s, {payload['episodes']} episodes of each set, deterministic "
+             "actions. Differences over (seed, episode) pairs with the stratified bootstrap 95% "
+             "interval (rliable), and per seed with its paired t interval.", ""]
+    def records(name: str, arm: str) -> dict[int, list[Any]]:
+        return {seed: records_from_dicts(runs[f"{name}/{arm}/seed{seed}"]["records"])
+                for seed in payload["seeds"]}
+
+    for name in payload["sets"]:
+        control = records(name, "control")
+        for arm in ("online", "context0"):
+            rows = [seed_level_difference(records(name, arm), control, key)
+                    for key in ("success", "human_collisions", "env_collisions", "spl")]
+            lines += [f"## {name}: {arm} minus control", "", format_seed_level(rows), ""]
+    return "\n".join(lines)
 
 
 def deploy_report(payload: dict[str, Any], out: Path) -> str:
