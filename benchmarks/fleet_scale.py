@@ -44,14 +44,31 @@ def robot_pids() -> list[int]:
     return sorted(int(p) for p in out.stdout.split())
 
 
-Located = tuple[str, Callable[[str], str] | None]  # the service's URL; a buffer's shard
+# The service's URL, the shard a buffer name maps to, and how many shards there are.
+Located = tuple[str, Callable[[str], str] | None, int]
 
 
-def fleet_buffers(mem: MemoryClient) -> list[Any]:
+def site_prefix(buffers: int, shard_of: Callable[[str], str] | None, shards: int) -> str:
+    """Names for the fleet's site buffers (`{prefix}-{b}`), chosen on a sharded service so that
+    the sites spread over the shards as evenly as they can."""
+    for k in range(1000):
+        prefix = f"bench-site{k}"
+        if shard_of is None or buffers < 2:
+            return prefix
+        held: dict[str, int] = {}
+        for b in range(buffers):
+            shard = shard_of(f"{prefix}-{b}")
+            held[shard] = held.get(shard, 0) + 1
+        if len(held) == min(buffers, shards) and max(held.values()) - min(held.values()) <= 1:
+            return prefix
+    raise SystemExit("no site names spread evenly over the shards")
+
+
+def fleet_buffers(mem: MemoryClient, prefix: str) -> list[Any]:
     """The fleet's buffers as the service lists them (every shard's, through the proxy); none
     while a shard does not answer."""
     try:
-        return [b for b in mem.list_buffers() if b.name.startswith("fleet-online-")]
+        return [b for b in mem.list_buffers() if b.name.startswith(prefix + "-")]
     except ScorecardError:
         return []
 
@@ -60,7 +77,7 @@ def memory_service(args: argparse.Namespace) -> AbstractContextManager[Located]:
     """The service the robots use: the one at --memory, or --shards shards behind nginx (with
     the shard each buffer name maps to)."""
     if args.memory:
-        return nullcontext((args.memory, None))
+        return nullcontext((args.memory, None, 1))
     if args.shards:
         return sharded_service(args.shards)
     raise SystemExit("give --memory URL or --shards N")
@@ -79,24 +96,26 @@ def sharded_service(count: int) -> Iterator[Located]:
         proxy = Proxy(listen=f"127.0.0.1:{free_loopback_port()}")
         shard_map = ShardMap(proxy=proxy, shards=shards)
         with Fleet(shard_map, run_dir=Path(tmp) / "nginx") as fleet:
-            yield fleet.url, lambda name: shard_for(shard_map, name)
+            yield fleet.url, lambda name: shard_for(shard_map, name), count
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    with memory_service(args) as (url, shard_of), tempfile.TemporaryDirectory() as tmp:
+    with memory_service(args) as (url, shard_of, shards), tempfile.TemporaryDirectory() as tmp:
         saved = Path(tmp) / "fleet.json"
+        prefix = site_prefix(args.buffers, shard_of, shards)
         cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet",
                *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
                "--episodes", str(args.episodes), "-e", args.set,
                "--envs", "1", "--buffers", str(args.buffers), "--step-period",
                str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
-               "--ray", "local", "--memory", url, "--save", str(saved), "--no-progress"]
+               "--ray", "local", "--memory", url, "--buffer-prefix", prefix, "--save", str(saved),
+               "--no-progress"]
         started = time.time()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         kill: dict[str, Any] = {"killed_pid": None}
         with MemoryClient(url) as mem:
             while proc.poll() is None and kill["killed_pid"] is None:
-                robots = {agent for b in fleet_buffers(mem) for agent in b.by_agent}
+                robots = {agent for b in fleet_buffers(mem, prefix) for agent in b.by_agent}
                 pids = robot_pids()
                 if len(robots) >= args.robots and pids:  # every robot has stored: kill one
                     os.kill(pids[0], signal.SIGKILL)
@@ -125,10 +144,12 @@ def summary(data: dict[str, Any]) -> str:
             ("step period (s)", setup["step_period"]), ("memory", data["memory"]),
             ("query requests", load["query_requests"]),
             ("query p50 / p99 (ms)", f"{load['query_ms_p50']:.1f} / {load['query_ms_p99']:.1f}"),
-            ("queries per second", f"{load['query_requests_per_s']:.0f}"),
+            ("queries per second, while all robots play", f"{load['fleet_query_requests_per_s']:.0f}"),
+            ("queries per second, over the whole run", f"{load['query_requests_per_s']:.0f}"),
             ("store requests (episodes)", load["store_requests"]),
             ("store p50 / p99 (ms)", f"{load['store_ms_p50']:.1f} / {load['store_ms_p99']:.1f}"),
-            ("stores per second", f"{load['store_requests_per_s']:.2f}"),
+            ("stores per second, while all robots play", f"{load['fleet_store_requests_per_s']:.2f}"),
+            ("stores per second, over the whole run", f"{load['store_requests_per_s']:.2f}"),
             ("robot process killed at (s)", f"{kill.get('killed_at_s', float('nan')):.0f}"),
             ("stores answered by their idempotency record", check["stores_replayed"]),
             ("entries in the buffers", check["entries"]),

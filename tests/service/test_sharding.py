@@ -275,8 +275,9 @@ def test_shards_run_starts_the_fleet_and_ctrl_c_stops_all_of_it(tmp_path: Path) 
     path.write_text(yaml.safe_dump(shard_map))
     env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")}
     with open(tmp_path / "run.log", "wb") as log:
+        # Its own session: if it fails, the finally below ends its shards and nginx with it.
         proc = subprocess.Popen([sys.executable, "-m", "scorecard.cli.main", "shards", "run", str(path)],
-                                stdout=log, stderr=subprocess.STDOUT, env=env)  # fmt: skip
+                                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)  # fmt: skip
     url = f"http://127.0.0.1:{listen}"
     try:
         deadline = time.monotonic() + 60
@@ -301,9 +302,11 @@ def test_shards_run_starts_the_fleet_and_ctrl_c_stops_all_of_it(tmp_path: Path) 
         proc.send_signal(signal.SIGINT)
         assert proc.wait(30) == 0, (tmp_path / "run.log").read_text()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever of its group is left
+        except ProcessLookupError:
+            pass
+        proc.wait()
     for port in (listen, *ports.values()):
         with pytest.raises(OSError):
             socket.create_connection(("127.0.0.1", port), timeout=1).close()

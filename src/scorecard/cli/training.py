@@ -348,6 +348,10 @@ def fleet(
                                       "at least this many seconds (robots at a control period)."),
     cpus_per_robot: float = typer.Option(1.0, min=0.01, help="with --ray: CPUs Ray reserves per "
                                          "robot (below 1 for robots that mostly wait)."),
+    buffer_prefix: str | None = typer.Option(None, help="Name the shared buffers PREFIX-0 .. "
+                                             "PREFIX-(n-1) (one buffer: PREFIX), as sites are "
+                                             "named; default: fleet-MODE-<random>. Deleted at "
+                                             "the end."),
     save: Path | None = typer.Option(None, dir_okay=False, help="Also write the run's figures "
                                      "(metrics table, buffers, memory load, buffers' check) "
                                      "to this JSON file."),
@@ -392,8 +396,8 @@ def fleet(
         raise typer.BadParameter("context0 or trained", param_hint="--control")
     if not compare and (block is not None or control is not None or json_):
         raise typer.BadParameter("--block, --control and --json go with --compare")
-    if compare and (buffers != 1 or step_period or save is not None):
-        raise typer.BadParameter("--buffers, --step-period and --save run a fleet, not a "
+    if compare and (buffers != 1 or step_period or save is not None or buffer_prefix):
+        raise typer.BadParameter("--buffers, --step-period, --buffer-prefix and --save run a fleet, not a "
                                  "--compare (which writes its files in --out)")
     if buffers > agents:
         raise typer.BadParameter(f"{buffers} buffers for {agents} agents", param_hint="--buffers")
@@ -422,7 +426,8 @@ def fleet(
             return
         res = run_fleet(str(checkpoint), agents, episodes, episode_set, memory, buffer_mode,  # type: ignore[arg-type]
                         labels, envs, ray_actors=ray is not None, buffers=buffers,
-                        step_period=step_period, cpus_per_robot=cpus_per_robot)
+                        step_period=step_period, cpus_per_robot=cpus_per_robot,
+                        buffer_prefix=buffer_prefix)
     finally:
         _disconnect_ray(started)
     typer.echo(f"fleet of {agents} on {res['address']}, {res['wall_s']:.0f} s\n")
@@ -437,7 +442,7 @@ def fleet(
         setup = {"checkpoint": str(checkpoint), "agents": agents, "episodes": episodes,
                  "episode_set": episode_set, "buffer_mode": buffer_mode, "labels": labels,
                  "envs": envs, "buffers": buffers, "step_period": step_period,
-                 "cpus_per_robot": cpus_per_robot, "ray": ray}
+                 "cpus_per_robot": cpus_per_robot, "buffer_prefix": buffer_prefix, "ray": ray}
         save.parent.mkdir(parents=True, exist_ok=True)
         save.write_text(json.dumps({"setup": setup} | res, indent=1))
         typer.echo(f"-> {save}")
@@ -454,6 +459,8 @@ def fleet_load_lines(load: dict | None, check: dict | None) -> str:
                         if load["store_requests"] else "")
                      + (f"; {load['query_requests_per_s']:.0f} queries/s, "
                         f"{load['store_requests_per_s']:.2f} stores/s over {load['span_s']:.0f} s"
+                        f" ({load['fleet_query_requests_per_s']:.0f} queries/s, "
+                        f"{load['fleet_store_requests_per_s']:.2f} stores/s while all play)"
                         if load["span_s"] else ""))
     if check:
         lines.append(f"buffers checked: {check['entries']} entries of {check['episodes_stored']} "

@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
+from scipy import stats
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
@@ -162,9 +163,10 @@ def evaluate_probe(agent: Agent, cfg: TrainConfig, probe: ProbeConfig | None = N
                            "chance_hit_rate": 1.0 / probe.num_choices}
     for mode in modes:
         fractions = np.array([s.return_fraction[mode] for s in scores])
-        out[mode] = {"mean": float(fractions.mean()),
-                     "ci95": float(1.96 * fractions.std(ddof=1) / np.sqrt(len(fractions)))
-                     if len(fractions) > 1 else float("nan"),
+        # Student's t over the instances: with a handful of them, 1.96 would be too narrow.
+        half = (float(stats.t.ppf(0.975, len(fractions) - 1)) * fractions.std(ddof=1)
+                / np.sqrt(len(fractions))) if len(fractions) > 1 else float("nan")
+        out[mode] = {"mean": float(fractions.mean()), "ci95": float(half),
                      "hit_rate": float(np.mean([s.hit_rate[mode] for s in scores])),
                      "per_instance": fractions.round(4).tolist()}
     if "memory" in modes:

@@ -410,7 +410,7 @@ def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
     cells = " | ".join(f"{res[m]['mean']:.3f} ± {res[m]['ci95']:.3f} ({100 * res[m]['hit_rate']:.0f}%)"
                        for m in ("memory", "context0", "shuffled"))
     return (f"Return as a fraction of the optimal (0 = chance; hit rate in brackets, chance "
-            f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width over {instances} fresh "
+            f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width (t) over {instances} fresh "
             f"instances, `{checkpoint}` through the client at `{address}`\n\n"
             "| memory | context = 0 | labels shuffled | input share | greedy actions changed by m_hat |\n"
             "|---:|---:|---:|---:|---:|\n"

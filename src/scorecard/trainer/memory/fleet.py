@@ -62,12 +62,15 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
               memory: str = "serve", mode: BufferMode = "online", labels: str = "rule",
               envs: int = 8, ray_actors: bool = False, buffers: int = 1,
               step_period: float = 0.0, cpus_per_robot: float = 1.0,
-              actor_prefix: str | None = None) -> dict[str, Any]:
+              actor_prefix: str | None = None, buffer_prefix: str | None = None
+              ) -> dict[str, Any]:
     """Run `agents` agents on shared buffers (`buffers` of them, robot i on buffer i mod n);
     per-agent and fleet metrics, buffer stats, the memory's load and the buffers' check.
     `ray_actors`: each agent is an actor of the connected Ray cluster (HTTP memory only),
     reserving `cpus_per_robot` and named `{actor_prefix}-{i}` when a prefix is given;
-    `step_period`: every step of a robot's worlds takes at least this many seconds."""
+    `step_period`: every step of a robot's worlds takes at least this many seconds;
+    `buffer_prefix`: the buffers are named `{prefix}-{b}` (one buffer: the prefix itself), as a
+    fleet names its sites, else `fleet-{mode}-{random}`. The buffers are deleted at the end."""
     from scorecard.client.local import local_service
 
     if agents < 1:
@@ -79,7 +82,8 @@ def run_fleet(checkpoint: str, agents: int = 2, episodes: int = 40, episode_set:
     with server as address:
         agent, _, _ = load_agent(checkpoint)
         tag = uuid.uuid4().hex[:8]
-        names = [f"fleet-{mode}-{tag}" + (f"-{b}" if buffers > 1 else "") for b in range(buffers)]
+        prefix = buffer_prefix or f"fleet-{mode}-{tag}"
+        names = [prefix + (f"-{b}" if buffers > 1 else "") for b in range(buffers)]
         with MemoryClient(address, actor="fleet") as mem:
             for name in names:
                 open_eval_buffer(mem, agent, mode, trained_buffer_of(checkpoint), name=name)
@@ -116,6 +120,10 @@ def memory_load(logs: list[dict[str, Any] | None]) -> dict[str, Any] | None:
     present = [log for log in logs if log]
     if not present:
         return None
+    # Each robot's own rate over its own span, summed: the fleet's rate while all of them play
+    # (the span of the whole run also holds the tail where the last robots play alone).
+    own = [(len(log["query_s"]), len(log["store_s"]), log["last_at"] - log["first_at"])
+           for log in present if log["first_at"] is not None and log["last_at"] > log["first_at"]]
     query = np.asarray([s for log in present for s in log["query_s"]]) * 1e3
     store = np.asarray([s for log in present for s in log["store_s"]]) * 1e3
     firsts = [log["first_at"] for log in present if log["first_at"] is not None]
@@ -130,7 +138,9 @@ def memory_load(logs: list[dict[str, Any] | None]) -> dict[str, Any] | None:
             "query_ms_p50": pct(query, 50), "query_ms_p99": pct(query, 99),
             "store_ms_p50": pct(store, 50), "store_ms_p99": pct(store, 99),
             "span_s": span, "query_requests_per_s": len(query) / span if span else None,
-            "store_requests_per_s": len(store) / span if span else None}
+            "store_requests_per_s": len(store) / span if span else None,
+            "fleet_query_requests_per_s": sum(q / t for q, _, t in own),
+            "fleet_store_requests_per_s": sum(n / t for _, n, t in own)}
 
 
 def check_buffers(mem: MemoryClient, names: list[str], jobs: list[EvalJob],
