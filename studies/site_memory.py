@@ -185,6 +185,7 @@ def standard(seeds: str = "1,2,3", episodes: int = 100, sets: str = "id,ood", en
         out.mkdir(parents=True, exist_ok=True)
         (out / "standard.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
     text = standard_report(payload)
+    out.mkdir(parents=True, exist_ok=True)
     (out / "standard.md").write_text(text)
     typer.echo(text)
 
