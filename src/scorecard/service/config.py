@@ -9,8 +9,7 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from .defaults import DEFAULT_PORT
-from .schemas import NAME_PATTERN
+from .defaults import DEFAULT_PORT, NAME_PATTERN
 
 
 class Settings(BaseSettings):

@@ -21,6 +21,8 @@ from pydantic import (
     model_validator,
 )
 
+from .defaults import NAME_PATTERN
+
 # Documented limits (also in the README): they bound memory per request and keep latency flat.
 MAX_DIM = 4096
 MAX_NUM_ACTIONS = 4096
@@ -31,7 +33,6 @@ MAX_K = 256
 MAX_PAGE_LIMIT = 1000
 MAX_META_BYTES = 8192
 MAX_LABEL_LENGTH = 128
-NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 LABEL_PATTERN = r"^[A-Za-z0-9_.:\-/@]{1,128}$"
 Q_HISTOGRAM_BINS = 10
 # Behind a shard proxy: the buffer a create or import acts on, sent by the SDK (the proxy routes
