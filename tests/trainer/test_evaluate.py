@@ -117,6 +117,35 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     assert res.exit_code == 2 and "--set-seed" in res.output
 
 
+def test_eval_plays_a_memory_agent_in_its_setting_and_refuses_what_cannot_run(tmp_path):
+    import pytest
+    from helpers import tiny_memory_checkpoint
+    from typer.testing import CliRunner
+
+    from scorecard.cli.main import app
+    from scorecard.trainer.memory.evaluate import EvalOptionError, evaluate
+
+    cfg = TrainConfig.model_validate({"agent": {"hidden_size": 16}, "env": {"sim": SMALL_SIM}})
+    plain = save_checkpoint(tmp_path / "plain" / "model.pt", Agent(cfg.agent), cfg, global_step=0)
+    mem = tiny_memory_checkpoint(tmp_path, sim=SMALL_SIM)
+    table = evaluate(mem, "id", episodes=2, envs=2, setting="online", out_dir=tmp_path / "out")
+    data = json.loads((tmp_path / "out" / "id-online.json").read_text())
+    assert data["job"]["setting"] == "online" and data["summary"]["n"] == 2
+    assert "mem@id:online" in table and (tmp_path / "out" / "id-online.md").read_text() == table
+    # Refused before anything plays or connects to Ray; the CLI names the option.
+    for ckpt, kwargs, option, words in (
+            (plain, {"setting": "online"}, "setting", "has no memory"),
+            (mem, {"standard_set": False}, "set_sampling", "standard sets only"),
+            (mem, {"setting": "both", "ray": "local"}, "ray", "it is a fleet"),
+            (plain, {"set_seed": 1, "ray": "local"}, "set_seed", "standard episode list only")):
+        with pytest.raises(EvalOptionError, match=words) as err:
+            evaluate(ckpt, "id", episodes=2, out_dir=tmp_path / "never", **kwargs)
+        assert err.value.option == option
+    assert not (tmp_path / "never").exists()
+    res = CliRunner().invoke(app, ["eval", str(plain), "--setting", "online"])
+    assert res.exit_code == 2 and "--setting" in res.output
+
+
 def test_markdown_table_layout():
     s = {"n": 10, "success": {"mean": 0.5, "ci95": (0.2, 0.8)},
          "spl": {"mean": 0.4, "ci95": (0.1, 0.6)}, "sct": {"mean": 0.3, "ci95": (0.1, 0.5)},

@@ -6,6 +6,8 @@ instance) and the placement the actors use. Ray is an optional dependency (`pip 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 RAY_EXTRA = "pip install 'scorecard[ray]'"
@@ -42,6 +44,21 @@ def connect(address: str | None) -> bool:
 def disconnect(started: bool) -> None:
     if started:
         import_ray().shutdown()
+
+
+@contextmanager
+def ray_session(address: str | None) -> Iterator[bool]:
+    """Connected to Ray for the block, as the commands' `--ray` says: None runs without Ray
+    (yields False), "local" starts an instance on this machine, "auto" or host:port joins a
+    cluster (yields True). A connection this block started is shut down after it."""
+    if address is None:
+        yield False
+        return
+    started = connect(None if address == "local" else address)
+    try:
+        yield True
+    finally:
+        disconnect(started)
 
 
 def spread() -> dict[str, Any]:
