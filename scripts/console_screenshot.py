@@ -21,7 +21,8 @@ from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support.ui import WebDriverWait
 
-from scorecard.cli.demo import DEMO_CHECKPOINT, fill_from_episodes
+from scorecard.cli.demo import fill_from_episodes
+from scorecard.cli.models import DEFAULT_MEMORY_AGENT
 from scorecard.client import MemoryClient
 from scorecard.client.local import local_service
 
@@ -58,7 +59,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("docs/console.png"))
     parser.add_argument("--episodes", type=int, default=8)
-    parser.add_argument("--checkpoint", type=Path, default=DEMO_CHECKPOINT)
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_MEMORY_AGENT)
     parser.add_argument("--size", default="1600x1000", help="browser window, WIDTHxHEIGHT")
     parser.add_argument("--keep", action="store_true", help="keep the service up afterwards (Ctrl-C ends)")
     args = parser.parse_args()

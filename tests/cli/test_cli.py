@@ -1,3 +1,5 @@
+import click
+import typer
 from typer.testing import CliRunner
 
 from scorecard.cli.main import app
@@ -28,7 +30,7 @@ def test_a_fresh_run_starts_its_scalars_anew_and_a_resumed_one_appends(tmp_path)
 
 def test_reproduce_and_fleet_reject_bad_options(tmp_path):
     res = CliRunner().invoke(app, ["reproduce", "--mode", "fast"])
-    assert res.exit_code == 2 and "quick" in res.output
+    assert res.exit_code == 2 and "--mode" in res.output and "'quick'" in res.output
     res = CliRunner().invoke(app, ["reproduce", "--memory", "memory://",
                                    "--checkpoints", str(tmp_path), "--no-progress"])
     assert res.exit_code != 0 and "missing checkpoints" in str(res.exception)
@@ -39,5 +41,38 @@ def test_reproduce_and_fleet_reject_bad_options(tmp_path):
     assert res.exit_code == 2 and "--memory" in res.output and "loopback" in res.output
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
-    res = CliRunner().invoke(app, ["fleet", str(ckpt), "--buffer-mode", "trained"])
-    assert res.exit_code == 2 and "online or both" in res.output
+    res = CliRunner().invoke(app, ["fleet", "run", str(ckpt), "--buffer-mode", "trained"])
+    assert res.exit_code == 2 and "--buffer-mode" in res.output and "'online'" in res.output
+    res = CliRunner().invoke(app, ["fleet", "run", str(ckpt), "--agents", "2", "--buffers", "3"])
+    assert res.exit_code == 2 and "3 buffers for 2 agents" in res.output
+    res = CliRunner().invoke(app, ["fleet", "run", str(ckpt), "--ray", "local", "--memory", "memory://"])
+    assert res.exit_code == 2 and "HTTP" in res.output
+    for options in (["--compare"], ["--pool", str(ckpt)], ["--block", "4"], ["--control", "trained"]):
+        res = CliRunner().invoke(app, ["fleet", "run", str(ckpt), *options])  # other commands' options
+        assert res.exit_code == 2 and "No such option" in res.output, options
+    for options in (["--buffers", "2"], ["--step-period", "0.1"], ["--save", "x.json"]):
+        res = CliRunner().invoke(app, ["fleet", "compare", str(ckpt), *options])
+        assert res.exit_code == 2 and "No such option" in res.output, options
+
+
+# (command, takes a checkpoint first, option, one of its choices)
+CHOICES = ((["eval"], True, "--episode-set", "site-ood"), (["eval"], True, "--setting", "both"),
+           (["eval"], True, "--labels", "sign_return"), (["eval"], True, "--set-sampling", "config"),
+           (["fleet", "run"], True, "--buffer-mode", "both"), (["fleet", "compare"], True, "--control", "trained"),
+           (["curate-effect"], True, "--select", "scene"), (["sim", "render"], False, "--policy", "follower"),
+           (["sim", "baselines"], False, "--set-name", "nocrowd"), (["reproduce"], False, "--mode", "full"))
+
+
+def test_choices_are_listed_and_other_values_refused(tmp_path):
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"")
+    tree = typer.main.get_command(app)
+    for command, takes_checkpoint, option, good in CHOICES:
+        node = tree
+        for word in command:
+            node = node.commands[word]
+        param = next(p for p in node.params if option in p.opts)
+        assert isinstance(param.type, click.Choice) and good in param.type.choices, (command, option)
+        args = [*command, *([str(ckpt)] if takes_checkpoint else []), option, "nonsense"]
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 2 and option in res.output and f"'{good}'" in res.output, (args, res.output)

@@ -17,9 +17,10 @@ from typer.testing import CliRunner
 from scorecard.cli.main import app
 
 # Command lines that README, docs, tests and CI use: they must keep working.
-TOP_LEVEL = {"serve", "demo", "train", "eval", "compare", "outcomes", "plot", "table1", "reproduce", "fleet",
-             "sim", "memory"}
-GROUPS = {"sim": {"episodes", "render", "baselines"}, "memory": {"stats", "export", "import", "relabel"}}
+TOP_LEVEL = {"serve", "demo", "train", "eval", "compare", "outcomes", "plot", "table1", "reproduce",
+             "curate-effect", "fleet", "sim", "memory", "models", "shards"}
+GROUPS = {"fleet": {"run", "compare", "pool"}, "sim": {"episodes", "render", "baselines"},
+          "memory": {"stats", "export", "import", "relabel"}}
 FORWARDING = {("serve",)}  # hands its arguments to the service's own parser (python -m scorecard.service)
 HEAVY = ("torch", "pymunk", "numba", "gymnasium", "scipy", "fastapi", "uvicorn", "scorecard.simulator",
          "scorecard.trainer")
@@ -76,8 +77,8 @@ def test_every_command_and_option_says_what_it_is() -> None:
     assert not missing, missing
 
 
-@pytest.mark.parametrize("args", [["--help"], ["serve", "--help"], ["sim", "--help"], ["train", "--help"]],
-                         ids=" ".join)
+@pytest.mark.parametrize("args", [["--help"], ["serve", "--help"], ["sim", "--help"], ["train", "--help"],
+                                  ["fleet", "run", "--help"]], ids=" ".join)
 def test_help_loads_no_heavy_module(args: list[str]) -> None:
     code = ("import sys\nfrom scorecard.cli.main import main\n"
             f"sys.argv = ['scorecard', *{args!r}]\n"

@@ -12,7 +12,16 @@ import yaml
 from typer.testing import CliRunner
 
 from scorecard.cli.main import app
-from scorecard.cli.models import DEFAULT_MODEL, DEMO_MEMORY_AGENT, card_metrics, find_model, model_path, release_models
+from scorecard.cli.models import (
+    DEFAULT_CHECKPOINT,
+    DEFAULT_MEMORY_AGENT,
+    DEFAULT_MODEL,
+    SITE_MEMORY_AGENT,
+    card_metrics,
+    find_model,
+    model_path,
+    release_models,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
@@ -141,11 +150,27 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
 
 
 def test_defaults_name_the_release_models():
-    from scorecard.cli import demo as demo_cli, training as trainer_cli
+    import typer
 
-    paper = model_path(DEFAULT_MODEL)
-    for command in (trainer_cli.eval_, trainer_cli.table1):
-        assert inspect.signature(command).parameters["checkpoint"].default.default == paper
-    assert inspect.signature(demo_cli.demo).parameters["checkpoint"].default == DEMO_MEMORY_AGENT
-    assert inspect.signature(trainer_cli.fleet).parameters["checkpoint"].default.default == DEMO_MEMORY_AGENT
-    assert (ROOT / DEMO_MEMORY_AGENT).is_file()
+    assert DEFAULT_CHECKPOINT == model_path(DEFAULT_MODEL)
+    for path in (DEFAULT_CHECKPOINT, DEFAULT_MEMORY_AGENT, SITE_MEMORY_AGENT):
+        assert (ROOT / path).is_file(), path
+    # Every checkpoint a command takes by default is one of the three, and the right one.
+    expected = {("eval", "checkpoint"): DEFAULT_CHECKPOINT, ("table1", "checkpoint"): DEFAULT_CHECKPOINT,
+                ("demo", "checkpoint"): DEFAULT_MEMORY_AGENT, ("demo", "site_checkpoint"): SITE_MEMORY_AGENT,
+                ("fleet run", "checkpoint"): DEFAULT_MEMORY_AGENT,
+                ("fleet compare", "checkpoint"): DEFAULT_MEMORY_AGENT,
+                ("curate-effect", "checkpoint"): DEFAULT_MEMORY_AGENT}
+    found = {}
+
+    def walk(command, words):
+        for name, sub in getattr(command, "commands", {}).items():
+            walk(sub, [*words, name])
+        for param in getattr(command, "params", []):
+            if isinstance(param.default, Path) and param.default.name == "model.pt":
+                found[(" ".join(words), param.name)] = param.default
+
+    walk(typer.main.get_command(app), [])
+    assert found == expected
+    listed = invoke("--root", str(MODELS)).output
+    assert all(str(path) in listed for path in expected.values())

@@ -8,7 +8,7 @@ import torch
 from helpers import tiny_memory_checkpoint
 from typer.testing import CliRunner
 
-from scorecard.cli.training import app
+from scorecard.cli.main import app
 from scorecard.client import MemoryClient
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -82,7 +82,7 @@ def test_curate_effect_rejects_bad_options(tmp_path):
     ckpt.write_bytes(b"")
     runner = CliRunner()
     res = runner.invoke(app, ["curate-effect", str(ckpt), "--select", "nearest"])
-    assert res.exit_code == 2 and "retrieved or scene" in res.output
+    assert res.exit_code == 2 and "--select" in res.output and "'retrieved'" in res.output
     res = runner.invoke(app, ["curate-effect", str(ckpt), "--q", "-2"])
     assert res.exit_code == 2 and "[-1, 1]" in res.output
     res = runner.invoke(app, ["curate-effect", str(ckpt), "--near", "0"])

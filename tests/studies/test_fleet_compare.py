@@ -1,4 +1,4 @@
-"""`scorecard fleet --compare`: shared buffer, own buffers and no online memory on the same
+"""`scorecard fleet compare`: shared buffer, own buffers and no online memory on the same
 episodes, against a real memory service on loopback (a tiny untrained agent, short episodes)."""
 
 import json
@@ -6,7 +6,7 @@ import json
 from helpers import tiny_memory_checkpoint
 from typer.testing import CliRunner
 
-from scorecard.cli.training import app
+from scorecard.cli.main import app
 
 
 def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robots(server, tmp_path):
@@ -55,7 +55,7 @@ def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robo
 
 
 def _pool_with_a_second_run(saved, tmp_path):
-    """`fleet --pool`: the saved run and a second one (its no-memory arm failing every episode,
+    """`fleet pool`: the saved run and a second one (its no-memory arm failing every episode,
     gzipped) pooled: pairs within each run, blocks over both, and other episodes refused."""
     import copy
     import gzip
@@ -66,7 +66,7 @@ def _pool_with_a_second_run(saved, tmp_path):
         rec["success"] = False
     (tmp_path / "second.json.gz").write_bytes(gzip.compress(json.dumps(second).encode()))
     runner = CliRunner()
-    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(tmp_path / "second.json.gz"),
+    res = runner.invoke(app, ["fleet", "pool", str(saved), str(tmp_path / "second.json.gz"),
                               "--out", str(tmp_path / "pooled")])
     assert res.exit_code == 0, res.output
     pooled = json.loads((tmp_path / "pooled" / "fleet_compare_pooled.json").read_text())
@@ -81,19 +81,19 @@ def _pool_with_a_second_run(saved, tmp_path):
     other = copy.deepcopy(first)
     other["episode_ids"] = other["episode_ids"][::-1]
     (tmp_path / "other.json").write_text(json.dumps(other))
-    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(tmp_path / "other.json")])
+    res = runner.invoke(app, ["fleet", "pool", str(saved), str(tmp_path / "other.json")])
     assert res.exit_code == 2 and "played other episodes" in res.output
-    res = runner.invoke(app, ["fleet", "--pool", str(saved), "--pool", str(saved), "--compare"])
-    assert res.exit_code == 2 and "runs nothing" in res.output
+    res = runner.invoke(app, ["fleet", "pool", str(saved), str(saved), "--ray", "local"])  # plays nothing
+    assert res.exit_code == 2 and "No such option" in res.output
 
 
 def test_fleet_compare_options_are_checked_before_anything_runs(tmp_path):
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
     runner = CliRunner()
-    res = runner.invoke(app, ["fleet", str(ckpt), "--block", "4"])
-    assert res.exit_code == 2 and "--compare" in res.output
-    res = runner.invoke(app, ["fleet", str(ckpt), "--compare", "--control", "baseline"])
-    assert res.exit_code == 2 and "context0 or trained" in res.output
-    res = runner.invoke(app, ["fleet", str(ckpt), "--compare", "--agents", "4", "--episodes", "3"])
+    res = runner.invoke(app, ["fleet", "run", str(ckpt), "--block", "4"])
+    assert res.exit_code == 2 and "No such option" in res.output
+    res = runner.invoke(app, ["fleet", "compare", str(ckpt), "--control", "baseline"])
+    assert res.exit_code == 2 and "--control" in res.output and "'context0'" in res.output
+    res = runner.invoke(app, ["fleet", "compare", str(ckpt), "--agents", "4", "--episodes", "3"])
     assert res.exit_code == 2 and "each of 4 agents" in res.output

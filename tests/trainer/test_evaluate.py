@@ -94,7 +94,7 @@ def test_eval_checkpoint_on_a_handful_of_episodes(tmp_path):
     assert [r["geodesic_start_distance"] for r in own["records"]] != \
         [r["geodesic_start_distance"] for r in data["records"]]
     res = CliRunner().invoke(app, ["eval", str(ckpt), "--set-sampling", "mine"])
-    assert res.exit_code == 2 and "standard or config" in res.output
+    assert res.exit_code == 2 and "--set-sampling" in res.output and "'config'" in res.output
 
     # --set-seed draws another list of the same set; 0 is the standard list, as before.
     assert data["set_seed"] == 0

@@ -17,15 +17,13 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from scorecard.cli.models import DEMO_MEMORY_AGENT
+from scorecard.cli.models import DEFAULT_MEMORY_AGENT, SITE_MEMORY_AGENT
 
 if TYPE_CHECKING:
     from rich.console import Console
 
     from scorecard.client import MemoryClient
 
-DEMO_CHECKPOINT = DEMO_MEMORY_AGENT  # a memory agent (paper defaults)
-SITE_DEMO_AGENT = Path("models/site-memory/model.pt")
 DEMO_BUFFER = "demo"
 DEMO_AGENTS = 2
 
@@ -37,13 +35,13 @@ def demo(
     memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
                                         "embedded:PATH, memory://.")] = "serve",  # fmt: skip
     episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 8,
-    checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = DEMO_CHECKPOINT,
+    checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = DEFAULT_MEMORY_AGENT,
     wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
     site: Annotated[bool, typer.Option(help="The site-memory demo instead: a fleet of 4 on a building with blind "
                                        "doors and glass, round by round, with its shared buffer and without "
                                        "memory; the per-round table, a PNG, and the console on the site's "
                                        "buffer.")] = False,  # fmt: skip
-    site_checkpoint: Annotated[Path, typer.Option(help="The site-memory agent (with --site).")] = SITE_DEMO_AGENT,
+    site_checkpoint: Annotated[Path, typer.Option(help="The site-memory agent (with --site).")] = SITE_MEMORY_AGENT,
     rounds: Annotated[int, typer.Option(min=1, max=6, help="Rounds of the site demo's deployment.")] = 4,
     out: Annotated[Path, typer.Option(help="Where the site demo writes its PNG and table.")] = Path(
         "results/site_demo"),
@@ -60,7 +58,7 @@ def demo(
         raise typer.Exit(2) from None
 
 
-def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path = DEMO_CHECKPOINT,
+def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path = DEFAULT_MEMORY_AGENT,
                     wait: bool = True, console: Console | None = None) -> str | None:
     """Fill, query, relabel, print stats; with `memory="serve"` end on the console's address and
     (with `wait`) keep the service up until Ctrl-C. Returns that address (None without a server)."""
@@ -109,7 +107,7 @@ def hold_open(console: Console, wait: bool) -> None:
         console.print("stopped")
 
 
-def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_DEMO_AGENT, rounds: int = 4,
+def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_MEMORY_AGENT, rounds: int = 4,
                   out: Path = Path("results/site_demo"), wait: bool = True, console: Console | None = None,
                   sites: int = 1) -> str | None:
     """A fleet of 4 on a site it has never seen, round by round: the shared buffer against

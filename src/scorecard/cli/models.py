@@ -15,10 +15,21 @@ from typing import Annotated, Any
 import typer
 
 MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints/
-DEFAULT_MODEL = "navigator"  # the best paper-faithful model: the default wherever one is needed
-# The memory agent that the demo, `scorecard fleet` and `scorecard curate-effect` play: the
-# headline tables' memory agent (configs/memory_signal.yaml on models/navigator), seed 1.
-DEMO_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
+
+# The checkpoints that commands take when none is given: every default of the command tree is
+# one of these three (`scorecard models` prints them, README.md "Which model to use" lists them).
+# The best paper-faithful release model: `scorecard eval` and `scorecard table1`.
+DEFAULT_MODEL = "navigator"
+DEFAULT_CHECKPOINT = MODELS_DIR / DEFAULT_MODEL / "model.pt"
+# The memory agent, for the commands that need one (`scorecard demo`, `scorecard fleet run` and
+# `compare`, `scorecard curate-effect`): the headline tables' memory agent
+# (configs/memory_signal.yaml on models/navigator), seed 1.
+DEFAULT_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
+# The site-memory agent (site-pose observation), for `scorecard demo --site`.
+SITE_MEMORY_AGENT = MODELS_DIR / "site-memory" / "model.pt"
+DEFAULTS = ((DEFAULT_CHECKPOINT, "eval, table1"),
+            (DEFAULT_MEMORY_AGENT, "demo, fleet run, fleet compare, curate-effect"),
+            (SITE_MEMORY_AGENT, "demo --site"))
 # site-pose: the paper-faithful observation, plus the robot's pose on the site's map for its memory
 OBSERVATIONS = ("paper-faithful", "route-hint", "site-pose")
 # Result metrics in the order of the paper's tables: (card key, summary key, scale).
@@ -144,6 +155,7 @@ def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
         name = m.name + (" (default)" if m.name == DEFAULT_MODEL else "")
         table.add_row(name, m.card["observation"], str(m.card.get("headline", "")))
     Console(width=160).print(table)
+    typer.echo("defaults: " + "; ".join(f"{path} ({commands})" for path, commands in DEFAULTS))
     typer.echo("`scorecard models show NAME` prints a model's card.")
 
 

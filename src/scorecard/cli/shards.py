@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from scorecard.cli.options import LogLevel
+
 if TYPE_CHECKING:
     from scorecard.service.sharding import ShardMap
 
@@ -91,7 +93,7 @@ def run(
     run_dir: Annotated[Path | None, typer.Option(help="Folder for nginx's config, pid and temp files "
                                                  "(default: a temporary one).", file_okay=False)] = None,
     nginx: Annotated[str | None, typer.Option(help="nginx binary.", show_default="nginx on PATH")] = None,
-    log_level: Annotated[str, typer.Option(help="The shards' log level.")] = "warning",
+    log_level: Annotated[LogLevel, typer.Option(help="The shards' log level.")] = "warning",
 ) -> None:
     """Start every shard and the nginx proxy in the foreground; Ctrl-C stops them all."""
     from scorecard.service.sharding.fleet import Fleet, FleetError

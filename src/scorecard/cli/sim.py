@@ -11,6 +11,7 @@ from pathlib import Path
 
 import typer
 
+from scorecard.cli.options import Baseline, EpisodeSet
 from scorecard.cli.progress import ProgressFlag, episode_bar
 
 app = typer.Typer(help="Crowd navigation simulator: episode sets, rendering, scripted baselines.",
@@ -36,9 +37,9 @@ def episodes(out: Path = typer.Option(Path("episodes"), help="Output folder."),
 
 @app.command()
 def render(out: Path = typer.Option(Path("episode.gif"), help="GIF (or MP4, with ffmpeg) to write."),
-           set_name: str = typer.Option("id", help="Episode set: id, ood, nocrowd, site-id or site-ood."),
+           set_name: EpisodeSet = typer.Option("id", help="Episode set."),
            index: int = typer.Option(0, min=0, help="Episode of the set."),
-           policy: str = typer.Option("avoider", help="Scripted baseline that plays it."),
+           policy: Baseline = typer.Option("avoider", help="Scripted baseline that plays it."),
            max_steps: int = typer.Option(300, min=1, help="Decisions at most."),
            fps: int = typer.Option(6, min=1, help="Frames per second of the animation.")) -> None:
     """Play one episode of a set with a scripted baseline and write it to GIF (or MP4 with ffmpeg)."""
@@ -68,7 +69,7 @@ def render(out: Path = typer.Option(Path("episode.gif"), help="GIF (or MP4, with
 
 
 @app.command()
-def baselines(set_name: str = typer.Option("id", help="Episode set: id, ood, nocrowd, site-id or site-ood."),
+def baselines(set_name: EpisodeSet = typer.Option("id", help="Episode set."),
               n: int = typer.Option(100, min=1, help="First N episodes of the set."),
               num_envs: int = typer.Option(16, min=1, help="Parallel worlds."),
               seed: int = typer.Option(0, help="Seed of the set."),

@@ -1,5 +1,5 @@
 """Work on Ray actors: evaluation shards, evaluation jobs and fleet robots (`scorecard eval --ray`,
-`scorecard reproduce --ray`, `scorecard fleet --ray`).
+`scorecard reproduce --ray`, `scorecard fleet run --ray`).
 
 An actor runs the module-level function it is handed (Ray pickles such a function by reference,
 module and name), so the caller says what runs: `evaluate.py` a shard of a plain checkpoint's

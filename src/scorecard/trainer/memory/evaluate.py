@@ -161,7 +161,7 @@ def check_evaluation(has_memory: bool, setting: Setting | None, standard_set: bo
         raise EvalOptionError("set_sampling", "memory agents are evaluated on the standard sets only")
     if on_ray and has_memory and (setting or "trained") in ("online", "both"):
         raise EvalOptionError("ray", "an online buffer is filled in episode order by one agent; split "
-                              "over actors it is a fleet (scorecard fleet --ray)")
+                              "over actors it is a fleet (scorecard fleet run --ray)")
     if on_ray and set_seed != 0 and not has_memory:
         raise EvalOptionError("set_seed", "Ray shards play the standard episode list only")
 
