@@ -1,4 +1,4 @@
-"""A fleet at scale: `scorecard fleet --ray` with many latency-bound robots against a memory
+"""A fleet at scale: `scorecard fleet run --ray` with many latency-bound robots against a memory
 service, one robot process killed (SIGKILL) mid-episode.
 
 Each robot is a Ray actor on a local Ray instance, reserving a fraction of a CPU, stepping its
@@ -6,8 +6,8 @@ world at a control period (`--step-period`, 10 Hz by default), reading and filli
 its site (`--buffers`: robot i on buffer i mod n). The script runs the real CLI in a child
 process, waits until every robot's process is up and `--kill-after` seconds more, kills one
 robot's process with SIGKILL, and lets Ray restart it: the restarted robot replays its episodes,
-and the buffers' check of `scorecard fleet` says whether any entry was stored twice or lost.
-The figures are the CLI's own (`scorecard fleet --save`): query and store latency p50/p99 over
+and the buffers' check of `scorecard fleet run` says whether any entry was stored twice or lost.
+The figures are the CLI's own (`scorecard fleet run --save`): query and store latency p50/p99 over
 every robot's requests and requests per second.
 
     python benchmarks/fleet_scale.py --memory http://127.0.0.1:8750      # a running service
@@ -72,12 +72,12 @@ def sharded_service(count: int) -> Iterator[Located]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     with memory_service(args) as (url, shard_of), tempfile.TemporaryDirectory() as tmp:
         saved = Path(tmp) / "fleet.json"
-        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet",
+        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet", "run",
                *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
                "--episodes", str(args.episodes), "-e", args.set,
                "--envs", "1", "--buffers", str(args.buffers), "--step-period",
                str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
-               "--ray", "local", "--memory", url, "--save", str(saved), "--no-progress"]
+               "--ray", "local", "--memory", url, "--save", str(saved)]
         started = time.time()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         kill: dict[str, Any] = {"killed_pid": None}
@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             time.sleep(0.5)
         out, _ = proc.communicate(timeout=args.timeout)
         if proc.returncode != 0:
-            raise SystemExit(f"scorecard fleet failed ({proc.returncode}):\n{out[-4000:]}")
+            raise SystemExit(f"scorecard fleet run failed ({proc.returncode}):\n{out[-4000:]}")
         result = json.loads(saved.read_text())
         for b in result["buffers"]:
             b["shard"] = shard_of(b["name"]) if shard_of else None
@@ -137,7 +137,7 @@ def summary(data: dict[str, Any]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("checkpoint", nargs="?", default=None,
-                    help="a memory agent (default: the one `scorecard fleet` takes)")
+                    help="a memory agent (default: the one `scorecard fleet run` takes)")
     ap.add_argument("--memory", default=None, help="a running service (http://host:port)")
     ap.add_argument("--shards", type=int, default=None, help="start N shards behind nginx here")
     ap.add_argument("--robots", type=int, default=32)
