@@ -1,5 +1,3 @@
-import click
-import typer
 from typer.testing import CliRunner
 
 from scorecard.cli.main import app
@@ -66,13 +64,10 @@ CHOICES = ((["eval"], True, "--episode-set", "site-ood"), (["eval"], True, "--se
 def test_choices_are_listed_and_other_values_refused(tmp_path):
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"")
-    tree = typer.main.get_command(app)
     for command, takes_checkpoint, option, good in CHOICES:
-        node = tree
-        for word in command:
-            node = node.commands[word]
-        param = next(p for p in node.params if option in p.opts)
-        assert isinstance(param.type, click.Choice) and good in param.type.choices, (command, option)
+        res = CliRunner().invoke(app, [*command, "--help"], env={"COLUMNS": "250"})  # one line per option
+        line = next(line for line in res.output.splitlines() if f" {option} " in line)
+        assert res.exit_code == 0 and f"|{good}|" in line.replace("<", "|").replace(">", "|"), line
         args = [*command, *([str(ckpt)] if takes_checkpoint else []), option, "nonsense"]
         res = CliRunner().invoke(app, args)
         assert res.exit_code == 2 and option in res.output and f"'{good}'" in res.output, (args, res.output)

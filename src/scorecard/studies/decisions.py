@@ -42,12 +42,12 @@ class RecordingPolicy(MemoryPolicy):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.extra_fn = self._retrieve  # as MemoryPolicy's, keeping the retrieved ids too
+        self.extra_fn = self._retrieve_keeping_ids  # as MemoryPolicy's, keeping the retrieved ids too
         self._ids = np.zeros((0, 0), np.int64)
         self._pending: tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray, np.ndarray] | None = None
         self._kept: list[tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray, np.ndarray]] = []
 
-    def _retrieve(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
+    def _retrieve_keeping_ids(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
         assert self.client is not None and self.buffer is not None
         m_hat, r = retrieve_pooled(self.client, self.buffer, self.agent, h, obs)
         self._ids = r.ids if r.k else np.full((len(h), 1), -1, np.int64)
