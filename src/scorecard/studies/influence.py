@@ -40,10 +40,10 @@ class InfluencePolicy(MemoryPolicy):
         self.alpha: list[dict[str, float]] = []
         self._step: tuple[np.ndarray, ...] | None = None
         self._weights = torch.zeros(0, 0)
-        self.extra_fn = self._retrieve  # as MemoryPolicy's, keeping the service's alpha too
+        self.extra_fn = self._retrieve_keeping_weights  # as MemoryPolicy's, keeping the service's alpha too
 
-    def _retrieve(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None
-                  ) -> torch.Tensor:
+    def _retrieve_keeping_weights(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None
+                                  ) -> torch.Tensor:
         assert self.client is not None and self.buffer is not None
         m_hat, r = retrieve_pooled(self.client, self.buffer, self.agent, h, obs)
         self._weights = torch.as_tensor(r.weights)
