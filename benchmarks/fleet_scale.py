@@ -1,15 +1,15 @@
-"""A fleet at scale: `scorecard fleet --ray` with many latency-bound robots against a memory
+"""A fleet at scale: `scorecard fleet run --ray` with many latency-bound robots against a memory
 service, one robot process killed (SIGKILL) mid-episode.
 
 Each robot is a Ray actor on a local Ray instance, reserving a fraction of a CPU, stepping its
-world at a control period (`--step-period`, 10 Hz by default), reading and filling the buffer of
+world at a control period (`--step-period`, 1 s by default), reading and filling the buffer of
 its site (`--buffers`: robot i on buffer i mod n). The script runs the real CLI in a child
 process, waits until every robot has stored an episode (read from the service's buffer list),
 kills one robot's process that is still playing with SIGKILL, and lets Ray restart it: the
 restarted robot replays its episodes (the ones it stored before are answered from their
-idempotency records), and the buffers' check of `scorecard fleet` says whether any entry was
+idempotency records), and the buffers' check of `scorecard fleet run` says whether any entry was
 stored twice or lost.
-The figures are the CLI's own (`scorecard fleet --save`): query and store latency p50/p99 over
+The figures are the CLI's own (`scorecard fleet run --save`): query and store latency p50/p99 over
 every robot's requests and requests per second.
 
     python benchmarks/fleet_scale.py --memory http://127.0.0.1:8750      # a running service
@@ -103,13 +103,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with memory_service(args) as (url, shard_of, shards), tempfile.TemporaryDirectory() as tmp:
         saved = Path(tmp) / "fleet.json"
         prefix = site_prefix(args.buffers, shard_of, shards)
-        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet",
+        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet", "run",
                *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
                "--episodes", str(args.episodes), "-e", args.set,
                "--envs", "1", "--buffers", str(args.buffers), "--step-period",
                str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
-               "--ray", "local", "--memory", url, "--buffer-prefix", prefix, "--save", str(saved),
-               "--no-progress"]
+               "--ray", "local", "--memory", url, "--buffer-prefix", prefix, "--save", str(saved)]
         started = time.time()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         kill: dict[str, Any] = {"killed_pid": None}
@@ -124,7 +123,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 time.sleep(1.0)
         out, _ = proc.communicate(timeout=args.timeout)
         if proc.returncode != 0:
-            raise SystemExit(f"scorecard fleet failed ({proc.returncode}):\n{out[-4000:]}")
+            raise SystemExit(f"scorecard fleet run failed ({proc.returncode}):\n{out[-4000:]}")
         result = json.loads(saved.read_text())
         for b in result["buffers"]:
             b["shard"] = shard_of(b["name"]) if shard_of else None
@@ -169,14 +168,15 @@ def summary(data: dict[str, Any]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("checkpoint", nargs="?", default=None,
-                    help="a memory agent (default: the one `scorecard fleet` takes)")
+                    help="a memory agent (default: the one `scorecard fleet run` takes)")
     ap.add_argument("--memory", default=None, help="a running service (http://host:port)")
     ap.add_argument("--shards", type=int, default=None, help="start N shards behind nginx here")
     ap.add_argument("--robots", type=int, default=32)
     ap.add_argument("--episodes", type=int, default=64, help="in all, split over the robots")
     ap.add_argument("--set", default="ood")
     ap.add_argument("--buffers", type=int, default=4)
-    ap.add_argument("--step-period", type=float, default=0.1)
+    ap.add_argument("--step-period", type=float, default=1.0,
+                    help="s per step of a robot's world: at 1 s, 32 robots wait on 2 cores")
     ap.add_argument("--cpus-per-robot", type=float, default=None,
                     help="default: this machine's cores over the robots")
     ap.add_argument("--timeout", type=float, default=1800.0)
