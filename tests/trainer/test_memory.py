@@ -37,7 +37,7 @@ def _rollout(mem: TrainingMemory, agent: Agent, steps: int, envs: int, seed: int
     obs, _ = vec.reset(seed=seed)
     storage = RolloutStorage(steps, envs, obs_layout(vec), 16, 6, history=8)
     mem.attach(storage)
-    collect_rollout(vec, agent, storage, RolloutState.initial(obs, agent), extra_fn=mem.rollout_extra)
+    collect_rollout(vec, agent, storage, RolloutState.initial(obs, agent), extension=mem)
     return storage
 
 
@@ -128,7 +128,7 @@ def test_empty_buffer_gives_zero_context():
     agent = memory_agent()
     with MemoryClient("memory://") as client:
         mem = TrainingMemory(agent, client, "empty")
-        m = mem.rollout_extra(torch.randn(4, 16), fake_obs(4), None)
+        m = mem.extra(torch.randn(4, 16), fake_obs(4), None)
         assert m.shape == (4, 6) and m.abs().sum() == 0
         m2, r = retrieve_pooled(client, "empty", agent, torch.randn(4, 16), fake_obs(4))
         assert r.k == 0 and m2.abs().sum() == 0

@@ -7,9 +7,18 @@ from helpers import SMALL_AGENT
 
 from scorecard.trainer.agent import Agent, AgentConfig
 from scorecard.trainer.config import TeacherConfig, TrainConfig
+from scorecard.trainer.extension import Extensions
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
-from scorecard.trainer.teacher import NO_LABEL, TEACHER_ACTION, ClearOfPeople, TeacherLoss, WhenLost, combine
+from scorecard.trainer.teacher import (
+    NO_LABEL,
+    TEACHER_ACTION,
+    ClearOfPeople,
+    Distillation,
+    TeacherLabels,
+    TeacherLoss,
+    WhenLost,
+)
 from scorecard.trainer.train import train
 
 SMALL_SIM = {"max_steps": 60, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5.0], "crowd": {"density": 0.0}}
@@ -55,9 +64,16 @@ def test_loss_is_the_weighted_nll_of_the_teacher_action_and_skips_forbidden_ones
     torch.testing.assert_close(got, nll[target != 0].mean())
     assert got < 100  # the forbidden label would have cost ~1e9
 
-    both = combine(None, TeacherLoss(1.0), TeacherLoss(2.0))
-    torch.testing.assert_close(both(_Batch(target), _Out(logits)), 3 * expected)
-    assert combine(None, None) is None
+    # As extensions: each term at its schedule's weight for the rollout's step, summed; a
+    # teacher annealed out adds nothing, and nothing at all gives no term.
+    storage = RolloutStorage(3, 4, {}, 8)
+    both = Extensions([Distillation(TeacherConfig(kind="follower", coef=1.0)),
+                       Distillation(TeacherConfig(kind="follower", coef=2.0, anneal_steps=100))])
+    both.after_rollout(storage, 0, None)
+    torch.testing.assert_close(both.aux_loss(_Batch(target), _Out(logits)), 3 * expected)
+    both.after_rollout(storage, 100, None)
+    torch.testing.assert_close(both.aux_loss(_Batch(target), _Out(logits)), expected)
+    assert Extensions().aux_loss(_Batch(target), _Out(logits)) is None
 
 
 def test_unlabelled_steps_carry_no_loss():
@@ -149,7 +165,7 @@ def test_rollout_records_the_follower_action_of_each_visited_state():
         asked.append(np.asarray(a))
         return a
 
-    collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), teacher=spy)
+    collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), extension=TeacherLabels(spy))
     assert len(asked) == 40
     torch.testing.assert_close(storage.aux[TEACHER_ACTION], torch.as_tensor(np.stack(asked)))
     assert make_sequences(storage, 8).aux[TEACHER_ACTION].shape == (8, 10)  # cut like the rest
@@ -169,8 +185,8 @@ def test_the_lookahead_teacher_leaves_the_worlds_as_they_would_be():
         obs, _ = envs.reset(seed=6)
         storage = RolloutStorage(30, 2, obs_layout(envs), 16)
         torch.manual_seed(0)
-        teacher = make_teacher("lookahead", envs) if with_teacher else None
-        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), teacher=teacher)
+        labels = TeacherLabels(make_teacher("lookahead", envs)) if with_teacher else None
+        collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), extension=labels)
         runs.append((storage, envs.world.crowd.pos.copy()))
     (plain, pos0), (taught, pos1) = runs
     torch.testing.assert_close(plain.actions, taught.actions)

@@ -82,7 +82,7 @@ def fill_buffer(agent: Agent, cfg: TrainConfig, client: MemoryClient, buffer: st
     obs, _ = envs.reset(seed=envs.instance)
     state = RolloutState.initial(obs, agent)
     for _ in range(rollouts):
-        state, _ = collect_rollout(envs, agent, storage, state, extra_fn=memory.rollout_extra)
+        state, _ = collect_rollout(envs, agent, storage, state, extension=memory)
         storage.advantages, storage.returns = compute_gae(
             storage.rewards, storage.values, storage.terminated, storage.truncated,
             storage.final_values, storage.next_value, p.gamma, p.gae_lambda)

@@ -9,7 +9,9 @@ PPO's ratio against the stored behaviour log-probabilities already accounts for 
 keeps the log-probs, values and hidden states of the policy that acted).
 
 Both take a `RolloutPlan` per rollout: what the curriculum and the teacher schedule say at the
-step the rollout starts.
+step the rollout starts, and the learner's extensions (src/scorecard/trainer/extension.py), whose
+rollout hooks run where the worlds are: the inline collector runs them; the worker runs those
+it builds itself (the teacher's labels, from the worlds it holds), as a Ray actor does.
 """
 
 from __future__ import annotations
@@ -40,8 +42,9 @@ from .envs import (
     obs_layout,
     set_sim_threads,
 )
-from .rollout import ExtraFn, RolloutState, RolloutStorage, collect_rollout
-from .teacher import ClearOfPeople, WhenLost
+from .extension import Extension, Extensions
+from .rollout import RolloutState, RolloutStorage, collect_rollout
+from .teacher import ClearOfPeople, TeacherLabels, WhenLost
 
 
 @dataclass(frozen=True)
@@ -99,17 +102,20 @@ class _Worlds:
         self.teacher = build_teacher(self.cfg, self.envs)  # it caches the old worlds' paths
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                extra_fn: ExtraFn | None = None) -> list[dict[str, Any]]:
+                extension: Extension | None = None) -> list[dict[str, Any]]:
+        """One rollout with `extension`'s rollout hooks and, while the plan gives the teacher
+        a weight, the teacher's labels."""
         if plan.rho != self.rho:  # every episode restarts in the new worlds (h reset)
             self._build(plan)
         if self.state is None:
             self.state = RolloutState.initial(self.obs, agent)
         a = self.cfg.agent
-        teacher = self.teacher if plan.teacher_weight > 0 else None
+        hooks = Extensions([] if extension is None else [extension])
+        if self.teacher is not None and plan.teacher_weight > 0:
+            hooks = Extensions([hooks, TeacherLabels(self.teacher)])
         self.state, finished = collect_rollout(
-            self.envs, agent, storage, self.state, extra_fn=extra_fn,
-            action_mask=plan.action_mask(a.num_actions, a.stop_action), teacher=teacher,
-            act=self._acting(agent))
+            self.envs, agent, storage, self.state, extension=hooks,
+            action_mask=plan.action_mask(a.num_actions, a.stop_action), act=self._acting(agent))
         return finished
 
     def _acting(self, agent: Agent) -> StepFn:
@@ -133,7 +139,7 @@ class Collector(Protocol):
     policy_lag: int  # updates between the weights that collected the last rollout and now
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extra_fn: ExtraFn | None = None
+                next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]: ...
 
     def stats(self) -> dict[str, float]: ...
@@ -153,10 +159,10 @@ class InlineCollector:
         self.rollout_seconds = 0.0  # of the last collect
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extra_fn: ExtraFn | None = None
+                next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
-        finished = self.worlds.collect(agent, storage, plan, extra_fn)
+        finished = self.worlds.collect(agent, storage, plan, extension)
         self.rollout_seconds = time.perf_counter() - t0
         return finished
 
@@ -294,10 +300,12 @@ class PipelinedCollector:
         self._pending = plan
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extra_fn: ExtraFn | None = None
+                next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]:
-        if extra_fn is not None:
-            raise ValueError("run.pipeline collects without extra GRU inputs")
+        """`extension`'s rollout hooks are not run here: the worker builds the teacher's labels
+        itself, and refuses any other rollout hook (the config refuses the memory already)."""
+        if extension is not None and (parts := Extensions([extension]).rollout_parts()):
+            raise ValueError(f"run.pipeline collects without the rollout hooks of {parts}")
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:

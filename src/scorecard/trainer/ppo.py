@@ -8,7 +8,6 @@ groups of sequences (i.e. of environments), so a minibatch replays in one GRU ca
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,11 +36,25 @@ class Minibatch:
     aux: dict[str, torch.Tensor]  # plug-ins' per-step tensors (RolloutStorage.aux)
 
 
-# Hooks for the memory module: recompute the extra GRU input differentiably, add a loss term,
-# clip the gradients its own way (returning diagnostics, averaged over the minibatches).
-ExtraProvider = Callable[[Minibatch], torch.Tensor]
-AuxLoss = Callable[[Minibatch, AgentOutput], torch.Tensor]
-GradClip = Callable[[Agent, float], dict[str, float]]
+class UpdateHooks:
+    """What a plug-in adds to the update: the update half of `extension.Extension`, the
+    training loop's one extension point (src/scorecard/trainer/extension.py). No-ops by default."""
+
+    def update_extra(self, mb: Minibatch) -> torch.Tensor | None:
+        """The GRU's extra input (L, S, E) for the minibatch, differentiably; None: the one the
+        rollout stored (`mb.extras`, if the agent has extra features). The memory: m_hat
+        recomputed with the current heads over the entries retrieved at rollout time."""
+        return None
+
+    def aux_loss(self, mb: Minibatch, out: AgentOutput) -> torch.Tensor | None:
+        """A term added to the PPO loss (logged as `loss/aux_loss`), or None."""
+        return None
+
+    def clip_gradients(self, agent: Agent, max_norm: float) -> dict[str, float] | None:
+        """Clip the gradients in place instead of `clip_global` and return diagnostics
+        (averaged over the minibatches, logged under `loss/` unless named `memory/...`);
+        None: not this plug-in's business, the global clip applies."""
+        return None
 
 
 def clip_global(agent: Agent, max_norm: float) -> dict[str, float]:
@@ -87,24 +100,26 @@ def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
 
 
 def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutStorage,
-               cfg: PPOConfig, extra_provider: ExtraProvider | None = None,
-               aux_loss: AuxLoss | None = None,
-               action_mask: torch.Tensor | None = None,
-               grad_clip: GradClip | None = None) -> dict[str, float]:
-    """Run `update_epochs` epochs over `num_minibatches` minibatches; return diagnostics."""
+               cfg: PPOConfig, extension: UpdateHooks | None = None,
+               action_mask: torch.Tensor | None = None) -> dict[str, float]:
+    """Run `update_epochs` epochs over `num_minibatches` minibatches; return diagnostics.
+
+    `extension`: what plug-ins add (`UpdateHooks`: the memory's recomputed extra input, aux
+    losses, the memory's gradient clip). `action_mask` as in the rollout that collected it."""
     data = make_sequences(storage, cfg.bptt_len)
     num_seq = data.actions.shape[1]
     per_mb = max(1, num_seq // cfg.num_minibatches)
     stats: dict[str, list[float]] = {k: [] for k in
                                      ("policy_loss", "value_loss", "entropy", "approx_kl",
                                       "clipfrac", "aux_loss")}
-    clip = grad_clip or clip_global
+    hooks = extension or UpdateHooks()
     for _ in range(cfg.update_epochs):
         order = torch.randperm(num_seq)
         for start in range(0, num_seq, per_mb):
             mb = _select(data, order[start:start + per_mb])
-            extra = extra_provider(mb) if extra_provider is not None else (
-                mb.extras if agent.cfg.extra_features else None)
+            extra = hooks.update_extra(mb)
+            if extra is None and agent.cfg.extra_features:
+                extra = mb.extras
             out = agent.unroll(mb.obs, mb.h0, mb.episode_starts, extra)
             dist = agent.distribution(masked_logits(out.logits, action_mask))
             logp = dist.log_prob(mb.actions)
@@ -130,12 +145,17 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
                 v_loss = 0.5 * ((out.value - mb.returns) ** 2).mean()
 
             loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-            aux = aux_loss(mb, out) if aux_loss is not None else torch.zeros(())
+            aux = hooks.aux_loss(mb, out)
+            if aux is None:
+                aux = torch.zeros(())
             loss = loss + aux
 
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            for k, v in clip(agent, cfg.max_grad_norm).items():
+            clipped = hooks.clip_gradients(agent, cfg.max_grad_norm)
+            if clipped is None:
+                clipped = clip_global(agent, cfg.max_grad_norm)
+            for k, v in clipped.items():
                 stats.setdefault(k, []).append(v)
             optimizer.step()
 

@@ -31,7 +31,9 @@ from .cluster import connect, disconnect, import_ray, node_id, spread
 from .collector import RolloutPlan, _Worlds, load_storage_payload, storage_payload
 from .config import TrainConfig
 from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
-from .rollout import ExtraFn, RolloutStorage
+from .extension import Extension, Extensions
+from .memory.runtime import TrainingMemory
+from .rollout import RolloutStorage
 
 
 def shard_plan(plan: RolloutPlan, index: int, workers: int) -> RolloutPlan:
@@ -57,11 +59,9 @@ class RolloutWorker:
         p = cfg.ppo
         self.storage = RolloutStorage(p.num_steps, p.num_envs, self.layout, cfg.agent.hidden_size,
                                       cfg.agent.extra_features, p.hidden_history)
-        self.memory = None
+        self.memory: TrainingMemory | None = None  # the rollout hooks of the learner's memory
         if cfg.memory.enabled:  # queries only: the learner fills the buffer after its update
             from scorecard.client import MemoryClient
-
-            from .memory.runtime import TrainingMemory
 
             client = MemoryClient(cfg.memory.address, actor=f"rollout-{index}")
             self.memory = TrainingMemory(self.agent, client, f"{cfg.memory.buffer}-seed"
@@ -88,8 +88,7 @@ class RolloutWorker:
                 self.worlds._build(own)
                 self.rebuild = False
             t0 = time.perf_counter()
-            extra = self.memory.rollout_extra if self.memory is not None else None
-            finished = self.worlds.collect(self.agent, self.storage, own, extra)
+            finished = self.worlds.collect(self.agent, self.storage, own, self.memory)
             return storage_payload(self.storage), finished, time.perf_counter() - t0, os.getpid()
         finally:
             self.busy = False
@@ -162,8 +161,15 @@ class RayCollector:
         self._pending, self._sent_at = plan, self._calls
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extra_fn: ExtraFn | None = None
+                next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]:
+        """`extension`'s rollout hooks are run by the actors' own copies: the memory's queries
+        (`TrainingMemory`) and the teacher's labels; any other rollout hook is refused."""
+        if extension is not None:
+            others = [p for p in Extensions([extension]).rollout_parts()
+                      if not isinstance(p, TrainingMemory)]
+            if others:
+                raise ValueError(f"run.collector ray collects without the rollout hooks of {others}")
         ray = import_ray()
         if self._pending is None:
             self._send(agent, plan)

@@ -20,12 +20,11 @@ from .acting import StepFn
 from .agent import Agent
 
 Obs = dict[str, torch.Tensor]
-# (h_prev (B, H) after reset, obs, t) -> extra GRU input (B, E); the memory module plugs in here.
-# t is the rollout step being recorded, None for the extra calls (bootstrap values) that are not.
+# (h_prev (B, H) after reset, obs, t) -> extra GRU input (B, E): how an evaluation policy
+# (`evaluate.AgentPolicy`) computes the memory feature; training goes through `RolloutHooks`.
 ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
-TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels (src/scorecard/trainer/teacher.py)
 # (info key, storage.aux key): per-step event flags copied when the aux tensor exists
 EVENT_FLAGS = (("collision_human", "scene_collision_human"), ("collision_env", "scene_collision_env"))
 
@@ -102,6 +101,22 @@ class RolloutStorage:
         return h[idx, cols], a[idx, cols]
 
 
+class RolloutHooks:
+    """What a plug-in adds to a rollout: the rollout half of `extension.Extension`, the training
+    loop's one extension point (src/scorecard/trainer/extension.py). No-ops by default."""
+
+    def extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor | None:
+        """The GRU's extra input (B, E) for a decision from `h_prev` (B, H, after the episode-start
+        reset) and `obs`, or None for none. `t` is the rollout step being recorded; None for
+        the decisions that are not (the bootstrap values after a time limit and after the
+        rollout). The memory: m_hat_t from the retrieval for f_c(h_{t-1})."""
+        return None
+
+    def observe(self, t: int, obs: Obs, envs: Any, storage: RolloutStorage) -> None:
+        """Step t, once its decision is recorded and before the worlds step: `envs` still hold
+        the state of `obs`. The teacher: its action in that state."""
+
+
 @dataclass
 class RolloutState:
     """What carries over from one rollout to the next."""
@@ -157,18 +172,16 @@ def final_obs(infos: dict[str, Any], idx: np.ndarray) -> dict[str, np.ndarray]:
 
 @torch.inference_mode()
 def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: RolloutState,
-                    extra_fn: ExtraFn | None = None, deterministic: bool = False,
-                    action_mask: torch.Tensor | None = None,
-                    teacher: Callable[[dict[str, np.ndarray], Any], Any] | None = None,
-                    act: StepFn | None = None,
+                    extension: RolloutHooks | None = None, deterministic: bool = False,
+                    action_mask: torch.Tensor | None = None, act: StepFn | None = None,
                     ) -> tuple[RolloutState, list[dict[str, Any]]]:
     """Fill `storage` with num_steps steps of every world; return new state and ended episodes.
 
-    `action_mask` (A,) bool, False = forbidden: used by curriculum stages without STOP; the
-    PPO update must apply the same mask so log-probabilities match. `teacher(obs, envs)`, if
-    given, is asked for its action in every state before the step; the answers go to
-    `storage.aux["teacher_action"]` (the agent's own actions drive the worlds). `act`, if given,
-    replaces `agent.step` for the decisions (src/scorecard/trainer/acting.py: the compiled forward).
+    `extension` is what plug-ins add (`RolloutHooks`: the memory's extra GRU input, the
+    teacher's labels; the agent's own actions drive the worlds). `action_mask` (A,) bool,
+    False = forbidden: used by curriculum stages without STOP; the PPO update must apply the
+    same mask so log-probabilities match. `act`, if given, replaces `agent.step` for the
+    decisions (src/scorecard/trainer/acting.py: the compiled forward).
 
     Inference mode rather than no_grad: the same numbers at a little less cost (no version
     counters or autograd bookkeeping on the forward's tensors). What leaves it (the rollout
@@ -178,8 +191,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     storage.successes.zero_()
     storage.goal_distances.zero_()
     finished: list[dict[str, Any]] = []
-    if teacher is not None and TEACHER_ACTION not in storage.aux:
-        storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
+    hooks = extension or RolloutHooks()
     step = act or agent.step
     obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
                                       state.episode_step, state.episode_return)
@@ -189,7 +201,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.episode_starts[t] = start
         storage.episode_step[t] = ep_step
         h_in = h * (~start).float()[:, None]
-        extra = extra_fn(h_in, obs, t) if extra_fn is not None else None
+        extra = hooks.extra(h_in, obs, t)
         out = step(obs, h_in, start, extra)
         logp_all = torch.log_softmax(masked_logits(out.logits, action_mask), dim=-1)
         # Gumbel-max sampling: same distribution as Categorical.sample, a fraction of the cost.
@@ -202,9 +214,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         storage.logprobs[t] = logp_all.gather(-1, action[:, None]).squeeze(-1)
         if extra is not None:
             storage.extras[t] = extra
-        if teacher is not None:  # the worlds still hold the state of `obs`
-            taught = teacher({k: v.numpy() for k, v in obs.items()}, envs)
-            storage.aux[TEACHER_ACTION][t] = torch.as_tensor(np.asarray(taught, np.int64))
+        hooks.observe(t, obs, envs, storage)  # the worlds still hold the state of `obs`
 
         next_obs, reward, term, trunc, infos = envs.step(action.numpy())
         term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)
@@ -226,7 +236,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         if len(cut):  # value of the state the time limit cut us off in (see gae.py)
             fo = obs_to_torch(final_obs(infos, cut))
             h_cut = out.hidden[cut]
-            x_cut = extra_fn(h_cut, fo, None) if extra_fn is not None else None
+            x_cut = hooks.extra(h_cut, fo, None)
             v = step(fo, h_cut, torch.zeros(len(cut), dtype=torch.bool), x_cut).value
             storage.final_values[t, torch.as_tensor(cut)] = v
 
@@ -245,6 +255,6 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         ep_step = torch.where(done_t, 0, ep_step + 1)
         obs, start, h = obs_to_torch(next_obs), done_t, out.hidden
 
-    extra = extra_fn(h * (~start).float()[:, None], obs, None) if extra_fn is not None else None
+    extra = hooks.extra(h * (~start).float()[:, None], obs, None)
     storage.next_value = step(obs, h, start, extra).value
     return RolloutState(obs, start, h, ep_step, ep_ret), finished

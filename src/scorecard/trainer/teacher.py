@@ -1,8 +1,15 @@
-"""On-policy distillation from a scripted teacher: the cross-entropy term added to the PPO loss.
+"""On-policy distillation from a scripted teacher, as two extensions of the training loop
+(src/scorecard/trainer/extension.py):
 
-The rollout records the teacher's action in every state the agent visited
-(`storage.aux["teacher_action"]`); this term pulls the policy towards it with a weight that the
-training loop anneals (`TeacherConfig.weight_at`). See `TeacherConfig` for the recipe.
+  rollout  `TeacherLabels`: the teacher's action in every state the agent visits goes to
+           `storage.aux["teacher_action"]` (the agent's own actions drive the worlds). It is
+           built with the worlds, where they are (the trainer, a pipelined worker, a Ray
+           actor): the scripted teacher reads their privileged state.
+  update   `Distillation`: the cross-entropy to those labels (`TeacherLoss`) is added to the
+           PPO loss with the weight the schedule gives the rollout's step
+           (`TeacherConfig.weight_at`, annealed); logged as `teacher/...`.
+
+See `TeacherConfig` for the recipe.
 """
 
 from __future__ import annotations
@@ -14,9 +21,12 @@ import numpy as np
 import torch
 
 from .agent import AgentOutput
-from .ppo import AuxLoss, Minibatch
-from .rollout import TEACHER_ACTION, RolloutStorage, masked_logits
+from .config import TeacherConfig
+from .extension import Extension
+from .ppo import Minibatch
+from .rollout import Obs, RolloutStorage, masked_logits
 
+TEACHER_ACTION = "teacher_action"  # storage.aux key of the teacher's labels
 NO_LABEL = -1  # a step the teacher does not label
 
 
@@ -110,11 +120,41 @@ def labelled_share(storage: RolloutStorage) -> float:
     return float((storage.aux[TEACHER_ACTION] != NO_LABEL).float().mean())
 
 
-def combine(*losses: AuxLoss | None) -> AuxLoss | None:
-    """One aux-loss hook out of several (the memory's and the teacher's); None if all are None."""
-    active = [f for f in losses if f is not None]
-    if not active:
-        return None
-    if len(active) == 1:
-        return active[0]
-    return lambda mb, out: sum((f(mb, out) for f in active), torch.zeros(()))
+class TeacherLabels(Extension):
+    """The teacher in the rollout: `teacher(obs, envs)` is asked for its action in every state
+    the agent acts in, before the worlds step; the answers go to `storage.aux["teacher_action"]`."""
+
+    def __init__(self, teacher: Callable[[dict[str, np.ndarray], Any], Any]) -> None:
+        self.teacher = teacher
+
+    def observe(self, t: int, obs: Obs, envs: Any, storage: RolloutStorage) -> None:
+        labels = storage.aux.get(TEACHER_ACTION)
+        if labels is None:
+            labels = storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs,
+                                                                dtype=torch.long)
+        taught = self.teacher({k: v.numpy() for k, v in obs.items()}, envs)
+        labels[t] = torch.as_tensor(np.asarray(taught, np.int64))
+
+
+class Distillation(Extension):
+    """The teacher in the update: `TeacherLoss` at `cfg.weight_at(step)` of the rollout's step,
+    under the rollout's action mask. At weight 0 (no teacher, or annealed out) it adds and logs
+    nothing, and the collectors do not ask the teacher either (`RolloutPlan.teacher_weight`)."""
+
+    def __init__(self, cfg: TeacherConfig) -> None:
+        self.cfg = cfg
+        self.loss: TeacherLoss | None = None  # this iteration's
+
+    def after_rollout(self, storage: RolloutStorage, step: int,
+                      action_mask: torch.Tensor | None) -> None:
+        weight = self.cfg.weight_at(step)
+        self.loss = TeacherLoss(weight, action_mask) if weight > 0 else None
+
+    def aux_loss(self, mb: Minibatch, out: AgentOutput) -> torch.Tensor | None:
+        return None if self.loss is None else self.loss(mb, out)
+
+    def scalars(self, storage: RolloutStorage) -> dict[str, float]:
+        if self.loss is None:
+            return {}
+        return {"teacher/weight": self.loss.weight, "teacher/nll": float(np.mean(self.loss.nll)),
+                "teacher/agreement": agreement(storage), "teacher/labelled": labelled_share(storage)}

@@ -1,7 +1,12 @@
 """The training loop, top to bottom: envs -> agent -> [rollout -> GAE -> PPO update -> log]*.
 
+What the memory and the teacher add to it comes through one extension point
+(src/scorecard/trainer/extension.py): `open_extensions` builds what the config turns on, and the
+loop calls its hooks at every stage; a run with neither has the empty `Extensions()`.
+
 Everything a run writes goes to `run.run_dir`: config.yaml + meta.json (resolved config, git
-revision, seed, command), scalars.csv, last.pt (resume), model.pt (weights only, final).
+revision, seed, command), scalars.csv, last.pt (resume), model.pt (weights only, final), and
+whatever the extensions ship beside them (a memory run's buffers).
 """
 
 from __future__ import annotations
@@ -9,6 +14,7 @@ from __future__ import annotations
 import random
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,18 +29,18 @@ from .collector import Collector, InlineCollector, PipelinedCollector, RolloutPl
 from .config import TrainConfig
 from .curriculum import Curriculum
 from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_factory, training_sim_overrides
+from .extension import Extension, Extensions
 from .gae import compute_gae
-from .memory.gradients import MemoryGradClip
-from .memory.runtime import TrainingMemory
-from .memory.usage import rollout_usage
+from .memory.runtime import (
+    RESUME_BUFFER as RESUME_BUFFER,  # beside last.pt, for --resume
+    TRAINED_BUFFER as TRAINED_BUFFER,  # beside model.pt, ships
+    TrainingMemory,
+)
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutStorage
 from .scalars import ScalarLogger
-from .teacher import TeacherLoss, agreement, combine, labelled_share
-
-TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
-RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
+from .teacher import Distillation
 
 
 @dataclass
@@ -95,11 +101,9 @@ def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
 
 
 def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool
-                         ) -> TrainingMemory | None:
+                         ) -> TrainingMemory:
     """The run's buffer through the client SDK; named after the seed so that runs sharing one
     memory service do not mix. A resumed run gets its last exported buffer back."""
-    if not cfg.memory.enabled:
-        return None
     client = MemoryClient(cfg.memory.address)
     name = f"{cfg.memory.buffer}-seed{cfg.run.seed}"
     saved = run_dir / RESUME_BUFFER
@@ -110,11 +114,16 @@ def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: 
     return TrainingMemory(agent, client, name, agent_id=f"seed{cfg.run.seed}", map_repeat=cfg.env.sim.get("map_repeat"))
 
 
-def memory_stats(memory: TrainingMemory, storage: RolloutStorage) -> dict[str, float]:
-    valid = storage.aux["mem_valid"]
-    stats = memory.client.get_buffer(memory.buffer)
-    return {"size": float(stats.size), "tau": memory.heads.tau_value(),
-            "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
+def open_extensions(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool) -> Extensions:
+    """What the config adds to rollout and update, in this order: the memory
+    (`memory.enabled`), then the teacher's loss (`teacher.kind`; its labels are the
+    collectors', built with the worlds)."""
+    parts: list[Extension] = []
+    if cfg.memory.enabled:
+        parts.append(open_training_memory(agent, cfg, run_dir, resume))
+    if cfg.teacher.kind != "none":
+        parts.append(Distillation(cfg.teacher))
+    return Extensions(parts)
 
 
 def seed_everything(seed: int) -> None:
@@ -134,7 +143,9 @@ def _window_stats(window: deque) -> dict[str, float]:
 
 
 def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool = False,
-          show_progress: bool = True) -> TrainResult:
+          show_progress: bool = True, extensions: Sequence[Extension] = ()) -> TrainResult:
+    """Train as `cfg` says. `extensions`: plug-ins beyond those the config turns on
+    (`open_extensions`), called after them (src/scorecard/trainer/extension.py)."""
     torch.set_num_threads(cfg.run.torch_threads)
     seed_everything(cfg.run.seed)
     run_dir = Path(cfg.run.run_dir)
@@ -170,9 +181,9 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
 
     storage = RolloutStorage(p.num_steps, p.num_envs, collector.obs_layout, cfg.agent.hidden_size,
                              cfg.agent.extra_features, p.hidden_history)
-    memory = open_training_memory(agent, cfg, run_dir, resume=ckpt is not None)
-    if memory is not None:
-        memory.attach(storage)
+    extension = Extensions([open_extensions(agent, cfg, run_dir, resume=ckpt is not None),
+                            *extensions])
+    extension.attach(storage)
     logger = ScalarLogger(run_dir, append=ckpt is not None)
     window: deque = deque(maxlen=100)
     episodes: list[dict[str, float]] = []
@@ -181,8 +192,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     ckpt_extra = {"obs_dims": dims}
 
     progress = TrainProgress(p.total_steps, global_step, enabled=show_progress)
-    loop = _Loop(cfg, curriculum, collector, agent, optimizer, storage, memory, logger, progress,
-                 window, episodes)
+    loop = _Loop(cfg, curriculum, collector, agent, optimizer, storage, extension, logger,
+                 progress, window, episodes)
     try:
         with progress:
             while global_step < p.total_steps:
@@ -190,19 +201,13 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
                 if global_step >= next_ckpt or global_step >= p.total_steps:
                     save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
                                     ckpt_extra)
-                    if memory is not None:
-                        memory.export(run_dir / RESUME_BUFFER)
+                    extension.save(run_dir)
                     next_ckpt += cfg.run.checkpoint_every
     finally:
         collector.close()
 
     save_checkpoint(run_dir / "model.pt", agent, cfg, global_step, extra=ckpt_extra)
-    if memory is not None:
-        # The buffer that ships: keyed with the final f_c, so deployment retrieval (the
-        # service's own cosine top-K) matches what the shipped heads compute.
-        memory.rekey()
-        memory.export(run_dir / TRAINED_BUFFER)
-        memory.client.close()
+    extension.finish(run_dir)  # a memory run: buffer.scorecard, keyed with the final f_c
     logger.close()
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)
 
@@ -231,7 +236,7 @@ class _Loop:
     agent: Agent
     optimizer: torch.optim.Optimizer
     storage: RolloutStorage
-    memory: TrainingMemory | None
+    extension: Extension
     logger: ScalarLogger
     progress: TrainProgress
     window: deque
@@ -239,10 +244,14 @@ class _Loop:
 
 
 def _iteration(loop: _Loop, global_step: int) -> int:
-    """One rollout and one PPO update on it; returns the new global step."""
-    cfg, curriculum, collector, agent, optimizer, storage, memory = (
+    """One rollout and one PPO update on it; returns the new global step.
+
+    The data path, with what the extensions add (the memory's part in brackets): rollout
+    [query f_c(h_{t-1}) -> top-K entries -> m_hat_t -> GRU input] -> GAE -> [top p% by |A| ->
+    store] -> PPO update [m_hat recomputed over the same entries, with gradients; L_orth] -> log."""
+    cfg, curriculum, collector, agent, optimizer, storage, extension = (
         loop.cfg, loop.curriculum, loop.collector, loop.agent, loop.optimizer, loop.storage,
-        loop.memory)
+        loop.extension)
     p = cfg.ppo
     steps_per_rollout = p.num_steps * p.num_envs
     if p.anneal_lr:
@@ -255,25 +264,16 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     mask = plan.action_mask(cfg.agent.num_actions, cfg.agent.stop_action)
 
     t0 = time.perf_counter()
-    finished = collector.collect(agent, storage, plan, next_plan,
-                                 extra_fn=memory.rollout_extra if memory is not None else None)
-    # Whether the memory is used, by the policy that collected the rollout (before the update).
-    usage = rollout_usage(agent, storage, mask) if memory is not None else {}
+    finished = collector.collect(agent, storage, plan, next_plan, extension=extension)
+    extension.after_rollout(storage, global_step, mask)  # before the update: the acting policy
     t1 = time.perf_counter()
     storage.advantages, storage.returns = compute_gae(
         storage.rewards, storage.values, storage.terminated, storage.truncated,
         storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
-    if memory is not None:  # the paper: fill after each rollout batch, then update
-        memory.fill_from_rollout(storage)
-    teacher_loss = TeacherLoss(plan.teacher_weight, mask) if plan.teacher_weight > 0 else None
-    stats = ppo_update(
-        agent, optimizer, storage, p, action_mask=mask,
-        extra_provider=memory.update_extra if memory is not None else None,
-        aux_loss=combine(memory.aux_loss if memory is not None else None, teacher_loss),
-        grad_clip=MemoryGradClip(cfg.memory.max_grad_norm) if memory is not None else None)
-    mem_scalars = {**usage, **memory_stats(memory, storage)} if memory is not None else {}
-    if memory is not None and cfg.memory.rekey:
-        memory.rekey()
+    extension.after_gae(storage)  # the memory: select the top p% by |A| and store them
+    stats = ppo_update(agent, optimizer, storage, p, extension=extension, action_mask=mask)
+    extension_scalars = extension.scalars(storage)
+    extension.after_update(storage)
     t2 = time.perf_counter()
     global_step += steps_per_rollout
 
@@ -282,12 +282,7 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     # The memory's gradient norms come back from the update already named memory/...
     scalars = {k if k.startswith("memory/") else f"loss/{k}": v for k, v in stats.items()}
     scalars.update(_window_stats(loop.window))
-    scalars.update({f"memory/{k}": v for k, v in mem_scalars.items()})
-    if teacher_loss is not None:
-        scalars.update({"teacher/weight": plan.teacher_weight,
-                        "teacher/nll": float(np.mean(teacher_loss.nll)),
-                        "teacher/agreement": agreement(storage),
-                        "teacher/labelled": labelled_share(storage)})
+    scalars.update(extension_scalars)  # memory/..., teacher/...
     scalars.update({
         # In a pipelined run the rollout is the worker's own time; it overlaps the update, and
         # perf/sps (wall time of the whole iteration) is what the run achieves.

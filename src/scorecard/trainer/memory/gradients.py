@@ -60,8 +60,9 @@ def _clip(grads: list[torch.Tensor], max_norm: float) -> tuple[float, float]:
 
 
 class MemoryGradClip:
-    """`ppo_update`'s gradient clip for a memory agent: logs each part's gradient norm (before
-    clipping) and the factor the clip applied to the memory's gradients."""
+    """The gradient clip of a memory agent (`TrainingMemory.clip_gradients` in the update):
+    logs each part's gradient norm (before clipping) and the factor the clip applied to the
+    memory's gradients."""
 
     def __init__(self, memory_max_norm: float | None = None):
         self.memory_max_norm = memory_max_norm

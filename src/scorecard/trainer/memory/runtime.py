@@ -1,17 +1,25 @@
 """The memory module at run time: the agent's side of the scorecard memory, talking to the
 buffer only through the client SDK (embedded by default, a shared service over HTTP).
 
-Training (`TrainingMemory`):
-  rollout  query with f_c(h_{t-1}); the service picks the top-K; m_hat_t is computed from the
-           retrieved raw states with the current heads (`pooled_from_entries`), and the
-           retrieval is kept in the rollout storage.
-  fill     after GAE, the top p% of the rollout's steps by |A| are stored: key f_c(h_{t_n-k}),
+Training (`TrainingMemory`, an extension of the training loop: src/scorecard/trainer/extension.py):
+  rollout  `extra`: query with f_c(h_{t-1}); the service picks the top-K; m_hat_t is computed
+           from the retrieved raw states with the current heads (`pooled_from_entries`), and
+           the retrieval is kept in the rollout storage.
+  usage    `after_rollout`: is the memory used, by the policy that collected the rollout.
+  fill     `after_gae`: the top p% of the rollout's steps by |A| are stored: key f_c(h_{t_n-k}),
            action a_{t_n-k}, label Q_bar_{t_n} = tanh(V + A), raw state h_{t_n-k}.
-  update   alpha and m_n are recomputed differentiably over the same retrieved entries, so
-           f_c, f_m, f_v and E learn; L_orth is added on the rollout's query features.
-  rekey    optional (off by default, beyond the paper): re-key the buffer with the new f_c.
+  update   `update_extra`: alpha and m_n are recomputed differentiably over the same retrieved
+           entries, so f_c, f_m, f_v and E learn; `aux_loss`: L_orth on the rollout's query
+           features; `clip_gradients`: the memory's clip and per-part gradient norms.
+  rekey    `after_update`, optional (off by default, beyond the paper): re-key the buffer with
+           the new f_c.
+  ship     `save` / `finish`: the buffer beside last.pt (resume) and, re-keyed with the final
+           f_c, beside model.pt.
 
-Deployment (`retrieve_pooled`): m_hat_t straight from the service's pooled features.
+The service's pooled features (alpha-weighted means) are not used in training: they are
+computed from the stored keys (f_c of the time of storage) and carry no gradient, while the
+rollout's m_hat must be the one the update recomputes (docs/memory-agent.md, "Served pooled
+features, or the recompute"). Deployment (`retrieve_pooled`) takes m_hat_t straight from them.
 """
 
 from __future__ import annotations
@@ -27,10 +35,17 @@ from scorecard.client import MemoryClient, Retrieval
 
 from ..agent import Agent, AgentOutput
 from ..config import MemoryConfig
+from ..extension import Extension
 from ..memory_heads import MemoryHeads, orthogonality_loss
+from ..ppo import Minibatch
 from ..rollout import Obs, RolloutStorage
+from .gradients import MemoryGradClip
 from .scene import TrainingScenes
 from .selection import saturated_q, top_fraction
+from .usage import rollout_usage
+
+TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
+RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
 
 
 def heads_of(agent: Agent) -> MemoryHeads:
@@ -107,8 +122,10 @@ def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
     return states, actions, q, valid
 
 
-class TrainingMemory:
-    """One training run's buffer and the hooks that plug it into rollout, GAE and PPO."""
+class TrainingMemory(Extension):
+    """One training run's buffer and the hooks that plug it into rollout, GAE and PPO (the
+    module docstring lists them in the order a training iteration calls them). A Ray rollout
+    actor keeps one too, for the rollout's queries only."""
 
     def __init__(self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer",
                  map_repeat: int | None = None):
@@ -127,6 +144,8 @@ class TrainingMemory:
                              "env.sim.map_repeat, so that a world's earlier episodes on a map can "
                              "tell about its later ones")
         self.regions = SiteRegions(map_repeat) if self.cfg.site_radius is not None else None
+        self.grad_clip = MemoryGradClip(self.cfg.max_grad_norm)
+        self.usage: dict[str, float] = {}  # of the last rollout, by the policy that collected it
         ensure_buffer(client, buffer, agent)
 
     # -- rollout -------------------------------------------------------------------------------
@@ -158,8 +177,8 @@ class TrainingMemory:
         return {"near": self.regions.place(xy, regions), "radius": self.cfg.site_radius}
 
     @torch.no_grad()
-    def rollout_extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
-        """ExtraFn for `collect_rollout`: m_hat_t for every world; records step t's retrieval."""
+    def extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
+        """m_hat_t for every world (the GRU's extra input); records step t's retrieval."""
         feats = self.agent.query_features(h_prev, obs)
         r = self.client.query(self.buffer, self.heads.project(feats).numpy(), k=self.cfg.top_k,
                               tau=self.heads.tau_value(), include_states=True, **self._near(obs, t))
@@ -174,22 +193,46 @@ class TrainingMemory:
 
     # -- update --------------------------------------------------------------------------------
 
-    def update_extra(self, mb: Any) -> torch.Tensor:
-        """ExtraProvider for `ppo_update`: m_hat recomputed with gradients over the entries
-        retrieved at rollout time (the top-K choice itself is not differentiated)."""
+    def after_rollout(self, storage: RolloutStorage, step: int,
+                      action_mask: torch.Tensor | None) -> None:
+        self.usage = rollout_usage(self.agent, storage, action_mask)
+
+    def after_gae(self, storage: RolloutStorage) -> None:
+        """The paper: fill after each rollout batch, then update."""
+        self.fill_from_rollout(storage)
+
+    def update_extra(self, mb: Minibatch) -> torch.Tensor:
+        """m_hat recomputed with gradients over the entries retrieved at rollout time (the
+        top-K choice itself is not differentiated): at the first epoch, the rollout's."""
         a = mb.aux
         m_hat, _ = self.heads.pooled_from_entries(a["mem_query"], a["mem_states"],
                                                   a["mem_actions"], a["mem_q"], a["mem_valid"])
         return m_hat
 
-    def aux_loss(self, mb: Any, out: AgentOutput) -> torch.Tensor:
-        """AuxLoss for `ppo_update`: orth_coef * L_orth on a sample of the minibatch's queries."""
+    def aux_loss(self, mb: Minibatch, out: AgentOutput) -> torch.Tensor:
+        """orth_coef * L_orth on a sample of the minibatch's queries."""
         if not self.cfg.orth_coef:
             return torch.zeros(())
         feats = mb.aux["mem_query"].reshape(-1, self.heads.query_dim)
         if feats.shape[0] > self.cfg.orth_samples:
             feats = feats[torch.randperm(feats.shape[0])[: self.cfg.orth_samples]]
         return self.cfg.orth_coef * orthogonality_loss(self.heads.project(feats))
+
+    def clip_gradients(self, agent: Agent, max_norm: float) -> dict[str, float]:
+        """`MemoryGradClip`: the global clip or the memory's part on its own, and the norms."""
+        return self.grad_clip(agent, max_norm)
+
+    def scalars(self, storage: RolloutStorage) -> dict[str, float]:
+        """The rollout's usage figures, the buffer's size, tau and the retrieved labels' mean."""
+        valid = storage.aux["mem_valid"]
+        stats = self.client.get_buffer(self.buffer)
+        out = {**self.usage, "size": float(stats.size), "tau": self.heads.tau_value(),
+               "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
+        return {f"memory/{k}": v for k, v in out.items()}
+
+    def after_update(self, storage: RolloutStorage) -> None:
+        if self.cfg.rekey:
+            self.rekey()
 
     # -- filling -------------------------------------------------------------------------------
 
@@ -244,6 +287,16 @@ class TrainingMemory:
     def export(self, path: str | Path) -> Path:
         self.client.export_buffer(self.buffer, path)
         return Path(path)
+
+    def save(self, run_dir: Path) -> None:
+        self.export(run_dir / RESUME_BUFFER)
+
+    def finish(self, run_dir: Path) -> None:
+        """The buffer that ships: keyed with the final f_c, so deployment retrieval (the
+        service's own cosine top-K) matches what the shipped heads compute."""
+        self.rekey()
+        self.export(run_dir / TRAINED_BUFFER)
+        self.client.close()
 
 
 class SiteRegions:
