@@ -89,13 +89,13 @@ class MemoryPolicy(AgentPolicy):
         heads_of(agent)
         self.client, self.buffer, self.online, self.agent_id = client, buffer, online, agent_id
         self.robots = robots
-        self._retrieve: Any = None
+        self._query: Any = None  # (h_prev, obs, t) -> m_hat from the buffer(s) it reads
         if client is not None and robots is not None:
-            self._retrieve = self._retrieve_per_robot
+            self._query = self._retrieve_per_robot
         elif client is not None and buffer is not None:
-            self._retrieve = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
+            self._query = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
         super().__init__(agent, deterministic, seed=seed,
-                         extra_fn=self._timed_retrieve if self._retrieve is not None else None)
+                         extra_fn=self._timed_retrieve if self._query is not None else None)
         self.requests = RequestLog()
         self.traces: list[EpisodeTrace] = []
         self.stored = 0
@@ -111,7 +111,7 @@ class MemoryPolicy(AgentPolicy):
 
     def _timed_retrieve(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
         started = time.perf_counter()
-        m_hat = self._retrieve(h_prev, obs, t)
+        m_hat = self._query(h_prev, obs, t)
         self.requests.add("query", started, time.perf_counter())
         return m_hat
 
