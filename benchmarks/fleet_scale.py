@@ -110,10 +110,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
                "--ray", "local", "--memory", url, "--buffer-prefix", prefix, "--save", str(saved)]
         started = time.time()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        log = open(Path(tmp) / "fleet.log", "w")  # a file, not a pipe: nothing blocks the CLI
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
         kill: dict[str, Any] = {"killed_pid": None}
+        loads = [os.getloadavg()[0]]  # sampled while it runs: other work on the cores shows here
         with MemoryClient(url) as mem:
             while proc.poll() is None and kill["killed_pid"] is None:
+                loads.append(os.getloadavg()[0])
                 robots = {agent for b in fleet_buffers(mem, prefix) for agent in b.by_agent}
                 pids = robot_pids()
                 if len(robots) >= args.robots and pids:  # every robot has stored: kill one
@@ -121,7 +124,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started,
                              "robots_playing": len(pids)}
                 time.sleep(1.0)
-        out, _ = proc.communicate(timeout=args.timeout)
+        deadline = started + args.timeout
+        while proc.poll() is None:
+            if time.time() > deadline:
+                proc.kill()
+            loads.append(os.getloadavg()[0])
+            time.sleep(5.0)
+        log.close()
+        out = (Path(tmp) / "fleet.log").read_text()
         if proc.returncode != 0:
             raise SystemExit(f"scorecard fleet run failed ({proc.returncode}):\n{out[-4000:]}")
         result = json.loads(saved.read_text())
@@ -131,7 +141,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return {"command": " ".join(shown), "memory": "given" if args.memory else
             f"{args.shards} shards behind nginx", "kill": kill, "output": out,
             "machine": {"cores": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
-                        "load_1min": os.getloadavg()[0]}, "wall_s": time.time() - started,
+                        "load_1min": os.getloadavg()[0], "load_1min_max": max(loads),
+                        "load_1min_median": sorted(loads)[len(loads) // 2]},
+            "wall_s": time.time() - started,
             "fleet": {k: result[k] for k in ("setup", "load", "check", "buffers", "table",
                                               "wall_s")}}
 
@@ -179,7 +191,7 @@ def main() -> None:
                     help="s per step of a robot's world: at 1 s, 32 robots wait on 2 cores")
     ap.add_argument("--cpus-per-robot", type=float, default=None,
                     help="default: this machine's cores over the robots")
-    ap.add_argument("--timeout", type=float, default=1800.0)
+    ap.add_argument("--timeout", type=float, default=3600.0, help="s before the CLI is killed")
     ap.add_argument("--json", default=None)
     ap.add_argument("--md", default=None)
     args = ap.parse_args()
