@@ -7,7 +7,7 @@ data dir); the service's sharding module is imported inside the commands.
 from __future__ import annotations
 
 import signal
-import time
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -107,16 +107,21 @@ def run(
         raise typer.Exit(1) from None
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
+    # Once up, Ctrl-C and SIGTERM only set a flag: an exception raised in the middle of polling
+    # the children (inside subprocess, holding its locks) could leave stop() waiting forever.
+    asked = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: asked.set())
     typer.echo(f"proxy at {fleet.url} over {len(loaded.shards)} shards: "
                + ", ".join(f"{s.name} {s.address}" for s in loaded.shards), err=True)  # fmt: skip
     code = 0
     try:
-        while (stopped := fleet.stopped()) is None:
-            time.sleep(0.5)
-        typer.echo(f"error: {stopped} stopped; stopping the rest", err=True)
-        code = 1
-    except KeyboardInterrupt:
-        pass
+        while not asked.wait(0.5):
+            stopped = fleet.stopped()
+            if stopped is not None:
+                typer.echo(f"error: {stopped} stopped; stopping the rest", err=True)
+                code = 1
+                break
     finally:
         fleet.stop()
     raise typer.Exit(code)
