@@ -131,7 +131,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             loads.append(os.getloadavg()[0])
             time.sleep(5.0)
         log.close()
-        out = (Path(tmp) / "fleet.log").read_text()
+        # The save file and the proxy are this run's own temporary places: named, not kept.
+        out = (Path(tmp) / "fleet.log").read_text().replace(str(saved), "FILE").replace(url, "URL")
         if proc.returncode != 0:
             raise SystemExit(f"scorecard fleet run failed ({proc.returncode}):\n{out[-4000:]}")
         result = json.loads(saved.read_text())
