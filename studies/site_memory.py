@@ -34,6 +34,7 @@ import gzip
 import json
 import platform
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
@@ -48,6 +49,19 @@ CONTROL_RUN = "checkpoints/site_control/seed{seed}/model.pt"
 FROM_ROUND = 3
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.split("\n\n")[0])
+
+
+def _play_all(fn: Callable[[dict[str, Any]], dict[str, Any]], jobs: list[dict[str, Any]],
+              workers: int) -> dict[str, dict[str, Any]]:
+    """`fn(job)` for every job in `workers` spawned processes: results by the job's label, each
+    said with its wall time as it finishes."""
+    results: dict[str, dict[str, Any]] = {}
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(fn, job): job["label"] for job in jobs}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
+    return results
 
 
 def _run(job_dict: dict[str, Any]) -> dict[str, Any]:
@@ -121,11 +135,7 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
                     results.setdefault(job["label"], run)
         todo = [job for job in jobs if job["label"] not in results]
         typer.echo(f"{len(jobs)} runs, {len(jobs) - len(todo)} kept from {', '.join(map(str, reuse)) or 'none'}")
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run, job): job["label"] for job in todo}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
+        results |= _play_all(_run, todo, workers)
         payload = {"command": f"studies/site_memory.py deploy --seeds {seeds} --deployments {deployments} "
                    f"--set {episode_set} --radius {radius} --arms {arms}"
                    + "".join(f" --reuse {Path(p).name}" for p in reuse),
@@ -171,12 +181,7 @@ def standard(seeds: str = "1,2,3", episodes: int = 100, sets: str = "id,ood", en
                 for name in sets.split(",") for seed in seed_list
                 for arm, (run, setting) in STANDARD_ARMS.items()]
         start = time.time()
-        results: dict[str, dict[str, Any]] = {}
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_evaluate, job): job["label"] for job in jobs}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                typer.echo(f"{futures[fut]}: {results[futures[fut]]['wall_s']:.0f} s")
+        results = _play_all(_evaluate, jobs, workers)
         payload = {"command": f"studies/site_memory.py standard --seeds {seeds} --episodes {episodes} "
                    f"--sets {sets} --envs {envs}", "memory_run": memory_run, "control_run": control_run,
                    "seeds": seed_list, "sets": sets.split(","), "episodes": episodes,
