@@ -88,6 +88,15 @@ def nginx_config(shard_map: ShardMap, source: str = "the shard map", modules: Pa
             proxy_set_header Accept application/json;
             subrequest_output_buffer_size 16m;
         }}""" for i, s in enumerate(shards))
+    # Both ways in to a buffer (its path, or the header of a create or import) go to its shard.
+    routed = f"""\
+            if ($scorecard_buffer = "") {{
+                return 400 {NO_BUFFER};
+            }}
+            proxy_pass http://scorecard_buffers;
+{headers}
+            proxy_set_header {BUFFER_HEADER} $scorecard_buffer;
+            error_page 502 504 = @shard_down;"""
     access = "access_log /dev/stdout;" if proxy.access_log else "access_log off;"
     return f"""\
 # The Scorecard shard proxy, written by `scorecard shards nginx-config` from {source}:
@@ -143,25 +152,13 @@ http {{
         set $scorecard_shards "{" ".join(s.name for s in shards)}";
 
         location /v1/buffers/ {{
-            if ($scorecard_buffer = "") {{
-                return 400 {NO_BUFFER};
-            }}
-            proxy_pass http://scorecard_buffers;
-{headers}
-            proxy_set_header {BUFFER_HEADER} $scorecard_buffer;
-            error_page 502 504 = @shard_down;
+{routed}
         }}
         location = /v1/buffers {{
             if ($request_method ~ ^(GET|HEAD)$) {{
                 rewrite ^ /_scorecard/buffers last;
             }}
-            if ($scorecard_buffer = "") {{
-                return 400 {NO_BUFFER};
-            }}
-            proxy_pass http://scorecard_buffers;
-{headers}
-            proxy_set_header {BUFFER_HEADER} $scorecard_buffer;
-            error_page 502 504 = @shard_down;
+{routed}
         }}
         location = /_scorecard/buffers {{
             internal;
