@@ -24,6 +24,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def end(proc: subprocess.Popen | None, sig: signal.Signals) -> None:
+    """Stop a child with `sig`, killing it if it has not gone within 10 s."""
+    if proc is not None and proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+
+
 @dataclass
 class ServerProcess:
     """`scorecard serve` in a child process; restartable on the same port and data dir."""
@@ -70,13 +81,7 @@ class ServerProcess:
         self.proc = None
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
+        end(self.proc, signal.SIGTERM)
         self.proc = None
 
 
@@ -118,13 +123,7 @@ class NginxProxy:
         raise RuntimeError("nginx did not start listening")
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGQUIT)  # graceful: the workers finish what they hold
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
+        end(self.proc, signal.SIGQUIT)  # graceful: the workers finish what they hold
         self.proc = None
 
 
