@@ -60,6 +60,9 @@ VARIANTS: dict[str, list[str]] = {
     "obs+signed": OBS + SIGNED,
     "obs+signed+orth_1+separate_clip": OBS + SIGNED + ORTH + ["memory.max_grad_norm=0.5"],
     "obs+signed+orth_1+input_norm": OBS + SIGNED + ORTH + ["memory.input_norm=true"],
+    # The probe agent's recipe with its rollouts from the pipelined worker, whose queries read
+    # a copy of the learner's buffer one update behind (src/scorecard/trainer/memory/replica.py)
+    "probe_agent_pipelined": OBS + SIGNED + ORTH + ["run.collector=pipeline"],
 }
 
 

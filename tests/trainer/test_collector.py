@@ -6,11 +6,13 @@ import pytest
 import torch
 from helpers import SMALL_AGENT
 
+from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.collector import InlineCollector, PipelinedCollector, RolloutPlan
 from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.envs import SimulatorFactory
 from scorecard.trainer.fake_env import FakeFactory
+from scorecard.trainer.memory.runtime import training_memory
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.train import train
 
@@ -31,7 +33,7 @@ def _cfg(tmp_path, total=4 * 16 * 6, **run):
 
 def _storage(cfg, collector):
     return RolloutStorage(cfg.ppo.num_steps, cfg.ppo.num_envs, collector.obs_layout,
-                          cfg.agent.hidden_size, 0, cfg.ppo.hidden_history)
+                          cfg.agent.hidden_size, cfg.agent.extra_features, cfg.ppo.hidden_history)
 
 
 def _same(a: RolloutStorage, b: RolloutStorage):
@@ -74,6 +76,69 @@ def test_worker_collects_what_inline_collects_one_update_behind(tmp_path):
     assert pipe._proc.poll() == 0  # the worker exited cleanly
 
 
+def _memory_cfg(tmp_path):
+    return TrainConfig.model_validate({
+        "agent": SMALL_AGENT,
+        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 6, "learning_rate": 1e-3},
+        "memory": {"enabled": True, "capacity": 64, "top_k": 3},
+        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
+    })
+
+
+def _store_random(memory, n: int, seed: int) -> None:
+    """n entries of random states, keyed with the memory's own f_c."""
+    gen = torch.Generator().manual_seed(seed)
+    states = torch.randn(n, memory.heads.query_dim, generator=gen)
+    with torch.no_grad():
+        keys = memory.heads.project(states)
+    memory.client.store(memory.buffer, keys.numpy(), torch.randint(0, 29, (n,), generator=gen).numpy(),
+                        (torch.rand(n, generator=gen) * 2 - 1).double().numpy(), states=states.numpy())
+
+
+def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
+    cfg = _memory_cfg(tmp_path)
+    factory = FakeFactory(8)
+    inline = InlineCollector(cfg, factory, PLAN)
+    torch.manual_seed(0)
+    agent = Agent(cfg.agent, **inline.obs_dims, memory=cfg.memory)
+    memory = training_memory(agent, cfg, MemoryClient("memory://"))
+    _store_random(memory, 20, seed=1)
+    torch.manual_seed(11)
+    refs = [_storage(cfg, inline), _storage(cfg, inline)]
+    for ref, plan in zip(refs, (PLAN, NEXT)):
+        memory.attach(ref)
+        ref.hiddens, ref.actions = refs[0].hiddens.clone(), refs[0].actions.clone()
+        inline.collect(agent, ref, plan, extension=memory)
+    inline.close()
+    memory.client.delete_buffer(memory.buffer)
+
+    pipe = PipelinedCollector(cfg, factory, PLAN, torch_seed=11)
+    learner = training_memory(agent, cfg, MemoryClient("memory://"))
+    _store_random(learner, 20, seed=1)  # the buffer of the inline rollouts
+    try:
+        got = _storage(cfg, pipe)
+        learner.attach(got)
+        pipe.collect(agent, got, PLAN, NEXT, extension=learner)
+        _same_memory(got, refs[0])
+        # The learner stores while the worker collects NEXT with the copy it was sent: those
+        # entries reach the worker's queries with the next request, not this rollout's.
+        _store_random(learner, 20, seed=2)
+        pipe.collect(agent, got, NEXT, None, extension=learner)
+        _same_memory(got, refs[1])
+    finally:
+        pipe.close()
+        learner.client.close()
+    assert pipe._proc.poll() == 0
+
+
+def _same_memory(a: RolloutStorage, b: RolloutStorage):
+    _same(a, b)
+    assert b.aux["mem_valid"].all()  # every query found its top-K in the buffer
+    for k in ("mem_query", "mem_states", "mem_actions", "mem_q", "mem_valid", "mem_alpha"):
+        torch.testing.assert_close(a.aux[k], b.aux[k], rtol=0, atol=0, msg=k)
+    torch.testing.assert_close(a.extras, b.extras, rtol=0, atol=0)
+
+
 def test_worker_rebuilds_worlds_on_a_new_density_and_masks_stop(tmp_path):
     cfg = _cfg(tmp_path)
     pipe = PipelinedCollector(cfg, FakeFactory(8), PLAN, torch_seed=1)
@@ -96,8 +161,15 @@ def test_pipeline_refuses_what_it_cannot_do(tmp_path):
     cfg = _cfg(tmp_path)
     with pytest.raises(TypeError, match="pickles"):
         PipelinedCollector(cfg, lambda n, r, s: None, PLAN, torch_seed=0)
-    with pytest.raises(ValueError, match="run.pipeline does not support the memory"):
-        TrainConfig.model_validate({"memory": {"enabled": True}, "run": {"pipeline": True}})
+    pipe = PipelinedCollector(cfg, FakeFactory(8), PLAN, torch_seed=0)  # built without memory
+    try:
+        agent = Agent(_memory_cfg(tmp_path).agent, **pipe.obs_dims,
+                      memory=_memory_cfg(tmp_path).memory)
+        memory = training_memory(agent, _memory_cfg(tmp_path), MemoryClient("memory://"))
+        with pytest.raises(ValueError, match="memory.enabled=False"):
+            pipe.collect(agent, _storage(cfg, pipe), PLAN, None, extension=memory)
+    finally:
+        pipe.close()
 
 
 def test_worker_failure_reaches_the_trainer(tmp_path):

@@ -18,6 +18,7 @@ from scorecard.trainer.memory.selection import saturated_q, sparse_gae, top_frac
 from scorecard.trainer.memory_heads import orthogonality_loss
 from scorecard.trainer.ppo import make_sequences
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
+from scorecard.trainer.scalars import read_scalars
 
 SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agents never STOP
 
@@ -257,17 +258,24 @@ def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
 
 # --- end to end ----------------------------------------------------------------------------------
 
-def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
+@pytest.mark.parametrize("collector", ["inline", "pipeline"])
+def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path, collector):
     from scorecard.trainer.checkpoint import load_agent
+    from scorecard.trainer.fake_env import FakeFactory
     from scorecard.trainer.train import RESUME_BUFFER, TRAINED_BUFFER, train
 
     cfg = TrainConfig.model_validate({
         "agent": TINY_AGENT,
         "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
-        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5},
+        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5,
+                "collector": collector},
         "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
     })
-    res = train(cfg, lambda n, r, s: make_fake_vector_env(n, 8, s), show_progress=False)
+    res = train(cfg, FakeFactory(8), show_progress=False)
+    # The first rollout queried an empty buffer; the last one (the third) found entries, also
+    # in the pipelined worker, whose copy of the buffer is one update behind the learner's.
+    retrieved = read_scalars(res.run_dir / "scalars.csv")["memory/retrieved_q_mean"][1]
+    assert retrieved[0] == 0.0 and retrieved[-1] != 0.0, retrieved
     run = res.run_dir
     assert (run / TRAINED_BUFFER).exists() and (run / RESUME_BUFFER).exists()
     agent, loaded_cfg, _ = load_agent(run / "model.pt")
@@ -281,8 +289,7 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path):
     # Resume brings the buffer back and carries on.
     cfg2 = cfg.model_copy(deep=True)
     cfg2.ppo.total_steps = 4 * 16 * 4
-    assert train(cfg2, lambda n, r, s: make_fake_vector_env(n, 8, s), resume=True,
-                 show_progress=False).global_step == 256
+    assert train(cfg2, FakeFactory(8), resume=True, show_progress=False).global_step == 256
 
 
 def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_path):

@@ -11,7 +11,8 @@ keeps the log-probs, values and hidden states of the policy that acted).
 Both take a `RolloutPlan` per rollout: what the curriculum and the teacher schedule say at the
 step the rollout starts, and the learner's extensions (src/scorecard/trainer/extension.py), whose
 rollout hooks run where the worlds are: the inline collector runs them; the worker runs those
-it builds itself (the teacher's labels, from the worlds it holds), as a Ray actor does.
+it builds itself (the teacher's labels, from the worlds it holds; the memory's queries, over a
+copy of the learner's buffer that comes with the weights: memory/replica.py).
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ from .envs import (
     set_sim_threads,
 )
 from .extension import Extension, Extensions
+from .memory.replica import BufferReplica, snapshot_of
+from .memory.runtime import TrainingMemory
 from .rollout import RolloutState, RolloutStorage, collect_rollout
 from .teacher import ClearOfPeople, TeacherLabels, WhenLost
 
@@ -216,18 +219,24 @@ def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: 
         p = cfg.ppo
         storage = RolloutStorage(p.num_steps, p.num_envs, layout, cfg.agent.hidden_size,
                                  cfg.agent.extra_features, p.hidden_history)
+        replica = BufferReplica(agent, cfg, storage) if cfg.memory.enabled else None
         _put(send, ("ready", dims, layout))
         while True:
             msg = _get(recv)
             if msg is None:
                 break
-            weights, plan = msg
+            weights, plan, snapshot = msg
             agent.load_state_dict(weights)
             t0 = time.perf_counter()
-            finished = worlds.collect(agent, storage, plan)
+            if replica is not None:
+                replica.load(snapshot)
+            finished = worlds.collect(agent, storage, plan,
+                                      None if replica is None else replica.memory)
             seconds = time.perf_counter() - t0
             _put(send, ("rollout", storage_payload(storage), finished, seconds))
         worlds.close()
+        if replica is not None:
+            replica.close()
     except Exception:  # noqa: BLE001 - everything goes back to the trainer, which raises it
         try:
             _put(send, ("error", traceback.format_exc()))
@@ -244,7 +253,8 @@ class PipelinedCollector:
     `collect(agent, storage, plan, next_plan)` hands back the rollout of `plan`, collected with
     the weights the agent had one call earlier (on the first call, its current weights), and
     sends the worker off on `next_plan` with the agent's current weights. `next_plan` None: the
-    last rollout of the run, nothing more is collected.
+    last rollout of the run, nothing more is collected. In a memory run, a snapshot of the
+    learner's buffer travels with the weights (memory/replica.py).
     """
 
     start_timeout = 300.0  # s for the worker to import torch and the simulator and build worlds
@@ -269,7 +279,9 @@ class PipelinedCollector:
         self._recv_conn = Connection(parent_reads, writable=False)
         self._send_conn = Connection(parent_writes, readable=False)
         _put(self._send_conn, (cfg.model_dump(mode="json"), factory, first, torch_seed))
+        self._memory_run = cfg.memory.enabled
         self._pending: RolloutPlan | None = None
+        self._memory: TrainingMemory | None = None  # the learner's, whose buffer the worker copies
         self._sent_before = False   # a rollout was already handed back: the next one lags
         self.rollout_seconds = 0.0  # the worker's own time for the rollout last handed back
         self.wait_seconds = 0.0     # how long the trainer waited for it
@@ -296,16 +308,24 @@ class PipelinedCollector:
         return msg
 
     def _send(self, agent: Agent, plan: RolloutPlan) -> None:
-        _put(self._send_conn, (agent.state_dict(), plan))  # pickled by value: a snapshot
+        snapshot = None if self._memory is None else snapshot_of(self._memory)
+        _put(self._send_conn, (agent.state_dict(), plan, snapshot))  # pickled by value
         self._pending = plan
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
                 next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]:
         """`extension`'s rollout hooks are not run here: the worker builds the teacher's labels
-        itself, and refuses any other rollout hook (the config refuses the memory already)."""
-        if extension is not None and (parts := Extensions([extension]).rollout_parts()):
-            raise ValueError(f"run.pipeline collects without the rollout hooks of {parts}")
+        and the memory's queries itself (`TrainingMemory`, over a copy of its buffer), and
+        refuses any other rollout hook."""
+        parts = [] if extension is None else Extensions([extension]).rollout_parts()
+        memories = [p for p in parts if isinstance(p, TrainingMemory)]
+        if others := [p for p in parts if not isinstance(p, TrainingMemory)]:
+            raise ValueError(f"run.pipeline collects without the rollout hooks of {others}")
+        if bool(memories) != self._memory_run or len(memories) > 1:
+            raise ValueError(f"the worker was built with memory.enabled={self._memory_run}, "
+                             f"but the extensions hold {len(memories)} training memories")
+        self._memory = memories[0] if memories else None
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:

@@ -305,10 +305,6 @@ class TrainConfig(_Strict):
             self.agent.extra_features = self.memory.feature_dim
             if self.memory.lookahead > self.ppo.hidden_history:
                 raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
-            if self.run.collector_kind == "pipeline":
-                raise ValueError("run.pipeline does not support the memory module "
-                                 "(memory.enabled): its retrievals read the buffer that the "
-                                 "trainer fills after each update")
             if self.run.collector_kind == "ray" and not self.memory.address.startswith(
                     ("http://", "https://")):
                 raise ValueError(f"run.collector: ray with memory.address="

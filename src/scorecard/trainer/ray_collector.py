@@ -32,7 +32,7 @@ from .collector import RolloutPlan, _Worlds, load_storage_payload, storage_paylo
 from .config import TrainConfig
 from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
 from .extension import Extension, Extensions
-from .memory.runtime import TrainingMemory
+from .memory.runtime import TrainingMemory, training_memory
 from .rollout import RolloutStorage
 
 
@@ -64,8 +64,7 @@ class RolloutWorker:
             from scorecard.client import MemoryClient
 
             client = MemoryClient(cfg.memory.address, actor=f"rollout-{index}")
-            self.memory = TrainingMemory(self.agent, client, f"{cfg.memory.buffer}-seed"
-                                         f"{cfg.run.seed}", agent_id=f"seed{cfg.run.seed}")
+            self.memory = training_memory(self.agent, cfg, client)
             self.memory.attach(self.storage)
         # A restarted actor (the first died) rebuilds its worlds with the seed of the rollout it
         # is asked for, rather than replaying the first rollout's episodes.

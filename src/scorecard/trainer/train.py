@@ -35,6 +35,8 @@ from .memory.runtime import (
     RESUME_BUFFER as RESUME_BUFFER,  # beside last.pt, for --resume
     TRAINED_BUFFER as TRAINED_BUFFER,  # beside model.pt, ships
     TrainingMemory,
+    training_memory,
+    training_memory_buffer,
 )
 from .ppo import ppo_update
 from .progress import TrainProgress
@@ -102,16 +104,16 @@ def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
 
 def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool
                          ) -> TrainingMemory:
-    """The run's buffer through the client SDK; named after the seed so that runs sharing one
-    memory service do not mix. A resumed run gets its last exported buffer back."""
+    """The run's buffer through the client SDK (`training_memory_buffer`). A resumed run gets
+    its last exported buffer back."""
     client = MemoryClient(cfg.memory.address)
-    name = f"{cfg.memory.buffer}-seed{cfg.run.seed}"
+    name = training_memory_buffer(cfg)
     saved = run_dir / RESUME_BUFFER
     if resume and saved.exists():
         client.import_buffer(saved, name=name, replace=True)
     elif name in {b.name for b in client.list_buffers()}:
         client.delete_buffer(name)  # a fresh run starts from an empty buffer
-    return TrainingMemory(agent, client, name, agent_id=f"seed{cfg.run.seed}", map_repeat=cfg.env.sim.get("map_repeat"))
+    return training_memory(agent, cfg, client)
 
 
 def open_extensions(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool) -> Extensions:

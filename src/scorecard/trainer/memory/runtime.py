@@ -34,7 +34,7 @@ import torch
 from scorecard.client import MemoryClient, Retrieval
 
 from ..agent import Agent, AgentOutput
-from ..config import MemoryConfig
+from ..config import MemoryConfig, TrainConfig
 from ..extension import Extension
 from ..memory_heads import MemoryHeads, orthogonality_loss
 from ..ppo import Minibatch
@@ -46,6 +46,18 @@ from .usage import rollout_usage
 
 TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
 RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
+
+
+def training_memory_buffer(cfg: TrainConfig) -> str:
+    """A training run's buffer: named after its seed, so that runs sharing one memory service
+    do not mix."""
+    return f"{cfg.memory.buffer}-seed{cfg.run.seed}"
+
+
+def training_memory(agent: Agent, cfg: TrainConfig, client: MemoryClient) -> TrainingMemory:
+    """The run's `TrainingMemory` on `client`: the learner's, or a rollout process's own."""
+    return TrainingMemory(agent, client, training_memory_buffer(cfg), agent_id=f"seed{cfg.run.seed}",
+                          map_repeat=cfg.env.sim.get("map_repeat"))
 
 
 def heads_of(agent: Agent) -> MemoryHeads:
