@@ -172,6 +172,8 @@ def main() -> None:
         args.json.write_text(json.dumps({
             "command": " ".join(["python", *[Path(sys.argv[0]).as_posix(), *sys.argv[1:]]]),
             "recipe": str(args.recipe.relative_to(ROOT)) if args.recipe.is_absolute() else str(args.recipe),
+            "revision": subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
+                                       capture_output=True, text=True).stdout.strip(),
             "ref": args.ref, "repeats": args.repeats, "cores": os.cpu_count(),
             "load_1min_after": os.getloadavg()[0], "runs": runs, "summary": summary,
             "table": table(summary, args.ref)}, indent=1) + "\n")

@@ -59,3 +59,15 @@ def tiny_memory_checkpoint(tmp_path: Path, agent: dict[str, Any] | None = None,
     with torch.no_grad():
         model.actor.bias[0] = -10.0
     return save_checkpoint(tmp_path / "mem" / "model.pt", model, cfg, 0, extra={"obs_dims": dims})
+
+
+def store_random_entries(memory, n: int, seed: int) -> None:
+    """n entries of random states in a `TrainingMemory`'s buffer, keyed with its own f_c."""
+    gen = torch.Generator().manual_seed(seed)
+    states = torch.randn(n, memory.heads.query_dim, generator=gen)
+    with torch.no_grad():
+        keys = memory.heads.project(states)
+    actions = torch.randint(0, memory.heads.num_actions, (n,), generator=gen)
+    q = torch.rand(n, generator=gen) * 2 - 1
+    memory.client.store(memory.buffer, keys.numpy(), actions.numpy(), q.double().numpy(),
+                        states=states.numpy())

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 import ray
 import torch
-from helpers import SMALL_AGENT, tiny_memory_checkpoint
+from helpers import SMALL_AGENT, store_random_entries, tiny_memory_checkpoint
 from typer.testing import CliRunner
 
 from scorecard.cli.main import app
@@ -36,6 +36,7 @@ from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
 from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.evaluate import evaluate_checkpoint
 from scorecard.trainer.fake_env import FakeFactory
+from scorecard.trainer.memory.runtime import training_memory
 from scorecard.trainer.ray_collector import RayCollector
 from scorecard.trainer.rollout import RolloutStorage
 from scorecard.trainer.scalars import read_scalars
@@ -127,8 +128,11 @@ def _fake_cfg(tmp_path: Path, workers: int, total: int, **extra) -> TrainConfig:
                 "ray": {"workers": workers}}, **extra})
 
 
-def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path):
-    cfg = _fake_cfg(tmp_path, workers=1, total=256)
+@pytest.mark.parametrize("memory", [False, True], ids=["plain", "memory"])
+def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path, memory):
+    # With memory: both workers answer their queries from a copy of the learner's buffer.
+    extra = {"memory": {"enabled": True, "capacity": 64, "top_k": 3}} if memory else {}
+    cfg = _fake_cfg(tmp_path, workers=1, total=256, **extra)
     factory = FakeFactory(8)
     with ThreadPoolExecutor(1) as pool:  # both start (import torch, build worlds) side by side
         starting = pool.submit(PipelinedCollector, cfg, factory, PLAN, torch_seed=11)
@@ -136,11 +140,18 @@ def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path):
         pipe = starting.result()
     try:
         torch.manual_seed(0)
-        agent = Agent(cfg.agent, **ray_col.obs_dims)
-        got, ref = (RolloutStorage(16, 4, c.obs_layout, 32, 0, cfg.ppo.hidden_history)
-                    for c in (ray_col, pipe))
-        finished = ray_col.collect(agent, got, PLAN, None)
-        assert finished == pipe.collect(agent, ref, PLAN, None)
+        agent = Agent(cfg.agent, **ray_col.obs_dims, memory=cfg.memory)
+        learner = None
+        if memory:
+            learner = training_memory(agent, cfg, MemoryClient("memory://"))
+            store_random_entries(learner, 20, seed=1)
+        got, ref = (RolloutStorage(16, 4, c.obs_layout, 32, cfg.agent.extra_features,
+                                   cfg.ppo.hidden_history) for c in (ray_col, pipe))
+        if learner is not None:
+            learner.attach(got)
+            learner.attach(ref)
+        finished = ray_col.collect(agent, got, PLAN, None, extension=learner)
+        assert finished == pipe.collect(agent, ref, PLAN, None, extension=learner)
         for name in ("actions", "logprobs", "rewards", "terminated", "truncated", "dones",
                      "successes", "values", "final_values", "hiddens_in", "hiddens", "extras",
                      "episode_starts", "episode_step", "next_value", "hidden_history",
@@ -149,6 +160,10 @@ def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path):
                                        msg=name)
         for k in ref.obs:
             torch.testing.assert_close(got.obs[k], ref.obs[k], rtol=0, atol=0, msg=k)
+        if memory:
+            assert ref.aux["mem_valid"].all()  # the queries found the learner's entries
+            for k in ("mem_query", "mem_states", "mem_actions", "mem_q", "mem_alpha"):
+                torch.testing.assert_close(got.aux[k], ref.aux[k], rtol=0, atol=0, msg=k)
         assert ray_col.policy_lag == 0 and ray_col.broadcast_seconds > 0
     finally:
         ray_col.close()

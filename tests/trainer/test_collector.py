@@ -4,7 +4,7 @@ one update behind, and reports its failures."""
 import numpy as np
 import pytest
 import torch
-from helpers import SMALL_AGENT
+from helpers import SMALL_AGENT, store_random_entries
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
@@ -85,16 +85,6 @@ def _memory_cfg(tmp_path):
     })
 
 
-def _store_random(memory, n: int, seed: int) -> None:
-    """n entries of random states, keyed with the memory's own f_c."""
-    gen = torch.Generator().manual_seed(seed)
-    states = torch.randn(n, memory.heads.query_dim, generator=gen)
-    with torch.no_grad():
-        keys = memory.heads.project(states)
-    memory.client.store(memory.buffer, keys.numpy(), torch.randint(0, 29, (n,), generator=gen).numpy(),
-                        (torch.rand(n, generator=gen) * 2 - 1).double().numpy(), states=states.numpy())
-
-
 def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
     cfg = _memory_cfg(tmp_path)
     factory = FakeFactory(8)
@@ -102,7 +92,7 @@ def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
     torch.manual_seed(0)
     agent = Agent(cfg.agent, **inline.obs_dims, memory=cfg.memory)
     memory = training_memory(agent, cfg, MemoryClient("memory://"))
-    _store_random(memory, 20, seed=1)
+    store_random_entries(memory, 20, seed=1)
     torch.manual_seed(11)
     refs = [_storage(cfg, inline), _storage(cfg, inline)]
     for ref, plan in zip(refs, (PLAN, NEXT)):
@@ -114,7 +104,7 @@ def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
 
     pipe = PipelinedCollector(cfg, factory, PLAN, torch_seed=11)
     learner = training_memory(agent, cfg, MemoryClient("memory://"))
-    _store_random(learner, 20, seed=1)  # the buffer of the inline rollouts
+    store_random_entries(learner, 20, seed=1)  # the buffer of the inline rollouts
     try:
         got = _storage(cfg, pipe)
         learner.attach(got)
@@ -122,7 +112,7 @@ def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
         _same_memory(got, refs[0])
         # The learner stores while the worker collects NEXT with the copy it was sent: those
         # entries reach the worker's queries with the next request, not this rollout's.
-        _store_random(learner, 20, seed=2)
+        store_random_entries(learner, 20, seed=2)
         pipe.collect(agent, got, NEXT, None, extension=learner)
         _same_memory(got, refs[1])
     finally:
@@ -212,12 +202,14 @@ def test_run_section_names_the_collector():
         TrainConfig.model_validate({"run": {"collector": "threads"}})
 
 
-def test_ray_memory_runs_need_the_memory_service():
-    with pytest.raises(ValueError, match="embedded buffer lives in one process"):
-        TrainConfig.model_validate({"memory": {"enabled": True}, "run": {"collector": "ray"}})
-    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": "http://10.0.0.2:8750"},
-                                      "run": {"collector": "ray"}})
-    assert cfg.run.collector_kind == "ray"
+def test_memory_runs_take_any_collector_and_address():
+    # Every collector's workers answer their queries from a copy of the learner's buffer, so
+    # an embedded buffer serves a pipelined or a Ray run as well as a service does.
+    for collector in ("inline", "pipeline", "ray"):
+        for address in ("memory://", "http://10.0.0.2:8750"):
+            cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": address},
+                                              "run": {"collector": collector}})
+            assert cfg.run.collector_kind == collector
 
 
 def test_sim_prefetch_and_pacing_reach_the_worlds_of_every_collector(tmp_path):

@@ -195,6 +195,21 @@ def load_storage_payload(storage: RolloutStorage, payload: dict[str, Any]) -> No
     storage.obs, storage.aux = payload["obs"], payload["aux"]
 
 
+def rollout_memory(extension: Extension | None, memory_run: bool, collector: str
+                   ) -> TrainingMemory | None:
+    """The learner's `TrainingMemory` among `extension`'s rollout parts, whose buffer a worker
+    copies (None in a run without memory). `collector` (its config option) refuses any other
+    rollout hook, which its worker could not build."""
+    parts = [] if extension is None else Extensions([extension]).rollout_parts()
+    memories = [p for p in parts if isinstance(p, TrainingMemory)]
+    if others := [p for p in parts if not isinstance(p, TrainingMemory)]:
+        raise ValueError(f"{collector} collects without the rollout hooks of {others}")
+    if bool(memories) != memory_run or len(memories) > 1:
+        raise ValueError(f"{collector}: the workers were built with memory.enabled={memory_run}, "
+                         f"but the extensions hold {len(memories)} training memories")
+    return memories[0] if memories else None
+
+
 def _put(conn: Connection, obj: Any) -> None:
     # Plain pickle, by value: Connection.send would use torch's shared-memory reductions,
     # which need a multiprocessing parent to hand out file descriptors.
@@ -318,14 +333,7 @@ class PipelinedCollector:
         """`extension`'s rollout hooks are not run here: the worker builds the teacher's labels
         and the memory's queries itself (`TrainingMemory`, over a copy of its buffer), and
         refuses any other rollout hook."""
-        parts = [] if extension is None else Extensions([extension]).rollout_parts()
-        memories = [p for p in parts if isinstance(p, TrainingMemory)]
-        if others := [p for p in parts if not isinstance(p, TrainingMemory)]:
-            raise ValueError(f"run.pipeline collects without the rollout hooks of {others}")
-        if bool(memories) != self._memory_run or len(memories) > 1:
-            raise ValueError(f"the worker was built with memory.enabled={self._memory_run}, "
-                             f"but the extensions hold {len(memories)} training memories")
-        self._memory = memories[0] if memories else None
+        self._memory = rollout_memory(extension, self._memory_run, "run.pipeline")
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:

@@ -305,12 +305,6 @@ class TrainConfig(_Strict):
             self.agent.extra_features = self.memory.feature_dim
             if self.memory.lookahead > self.ppo.hidden_history:
                 raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
-            if self.run.collector_kind == "ray" and not self.memory.address.startswith(
-                    ("http://", "https://")):
-                raise ValueError(f"run.collector: ray with memory.address="
-                                 f"{self.memory.address!r}: an embedded buffer lives in one "
-                                 "process and the rollout actors cannot read it; give the "
-                                 "memory service's http://host:port")
         return self
 
     @model_validator(mode="after")

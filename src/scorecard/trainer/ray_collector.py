@@ -1,15 +1,17 @@
 """Rollouts from Ray actors, on one machine or a cluster (`run.collector: ray`).
 
 Each `RolloutWorker` actor holds its share of the worlds (`ppo.num_envs / run.ray.workers`),
-a copy of the agent, the teacher and, in memory runs, a client of the memory service. Like
+a copy of the agent, the teacher and, in memory runs, a copy of the learner's buffer that comes
+with the weights (memory/replica.py), from which it answers its rollout's queries. Like
 the pipelined collector, the actors collect the next rollout with the weights of before the
 current update while the learner updates: the policy lag is one update, never more (only one
 rollout per actor is ever in flight), and it is logged (`perf/policy_lag`).
 
-The learner broadcasts the weights once per update: one `ray.put`, whose reference every actor
-receives; Ray moves the bytes to each node once. An actor that dies (its process killed, its
-node lost) is restarted by Ray (`run.ray.max_restarts`) and the rollout it owed is collected
-again on the restarted actor, in fresh worlds; `perf/actor_restarts` counts them.
+The learner broadcasts the weights (and the buffer's snapshot) once per update: one `ray.put`
+each, whose reference every actor receives; Ray moves the bytes to each node once. An actor
+that dies (its process killed, its node lost) is restarted by Ray (`run.ray.max_restarts`) and
+the rollout it owed is collected again on the restarted actor, in fresh worlds;
+`perf/actor_restarts` counts them.
 
 With one worker, the rollout is the pipelined collector's, field by field (same worlds seed,
 same sampling seed).
@@ -28,11 +30,18 @@ import torch
 
 from .agent import Agent
 from .cluster import connect, disconnect, import_ray, node_id, spread
-from .collector import RolloutPlan, _Worlds, load_storage_payload, storage_payload
+from .collector import (
+    RolloutPlan,
+    _Worlds,
+    load_storage_payload,
+    rollout_memory,
+    storage_payload,
+)
 from .config import TrainConfig
 from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
-from .extension import Extension, Extensions
-from .memory.runtime import TrainingMemory, training_memory
+from .extension import Extension
+from .memory.replica import BufferReplica, snapshot_of
+from .memory.runtime import TrainingMemory
 from .rollout import RolloutStorage
 
 
@@ -59,13 +68,8 @@ class RolloutWorker:
         p = cfg.ppo
         self.storage = RolloutStorage(p.num_steps, p.num_envs, self.layout, cfg.agent.hidden_size,
                                       cfg.agent.extra_features, p.hidden_history)
-        self.memory: TrainingMemory | None = None  # the rollout hooks of the learner's memory
-        if cfg.memory.enabled:  # queries only: the learner fills the buffer after its update
-            from scorecard.client import MemoryClient
-
-            client = MemoryClient(cfg.memory.address, actor=f"rollout-{index}")
-            self.memory = training_memory(self.agent, cfg, client)
-            self.memory.attach(self.storage)
+        # Queries only, from a copy of the learner's buffer: the learner fills its own.
+        self.replica = BufferReplica(self.agent, cfg, self.storage) if cfg.memory.enabled else None
         # A restarted actor (the first died) rebuilds its worlds with the seed of the rollout it
         # is asked for, rather than replaying the first rollout's episodes.
         with warnings.catch_warnings():  # Ray's own property reads a deprecated one
@@ -77,7 +81,8 @@ class RolloutWorker:
         return {"obs_dims": self.dims, "obs_layout": self.layout, "pid": os.getpid(),
                 "node": node_id(), "busy": self.busy}
 
-    def collect(self, weights: dict[str, torch.Tensor], plan: RolloutPlan
+    def collect(self, weights: dict[str, torch.Tensor], plan: RolloutPlan,
+                snapshot: bytes | None = None
                 ) -> tuple[dict[str, Any], list[dict[str, Any]], float, int]:
         self.busy = True
         try:
@@ -87,15 +92,20 @@ class RolloutWorker:
                 self.worlds._build(own)
                 self.rebuild = False
             t0 = time.perf_counter()
-            finished = self.worlds.collect(self.agent, self.storage, own, self.memory)
+            memory = None
+            if self.replica is not None:
+                assert snapshot is not None, "a memory run's rollout comes with its buffer"
+                self.replica.load(snapshot)
+                memory = self.replica.memory
+            finished = self.worlds.collect(self.agent, self.storage, own, memory)
             return storage_payload(self.storage), finished, time.perf_counter() - t0, os.getpid()
         finally:
             self.busy = False
 
     def close(self) -> None:
         self.worlds.close()
-        if self.memory is not None:
-            self.memory.client.close()
+        if self.replica is not None:
+            self.replica.close()
 
 
 def merge_payloads(parts: list[dict[str, Any]]) -> dict[str, Any]:
@@ -142,6 +152,8 @@ class RayCollector:
         self.pids = [i["pid"] for i in info]
         self.nodes = [i["node"] for i in info]
         self._pending: RolloutPlan | None = None
+        self._memory: TrainingMemory | None = None  # the learner's, whose buffer the actors copy
+        self._memory_run = cfg.memory.enabled
         self._refs: list[Any] = []
         self._sent_at = 0         # updates the weights of the rollout in flight had seen
         self._calls = 0           # collect() calls so far = updates the learner has made
@@ -155,20 +167,18 @@ class RayCollector:
         ray = import_ray()
         t0 = time.perf_counter()
         weights = ray.put(agent.state_dict())  # once per update, shared by every actor
+        snapshot = None if self._memory is None else ray.put(snapshot_of(self._memory))
         self.broadcast_seconds = time.perf_counter() - t0
-        self._refs = [a.collect.remote(weights, plan) for a in self.actors]
+        self._refs = [a.collect.remote(weights, plan, snapshot) for a in self.actors]
         self._pending, self._sent_at = plan, self._calls
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
                 next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]:
         """`extension`'s rollout hooks are run by the actors' own copies: the memory's queries
-        (`TrainingMemory`) and the teacher's labels; any other rollout hook is refused."""
-        if extension is not None:
-            others = [p for p in Extensions([extension]).rollout_parts()
-                      if not isinstance(p, TrainingMemory)]
-            if others:
-                raise ValueError(f"run.collector ray collects without the rollout hooks of {others}")
+        (`TrainingMemory`, over a copy of its buffer) and the teacher's labels; any other
+        rollout hook is refused."""
+        self._memory = rollout_memory(extension, self._memory_run, "run.collector ray")
         ray = import_ray()
         if self._pending is None:
             self._send(agent, plan)
