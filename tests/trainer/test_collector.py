@@ -210,6 +210,9 @@ def test_memory_runs_take_any_collector_and_address():
             cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": address},
                                               "run": {"collector": collector}})
             assert cfg.run.collector_kind == collector
+    with pytest.raises(ValueError, match="site memory .* not ray"):
+        TrainConfig.model_validate({"memory": {"enabled": True, "site_radius": 2.0},
+                                    "run": {"collector": "ray"}})
 
 
 def test_sim_prefetch_and_pacing_reach_the_worlds_of_every_collector(tmp_path):

@@ -305,6 +305,11 @@ class TrainConfig(_Strict):
             self.agent.extra_features = self.memory.feature_dim
             if self.memory.lookahead > self.ppo.hidden_history:
                 raise ValueError("memory.lookahead must not exceed ppo.hidden_history")
+            if self.memory.site_radius is not None and self.run.collector_kind == "ray":
+                # SiteRegions numbers the worlds of one process: two actors' would collide.
+                raise ValueError("site memory (memory.site_radius) trains with run.collector "
+                                 "inline or pipeline, not ray: every actor would number its "
+                                 "worlds' sites from 0, and their regions would collide")
         return self
 
     @model_validator(mode="after")
