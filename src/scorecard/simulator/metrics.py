@@ -186,7 +186,8 @@ def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
     metric, the same episodes, each once, finite values."""
     if key not in PAIRABLE:
         raise ValueError(f"unknown metric {key!r}; expected one of {list(PAIRABLE)}")
-    by_a, by_b = _by_episode(a, "first"), _by_episode(b, "second")
+    by_a = records_by_episode(a, "the first set of records")
+    by_b = records_by_episode(b, "the second set of records")
     if by_a.keys() != by_b.keys():
         only_a, only_b = sorted(by_a.keys() - by_b.keys()), sorted(by_b.keys() - by_a.keys())
         raise ValueError(f"the two sets of records cover different episodes: {len(only_a)} only in the "
@@ -205,11 +206,13 @@ def _values(by_id: dict[str, EpisodeRecord], ids: list[str], key: str) -> np.nda
     return values
 
 
-def _by_episode(records: Iterable[EpisodeRecord], which: str) -> dict[str, EpisodeRecord]:
-    out: dict[str, EpisodeRecord] = {}
+def records_by_episode(records: Iterable[Any], which: str) -> dict[str, Any]:
+    """Records (anything with an `episode_id`) by their episode id, each episode once; `which`
+    names the records in the error ("the first set of records")."""
+    out: dict[str, Any] = {}
     for r in records:
         if r.episode_id in out:
-            raise ValueError(f"episode {r.episode_id!r} appears twice in the {which} set of records")
+            raise ValueError(f"episode {r.episode_id!r} appears twice in {which}")
         out[r.episode_id] = r
     return out
 

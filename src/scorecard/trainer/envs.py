@@ -34,6 +34,7 @@ if TYPE_CHECKING:
         format_columns,
         format_evaluation,
         outcomes,
+        records_by_episode,
         records_from_dicts,
     )
     from scorecard.simulator.render import render_world, write_animation
@@ -46,8 +47,8 @@ __all__ = [
     # the simulator's own, re-exported
     "EpisodeRecord", "GeodesicFollower", "aggregate", "by_map_rounds", "format_columns", "format_evaluation",
     "get_episode_set", "deployments", "episode_map", "SITE_ROBOTS", "SITE_ROUNDS", "SITE_SETS",
-    "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_from_dicts", "render_world",
-    "run_episodes", "t_interval", "wilson", "write_animation", "STOP",
+    "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_by_episode", "records_from_dicts",
+    "render_world", "run_episodes", "t_interval", "wilson", "write_animation", "STOP",
 ]
 
 # Re-exported name -> the simulator module that defines it (imported on first access).
@@ -56,8 +57,9 @@ _FROM_SIMULATOR = {
     "deployments": "episodes", "episode_map": "episodes", "SITE_ROBOTS": "episodes", "SITE_ROUNDS": "episodes",
     "SITE_SETS": "episodes",
     "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
-    "outcomes": "metrics", "records_from_dicts": "metrics", "format_paired": "metrics",
-    "paired_difference": "metrics", "t_interval": "metrics", "wilson": "metrics", "STOP": "robot",
+    "outcomes": "metrics", "records_by_episode": "metrics", "records_from_dicts": "metrics",
+    "format_paired": "metrics", "paired_difference": "metrics", "t_interval": "metrics", "wilson": "metrics",
+    "STOP": "robot",
     "render_world": "render", "write_animation": "render",
     "make_vector_env": "vector_env", "run_episodes": "vector_env",
 }

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from .envs import records_by_episode
+
 DEFAULT_RESAMPLES = 2000
 
 
@@ -40,7 +42,8 @@ def difference_matrix(a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[A
     ids: list[str] | None = None
     rows = []
     for s in seeds:
-        by_a, by_b = _by_episode(a[s], s, "first"), _by_episode(b[s], s, "second")
+        by_a = records_by_episode(a[s], f"seed {s} of the first recipe's records")
+        by_b = records_by_episode(b[s], f"seed {s} of the second recipe's records")
         if by_a.keys() != by_b.keys():
             raise ValueError(f"seed {s}: the two recipes' records cover different episodes")
         seed_ids = sorted(by_a)
@@ -57,15 +60,6 @@ def difference_matrix(a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[A
         raise ValueError(f"metric {key!r} is not finite in every episode")
     assert ids is not None
     return seeds, ids, matrix
-
-
-def _by_episode(records: Sequence[Any], seed: int, which: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for r in records:
-        if r.episode_id in out:
-            raise ValueError(f"seed {seed}: episode {r.episode_id!r} appears twice in the {which} recipe's records")
-        out[r.episode_id] = r
-    return out
 
 
 @contextmanager
