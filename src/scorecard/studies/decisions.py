@@ -16,7 +16,7 @@ import torch
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
-from scorecard.trainer.memory.deploy import MemoryPolicy
+from scorecard.trainer.memory.deploy import MemoryFeature, MemoryPolicy
 from scorecard.trainer.memory.runtime import retrieve_pooled
 from scorecard.trainer.rollout import obs_to_torch
 
@@ -42,7 +42,7 @@ class RecordingPolicy(MemoryPolicy):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.extra_fn = self._retrieve_keeping_ids  # as MemoryPolicy's, keeping the retrieved ids too
+        self.hooks = MemoryFeature(self._retrieve_keeping_ids)  # as MemoryPolicy's, keeping the retrieved ids too
         self._ids = np.zeros((0, 0), np.int64)
         self._pending: tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray, np.ndarray] | None = None
         self._kept: list[tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray, np.ndarray]] = []

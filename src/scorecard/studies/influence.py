@@ -20,7 +20,7 @@ import torch
 from scorecard.client import MemoryClient
 from scorecard.trainer.checkpoint import load_agent
 from scorecard.trainer.evaluate import play_episodes
-from scorecard.trainer.memory.deploy import MemoryPolicy, open_eval_buffer
+from scorecard.trainer.memory.deploy import MemoryFeature, MemoryPolicy, open_eval_buffer
 from scorecard.trainer.memory.evaluate import trained_buffer_of
 from scorecard.trainer.memory.runtime import retrieve_pooled
 from scorecard.trainer.memory.usage import alpha_stats, decision_usage
@@ -40,7 +40,7 @@ class InfluencePolicy(MemoryPolicy):
         self.alpha: list[dict[str, float]] = []
         self._step: tuple[np.ndarray, ...] | None = None
         self._weights = torch.zeros(0, 0)
-        self.extra_fn = self._retrieve_keeping_weights  # as MemoryPolicy's, keeping the service's alpha too
+        self.hooks = MemoryFeature(self._retrieve_keeping_weights)  # as MemoryPolicy's, keeping the service's alpha too
 
     def _retrieve_keeping_weights(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None
                                   ) -> torch.Tensor:

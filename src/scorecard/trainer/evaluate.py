@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .agent import Agent, AgentOutput
-from .rollout import ExtraFn, obs_to_torch
+from .rollout import RolloutHooks, obs_to_torch
 
 OnEpisode = Callable[[Any], None]  # sees each EpisodeRecord as its episode ends (a progress bar)
 
@@ -29,13 +29,18 @@ class Policy(Protocol):
 
 
 class AgentPolicy:
-    """The PPO-GRU agent as an evaluation policy (greedy or sampled actions)."""
+    """The PPO-GRU agent as an evaluation policy (greedy or sampled actions).
 
-    def __init__(self, agent: Agent, deterministic: bool = True, extra_fn: ExtraFn | None = None,
+    `hooks` give the GRU's extra input of every decision, as in training: the rollout half of
+    the training loop's extension point (`RolloutHooks.extra`, with t = None: evaluation
+    records no rollout). The memory at deployment is one (`memory.deploy.MemoryFeature`); the
+    plain agent has the empty `RolloutHooks()`, which gives none."""
+
+    def __init__(self, agent: Agent, deterministic: bool = True, hooks: RolloutHooks | None = None,
                  seed: int = 0):
         self.agent = agent.eval()
         self.deterministic = deterministic
-        self.extra_fn = extra_fn
+        self.hooks = hooks if hooks is not None else RolloutHooks()
         self.generator = torch.Generator().manual_seed(seed)
         self.hidden = torch.zeros(0)
         self.last: AgentOutput | None = None  # the latest decision (value, h_t): online memory
@@ -54,7 +59,7 @@ class AgentPolicy:
         o = obs_to_torch(obs)
         start = torch.as_tensor(episode_start, dtype=torch.bool)
         h_in = self.hidden * (~start).float()[:, None]
-        extra = self.extra_fn(h_in, o, None) if self.extra_fn is not None else None
+        extra = self.hooks.extra(h_in, o, None)
         out = self.agent.step(o, h_in, start, extra)
         self.hidden, self.last, self.last_h_in, self.last_extra = out.hidden, out, h_in, extra
         if self.deterministic:

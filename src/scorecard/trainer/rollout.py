@@ -9,7 +9,6 @@ few h_t of the previous rollout, so that h_{t-k} exists for the first k steps of
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,9 +19,6 @@ from .acting import StepFn
 from .agent import Agent
 
 Obs = dict[str, torch.Tensor]
-# (h_prev (B, H) after reset, obs, t) -> extra GRU input (B, E): how an evaluation policy
-# (`evaluate.AgentPolicy`) computes the memory feature; training goes through `RolloutHooks`.
-ExtraFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]
 
 
 # (info key, storage.aux key): per-step event flags copied when the aux tensor exists

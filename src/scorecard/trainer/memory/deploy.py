@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -26,7 +27,7 @@ from scorecard.client import MemoryClient
 
 from ..agent import Agent
 from ..evaluate import AgentPolicy
-from ..rollout import episode_records, obs_to_torch
+from ..rollout import Obs, RolloutHooks, episode_records, obs_to_torch
 from .online import EpisodeTrace, OnlineConfig, select_online
 from .runtime import ensure_buffer, heads_of, retrieve_pooled, site_positions
 from .scene import SiteGeometry, observation_row, online_scenes
@@ -56,6 +57,25 @@ class RequestLog:
         if self.first_at is None:
             self.first_at = now - (ended - started)
         self.last_at = now
+
+
+QueryFn = Callable[[torch.Tensor, Obs, "int | None"], torch.Tensor]  # (h_prev, obs, t) -> m_hat
+
+
+class MemoryFeature(RolloutHooks):
+    """The memory's extra GRU input at deployment, through the same hook as in training
+    (`RolloutHooks.extra`): m_hat_t from `query` (a retrieval from the buffer(s) a policy reads),
+    each query's time kept in `requests` where one is given."""
+
+    def __init__(self, query: QueryFn, requests: RequestLog | None = None) -> None:
+        self.query, self.requests = query, requests
+
+    def extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
+        started = time.perf_counter()
+        m_hat = self.query(h_prev, obs, t)
+        if self.requests is not None:
+            self.requests.add("query", started, time.perf_counter())
+        return m_hat
 
 
 def open_eval_buffer(client: MemoryClient, agent: Agent, mode: BufferMode,
@@ -89,14 +109,14 @@ class MemoryPolicy(AgentPolicy):
         heads_of(agent)
         self.client, self.buffer, self.online, self.agent_id = client, buffer, online, agent_id
         self.robots = robots
-        self._query: Any = None  # (h_prev, obs, t) -> m_hat from the buffer(s) it reads
-        if client is not None and robots is not None:
-            self._query = self._retrieve_per_robot
-        elif client is not None and buffer is not None:
-            self._query = lambda h, obs, t: retrieve_pooled(client, buffer, agent, h, obs)[0]  # noqa: E731
-        super().__init__(agent, deterministic, seed=seed,
-                         extra_fn=self._timed_retrieve if self._query is not None else None)
         self.requests = RequestLog()
+        query: QueryFn | None = None  # m_hat from the buffer(s) it reads; none: context = 0
+        if client is not None and robots is not None:
+            query = self._retrieve_per_robot
+        elif client is not None and buffer is not None:
+            query = self._retrieve_shared
+        super().__init__(agent, deterministic, seed=seed,
+                         hooks=MemoryFeature(query, self.requests) if query is not None else None)
         self.traces: list[EpisodeTrace] = []
         self.stored = 0
         self.episodes_seen = 0
@@ -109,11 +129,10 @@ class MemoryPolicy(AgentPolicy):
             raise ValueError(f"{len(self.robots)} robots' buffers for {num_envs} worlds")
         self.traces = [EpisodeTrace() for _ in range(num_envs)]
 
-    def _timed_retrieve(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
-        started = time.perf_counter()
-        m_hat = self._query(h_prev, obs, t)
-        self.requests.add("query", started, time.perf_counter())
-        return m_hat
+    def _retrieve_shared(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
+        """m_hat of every world from `buffer`."""
+        assert self.client is not None and self.buffer is not None
+        return retrieve_pooled(self.client, self.buffer, self.agent, h_prev, obs)[0]
 
     def _retrieve_per_robot(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
         """m_hat of each world from its robot's buffer: one query per buffer, for its worlds."""
