@@ -8,6 +8,7 @@ helper (`run.sim_prefetch`), and with `goals_per_map`; alternating, one process 
 
     .venv/bin/python benchmarks/env_limit_bench.py --ref bbfac50 --repeats 3 \
         --json benchmarks/results/env_limit.json
+    .venv/bin/python benchmarks/env_limit_bench.py --from-json benchmarks/results/env_limit.json
 """
 
 from __future__ import annotations
@@ -47,12 +48,19 @@ def env_row(pythonpath: str | None, goals_per_map: int | None, map_pool: int,
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--ref", required=True, help="git revision of the earlier simulator")
+    ap.add_argument("--ref", help="git revision of the earlier simulator (required to measure)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--map-pool", type=int, default=16)
     ap.add_argument("--goals-per-map", type=int, default=16)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--from-json", default=None, metavar="PATH",
+                    help="print the table of a run saved with --json, measuring nothing")
     args = ap.parse_args()
+    if args.from_json:
+        print(table(json.loads(Path(args.from_json).read_text())))
+        return
+    if not args.ref:
+        ap.error("--ref is required to measure")
 
     root = HERE.parent
     with tempfile.TemporaryDirectory() as tmp:
@@ -68,20 +76,25 @@ def main() -> None:
             for r in range(args.repeats):
                 for name, (path, goals, prefetch) in variants.items():
                     runs[name].append(env_row(path, goals, args.map_pool, prefetch))
-                print(f"repeat {r + 1}/{args.repeats} done", flush=True)
+                print(f"repeat {r + 1}/{args.repeats} done", file=sys.stderr, flush=True)
         finally:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
                            capture_output=True)
-    ref = float(np.median(runs[args.ref]))
-    print(f"| simulator | steps/s per repeat | median | / {args.ref} |\n|---|---|---:|---:|")
+    data = {"command": " ".join(["python", *sys.argv]), "ref": args.ref, "map_pool": args.map_pool,
+            "load_after": os.getloadavg()[0], "runs": runs}
+    if args.json:  # first: a run's figures outlive a failure to print them
+        Path(args.json).write_text(json.dumps(data, indent=1))
+    print(table(data))
+
+
+def table(data: dict) -> str:
+    """Steps/s per repeat and their median for each simulator, over the ref's median."""
+    runs, ref = data["runs"], float(np.median(data["runs"][data["ref"]]))
+    lines = [f"| simulator | steps/s per repeat | median | / {data['ref']} |", "|---|---|---:|---:|"]
     for name, values in runs.items():
         med = float(np.median(values))
-        print(f"| {name} | {', '.join(f'{v:,.0f}' for v in values)} | {med:,.0f} | "
-              f"{med / ref:.2f}x |")
-    if args.json:
-        Path(args.json).write_text(json.dumps({
-            "command": " ".join(["python", *sys.argv]), "ref": args.ref, "map_pool": args.map_pool,
-            "load_after": os.getloadavg()[0], "runs": runs}, indent=1))
+        lines.append(f"| {name} | {', '.join(f'{v:,.0f}' for v in values)} | {med:,.0f} | {med / ref:.2f}x |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -185,6 +185,14 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def report(results: dict[str, Any]) -> str:
+    """The run's line (revision, cores, load) and its tables: what OUT.md holds."""
+    params = results["params"]
+    return (f"benchmarks/shard_bench.py at {results['commit']}: {results['cpu_count']} cores, 1-minute load "
+            f"{results['load_1min_at_start']:.1f} at start, {results['load_1min_at_end']:.1f} at end; "
+            f"{params['seconds']:g} s windows, {params['repeats']} repeats\n" + table(results))  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="2 s windows, 2 repeats")
@@ -233,9 +241,7 @@ def main() -> None:
         "cases": {w: {layout: {"median_req_per_s": float(np.median([r["req_per_s"] for r in rows])), "repeats": rows}
                       for layout, rows in by_layout.items()} for w, by_layout in runs.items()},  # fmt: skip
     }
-    text = (f"benchmarks/shard_bench.py at {results['commit']}: {results['cpu_count']} cores, 1-minute load "
-            f"{load_1min:.1f} at start, {results['load_1min_at_end']:.1f} at end; {seconds:g} s windows, "
-            f"{repeats} repeats\n" + table(results))  # fmt: skip
+    text = report(results)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
     args.out.with_suffix(".md").write_text(text)

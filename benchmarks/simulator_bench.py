@@ -313,11 +313,15 @@ def compare_main(args: argparse.Namespace) -> None:
             "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
             "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
             "ref": args.ref, "scenarios": args.scenarios, "runs": runs}, indent=1))
-    report(runs, args.scenarios, args.ref)
+    print(report(runs, args.scenarios, args.ref))
 
 
-def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -> None:
-    """Print the tables of one run: `runs` maps each version (the ref first) to its repeats."""
+def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -> str:
+    """The tables of one run, as printed: `runs` maps each version (the ref first) to its repeats."""
+    lines: list[str] = []
+
+    def emit(line: str = "") -> None:
+        lines.extend(line.split("\n"))
 
     def med(name: str, scen: str, key: str) -> float:
         vals = [run[scen][key] for run in runs[name] if scen in run]
@@ -330,8 +334,8 @@ def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -
     names = list(runs)
     head = " | ".join(f"{n} steps/s" for n in names)
     ratio = " | current / ref" if ref else ""
-    print(f"| scenario | {head}{ratio} | start ms median / p99 ({' ; '.join(names)}) |")
-    print("|---|" + "---:|" * (len(names) + (1 if ref else 0)) + "---|")
+    emit(f"| scenario | {head}{ratio} | start ms median / p99 ({' ; '.join(names)}) |")
+    emit("|---|" + "---:|" * (len(names) + (1 if ref else 0)) + "---|")
     for scen in scenarios:
         sps = [med(n, scen, "steps_per_s") for n in names]
         cells = " | ".join("-" if np.isnan(v) else f"{v:,.0f}" for v in sps)
@@ -342,9 +346,9 @@ def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -
             rat = " | -" if np.isnan(ref_sps) else f" | {sps[-1] / ref_sps:.2f}x"
         st = " ; ".join("-" if np.isnan(med(n, scen, "start_ms_median")) else
                         f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
-        print(f"| {scen} | {cells}{rat} | {st} |")
+        emit(f"| {scen} | {cells}{rat} | {st} |")
     if ref:
-        print("\nPer repeat, current / ref (same repeat; options the ref lacks against its row "
+        emit("\nPer repeat, current / ref (same repeat; options the ref lacks against its row "
               "without them):")
         for scen in scenarios:
             ref_scen = scen if scen in runs[names[0]][0] else _without_options(scen)
@@ -352,25 +356,26 @@ def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -
                      for cur, old in zip(runs["current"], runs[names[0]])
                      if scen in cur and ref_scen in old]
             if pairs:
-                print(f"- {scen}: " + ", ".join(f"{c / r:.2f}x" for c, r in pairs))
+                emit(f"- {scen}: " + ", ".join(f"{c / r:.2f}x" for c, r in pairs))
     for scen in scenarios:
         counts = [(run[scen]["prefetch_hits"], run[scen].get("prefetch_waits", 0),
                    run[scen]["prefetch_misses"])
                   for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
         if counts:
-            print(f"\n{scen}: episode starts prepared by the helper (of which it was finishing) "
+            emit(f"\n{scen}: episode starts prepared by the helper (of which it was finishing) "
                   "/ computed by the env, per repeat: "
                   + ", ".join(f"{h} ({w}) / {m}" for h, w, m in counts))
-    print()
-    print("Time shares (median over repeats, stages of 2% or more):")
-    print()
-    print("| scenario | version | shares |")
-    print("|---|---|---|")
+    emit()
+    emit("Time shares (median over repeats, stages of 2% or more):")
+    emit()
+    emit("| scenario | version | shares |")
+    emit("|---|---|---|")
     for scen in scenarios:
         for n in names:
             sh = shares(n, scen)
             if sh:
-                print(f"| {scen} | {n} | {_fmt_share(sh)} |")
+                emit(f"| {scen} | {n} | {_fmt_share(sh)} |")
+    return "\n".join(lines)
 
 
 def policy_costs(num_envs: int = 16, calls: int = 200, seed: int = 0) -> dict[str, float]:
@@ -437,7 +442,7 @@ def main() -> None:
     elif args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
         scenarios = saved.get("scenarios") or list(saved["runs"]["current"][0])
-        report(saved["runs"], scenarios, saved["ref"])
+        print(report(saved["runs"], scenarios, saved["ref"]))
     else:
         compare_main(args)
 
