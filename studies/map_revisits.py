@@ -25,6 +25,12 @@ set, measured on their buffers as they end).
     .venv/bin/python studies/map_revisits.py --seeds 1 --episodes 200 --sets ood,id
     .venv/bin/python studies/map_revisits.py --seeds 1,2 --reuse results/map_revisits/map_revisits.json.gz
     .venv/bin/python studies/map_revisits.py --seeds 1,2 --neighbours --reuse results/map_revisits/map_revisits.json.gz
+    .venv/bin/python studies/map_revisits.py --seeds 1,2 --neighbours \
+        --from-json results/map_revisits/map_revisits.json.gz
+
+Every result names the command that played it (`played_by`), so a file built in stages with
+`--reuse` says which stage played what; `--from-json` plays nothing and writes the tables and the
+paired differences again from a file's results (each checked against its records).
 
 The map-repeat runs go to runs/map_repeat/{memory,control}/seedS (not shipped: the tracked tree's
 size limit; their training commands are in the JSON). Writes results/map_revisits/map_revisits.md and
@@ -175,6 +181,19 @@ def kept_results(path: Path, jobs: list[Any]) -> dict[str, dict[str, Any]]:
             if j.label in earlier and EvalJob.model_validate(earlier[j.label]["job"]) == j}
 
 
+def check_summaries(results: dict[str, dict[str, Any]]) -> None:
+    """Each kept result's summary is its records' (SR and human collisions, which rounding the
+    records leaves exact): a file to rebuild from holds what the evaluations wrote."""
+    from scorecard.trainer.evaluate import summarize
+
+    for label, res in results.items():
+        again = summarize(res["records"])
+        for key in ("success", "human_collisions"):
+            if abs(again[key]["mean"] - res["summary"][key]["mean"]) > 1e-9:
+                raise SystemExit(f"{label}: its summary's {key} ({res['summary'][key]['mean']}) is not its "
+                                 f"records' ({again[key]['mean']})")
+
+
 def paired(results: dict[str, dict[str, Any]], recipe: str, episode_set: str, seeds: list[int],
            a: str, b: str) -> dict[str, Any]:
     """a - b over every seed's episodes (seed s against seed s)."""
@@ -244,7 +263,12 @@ def main() -> None:
                     "entry's nearest keys lie on its own map (the first seed's memory agents, first set)")
     ap.add_argument("--reuse", default=None, help="an earlier OUT.json.gz: keep its results of jobs "
                     "asked for again, identical in every setting, instead of playing them again")
+    ap.add_argument("--from-json", default=None, metavar="PATH", help="an earlier OUT.json.gz: write OUT.md "
+                    "and OUT.json.gz again from its results of the jobs asked for, playing nothing (every "
+                    "job must be there)")
     args = ap.parse_args()
+    if args.from_json and (args.reuse or args.train):
+        raise SystemExit("--from-json plays nothing: it takes neither --reuse nor --train")
 
     seeds = [int(s) for s in args.seeds.split(",")]
     recipes = args.recipes.split(",")
@@ -257,7 +281,7 @@ def main() -> None:
                         RUNS / f"{kind}_seed{s}.log")
                        for s in seeds for i, kind in enumerate(("memory", "control"))], args.jobs)
     missing = [c for r in recipes for s in seeds for c in checkpoints(r, s) if not Path(c).exists()]
-    if missing:
+    if missing and not args.from_json:
         raise SystemExit(f"missing checkpoints {missing}: run with --train")
 
     t0 = time.time()
@@ -265,16 +289,25 @@ def main() -> None:
             for arm in ARMS]
     # --neighbours: measured on the online buffer of the first seed and set, as that job plays.
     probed = {f"{r} | seed {seeds[0]} | {sets[0]} | online": r for r in recipes} if args.neighbours else {}
-    results = kept_results(Path(args.reuse), jobs) if args.reuse else {}
+    earlier = args.from_json or args.reuse
+    results = kept_results(Path(earlier), jobs) if earlier else {}
     results = {label: res for label, res in results.items()
                if label not in probed or "same_map_neighbours" in res}
     kept = len(results)
     todo = [j for j in jobs if j.label not in results]
-    print(f"{len(jobs)} evaluations, {kept} kept from {args.reuse}", flush=True)
+    if args.from_json and todo:
+        raise SystemExit(f"{args.from_json} lacks {len(todo)} of the jobs asked for (or holds them with other "
+                         f"settings, or without the --neighbours measure): {[j.label for j in todo[:4]]}")
+    if args.from_json:
+        check_summaries(results)
+    command = " ".join(["python", *sys.argv])
+    print(f"{len(jobs)} evaluations, {kept} kept from {earlier}", flush=True)
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
         futures = {pool.submit(run, j, j.label in probed): j.label for j in todo}
         for future in as_completed(futures):
-            results[futures[future]] = future.result()
+            # Each result names the command that played it: a file built in stages (--reuse)
+            # says which stage played what.
+            results[futures[future]] = future.result() | {"played_by": command}
             print(f"[{len(results)}/{len(jobs)} {time.time() - t0:.0f} s] {futures[future]}: SR "
                   f"{100 * results[futures[future]]['summary']['success']['mean']:.1f}", flush=True)
     pairs = {f"{r} | {e}": {f"{a} - {b}": paired(results, r, e, seeds, a, b) for a, b in PAIRS}
@@ -288,13 +321,13 @@ def main() -> None:
     out.with_suffix(".md").write_text(md)
     for res in results.values():  # per-episode figures to 4 decimals: the file stays small
         res["records"] = _rounded(res["records"])
-    payload = {"command": " ".join(["python", *sys.argv]), "episodes": args.episodes, "seeds": seeds,
+    payload = {"command": command, "episodes": args.episodes, "seeds": seeds,
                "sets": sets, "recipes": recipes, "machine": platform.machine(),
-               "wall_s": time.time() - t0, "kept": kept,
+               "wall_s": time.time() - t0, "kept": kept, "kept_from": earlier, "played": len(todo),
                "train_commands": {f"{k} seed {s}": " ".join(train_command(k, s))
                                   for s in seeds for k in ("memory", "control")},
-               "training_last_100k_steps": {f"{k} seed {s}": training_tail(RUNS / k / f"seed{s}")
-                                            for s in seeds for k in ("memory", "control")},
+               "training_last_100k_steps": {f"{k} seed {s}": tail for s in seeds for k in ("memory", "control")
+                                            if (tail := training_tail(RUNS / k / f"seed{s}")) is not None},
                "paired": pairs, "results": results}
     out.with_suffix(".json.gz").write_bytes(
         gzip.compress(json.dumps(payload, separators=(",", ":")).encode(), 9))
