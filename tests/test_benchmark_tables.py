@@ -1,5 +1,5 @@
 """BENCHMARKS.md holds no figure typed by hand: each of its tables is a block that
-benchmarks/tables.py renders from a raw file under benchmarks/results/, and the printed outputs
+benchmarks/benchmark_tables.py renders from a raw file under benchmarks/results/, and the printed outputs
 committed beside the raw files are what their scripts print from them."""
 
 from __future__ import annotations
@@ -15,20 +15,21 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import benchmark_tables as tables  # noqa: E402
 import env_limit_bench  # noqa: E402
 import fleet_scale  # noqa: E402
 import shard_bench  # noqa: E402
 import simulator_bench  # noqa: E402
-import tables  # noqa: E402
 
 PAGE = (ROOT / "BENCHMARKS.md").read_text()
 
 
 def test_every_block_matches_its_raw_files() -> None:
     found = tables.blocks(PAGE)
-    assert {name for name, _ in found} == set(tables.TABLES), "a table of tables.py is not on the page, or twice"
+    names = sorted(name for name, _ in found)
+    assert names == sorted(tables.TABLES), "a table of benchmark_tables.py missing from the page, or there twice"
     stale = [name for name, body in found if body != tables.render(name)]
-    assert not stale, f"out of date (python benchmarks/tables.py writes them): {stale}"
+    assert not stale, f"out of date (python benchmarks/benchmark_tables.py writes them): {stale}"
 
 
 def test_a_changed_figure_is_caught() -> None:

@@ -5,8 +5,8 @@ key of TABLES below, which names the raw files the table reads. No figure on tha
 by hand: this script writes every block again, and `--check` (tests/test_benchmark_tables.py)
 fails where a block differs from what its raw files give.
 
-    .venv/bin/python benchmarks/tables.py            # rewrite the blocks of BENCHMARKS.md
-    .venv/bin/python benchmarks/tables.py --check    # exit 1 naming the blocks that are out of date
+    .venv/bin/python benchmarks/benchmark_tables.py            # rewrite the blocks of BENCHMARKS.md
+    .venv/bin/python benchmarks/benchmark_tables.py --check    # exit 1 naming the blocks that are out of date
 """
 
 from __future__ import annotations
@@ -229,7 +229,7 @@ TABLES: dict[str, tuple[tuple[str, ...], Callable[..., str]]] = {
 def render(name: str) -> str:
     """Block NAME's text, from its raw files, with the line that names them."""
     if name not in TABLES:
-        raise KeyError(f"BENCHMARKS.md has a block {name!r} that benchmarks/tables.py does not know; "
+        raise KeyError(f"BENCHMARKS.md has a block {name!r} that benchmarks/benchmark_tables.py does not know; "
                        f"known: {sorted(TABLES)}")
     files, fn = TABLES[name]
     raw = ", ".join(f"[{RESULTS}/{f}]({RESULTS}/{f})" for f in files)
@@ -254,7 +254,7 @@ def main() -> None:
     if args.check:
         if stale:
             raise SystemExit(f"BENCHMARKS.md blocks out of date with their raw files: {stale} "
-                             "(python benchmarks/tables.py writes them)")
+                             "(python benchmarks/benchmark_tables.py writes them)")
         return
     PAGE.write_text(rewrite(text))
     print(f"rewrote {len(stale)} of {len(blocks(text))} blocks: {stale}")
