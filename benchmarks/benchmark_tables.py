@@ -28,6 +28,7 @@ RESULTS = "benchmarks/results"
 sys.path.insert(0, str(HERE))
 
 import fleet_scale  # noqa: E402  (benchmarks/: their own formatting of their raw files)
+import memory_training_bench  # noqa: E402
 import shard_bench  # noqa: E402
 from simulator_bench import _fmt_share, _without_options  # noqa: E402
 
@@ -205,6 +206,14 @@ def scaling(data: dict[str, Any]) -> str:
 
 
 # name -> (raw files it reads, renderer)
+def memory_training(data: dict[str, Any]) -> str:
+    """memory_training_bench's rows: medians, each repeat's ratio to inline and to the ref row."""
+    first = next(iter(data["runs"].values()))[0]
+    return (f"{data['repeats']} repeats of {len(first['seconds'])} timed iterations of "
+            f"{first['steps_per_rollout']:,} steps, `{data['recipe']}`; medians over the repeats\n\n"
+            + memory_training_bench.table(memory_training_bench.summarize(data["runs"]), data["ref"]))
+
+
 TABLES: dict[str, tuple[tuple[str, ...], Callable[..., str]]] = {
     "memory_fleet_capacity": (("memory_fleet_capacity.json",), capacity),
     "shard_bench": (("shard_bench.json",), lambda d: shard_bench.report(d).strip()),
@@ -223,6 +232,7 @@ TABLES: dict[str, tuple[tuple[str, ...], Callable[..., str]]] = {
     "trainer_ray_scaling": (("trainer_ray.json",), scaling),
     "trainer_latency": (("trainer_latency.json",), lambda d: latency_workers(d, target=0.8)),
     "trainer_latency_scaling": (("trainer_latency.json",), scaling),
+    "memory_training": (("memory_training.json",), memory_training),
 }
 
 
