@@ -138,3 +138,27 @@ def test_scenes_of_a_site_carry_its_doors_and_glass_in_the_robot_frame():
     assert door["x0"] == pytest.approx(0.0) and door["x1"] == pytest.approx(0.0)
     pane = got["glass"][0]
     assert (pane["x0"], pane["y0"], pane["x1"], pane["y1"]) == pytest.approx((1.0, 0.0, 3.0, 0.0))
+
+
+def test_site_memory_trains_pipelined_with_each_worlds_maps_in_their_own_regions(tmp_path):
+    # The pipelined worker counts its worlds' episode starts (SiteRegions) over every world, as
+    # the inline collector does, so the learner stores each entry in its world's region.
+    from scorecard.trainer.config import TrainConfig
+    from scorecard.trainer.train import TRAINED_BUFFER, train
+
+    cfg = TrainConfig.model_validate({
+        "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
+        "ppo": {"num_envs": 2, "num_steps": 16, "total_steps": 2 * 16 * 3, "update_epochs": 1},
+        "env": {"sim": {"max_steps": 20, "map_repeat": 2, "site": {"enabled": True}}},
+        "memory": {"enabled": True, "capacity": 64, "top_p": 0.25, "proj_dim": 8, "feature_dim": 6,
+                   "site_radius": 2.0},
+        "run": {"run_dir": str(tmp_path / "run"), "seed": 2, "collector": "pipeline"},
+    })
+    train(cfg, show_progress=False)
+    with MemoryClient("memory://") as client:
+        client.import_buffer(tmp_path / "run" / TRAINED_BUFFER, name="b")
+        positions = np.array([e.position for e in client.iter_entries("b")])
+    regions = np.round(positions[:, 0] / SiteRegions.SPACING).astype(int)
+    assert sorted(set(regions // 100_000)) == [0, 1]  # both worlds, each in its own region
+    local = positions - np.stack([regions * SiteRegions.SPACING, np.zeros(len(regions))], axis=1)
+    assert (local > 0).all() and (local < 31).all()  # map-frame metres within the region
