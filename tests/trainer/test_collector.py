@@ -85,7 +85,7 @@ def _memory_cfg(tmp_path):
     })
 
 
-def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
+def test_memory_worker_retrieves_what_the_learner_stored_before_its_update(tmp_path):
     cfg = _memory_cfg(tmp_path)
     factory = FakeFactory(8)
     inline = InlineCollector(cfg, factory, PLAN)
@@ -93,28 +93,38 @@ def test_memory_worker_retrieves_from_the_buffer_the_weights_had(tmp_path):
     agent = Agent(cfg.agent, **inline.obs_dims, memory=cfg.memory)
     memory = training_memory(agent, cfg, MemoryClient("memory://"))
     store_random_entries(memory, 20, seed=1)
+    # Inline: a rollout, the learner's stores, the next rollout (the same weights throughout).
     torch.manual_seed(11)
     refs = [_storage(cfg, inline), _storage(cfg, inline)]
     for ref, plan in zip(refs, (PLAN, NEXT)):
         memory.attach(ref)
         ref.hiddens, ref.actions = refs[0].hiddens.clone(), refs[0].actions.clone()
         inline.collect(agent, ref, plan, extension=memory)
+        if plan is PLAN:
+            store_random_entries(memory, 20, seed=2)
     inline.close()
     memory.client.delete_buffer(memory.buffer)
 
     pipe = PipelinedCollector(cfg, factory, PLAN, torch_seed=11)
     learner = training_memory(agent, cfg, MemoryClient("memory://"))
-    store_random_entries(learner, 20, seed=1)  # the buffer of the inline rollouts
+    store_random_entries(learner, 20, seed=1)
     try:
         got = _storage(cfg, pipe)
         learner.attach(got)
         pipe.collect(agent, got, PLAN, NEXT, extension=learner)
         _same_memory(got, refs[0])
-        # The learner stores while the worker collects NEXT with the copy it was sent: those
-        # entries reach the worker's queries with the next request, not this rollout's.
+        # A memory run's next request waits for the learner's stores (start_next, after GAE)
+        # and carries them; what comes after it (more entries, the update) reaches the worker
+        # with the request after.
         store_random_entries(learner, 20, seed=2)
+        pipe.start_next(agent)
+        store_random_entries(learner, 20, seed=3)
+        with torch.no_grad():
+            for p in agent.parameters():
+                p.mul_(0.0)
         pipe.collect(agent, got, NEXT, None, extension=learner)
         _same_memory(got, refs[1])
+        assert pipe.policy_lag == 1
     finally:
         pipe.close()
         learner.client.close()

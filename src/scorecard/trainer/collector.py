@@ -145,6 +145,11 @@ class Collector(Protocol):
                 next_plan: RolloutPlan | None = None, extension: Extension | None = None
                 ) -> list[dict[str, Any]]: ...
 
+    def start_next(self, agent: Agent) -> None:
+        """Called once the learner has stored the rollout's entries (after GAE), before its
+        update: a collector that collects ahead and holds back a memory run's next request
+        sends it now, so that the buffer copy it carries holds those entries."""
+
     def stats(self) -> dict[str, float]: ...
 
     def close(self) -> None: ...
@@ -168,6 +173,9 @@ class InlineCollector:
         finished = self.worlds.collect(agent, storage, plan, extension)
         self.rollout_seconds = time.perf_counter() - t0
         return finished
+
+    def start_next(self, agent: Agent) -> None:
+        """Nothing is collected ahead."""
 
     def stats(self) -> dict[str, float]:
         return {}
@@ -297,6 +305,7 @@ class PipelinedCollector:
         self._memory_run = cfg.memory.enabled
         self._pending: RolloutPlan | None = None
         self._memory: TrainingMemory | None = None  # the learner's, whose buffer the worker copies
+        self._deferred: RolloutPlan | None = None   # a memory run's next plan, for start_next
         self._sent_before = False   # a rollout was already handed back: the next one lags
         self.rollout_seconds = 0.0  # the worker's own time for the rollout last handed back
         self.wait_seconds = 0.0     # how long the trainer waited for it
@@ -334,6 +343,9 @@ class PipelinedCollector:
         and the memory's queries itself (`TrainingMemory`, over a copy of its buffer), and
         refuses any other rollout hook."""
         self._memory = rollout_memory(extension, self._memory_run, "run.pipeline")
+        if self._deferred is not None:  # held back, and start_next was not called: send it
+            self._send(agent, self._deferred)  # now, with the weights of now
+            self._deferred = None
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:
@@ -344,9 +356,18 @@ class PipelinedCollector:
         self.policy_lag = int(self._sent_before)
         self._pending, self._sent_before = None, True
         load_storage_payload(storage, payload)
-        if next_plan is not None:
+        if next_plan is not None and self._memory is None:
             self._send(agent, next_plan)
+        elif next_plan is not None:  # after the learner's stores, with its weights of now
+            self._deferred = next_plan
         return finished
+
+    def start_next(self, agent: Agent) -> None:
+        """Send a memory run's next request, held back by `collect` until the learner stored
+        the rollout's entries (Collector.start_next)."""
+        if self._deferred is not None:
+            self._send(agent, self._deferred)
+            self._deferred = None
 
     def stats(self) -> dict[str, float]:
         return {"perf/wait_s": self.wait_seconds}

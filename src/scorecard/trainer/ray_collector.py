@@ -153,6 +153,7 @@ class RayCollector:
         self.nodes = [i["node"] for i in info]
         self._pending: RolloutPlan | None = None
         self._memory: TrainingMemory | None = None  # the learner's, whose buffer the actors copy
+        self._deferred: RolloutPlan | None = None   # a memory run's next plan, for start_next
         self._memory_run = cfg.memory.enabled
         self._refs: list[Any] = []
         self._sent_at = 0         # updates the weights of the rollout in flight had seen
@@ -163,14 +164,15 @@ class RayCollector:
         self.policy_lag = 0
         self.restarts = 0
 
-    def _send(self, agent: Agent, plan: RolloutPlan) -> None:
+    def _send(self, agent: Agent, plan: RolloutPlan, seen: int | None = None) -> None:
+        """`seen`: the updates the weights have seen (default: every collect so far)."""
         ray = import_ray()
         t0 = time.perf_counter()
         weights = ray.put(agent.state_dict())  # once per update, shared by every actor
         snapshot = None if self._memory is None else ray.put(snapshot_of(self._memory))
         self.broadcast_seconds = time.perf_counter() - t0
         self._refs = [a.collect.remote(weights, plan, snapshot) for a in self.actors]
-        self._pending, self._sent_at = plan, self._calls
+        self._pending, self._sent_at = plan, self._calls if seen is None else seen
 
     def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
                 next_plan: RolloutPlan | None = None, extension: Extension | None = None
@@ -180,6 +182,9 @@ class RayCollector:
         rollout hook is refused."""
         self._memory = rollout_memory(extension, self._memory_run, "run.collector ray")
         ray = import_ray()
+        if self._deferred is not None:  # held back, and start_next was not called: send it
+            self._send(agent, self._deferred)  # now, with the weights of now
+            self._deferred = None
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:
@@ -200,10 +205,20 @@ class RayCollector:
                 self.pids[i] = r[3]
         self.policy_lag = self._calls - self._sent_at
         load_storage_payload(storage, merge_payloads(payloads))
-        if next_plan is not None:  # with the weights of before the update that follows
-            self._send(agent, next_plan)
+        if next_plan is not None and self._memory is None:
+            self._send(agent, next_plan)  # with the weights of before the update that follows
+        elif next_plan is not None:  # after the learner's stores: start_next
+            self._deferred = next_plan
         self._calls += 1
         return finished
+
+    def start_next(self, agent: Agent) -> None:
+        """Send a memory run's next request, held back by `collect` until the learner stored
+        the rollout's entries (Collector.start_next); its weights have not seen the update
+        that follows."""
+        if self._deferred is not None:
+            self._send(agent, self._deferred, seen=self._calls - 1)
+            self._deferred = None
 
     def stats(self) -> dict[str, float]:
         return {"perf/broadcast_s": self.broadcast_seconds, "perf/wait_s": self.wait_seconds,

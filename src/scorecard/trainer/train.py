@@ -273,6 +273,7 @@ def _iteration(loop: _Loop, global_step: int) -> int:
         storage.rewards, storage.values, storage.terminated, storage.truncated,
         storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
     extension.after_gae(storage)  # the memory: select the top p% by |A| and store them
+    collector.start_next(agent)  # a memory run's worker: off on the next rollout, with them
     stats = ppo_update(agent, optimizer, storage, p, extension=extension, action_mask=mask)
     extension_scalars = extension.scalars(storage)
     extension.after_update(storage)

@@ -1,14 +1,13 @@
-"""The training buffer in a rollout worker: a copy of the learner's, taken with the weights.
+"""The training buffer in a rollout worker: a copy of the learner's, sent with the weights.
 
-A pipelined worker (src/scorecard/trainer/collector.py) collects the next rollout while the
-learner updates and fills its buffer. Its queries do not go to the learner's buffer: with each
-(weights, plan) request the learner sends a snapshot of that buffer (the service's export
-format, ~1.3 MB for 512 entries, a few ms each way), and the worker answers its rollout's
-queries from an embedded copy of it. So the rollout the worker collects is the one the inline
-collector would have collected with those weights and that buffer: both lag one update, the
-buffer exactly as the weights (it holds the entries of the rollouts those weights had seen,
-keyed as the learner had keyed them). Nothing races: the learner's stores during the update
-reach the worker with the next request, never half-way through a rollout.
+A pipelined worker (src/scorecard/trainer/collector.py) or a Ray actor collects the next rollout
+while the learner updates. Its queries do not go to the learner's buffer: once the learner has
+stored the last rollout's entries (after GAE, before its update), it sends the next request with
+a snapshot of that buffer (the service's export format, ~1.3 MB for 512 entries, a few ms each
+way), and the worker answers its rollout's queries from an embedded copy of it. So the rollout
+retrieves from the buffer the inline collector's next rollout would retrieve from; only its
+weights lag, one update. Nothing races: what the learner stores later reaches the worker with
+the next request, never half-way through a rollout.
 """
 
 from __future__ import annotations
