@@ -53,10 +53,11 @@ from pathlib import Path
 from typing import Any
 
 from _training import train_missing
+from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "map_revisits" / "map_revisits"
-INIT = "models/navigator/model.pt"
+INIT = str(RunDir("models/navigator").model)
 RUNS = Path("runs/map_repeat")
 REPEAT = 5
 RECIPES = ("pool maps", "map repeats")
@@ -70,10 +71,10 @@ PAIRED_KEYS = ("success", "human_collisions", "spl")
 def checkpoints(recipe: str, seed: int) -> tuple[str, str]:
     """(memory agent, control) of a recipe and seed."""
     if recipe == "pool maps":
-        return (f"checkpoints/memory_signal/seed{seed}/model.pt",
-                f"checkpoints/continue_teacher/seed{seed}/model.pt")
-    return (str(RUNS / "memory" / f"seed{seed}" / "model.pt"),
-            str(RUNS / "control" / f"seed{seed}" / "model.pt"))
+        return (str(RunDir(f"checkpoints/memory_signal/seed{seed}").model),
+                str(RunDir(f"checkpoints/continue_teacher/seed{seed}").model))
+    return (str(RunDir(RUNS / "memory" / f"seed{seed}").model),
+            str(RunDir(RUNS / "control" / f"seed{seed}").model))
 
 
 def train_command(kind: str, seed: int) -> list[str]:
@@ -145,7 +146,7 @@ def training_tail(run_dir: Path, last_steps: int = 100_000) -> dict[str, float] 
     """Means of a run's logged scalars over its last `last_steps` environment steps (the
     rollouts' success, how much m_hat moved the policy) and its wall time in minutes; None
     where the run is not here."""
-    path = run_dir / "scalars.csv"
+    path = RunDir(run_dir).scalars
     if not path.exists():
         return None
     with path.open() as f:

@@ -36,6 +36,7 @@ import torch
 
 from scorecard.studies.probe import evaluate_probe, probe_config, train_probe
 from scorecard.trainer.checkpoint import git_revision, load_agent
+from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "memory_probe" / "memory_probe.json"
@@ -75,7 +76,7 @@ def run_one(name: str, overrides: list[str], seed: int, instances: int, http: st
     torch.set_num_threads(cfg.run.torch_threads)
     train_probe(cfg)
     train_s = time.time() - t0
-    agent, cfg, _ = load_agent(run_dir / "model.pt")
+    agent, cfg, _ = load_agent(RunDir(run_dir).model)
     modes = ("memory", "context0", "shuffled")
     t1 = time.time()
     scores = {"embedded": evaluate_probe(agent, cfg, instances=instances, modes=modes)}
@@ -159,7 +160,8 @@ def main() -> None:
                   f"{emb['shuffled']['mean']:.3f} (train {row['train_s']:.0f} s)", flush=True)
             if args.ship is not None and not rows:
                 shutil.rmtree(args.ship, ignore_errors=True)
-                shutil.copytree(row["run_dir"], args.ship, ignore=shutil.ignore_patterns("last*"))
+                shutil.copytree(row["run_dir"], args.ship,
+                                ignore=shutil.ignore_patterns(RunDir.LAST, RunDir.RESUME_BUFFER))
             row.pop("run_dir")
             rows.append(row)
     command = "python studies/memory_probe.py " + " ".join(sys.argv[1:])

@@ -30,12 +30,13 @@ from pathlib import Path
 from typing import Any
 
 from _training import train_missing  # studies/, shared with the other studies that train
+from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "memory_signal_ablations" / "memory_signal_ablations"
 RUNS = Path("runs/memory_signal_ablations")
-FULL = "checkpoints/memory_signal/seed1/model.pt"
-INIT = "models/navigator/model.pt"
+FULL = str(RunDir("checkpoints/memory_signal/seed1").model)
+INIT = str(RunDir("models/navigator").model)
 
 # Each row: the departure turned off, as `scorecard train --set` overrides (the paper's value).
 VARIANTS: dict[str, list[str]] = {
@@ -44,7 +45,7 @@ VARIANTS: dict[str, list[str]] = {
     "orth_coef: 0.01 (paper)": ["memory.orth_coef=0.01"],
     "column_gain: 0 (paper)": ["memory.column_gain=0"],
 }
-SHIPPED = {"input_norm: false (paper)": "checkpoints/memory_signal_no_norm/seed1/model.pt"}
+SHIPPED = {"input_norm: false (paper)": str(RunDir("checkpoints/memory_signal_no_norm/seed1").model)}
 PAIRED_KEYS = ("success", "human_collisions", "spl")
 
 
@@ -61,7 +62,7 @@ def train_command(name: str) -> list[str]:
 
 
 def checkpoint_of(name: str) -> str:
-    return SHIPPED.get(name) or str(RUNS / slug(name) / "seed1" / "model.pt")
+    return SHIPPED.get(name) or str(RunDir(RUNS / slug(name) / "seed1").model)
 
 
 def evaluate_row(checkpoint: str, episodes: int, influence_episodes: int) -> dict[str, Any]:

@@ -42,6 +42,8 @@ from typing import Any
 
 import typer
 
+from scorecard.trainer.rundir import RunDir
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "site_memory"
 MEMORY_RUN = "checkpoints/site_memory/seed{seed}/model.pt"
@@ -333,7 +335,7 @@ def ship(seed: int = typer.Option(..., help="The memory seed to release."),
     payload = json.loads(gzip.decompress(deploy_json.read_bytes()))
     run_dir = (ROOT / memory_run.format(seed=seed)).parent
     to.mkdir(parents=True, exist_ok=True)
-    for name in ("model.pt", "config.yaml", "meta.json", "buffer.scorecard", "scalars.csv"):
+    for name in (*RunDir.SHIPPED, RunDir.BUFFER, RunDir.SCALARS):
         shutil.copy(run_dir / name, to / name)
     summary = release_figures(payload, seed)
     (to / "results").mkdir(exist_ok=True)

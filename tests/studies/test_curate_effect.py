@@ -53,8 +53,8 @@ def test_relabelling_changes_the_probe_agents_choices_and_restoring_restores_the
 def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_path):
     from scorecard.studies.curate_effect import curate_effect, curate_markdown
     from scorecard.trainer.checkpoint import load_agent
-    from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
     from scorecard.trainer.memory.runtime import ensure_buffer
+    from scorecard.trainer.rundir import RunDir
 
     ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 20})
     agent, _, _ = load_agent(ckpt)
@@ -63,7 +63,7 @@ def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_
         states = torch.randn(24, agent.memory.query_dim)
         client.store("t", agent.memory.project(states).detach().numpy(), np.arange(24) % 29,
                      np.linspace(-1, 1, 24), states=states.numpy())
-        client.export_buffer("t", ckpt.parent / TRAINED_BUFFER_FILE)
+        client.export_buffer("t", RunDir.of(ckpt).buffer)
     res = curate_effect(str(ckpt), "id", episodes=2, envs=2, memory=shared_server.url, near=50.0)
     d = res["decisions"]
     assert d["recorded"] == sum(r["steps"] for r in res["records"]["before"])  # every decision

@@ -22,8 +22,8 @@ SHORT = {"max_steps": 30}  # episodes of the real simulator cut short: the agent
 def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
     from scorecard.studies.reproduce import reproduce
     from scorecard.trainer.checkpoint import load_agent, save_checkpoint
-    from scorecard.trainer.memory.evaluate import TRAINED_BUFFER_FILE
     from scorecard.trainer.memory.runtime import ensure_buffer
+    from scorecard.trainer.rundir import RunDir
 
     root = tmp_path / "checkpoints"
     mem_ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
@@ -35,7 +35,7 @@ def test_reproduce_quick_writes_tables_plots_and_latency(tmp_path):
         states = torch.randn(20, agent.memory.query_dim)
         client.store("t", agent.memory.project(states).detach().numpy(), np.arange(20) % 29,
                      np.linspace(-1, 1, 20), states=states.numpy())
-        client.export_buffer("t", root / "memory_signal" / "seed1" / TRAINED_BUFFER_FILE)
+        client.export_buffer("t", RunDir(root / "memory_signal" / "seed1").buffer)
     base_cfg = cfg.model_copy(deep=True)
     base_cfg.memory.enabled = False
     base_cfg.agent.extra_features = 0

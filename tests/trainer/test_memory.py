@@ -262,7 +262,8 @@ def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
 def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path, collector):
     from scorecard.trainer.checkpoint import load_agent
     from scorecard.trainer.fake_env import FakeFactory
-    from scorecard.trainer.train import RESUME_BUFFER, TRAINED_BUFFER, train
+    from scorecard.trainer.rundir import RunDir
+    from scorecard.trainer.train import train
 
     cfg = TrainConfig.model_validate({
         "agent": TINY_AGENT,
@@ -272,16 +273,16 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path, c
         "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
     })
     res = train(cfg, FakeFactory(8), show_progress=False)
+    run = RunDir(res.run_dir)  # the memory runtime writes both buffers where RunDir names them
     # The first rollout queried an empty buffer; the last one (the third) found entries, also
     # in the pipelined worker, whose copy of the buffer is one update behind the learner's.
-    retrieved = read_scalars(res.run_dir / "scalars.csv")["memory/retrieved_q_mean"][1]
+    retrieved = read_scalars(run.scalars)["memory/retrieved_q_mean"][1]
     assert retrieved[0] == 0.0 and retrieved[-1] != 0.0, retrieved
-    run = res.run_dir
-    assert (run / TRAINED_BUFFER).exists() and (run / RESUME_BUFFER).exists()
-    agent, loaded_cfg, _ = load_agent(run / "model.pt")
+    assert run.buffer.exists() and run.resume_buffer.exists()
+    agent, loaded_cfg, _ = load_agent(run.model)
     assert agent.memory is not None and loaded_cfg.agent.extra_features == 6
     with MemoryClient("memory://") as client:
-        stats = client.import_buffer(run / TRAINED_BUFFER, name="shipped")
+        stats = client.import_buffer(run.buffer, name="shipped")
         assert stats.size == 3 * math.ceil(0.1 * 64)
         entry = next(client.iter_entries("shipped"))
         key = agent.memory.project(torch.tensor(entry.state)[None]).detach().numpy()[0]

@@ -9,6 +9,7 @@ from helpers import SMALL_AGENT, fake_obs
 from scorecard.trainer.checkpoint import load_agent, load_checkpoint
 from scorecard.trainer.config import TrainConfig
 from scorecard.trainer.fake_env import make_fake_vector_env
+from scorecard.trainer.rundir import RunDir
 from scorecard.trainer.scalars import read_scalars
 from scorecard.trainer.train import load_pretrained, train
 
@@ -36,9 +37,13 @@ def test_ppo_smoke_improves_trivial_task(tmp_path):
     first, last = np.mean(per_step[:30]), np.mean(per_step[-30:])
     assert first < 0.08
     assert last > 2 * first and last > 0.1, (first, last)
-    run = tmp_path / "run"
-    for name in ("config.yaml", "meta.json", "scalars.csv", "last.pt", "model.pt"):
-        assert (run / name).exists(), name
+    # A plain run's folder holds exactly the files RunDir names, under the names that the
+    # shipped runs use.
+    run = RunDir(tmp_path / "run")
+    assert sorted(p.name for p in run.path.iterdir()) == sorted(
+        p.name for p in (run.config, run.meta, run.scalars, run.last, run.model))
+    assert sorted(p.name for p in run.path.iterdir()) == [
+        "config.yaml", "last.pt", "meta.json", "model.pt", "scalars.csv"]
 
 
 def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):

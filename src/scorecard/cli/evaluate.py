@@ -16,6 +16,7 @@ import typer
 from scorecard.cli.models import DEFAULT_CHECKPOINT
 from scorecard.cli.options import EpisodeSet, Labels, RayAddress, SetSampling, Setting
 from scorecard.cli.progress import ProgressFlag, episode_bar
+from scorecard.trainer.rundir import RunDir
 
 app = typer.Typer(help="Evaluation of checkpoints and comparison of results.",
                   no_args_is_help=True, pretty_exceptions_show_locals=False)
@@ -132,7 +133,7 @@ def _label(payload: dict[str, Any], path: Path) -> str:
     if isinstance(payload.get("policy"), str):
         return payload["policy"]
     for run in path.resolve().parents[1:3]:  # copied runs keep a stale checkpoint path
-        if (run / "model.pt").exists():
+        if RunDir(run).model.exists():
             return run.name
     if isinstance(payload.get("checkpoint"), str):
         return Path(payload["checkpoint"]).parent.name or path.stem

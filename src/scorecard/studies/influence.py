@@ -25,6 +25,7 @@ from scorecard.trainer.memory.evaluate import trained_buffer_of
 from scorecard.trainer.memory.runtime import retrieve_pooled
 from scorecard.trainer.memory.usage import alpha_stats, decision_usage
 from scorecard.trainer.rollout import obs_to_torch
+from scorecard.trainer.rundir import RunDir
 from scorecard.trainer.scalars import read_scalars
 
 
@@ -85,7 +86,7 @@ class InfluencePolicy(MemoryPolicy):
 
 def last_grad_norms(run_dir: str | Path) -> dict[str, float]:
     """The last `memory/grad_norm/*` values a training run logged (empty if it logged none)."""
-    path = Path(run_dir) / "scalars.csv"
+    path = RunDir(run_dir).scalars
     if not path.exists():
         return {}
     return {tag.removeprefix("memory/grad_norm/"): values[-1]

@@ -27,6 +27,7 @@ from typing import Any
 from scorecard.trainer.evaluate import count_outcomes, markdown_table, summarize
 from scorecard.trainer.memory.evaluate import EvalJob, Setting, run_job
 from scorecard.trainer.memory.online import OnlineConfig
+from scorecard.trainer.rundir import RunDir
 
 CHECKPOINTS = Path("checkpoints")
 
@@ -173,7 +174,7 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
             continue
         for col in table.columns:
             for seed in table.seeds or seeds or m["seeds"]:
-                ckpt = checkpoints / col.run.format(seed=seed) / "model.pt"
+                ckpt = RunDir(checkpoints / col.run.format(seed=seed)).model
                 job = EvalJob(checkpoint=str(ckpt), setting=col.setting,
                               episode_set=table.episode_set, episodes=n, memory=memory, set_seed=set_seed,
                               online=OnlineConfig(labels=col.labels),  # type: ignore[arg-type]
@@ -390,7 +391,7 @@ def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries
     return out
 
 
-PROBE_CHECKPOINT = Path("models/memory-probe/model.pt")  # the release probe agent
+PROBE_CHECKPOINT = RunDir("models/memory-probe").model  # the release probe agent
 
 
 def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:

@@ -14,6 +14,7 @@ import torch
 
 from .agent import Agent
 from .config import TrainConfig, dump_config
+from .rundir import RunDir
 
 
 def git_revision(cwd: str | Path | None = None) -> str:
@@ -31,9 +32,9 @@ def git_revision(cwd: str | Path | None = None) -> str:
 
 def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None
                        ) -> None:
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(cfg, run_dir / "config.yaml")
+    run = RunDir(run_dir)
+    run.path.mkdir(parents=True, exist_ok=True)
+    dump_config(cfg, run.config)
     argv = list(sys.argv)
     if argv:  # never record this machine's paths: name the entry point, not where it lives
         if argv[0].endswith(("cli/main.py", "scorecard")):
@@ -44,7 +45,7 @@ def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, A
             "command": " ".join(argv), "python": sys.version.split()[0],
             "torch": torch.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     meta.update(extra or {})
-    (run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
+    run.meta.write_text(json.dumps(meta, indent=2))
 
 
 def save_checkpoint(path: str | Path, agent: Agent, cfg: TrainConfig, global_step: int,

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .rundir import RunDir
 from .scalars import read_scalars
 
 DEFAULT_TAGS = ("train/return", "train/success", "train/spl", "train/human_collisions",
@@ -47,7 +48,7 @@ def save_figure(fig: Any, out: str | Path, dpi: int = 100) -> Path:
 def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...] = DEFAULT_TAGS,
               window: int = 5) -> Path:
     plt = headless_pyplot()
-    data = {str(d): read_scalars(Path(d) / "scalars.csv") for d in run_dirs}
+    data = {str(d): read_scalars(RunDir(d).scalars) for d in run_dirs}
     present = [t for t in tags if any(t in s for s in data.values())]
     cols = 2 if len(present) > 1 else 1
     rows = max(1, (len(present) + cols - 1) // cols)

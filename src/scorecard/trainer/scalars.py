@@ -7,9 +7,11 @@ import csv
 import time
 from pathlib import Path
 
+from .rundir import RunDir
+
 
 class ScalarLogger:
-    def __init__(self, run_dir: str | Path, filename: str = "scalars.csv", append: bool = False):
+    def __init__(self, run_dir: str | Path, filename: str = RunDir.SCALARS, append: bool = False):
         """`append`: a resumed run continues the file; a fresh run in a used folder starts it
         anew rather than mixing its curve into the last run's."""
         self.path = Path(run_dir) / filename

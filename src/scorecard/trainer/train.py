@@ -4,9 +4,10 @@ What the memory and the teacher add to it comes through one extension point
 (src/scorecard/trainer/extension.py): `open_extensions` builds what the config turns on, and the
 loop calls its hooks at every stage; a run with neither has the empty `Extensions()`.
 
-Everything a run writes goes to `run.run_dir`: config.yaml + meta.json (resolved config, git
-revision, seed, command), scalars.csv, last.pt (resume), model.pt (weights only, final), and
-whatever the extensions ship beside them (a memory run's buffers).
+Everything a run writes goes to `run.run_dir`, a run folder (src/scorecard/trainer/rundir.py):
+config.yaml + meta.json (resolved config, git revision, seed, command), scalars.csv, last.pt
+(resume), model.pt (weights only, final), and whatever the extensions ship beside them (a memory
+run's buffers).
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_factor
 from .extension import Extension, Extensions
 from .gae import compute_gae
 from .memory.runtime import (
-    RESUME_BUFFER as RESUME_BUFFER,  # beside last.pt, for --resume
-    TRAINED_BUFFER as TRAINED_BUFFER,  # beside model.pt, ships
     TrainingMemory,
     training_memory,
     training_memory_buffer,
@@ -41,6 +40,7 @@ from .memory.runtime import (
 from .ppo import ppo_update
 from .progress import TrainProgress
 from .rollout import RolloutStorage
+from .rundir import RunDir
 from .scalars import ScalarLogger
 from .teacher import Distillation
 
@@ -108,7 +108,7 @@ def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: 
     its last exported buffer back."""
     client = MemoryClient(cfg.memory.address)
     name = training_memory_buffer(cfg)
-    saved = run_dir / RESUME_BUFFER
+    saved = RunDir(run_dir).resume_buffer
     if resume and saved.exists():
         client.import_buffer(saved, name=name, replace=True)
     elif name in {b.name for b in client.list_buffers()}:
@@ -150,7 +150,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     (`open_extensions`), called after them (src/scorecard/trainer/extension.py)."""
     torch.set_num_threads(cfg.run.torch_threads)
     seed_everything(cfg.run.seed)
-    run_dir = Path(cfg.run.run_dir)
+    run = RunDir(cfg.run.run_dir)
+    run_dir = run.path
     if env_factory is None:
         set_sim_threads(cfg.run.sim_threads)
         env_factory = training_factory(cfg)
@@ -161,8 +162,8 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
 
     # --- resume or start ---------------------------------------------------------------------
     global_step, ckpt = 0, None
-    if resume and (run_dir / "last.pt").exists():
-        ckpt = load_checkpoint(run_dir / "last.pt")
+    if resume and run.last.exists():
+        ckpt = load_checkpoint(run.last)
         global_step = int(ckpt["global_step"])
     write_run_metadata(run_dir, cfg, {"resumed_from_step": global_step} if ckpt else None)
 
@@ -201,14 +202,14 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
             while global_step < p.total_steps:
                 global_step = _iteration(loop, global_step)
                 if global_step >= next_ckpt or global_step >= p.total_steps:
-                    save_checkpoint(run_dir / "last.pt", agent, cfg, global_step, optimizer,
+                    save_checkpoint(run.last, agent, cfg, global_step, optimizer,
                                     ckpt_extra)
                     extension.save(run_dir)
                     next_ckpt += cfg.run.checkpoint_every
     finally:
         collector.close()
 
-    save_checkpoint(run_dir / "model.pt", agent, cfg, global_step, extra=ckpt_extra)
+    save_checkpoint(run.model, agent, cfg, global_step, extra=ckpt_extra)
     extension.finish(run_dir)  # a memory run: buffer.scorecard, keyed with the final f_c
     logger.close()
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)

@@ -35,11 +35,11 @@ from ..evaluate import (
     summarize,
     write_results,
 )
+from ..rundir import RunDir
 from .deploy import MemoryPolicy, open_eval_buffer
 from .online import Labeling, OnlineConfig
 
 Setting = Literal["baseline", "context0", "trained", "online", "both"]
-TRAINED_BUFFER_FILE = "buffer.scorecard"
 
 
 class EvalJob(BaseModel):
@@ -70,7 +70,7 @@ class EvalJob(BaseModel):
 
 
 def trained_buffer_of(checkpoint: str | Path) -> Path:
-    return Path(checkpoint).parent / TRAINED_BUFFER_FILE
+    return RunDir.of(checkpoint).buffer
 
 
 def run_job(job: EvalJob, client: MemoryClient | None = None,
