@@ -328,18 +328,16 @@ def curators_report(payload: dict[str, Any]) -> str:
 def ship(seed: int = typer.Option(..., help="The memory seed to release."),
          deploy_json: Path = typer.Option(OUT / "deploy-site-ood.json.gz", exists=True, dir_okay=False),
          memory_run: str = MEMORY_RUN, to: Path = ROOT / "models" / "site-memory") -> None:
-    """Copy a site-memory seed to a release folder with results/site.json, its own deployment
-    figures (rounds 3 on) read from a saved `deploy` run: what its model card states."""
-    import shutil
-
+    """Write a site-memory seed's release figures to the release folder's results/site.json: its
+    own deployment figures (rounds 3 on) read from a saved `deploy` run, what its model card
+    states. The weights stay in the seed's run folder, which the card names as `weights`."""
     payload = json.loads(gzip.decompress(deploy_json.read_bytes()))
-    run_dir = (ROOT / memory_run.format(seed=seed)).parent
-    to.mkdir(parents=True, exist_ok=True)
-    for name in (*RunDir.SHIPPED, RunDir.BUFFER, RunDir.SCALARS):
-        shutil.copy(run_dir / name, to / name)
+    run = RunDir.of(ROOT / memory_run.format(seed=seed))
+    if not run.model.is_file():
+        raise typer.BadParameter(f"no {run.model}", param_hint="--seed / --memory-run")
     summary = release_figures(payload, seed)
-    (to / "results").mkdir(exist_ok=True)
-    (to / "results" / "site.json").write_text(json.dumps(summary, indent=1))
+    RunDir(to).results.mkdir(parents=True, exist_ok=True)
+    (RunDir(to).results / "site.json").write_text(json.dumps(summary, indent=1))
     typer.echo(json.dumps(summary, indent=1))
 
 

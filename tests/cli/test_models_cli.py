@@ -19,8 +19,11 @@ from scorecard.cli.models import (
     card_metrics,
     find_model,
     model_path,
+    record_metrics,
+    records_table,
     release_models,
 )
+from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
@@ -113,16 +116,38 @@ def test_a_card_without_front_matter_is_refused(tmp_path):
 @pytest.mark.parametrize("name", RELEASES)
 def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
     model = find_model(name, MODELS)
-    for part in ("model.pt", "config.yaml", "meta.json", "README.md"):
-        assert (model.folder / part).is_file(), part
-    config = yaml.safe_load((model.folder / "config.yaml").read_text())
-    assert (model.folder / "buffer.scorecard").is_file() == bool(config["memory"]["enabled"])
+    assert RunDir(model.folder).card.is_file()
+    # The run's files: in the release folder, or in the run folder its card names as weights
+    # (never both: one copy in the tree).
+    run = model.run
+    for part in (run.model, run.config, run.meta):
+        assert part.is_file(), part
+    if run.path != model.folder:
+        assert "weights" in model.card and run.path.is_relative_to(ROOT / "checkpoints")
+        assert not any((model.folder / name).exists() for name in (*RunDir.SHIPPED, RunDir.BUFFER))
+    config = yaml.safe_load(run.config.read_text())
+    assert run.buffer.is_file() == bool(config["memory"]["enabled"])
     for key in ("task", "config", "steps", "wall_time_min", "base_model", "headline"):
         assert model.card.get(key) not in (None, ""), key
     assert (ROOT / model.card["config"]).is_file()
     for heading in ("## What it is for", "## How it was trained", "## How it was evaluated",
                     "## Results", "## Limits"):
         assert heading in model.text, heading
+    if "records" in model.card:
+        # A memory agent scored in the memory tables: its metrics are its cells of them, read
+        # from the per-episode records the card names; the memory and context = 0 arms are
+        # this model's weights, the control another run's.
+        block = record_metrics(model.card["records"], ROOT)
+        assert model.card["metrics"] == block
+        for arm, seeds in model.card["records"].items():
+            for sets in seeds.values():
+                for file in sets.values():
+                    played = ROOT / json.loads((ROOT / file).read_text())["job"]["checkpoint"]
+                    assert (played == model.checkpoint) == (arm != "control"), (arm, file)
+        assert {"set_seed_0", "set_seed_1"} <= set(block["memory"])  # no headline rests on one list
+        assert model.card["headline"] == f"SR {block['memory']['set_seed_0']['id']['SR']} on id"
+        assert records_table(block) in model.text
+        return
     if config["memory"]["enabled"]:
         # Memory agents are scored on their own task: each block of the card's metrics is read
         # from results/<block>.json, and the front matter, headline and results table say what
@@ -151,7 +176,10 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
 def test_defaults_name_the_release_models():
     import typer
 
-    assert DEFAULT_CHECKPOINT == model_path(DEFAULT_MODEL)
+    # Each default is a release model's weights.
+    assert ROOT / DEFAULT_CHECKPOINT == model_path(DEFAULT_MODEL, MODELS)
+    assert ROOT / DEFAULT_MEMORY_AGENT == model_path("navigator-memory", MODELS)
+    assert ROOT / SITE_MEMORY_AGENT == model_path("site-memory", MODELS)
     for path in (DEFAULT_CHECKPOINT, DEFAULT_MEMORY_AGENT, SITE_MEMORY_AGENT):
         assert (ROOT / path).is_file(), path
     # Every checkpoint a command takes by default is one of the three, and the right one.

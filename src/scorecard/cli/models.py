@@ -1,8 +1,10 @@
 """`scorecard models`: the release models under models/, one folder each, with a model card.
 
-A release folder holds model.pt, config.yaml, meta.json, buffer.scorecard (memory agents),
-results/ and README.md, the model card: a YAML front matter (name, task, observation, config,
-steps, wall time, base model, headline, metrics) and then prose.
+A release folder holds README.md, the model card: a YAML front matter (name, task,
+observation, config, steps, wall time, base model, headline, metrics) and then prose; results/;
+and the run's files (src/scorecard/trainer/rundir.py: model.pt, config.yaml, meta.json,
+buffer.scorecard for memory agents). A card whose run ships under checkpoints/ names that folder
+as `weights` instead of holding a second copy of it (checkpoints/manifest.yaml lists both).
 """
 
 from __future__ import annotations
@@ -14,19 +16,23 @@ from typing import Annotated, Any
 
 import typer
 
+from scorecard.trainer.rundir import RunDir
+
 MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints/
 
 # The checkpoints that commands take when none is given: every default of the command tree is
 # one of these three (`scorecard models` prints them, README.md "Which model to use" lists them).
 # The best paper-faithful release model: `scorecard eval` and `scorecard table1`.
 DEFAULT_MODEL = "navigator"
-DEFAULT_CHECKPOINT = MODELS_DIR / DEFAULT_MODEL / "model.pt"
+DEFAULT_CHECKPOINT = RunDir(MODELS_DIR / DEFAULT_MODEL).model
 # The memory agent, for the commands that need one (`scorecard demo`, `scorecard fleet run` and
-# `compare`, `scorecard curate-effect`): the headline tables' memory agent
-# (configs/memory_signal.yaml on models/navigator), seed 1.
-DEFAULT_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
-# The site-memory agent (site-pose observation), for `scorecard demo --site`.
-SITE_MEMORY_AGENT = MODELS_DIR / "site-memory" / "model.pt"
+# `compare`, `scorecard curate-effect`): the release model navigator-memory, the headline tables'
+# memory agent (configs/memory_signal.yaml on models/navigator), seed 1, whose weights are that
+# run's folder.
+DEFAULT_MEMORY_AGENT = RunDir("checkpoints/memory_signal/seed1").model
+# The site-memory agent (site-pose observation), for `scorecard demo --site`: the release model
+# site-memory, whose weights are seed 1 of the site-memory runs.
+SITE_MEMORY_AGENT = RunDir("checkpoints/site_memory/seed1").model
 DEFAULTS = ((DEFAULT_CHECKPOINT, "eval, table1"),
             (DEFAULT_MEMORY_AGENT, "demo, fleet run, fleet compare, curate-effect"),
             (SITE_MEMORY_AGENT, "demo --site"))
@@ -47,22 +53,23 @@ class ReleaseModel:
     folder: Path
     card: dict[str, Any]  # the front matter
     text: str  # the whole README.md
+    run: RunDir  # where its weights are: the folder itself, or the run the card names as `weights`
 
     @property
     def checkpoint(self) -> Path:
-        return self.folder / "model.pt"
+        return self.run.model
 
 
 def model_path(name: str = DEFAULT_MODEL, root: Path = MODELS_DIR) -> Path:
     """The checkpoint of a release model, by name."""
-    return root / name / "model.pt"
+    return find_model(name, root).checkpoint
 
 
 def read_card(folder: Path) -> ReleaseModel:
     """Parse a release folder's README.md: front matter between two `---` lines, then prose."""
     import yaml
 
-    readme = folder / "README.md"
+    readme = RunDir(folder).card
     if not readme.is_file():
         raise CardError(f"{folder} has no README.md (model card)")
     text = readme.read_text()
@@ -74,7 +81,12 @@ def read_card(folder: Path) -> ReleaseModel:
         raise CardError(f"{readme}: the front matter's name must be the folder's, {folder.name!r}")
     if card.get("observation") not in OBSERVATIONS:
         raise CardError(f"{readme}: observation must be one of {OBSERVATIONS}")
-    return ReleaseModel(folder.name, folder, card, text)
+    weights = card.get("weights")
+    if weights is not None and not isinstance(weights, str):
+        raise CardError(f"{readme}: weights must be a run folder relative to the repository root")
+    # `weights` is relative to the repository root, the folder that holds the models folder.
+    run = RunDir(folder.parent.parent / weights) if weights else RunDir(folder)
+    return ReleaseModel(folder.name, folder, card, text, run)
 
 
 def release_models(root: Path = MODELS_DIR) -> list[ReleaseModel]:
@@ -105,12 +117,43 @@ def card_metrics(results: Path) -> dict[str, dict[str, dict[str, Any]]]:
     order = {"id": 0, "ood": 1, "nocrowd": 2}  # the paper's order, then any other file
     for path in sorted(results.glob("seed*/*.json"),
                        key=lambda p: (p.parent.name, order.get(p.stem, 3), p.stem)):
-        summary = json.loads(path.read_text())["summary"]
-        cells: dict[str, Any] = {"episodes": summary["n"]}
-        cells.update({key: format_cell(summary[name], scale) for key, name, scale in CARD_METRICS})
-        if path.stem == "nocrowd":
-            cells["HC"] = "n.a."  # nobody to collide with
+        cells = summary_cells(json.loads(path.read_text())["summary"], path.stem)
         out.setdefault(f"set_seed_{path.parent.name.removeprefix('seed')}", {})[path.stem] = cells
+    return out
+
+
+def summary_cells(summary: dict[str, Any], episode_set: str) -> dict[str, Any]:
+    """One results file's summary as the card's cells: episodes, then mean [95% CI] per metric."""
+    cells: dict[str, Any] = {"episodes": summary["n"]}
+    cells.update({key: format_cell(summary[name], scale) for key, name, scale in CARD_METRICS})
+    if episode_set == "nocrowd":
+        cells["HC"] = "n.a."  # nobody to collide with
+    return cells
+
+
+# A memory agent's arms in its card's `records` (arm -> set_seed_K -> set -> records file): the
+# evaluation setting each arm's records must have been played with.
+RECORD_ARMS = {"memory": "trained", "context0": "context0", "control": "baseline"}
+
+
+def record_metrics(records: dict[str, dict[str, dict[str, str]]], repo: Path = Path(".")
+                   ) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
+    """The card's `metrics` block from the committed evaluation records its `records` names
+    (`scorecard reproduce`'s records/<table>/<column>-seedS.json, relative to `repo`): arm ->
+    set_seed_K -> set -> cells. A file whose job is not that arm's setting, set seed or set is
+    a CardError naming it."""
+    out: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
+    for arm, seeds in records.items():
+        if arm not in RECORD_ARMS:
+            raise CardError(f"records: unknown arm {arm!r}; the arms are {list(RECORD_ARMS)}")
+        for set_seed, sets in seeds.items():
+            for name, file in sets.items():
+                payload = json.loads((repo / file).read_text())
+                job = payload["job"]
+                found = (job["setting"], f"set_seed_{job.get('set_seed', 0)}", job["episode_set"])
+                if found != (RECORD_ARMS[arm], set_seed, name):
+                    raise CardError(f"records.{arm}.{set_seed}.{name}: {file} holds {found}")
+                out.setdefault(arm, {}).setdefault(set_seed, {})[name] = summary_cells(payload["summary"], name)
     return out
 
 
@@ -124,6 +167,20 @@ def results_table(block: dict[str, dict[str, dict[str, Any]]]) -> str:
         for name, cells in sets.items():
             lines.append(f"| {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
                          + " | ".join(str(cells[k]) for k in keys) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def records_table(block: dict[str, dict[str, dict[str, dict[str, Any]]]]) -> str:
+    """A memory agent's results table: one row per arm, set seed and set."""
+    keys = [key for key, *_ in CARD_METRICS]
+    lines = ["| arm | set seed | set | episodes | "
+             + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}" for k in keys) + " |",
+             "|---|---|---|---:|" + "---|" * len(keys)]
+    for arm, seeds in block.items():
+        for seed, sets in seeds.items():
+            for name, cells in sets.items():
+                lines.append(f"| {arm} | {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
+                             + " | ".join(str(cells[k]) for k in keys) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -150,10 +207,11 @@ def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
         models = release_models(root)
     except CardError as exc:
         _fail(exc)
-    table = Table("name", "observation", "headline", title=f"release models ({root}/NAME/model.pt)")
+    table = Table("name", "observation", "headline", "weights",
+                  title=f"release models ({root}/NAME, the card's weights where it names them)")
     for m in models:
         name = m.name + (" (default)" if m.name == DEFAULT_MODEL else "")
-        table.add_row(name, m.card["observation"], str(m.card.get("headline", "")))
+        table.add_row(name, m.card["observation"], str(m.card.get("headline", "")), str(m.checkpoint))
     Console(width=160).print(table)
     typer.echo("defaults: " + "; ".join(f"{path} ({commands})" for path, commands in DEFAULTS))
     typer.echo("`scorecard models show NAME` prints a model's card.")
@@ -171,13 +229,25 @@ def show(name: Annotated[str, typer.Argument(help="A release model's name.")],
 
 
 @app.command()
-def metrics(results: Annotated[Path, typer.Argument(exists=True, file_okay=False,
-                                                    help="A release model's results folder.")]
+def metrics(results: Annotated[Path, typer.Argument(exists=True, help="A release model's results "
+                                                    "folder, or its card (README.md) that names records.")]
             ) -> None:
     """Print the card's `metrics:` block (YAML, for the front matter) and its results table
-    (markdown), from a folder of `scorecard eval` output: results/seedK/<set>.json."""
+    (markdown), from a folder of `scorecard eval` output (results/seedK/<set>.json), or from the
+    evaluation records a memory agent's card names (`records:`, paths from the repository root)."""
     import yaml
 
+    if results.is_file():
+        try:
+            model = read_card(results.parent)
+            if "records" not in model.card:
+                raise CardError(f"{results} names no records")
+            records = record_metrics(model.card["records"])
+        except CardError as exc:
+            _fail(exc)
+        typer.echo(yaml.safe_dump({"metrics": records}, sort_keys=False, width=120, allow_unicode=True))
+        typer.echo(records_table(records), nl=False)
+        return
     block = card_metrics(results)
     if not block:
         typer.echo(f"error: no results/seedK/<set>.json files under {results}", err=True)
