@@ -201,3 +201,17 @@ def test_defaults_name_the_release_models():
     assert found == expected
     listed = invoke("--root", str(MODELS)).output
     assert all(str(path) in listed for path in expected.values())
+
+
+def test_models_runs_prints_the_manifest_and_refuses_a_bad_one(tmp_path):
+    from scorecard.trainer.manifest import bases_table, load_manifest, runs_table
+
+    manifest = ROOT / "checkpoints" / "manifest.yaml"
+    res = invoke("runs", "--manifest", str(manifest))
+    assert res.exit_code == 0, res.output
+    loaded = load_manifest(manifest)
+    assert res.output == runs_table(loaded) + "\n" + bases_table(loaded)
+    bad = tmp_path / "manifest.yaml"
+    bad.write_text("runs:\n  - path: checkpoints/x\n    role: teacher\n")
+    res = invoke("runs", "--manifest", str(bad))
+    assert res.exit_code == 2 and "role" in res.output

@@ -16,7 +16,6 @@ import typer
 from scorecard.cli.models import DEFAULT_CHECKPOINT
 from scorecard.cli.options import EpisodeSet, Labels, RayAddress, SetSampling, Setting
 from scorecard.cli.progress import ProgressFlag, episode_bar
-from scorecard.trainer.rundir import RunDir
 
 app = typer.Typer(help="Evaluation of checkpoints and comparison of results.",
                   no_args_is_help=True, pretty_exceptions_show_locals=False)
@@ -130,6 +129,8 @@ def compare(
 def _label(payload: dict[str, Any], path: Path) -> str:
     """A column name for a results file: the baseline's name, the folder of the checkpoint that
     the results sit under (RUN/results/seedK/id.json), or the checkpoint's folder when evaluated."""
+    from scorecard.trainer.rundir import RunDir
+
     if isinstance(payload.get("policy"), str):
         return payload["policy"]
     for run in path.resolve().parents[1:3]:  # copied runs keep a stale checkpoint path

@@ -12,11 +12,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from scorecard.trainer.rundir import RunDir
+if TYPE_CHECKING:  # `scorecard --help` loads no trainer module: RunDir is imported where used
+    from scorecard.trainer.rundir import RunDir
 
 MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints/
 
@@ -24,15 +25,17 @@ MODELS_DIR = Path("models")  # relative to the repository root, like checkpoints
 # one of these three (`scorecard models` prints them, README.md "Which model to use" lists them).
 # The best paper-faithful release model: `scorecard eval` and `scorecard table1`.
 DEFAULT_MODEL = "navigator"
-DEFAULT_CHECKPOINT = RunDir(MODELS_DIR / DEFAULT_MODEL).model
+# Each is a release model's weights, spelled out so that the command tree loads without the
+# trainer (tests/cli/test_models_cli.py checks each against its card).
+DEFAULT_CHECKPOINT = MODELS_DIR / DEFAULT_MODEL / "model.pt"
 # The memory agent, for the commands that need one (`scorecard demo`, `scorecard fleet run` and
 # `compare`, `scorecard curate-effect`): the release model navigator-memory, the headline tables'
 # memory agent (configs/memory_signal.yaml on models/navigator), seed 1, whose weights are that
 # run's folder.
-DEFAULT_MEMORY_AGENT = RunDir("checkpoints/memory_signal/seed1").model
+DEFAULT_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
 # The site-memory agent (site-pose observation), for `scorecard demo --site`: the release model
 # site-memory, whose weights are seed 1 of the site-memory runs.
-SITE_MEMORY_AGENT = RunDir("checkpoints/site_memory/seed1").model
+SITE_MEMORY_AGENT = Path("checkpoints/site_memory/seed1/model.pt")
 DEFAULTS = ((DEFAULT_CHECKPOINT, "eval, table1"),
             (DEFAULT_MEMORY_AGENT, "demo, fleet run, fleet compare, curate-effect"),
             (SITE_MEMORY_AGENT, "demo --site"))
@@ -68,6 +71,8 @@ def model_path(name: str = DEFAULT_MODEL, root: Path = MODELS_DIR) -> Path:
 def read_card(folder: Path) -> ReleaseModel:
     """Parse a release folder's README.md: front matter between two `---` lines, then prose."""
     import yaml
+
+    from scorecard.trainer.rundir import RunDir
 
     readme = RunDir(folder).card
     if not readme.is_file():
@@ -254,3 +259,23 @@ def metrics(results: Annotated[Path, typer.Argument(exists=True, help="A release
         raise typer.Exit(2)
     typer.echo(yaml.safe_dump({"metrics": block}, sort_keys=False, width=120, allow_unicode=True))
     typer.echo(results_table(block), nl=False)
+
+
+@app.command()
+def runs(manifest: Annotated[Path | None, typer.Option(
+        exists=True, dir_okay=False, help="The manifest of the shipped runs (default: checkpoints/manifest.yaml).")]
+         = None) -> None:
+    """Print the shipped runs (checkpoints/manifest.yaml: each run's role, recipe, base, control
+    and seeds) and what a recorded init_from names when it is not a shipped folder, as markdown
+    tables (checkpoints/README.md shows them)."""
+    from pydantic import ValidationError
+
+    from scorecard.trainer.manifest import MANIFEST, bases_table, load_manifest, runs_table
+
+    manifest = manifest or MANIFEST
+    try:
+        loaded = load_manifest(manifest)
+    except ValidationError as exc:
+        typer.echo(f"error: {manifest}: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(runs_table(loaded) + "\n" + bases_table(loaded), nl=False)
