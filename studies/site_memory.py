@@ -46,8 +46,8 @@ from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "site_memory"
-MEMORY_RUN = "checkpoints/site_memory/seed{seed}/model.pt"
-CONTROL_RUN = "checkpoints/site_control/seed{seed}/model.pt"
+MEMORY_RUN = str(RunDir("checkpoints/site_memory/seed{seed}").model)
+CONTROL_RUN = str(RunDir("checkpoints/site_control/seed{seed}").model)
 FROM_ROUND = 3
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.split("\n\n")[0])
@@ -76,7 +76,7 @@ def _run(job_dict: dict[str, Any]) -> dict[str, Any]:
 
 
 @app.command()
-def neighbours(checkpoint: str = typer.Option("checkpoints/memory_signal/seed1/model.pt"),
+def neighbours(checkpoint: str = typer.Option(str(RunDir("checkpoints/memory_signal/seed1").model)),
                episode_set: str = typer.Option("site-ood", "--set"), deployments: int = 6,
                radius: float = 2.0, out: Path = OUT) -> None:
     """The neighbour measurement that decides the retrieval (the gate before training)."""
