@@ -10,7 +10,8 @@
 moved:
   checkpoints/teacher/stage1: models/navigator
 
-# Bases that are not in the tree: how each was made, and the folder its runs record.
+# Bases that are not in the tree: how each was made, the folder its runs record, and where git
+# history keeps it.
 unshipped:
   - name: baseline stage 1
     recorded: runs/baseline
@@ -18,18 +19,21 @@ unshipped:
     recipe: configs/baseline.yaml
     seed: 1
     base: null
+    history: c811a10:checkpoints/baseline_stage1
   - name: baseline stage 2
     recorded: checkpoints/baseline_stage2
     what: the baseline's second stage
     recipe: configs/baseline_finetune.yaml
     seed: 2
     base: baseline stage 1
+    history: c811a10:checkpoints/baseline_stage2
   - name: route-hint stage 1
     recorded: runs/s12/route_ft_s81
     what: the navigator fine-tuned once with the privileged route hint
     recipe: configs/route_hint_finetune.yaml
     seed: 81
     base: models/navigator
+    history: c811a10:checkpoints/route_hint/stage1
 
 runs:
   # The release models (models/NAME/README.md is each one's card).

@@ -95,6 +95,27 @@ def test_the_reproduce_tables_compare_each_memory_agent_with_its_control():
         assert MANIFEST.run(f"checkpoints/{control}").role == "control"
 
 
+def test_renamed_and_unshipped_bases_are_what_git_history_says():
+    import shutil
+    import subprocess
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    if git("rev-parse", "--is-shallow-repository") == "true":
+        pytest.skip("a shallow clone")
+    for old, new in MANIFEST.moved.items():  # the renamed folder's last model.pt is the run's
+        removed = git("rev-list", "-1", "HEAD", "--", f"{old}/{RunDir.MODEL}")
+        assert git("rev-parse", f"{removed}^:{old}/{RunDir.MODEL}") == git("hash-object", f"{new}/{RunDir.MODEL}")
+    for base in MANIFEST.unshipped:
+        assert base.history is not None, base.name
+        rev, folder = base.history.split(":", 1)
+        meta = json.loads(git("show", f"{rev}:{folder}/{RunDir.META}"))
+        assert meta["seed"] == base.seed and base.recipe in meta["command"], base.name
+
+
 def test_checkpoints_readme_shows_the_manifest():
     readme = (ROOT / "checkpoints" / "README.md").read_text()
     assert runs_table(MANIFEST) in readme

@@ -69,6 +69,8 @@ class Unshipped(BaseModel):
     overrides: list[str] = []
     seed: int
     base: str | None
+    history: str | None = Field(None, description="REV:FOLDER, where git history keeps its run "
+                                "folder (`git show REV:FOLDER/model.pt`)")
 
 
 class Manifest(BaseModel):
@@ -153,11 +155,12 @@ def runs_table(manifest: Manifest) -> str:
 def bases_table(manifest: Manifest) -> str:
     """The markdown table of what a recorded init_from names that is not a shipped folder: the
     bases not shipped, and the folders renamed since."""
-    lines = ["| recorded init_from | is | how it was made |", "|---|---|---|"]
+    lines = ["| recorded init_from | is | how it was made | in git history |", "|---|---|---|---|"]
     for old, new in manifest.moved.items():
-        lines.append(f"| `{old}` | `{new}` (renamed; the same model.pt) | |")
+        lines.append(f"| `{old}` | `{new}` (renamed; the same model.pt) | | |")
     for base in manifest.unshipped:
         lines.append(f"| `{base.recorded}` | {base.name} (not shipped): {base.what} | "
                      f"{_recipe(base.recipe, base.overrides)}, seed {base.seed}, from "
-                     f"{_name(manifest, base.base) if base.base else 'scratch'} |")
+                     f"{_name(manifest, base.base) if base.base else 'scratch'} | "
+                     + (f"`{base.history}`" if base.history else "-") + " |")
     return "\n".join(lines) + "\n"
