@@ -129,10 +129,12 @@ def compare(
 def _label(payload: dict[str, Any], path: Path) -> str:
     """A column name for a results file: the baseline's name, the folder of the checkpoint that
     the results sit under (RUN/results/seedK/id.json), or the checkpoint's folder when evaluated."""
+    from scorecard.trainer.rundir import RunDir
+
     if isinstance(payload.get("policy"), str):
         return payload["policy"]
     for run in path.resolve().parents[1:3]:  # copied runs keep a stale checkpoint path
-        if (run / "model.pt").exists():
+        if RunDir(run).model.exists():
             return run.name
     if isinstance(payload.get("checkpoint"), str):
         return Path(payload["checkpoint"]).parent.name or path.stem
