@@ -61,6 +61,7 @@ def child(args: argparse.Namespace) -> dict[str, Any]:
             overrides.append(f"env.sim.map_pool_size={args.map_pool}")
         cfg = load_config(args.recipe, overrides)
         train(cfg, show_progress=False)
+        # The file name spelt out: the ref row's revision may predate scorecard.trainer.rundir.
         scalars = read_scalars(Path(run_dir) / "scalars.csv")
     timed = slice(args.warmup, args.warmup + args.updates)
     seconds = [rollout / v for v in scalars["perf/sps"][1][timed]]

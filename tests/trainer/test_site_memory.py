@@ -144,7 +144,8 @@ def test_site_memory_trains_pipelined_with_each_worlds_maps_in_their_own_regions
     # The pipelined worker counts its worlds' episode starts (SiteRegions) over every world, as
     # the inline collector does, so the learner stores each entry in its world's region.
     from scorecard.trainer.config import TrainConfig
-    from scorecard.trainer.train import TRAINED_BUFFER, train
+    from scorecard.trainer.rundir import RunDir
+    from scorecard.trainer.train import train
 
     cfg = TrainConfig.model_validate({
         "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
@@ -156,7 +157,7 @@ def test_site_memory_trains_pipelined_with_each_worlds_maps_in_their_own_regions
     })
     train(cfg, show_progress=False)
     with MemoryClient("memory://") as client:
-        client.import_buffer(tmp_path / "run" / TRAINED_BUFFER, name="b")
+        client.import_buffer(RunDir(tmp_path / "run").buffer, name="b")
         positions = np.array([e.position for e in client.iter_entries("b")])
     regions = np.round(positions[:, 0] / SiteRegions.SPACING).astype(int)
     assert sorted(set(regions // 100_000)) == [0, 1]  # both worlds, each in its own region

@@ -39,13 +39,11 @@ from ..extension import Extension
 from ..memory_heads import MemoryHeads, orthogonality_loss
 from ..ppo import Minibatch
 from ..rollout import Obs, RolloutStorage
+from ..rundir import RunDir
 from .gradients import MemoryGradClip
 from .scene import TrainingScenes
 from .selection import saturated_q, top_fraction
 from .usage import rollout_usage
-
-TRAINED_BUFFER = "buffer.scorecard"      # ships beside model.pt (service export format)
-RESUME_BUFFER = "last_buffer.scorecard"  # beside last.pt, for --resume
 
 
 def training_memory_buffer(cfg: TrainConfig) -> str:
@@ -301,13 +299,13 @@ class TrainingMemory(Extension):
         return Path(path)
 
     def save(self, run_dir: Path) -> None:
-        self.export(run_dir / RESUME_BUFFER)
+        self.export(RunDir(run_dir).resume_buffer)
 
     def finish(self, run_dir: Path) -> None:
         """The buffer that ships: keyed with the final f_c, so deployment retrieval (the
         service's own cosine top-K) matches what the shipped heads compute."""
         self.rekey()
-        self.export(run_dir / TRAINED_BUFFER)
+        self.export(RunDir(run_dir).buffer)
         self.client.close()
 
 
