@@ -27,15 +27,28 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
+from .config import SimConfig
 from .episodes import episode_map
 from .geodesic import GeodesicField, distance_field
 from .robot import ACTIONS, ANGULAR, LINEAR, STOP, WAIT, heading_profile, velocity_profile
-from .world import wrap_angle
+from .world import BatchedWorld, wrap_angle
 
 MARGIN = 0.06  # m of extra clearance the follower plans with (0.8 m doors stay open)
+
+
+class WorldEnv(Protocol):
+    """What a scripted baseline reads of an env, the single or the vector one: its batched
+    world (privileged) and the config it runs."""
+
+    @property
+    def world(self) -> BatchedWorld: ...
+
+    @property
+    def cfg(self) -> SimConfig: ...
 
 
 def _command(v_idx: np.ndarray, err: np.ndarray) -> np.ndarray:
@@ -49,15 +62,17 @@ class GeodesicFollower:
         self.lookahead = lookahead
         self._fields: dict[int, tuple[str, GeodesicField]] = {}
 
-    def _field(self, env, i: int) -> GeodesicField:  # noqa: ANN001
+    def _field(self, env: WorldEnv, i: int) -> GeodesicField:
         w = env.world
         ep = w.episodes[i]
+        assert ep is not None, f"world {i} plays no episode: it has no path to follow"
         cached = self._fields.get(i)
         if cached is not None and cached[0] == ep.episode_id:
             return cached[1]
         m = episode_map(ep, w.cfg)
         nav = m.navigable(w.cfg.robot_radius + MARGIN)
         f = w.fields[i]
+        assert f is not None, "reset_world sets a world's goal field with its episode"
         s = m.world_to_cell(np.asarray(ep.start[:2]))
         g = m.world_to_cell(np.asarray(ep.goal))
         if nav[s[0], s[1]] and nav[g[0], g[1]]:
@@ -65,7 +80,7 @@ class GeodesicFollower:
         self._fields[i] = (ep.episode_id, f)
         return f
 
-    def heading_error(self, env) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    def heading_error(self, env: WorldEnv) -> tuple[np.ndarray, np.ndarray]:
         w = env.world
         here = w._geodesic(w.pos, np.arange(w.W))
         err = np.zeros(w.W)
@@ -82,7 +97,7 @@ class GeodesicFollower:
             err[i] = wrap_angle(h - w.theta[i])
         return err, here
 
-    def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
+    def __call__(self, obs: dict[str, np.ndarray], env: WorldEnv) -> np.ndarray:
         err, here = self.heading_error(env)
         v_idx = np.where(np.abs(err) < 0.35, 3, np.where(np.abs(err) < 0.9, 1, 0))
         near = here < 0.8
@@ -95,7 +110,7 @@ class GeodesicFollower:
 class FieldFollower(GeodesicFollower):
     bearings = 32  # ring samples: 11 degrees apart
 
-    def heading_error(self, env) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    def heading_error(self, env: WorldEnv) -> tuple[np.ndarray, np.ndarray]:
         w = env.world
         idx = np.arange(w.W)
         here = w._geodesic(w.pos, idx)
@@ -133,7 +148,7 @@ class LookaheadAvoider(FieldFollower):
         moves = np.where(moves == STOP, WAIT, moves)
         return np.concatenate([base[:, None], moves, np.full((W, 1), WAIT)], 1)
 
-    def _rollouts(self, env, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    def _rollouts(self, env: WorldEnv, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Robot positions (T, W, A, 2) with each world's A commands held over the horizon, and
         the sample times (T,) in seconds."""
         w, cfg = env.world, env.world.cfg
@@ -146,7 +161,7 @@ class LookaheadAvoider(FieldFollower):
         ks = np.arange(self.sample_every - 1, S, self.sample_every)
         return xy[ks].reshape(len(ks), W, A, 2), (ks + 1) * dt
 
-    def _future_people(self, env, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+    def _future_people(self, env: WorldEnv, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The `people` nearest people of each world at times t: positions (T, W, K, 2), radii
         (W, K) and presence (W, K). `future` "true": from a fork of the crowd advanced over the
         horizon; "constant_velocity": extrapolated from their current velocities."""
@@ -165,7 +180,7 @@ class LookaheadAvoider(FieldFollower):
             future = frames[j][:, np.arange(w.W)[:, None], pidx]
         return future, np.take_along_axis(cr.radius, pidx, 1), np.take_along_axis(cr.active, pidx, 1)
 
-    def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
+    def __call__(self, obs: dict[str, np.ndarray], env: WorldEnv) -> np.ndarray:
         base = super().__call__(obs, env)
         w, cfg = env.world, env.world.cfg
         if w.crowd.P == 0:
@@ -195,7 +210,7 @@ class ReactiveAvoider(GeodesicFollower):
         super().__init__()
         self.clearance, self.person_gap = clearance, person_gap
 
-    def __call__(self, obs: dict, env) -> np.ndarray:  # noqa: ANN001
+    def __call__(self, obs: dict[str, np.ndarray], env: WorldEnv) -> np.ndarray:
         base = super().__call__(obs, env)
         scan = obs["scan"]
         R = scan.shape[1]

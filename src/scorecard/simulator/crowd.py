@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import skfmm
 from scipy import ndimage
 
@@ -206,7 +207,8 @@ def spawn_positions(
 
 
 def _base(rng: np.random.Generator, ctx: CrowdMapContext, n: int, p: dict[str, Any]) -> PeopleInit:
-    radius = rng.uniform(*p.get("radius", (0.2, 0.3)), n)
+    lo, hi = p.get("radius", (0.2, 0.3))
+    radius = rng.uniform(lo, hi, n)
     pos = spawn_positions(rng, ctx.spawn, n, radius, p.get("avoid"))
     return PeopleInit(
         pos=pos,
@@ -325,6 +327,26 @@ def replay(rng: np.random.Generator, ctx: CrowdMapContext, n: int, p: dict[str, 
 
 class CrowdBatch:
     """People of W worlds in padded (W, P) arrays; capacity grows with the largest crowd seen."""
+
+    # Per-person state, (W, P) unless noted: `_alloc` sets and grows these (the names in _FLOAT
+    # and _INT through setattr), so they are declared here for the type checker.
+    pos: npt.NDArray[np.float64]  # (W, P, 2)
+    vel: npt.NDArray[np.float64]  # (W, P, 2)
+    offset: npt.NDArray[np.float64]  # (W, P, 2) formation slot in the leader's frame
+    active: npt.NDArray[np.bool_]
+    radius: npt.NDArray[np.float64]
+    v_pref: npt.NDArray[np.float64]
+    v_max: npt.NDArray[np.float64]
+    a_max: npt.NDArray[np.float64]
+    idle_timer: npt.NDArray[np.float64]
+    idle_prob: npt.NDArray[np.float64]
+    erratic_rate: npt.NDArray[np.float64]
+    err_timer: npt.NDArray[np.float64]
+    err_angle: npt.NDArray[np.float64]
+    stuck: npt.NDArray[np.float64]
+    mode: npt.NDArray[np.int64]
+    waypoint: npt.NDArray[np.int64]
+    leader: npt.NDArray[np.int64]
 
     _FLOAT = ("radius", "v_pref", "v_max", "a_max", "idle_timer", "idle_prob", "erratic_rate", "err_timer", "err_angle",
               "stuck")
@@ -688,7 +710,8 @@ class CrowdBatch:
                 # Arrivals may start idling (idlers come back to passages in between walks).
                 rest = js[arrived[i, js] & (rng.random(len(js)) < self.idle_prob[i, js])]
                 self.mode[i, rest] = IDLE
-                self.idle_timer[i, rest] = rng.uniform(*self.idle_range[i], len(rest))
+                lo, hi = self.idle_range[i]
+                self.idle_timer[i, rest] = rng.uniform(lo, hi, len(rest))
                 # Group members adopt their leader's waypoint (they steer by the leader anyway).
                 members = np.nonzero(self.leader[i] >= 0)[0]
                 self.waypoint[i, members] = self.waypoint[i, self.leader[i, members]]

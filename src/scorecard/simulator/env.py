@@ -10,6 +10,7 @@ from gymnasium import spaces
 
 from .config import SimConfig
 from .episodes import Episode, sample_episode, training_site
+from .geodesic import GeodesicField
 from .robot import NUM_ACTIONS
 from .world import BatchedWorld
 
@@ -91,8 +92,9 @@ class CrowdNavEnv(gym.Env):
         return obs, float(r["reward"][0]), term, trunc, info
 
     # -- privileged accessors for scripted baselines and rendering (never in observations) ----
-    def geodesic_field(self):  # noqa: ANN201 - GeodesicField
-        """Privileged: the current goal's distance field (scripted baselines only)."""
+    def geodesic_field(self) -> GeodesicField | None:
+        """Privileged: the current goal's distance field (scripted baselines only; None before
+        the first reset)."""
         return self.world.fields[0]
 
     def robot_pose(self) -> np.ndarray:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,7 +84,13 @@ _FIELD_CACHE = 256
 def episode_map(ep: Episode, cfg: SimConfig) -> Map:
     if ep.replay_file is not None:
         return replay_map(ep.replay_file, ep.replay_fps, cfg.grid_resolution)
-    return _map(ep.map_family, ep.map_seed, tuple(ep.map_size), cfg, ep.site)
+    return _map(ep.map_family, ep.map_seed, _size(ep.map_size), cfg, ep.site)
+
+
+def _size(size: Sequence[float]) -> tuple[float, float]:
+    """A (min, max) side range as the hashable pair that the map caches key on."""
+    lo, hi = size
+    return lo, hi
 
 
 def _map(family: str, seed: int, size: tuple[float, float], cfg: SimConfig, site: SiteConfig | None) -> Map:
@@ -200,7 +206,7 @@ def warm_goal_fields(cfg: SimConfig, map_seeds: Iterable[int] | None = None) -> 
     done = 0
     for seed in range(cfg.map_pool_size) if map_seeds is None else map_seeds:
         family = cfg.map_family if cfg.map_family != "mixed" else mixed_family(seed)
-        m = _map(family, seed, tuple(cfg.map_size), cfg, training_site(cfg))
+        m = _map(family, seed, _size(cfg.map_size), cfg, training_site(cfg))
         rows, cols = _start_goal_cells(m, cfg)
         before = len(_pinned_fields(m))
         for g in goal_cells(m, cfg, cfg.goals_per_map):
@@ -292,7 +298,7 @@ def sample_episode(
             crowd_behaviour="replay", crowd_seed=int(rng.integers(2**31)), crowd_params=params,
             replay_file=path, replay_fps=fps,
         )
-    m = _map(family, map_seed, tuple(cfg.map_size), cfg, site)
+    m = _map(family, map_seed, _size(cfg.map_size), cfg, site)
     start, goal, geo = sample_start_goal(m, cfg, rng)
     if density is None:
         density = (cc.density if cc.density is not None
@@ -340,6 +346,7 @@ def generate_set(
     rng_crowd = np.random.default_rng([seed, 99, SET_NAMES.index(name)])
     base = EVAL_SEED_BASE if site is None else SITE_SEED_BASE
     out = []
+    params: dict[str, Any]
     for k in range(n):
         map_seed = base + seed * 10_000 + k // episodes_per_map
         if name in ("id", "site-id"):

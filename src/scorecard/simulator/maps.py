@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
+
+if TYPE_CHECKING:
+    from .site import SiteFacts
 
 WALL = 0.15  # wall thickness, m
 DOOR = (0.8, 1.2)  # narrow doorways: 0.1-0.3 m of margin each side of a 0.6 m robot
@@ -33,7 +36,7 @@ class Map:
     # Glass panes (G, 4) boxes: walls for the robot's body, the crowd and the navigable grid, but
     # not for the LiDAR (site facts, src/scorecard/simulator/site.py); empty on a plain map.
     glass: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
-    site: Any = field(default=None, repr=False)  # site.SiteFacts of a map with site facts
+    site: SiteFacts | None = field(default=None, repr=False)  # the site facts of a map with them
     _clearance: np.ndarray | None = field(default=None, repr=False)
     # radius -> (the clearance grid it was computed from, navigable mask): episode sampling and
     # goal fields ask for the same mask at every episode start.
@@ -173,7 +176,7 @@ def _rooms(rng: np.random.Generator, w: float, h: float) -> tuple[list, list]:
                 break
         else:
             return
-        gaps = []
+        gaps: list[tuple[float, float]] = []
         for _ in range(1 + int(rng.random() < 0.3 and b - a > 5.0)):
             dw = float(rng.uniform(*DOOR))
             d0 = float(rng.uniform(a + WALL + 0.3, b - WALL - 0.3 - dw))

@@ -62,8 +62,9 @@ class PhysicsSpace:
             self.robots.append(b)
             self.robot_shapes.append(s)
             self.controls.append(ctrl)
+        proxy_bodies: list[list[pymunk.Body]] = []
         for i in range(num_worlds):
-            row = []
+            row, bodies = [], []
             for _ in range(proxies):
                 b = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
                 b.position = tuple(self.offset[i] + PROXY_PARK)
@@ -72,7 +73,9 @@ class PhysicsSpace:
                 s.collision_type = PERSON_TYPE
                 self.space.add(b, s)
                 row.append(s)
+                bodies.append(b)
             self.proxy_shapes.append(row)
+            proxy_bodies.append(bodies)
         self.proxy_radius = np.full((num_worlds, proxies), 0.25)
         # A permanent far-away static shape: pymunk puts the static body into the body list with
         # its first shape, which would otherwise shift the buffer rows later.
@@ -84,7 +87,7 @@ class PhysicsSpace:
         order = {int(v): j for j, v in enumerate(np.frombuffer(buf.int_buf(), dtype=np.int64))}
         self.robot_rows = np.array([order[b.id] for b in self.robots])
         self.control_rows = np.array([order[b.id] for b in self.controls])
-        self.proxy_rows = np.array([[order[s.body.id] for s in row] for row in self.proxy_shapes])
+        self.proxy_rows = np.array([[order[b.id] for b in row] for row in proxy_bodies])
         self.data = np.zeros((len(order), 4))  # [x, y, vx, vy] per body, buffer order
         W, K = num_worlds, proxies
         # Views instead of fancy indexing when the rows follow the usual insertion pattern

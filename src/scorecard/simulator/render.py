@@ -10,6 +10,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+
+    from .site import SiteFacts
     from .world import BatchedWorld
 
 
@@ -22,11 +26,13 @@ def render_world(world: BatchedWorld, i: int = 0, trail: np.ndarray | None = Non
     from matplotlib.patches import Circle, Rectangle
 
     f = world.fields[i]
+    if f is None:
+        raise ValueError(f"world {i} has no episode to render: reset it first")
     H, Wd = f.distance.shape
     res = f.resolution
     fig = Figure(figsize=(size_px / 100, size_px / 100), dpi=100)
     canvas = FigureCanvasAgg(fig)
-    ax = fig.add_axes([0, 0, 1, 1])
+    ax = fig.add_axes((0, 0, 1, 1))
     ax.set_xlim(0, Wd * res)
     ax.set_ylim(0, H * res)
     ax.set_aspect("equal")
@@ -61,7 +67,7 @@ def render_world(world: BatchedWorld, i: int = 0, trail: np.ndarray | None = Non
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
-def _draw_site(ax, facts) -> None:  # noqa: ANN001 - matplotlib Axes, site.SiteFacts
+def _draw_site(ax: Axes, facts: SiteFacts) -> None:
     """Glass panes and doors, for the human viewer (the robot cannot tell the doors apart)."""
     from matplotlib.patches import Rectangle
 
@@ -91,7 +97,12 @@ def write_animation(frames: list[np.ndarray], path: str | Path, fps: int = 6) ->
     fig = plt.figure(figsize=(frames[0].shape[1] / 100, frames[0].shape[0] / 100), dpi=100)
     im = plt.imshow(frames[0])
     plt.axis("off")
-    a = anim.FuncAnimation(fig, lambda k: [im.set_data(frames[k])], frames=len(frames))
+
+    def draw(k: int) -> list[Artist]:
+        im.set_data(frames[k])
+        return [im]
+
+    a = anim.FuncAnimation(fig, draw, frames=len(frames))
     a.save(str(path), writer=anim.FFMpegWriter(fps=fps))
     plt.close(fig)
     return path

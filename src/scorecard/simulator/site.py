@@ -174,7 +174,9 @@ def _door_fits(plan: _Plan, face: np.ndarray, normal: np.ndarray, nav: np.ndarra
 
 def _place_doors(plan: _Plan, rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Up to `count` doors: openings (D, 2), normals (D, 2), jambs (D, 2, 4)."""
-    doors, normals, frames = [], [], []
+    doors: list[np.ndarray] = []
+    normals: list[np.ndarray] = []
+    frames: list[np.ndarray] = []
     nav = plan.navigable()
     for face, normal in _door_candidates(plan.m, rng) if count else []:
         if len(doors) == count:

@@ -27,6 +27,7 @@ from gymnasium.vector.utils import batch_space
 from .config import SimConfig
 from .env import observation_space, split_obs
 from .episodes import Episode, episode_map, install_goal_field, training_draw
+from .geodesic import GeodesicField
 from .metrics import EpisodeRecord
 from .prefetch import EpisodePrefetcher
 from .robot import NUM_ACTIONS, WAIT
@@ -103,7 +104,9 @@ class CrowdNavVectorEnv(VectorEnv):
             return training_draw(self.cfg, self._seed, i, k)
         got = pf.take(("draw", i, k)) if ("draw", i, k) in pf else None
         if got is not None:
-            ep = got[0]
+            drawn = got[0]
+            assert drawn is not None, "the prefetch helper answers a draw with its episode"
+            ep = drawn
             self._install(ep, got[1])
         else:  # the helper is not there yet: the same draw, here
             ep = training_draw(self.cfg, self._seed, i, k)
@@ -194,8 +197,8 @@ class CrowdNavVectorEnv(VectorEnv):
                 fresh = self.world.observe(np.asarray(started))
                 for k in obs:
                     obs[k][started] = fresh[k]
-            for i, fo, fi in final:
-                infos = self._add_info(infos, {"final_obs": fo, "final_info": fi}, i)
+            for j, fo, fi in final:
+                infos = self._add_info(infos, {"final_obs": fo, "final_info": fi}, j)
         if self._obs is not None and idle.any():
             for k in obs:
                 obs[k][idle] = self._obs[k][idle]
@@ -229,8 +232,9 @@ class CrowdNavVectorEnv(VectorEnv):
 
         return render_world(self.world, 0)
 
-    def geodesic_field(self, i: int):  # noqa: ANN201
-        """Privileged accessor for scripted baselines: world i's current goal field."""
+    def geodesic_field(self, i: int) -> GeodesicField | None:
+        """Privileged accessor for scripted baselines: world i's current goal field (None
+        before its first episode)."""
         return self.world.fields[i]
 
 

@@ -526,7 +526,7 @@ class BatchedWorld:
             ox, oy, oth = odom[:, 0], odom[:, 1], odom[:, 2]
         odom = np.stack([ox, oy, np.cos(oth), np.sin(oth)], 1)
         humans, mask = self._humans(w, pos, walls, c, s)
-        out = {
+        out: dict[str, np.ndarray] = {
             "scan": full.astype(np.float32),
             "goal": goal.astype(np.float32),
             "odom": odom.astype(np.float32),
@@ -606,6 +606,7 @@ class BatchedWorld:
         ep = self.episodes[i]
         f = self.fields[i]
         if np.isnan(self.optimal_time[i]):
+            assert f is not None, "reset_world sets a world's goal field where it marks its optimal time unknown"
             path = f.path(self.start[i, :2])
             self.optimal_time[i] = fastest_time(path, float(self.start[i, 2]), cfg.v_max, cfg.w_max)
         # Completion time: decisions before the STOP decision, each decision_dt long.

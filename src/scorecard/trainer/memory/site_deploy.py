@@ -136,6 +136,8 @@ def site_geometry(dep: Any, sim_cfg: Any) -> SiteGeometry:
     from ..envs import episode_map
 
     facts = episode_map(dep.rounds[0][0], sim_cfg).site
+    if facts is None:
+        raise ValueError(f"deployment {dep.map_family}-{dep.map_seed} is on a map without site facts")
     return SiteGeometry(facts.doors, facts.normals, facts.active, facts.glass)
 
 
