@@ -22,11 +22,11 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 from scorecard.trainer.evaluate import count_outcomes, markdown_table, summarize
 from scorecard.trainer.memory.evaluate import EvalJob, Setting, run_job
-from scorecard.trainer.memory.online import OnlineConfig
+from scorecard.trainer.memory.online import Labeling, OnlineConfig
 from scorecard.trainer.rundir import RunDir
 
 CHECKPOINTS = Path("checkpoints")
@@ -37,7 +37,7 @@ class Column:
     label: str
     run: str                  # checkpoint folder under checkpoints/, "{seed}" filled in
     setting: Setting
-    labels: str = "rule"      # online labelling strategy
+    labels: Labeling = "rule"  # online labelling strategy
 
 
 @dataclass(frozen=True)
@@ -147,9 +147,14 @@ TABLES = (
               pairs=TABLE5_PAIRS),
 )
 
+class Mode(TypedDict):
+    seeds: tuple[int, ...]  # training seeds whose checkpoints are evaluated
+    episodes: int  # per seed and column
+
+
 # Evaluation is cheap next to training, so the full mode plays 500 episodes per seed: 1,500 per
 # cell, SR CI about +-2.5.
-MODES = {"quick": {"seeds": (1,), "episodes": 100}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
+MODES: dict[str, Mode] = {"quick": {"seeds": (1,), "episodes": 100}, "full": {"seeds": (1, 2, 3), "episodes": 500}}
 
 
 def check_table_names(names: tuple[str, ...]) -> None:
@@ -177,7 +182,7 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
                 ckpt = RunDir(checkpoints / col.run.format(seed=seed)).model
                 job = EvalJob(checkpoint=str(ckpt), setting=col.setting,
                               episode_set=table.episode_set, episodes=n, memory=memory, set_seed=set_seed,
-                              online=OnlineConfig(labels=col.labels),  # type: ignore[arg-type]
+                              online=OnlineConfig(labels=col.labels),
                               agent_id=f"{table.name}-s{seed}", label=col.label)
                 out.append((table, col, seed, job))
     return out

@@ -153,7 +153,8 @@ class TrainingMemory(Extension):
             raise ValueError("site memory (memory.site_radius) trains on repeated maps: set "
                              "env.sim.map_repeat, so that a world's earlier episodes on a map can "
                              "tell about its later ones")
-        self.regions = SiteRegions(map_repeat) if self.cfg.site_radius is not None else None
+        self.regions = (SiteRegions(map_repeat) if self.cfg.site_radius is not None and map_repeat is not None
+                        else None)
         self.grad_clip = MemoryGradClip(self.cfg.max_grad_norm)
         self.usage: dict[str, float] = {}  # of the last rollout, by the policy that collected it
         ensure_buffer(client, buffer, agent)

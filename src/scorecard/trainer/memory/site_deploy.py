@@ -108,8 +108,8 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
             site = f"{dep.map_family}-{dep.map_seed}"
             robots = len(dep.rounds[0])
             policy, buffers = _policy(job, agent, mem, site, robots)
-            policy.maps = {e.episode_id: site for e in dep.episodes()}
-            if isinstance(policy, MemoryPolicy):
+            if isinstance(policy, MemoryPolicy):  # the control's policy takes no scene snapshots
+                policy.maps = {e.episode_id: site for e in dep.episodes()}
                 policy.sites = {site: site_geometry(dep, sim_cfg)}
             try:
                 for r, round_episodes in enumerate(dep.rounds[:job.rounds]):
