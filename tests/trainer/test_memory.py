@@ -218,6 +218,40 @@ def test_online_labelling_strategies_on_scripted_episodes():
     assert len(gae.q) == 2
 
 
+def _labels_by_step(picked):
+    return dict(zip(picked.steps.tolist(), picked.q.tolist()))
+
+
+def test_event_labels_follow_the_contacts_after_each_stored_decision():
+    # Every step picked; k = 3, so step t_n stores the decision of step max(t_n - 3, 0); a
+    # window of k steps after it reaches t_n.
+    cfg = OnlineConfig(top_p=1.0, lookahead=3, scoring="value_td", labels="event", event_steps=3)
+    trace = _trace(n=12, collide_at=(7,))
+    trace.env_collision = [t == 1 for t in range(12)]  # a bump (glass, a wall) at step 1
+    # -1 where a contact lies in [t_n - k, t_n] (clamped start): t_n 0-4 see the bump at 1,
+    # t_n 7-10 the person at 7; t_n 5 and 6 (decisions at 2, 3) and 11 (at 8) none.
+    expected = {t: (1.0 if t in (5, 6, 11) else -1.0) for t in range(12)}
+    for success in (True, False):  # the outcome does not move an event label
+        assert _labels_by_step(select_online(trace, success, True, cfg)) == expected
+    # The rule marks every entry of the failed episode instead.
+    rule = select_online(trace, False, True, cfg.model_copy(update={"labels": "rule"}))
+    assert set(rule.q.tolist()) == {-1.0}
+    # event_steps = 0: only a contact caused by the stored decision's own action counts.
+    zero = _labels_by_step(select_online(trace, True, True, cfg.model_copy(update={"event_steps": 0})))
+    assert [t for t, q in sorted(zero.items()) if q < 0] == [4, 10]
+    # A longer window reaches further after the decision, never before it: t_n 11 (decision
+    # at 8) stays +1 after the person at 7.
+    five = _labels_by_step(select_online(trace, True, True, cfg.model_copy(update={"event_steps": 5})))
+    assert [t for t, q in sorted(five.items()) if q > 0] == [11]
+    # Without a bumper signal in the trace, people alone.
+    people = _labels_by_step(select_online(_trace(n=12, collide_at=(7,)), True, True, cfg))
+    assert [t for t, q in sorted(people.items()) if q < 0] == [7, 8, 9, 10]
+    # The default window: the decision's step and the 2 after it.
+    default = _labels_by_step(select_online(trace, True, True, OnlineConfig(
+        top_p=1.0, lookahead=3, scoring="value_td", labels="event")))
+    assert [t for t, q in sorted(default.items()) if q < 0] == [0, 1, 2, 3, 4, 8, 9, 10]
+
+
 def test_context_zero_policy_matches_agent_without_memory_feature():
     from scorecard.trainer.evaluate import AgentPolicy
     from scorecard.trainer.memory.deploy import MemoryPolicy

@@ -17,7 +17,7 @@ EpisodeSet = Literal["id", "ood", "nocrowd", "site-id", "site-ood"]
 # A memory agent's evaluation settings (scorecard.trainer.memory.evaluate.Setting).
 Setting = Literal["baseline", "context0", "trained", "online", "both"]
 # How online entries are labelled (scorecard.trainer.memory.online.Labeling).
-Labels = Literal["rule", "value", "sign_return"]
+Labels = Literal["rule", "value", "sign_return", "event"]
 # What a fleet's shared buffers start from (the online modes of scorecard.trainer.memory.deploy.BufferMode).
 FleetBufferMode = Literal["online", "both"]
 # The no-online-memory arm of a fleet comparison (scorecard.studies.fleet_compare.Control).
