@@ -23,6 +23,8 @@ Three questions, each a command writing its result files under results/site_memo
     .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
     .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py deploy --from-json results/site_memory/deploy-site-ood.json.gz
+    .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood --labels event \
+        --reuse results/site_memory/deploy-site-ood.json.gz
     .venv/bin/python studies/site_memory.py curators --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py standard --seeds 1,2,3 --episodes 100
     .venv/bin/python studies/site_memory.py standard --from-json results/site_memory/standard.json.gz
@@ -42,6 +44,7 @@ from typing import Any
 
 import typer
 
+from scorecard.cli.options import Labels
 from scorecard.trainer.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,6 +119,9 @@ def neighbours_markdown(payload: dict[str, Any]) -> str:
 def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.Option("site-ood", "--set"),
            memory_run: str = MEMORY_RUN, control_run: str = CONTROL_RUN, radius: float = 2.0,
            workers: int = 2, arms: str = "shared,own,context0,control", out: Path = OUT,
+           labels: Labels = typer.Option("rule", help="Online labels of the arms that fill a buffer "
+                                         "(shared, own); other than rule, the files are named "
+                                         "deploy-<set>-<labels>."),
            from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
            reuse: list[Path] = typer.Option([], help="Saved runs whose arm/seed runs of the same job are "
                                             "kept instead of played again (repeatable).")) -> None:
@@ -124,35 +130,88 @@ def deploy(seeds: str = "1,2,3", deployments: int = 6, episode_set: str = typer.
         payload = json.loads(gzip.decompress(from_json.read_bytes()))
     else:
         seed_list = [int(s) for s in seeds.split(",")]
-        jobs = [{"checkpoint": (control_run if arm == "control" else memory_run).format(seed=s), "arm": arm,
-                 "episode_set": episode_set, "deployments": deployments, "site_radius": radius,
-                 "label": f"{arm}/seed{s}"} for s in seed_list for arm in arms.split(",")]
+        jobs = [deploy_job(arm, s, episode_set, deployments, radius, labels,
+                           control_run if arm == "control" else memory_run)
+                for s in seed_list for arm in arms.split(",")]
         start = time.time()
         results: dict[str, dict[str, Any]] = {}
         for path in reuse:
             saved = json.loads(gzip.decompress(path.read_bytes()))["runs"]
             for job in jobs:
                 run = saved.get(job["label"])
-                if run is not None and {k: run["job"].get(k) for k in job} == job:
+                if run is not None and same_job(run["job"], job):
                     results.setdefault(job["label"], run)
         todo = [job for job in jobs if job["label"] not in results]
         typer.echo(f"{len(jobs)} runs, {len(jobs) - len(todo)} kept from {', '.join(map(str, reuse)) or 'none'}")
         results |= _play_all(_run, todo, workers)
         payload = {"command": f"studies/site_memory.py deploy --seeds {seeds} --deployments {deployments} "
                    f"--set {episode_set} --radius {radius} --arms {arms}"
+                   + (f" --labels {labels}" if labels != "rule" else "")
                    + "".join(f" --reuse {Path(p).name}" for p in reuse),
                    "kept": sorted(set(results) - {job["label"] for job in todo}),
                    "memory_run": memory_run, "control_run": control_run, "seeds": seed_list,
                    "episode_set": episode_set, "deployments": deployments, "radius": radius,
+                   "labels": labels, "arms": arms.split(","),
                    "machine": platform.platform(), "wall_s": time.time() - start,
                    "runs": {label: {"job": r["job"], "wall_s": r["wall_s"], "records": r["records"]}
+                            | ({"stored": stored_labels(r["entries"])} if r["job"]["keep_entries"] else {})
                             for label, r in sorted(results.items())}}
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"deploy-{episode_set}.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
+        (out / f"{deploy_stem(payload)}.json.gz").write_bytes(gzip.compress(json.dumps(payload).encode()))
     text = deploy_report(payload, out)
-    (out / f"deploy-{payload['episode_set']}.md").write_text(text)
+    (out / f"{deploy_stem(payload)}.md").write_text(text)
     typer.echo(text)
 
+
+def deploy_job(arm: str, seed: int, episode_set: str, deployments: int, radius: float, labels: str,
+               checkpoint: str) -> dict[str, Any]:
+    """One arm/seed run of `deploy` as a SiteJob's fields. The online labels are a field of the
+    arms that fill a buffer only (which keep their entries, to count the labels they stored):
+    context = 0 and the control store nothing, so their runs are the same job under any labels
+    (and `--reuse` keeps them)."""
+    job: dict[str, Any] = {"checkpoint": checkpoint.format(seed=seed), "arm": arm, "episode_set": episode_set,
+                           "deployments": deployments, "site_radius": radius, "label": f"{arm}/seed{seed}"}
+    if arm in ("shared", "own"):
+        job |= {"online": {"labels": labels}, "keep_entries": True}
+    return job
+
+
+def stored_labels(entries: list[dict[str, Any]]) -> dict[str, int]:
+    """How many entries a run's buffers held at each site's end, and how many were labelled -1."""
+    return {"entries": len(entries), "negative": sum(e["q"] < 0 for e in entries)}
+
+
+def same_job(saved: dict[str, Any], job: dict[str, Any]) -> bool:
+    """Whether a saved run (its SiteJob, dumped) played `job`: the same fields, the online
+    labelling compared as whole configs (a saved dump holds every field, defaults included)."""
+    from scorecard.trainer.memory.online import OnlineConfig
+
+    if "online" in job and (saved.get("online") is None or OnlineConfig.model_validate(saved["online"])
+                            != OnlineConfig.model_validate(job["online"])):
+        return False
+    return all(saved.get(k) == v for k, v in job.items() if k != "online")
+
+
+def deploy_stem(payload: dict[str, Any]) -> str:
+    """deploy-<set>, or deploy-<set>-<labels> for online labels other than the rule."""
+    labels = payload.get("labels", "rule")
+    return f"deploy-{payload['episode_set']}" + (f"-{labels}" if labels != "rule" else "")
+
+
+LABEL_TEXT = {"rule": "-1 for a human collision at t_n or a failed episode, +1 otherwise",
+              "event": "-1 where the robot hit a person or the environment at the stored decision "
+                       "t_n - k or within {event_steps} steps after it, +1 otherwise, whatever the outcome",
+              "value": "tanh(V_t)", "sign_return": "the episode's outcome, +1 or -1"}
+
+
+def label_text(payload: dict[str, Any]) -> str:
+    """The online labelling of a run's buffer arms, in words, with its window as the jobs ran it."""
+    from scorecard.trainer.memory.online import OnlineConfig
+
+    online = [OnlineConfig.model_validate(run["job"]["online"]) for run in payload["runs"].values()
+              if run["job"]["arm"] in ("shared", "own")]
+    steps = sorted({c.event_steps for c in online})
+    return LABEL_TEXT[payload["labels"]].format(event_steps=", ".join(map(str, steps)))
 
 STANDARD_ARMS = {"online": ("memory", "online"), "context0": ("memory", "context0"),
                   "control": ("control", "baseline")}
@@ -238,18 +297,30 @@ def deploy_report(payload: dict[str, Any], out: Path) -> str:
         by_arm.setdefault(arm, {})[int(seed)] = run["records"]
     pooled = {arm: [r for s in sorted(runs) for r in runs[s]] for arm, runs in by_arm.items()}
     curves = {arm: per_round(rows) for arm, rows in pooled.items()}
-    name = payload["episode_set"]
-    plot_rounds(curves, out / f"deploy-{name}.png",
+    name, stem = payload["episode_set"], deploy_stem(payload)
+    labels = payload.get("labels", "rule")
+    plot_rounds(curves, out / f"{stem}.png",
                 f"{name}: {payload['deployments']} sites x seeds {payload['seeds']}, fleet of 4, online buffers "
-                "empty at the start")
+                "empty at the start" + (f", {labels} labels" if "labels" in payload else ""))
     lines = [f"# `{payload['command']}`", "",
              f"Memory agents `{payload['memory_run']}`, controls `{payload['control_run']}`, seeds "
              f"{payload['seeds']}; {payload['deployments']} sites of `{name}`, each a fleet of 4 robots over "
              f"its rounds (round r: every robot's r-th episode there); retrieval within {payload['radius']:g} m "
-             f"on a buffer per site. The runs took {sum(r['wall_s'] for r in payload['runs'].values()) / 60:.1f} min "
+             "on a buffer per site" + (f"; online labels `{labels}`: {label_text(payload)}" if "labels" in payload
+                                       else "")
+             + f". The runs took {sum(r['wall_s'] for r in payload['runs'].values()) / 60:.1f} min "
              "of one worker each. Cells: mean [95% CI] over the pooled episodes of every seed.", "",
              markdown_rounds(curves), "",
-             f"![learning curve](deploy-{name}.png)", ""]
+             f"![learning curve]({stem}.png)", ""]
+    stored = {arm: [run["stored"] for label, run in payload["runs"].items()
+                    if label.startswith(f"{arm}/") and "stored" in run] for arm in ("shared", "own")}
+    for arm, counts in stored.items():
+        if counts:
+            n, neg = sum(c["entries"] for c in counts), sum(c["negative"] for c in counts)
+            lines.append(f"- {ARM_LABELS[arm]}: {neg} of the {n} entries its buffers held at the sites' ends "
+                         f"labelled -1 ({neg / max(n, 1) * 100:.1f}%)")
+    if any(stored.values()):
+        lines.append("")
     for arm in ("shared", "own"):
         if arm in by_arm and "context0" in by_arm:
             rows = seed_level_pairs(by_arm, arm, "context0", FROM_ROUND)
