@@ -90,9 +90,7 @@ def main() -> None:
     for n in sizes:
         out.update(sequential(client, n, np.load(data / f"keys_{n}.npy"), data, budget))
     if CONCURRENT_N in sizes:
-        out["concurrent"] = {
-            concurrent_key(b, p, c): concurrent(port, b, p, c, s, data) for b, p, c, s in cases
-        }
+        out["concurrent"] = {concurrent_key(b, p, c): concurrent(port, b, p, c, s, data) for b, p, c, s in cases}
     print(json.dumps(out))
 
 

@@ -18,10 +18,12 @@ COMMANDS = (["--help"], ["serve", "--help"], ["sim", "--help"], ["train", "--hel
 
 
 def measure(args: list[str], runs: int = 7) -> tuple[float, float, list[str]]:
-    code = ("import sys\nfrom scorecard.cli.main import main\n"
-            f"sys.argv = ['scorecard', *{args!r}]\n"
-            "try:\n    main()\nexcept SystemExit:\n    pass\n"
-            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules), file=sys.stderr)")
+    code = (
+        "import sys\nfrom scorecard.cli.main import main\n"
+        f"sys.argv = ['scorecard', *{args!r}]\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        f"print(','.join(m for m in {HEAVY!r} if m in sys.modules), file=sys.stderr)"
+    )
     times, loaded = [], []
     for _ in range(runs):
         start = time.perf_counter()

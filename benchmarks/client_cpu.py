@@ -62,8 +62,12 @@ def main() -> None:
         with MemoryClient(url) as mem:
             mem.create_buffer("b", dim=DIM, num_actions=29, capacity=4096)
             for _ in range(4):
-                mem.store("b", rng.standard_normal((1024, DIM)).astype(np.float32),
-                          rng.integers(0, 29, 1024), rng.uniform(-1, 1, 1024))
+                mem.store(
+                    "b",
+                    rng.standard_normal((1024, DIM)).astype(np.float32),
+                    rng.integers(0, 29, 1024),
+                    rng.uniform(-1, 1, 1024),
+                )
             q = rng.standard_normal((1, DIM)).astype(np.float32)
             raw = RawHTTP(url, "/v1/buffers/b/query", codec.packb({"queries": q, "k": K, "tau": 1.0}))
             for _ in range(3):

@@ -28,12 +28,20 @@ sys.path.insert(0, str(HERE))
 from simulator_bench import _import_shim  # noqa: E402  (the same shim as the simulator bench)
 
 
-def env_row(pythonpath: str | None, goals_per_map: int | None, map_pool: int,
-            prefetch: bool = False) -> float:
+def env_row(pythonpath: str | None, goals_per_map: int | None, map_pool: int, prefetch: bool = False) -> float:
     """Steps/s of trainer_bench.py's environment-alone row in a fresh process."""
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
-        cmd = [sys.executable, str(HERE / "trainer_bench.py"), "--map-pool", str(map_pool),
-               "--order", "env", "--skip-sb3", "--json", out.name]
+        cmd = [
+            sys.executable,
+            str(HERE / "trainer_bench.py"),
+            "--map-pool",
+            str(map_pool),
+            "--order",
+            "env",
+            "--skip-sb3",
+            "--json",
+            out.name,
+        ]
         if goals_per_map:
             cmd += ["--goals-per-map", str(goals_per_map)]
         if prefetch:
@@ -53,8 +61,12 @@ def main() -> None:
     ap.add_argument("--map-pool", type=int, default=16)
     ap.add_argument("--goals-per-map", type=int, default=16)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--from-json", default=None, metavar="PATH",
-                    help="print the table of a run saved with --json, measuring nothing")
+    ap.add_argument(
+        "--from-json",
+        default=None,
+        metavar="PATH",
+        help="print the table of a run saved with --json, measuring nothing",
+    )
     args = ap.parse_args()
     if args.from_json:
         print(table(json.loads(Path(args.from_json).read_text())))
@@ -65,23 +77,33 @@ def main() -> None:
     root = HERE.parent
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "tree"
-        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), args.ref],
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "add", "--detach", str(tree), args.ref],
+            check=True,
+            capture_output=True,
+        )
         try:
             _import_shim(tree, Path(tmp) / "shim")
-            variants = {args.ref: (str(Path(tmp) / "shim"), None, False),
-                        "current": (None, None, False), "current, prefetch": (None, None, True),
-                        f"current, goals_per_map {args.goals_per_map}": (None, args.goals_per_map, False)}
+            variants = {
+                args.ref: (str(Path(tmp) / "shim"), None, False),
+                "current": (None, None, False),
+                "current, prefetch": (None, None, True),
+                f"current, goals_per_map {args.goals_per_map}": (None, args.goals_per_map, False),
+            }
             runs: dict[str, list[float]] = {v: [] for v in variants}
             for r in range(args.repeats):
                 for name, (path, goals, prefetch) in variants.items():
                     runs[name].append(env_row(path, goals, args.map_pool, prefetch))
                 print(f"repeat {r + 1}/{args.repeats} done", file=sys.stderr, flush=True)
         finally:
-            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
-                           capture_output=True)
-    data = {"command": " ".join(["python", *sys.argv]), "ref": args.ref, "map_pool": args.map_pool,
-            "load_after": os.getloadavg()[0], "runs": runs}
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    data = {
+        "command": " ".join(["python", *sys.argv]),
+        "ref": args.ref,
+        "map_pool": args.map_pool,
+        "load_after": os.getloadavg()[0],
+        "runs": runs,
+    }
     if args.json:  # first: a run's figures outlive a failure to print them
         Path(args.json).write_text(json.dumps(data, indent=1))
     print(table(data))

@@ -91,8 +91,10 @@ def sharded_service(count: int) -> Iterator[Located]:
     from scorecard.service.sharding.fleet import Fleet
 
     with tempfile.TemporaryDirectory() as tmp:
-        shards = [Shard(name=f"shard{i}", address=f"127.0.0.1:{free_loopback_port()}",
-                        data_dir=Path(tmp) / f"shard{i}") for i in range(count)]
+        shards = [
+            Shard(name=f"shard{i}", address=f"127.0.0.1:{free_loopback_port()}", data_dir=Path(tmp) / f"shard{i}")
+            for i in range(count)
+        ]
         proxy = Proxy(listen=f"127.0.0.1:{free_loopback_port()}")
         shard_map = ShardMap(proxy=proxy, shards=shards)
         with Fleet(shard_map, run_dir=Path(tmp) / "nginx") as fleet:
@@ -103,12 +105,36 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with memory_service(args) as (url, shard_of, shards), tempfile.TemporaryDirectory() as tmp:
         saved = Path(tmp) / "fleet.json"
         prefix = site_prefix(args.buffers, shard_of, shards)
-        cmd = [sys.executable, "-m", "scorecard.cli.main", "fleet", "run",
-               *([args.checkpoint] if args.checkpoint else []), "--agents", str(args.robots),
-               "--episodes", str(args.episodes), "-e", args.set,
-               "--envs", "1", "--buffers", str(args.buffers), "--step-period",
-               str(args.step_period), "--cpus-per-robot", str(args.cpus_per_robot),
-               "--ray", "local", "--memory", url, "--buffer-prefix", prefix, "--save", str(saved)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "scorecard.cli.main",
+            "fleet",
+            "run",
+            *([args.checkpoint] if args.checkpoint else []),
+            "--agents",
+            str(args.robots),
+            "--episodes",
+            str(args.episodes),
+            "-e",
+            args.set,
+            "--envs",
+            "1",
+            "--buffers",
+            str(args.buffers),
+            "--step-period",
+            str(args.step_period),
+            "--cpus-per-robot",
+            str(args.cpus_per_robot),
+            "--ray",
+            "local",
+            "--memory",
+            url,
+            "--buffer-prefix",
+            prefix,
+            "--save",
+            str(saved),
+        ]
         started = time.time()
         log = open(Path(tmp) / "fleet.log", "w")  # a file, not a pipe: nothing blocks the CLI
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
@@ -121,8 +147,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 pids = robot_pids()
                 if len(robots) >= args.robots and pids:  # every robot has stored: kill one
                     os.kill(pids[0], signal.SIGKILL)
-                    kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started,
-                             "robots_playing": len(pids)}
+                    kill |= {"killed_pid": pids[0], "killed_at_s": time.time() - started, "robots_playing": len(pids)}
                 time.sleep(1.0)
         deadline = started + args.timeout
         while proc.poll() is None:
@@ -139,59 +164,78 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for b in result["buffers"]:
             b["shard"] = shard_of(b["name"]) if shard_of else None
     shown = [("FILE" if c == str(saved) else "URL" if c == url else c) for c in cmd[2:]]
-    return {"command": " ".join(shown), "memory": "given" if args.memory else
-            f"{args.shards} shards behind nginx", "kill": kill, "output": out,
-            "machine": {"cores": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
-                        "load_1min": os.getloadavg()[0], "load_1min_max": max(loads),
-                        "load_1min_median": sorted(loads)[len(loads) // 2]},
-            "wall_s": time.time() - started,
-            "fleet": {k: result[k] for k in ("setup", "load", "check", "buffers", "table",
-                                              "wall_s")}}
+    return {
+        "command": " ".join(shown),
+        "memory": "given" if args.memory else f"{args.shards} shards behind nginx",
+        "kill": kill,
+        "output": out,
+        "machine": {
+            "cores": os.cpu_count(),
+            "cpu": platform.processor() or platform.machine(),
+            "load_1min": os.getloadavg()[0],
+            "load_1min_max": max(loads),
+            "load_1min_median": sorted(loads)[len(loads) // 2],
+        },
+        "wall_s": time.time() - started,
+        "fleet": {k: result[k] for k in ("setup", "load", "check", "buffers", "table", "wall_s")},
+    }
 
 
 def summary(data: dict[str, Any]) -> str:
     load, check, kill = data["fleet"]["load"], data["fleet"]["check"], data["kill"]
     setup = data["fleet"]["setup"]
-    rows = [("robots (Ray actors)", setup["agents"]), ("buffers (sites)", setup["buffers"]),
-            ("step period (s)", setup["step_period"]), ("memory", data["memory"]),
-            ("query requests", load["query_requests"]),
-            ("query p50 / p99 (ms)", f"{load['query_ms_p50']:.1f} / {load['query_ms_p99']:.1f}"),
-            ("queries per second, while all robots play", f"{load['fleet_query_requests_per_s']:.0f}"),
-            ("queries per second, over the whole run", f"{load['query_requests_per_s']:.0f}"),
-            ("store requests (episodes)", load["store_requests"]),
-            ("store p50 / p99 (ms)", f"{load['store_ms_p50']:.1f} / {load['store_ms_p99']:.1f}"),
-            ("stores per second, while all robots play", f"{load['fleet_store_requests_per_s']:.2f}"),
-            ("stores per second, over the whole run", f"{load['store_requests_per_s']:.2f}"),
-            ("robot process killed at (s)", f"{kill.get('killed_at_s', float('nan')):.0f}"),
-            ("stores answered by their idempotency record", check["stores_replayed"]),
-            ("entries in the buffers", check["entries"]),
-            ("entries missing / unexpected", f"{check['entries_missing']} / "
-                                             f"{check['entries_unexpected']}"),
-            ("episodes mismatched", check["episodes_mismatched"]),
-            ("entries evicted (FIFO)", check["entries_evicted"]),
-            ("wall (s)", f"{data['wall_s']:.0f}")]
-    rows[4:4] = [(f"buffer {b['name'][-1]}", f"{b['size']} entries, {len(b['by_agent'])} robots"
-                  + (f", on {b['shard']}" if b.get("shard") else ""))
-                 for b in data["fleet"]["buffers"]]
-    lines = [f"`{data['command']}`, {data['machine']['cores']} cores", "",
-             "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
+    rows = [
+        ("robots (Ray actors)", setup["agents"]),
+        ("buffers (sites)", setup["buffers"]),
+        ("step period (s)", setup["step_period"]),
+        ("memory", data["memory"]),
+        ("query requests", load["query_requests"]),
+        ("query p50 / p99 (ms)", f"{load['query_ms_p50']:.1f} / {load['query_ms_p99']:.1f}"),
+        ("queries per second, while all robots play", f"{load['fleet_query_requests_per_s']:.0f}"),
+        ("queries per second, over the whole run", f"{load['query_requests_per_s']:.0f}"),
+        ("store requests (episodes)", load["store_requests"]),
+        ("store p50 / p99 (ms)", f"{load['store_ms_p50']:.1f} / {load['store_ms_p99']:.1f}"),
+        ("stores per second, while all robots play", f"{load['fleet_store_requests_per_s']:.2f}"),
+        ("stores per second, over the whole run", f"{load['store_requests_per_s']:.2f}"),
+        ("robot process killed at (s)", f"{kill.get('killed_at_s', float('nan')):.0f}"),
+        ("stores answered by their idempotency record", check["stores_replayed"]),
+        ("entries in the buffers", check["entries"]),
+        ("entries missing / unexpected", f"{check['entries_missing']} / {check['entries_unexpected']}"),
+        ("episodes mismatched", check["episodes_mismatched"]),
+        ("entries evicted (FIFO)", check["entries_evicted"]),
+        ("wall (s)", f"{data['wall_s']:.0f}"),
+    ]
+    rows[4:4] = [
+        (
+            f"buffer {b['name'][-1]}",
+            f"{b['size']} entries, {len(b['by_agent'])} robots" + (f", on {b['shard']}" if b.get("shard") else ""),
+        )
+        for b in data["fleet"]["buffers"]
+    ]
+    lines = [f"`{data['command']}`, {data['machine']['cores']} cores", "", "| | |", "|---|---|"] + [
+        f"| {k} | {v} |" for k, v in rows
+    ]
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("checkpoint", nargs="?", default=None,
-                    help="a memory agent (default: the one `scorecard fleet run` takes)")
+    ap.add_argument(
+        "checkpoint", nargs="?", default=None, help="a memory agent (default: the one `scorecard fleet run` takes)"
+    )
     ap.add_argument("--memory", default=None, help="a running service (http://host:port)")
     ap.add_argument("--shards", type=int, default=None, help="start N shards behind nginx here")
     ap.add_argument("--robots", type=int, default=32)
     ap.add_argument("--episodes", type=int, default=64, help="in all, split over the robots")
     ap.add_argument("--set", default="ood")
     ap.add_argument("--buffers", type=int, default=4)
-    ap.add_argument("--step-period", type=float, default=1.0,
-                    help="s per step of a robot's world: at 1 s, 32 robots wait on 2 cores")
-    ap.add_argument("--cpus-per-robot", type=float, default=None,
-                    help="default: this machine's cores over the robots")
+    ap.add_argument(
+        "--step-period",
+        type=float,
+        default=1.0,
+        help="s per step of a robot's world: at 1 s, 32 robots wait on 2 cores",
+    )
+    ap.add_argument("--cpus-per-robot", type=float, default=None, help="default: this machine's cores over the robots")
     ap.add_argument("--timeout", type=float, default=3600.0, help="s before the CLI is killed")
     ap.add_argument("--json", default=None)
     ap.add_argument("--md", default=None)

@@ -206,8 +206,9 @@ def paced_load(url: str, name: str, dim: int, query_rate: float, store_rate: flo
     return asyncio.run(run())
 
 
-def fleet_capacity(url: str, hz: float, decisions_per_episode: int, entries_per_episode: int,
-                   seconds: float) -> dict[str, Any]:
+def fleet_capacity(
+    url: str, hz: float, decisions_per_episode: int, entries_per_episode: int, seconds: float
+) -> dict[str, Any]:
     """Robots at `hz` one service process can serve: from its saturated query rate (batch 1,
     concurrent async clients) and store rate (one episode's entries per request), each robot
     querying once per decision and storing once per episode; then the latency under that load,
@@ -221,8 +222,12 @@ def fleet_capacity(url: str, hz: float, decisions_per_episode: int, entries_per_
     rng = np.random.default_rng(3)
     with MemoryClient(url) as mem:
         mem.create_buffer(name, dim=DIM, num_actions=ACTIONS, capacity=mc.capacity)
-        mem.store(name, rng.normal(size=(mc.capacity, DIM)).astype(np.float32),
-                  rng.integers(0, ACTIONS, mc.capacity), rng.uniform(-1, 1, mc.capacity))
+        mem.store(
+            name,
+            rng.normal(size=(mc.capacity, DIM)).astype(np.float32),
+            rng.integers(0, ACTIONS, mc.capacity),
+            rng.uniform(-1, 1, mc.capacity),
+        )
         query_rate = concurrent_throughput(url, name, 1, 1, 16, seconds)
         store_rate = store_throughput(mem, name, entries_per_episode, 200) / entries_per_episode
     stores_per_robot = hz / decisions_per_episode
@@ -232,14 +237,24 @@ def fleet_capacity(url: str, hz: float, decisions_per_episode: int, entries_per_
         n = robots * share
         parts = paced_load(url, name, DIM, n * hz, n * stores_per_robot, entries_per_episode,
                            seconds)  # fmt: skip
-        loads[f"{share:.0%}"] = {"robots": n, "query_p50_ms": percentiles(parts[0])[0] * 1e3,
-                                 "query_p99_ms": percentiles(parts[0])[1] * 1e3,
-                                 "store_p50_ms": percentiles(parts[1])[0] * 1e3 if parts[1] else None,
-                                 "store_p99_ms": percentiles(parts[1])[1] * 1e3 if parts[1] else None}
-    return {"hz": hz, "decisions_per_episode": decisions_per_episode,
-            "entries_per_episode": entries_per_episode, "buffer_capacity": mc.capacity,
-            "key_dim": DIM, "query_requests_per_s": query_rate,
-            "store_requests_per_s": store_rate, "robots_per_process": robots, "latency_at_load": loads}
+        loads[f"{share:.0%}"] = {
+            "robots": n,
+            "query_p50_ms": percentiles(parts[0])[0] * 1e3,
+            "query_p99_ms": percentiles(parts[0])[1] * 1e3,
+            "store_p50_ms": percentiles(parts[1])[0] * 1e3 if parts[1] else None,
+            "store_p99_ms": percentiles(parts[1])[1] * 1e3 if parts[1] else None,
+        }
+    return {
+        "hz": hz,
+        "decisions_per_episode": decisions_per_episode,
+        "entries_per_episode": entries_per_episode,
+        "buffer_capacity": mc.capacity,
+        "key_dim": DIM,
+        "query_requests_per_s": query_rate,
+        "store_requests_per_s": store_rate,
+        "robots_per_process": robots,
+        "latency_at_load": loads,
+    }
 
 
 def chroma_bench(venv: Path, sizes: list[int], budget: float, workdir: Path, seconds: float) -> dict[str, dict]:
@@ -269,12 +284,17 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smaller sizes and time budgets")
     parser.add_argument("--chroma-venv", type=Path, default=None, help="venv with chromadb (peer benchmark)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw figures here")
-    parser.add_argument("--fleet-capacity", action="store_true",
-                        help="only the fleet figure: robots at --hz one service process serves")
+    parser.add_argument(
+        "--fleet-capacity", action="store_true", help="only the fleet figure: robots at --hz one service process serves"
+    )
     parser.add_argument("--hz", type=float, default=3.0, help="decisions per second per robot")
     parser.add_argument("--decisions-per-episode", type=int, default=100)
-    parser.add_argument("--entries-per-episode", type=int, default=5,
-                        help="online entries a robot stores when an episode ends (top 5%%)")
+    parser.add_argument(
+        "--entries-per-episode",
+        type=int,
+        default=5,
+        help="online entries a robot stores when an episode ends (top 5%%)",
+    )
     args = parser.parse_args()
     if args.fleet_capacity:
         limit_blas_threads(1)
@@ -287,12 +307,16 @@ def main() -> None:
             proc.terminate()
             proc.wait(20)
             shutil.rmtree(workdir, ignore_errors=True)
-        print(f"one service process: {fleet['query_requests_per_s']:.0f} queries/s, "
-              f"{fleet['store_requests_per_s']:.0f} stores/s -> {fleet['robots_per_process']:.0f} robots "
-              f"at {args.hz:g} Hz")
+        print(
+            f"one service process: {fleet['query_requests_per_s']:.0f} queries/s, "
+            f"{fleet['store_requests_per_s']:.0f} stores/s -> {fleet['robots_per_process']:.0f} robots "
+            f"at {args.hz:g} Hz"
+        )
         for share, row in fleet["latency_at_load"].items():
-            print(f"  at {share} of that ({row['robots']:.0f} robots): query p50 {row['query_p50_ms']:.2f} ms, "
-                  f"p99 {row['query_p99_ms']:.2f} ms; store p50 {row['store_p50_ms']:.2f} ms")
+            print(
+                f"  at {share} of that ({row['robots']:.0f} robots): query p50 {row['query_p50_ms']:.2f} ms, "
+                f"p99 {row['query_p99_ms']:.2f} ms; store p50 {row['store_p50_ms']:.2f} ms"
+            )
         if args.json:
             args.json.write_text(json.dumps({"cpu_count": os.cpu_count(), "load_1min": os.getloadavg()[0],
                                              "fleet_capacity": fleet}, indent=2))  # fmt: skip

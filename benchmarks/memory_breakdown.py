@@ -45,21 +45,30 @@ DIM, ACTIONS = 128, 29
 def previous_payload(outcome: QueryOutcome) -> dict[str, Any]:
     """The query answer as the first wire format sent it: every per-row vector an array extension."""
     r = outcome.result
-    rows = [{"ids": r.ids[i].tolist(), "similarities": r.similarities[i], "weights": r.weights[i],
-             "actions": r.actions[i].tolist(), "q": r.q[i]} for i in range(r.ids.shape[0])]
-    return {"results": rows,
-            "pooled": {"key": r.pooled_key, "action_hist": r.pooled_action_hist, "q": r.pooled_q}}
+    rows = [
+        {
+            "ids": r.ids[i].tolist(),
+            "similarities": r.similarities[i],
+            "weights": r.weights[i],
+            "actions": r.actions[i].tolist(),
+            "q": r.q[i],
+        }
+        for i in range(r.ids.shape[0])
+    ]
+    return {"results": rows, "pooled": {"key": r.pooled_key, "action_hist": r.pooled_action_hist, "q": r.pooled_q}}
 
 
 def previous_decode(blob: bytes) -> tuple[np.ndarray, ...]:
     """How the first SDK read an answer: validate QueryResponse, then stack rows."""
     m = QueryResponse.model_validate(codec.unpackb(blob))
-    return (np.stack([np.asarray(x.ids, np.int64) for x in m.results]),
-            np.stack([np.asarray(x.similarities, np.float32) for x in m.results]),
-            np.stack([np.asarray(x.weights, np.float32) for x in m.results]),
-            np.stack([np.asarray(x.actions, np.int64) for x in m.results]),
-            np.stack([np.asarray(x.q, np.float32) for x in m.results]),
-            np.asarray(m.pooled.key, np.float32))
+    return (
+        np.stack([np.asarray(x.ids, np.int64) for x in m.results]),
+        np.stack([np.asarray(x.similarities, np.float32) for x in m.results]),
+        np.stack([np.asarray(x.weights, np.float32) for x in m.results]),
+        np.stack([np.asarray(x.actions, np.int64) for x in m.results]),
+        np.stack([np.asarray(x.q, np.float32) for x in m.results]),
+        np.asarray(m.pooled.key, np.float32),
+    )
 
 
 def answer_layouts(outcome: QueryOutcome) -> None:
@@ -70,8 +79,10 @@ def answer_layouts(outcome: QueryOutcome) -> None:
         blob = codec.packb(make(outcome))
         enc = median_us(lambda: codec.packb(make(outcome)), 50)  # noqa: B023 - used at once
         dec = median_us(lambda: decode(blob), 50)  # noqa: B023
-        print(f"  batch-{outcome.result.ids.shape[0]} answer, {name}: {len(blob)} bytes, "
-              f"server encode {enc:.0f} us, SDK decode {dec:.0f} us")
+        print(
+            f"  batch-{outcome.result.ids.shape[0]} answer, {name}: {len(blob)} bytes, "
+            f"server encode {enc:.0f} us, SDK decode {dec:.0f} us"
+        )
 
 
 def entries_payload(cols: dict[str, Any]) -> list[dict[str, Any]]:
@@ -87,6 +98,7 @@ def store_forms(n: int = 1000) -> None:
     cols = {"keys": rng.normal(size=(n, DIM)).astype(np.float32), "actions": rng.integers(0, ACTIONS, n),
             "q": rng.uniform(-1, 1, n)}  # fmt: skip
     for form, make in (("entries", entries_payload), ("columns", _columns_payload)):
+
         def encode() -> bytes:
             return codec.packb({form: make(cols)})  # noqa: B023 - used at once
 
@@ -95,8 +107,10 @@ def store_forms(n: int = 1000) -> None:
             return EntryBatch.from_request(body.entries, body.columns, DIM)
 
         blob = encode()
-        print(f"  {n}-entry store as {form}: {len(blob)} bytes, SDK encode {median_us(encode, 5):.0f} us, "
-              f"server decode + validate {median_us(lambda: decode(blob), 5):.0f} us")  # noqa: B023
+        print(
+            f"  {n}-entry store as {form}: {len(blob)} bytes, SDK encode {median_us(encode, 5):.0f} us, "
+            f"server decode + validate {median_us(lambda: decode(blob), 5):.0f} us"
+        )  # noqa: B023
 
 
 def median_us(fn: Callable[[], object], number: int, repeat: int = 7) -> float:

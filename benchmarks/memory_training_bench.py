@@ -52,9 +52,13 @@ def child(args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as run_dir:
         # One more iteration than timed: the last has no next rollout to overlap its update
         # with, which would flatter the pipelined row.
-        overrides = [f"ppo.total_steps={rollout * (args.warmup + args.updates + 1)}",
-                     f"run.run_dir={run_dir}", "run.checkpoint_every=1000000000",
-                     f"run.collector={args.collector}", f"run.seed={args.seed}"]
+        overrides = [
+            f"ppo.total_steps={rollout * (args.warmup + args.updates + 1)}",
+            f"run.run_dir={run_dir}",
+            "run.checkpoint_every=1000000000",
+            f"run.collector={args.collector}",
+            f"run.seed={args.seed}",
+        ]
         if args.init_from:
             overrides.append(f"run.init_from={args.init_from}")
         if args.map_pool:
@@ -65,16 +69,31 @@ def child(args: argparse.Namespace) -> dict[str, Any]:
         scalars = read_scalars(Path(run_dir) / "scalars.csv")
     timed = slice(args.warmup, args.warmup + args.updates)
     seconds = [rollout / v for v in scalars["perf/sps"][1][timed]]
-    return {"seconds": seconds, "steps_per_rollout": rollout,
-            "sps": rollout * len(seconds) / float(np.sum(seconds)),
-            "rollout_sps": float(np.median(scalars["perf/sps_rollout"][1][timed])),
-            "update_sps": float(np.median(scalars["perf/sps_update"][1][timed]))}
+    return {
+        "seconds": seconds,
+        "steps_per_rollout": rollout,
+        "sps": rollout * len(seconds) / float(np.sum(seconds)),
+        "rollout_sps": float(np.median(scalars["perf/sps_rollout"][1][timed])),
+        "update_sps": float(np.median(scalars["perf/sps_update"][1][timed])),
+    }
 
 
 def run_row(args: argparse.Namespace, collector: str, pythonpath: str | None) -> dict[str, Any]:
-    cmd = [sys.executable, __file__, "--child", "--collector", collector, "--recipe",
-           str(args.recipe), "--updates", str(args.updates), "--warmup", str(args.warmup),
-           "--seed", str(args.seed)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        "--collector",
+        collector,
+        "--recipe",
+        str(args.recipe),
+        "--updates",
+        str(args.updates),
+        "--warmup",
+        str(args.warmup),
+        "--seed",
+        str(args.seed),
+    ]
     if args.init_from:
         cmd += ["--init-from", str(args.init_from)]
     if args.map_pool:
@@ -91,10 +110,13 @@ def summarize(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name, rows in runs.items():
         sps = [r["sps"] for r in rows]
-        entry = {"sps_median": float(np.median(sps)), "sps_min": float(np.min(sps)),
-                 "sps_max": float(np.max(sps)),
-                 "rollout_sps_median": float(np.median([r["rollout_sps"] for r in rows])),
-                 "update_sps_median": float(np.median([r["update_sps"] for r in rows]))}
+        entry = {
+            "sps_median": float(np.median(sps)),
+            "sps_min": float(np.min(sps)),
+            "sps_max": float(np.max(sps)),
+            "rollout_sps_median": float(np.median([r["rollout_sps"] for r in rows])),
+            "update_sps_median": float(np.median([r["update_sps"] for r in rows])),
+        }
         for base in ("inline", "ref"):
             if base in runs and base != name:
                 ratios = [r["sps"] / b["sps"] for r, b in zip(rows, runs[base])]
@@ -106,32 +128,45 @@ def summarize(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
 
 def table(summary: dict[str, Any], ref: str | None) -> str:
     names = {"ref": f"inline at {ref}", "inline": "inline", "pipeline": "pipeline"}
-    lines = ["| collector | steps/s median (min-max) | rollout steps/s | update steps/s | "
-             "over inline, per repeat | over ref, per repeat |", "|---|---:|---:|---:|---|---|"]
+    lines = [
+        "| collector | steps/s median (min-max) | rollout steps/s | update steps/s | "
+        "over inline, per repeat | over ref, per repeat |",
+        "|---|---:|---:|---:|---|---|",
+    ]
     for name, e in summary.items():
-        ratios = [" / ".join(f"{x:.2f}x" for x in e.get(f"over_{b}", [])) or "-"
-                  for b in ("inline", "ref")]
-        lines.append(f"| {names[name]} | {e['sps_median']:,.0f} ({e['sps_min']:,.0f}-"
-                     f"{e['sps_max']:,.0f}) | {e['rollout_sps_median']:,.0f} | "
-                     f"{e['update_sps_median']:,.0f} | {ratios[0]} | {ratios[1]} |")
+        ratios = [" / ".join(f"{x:.2f}x" for x in e.get(f"over_{b}", [])) or "-" for b in ("inline", "ref")]
+        lines.append(
+            f"| {names[name]} | {e['sps_median']:,.0f} ({e['sps_min']:,.0f}-"
+            f"{e['sps_max']:,.0f}) | {e['rollout_sps_median']:,.0f} | "
+            f"{e['update_sps_median']:,.0f} | {ratios[0]} | {ratios[1]} |"
+        )
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--recipe", type=Path, default=ROOT / "configs" / "memory_signal.yaml")
-    ap.add_argument("--init-from", type=Path, default=ROOT / "models" / "navigator" / "model.pt",
-                    help="checkpoint the recipe fine-tunes from ('' for none)")
+    ap.add_argument(
+        "--init-from",
+        type=Path,
+        default=ROOT / "models" / "navigator" / "model.pt",
+        help="checkpoint the recipe fine-tunes from ('' for none)",
+    )
     ap.add_argument("--updates", type=int, default=6, help="timed iterations per row")
-    ap.add_argument("--warmup", type=int, default=2,
-                    help="first iterations left out (map generation, first allocations)")
-    ap.add_argument("--map-pool", type=int, default=16,
-                    help="env.sim.map_pool_size (0: the recipe's pool, most of whose maps a "
-                    "short run spends generating)")
+    ap.add_argument(
+        "--warmup", type=int, default=2, help="first iterations left out (map generation, first allocations)"
+    )
+    ap.add_argument(
+        "--map-pool",
+        type=int,
+        default=16,
+        help="env.sim.map_pool_size (0: the recipe's pool, most of whose maps a short run spends generating)",
+    )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--rows", default="inline,pipeline",
-                    help=f"comma-separated, from {', '.join(ROWS)}; --ref adds ref")
+    ap.add_argument(
+        "--rows", default="inline,pipeline", help=f"comma-separated, from {', '.join(ROWS)}; --ref adds ref"
+    )
     ap.add_argument("--ref", default=None, help="git revision of the ref row")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -152,8 +187,11 @@ def main() -> None:
         shim = None
         if args.ref:
             tree = Path(tmp) / "tree"
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree),
-                            args.ref], check=True, capture_output=True)
+            subprocess.run(
+                ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), args.ref],
+                check=True,
+                capture_output=True,
+            )
             shim = Path(tmp) / "shim"
             _import_shim(tree, shim)
         try:
@@ -161,23 +199,39 @@ def main() -> None:
                 for name in rows:
                     collector = "inline" if name == "ref" else name
                     runs[name].append(run_row(args, collector, str(shim) if name == "ref" else None))
-                print(f"repeat {repeat + 1}/{args.repeats}: " + ", ".join(
-                    f"{n} {runs[n][-1]['sps']:,.0f}" for n in rows), flush=True)
+                print(
+                    f"repeat {repeat + 1}/{args.repeats}: " + ", ".join(f"{n} {runs[n][-1]['sps']:,.0f}" for n in rows),
+                    flush=True,
+                )
         finally:
             if args.ref:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                                str(Path(tmp) / "tree")], capture_output=True)
+                subprocess.run(
+                    ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(Path(tmp) / "tree")],
+                    capture_output=True,
+                )
     summary = summarize(runs)
     print(table(summary, args.ref))
     if args.json:
-        args.json.write_text(json.dumps({
-            "command": " ".join(["python", *[Path(sys.argv[0]).as_posix(), *sys.argv[1:]]]),
-            "recipe": str(args.recipe.relative_to(ROOT)) if args.recipe.is_absolute() else str(args.recipe),
-            "revision": subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
-                                       capture_output=True, text=True).stdout.strip(),
-            "ref": args.ref, "repeats": args.repeats, "cores": os.cpu_count(),
-            "load_1min_after": os.getloadavg()[0], "runs": runs, "summary": summary,
-            "table": table(summary, args.ref)}, indent=1) + "\n")
+        args.json.write_text(
+            json.dumps(
+                {
+                    "command": " ".join(["python", *[Path(sys.argv[0]).as_posix(), *sys.argv[1:]]]),
+                    "recipe": str(args.recipe.relative_to(ROOT)) if args.recipe.is_absolute() else str(args.recipe),
+                    "revision": subprocess.run(
+                        ["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True, text=True
+                    ).stdout.strip(),
+                    "ref": args.ref,
+                    "repeats": args.repeats,
+                    "cores": os.cpu_count(),
+                    "load_1min_after": os.getloadavg()[0],
+                    "runs": runs,
+                    "summary": summary,
+                    "table": table(summary, args.ref),
+                },
+                indent=1,
+            )
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

@@ -230,16 +230,32 @@ def main() -> None:
         shutil.rmtree(base, ignore_errors=True)
     results = {
         "command": "benchmarks/shard_bench.py" + (" --quick" if args.quick else ""),
-        "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                 text=True).stdout.strip(),  # fmt: skip
+        "commit": subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip(),  # fmt: skip
         "cpu_count": os.cpu_count(),
         "load_1min_at_start": load_1min,
         "load_1min_at_end": os.getloadavg()[0],
-        "params": {"dim": DIM, "k": K, "entries_per_buffer": ENTRIES, "store_batch": STORE_BATCH,
-                   "buffers": names, "processes": args.processes, "clients": args.clients, "seconds": seconds,
-                   "repeats": repeats, "nginx_workers": args.nginx_workers, "durability": "full"},  # fmt: skip
-        "cases": {w: {layout: {"median_req_per_s": float(np.median([r["req_per_s"] for r in rows])), "repeats": rows}
-                      for layout, rows in by_layout.items()} for w, by_layout in runs.items()},  # fmt: skip
+        "params": {
+            "dim": DIM,
+            "k": K,
+            "entries_per_buffer": ENTRIES,
+            "store_batch": STORE_BATCH,
+            "buffers": names,
+            "processes": args.processes,
+            "clients": args.clients,
+            "seconds": seconds,
+            "repeats": repeats,
+            "nginx_workers": args.nginx_workers,
+            "durability": "full",
+        },  # fmt: skip
+        "cases": {
+            w: {
+                layout: {"median_req_per_s": float(np.median([r["req_per_s"] for r in rows])), "repeats": rows}
+                for layout, rows in by_layout.items()
+            }
+            for w, by_layout in runs.items()
+        },  # fmt: skip
     }
     text = report(results)
     args.out.parent.mkdir(parents=True, exist_ok=True)

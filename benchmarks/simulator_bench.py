@@ -49,9 +49,23 @@ from typing import Any
 
 import numpy as np
 
-STAGES = ("crowd", "physics", "lidar", "observation", "world step", "env glue", "map generation",
-          "goal field", "start/goal sampling", "crowd rebuild", "physics rebuild", "world reset",
-          "reset observation", "episode record", "prefetch take")
+STAGES = (
+    "crowd",
+    "physics",
+    "lidar",
+    "observation",
+    "world step",
+    "env glue",
+    "map generation",
+    "goal field",
+    "start/goal sampling",
+    "crowd rebuild",
+    "physics rebuild",
+    "world reset",
+    "reset observation",
+    "episode record",
+    "prefetch take",
+)
 SCENARIOS = {  # name -> (worlds, policy, pool, goals_per_map, prefetch)
     "16 | random-28": (16, "random-28", 16, None, False),
     "16 | random-29 warm": (16, "random-29", 16, None, False),
@@ -81,8 +95,9 @@ class StageTimer:
         self._stack: list[list[float]] = []  # [start, child seconds, swallow]
         self._undo: list[Callable[[], None]] = []
 
-    def wrap(self, owner: Any, name: str, stage: str | Callable[[], str], swallow: Callable[[], bool] | None = None
-             ) -> None:
+    def wrap(
+        self, owner: Any, name: str, stage: str | Callable[[], str], swallow: Callable[[], bool] | None = None
+    ) -> None:
         fn = owner[name] if isinstance(owner, dict) else getattr(owner, name)
         timer = self
 
@@ -130,6 +145,7 @@ def stage_timer() -> Iterator[StageTimer]:
         def run(*args: Any, **kwargs: Any) -> Any:
             started["flag"] = True
             return fn(*args, **kwargs)
+
         return run
 
     t.wrap(crowd.CrowdBatch, "advance", "crowd")
@@ -149,8 +165,7 @@ def stage_timer() -> Iterator[StageTimer]:
     t.wrap(episodes, "distance_field", "goal field")
     # Where the env draws its training episodes: by that name in vector_env in earlier
     # revisions, through episodes.training_draw now.
-    t.wrap(vector_env if hasattr(vector_env, "sample_episode") else episodes, "sample_episode",
-           "start/goal sampling")
+    t.wrap(vector_env if hasattr(vector_env, "sample_episode") else episodes, "sample_episode", "start/goal sampling")
     if hasattr(vector_env, "EpisodePrefetcher"):
         t.wrap(vector_env.EpisodePrefetcher, "take", "prefetch take")
     for name in list(crowd.BEHAVIOURS):
@@ -262,8 +277,17 @@ def _import_shim(tree: Path, shim: Path) -> None:
 
 
 def _run_child(args: argparse.Namespace, scenarios: list[str], pythonpath: str | None, seed: int) -> dict:
-    cmd = [sys.executable, __file__, "--child", "--steps", str(args.steps), "--seed", str(seed),
-           "--scenarios", ",".join(scenarios)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        "--steps",
+        str(args.steps),
+        "--seed",
+        str(seed),
+        "--scenarios",
+        ",".join(scenarios),
+    ]
     if args.rho_max is not None:
         cmd += ["--rho-max", str(args.rho_max)]
     if args.threads is not None:
@@ -286,8 +310,11 @@ def compare_main(args: argparse.Namespace) -> None:
     if args.ref:
         tmp = tempfile.TemporaryDirectory()
         tree = Path(tmp.name) / "tree"
-        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), args.ref],
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "add", "--detach", str(tree), args.ref],
+            check=True,
+            capture_output=True,
+        )
         _import_shim(tree, Path(tmp.name) / "shim")
         versions = {args.ref: str(Path(tmp.name) / "shim"), "current": None}
     runs: dict[str, list[dict]] = {v: [] for v in versions}
@@ -304,15 +331,29 @@ def compare_main(args: argparse.Namespace) -> None:
                 print(f"repeat {r + 1}/{args.repeats}: {name} done", file=sys.stderr, flush=True)
     finally:
         if tmp is not None:
-            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(Path(tmp.name) / "tree")],
-                           check=False, capture_output=True)
+            subprocess.run(
+                ["git", "-C", str(root), "worktree", "remove", "--force", str(Path(tmp.name) / "tree")],
+                check=False,
+                capture_output=True,
+            )
             tmp.cleanup()
     if args.json:  # first: a run's figures outlive a failure to print them
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({
-            "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
-            "steps": args.steps, "repeats": args.repeats, "rho_max": args.rho_max, "threads": args.threads,
-            "ref": args.ref, "scenarios": args.scenarios, "runs": runs}, indent=1))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
+                    "steps": args.steps,
+                    "repeats": args.repeats,
+                    "rho_max": args.rho_max,
+                    "threads": args.threads,
+                    "ref": args.ref,
+                    "scenarios": args.scenarios,
+                    "runs": runs,
+                },
+                indent=1,
+            )
+        )
     print(report(runs, args.scenarios, args.ref))
 
 
@@ -344,27 +385,35 @@ def report(runs: dict[str, list[dict]], scenarios: list[str], ref: str | None) -
             ref_scen = scen if scen in runs[names[0]][0] else _without_options(scen)
             ref_sps = med(names[0], ref_scen, "steps_per_s")
             rat = " | -" if np.isnan(ref_sps) else f" | {sps[-1] / ref_sps:.2f}x"
-        st = " ; ".join("-" if np.isnan(med(n, scen, "start_ms_median")) else
-                        f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}" for n in names)
+        st = " ; ".join(
+            "-"
+            if np.isnan(med(n, scen, "start_ms_median"))
+            else f"{med(n, scen, 'start_ms_median'):.1f} / {med(n, scen, 'start_ms_p99'):.1f}"
+            for n in names
+        )
         emit(f"| {scen} | {cells}{rat} | {st} |")
     if ref:
-        emit("\nPer repeat, current / ref (same repeat; options the ref lacks against its row "
-              "without them):")
+        emit("\nPer repeat, current / ref (same repeat; options the ref lacks against its row without them):")
         for scen in scenarios:
             ref_scen = scen if scen in runs[names[0]][0] else _without_options(scen)
-            pairs = [(cur[scen]["steps_per_s"], old[ref_scen]["steps_per_s"])
-                     for cur, old in zip(runs["current"], runs[names[0]])
-                     if scen in cur and ref_scen in old]
+            pairs = [
+                (cur[scen]["steps_per_s"], old[ref_scen]["steps_per_s"])
+                for cur, old in zip(runs["current"], runs[names[0]])
+                if scen in cur and ref_scen in old
+            ]
             if pairs:
                 emit(f"- {scen}: " + ", ".join(f"{c / r:.2f}x" for c, r in pairs))
     for scen in scenarios:
-        counts = [(run[scen]["prefetch_hits"], run[scen].get("prefetch_waits", 0),
-                   run[scen]["prefetch_misses"])
-                  for run in runs["current"] if "prefetch_hits" in run.get(scen, {})]
+        counts = [
+            (run[scen]["prefetch_hits"], run[scen].get("prefetch_waits", 0), run[scen]["prefetch_misses"])
+            for run in runs["current"]
+            if "prefetch_hits" in run.get(scen, {})
+        ]
         if counts:
-            emit(f"\n{scen}: episode starts prepared by the helper (of which it was finishing) "
-                  "/ computed by the env, per repeat: "
-                  + ", ".join(f"{h} ({w}) / {m}" for h, w, m in counts))
+            emit(
+                f"\n{scen}: episode starts prepared by the helper (of which it was finishing) "
+                "/ computed by the env, per repeat: " + ", ".join(f"{h} ({w}) / {m}" for h, w, m in counts)
+            )
     emit()
     emit("Time shares (median over repeats, stages of 2% or more):")
     emit()
@@ -410,17 +459,32 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--policies", action="store_true", help="time the scripted policies instead")
-    ap.add_argument("--rho-max", type=float, default=None,
-                    help="draw each episode's density from U[0, RHO_MAX] as training does "
-                    "(default: a fixed density of 0.2)")
-    ap.add_argument("--threads", type=int, default=None,
-                    help="threads of the crowd kernels (default: numba's, all cores; training uses 1)")
+    ap.add_argument(
+        "--rho-max",
+        type=float,
+        default=None,
+        help="draw each episode's density from U[0, RHO_MAX] as training does (default: a fixed density of 0.2)",
+    )
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="threads of the crowd kernels (default: numba's, all cores; training uses 1)",
+    )
     ap.add_argument("--ref", default=None, help="git revision to measure side by side")
-    ap.add_argument("--scenarios", type=lambda s: s.split(","), default=DEFAULT_SCENARIOS,
-                    help="comma-separated scenario names (default: all)")
+    ap.add_argument(
+        "--scenarios",
+        type=lambda s: s.split(","),
+        default=DEFAULT_SCENARIOS,
+        help="comma-separated scenario names (default: all)",
+    )
     ap.add_argument("--json", default=None, help="write the raw figures here")
-    ap.add_argument("--from-json", default=None, metavar="PATH",
-                    help="print the tables of a run saved with --json, measuring nothing")
+    ap.add_argument(
+        "--from-json",
+        default=None,
+        metavar="PATH",
+        help="print the tables of a run saved with --json, measuring nothing",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     unknown = [s for s in args.scenarios if s not in SCENARIOS]
@@ -434,9 +498,15 @@ def main() -> None:
         medians = policy_costs()
         if args.json:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(json.dumps({
-                "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
-                "ms_per_decision_median": medians}, indent=1))
+            Path(args.json).write_text(
+                json.dumps(
+                    {
+                        "command": " ".join(["python", "benchmarks/simulator_bench.py", *sys.argv[1:]]),
+                        "ms_per_decision_median": medians,
+                    },
+                    indent=1,
+                )
+            )
     elif args.child:
         child_main(args)
     elif args.from_json:

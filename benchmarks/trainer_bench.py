@@ -40,8 +40,9 @@ import numpy as np
 import torch
 
 
-def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None = None,
-                     prefetch: bool = False, step_period: float = 0.0) -> Any:
+def make_env_factory(
+    kind: str, map_pool: int | None, goals_per_map: int | None = None, prefetch: bool = False, step_period: float = 0.0
+) -> Any:
     """An EnvFactory (num_envs, rho, seed) -> vector env that pickles (the pipelined worker
     builds its own); `prefetch`: the simulator prepares next episodes in a helper process;
     `step_period`: every step takes at least this many seconds (env.step_period_s)."""
@@ -62,21 +63,39 @@ def make_env_factory(kind: str, map_pool: int | None, goals_per_map: int | None 
     return SimulatorFactory(overrides, prefetch) if prefetch else SimulatorFactory(overrides)
 
 
-def _train_config(num_envs: int, num_steps: int, hidden: int, stop_logit_init: float,
-                  threads: int, collector: str, workers: int = 1,
-                  compile_acting: bool = False, cpus_per_worker: float = 1.0) -> Any:
+def _train_config(
+    num_envs: int,
+    num_steps: int,
+    hidden: int,
+    stop_logit_init: float,
+    threads: int,
+    collector: str,
+    workers: int = 1,
+    compile_acting: bool = False,
+    cpus_per_worker: float = 1.0,
+) -> Any:
     from scorecard.trainer.config import TrainConfig
 
-    return TrainConfig.model_validate({
-        "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
-        "ppo": {"num_envs": num_envs, "num_steps": num_steps},
-        "run": {"torch_threads": threads, "sim_threads": 1, "collector": collector,
+    return TrainConfig.model_validate(
+        {
+            "agent": {"hidden_size": hidden, "stop_logit_init": stop_logit_init},
+            "ppo": {"num_envs": num_envs, "num_steps": num_steps},
+            "run": {
+                "torch_threads": threads,
+                "sim_threads": 1,
+                "collector": collector,
                 "ray": {"workers": workers, "cpus_per_worker": cpus_per_worker},
-                "compile_acting": compile_acting}})
+                "compile_acting": compile_acting,
+            },
+        }
+    )
 
 
-COLLECTOR_NAMES = {"inline": "ours (PPO-GRU)", "pipeline": "ours-pipelined (2 processes)",
-                   "ray": "ours-ray ({} worker{})"}
+COLLECTOR_NAMES = {
+    "inline": "ours (PPO-GRU)",
+    "pipeline": "ours-pipelined (2 processes)",
+    "ray": "ours-ray ({} worker{})",
+}
 COMPILED = ", compiled acting"  # name suffix of the rows with run.compile_acting
 COMPILABLE = ("ours", "pipelined", "rayN")  # --order runs that take a -c suffix
 RUNS = (*COMPILABLE, "env", "sb3", "forward")
@@ -88,10 +107,20 @@ def run_kind(name: str) -> str:
     return "rayN" if RAY_RUN.fullmatch(name) else name
 
 
-def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int,
-               stop_logit_init: float = 0.0, threads: int = 1, collector: str = "inline",
-               workers: int = 1, compile_acting: bool = False,
-               cpus_per_worker: float = 1.0) -> dict:
+def bench_ours(
+    factory: Any,
+    rho: float,
+    num_envs: int,
+    num_steps: int,
+    updates: int,
+    hidden: int,
+    stop_logit_init: float = 0.0,
+    threads: int = 1,
+    collector: str = "inline",
+    workers: int = 1,
+    compile_acting: bool = False,
+    cpus_per_worker: float = 1.0,
+) -> dict:
     """Our trainer's loop: rollouts from the worlds in this process, from a worker process one
     update ahead (pipeline), or from Ray actors one update ahead (ray, the worlds split over
     `workers`), then GAE and the PPO update. `compile_acting`: run.compile_acting (the compile
@@ -104,8 +133,9 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
     from scorecard.trainer.rollout import RolloutStorage
     from scorecard.trainer.train import make_collector
 
-    cfg = _train_config(num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers,
-                        compile_acting, cpus_per_worker)
+    cfg = _train_config(
+        num_envs, num_steps, hidden, stop_logit_init, threads, collector, workers, compile_acting, cpus_per_worker
+    )
     plan = RolloutPlan(rho=rho, allow_stop=True, teacher_weight=0.0, seed=0)
     source = make_collector(cfg, factory, plan, torch_seed=0)
     broadcast: list[float] = []
@@ -121,8 +151,13 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
             source.collect(agent, storage, plan, plan if i < updates else None)
             t1 = time.perf_counter()
             storage.advantages, storage.returns = compute_gae(
-                storage.rewards, storage.values, storage.terminated, storage.truncated,
-                storage.final_values, storage.next_value)
+                storage.rewards,
+                storage.values,
+                storage.terminated,
+                storage.truncated,
+                storage.final_values,
+                storage.next_value,
+            )
             ppo_update(agent, opt, storage, cfg.ppo)
             t2 = time.perf_counter()
             if i:
@@ -134,11 +169,20 @@ def bench_ours(factory: Any, rho: float, num_envs: int, num_steps: int, updates:
         source.close()
     name = COLLECTOR_NAMES[collector].format(workers, "s" if workers > 1 else "")
     name += COMPILED if compile_acting else ""
-    out = _result(name, num_envs * num_steps, t_roll, t_upd,
-                  sum(p.numel() for p in agent.parameters()),
-                  t_wall if collector != "inline" else None)
-    out |= {"collector": collector, "workers": workers, "worlds_per_worker": num_envs // workers,
-            "compile_acting": compile_acting}
+    out = _result(
+        name,
+        num_envs * num_steps,
+        t_roll,
+        t_upd,
+        sum(p.numel() for p in agent.parameters()),
+        t_wall if collector != "inline" else None,
+    )
+    out |= {
+        "collector": collector,
+        "workers": workers,
+        "worlds_per_worker": num_envs // workers,
+        "compile_acting": compile_acting,
+    }
     if collector == "ray":
         out["put_s"] = float(np.median(broadcast))
     return out
@@ -161,12 +205,23 @@ def bench_env(factory: Any, rho: float, num_envs: int, num_steps: int, updates: 
             envs.prefetch_stats(settle=True)
     envs.close()
     steps = num_envs * num_steps * len(times)
-    return {"name": "environment alone (random actions)", "env_sps": steps / float(np.sum(times)),
-            "iterations": len(times)}
+    return {
+        "name": "environment alone (random actions)",
+        "env_sps": steps / float(np.sum(times)),
+        "iterations": len(times),
+    }
 
 
-def bench_forward(factory: Any, rho: float, num_envs: int, hidden: int, stop_logit_init: float,
-                  threads: int, steps: int = 200, rounds: int = 7) -> dict:
+def bench_forward(
+    factory: Any,
+    rho: float,
+    num_envs: int,
+    hidden: int,
+    stop_logit_init: float,
+    threads: int,
+    steps: int = 200,
+    rounds: int = 7,
+) -> dict:
     """The acting forward alone, eager against compiled (run.compile_acting): one batch of real
     observations of `num_envs` worlds, `steps` decisions per round, the two interleaved over
     `rounds` rounds; ms per decision of all the worlds, medians over the rounds."""
@@ -194,9 +249,13 @@ def bench_forward(factory: Any, rho: float, num_envs: int, hidden: int, stop_log
                     act(o, h, start)
                 ms[k].append((time.perf_counter() - t0) / steps * 1e3)
     eager, compiled = float(np.median(ms["eager"])), float(np.median(ms["compiled"]))
-    return {"name": f"acting forward alone, {num_envs} worlds", "forward_ms_eager": eager,
-            "forward_ms_compiled": compiled, "compiled_over_eager": compiled / eager,
-            "rounds_ms": ms}
+    return {
+        "name": f"acting forward alone, {num_envs} worlds",
+        "forward_ms_eager": eager,
+        "forward_ms_compiled": compiled,
+        "compiled_over_eager": compiled / eager,
+        "rounds_ms": ms,
+    }
 
 
 def bench_broadcast(hidden: int, actors: int, repeats: int = 20) -> dict:
@@ -226,8 +285,7 @@ def bench_broadcast(hidden: int, actors: int, repeats: int = 20) -> dict:
     for s in sinks:
         ray.kill(s)
     nbytes = sum(t.numel() * t.element_size() for t in state.values())
-    return {"actors": actors, "bytes": nbytes, "put_s": float(np.median(put)),
-            "broadcast_s": float(np.median(total))}
+    return {"actors": actors, "bytes": nbytes, "put_s": float(np.median(put)), "broadcast_s": float(np.median(total))}
 
 
 class _SB3Adapter:
@@ -277,22 +335,37 @@ class _SB3Adapter:
         return Adapter(venv)
 
 
-def bench_sb3(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int,
-              hidden: int) -> dict:
+def bench_sb3(factory: Any, rho: float, num_envs: int, num_steps: int, updates: int, hidden: int) -> dict:
     try:
         from sb3_contrib import RecurrentPPO
     except ImportError:
-        return {"name": "sb3-contrib RecurrentPPO", "skipped": "sb3-contrib not installed "
-                "(pip install sb3-contrib)"}
+        return {"name": "sb3-contrib RecurrentPPO", "skipped": "sb3-contrib not installed (pip install sb3-contrib)"}
     venv = _SB3Adapter(factory(num_envs, rho, 0))
     # Same PPO schedule as ours: 128-step rollouts, 2 epochs, 2 minibatches; LSTM of the same
     # width as our GRU, one shared recurrent layer, linear heads (like ours).
     model = RecurrentPPO(
-        "MultiInputLstmPolicy", venv, n_steps=num_steps, batch_size=num_steps * num_envs // 2,
-        n_epochs=2, learning_rate=2.5e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
-        ent_coef=0.01, vf_coef=0.5, max_grad_norm=0.5, device="cpu", verbose=0,
-        policy_kwargs={"lstm_hidden_size": hidden, "n_lstm_layers": 1, "shared_lstm": True,
-                       "enable_critic_lstm": False, "net_arch": {"pi": [], "vf": []}})
+        "MultiInputLstmPolicy",
+        venv,
+        n_steps=num_steps,
+        batch_size=num_steps * num_envs // 2,
+        n_epochs=2,
+        learning_rate=2.5e-4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.01,
+        vf_coef=0.5,
+        max_grad_norm=0.5,
+        device="cpu",
+        verbose=0,
+        policy_kwargs={
+            "lstm_hidden_size": hidden,
+            "n_lstm_layers": 1,
+            "shared_lstm": True,
+            "enable_critic_lstm": False,
+            "net_arch": {"pi": [], "vf": []},
+        },
+    )
     t_roll, t_upd = [], []
     collect, train = model.collect_rollouts, model.train
 
@@ -311,18 +384,31 @@ def bench_sb3(factory: Any, rho: float, num_envs: int, num_steps: int, updates: 
     model.collect_rollouts, model.train = timed_collect, timed_train
     model.learn(total_timesteps=(updates + 1) * num_steps * num_envs)
     venv.close()
-    return _result("sb3-contrib RecurrentPPO", num_envs * num_steps, t_roll[1:], t_upd[1:],
-                   sum(p.numel() for p in model.policy.parameters()))
+    return _result(
+        "sb3-contrib RecurrentPPO",
+        num_envs * num_steps,
+        t_roll[1:],
+        t_upd[1:],
+        sum(p.numel() for p in model.policy.parameters()),
+    )
 
 
-def _result(name: str, steps: int, t_roll: list[float], t_upd: list[float], params: int,
-            t_wall: list[float] | None = None) -> dict:
+def _result(
+    name: str, steps: int, t_roll: list[float], t_upd: list[float], params: int, t_wall: list[float] | None = None
+) -> dict:
     """Steps/s of each phase; total from the wall time where the phases overlap, else their sum."""
     r, u = float(np.sum(t_roll)), float(np.sum(t_upd))
     n = steps * len(t_roll)
     total = float(np.sum(t_wall)) if t_wall is not None else r + u
-    return {"name": name, "params": params, "rollout_sps": n / r, "update_sps": n / u,
-            "total_sps": n / total, "iterations": len(t_roll), "steps_per_rollout": steps}
+    return {
+        "name": name,
+        "params": params,
+        "rollout_sps": n / r,
+        "update_sps": n / u,
+        "total_sps": n / total,
+        "iterations": len(t_roll),
+        "steps_per_rollout": steps,
+    }
 
 
 def main() -> None:
@@ -333,44 +419,87 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=4)
     ap.add_argument("--hidden", type=int, default=128)
     ap.add_argument("--rho", type=float, default=0.1, help="crowd rho_max (simulator)")
-    ap.add_argument("--map-pool", type=int, default=None,
-                    help="maps the worlds are drawn from (simulator; default: the training "
-                    "pool of 256, most of which are generated during a short benchmark)")
-    ap.add_argument("--goals-per-map", type=int, default=None,
-                    help="simulator goals_per_map (goal fields kept per map; default: any cell)")
-    ap.add_argument("--prefetch", action="store_true",
-                    help="the simulator prepares each world's next episode in a helper process")
+    ap.add_argument(
+        "--map-pool",
+        type=int,
+        default=None,
+        help="maps the worlds are drawn from (simulator; default: the training "
+        "pool of 256, most of which are generated during a short benchmark)",
+    )
+    ap.add_argument(
+        "--goals-per-map",
+        type=int,
+        default=None,
+        help="simulator goals_per_map (goal fields kept per map; default: any cell)",
+    )
+    ap.add_argument(
+        "--prefetch", action="store_true", help="the simulator prepares each world's next episode in a helper process"
+    )
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--step-period", type=float, default=0.0, metavar="S",
-                    help="every step of a vector env takes at least S seconds (env.step_period_s:"
-                    " latency-bound worlds; simulator only)")
-    ap.add_argument("--worlds-per-worker", type=int, default=None, metavar="W",
-                    help="rayN rows: every worker brings W worlds of its own (N x W in all, "
-                    "weak scaling); default: the --envs worlds split between the N workers")
-    ap.add_argument("--cpus-per-worker", type=float, default=1.0,
-                    help="run.ray.cpus_per_worker of the rayN rows (below 1 lets more workers "
-                    "than cores start, for latency-bound workers)")
-    ap.add_argument("--stop-logit-init", type=float, default=0.0,
-                    help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)")
+    ap.add_argument(
+        "--step-period",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="every step of a vector env takes at least S seconds (env.step_period_s:"
+        " latency-bound worlds; simulator only)",
+    )
+    ap.add_argument(
+        "--worlds-per-worker",
+        type=int,
+        default=None,
+        metavar="W",
+        help="rayN rows: every worker brings W worlds of its own (N x W in all, "
+        "weak scaling); default: the --envs worlds split between the N workers",
+    )
+    ap.add_argument(
+        "--cpus-per-worker",
+        type=float,
+        default=1.0,
+        help="run.ray.cpus_per_worker of the rayN rows (below 1 lets more workers "
+        "than cores start, for latency-bound workers)",
+    )
+    ap.add_argument(
+        "--stop-logit-init",
+        type=float,
+        default=0.0,
+        help="our STOP bias at init (training recipe: -2; 0 = parity with the peer)",
+    )
     ap.add_argument("--skip-sb3", action="store_true")
-    ap.add_argument("--order", default="ours,sb3,ours",
-                    help="comma-separated runs, in order: ours, sb3, pipelined, rayN (N Ray "
-                    "actors on a local Ray instance: ray1, ray2, ray8, ...), "
-                    "env (the environment alone, random actions), forward (the acting "
-                    "forward alone, eager and compiled); a -c suffix on ours, pipelined or "
-                    "rayN turns on run.compile_acting")
-    ap.add_argument("--repeats", type=int, default=1,
-                    help="play the whole order this many times; the summary gives medians, and "
-                    "each row's ratio to the environment alone of its own repeat")
-    ap.add_argument("--budget-steps", type=float, default=100e6,
-                    help="training budget the scaling model sizes a machine for (the paper "
-                    "states none; 100M env steps is an assumption)")
-    ap.add_argument("--link-gbps", type=float, default=10.0,
-                    help="network bandwidth between nodes assumed by the scaling model")
+    ap.add_argument(
+        "--order",
+        default="ours,sb3,ours",
+        help="comma-separated runs, in order: ours, sb3, pipelined, rayN (N Ray "
+        "actors on a local Ray instance: ray1, ray2, ray8, ...), "
+        "env (the environment alone, random actions), forward (the acting "
+        "forward alone, eager and compiled); a -c suffix on ours, pipelined or "
+        "rayN turns on run.compile_acting",
+    )
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="play the whole order this many times; the summary gives medians, and "
+        "each row's ratio to the environment alone of its own repeat",
+    )
+    ap.add_argument(
+        "--budget-steps",
+        type=float,
+        default=100e6,
+        help="training budget the scaling model sizes a machine for (the paper "
+        "states none; 100M env steps is an assumption)",
+    )
+    ap.add_argument(
+        "--link-gbps", type=float, default=10.0, help="network bandwidth between nodes assumed by the scaling model"
+    )
     ap.add_argument("--json", default=None)
-    ap.add_argument("--from-json", default=None, metavar="PATH",
-                    help="print the summary of an earlier --repeats run from its JSON (with "
-                    "--json, write the JSON again with the summary recomputed); runs nothing")
+    ap.add_argument(
+        "--from-json",
+        default=None,
+        metavar="PATH",
+        help="print the summary of an earlier --repeats run from its JSON (with "
+        "--json, write the JSON again with the summary recomputed); runs nothing",
+    )
     args = ap.parse_args()
     if args.from_json:
         reprint(args.from_json, args.json)
@@ -380,8 +509,7 @@ def main() -> None:
         from scorecard.trainer.envs import set_sim_threads
 
         set_sim_threads(1)
-    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map, args.prefetch,
-                               args.step_period)
+    factory = make_env_factory(args.env, args.map_pool, args.goals_per_map, args.prefetch, args.step_period)
     if args.env == "sim" and args.goals_per_map:
         # Steady state, as for the map cache: the kept goal fields are computed once per map in
         # a run's first minutes, so this process computes them before timing. Worker processes
@@ -399,8 +527,7 @@ def main() -> None:
     # The simulator caches maps process-wide, so whoever runs first pays for map generation.
     # Default order ours, sb3, ours: compare the second "ours" row (warm cache) with sb3.
     results, broadcasts = [], []
-    common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden,
-              args.stop_logit_init, args.threads)
+    common = (factory, args.rho, args.envs, args.steps, args.updates, args.hidden, args.stop_logit_init, args.threads)
     for token in order:
         kind = run_kind(token.removesuffix("-c"))
         if kind not in RUNS or (token.endswith("-c") and kind not in COMPILABLE):
@@ -415,48 +542,68 @@ def main() -> None:
                 row = bench_ours(*common, collector="pipeline", compile_acting=compiled)
             elif run_kind(name) == "rayN":
                 workers = int(name[3:])
-                envs = args.envs if args.worlds_per_worker is None else (
-                    workers * args.worlds_per_worker)
-                row = bench_ours(factory, args.rho, envs, args.steps, args.updates, args.hidden,
-                                 args.stop_logit_init, args.threads, collector="ray",
-                                 workers=workers, compile_acting=compiled,
-                                 cpus_per_worker=args.cpus_per_worker)
+                envs = args.envs if args.worlds_per_worker is None else (workers * args.worlds_per_worker)
+                row = bench_ours(
+                    factory,
+                    args.rho,
+                    envs,
+                    args.steps,
+                    args.updates,
+                    args.hidden,
+                    args.stop_logit_init,
+                    args.threads,
+                    collector="ray",
+                    workers=workers,
+                    compile_acting=compiled,
+                    cpus_per_worker=args.cpus_per_worker,
+                )
             elif name == "env":
                 row = bench_env(factory, args.rho, args.envs, args.steps, args.updates)
             elif name == "forward":
-                row = bench_forward(factory, args.rho, args.envs, args.hidden,
-                                    args.stop_logit_init, args.threads)
+                row = bench_forward(factory, args.rho, args.envs, args.hidden, args.stop_logit_init, args.threads)
             elif not args.skip_sb3:
-                row = bench_sb3(factory, args.rho, args.envs, args.steps, args.updates,
-                                args.hidden)
+                row = bench_sb3(factory, args.rho, args.envs, args.steps, args.updates, args.hidden)
             if row is not None:
                 results.append(row | {"repeat": repeat})
     if started_ray or any(n.startswith("ray") for n in order):
         broadcasts = [bench_broadcast(args.hidden, n) for n in (1, 2)]
     model = None
-    ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1
-            and not r["compile_acting"]]
+    ray1 = [r for r in results if r.get("collector") == "ray" and r["workers"] == 1 and not r["compile_acting"]]
     if ray1 and broadcasts:
         # The learner's cap: its update rate in the largest Ray row (the biggest batch it
         # updated on), median over the repeats.
         most = max(r["workers"] for r in results if r.get("collector") == "ray")
-        cap = float(np.median([r["update_sps"] for r in results if r.get("collector") == "ray"
-                               and r["workers"] == most and not r["compile_acting"]]))
-        model = scaling_model(ray1[-1], broadcasts, rollout_bytes_per_step(factory, args),
-                              args.budget_steps, args.link_gbps, learner_update_sps=cap,
-                              learner_workers=most)
+        cap = float(
+            np.median(
+                [
+                    r["update_sps"]
+                    for r in results
+                    if r.get("collector") == "ray" and r["workers"] == most and not r["compile_acting"]
+                ]
+            )
+        )
+        model = scaling_model(
+            ray1[-1],
+            broadcasts,
+            rollout_bytes_per_step(factory, args),
+            args.budget_steps,
+            args.link_gbps,
+            learner_update_sps=cap,
+            learner_workers=most,
+        )
     if started_ray:
         from scorecard.trainer.cluster import disconnect
 
         disconnect(started_ray)
-    print(f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
-          f"map_pool={args.map_pool or 'default'} goals_per_map={args.goals_per_map or 'any'} "
-          f"prefetch={args.prefetch} step_period={args.step_period} "
-          f"worlds_per_worker={args.worlds_per_worker or 'split'} "
-          f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
-          f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}")
-    print(f"{'trainer':46s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} "
-          f"{'total sps':>10s}")
+    print(
+        f"env={args.env} worlds={args.envs} rollout={args.steps} hidden={args.hidden} "
+        f"map_pool={args.map_pool or 'default'} goals_per_map={args.goals_per_map or 'any'} "
+        f"prefetch={args.prefetch} step_period={args.step_period} "
+        f"worlds_per_worker={args.worlds_per_worker or 'split'} "
+        f"threads={args.threads} cpu={platform.processor() or platform.machine()} "
+        f"cores={os.cpu_count()} load={os.getloadavg()[0]:.1f}"
+    )
+    print(f"{'trainer':46s} {'params':>8s} {'rollout sps':>12s} {'update sps':>11s} {'total sps':>10s}")
     env_rows = [r for r in results if "env_sps" in r]
     for r in results:
         if "skipped" in r:
@@ -466,27 +613,27 @@ def main() -> None:
         elif "forward_ms_eager" in r:
             print(forward_line(r))
         else:
-            print(f"{r['name']:46s} {r['params']:8d} {r['rollout_sps']:12.0f} "
-                  f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}")
+            print(
+                f"{r['name']:46s} {r['params']:8d} {r['rollout_sps']:12.0f} "
+                f"{r['update_sps']:11.0f} {r['total_sps']:10.0f}"
+            )
     peer = [r for r in results if r["name"].startswith("sb3") and "skipped" not in r]
-    for name in dict.fromkeys(r["name"] for r in results if "rollout_sps" in r
-                              and r.get("collector")):
+    for name in dict.fromkeys(r["name"] for r in results if "rollout_sps" in r and r.get("collector")):
         ours = [r for r in results if r["name"] == name]
         if peer:
             o, q = ours[-1], peer[-1]
-            print(f"speed-up, last {o['name']} vs peer: "
-                  f"rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
-                  f"update {o['update_sps'] / q['update_sps']:.2f}x, "
-                  f"total {o['total_sps'] / q['total_sps']:.2f}x")
+            print(
+                f"speed-up, last {o['name']} vs peer: "
+                f"rollout {o['rollout_sps'] / q['rollout_sps']:.2f}x, "
+                f"update {o['update_sps'] / q['update_sps']:.2f}x, "
+                f"total {o['total_sps'] / q['total_sps']:.2f}x"
+            )
         if env_rows:
-            print(f"{ours[-1]['name']}: {ours[-1]['total_sps'] / env_rows[-1]['env_sps']:.2f} "
-                  "of the environment alone")
-    rays = {r["workers"]: r for r in results if r.get("collector") == "ray"
-            and not r["compile_acting"]}
+            print(f"{ours[-1]['name']}: {ours[-1]['total_sps'] / env_rows[-1]['env_sps']:.2f} of the environment alone")
+    rays = {r["workers"]: r for r in results if r.get("collector") == "ray" and not r["compile_acting"]}
     for n in sorted(rays):
         if n > 1 and 1 in rays:
-            print(f"ray, {n} workers vs 1: {rays[n]['total_sps'] / rays[1]['total_sps']:.2f}x "
-                  f"(linear: {n}x)")
+            print(f"ray, {n} workers vs 1: {rays[n]['total_sps'] / rays[1]['total_sps']:.2f}x (linear: {n}x)")
     summary = summarize(results) if args.repeats > 1 else None
     if summary is not None:
         print_summary(summary, args.repeats)
@@ -494,10 +641,18 @@ def main() -> None:
         print_model(model)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"args": vars(args), "machine": {"cores": os.cpu_count(),
-                                                       "load_1min": os.getloadavg()[0]},
-                       "results": results, "summary": summary, "broadcast": broadcasts,
-                       "scaling_model": model}, f, indent=2)
+            json.dump(
+                {
+                    "args": vars(args),
+                    "machine": {"cores": os.cpu_count(), "load_1min": os.getloadavg()[0]},
+                    "results": results,
+                    "summary": summary,
+                    "broadcast": broadcasts,
+                    "scaling_model": model,
+                },
+                f,
+                indent=2,
+            )
 
 
 def reprint(path: str, out: str | None) -> None:
@@ -523,36 +678,55 @@ def summarize(results: list[dict]) -> list[dict]:
     for name in dict.fromkeys(r["name"] for r in results if "skipped" not in r):
         rows = [r for r in results if r["name"] == name]
         if "forward_ms_eager" in rows[0]:
-            out.append({"name": name, "runs": len(rows)} | {
-                k: float(np.median([r[k] for r in rows]))
-                for k in ("forward_ms_eager", "forward_ms_compiled", "compiled_over_eager")})
+            out.append(
+                {"name": name, "runs": len(rows)}
+                | {
+                    k: float(np.median([r[k] for r in rows]))
+                    for k in ("forward_ms_eager", "forward_ms_compiled", "compiled_over_eager")
+                }
+            )
             continue
         total = [r.get("total_sps", r.get("env_sps")) for r in rows]
-        entry: dict[str, Any] = {"name": name, "runs": len(rows),
-                                 "total_sps_median": float(np.median(total)),
-                                 "total_sps_min": float(np.min(total)),
-                                 "total_sps_max": float(np.max(total))}
+        entry: dict[str, Any] = {
+            "name": name,
+            "runs": len(rows),
+            "total_sps_median": float(np.median(total)),
+            "total_sps_min": float(np.min(total)),
+            "total_sps_max": float(np.max(total)),
+        }
         if "rollout_sps" in rows[0]:
             entry["rollout_sps_median"] = float(np.median([r["rollout_sps"] for r in rows]))
             entry["update_sps_median"] = float(np.median([r["update_sps"] for r in rows]))
             ratios = [r["total_sps"] / env_of[r["repeat"]] for r in rows if r["repeat"] in env_of]
             if ratios:
-                entry |= {"of_env_median": float(np.median(ratios)),
-                          "of_env_min": float(np.min(ratios)), "of_env_max": float(np.max(ratios))}
-            eager = {r["repeat"]: r["total_sps"] for r in results
-                     if r["name"] == name.removesuffix(COMPILED) and name.endswith(COMPILED)}
+                entry |= {
+                    "of_env_median": float(np.median(ratios)),
+                    "of_env_min": float(np.min(ratios)),
+                    "of_env_max": float(np.max(ratios)),
+                }
+            eager = {
+                r["repeat"]: r["total_sps"]
+                for r in results
+                if r["name"] == name.removesuffix(COMPILED) and name.endswith(COMPILED)
+            }
             paired = [r["total_sps"] / eager[r["repeat"]] for r in rows if r["repeat"] in eager]
             if paired:  # compiled over eager, the same collector in the same repeat
-                entry |= {"vs_eager_median": float(np.median(paired)),
-                          "vs_eager_min": float(np.min(paired)),
-                          "vs_eager_max": float(np.max(paired))}
-            linear = [r["total_sps"] / (r["workers"] * one[r["repeat"]]["total_sps"])
-                      for r in rows if r.get("collector") == "ray"
-                      and (one := _one_worker_rows(results, r)).get(r["repeat"])]
+                entry |= {
+                    "vs_eager_median": float(np.median(paired)),
+                    "vs_eager_min": float(np.min(paired)),
+                    "vs_eager_max": float(np.max(paired)),
+                }
+            linear = [
+                r["total_sps"] / (r["workers"] * one[r["repeat"]]["total_sps"])
+                for r in rows
+                if r.get("collector") == "ray" and (one := _one_worker_rows(results, r)).get(r["repeat"])
+            ]
             if linear:  # weak scaling: over N x the one-worker row of the same repeat
-                entry |= {"of_linear_median": float(np.median(linear)),
-                          "of_linear_min": float(np.min(linear)),
-                          "of_linear_max": float(np.max(linear))}
+                entry |= {
+                    "of_linear_median": float(np.median(linear)),
+                    "of_linear_min": float(np.min(linear)),
+                    "of_linear_max": float(np.max(linear)),
+                }
         out.append(entry)
     return out
 
@@ -560,39 +734,53 @@ def summarize(results: list[dict]) -> list[dict]:
 def _one_worker_rows(results: list[dict], row: dict) -> dict[int, dict]:
     """Per repeat, the one-worker Ray row that `row` scales from: the same worlds per worker
     and the same acting (weak scaling), else none."""
-    return {r["repeat"]: r for r in results if r.get("collector") == "ray" and r["workers"] == 1
-            and r["worlds_per_worker"] == row["worlds_per_worker"]
-            and r["compile_acting"] == row["compile_acting"]}
+    return {
+        r["repeat"]: r
+        for r in results
+        if r.get("collector") == "ray"
+        and r["workers"] == 1
+        and r["worlds_per_worker"] == row["worlds_per_worker"]
+        and r["compile_acting"] == row["compile_acting"]
+    }
 
 
 def forward_line(r: dict) -> str:
-    return (f"{r['name']:46s} eager {r['forward_ms_eager']:.2f} ms, compiled "
-            f"{r['forward_ms_compiled']:.2f} ms per decision ({r['compiled_over_eager']:.2f}x)")
+    return (
+        f"{r['name']:46s} eager {r['forward_ms_eager']:.2f} ms, compiled "
+        f"{r['forward_ms_compiled']:.2f} ms per decision ({r['compiled_over_eager']:.2f}x)"
+    )
 
 
 def print_summary(summary: list[dict], repeats: int) -> None:
-    print(f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
-          "of the same repeat; compiled rows also over the eager row of the same repeat")
-    print(f"{'trainer':46s} {'rollout sps':>11s} {'update sps':>10s} {'total sps':>16s} "
-          f"{'of env alone':>17s} {'of linear':>17s}")
+    print(
+        f"\nsummary over {repeats} repeats: medians (min-max); ratio to the environment alone "
+        "of the same repeat; compiled rows also over the eager row of the same repeat"
+    )
+    print(
+        f"{'trainer':46s} {'rollout sps':>11s} {'update sps':>10s} {'total sps':>16s} "
+        f"{'of env alone':>17s} {'of linear':>17s}"
+    )
     for e in summary:
         if "forward_ms_eager" in e:
             print(forward_line(e) + f" (median of {e['runs']})")
             continue
-        total = (f"{e['total_sps_median']:.0f} ({e['total_sps_min']:.0f}-"
-                 f"{e['total_sps_max']:.0f})")
+        total = f"{e['total_sps_median']:.0f} ({e['total_sps_min']:.0f}-{e['total_sps_max']:.0f})"
         line = f"{e['name']:46s} "
-        line += (f"{e['rollout_sps_median']:11.0f} {e['update_sps_median']:10.0f} "
-                 if "rollout_sps_median" in e else f"{'':11s} {'':10s} ")
+        line += (
+            f"{e['rollout_sps_median']:11.0f} {e['update_sps_median']:10.0f} "
+            if "rollout_sps_median" in e
+            else f"{'':11s} {'':10s} "
+        )
         line += f"{total:>16s}"
-        line += (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-"
-                 f"{e['of_env_max']:.2f})").rjust(18) if "of_env_median" in e else " " * 18
+        line += (
+            (f" {e['of_env_median']:.2f} ({e['of_env_min']:.2f}-{e['of_env_max']:.2f})").rjust(18)
+            if "of_env_median" in e
+            else " " * 18
+        )
         if "of_linear_median" in e:
-            line += (f" {e['of_linear_median']:.2f} ({e['of_linear_min']:.2f}-"
-                     f"{e['of_linear_max']:.2f})").rjust(18)
+            line += (f" {e['of_linear_median']:.2f} ({e['of_linear_min']:.2f}-{e['of_linear_max']:.2f})").rjust(18)
         if "vs_eager_median" in e:
-            line += (f"  {e['vs_eager_median']:.2f}x eager ({e['vs_eager_min']:.2f}-"
-                     f"{e['vs_eager_max']:.2f})")
+            line += f"  {e['vs_eager_median']:.2f}x eager ({e['vs_eager_min']:.2f}-{e['vs_eager_max']:.2f})"
         print(line)
 
 
@@ -610,10 +798,17 @@ def rollout_bytes_per_step(factory: Any, args: argparse.Namespace) -> float:
     return len(pickle.dumps(storage_payload(storage), protocol=5)) / (args.steps * args.envs)
 
 
-def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget: float,
-                  link_gbps: float, workers: tuple[int, ...] = (1, 2, 8, 32, 128),
-                  workers_per_node: int = 16, learner_update_sps: float | None = None,
-                  learner_workers: int = 1) -> dict:
+def scaling_model(
+    ray1: dict,
+    broadcasts: list[dict],
+    step_bytes: float,
+    budget: float,
+    link_gbps: float,
+    workers: tuple[int, ...] = (1, 2, 8, 32, 128),
+    workers_per_node: int = 16,
+    learner_update_sps: float | None = None,
+    learner_workers: int = 1,
+) -> dict:
     """Throughput projected from measured costs, weak scaling (every worker keeps its worlds):
     per update, N workers collect N x w x T steps in parallel (one worker's measured time), and
     the learner, one update behind, updates on them (its measured steps/s), broadcasts the
@@ -625,7 +820,8 @@ def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget:
     update_sps = learner_update_sps or ray1["update_sps"]
     collect_s = w * t / ray1["rollout_sps"]
     per_actor = max(broadcasts[1]["broadcast_s"] - broadcasts[0]["broadcast_s"], 0.0) / (
-        broadcasts[1]["actors"] - broadcasts[0]["actors"])
+        broadcasts[1]["actors"] - broadcasts[0]["actors"]
+    )
     put_s, weight_bytes = broadcasts[0]["put_s"], broadcasts[0]["bytes"]
     link = link_gbps * 1e9 / 8
     rows = []
@@ -638,39 +834,70 @@ def scaling_model(ray1: dict, broadcasts: list[dict], step_bytes: float, budget:
         learner_s = update_s + broadcast_s + gather_s
         iteration = max(collect_s, learner_s)
         sps = steps / iteration
-        limit = "collection" if collect_s >= learner_s else max(
-            (("update", update_s), ("broadcast", broadcast_s), ("rollout transfer", gather_s)),
-            key=lambda kv: kv[1])[0]
-        rows.append({"workers": n, "nodes": nodes, "steps_per_update": steps,
-                     "collect_s": collect_s, "update_s": update_s, "broadcast_s": broadcast_s,
-                     "gather_s": gather_s, "sps": sps, "of_linear": sps / (n * ray1["rollout_sps"]),
-                     "limit": limit, "budget_hours": budget / sps / 3600})
-    return {"worlds_per_worker": w, "rollout_len": t, "worker_rollout_sps": ray1["rollout_sps"],
-            "learner_update_sps": update_sps, "learner_measured_at_workers": learner_workers,
-            "collect_s": collect_s,
-            "workers_at_cap": collect_s * update_sps / (w * t), "put_s": put_s,
-            "per_actor_receive_s": per_actor, "weight_bytes": weight_bytes,
-            "rollout_bytes_per_step": step_bytes, "link_gbps": link_gbps,
-            "workers_per_node": workers_per_node, "budget_steps": budget, "rows": rows}
+        limit = (
+            "collection"
+            if collect_s >= learner_s
+            else max(
+                (("update", update_s), ("broadcast", broadcast_s), ("rollout transfer", gather_s)), key=lambda kv: kv[1]
+            )[0]
+        )
+        rows.append(
+            {
+                "workers": n,
+                "nodes": nodes,
+                "steps_per_update": steps,
+                "collect_s": collect_s,
+                "update_s": update_s,
+                "broadcast_s": broadcast_s,
+                "gather_s": gather_s,
+                "sps": sps,
+                "of_linear": sps / (n * ray1["rollout_sps"]),
+                "limit": limit,
+                "budget_hours": budget / sps / 3600,
+            }
+        )
+    return {
+        "worlds_per_worker": w,
+        "rollout_len": t,
+        "worker_rollout_sps": ray1["rollout_sps"],
+        "learner_update_sps": update_sps,
+        "learner_measured_at_workers": learner_workers,
+        "collect_s": collect_s,
+        "workers_at_cap": collect_s * update_sps / (w * t),
+        "put_s": put_s,
+        "per_actor_receive_s": per_actor,
+        "weight_bytes": weight_bytes,
+        "rollout_bytes_per_step": step_bytes,
+        "link_gbps": link_gbps,
+        "workers_per_node": workers_per_node,
+        "budget_steps": budget,
+        "rows": rows,
+    }
 
 
 def print_model(m: dict) -> None:
-    print(f"\nscaling model: {m['worlds_per_worker']} worlds x {m['rollout_len']} steps per "
-          f"worker, worker {m['worker_rollout_sps']:.0f} steps/s, learner update "
-          f"{m['learner_update_sps']:.0f} steps/s (measured with "
-          f"{m.get('learner_measured_at_workers', 1)} workers; the update alone becomes the "
-          f"limit from {m.get('workers_at_cap', float('nan')):.0f} workers), "
-          f"ray.put {m['put_s'] * 1e3:.2f} ms + "
-          f"{m['per_actor_receive_s'] * 1e3:.2f} ms per actor, weights "
-          f"{m['weight_bytes'] / 1e6:.2f} MB, rollout {m['rollout_bytes_per_step']:.0f} B/step, "
-          f"{m['link_gbps']:.0f} Gb/s links, {m['workers_per_node']} workers per node")
-    print(f"{'workers':>7s} {'nodes':>5s} {'collect s':>9s} {'update s':>8s} {'bcast s':>7s} "
-          f"{'xfer s':>6s} {'steps/s':>9s} {'of linear':>9s} {'limit':>16s} "
-          f"{'h for ' + format(m['budget_steps'], '.0e'):>10s}")
+    print(
+        f"\nscaling model: {m['worlds_per_worker']} worlds x {m['rollout_len']} steps per "
+        f"worker, worker {m['worker_rollout_sps']:.0f} steps/s, learner update "
+        f"{m['learner_update_sps']:.0f} steps/s (measured with "
+        f"{m.get('learner_measured_at_workers', 1)} workers; the update alone becomes the "
+        f"limit from {m.get('workers_at_cap', float('nan')):.0f} workers), "
+        f"ray.put {m['put_s'] * 1e3:.2f} ms + "
+        f"{m['per_actor_receive_s'] * 1e3:.2f} ms per actor, weights "
+        f"{m['weight_bytes'] / 1e6:.2f} MB, rollout {m['rollout_bytes_per_step']:.0f} B/step, "
+        f"{m['link_gbps']:.0f} Gb/s links, {m['workers_per_node']} workers per node"
+    )
+    print(
+        f"{'workers':>7s} {'nodes':>5s} {'collect s':>9s} {'update s':>8s} {'bcast s':>7s} "
+        f"{'xfer s':>6s} {'steps/s':>9s} {'of linear':>9s} {'limit':>16s} "
+        f"{'h for ' + format(m['budget_steps'], '.0e'):>10s}"
+    )
     for r in m["rows"]:
-        print(f"{r['workers']:7d} {r['nodes']:5d} {r['collect_s']:9.2f} {r['update_s']:8.2f} "
-              f"{r['broadcast_s']:7.3f} {r['gather_s']:6.2f} {r['sps']:9.0f} "
-              f"{r['of_linear']:9.2f} {r['limit']:>16s} {r['budget_hours']:10.1f}")
+        print(
+            f"{r['workers']:7d} {r['nodes']:5d} {r['collect_s']:9.2f} {r['update_s']:8.2f} "
+            f"{r['broadcast_s']:7.3f} {r['gather_s']:6.2f} {r['sps']:9.0f} "
+            f"{r['of_linear']:9.2f} {r['limit']:>16s} {r['budget_hours']:10.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -34,10 +34,20 @@ BUFFER = "fleet-online"
 def browser(width: int, height: int, profile: str) -> webdriver.Chrome:
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-dev-shm-usage", "--hide-scrollbars", f"--window-size={width},{height}",
-                 f"--user-data-dir={profile}"):
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        "--hide-scrollbars",
+        f"--window-size={width},{height}",
+        f"--user-data-dir={profile}",
+    ):
         options.add_argument(flag)
     # An explicit driver path: Selenium Manager is never asked to fetch anything.
     return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
@@ -66,8 +76,10 @@ def main() -> None:
     width, height = (int(v) for v in args.size.split("x"))
     admin, curator = secrets.token_urlsafe(12), secrets.token_urlsafe(12)
     keys = f"admin:ops:{admin},curator:curator-1:{curator}"
-    with tempfile.TemporaryDirectory(prefix="scorecard-shot-") as tmp, \
-            local_service(Path(tmp) / "data", api_keys=keys) as url:
+    with (
+        tempfile.TemporaryDirectory(prefix="scorecard-shot-") as tmp,
+        local_service(Path(tmp) / "data", api_keys=keys) as url,
+    ):
         with MemoryClient(url, api_key=admin) as mem:
             fill_from_episodes(mem, BUFFER, args.checkpoint, args.episodes)
             target = crowded_entry(mem)
@@ -77,8 +89,10 @@ def main() -> None:
         try:
             wait = WebDriverWait(driver, 20)
             # The page's own size, whatever the headless window's frame takes.
-            driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
-                                   {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False})
+            driver.execute_cdp_cmd(
+                "Emulation.setDeviceMetricsOverride",
+                {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+            )
             driver.get(f"{url}/ui/")
             wait.until(lambda d: d.find_element(By.ID, "key").is_displayed())
             driver.find_element(By.ID, "key").send_keys(curator)

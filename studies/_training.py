@@ -20,8 +20,9 @@ def train_missing(runs: list[tuple[list[str], str | Path, Path]], jobs: int) -> 
             time.sleep(5)
         log.parent.mkdir(parents=True, exist_ok=True)
         print(f"training: {' '.join(cmd)} (log {log})", flush=True)
-        running.append(subprocess.Popen([str(bin_dir / cmd[0]), *cmd[1:]],
-                                        stdout=log.open("w"), stderr=subprocess.STDOUT))
+        running.append(
+            subprocess.Popen([str(bin_dir / cmd[0]), *cmd[1:]], stdout=log.open("w"), stderr=subprocess.STDOUT)
+        )
     failed = [p for p in running if p.wait() != 0]
     if failed:
         raise SystemExit(f"{len(failed)} training(s) failed; see the logs above")

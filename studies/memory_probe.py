@@ -67,8 +67,9 @@ VARIANTS: dict[str, list[str]] = {
 }
 
 
-def run_one(name: str, overrides: list[str], seed: int, instances: int, http: str | None,
-            run_root: Path) -> dict[str, Any]:
+def run_one(
+    name: str, overrides: list[str], seed: int, instances: int, http: str | None, run_root: Path
+) -> dict[str, Any]:
     """Train one probe agent and score it (a worker's job)."""
     run_dir = run_root / f"{name}-seed{seed}"
     cfg = probe_config(overrides + [f"run.seed={seed}", f"run.run_dir={run_dir}"])
@@ -82,14 +83,23 @@ def run_one(name: str, overrides: list[str], seed: int, instances: int, http: st
     scores = {"embedded": evaluate_probe(agent, cfg, instances=instances, modes=modes)}
     if http is not None:
         scores["http"] = evaluate_probe(agent, cfg, address=http, instances=instances, modes=modes)
-    return {"variant": name, "overrides": overrides, "seed": seed, "train_s": round(train_s, 1),
-            "eval_s": round(time.time() - t1, 1), "scores": scores, "run_dir": str(run_dir)}
+    return {
+        "variant": name,
+        "overrides": overrides,
+        "seed": seed,
+        "train_s": round(train_s, 1),
+        "eval_s": round(time.time() - t1, 1),
+        "scores": scores,
+        "run_dir": str(run_dir),
+    }
 
 
 def summarise(rows: list[dict[str, Any]]) -> str:
-    lines = ["| variant | seeds | memory | context = 0 | labels shuffled | input share | "
-             "greedy actions changed by m_hat | alpha entropy | over HTTP (seed 1) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| variant | seeds | memory | context = 0 | labels shuffled | input share | "
+        "greedy actions changed by m_hat | alpha entropy | over HTTP (seed 1) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for name in dict.fromkeys(r["variant"] for r in rows):
         mine = [r for r in rows if r["variant"] == name]
         emb = [r["scores"]["embedded"] for r in mine]
@@ -101,11 +111,13 @@ def summarise(rows: list[dict[str, Any]]) -> str:
 
         usage = lambda k: np.mean([s["usage"][k] for s in emb])  # noqa: E731
         http = [r["scores"]["http"]["memory"]["mean"] for r in mine if "http" in r["scores"]]
-        lines.append(f"| {name} | {len(mine)} | {cell('memory')} | {cell('context0')} | "
-                     f"{cell('shuffled')} | {100 * usage('input_share'):.1f}% | "
-                     f"{100 * usage('greedy_action_changed'):.1f}% | "
-                     f"{usage('alpha_entropy'):.2f} | "
-                     f"{f'{http[0]:.3f}' if http else 'n.a.'} |")
+        lines.append(
+            f"| {name} | {len(mine)} | {cell('memory')} | {cell('context0')} | "
+            f"{cell('shuffled')} | {100 * usage('input_share'):.1f}% | "
+            f"{100 * usage('greedy_action_changed'):.1f}% | "
+            f"{usage('alpha_entropy'):.2f} | "
+            f"{f'{http[0]:.3f}' if http else 'n.a.'} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -131,11 +143,14 @@ def main() -> None:
     ap.add_argument("--no-http", action="store_true", help="skip the scores over HTTP")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--ship", type=Path, default=None, help="keep the first run here")
-    ap.add_argument("--append", action="store_true",
-                    help="add these runs to the results file instead of replacing it")
+    ap.add_argument("--append", action="store_true", help="add these runs to the results file instead of replacing it")
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (one core each)")
-    ap.add_argument("--runs", type=Path, default=Path("runs/memory_probe"),
-                    help="where the training runs go (relative: their configs name no machine)")
+    ap.add_argument(
+        "--runs",
+        type=Path,
+        default=Path("runs/memory_probe"),
+        help="where the training runs go (relative: their configs name no machine)",
+    )
     args = ap.parse_args()
     names = [n.strip() for n in args.variants.split(",") if n.strip()]
     unknown = sorted(set(names) - set(VARIANTS))
@@ -146,29 +161,43 @@ def main() -> None:
 
     start = time.time()
     jobs = [(name, VARIANTS[name], seed) for name in names for seed in seeds]
-    with local_service() as url, ProcessPoolExecutor(args.jobs,
-                                                     mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, name, overrides, seed, args.instances,
-                               None if args.no_http or seed != seeds[0] else url, args.runs)
-                   for name, overrides, seed in jobs]
+    with local_service() as url, ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        futures = [
+            pool.submit(
+                run_one,
+                name,
+                overrides,
+                seed,
+                args.instances,
+                None if args.no_http or seed != seeds[0] else url,
+                args.runs,
+            )
+            for name, overrides, seed in jobs
+        ]
         rows = []
         for future in futures:  # in job order
             row = future.result()
             emb = row["scores"]["embedded"]
-            print(f"{row['variant']} seed {row['seed']}: memory {emb['memory']['mean']:.3f}, "
-                  f"context0 {emb['context0']['mean']:.3f}, shuffled "
-                  f"{emb['shuffled']['mean']:.3f} (train {row['train_s']:.0f} s)", flush=True)
+            print(
+                f"{row['variant']} seed {row['seed']}: memory {emb['memory']['mean']:.3f}, "
+                f"context0 {emb['context0']['mean']:.3f}, shuffled "
+                f"{emb['shuffled']['mean']:.3f} (train {row['train_s']:.0f} s)",
+                flush=True,
+            )
             if args.ship is not None and not rows:
                 shutil.rmtree(args.ship, ignore_errors=True)
-                shutil.copytree(row["run_dir"], args.ship,
-                                ignore=shutil.ignore_patterns(RunDir.LAST, RunDir.RESUME_BUFFER))
+                shutil.copytree(
+                    row["run_dir"], args.ship, ignore=shutil.ignore_patterns(RunDir.LAST, RunDir.RESUME_BUFFER)
+                )
             row.pop("run_dir")
             rows.append(row)
     command = "python studies/memory_probe.py " + " ".join(sys.argv[1:])
-    invocation = {"command": command.strip(), "git_revision": git_revision(ROOT),
-                  "machine": f"{platform.machine()}, {platform.python_version()}, "
-                             f"torch {torch.__version__}",
-                  "wall_min": round((time.time() - start) / 60, 1)}
+    invocation = {
+        "command": command.strip(),
+        "git_revision": git_revision(ROOT),
+        "machine": f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
+        "wall_min": round((time.time() - start) / 60, 1),
+    }
     previous = _previous(args)
     for row in rows:
         row["invocation"] = len(previous["invocations"])  # which command made it
@@ -178,8 +207,7 @@ def main() -> None:
     table = summarise(rows)
     print("\n" + table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"invocations": invocations, "table": table, "runs": rows},
-                                   indent=1))
+    args.out.write_text(json.dumps({"invocations": invocations, "table": table, "runs": rows}, indent=1))
     print(f"wrote {args.out}")
 
 

@@ -54,8 +54,18 @@ def slug(name: str) -> str:
 
 
 def train_command(name: str) -> list[str]:
-    cmd = ["scorecard", "train", "configs/memory_signal.yaml", "--init-from", INIT, "--seed", "1",
-           "--run-dir", str(RUNS / slug(name) / "seed1"), "--no-progress"]
+    cmd = [
+        "scorecard",
+        "train",
+        "configs/memory_signal.yaml",
+        "--init-from",
+        INIT,
+        "--seed",
+        "1",
+        "--run-dir",
+        str(RUNS / slug(name) / "seed1"),
+        "--no-progress",
+    ]
     for override in VARIANTS[name]:
         cmd += ["--set", override]
     return cmd
@@ -72,8 +82,7 @@ def evaluate_row(checkpoint: str, episodes: int, influence_episodes: int) -> dic
 
     out: dict[str, Any] = {"checkpoint": checkpoint}
     for setting in ("trained", "context0"):
-        res = run_job(EvalJob(checkpoint=checkpoint, setting=setting, episode_set="id",
-                              episodes=episodes))
+        res = run_job(EvalJob(checkpoint=checkpoint, setting=setting, episode_set="id", episodes=episodes))
         out[setting] = {"summary": res["summary"], "records": res["records"]}
     out["influence"] = memory_influence(checkpoint, episodes=influence_episodes)
     return out
@@ -93,12 +102,14 @@ def _pct(d: dict[str, Any], scale: float = 100.0) -> str:
 
 
 def markdown(rows: dict[str, dict[str, Any]], episodes: int, influence_episodes: int) -> str:
-    lines = [f"First {episodes} `id` episodes (set seed 0), seed 1 of every row, deterministic "
-             "actions; paired differences in SR points with 95% t intervals; the last two "
-             f"columns on the first {influence_episodes} of them.\n",
-             "| row | SR m_hat | SR context = 0 | m_hat - full recipe | m_hat - context = 0 | "
-             "greedy actions changed by m_hat | input share |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"First {episodes} `id` episodes (set seed 0), seed 1 of every row, deterministic "
+        "actions; paired differences in SR points with 95% t intervals; the last two "
+        f"columns on the first {influence_episodes} of them.\n",
+        "| row | SR m_hat | SR context = 0 | m_hat - full recipe | m_hat - context = 0 | "
+        "greedy actions changed by m_hat | input share |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for name, r in rows.items():
         inf = r["influence"]
         vs_full = _pct(r["paired_vs_full"]["success"]) if "paired_vs_full" in r else "-"
@@ -106,7 +117,8 @@ def markdown(rows: dict[str, dict[str, Any]], episodes: int, influence_episodes:
             f"| {name} | {100 * r['trained']['summary']['success']['mean']:.1f} | "
             f"{100 * r['context0']['summary']['success']['mean']:.1f} | {vs_full} | "
             f"{_pct(r['paired_vs_context0']['success'])} | "
-            f"{100 * inf['greedy_action_changed']:.2f}% | {100 * inf['input_share']:.2f}% |")
+            f"{100 * inf['greedy_action_changed']:.2f}% | {100 * inf['input_share']:.2f}% |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -125,8 +137,9 @@ def main() -> None:
         keep = set(args.rows.split(","))
         names = [names[0]] + [n for n in names[1:] if slug(n) in keep]
     if args.train:
-        train_missing([(train_command(n), checkpoint_of(n), RUNS / f"{slug(n)}.log")
-                       for n in names if n in VARIANTS], args.jobs)
+        train_missing(
+            [(train_command(n), checkpoint_of(n), RUNS / f"{slug(n)}.log") for n in names if n in VARIANTS], args.jobs
+        )
     ckpts = {n: FULL if n == names[0] else checkpoint_of(n) for n in names}
     missing = [c for c in ckpts.values() if not Path(c).exists()]
     if missing:
@@ -134,14 +147,12 @@ def main() -> None:
 
     t0 = time.time()
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = {n: pool.submit(evaluate_row, c, args.episodes, args.influence_episodes)
-                   for n, c in ckpts.items()}
+        futures = {n: pool.submit(evaluate_row, c, args.episodes, args.influence_episodes) for n, c in ckpts.items()}
         rows = {n: f.result() for n, f in futures.items()}
     full = rows[names[0]]["trained"]["records"]
     for name, r in rows.items():
         r["overrides"] = VARIANTS.get(name, [])
-        r["train_command"] = (" ".join(train_command(name)) if name in VARIANTS else
-                              "shipped: see its meta.json")
+        r["train_command"] = " ".join(train_command(name)) if name in VARIANTS else "shipped: see its meta.json"
         r["paired_vs_context0"] = paired(r["trained"]["records"], r["context0"]["records"])
         if name != names[0]:
             r["paired_vs_full"] = paired(r["trained"]["records"], full)
@@ -150,10 +161,19 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".md").write_text(md)
-    out.with_suffix(".json").write_text(json.dumps({
-        "command": " ".join(["python", *sys.argv]), "episodes": args.episodes,
-        "influence_episodes": args.influence_episodes, "machine": platform.machine(),
-        "wall_s": time.time() - t0, "rows": rows}, indent=1))
+    out.with_suffix(".json").write_text(
+        json.dumps(
+            {
+                "command": " ".join(["python", *sys.argv]),
+                "episodes": args.episodes,
+                "influence_episodes": args.influence_episodes,
+                "machine": platform.machine(),
+                "wall_s": time.time() - t0,
+                "rows": rows,
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -53,29 +53,50 @@ def seed_level_tables(results: Path) -> tuple[str, list[dict[str, Any]]]:
             if len(seeds) < 2:
                 continue
             for key in METRICS:
-                pooled = paired_difference(seed_matched_records({s: a[s] for s in seeds}),
-                                           seed_matched_records({s: b[s] for s in seeds}), key)
-                level = seed_level_difference({s: episode_records(a[s]) for s in seeds},
-                                              {s: episode_records(b[s]) for s in seeds}, key)
-                rows.append({"table": table.name, "comparison": f"{first} minus {second}", "metric": key,
-                             "seeds": seeds, "episodes": level["episodes"], "pooled": pooled, "seed_level": level})
-    lines = ["| table | comparison | metric | seeds x episodes | pooled episodes [95% t CI] | "
-             "over seeds and episodes [95% CI] | per seed |", "|---|---|---|---|---|---|---|"]
+                pooled = paired_difference(
+                    seed_matched_records({s: a[s] for s in seeds}), seed_matched_records({s: b[s] for s in seeds}), key
+                )
+                level = seed_level_difference(
+                    {s: episode_records(a[s]) for s in seeds}, {s: episode_records(b[s]) for s in seeds}, key
+                )
+                rows.append(
+                    {
+                        "table": table.name,
+                        "comparison": f"{first} minus {second}",
+                        "metric": key,
+                        "seeds": seeds,
+                        "episodes": level["episodes"],
+                        "pooled": pooled,
+                        "seed_level": level,
+                    }
+                )
+    lines = [
+        "| table | comparison | metric | seeds x episodes | pooled episodes [95% t CI] | "
+        "over seeds and episodes [95% CI] | per seed |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         scale = 100.0 if r["metric"] == "success" else 1.0
         p, s = r["pooled"], r["seed_level"]
         per = ", ".join(f"{x['diff_mean'] * scale:+.2f}" for x in s["per_seed"])
-        lines.append(f"| {r['table']} | {r['comparison']} | {r['metric']} | {len(r['seeds'])} x {r['episodes']} | "
-                     f"{_interval(p, scale)} | {_interval(s, scale)} | {per} |")
+        lines.append(
+            f"| {r['table']} | {r['comparison']} | {r['metric']} | {len(r['seeds'])} x {r['episodes']} | "
+            f"{_interval(p, scale)} | {_interval(s, scale)} | {per} |"
+        )
     return "\n".join(lines) + "\n", rows
 
 
-def main(results: Path = typer.Argument(..., exists=True, file_okay=False,
-                                        help="A `scorecard reproduce` output folder with records/.")) -> None:
+def main(
+    results: Path = typer.Argument(
+        ..., exists=True, file_okay=False, help="A `scorecard reproduce` output folder with records/."
+    ),
+) -> None:
     """Write <results>/seed_level.md and .json."""
     table, rows = seed_level_tables(results)
-    head = (f"# `studies/seed_level.py {results.as_posix()}`\n\nSuccess in SR points, human collisions per "
-            "episode; memory seed s against control seed s on the same episodes.\n\n")
+    head = (
+        f"# `studies/seed_level.py {results.as_posix()}`\n\nSuccess in SR points, human collisions per "
+        "episode; memory seed s against control seed s on the same episodes.\n\n"
+    )
     (results / "seed_level.md").write_text(head + table)
     (results / "seed_level.json").write_text(json.dumps(rows, indent=1))
     typer.echo(head + table)

@@ -20,14 +20,26 @@ CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 @contextmanager
 def headless_chromium() -> Iterator[webdriver.Chrome]:
     if not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
-        pytest.fail("the console tests need Debian's chromium and chromium-driver (.ci/run installs them: "
-                    "apt-get install -y chromium chromium-driver)")
+        pytest.fail(
+            "the console tests need Debian's chromium and chromium-driver (.ci/run installs them: "
+            "apt-get install -y chromium chromium-driver)"
+        )
     profile = tempfile.mkdtemp(prefix="scorecard-chromium-")
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-dev-shm-usage", "--window-size=1600,1000", f"--user-data-dir={profile}"):
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        "--window-size=1600,1000",
+        f"--user-data-dir={profile}",
+    ):
         options.add_argument(flag)
     # The driver's path is given, so Selenium Manager never looks for (or downloads) one.
     browser = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)

@@ -12,8 +12,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.slow
 def test_demo_fills_a_buffer_from_episodes_and_ends_on_the_console_address():
-    out = subprocess.run([sys.executable, "-m", "scorecard.cli.main", "demo", "--episodes", "4", "--no-wait"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-m", "scorecard.cli.main", "demo", "--episodes", "4", "--no-wait"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr
     text = out.stdout
     stored = int(re.search(r"stored (\d+) scorecards with their scenes", text).group(1))

@@ -47,8 +47,9 @@ def test_a_broken_import_breaks_its_contract(contract: str, tmp_path: Path) -> N
     file, line = BROKEN[contract]
     with open(copy / file, "a") as f:
         f.write("\n" + line + "\n")
-    code = _LINT_COPY.format(src=str(PACKAGE.parent), copy=str(tmp_path), config=str(ROOT / "pyproject.toml"),
-                             contract=contract)
+    code = _LINT_COPY.format(
+        src=str(PACKAGE.parent), copy=str(tmp_path), config=str(ROOT / "pyproject.toml"), contract=contract
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert out.returncode == 1 and "1 broken" in out.stdout, out.stdout + out.stderr
 
@@ -76,8 +77,10 @@ def test_the_gate_exports_what_it_lists() -> None:
 
 
 def test_client_import_does_not_pull_the_web_stack() -> None:
-    code = ("import sys, scorecard.client; "
-            "print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))")
+    code = (
+        "import sys, scorecard.client; "
+        "print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'torch') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 
@@ -89,7 +92,7 @@ def test_dockerfile_and_compose() -> None:
     user = [rest for kw, rest in instructions if kw == "USER"]
     assert user and user[-1].strip() not in ("root", "0"), "the service must not run as root"
     assert "HEALTHCHECK" in keywords and "/readyz" in dockerfile
-    assert 'VOLUME ["/data"]' in dockerfile and "--data-dir\", \"/data\"" in dockerfile
+    assert 'VOLUME ["/data"]' in dockerfile and '--data-dir", "/data"' in dockerfile
     for kw, rest in instructions:
         if kw == "COPY":
             for src in rest.split()[:-1]:

@@ -17,9 +17,23 @@ from scorecard.simulator.metrics import (
 )
 from scorecard.trainer.evaluate import count_outcomes, markdown_table, summarize
 
-FIELDS = ("episode_id", "success", "spl", "sct", "human_collisions", "env_collisions", "path_length", "time_s",
-          "steps", "min_person_distance", "geodesic_start_distance", "optimal_time_s", "final_geodesic_distance",
-          "stopped", "truncated")
+FIELDS = (
+    "episode_id",
+    "success",
+    "spl",
+    "sct",
+    "human_collisions",
+    "env_collisions",
+    "path_length",
+    "time_s",
+    "steps",
+    "min_person_distance",
+    "geodesic_start_distance",
+    "optimal_time_s",
+    "final_geodesic_distance",
+    "stopped",
+    "truncated",
+)
 ROWS = [  # two successes, two STOPs away from the goal, a time-out, one success without people
     ("id-0-00000", True, 0.91, 0.62, 0, 0, 6.6, 9.9, 33, 1.25, 6.0, 6.1, 0.21, True, False),
     ("id-0-00001", True, 0.74, 0.48, 2, 1, 10.8, 15.3, 51, 0.32, 8.0, 7.4, 0.18, True, False),
@@ -66,7 +80,7 @@ BASELINES = """\
 def test_eval_text_is_unchanged() -> None:
     assert format_evaluation("model@id", aggregate(RECORDS), outcomes(RECORDS)) == EVAL
     no_crowd = format_evaluation("model@nocrowd", aggregate(RECORDS), outcomes(RECORDS), crowd=False)
-    assert "| #HC ↓ | n.a. |" in no_crowd and no_crowd.endswith(EVAL[EVAL.index("\n\nHow"):])
+    assert "| #HC ↓ | n.a. |" in no_crowd and no_crowd.endswith(EVAL[EVAL.index("\n\nHow") :])
 
 
 def test_column_tables_are_unchanged_through_the_trainer() -> None:

@@ -41,24 +41,52 @@ def hits(text: str) -> list[str]:
 S, ISS = "sess" + "ion", "iss" + "ue"
 
 
-@pytest.mark.parametrize("text", [f"{S} 7", f"{S.title()} 8, {ISS} 4:", f"{S}s 10-11",
-                                  f"the {S}-11 control", f"{ISS} 5", f"{ISS} #4", f"{ISS.upper()} 12",
-                                  f"{ISS}s 4 and 5", f"({S} 12)"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        f"{S} 7",
+        f"{S.title()} 8, {ISS} 4:",
+        f"{S}s 10-11",
+        f"the {S}-11 control",
+        f"{ISS} 5",
+        f"{ISS} #4",
+        f"{ISS.upper()} 12",
+        f"{ISS}s 4 and 5",
+        f"({S} 12)",
+    ],
+)
 def test_the_pattern_catches_process_words(text: str):
     assert hits(text), text
 
 
-@pytest.mark.parametrize("text", ["a memory session of 8 agents", "the HTTP session", "an issue with",
-                                  "sessionless", "tissue 5", "issues", "GitHub issues page"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a memory session of 8 agents",
+        "the HTTP session",
+        "an issue with",
+        "sessionless",
+        "tissue 5",
+        "issues",
+        "GitHub issues page",
+    ],
+)
 def test_the_pattern_leaves_ordinary_words(text: str):
     assert not hits(text), text
 
 
 def test_the_scan_reads_every_tracked_product_file():
     names = {p.relative_to(ROOT).as_posix() for p in tracked_text_files()}
-    for expected in ("README.md", "RESULTS.md", "BENCHMARKS.md", "src/scorecard/trainer/config.py",
-                     "src/scorecard/studies/reproduce.py", "configs/memory.yaml", "docs/service.md",
-                     "models/navigator/README.md"):
+    for expected in (
+        "README.md",
+        "RESULTS.md",
+        "BENCHMARKS.md",
+        "src/scorecard/trainer/config.py",
+        "src/scorecard/studies/reproduce.py",
+        "configs/memory.yaml",
+        "docs/service.md",
+        "models/navigator/README.md",
+    ):
         assert expected in names, expected
 
 

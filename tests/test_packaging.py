@@ -98,8 +98,11 @@ def _not_installed_by(installed: set[str], owners: dict[str, list[str]]) -> set[
     """Top-level modules of this environment that the role's install would not have: the
     training stack, and every module no distribution of `installed` ships (packages such as a
     test tool's bring modules that others import only when present)."""
-    foreign = {module for module, dists in owners.items()
-               if module != "scorecard" and not {canonicalize_name(d) for d in dists} & installed}
+    foreign = {
+        module
+        for module, dists in owners.items()
+        if module != "scorecard" and not {canonicalize_name(d) for d in dists} & installed
+    }
     return foreign | set(TRAINING_STACK)
 
 

@@ -17,8 +17,10 @@ def cited(text: str) -> set[str]:
 
 
 def test_the_pattern_finds_paths_and_skips_placeholders() -> None:
-    text = ("see [a](results/memory/table2.md), `checkpoints/memory/seed1/model.pt`. Every study under "
-            "`results/<study>/`, `checkpoints/memory_signal/seedS`, runs/map_repeat/x")
+    text = (
+        "see [a](results/memory/table2.md), `checkpoints/memory/seed1/model.pt`. Every study under "
+        "`results/<study>/`, `checkpoints/memory_signal/seedS`, runs/map_repeat/x"
+    )
     assert cited(text) == {"results/memory/table2.md", "checkpoints/memory/seed1/model.pt"}
 
 

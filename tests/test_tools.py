@@ -24,5 +24,9 @@ def test_ruff() -> None:
     run_tool("ruff", "check", "--no-cache", "src", "tests", "benchmarks", "scripts", "studies")
 
 
+def test_ruff_format() -> None:
+    run_tool("ruff", "format", "--check", "--no-cache", "src", "tests", "benchmarks", "scripts", "studies")
+
+
 def test_mypy() -> None:
     run_tool("mypy")

@@ -10,8 +10,7 @@ def test_plot_command_writes_png(tmp_path):
     for step in range(1, 6):
         log.log(step * 100, {"train/return": float(step), "train/success": step / 10})
     log.close()
-    assert read_scalars(run / "scalars.csv")["train/return"] == ([100, 200, 300, 400, 500],
-                                                                 [1.0, 2.0, 3.0, 4.0, 5.0])
+    assert read_scalars(run / "scalars.csv")["train/return"] == ([100, 200, 300, 400, 500], [1.0, 2.0, 3.0, 4.0, 5.0])
     out = tmp_path / "curves.png"
     res = CliRunner().invoke(app, ["plot", str(run), "--out", str(out)])
     assert res.exit_code == 0, res.output
@@ -29,8 +28,9 @@ def test_a_fresh_run_starts_its_scalars_anew_and_a_resumed_one_appends(tmp_path)
 def test_reproduce_and_fleet_reject_bad_options(tmp_path):
     res = CliRunner().invoke(app, ["reproduce", "--mode", "fast"])
     assert res.exit_code == 2 and "--mode" in res.output and "'quick'" in res.output
-    res = CliRunner().invoke(app, ["reproduce", "--memory", "memory://",
-                                   "--checkpoints", str(tmp_path), "--no-progress"])
+    res = CliRunner().invoke(
+        app, ["reproduce", "--memory", "memory://", "--checkpoints", str(tmp_path), "--no-progress"]
+    )
     assert res.exit_code != 0 and "missing checkpoints" in str(res.exception)
     res = CliRunner().invoke(app, ["reproduce", "--tables", "table2,table9"])
     assert res.exit_code == 2 and "table9" in res.output
@@ -54,11 +54,18 @@ def test_reproduce_and_fleet_reject_bad_options(tmp_path):
 
 
 # (command, takes a checkpoint first, option, one of its choices)
-CHOICES = ((["eval"], True, "--episode-set", "site-ood"), (["eval"], True, "--setting", "both"),
-           (["eval"], True, "--labels", "sign_return"), (["eval"], True, "--set-sampling", "config"),
-           (["fleet", "run"], True, "--buffer-mode", "both"), (["fleet", "compare"], True, "--control", "trained"),
-           (["curate-effect"], True, "--select", "scene"), (["sim", "render"], False, "--policy", "follower"),
-           (["sim", "baselines"], False, "--set-name", "nocrowd"), (["reproduce"], False, "--mode", "full"))
+CHOICES = (
+    (["eval"], True, "--episode-set", "site-ood"),
+    (["eval"], True, "--setting", "both"),
+    (["eval"], True, "--labels", "sign_return"),
+    (["eval"], True, "--set-sampling", "config"),
+    (["fleet", "run"], True, "--buffer-mode", "both"),
+    (["fleet", "compare"], True, "--control", "trained"),
+    (["curate-effect"], True, "--select", "scene"),
+    (["sim", "render"], False, "--policy", "follower"),
+    (["sim", "baselines"], False, "--set-name", "nocrowd"),
+    (["reproduce"], False, "--mode", "full"),
+)
 
 
 def test_choices_are_listed_and_other_values_refused(tmp_path):

@@ -17,13 +17,40 @@ from typer.testing import CliRunner
 from scorecard.cli.main import app
 
 # Command lines that README, docs, tests and CI use: they must keep working.
-TOP_LEVEL = {"serve", "demo", "train", "eval", "compare", "outcomes", "plot", "table1", "reproduce",
-             "curate-effect", "fleet", "sim", "memory", "models", "shards"}
-GROUPS = {"fleet": {"run", "compare", "pool"}, "sim": {"episodes", "render", "baselines"},
-          "memory": {"stats", "export", "import", "relabel"}}
+TOP_LEVEL = {
+    "serve",
+    "demo",
+    "train",
+    "eval",
+    "compare",
+    "outcomes",
+    "plot",
+    "table1",
+    "reproduce",
+    "curate-effect",
+    "fleet",
+    "sim",
+    "memory",
+    "models",
+    "shards",
+}
+GROUPS = {
+    "fleet": {"run", "compare", "pool"},
+    "sim": {"episodes", "render", "baselines"},
+    "memory": {"stats", "export", "import", "relabel"},
+}
 FORWARDING = {("serve",)}  # hands its arguments to the service's own parser (python -m scorecard.service)
-HEAVY = ("torch", "pymunk", "numba", "gymnasium", "scipy", "fastapi", "uvicorn", "scorecard.simulator",
-         "scorecard.trainer")
+HEAVY = (
+    "torch",
+    "pymunk",
+    "numba",
+    "gymnasium",
+    "scipy",
+    "fastapi",
+    "uvicorn",
+    "scorecard.simulator",
+    "scorecard.trainer",
+)
 
 
 def command_paths(command: Any, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], Any]]:
@@ -71,19 +98,26 @@ def test_every_command_and_option_says_what_it_is() -> None:
         if not (command.help or "").strip():
             missing.append(" ".join(path))
         for param in command.params:
-            if param.name not in ("help", "install_completion", "show_completion") and \
-                    not (getattr(param, "help", None) or "").strip():
+            if (
+                param.name not in ("help", "install_completion", "show_completion")
+                and not (getattr(param, "help", None) or "").strip()
+            ):
                 missing.append(f"{' '.join(path)} {param.name}")
     assert not missing, missing
 
 
-@pytest.mark.parametrize("args", [["--help"], ["serve", "--help"], ["sim", "--help"], ["train", "--help"],
-                                  ["fleet", "run", "--help"]], ids=" ".join)
+@pytest.mark.parametrize(
+    "args",
+    [["--help"], ["serve", "--help"], ["sim", "--help"], ["train", "--help"], ["fleet", "run", "--help"]],
+    ids=" ".join,
+)
 def test_help_loads_no_heavy_module(args: list[str]) -> None:
-    code = ("import sys\nfrom scorecard.cli.main import main\n"
-            f"sys.argv = ['scorecard', *{args!r}]\n"
-            "try:\n    main()\nexcept SystemExit:\n    pass\n"
-            f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))")
+    code = (
+        "import sys\nfrom scorecard.cli.main import main\n"
+        f"sys.argv = ['scorecard', *{args!r}]\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert "usage:" in out.stdout.lower()
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout.strip().splitlines()[-1]
@@ -92,18 +126,44 @@ def test_help_loads_no_heavy_module(args: list[str]) -> None:
 def test_serve_takes_the_flags_of_the_service_entry_point() -> None:
     # One parser: `scorecard serve --help` is `python -m scorecard.service --help` but for its name.
     env = {k: v for k, v in os.environ.items() if not k.startswith("SCORECARD_")}
-    outputs = [subprocess.run([sys.executable, "-m", *module, "--help"], capture_output=True, text=True,
-                              check=True, timeout=60, env=env).stdout
-               for module in (["scorecard.cli.main", "serve"], ["scorecard.service"])]
+    outputs = [
+        subprocess.run(
+            [sys.executable, "-m", *module, "--help"], capture_output=True, text=True, check=True, timeout=60, env=env
+        ).stdout
+        for module in (["scorecard.cli.main", "serve"], ["scorecard.service"])
+    ]
     flags = [set(re.findall(r"--[a-z][a-z-]*", out)) for out in outputs]
     assert flags[0] == flags[1]
-    for flag in ("--host", "--port", "--data-dir", "--in-memory", "--keys-file", "--api-keys", "--insecure",
-                 "--durability", "--log-level", "--access-log", "--shard", "--blas-threads", "--otel"):
+    for flag in (
+        "--host",
+        "--port",
+        "--data-dir",
+        "--in-memory",
+        "--keys-file",
+        "--api-keys",
+        "--insecure",
+        "--durability",
+        "--log-level",
+        "--access-log",
+        "--shard",
+        "--blas-threads",
+        "--otel",
+    ):
         assert flag in outputs[0], flag
     assert outputs[0].startswith("usage: scorecard serve")
-    bad = subprocess.run([sys.executable, "-m", "scorecard.cli.main", "serve", "--no-such-flag"],
-                         capture_output=True, text=True, timeout=60, env=env)
+    bad = subprocess.run(
+        [sys.executable, "-m", "scorecard.cli.main", "serve", "--no-such-flag"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
     assert bad.returncode == 2 and "--no-such-flag" in bad.stderr
-    bad = subprocess.run([sys.executable, "-m", "scorecard.cli.main", "serve", "--in-memory", "--durability",
-                          "sometimes"], capture_output=True, text=True, timeout=60, env=env)
+    bad = subprocess.run(
+        [sys.executable, "-m", "scorecard.cli.main", "serve", "--in-memory", "--durability", "sometimes"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
     assert bad.returncode == 2 and "invalid setting" in bad.stderr and "durability" in bad.stderr

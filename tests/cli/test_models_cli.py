@@ -36,23 +36,36 @@ def probe_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
     (embedded and over HTTP)."""
     run = json.loads(path.read_text())
     embedded, http = run["scores"]["embedded"], run["scores"]["http"]
-    figures = {"instances": embedded["instances"],
-               "memory": round(embedded["memory"]["mean"], 3),
-               "context0": round(embedded["context0"]["mean"], 3),
-               "labels_shuffled": round(embedded["shuffled"]["mean"], 3),
-               "memory_over_http": round(http["memory"]["mean"], 3),
-               "input_share": round(embedded["usage"]["input_share"], 3),
-               "greedy_actions_changed_by_m_hat": round(embedded["usage"]["greedy_action_changed"], 3)}
-    headline = (f"probe: {embedded['memory']['mean']:.2f} of the optimal return, "
-                f"{embedded['context0']['mean']:.2f} with m_hat zeroed")
-    rows = [f"| {label} | {embedded[mode]['mean']:.3f} | {http[mode]['mean']:.3f} |"
-            for label, mode in (("with its memory", "memory"), ("m_hat zeroed (context = 0)", "context0"),
-                                ("labels shuffled by a curator", "shuffled"))]
+    figures = {
+        "instances": embedded["instances"],
+        "memory": round(embedded["memory"]["mean"], 3),
+        "context0": round(embedded["context0"]["mean"], 3),
+        "labels_shuffled": round(embedded["shuffled"]["mean"], 3),
+        "memory_over_http": round(http["memory"]["mean"], 3),
+        "input_share": round(embedded["usage"]["input_share"], 3),
+        "greedy_actions_changed_by_m_hat": round(embedded["usage"]["greedy_action_changed"], 3),
+    }
+    headline = (
+        f"probe: {embedded['memory']['mean']:.2f} of the optimal return, "
+        f"{embedded['context0']['mean']:.2f} with m_hat zeroed"
+    )
+    rows = [
+        f"| {label} | {embedded[mode]['mean']:.3f} | {http[mode]['mean']:.3f} |"
+        for label, mode in (
+            ("with its memory", "memory"),
+            ("m_hat zeroed (context = 0)", "context0"),
+            ("labels shuffled by a curator", "shuffled"),
+        )
+    ]
     return figures, headline, rows
 
 
-SITE_ARMS = (("shared", "shared buffer"), ("own", "own buffer per robot"), ("context0", "context = 0"),
-             ("control", "control (no memory)"))
+SITE_ARMS = (
+    ("shared", "shared buffer"),
+    ("own", "own buffer per robot"),
+    ("context0", "context = 0"),
+    ("control", "control (no memory)"),
+)
 
 
 def site_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
@@ -61,15 +74,24 @@ def site_results(path: Path) -> tuple[dict[str, Any], str, list[str]]:
     shared - context = 0 differences."""
     run = json.loads(path.read_text())
     arms, paired = run["arms"], run["paired"]["shared-context0"]
-    figures = {"episode_set": run["episode_set"], "sites": run["deployments"], "from_round": run["from_round"],
-               **{f"{arm}_SR": round(arms[arm]["success"] * 100, 1) for arm, _ in SITE_ARMS},
-               **{f"{arm}_HC": round(arms[arm]["human_collisions"], 2) for arm, _ in SITE_ARMS},
-               "shared_minus_context0_SR": round(paired["success"]["diff_mean"] * 100, 1),
-               "shared_minus_context0_HC": round(paired["human_collisions"]["diff_mean"], 2)}
-    headline = (f"{run['episode_set']} rounds {run['from_round']}+: SR {figures['shared_SR']:.1f} with the shared "
-                f"buffer, {figures['context0_SR']:.1f} with context = 0")
-    rows = [f"| {label} | {arms[arm]['n']} | {arms[arm]['success'] * 100:.1f} | {arms[arm]['human_collisions']:.2f} | "
-            f"{arms[arm]['glass_collisions']:.2f} |" for arm, label in SITE_ARMS]
+    figures = {
+        "episode_set": run["episode_set"],
+        "sites": run["deployments"],
+        "from_round": run["from_round"],
+        **{f"{arm}_SR": round(arms[arm]["success"] * 100, 1) for arm, _ in SITE_ARMS},
+        **{f"{arm}_HC": round(arms[arm]["human_collisions"], 2) for arm, _ in SITE_ARMS},
+        "shared_minus_context0_SR": round(paired["success"]["diff_mean"] * 100, 1),
+        "shared_minus_context0_HC": round(paired["human_collisions"]["diff_mean"], 2),
+    }
+    headline = (
+        f"{run['episode_set']} rounds {run['from_round']}+: SR {figures['shared_SR']:.1f} with the shared "
+        f"buffer, {figures['context0_SR']:.1f} with context = 0"
+    )
+    rows = [
+        f"| {label} | {arms[arm]['n']} | {arms[arm]['success'] * 100:.1f} | {arms[arm]['human_collisions']:.2f} | "
+        f"{arms[arm]['glass_collisions']:.2f} |"
+        for arm, label in SITE_ARMS
+    ]
     return figures, headline, rows
 
 
@@ -130,8 +152,7 @@ def test_release_folder_is_complete_and_its_card_matches_its_results(name: str):
     for key in ("task", "config", "steps", "wall_time_min", "base_model", "headline"):
         assert model.card.get(key) not in (None, ""), key
     assert (ROOT / model.card["config"]).is_file()
-    for heading in ("## What it is for", "## How it was trained", "## How it was evaluated",
-                    "## Results", "## Limits"):
+    for heading in ("## What it is for", "## How it was trained", "## How it was evaluated", "## Results", "## Limits"):
         assert heading in model.text, heading
     if "records" in model.card:
         # A memory agent scored in the memory tables: its metrics are its cells of them, read
@@ -183,11 +204,15 @@ def test_defaults_name_the_release_models():
     for path in (DEFAULT_CHECKPOINT, DEFAULT_MEMORY_AGENT, SITE_MEMORY_AGENT):
         assert (ROOT / path).is_file(), path
     # Every checkpoint a command takes by default is one of the three, and the right one.
-    expected = {("eval", "checkpoint"): DEFAULT_CHECKPOINT, ("table1", "checkpoint"): DEFAULT_CHECKPOINT,
-                ("demo", "checkpoint"): DEFAULT_MEMORY_AGENT, ("demo", "site_checkpoint"): SITE_MEMORY_AGENT,
-                ("fleet run", "checkpoint"): DEFAULT_MEMORY_AGENT,
-                ("fleet compare", "checkpoint"): DEFAULT_MEMORY_AGENT,
-                ("curate-effect", "checkpoint"): DEFAULT_MEMORY_AGENT}
+    expected = {
+        ("eval", "checkpoint"): DEFAULT_CHECKPOINT,
+        ("table1", "checkpoint"): DEFAULT_CHECKPOINT,
+        ("demo", "checkpoint"): DEFAULT_MEMORY_AGENT,
+        ("demo", "site_checkpoint"): SITE_MEMORY_AGENT,
+        ("fleet run", "checkpoint"): DEFAULT_MEMORY_AGENT,
+        ("fleet compare", "checkpoint"): DEFAULT_MEMORY_AGENT,
+        ("curate-effect", "checkpoint"): DEFAULT_MEMORY_AGENT,
+    }
     found = {}
 
     def walk(command, words):

@@ -42,8 +42,9 @@ def test_nginx_accepts_the_config_written_from_a_shard_map(tmp_path: Path) -> No
     assert invoke("nginx-config", str(tmp_path / "shards.yaml")) == conf.read_text()  # printed: the same
 
 
-def test_the_committed_compose_files_are_what_the_shard_map_writes(tmp_path: Path,
-                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_committed_compose_files_are_what_the_shard_map_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(ROOT)  # the files name the map by its path from the repository root
     conf = invoke("nginx-config", "docker/shards.yaml")
     invoke("compose", "docker/shards.yaml", "--out", str(tmp_path / "compose.yaml"))

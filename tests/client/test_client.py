@@ -320,21 +320,29 @@ def test_query_answer_decoding_checks_shapes() -> None:
     from scorecard.client import ScorecardError
     from scorecard.client.types import Retrieval
 
-    row = {"ids": [4, 2], "similarities": [0.9, 0.5], "weights": [0.6, 0.4], "actions": [1, 3],
-           "q": [0.5, -1.0]}
-    good = {"results": [row, row], "pooled": {"key": [[1.0, 0.0], [0.0, 1.0]],
-                                              "action_hist": [[0, 0.6, 0, 0.4]] * 2, "q": [0.1, 0.1]}}
+    row = {"ids": [4, 2], "similarities": [0.9, 0.5], "weights": [0.6, 0.4], "actions": [1, 3], "q": [0.5, -1.0]}
+    good = {
+        "results": [row, row],
+        "pooled": {"key": [[1.0, 0.0], [0.0, 1.0]], "action_hist": [[0, 0.6, 0, 0.4]] * 2, "q": [0.1, 0.1]},
+    }
     r = Retrieval.from_payload(good)
     assert r.ids.shape == (2, 2) and r.ids.dtype == np.int64 and r.weights.dtype == np.float32
     assert r.pooled_action_hist.shape == (2, 4) and r.keys is None and r.states is None
-    empty = Retrieval.from_payload({"results": [{"ids": [], "similarities": [], "weights": [],
-                                                 "actions": [], "q": [], "keys": []}],
-                                    "pooled": {"key": [[0.0, 0.0]], "action_hist": [[0.0] * 4],
-                                               "q": [0.0]}})
+    empty = Retrieval.from_payload(
+        {
+            "results": [{"ids": [], "similarities": [], "weights": [], "actions": [], "q": [], "keys": []}],
+            "pooled": {"key": [[0.0, 0.0]], "action_hist": [[0.0] * 4], "q": [0.0]},
+        }
+    )
     assert empty.k == 0 and empty.keys.shape == (1, 0, 2)
     ragged = {**good, "results": [row, {**row, "weights": [1.0]}]}
-    for bad in (ragged, {"results": [row]}, {**good, "results": [row]}, [1, 2],
-                {**good, "pooled": {**good["pooled"], "key": [1.0, 2.0]}}):
+    for bad in (
+        ragged,
+        {"results": [row]},
+        {**good, "results": [row]},
+        [1, 2],
+        {**good, "pooled": {**good["pooled"], "key": [1.0, 2.0]}},
+    ):
         with pytest.raises(ScorecardError, match="malformed query response"):
             Retrieval.from_payload(bad)
 

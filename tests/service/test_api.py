@@ -70,8 +70,22 @@ def test_store_query_stats_json(http: httpx.Client, buffer: str) -> None:
     hist = body["pooled"]["action_hist"][0]
     assert len(hist) == ACTIONS and hist[1] == pytest.approx(res["weights"][0], abs=1e-6)
     stats = http.get(f"/v1/buffers/{buffer}").json()
-    for key in ("name", "dim", "num_actions", "capacity", "size", "inserted_total", "evicted_total",
-                "relabeled_total", "queries_total", "oldest_id", "newest_id", "q_histogram", "by_source", "by_agent"):
+    for key in (
+        "name",
+        "dim",
+        "num_actions",
+        "capacity",
+        "size",
+        "inserted_total",
+        "evicted_total",
+        "relabeled_total",
+        "queries_total",
+        "oldest_id",
+        "newest_id",
+        "q_histogram",
+        "by_source",
+        "by_agent",
+    ):
         assert key in stats, key  # fmt: skip
     assert stats["by_source"] == {"train": 1, "online": 1} and stats["by_agent"] == {"r1": 1, "r2": 1}
     assert stats["queries_total"] == 1 and sum(stats["q_histogram"]["counts"]) == 2
@@ -266,28 +280,41 @@ def test_metrics_exposes_routes_and_buffers(http: httpx.Client, buffer: str) -> 
 
 
 def test_a_scene_in_meta_is_checked_against_its_schema(http: httpx.Client, buffer: str) -> None:
-    scene = {"version": 1, "people": [{"x": 1.0, "y": -0.5, "vx": 0.3, "vy": 0.0}], "goal": {"x": 4.0, "y": 1.0},
-             "lidar": {"angle_min": 0.0, "angle_increment": 0.5, "range_max": 8.0, "ranges": [1.0, 8.0]},
-             "outcome": {"event": "human_collision", "label_step": 12}, "map": "rooms-3", "step": 6}
+    scene = {
+        "version": 1,
+        "people": [{"x": 1.0, "y": -0.5, "vx": 0.3, "vy": 0.0}],
+        "goal": {"x": 4.0, "y": 1.0},
+        "lidar": {"angle_min": 0.0, "angle_increment": 0.5, "range_max": 8.0, "ranges": [1.0, 8.0]},
+        "outcome": {"event": "human_collision", "label_step": 12},
+        "map": "rooms-3",
+        "step": 6,
+    }
     r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": scene, "note": "kept"})]})
     assert r.status_code == 200, r.text
     got = http.get(f"/v1/buffers/{buffer}/entries/{r.json()['ids'][0]}").json()["meta"]
     assert got == {"scene": scene, "note": "kept"}  # stored as sent: the service draws nothing
     door = {"x0": 2.0, "y0": 1.0, "x1": 2.0, "y1": 2.0}
-    v2 = {**scene, "version": 2, "doors": [{**door, "active": True}, door], "glass": [{**door, "x0": 3.0}],
-          "site_pose": {"x": 12.5, "y": -3.0, "heading": 1.5}}
+    v2 = {
+        **scene,
+        "version": 2,
+        "doors": [{**door, "active": True}, door],
+        "glass": [{**door, "x0": 3.0}],
+        "site_pose": {"x": 12.5, "y": -3.0, "heading": 1.5},
+    }
     r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": v2})]})
     assert r.status_code == 200, r.text
     assert http.get(f"/v1/buffers/{buffer}/entries/{r.json()['ids'][0]}").json()["meta"] == {"scene": v2}
-    bad = [({**scene, "people": [{"x": "near", "y": 0}]}, "entries[0].meta.scene.people[0].x"),
-           ({**scene, "outcome": {"event": "exploded"}}, "entries[0].meta.scene.outcome.event"),
-           ({**scene, "version": 3}, "entries[0].meta.scene.version"),
-           ({**scene, "colour": "red"}, "entries[0].meta.scene.colour"),
-           ({**scene, "doors": [door]}, "entries[0].meta.scene"),  # version 1 has no doors
-           ({**v2, "doors": [{**door, "active": "maybe"}]}, "entries[0].meta.scene.doors[0].active"),
-           ({**v2, "glass": [{"x0": 1.0}]}, "entries[0].meta.scene.glass[0].y0"),
-           ({**v2, "site_pose": {"x": 1.0}}, "entries[0].meta.scene.site_pose.y"),
-           ("a door", "entries[0].meta.scene")]
+    bad = [
+        ({**scene, "people": [{"x": "near", "y": 0}]}, "entries[0].meta.scene.people[0].x"),
+        ({**scene, "outcome": {"event": "exploded"}}, "entries[0].meta.scene.outcome.event"),
+        ({**scene, "version": 3}, "entries[0].meta.scene.version"),
+        ({**scene, "colour": "red"}, "entries[0].meta.scene.colour"),
+        ({**scene, "doors": [door]}, "entries[0].meta.scene"),  # version 1 has no doors
+        ({**v2, "doors": [{**door, "active": "maybe"}]}, "entries[0].meta.scene.doors[0].active"),
+        ({**v2, "glass": [{"x0": 1.0}]}, "entries[0].meta.scene.glass[0].y0"),
+        ({**v2, "site_pose": {"x": 1.0}}, "entries[0].meta.scene.site_pose.y"),
+        ("a door", "entries[0].meta.scene"),
+    ]
     for value, field in bad:
         r = http.post(f"/v1/buffers/{buffer}/entries", json={"entries": [entry(meta={"scene": value})]})
         assert r.status_code == 422 and r.json()["error"]["field"] == field, (field, r.text)

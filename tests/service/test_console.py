@@ -77,8 +77,9 @@ def sign_in(driver: webdriver.Chrome, server: ServerProcess, role: str) -> None:
     driver.get(f"{server.url}/ui/")
     driver.execute_script("sessionStorage.clear()")
     driver.get(f"{server.url}/ui/")
-    key = wait_for(driver, lambda d: d.find_element(By.ID, "key") if d.find_element(By.ID, "key").is_displayed()
-                   else None)
+    key = wait_for(
+        driver, lambda d: d.find_element(By.ID, "key") if d.find_element(By.ID, "key").is_displayed() else None
+    )
     key.send_keys(KEYS[role])
     driver.find_element(By.CSS_SELECTOR, "#login-form button").click()
     wait_for(driver, lambda d: d.find_element(By.ID, "who-role").text == role)
@@ -143,8 +144,9 @@ def test_curator_signs_in_filters_and_sees_the_scene_of_an_entry(driver, console
     people = svg.find_elements(By.CSS_SELECTOR, "circle.scene-person")
     assert len(people) == len(scene["people"])
     for circle, person in zip(people, scene["people"]):
-        assert floats(circle, "cx", "cy", "r") == pytest.approx((-person["y"], -person["x"], person["radius"]),
-                                                                abs=1e-3)
+        assert floats(circle, "cx", "cy", "r") == pytest.approx(
+            (-person["y"], -person["x"], person["radius"]), abs=1e-3
+        )
     arrows = svg.find_elements(By.CSS_SELECTOR, "line.scene-velocity")
     for arrow, person in zip(arrows, scene["people"]):
         end = (-(person["y"] + person["vy"]), -(person["x"] + person["vx"]))
@@ -256,8 +258,9 @@ def test_bulk_delete_needs_a_second_click(driver, console_server) -> None:
 
 def test_an_agent_key_sees_what_it_cannot_do_and_the_server_refuses(driver, console_server) -> None:
     sign_in(driver, console_server, "agent")
-    notice = wait_for(driver, lambda d: d.find_element(By.ID, "notice")
-                      if d.find_element(By.ID, "notice").is_displayed() else None)
+    notice = wait_for(
+        driver, lambda d: d.find_element(By.ID, "notice") if d.find_element(By.ID, "notice").is_displayed() else None
+    )
     assert "cannot view entries, relabel, delete" in notice.text and "curator" in notice.text
     assert not rows(driver)
     assert driver.find_element(By.ID, "bulk-relabel").get_attribute("disabled") is not None
@@ -265,14 +268,16 @@ def test_an_agent_key_sees_what_it_cannot_do_and_the_server_refuses(driver, cons
     assert "60 of 1000" in stats or "of 1000" in stats
     # The page only says so: the service itself refuses, whatever a client sends.
     headers = {"Authorization": f"Bearer {KEYS['agent']}"}
-    r = httpx.patch(f"{console_server.url}/v1/buffers/{BUFFER}/entries/1", json={"q": -1, "reason": "x"},
-                    headers=headers)
+    r = httpx.patch(
+        f"{console_server.url}/v1/buffers/{BUFFER}/entries/1", json={"q": -1, "reason": "x"}, headers=headers
+    )
     assert r.status_code == 403 and r.json()["error"]["code"] == "forbidden"
     status = driver.execute_async_script(
         "const done = arguments[arguments.length - 1];"
         f"fetch('/v1/buffers/{BUFFER}/entries/1', {{method: 'PATCH', headers: {{'Authorization': 'Bearer '"
         " + sessionStorage.getItem('scorecard.console.key'), 'Content-Type': 'application/json'},"
-        " body: JSON.stringify({q: -1, reason: 'from the page'})}).then(r => done(r.status));")
+        " body: JSON.stringify({q: -1, reason: 'from the page'})}).then(r => done(r.status));"
+    )
     assert status == 403
     assert MemoryClient(console_server.url, api_key=KEYS["curator"]).get_entry(BUFFER, 1).history == []
 
@@ -283,8 +288,9 @@ def test_an_agent_key_sees_what_it_cannot_do_and_the_server_refuses(driver, cons
 def test_markup_in_an_entry_is_shown_as_text_and_never_runs(driver, console_server) -> None:
     with MemoryClient(console_server.url, api_key=KEYS["curator"]) as mem:
         target = max(e.id for e in mem.iter_entries(BUFFER))
-        mem.relabel(BUFFER, target, 0.0,
-                    reason='<img src="x" onerror="window.__xss = 3"><script>window.__xss = 4</script>')
+        mem.relabel(
+            BUFFER, target, 0.0, reason='<img src="x" onerror="window.__xss = 3"><script>window.__xss = 4</script>'
+        )
     sign_in(driver, console_server, "curator")
     driver.find_element(By.ID, "goto-id").send_keys(str(target), Keys.ENTER)
     wait_for(driver, lambda d: d.find_element(By.CSS_SELECTOR, "#detail h2").text.startswith(f"Entry #{target}"))
@@ -311,7 +317,8 @@ def test_doors_glass_and_the_site_pose_are_drawn(driver, console_server) -> None
     for group, door in zip(doors, scene["doors"]):  # robot frame, ahead up: an SVG point is (-y, -x)
         gap = group.find_element(By.CSS_SELECTOR, "line.door-gap")
         assert floats(gap, "x1", "y1", "x2", "y2") == pytest.approx(
-            (-door["y0"], -door["x0"], -door["y1"], -door["x1"]), abs=1e-3)
+            (-door["y0"], -door["x0"], -door["y1"], -door["x1"]), abs=1e-3
+        )
         assert len(group.find_elements(By.CSS_SELECTOR, "circle.door-jamb")) == 2
     active, inactive = (d.find_element(By.CSS_SELECTOR, "line.door-gap") for d in doors[:2])
     assert active.value_of_css_property("stroke") != inactive.value_of_css_property("stroke")  # told apart

@@ -136,7 +136,11 @@ def test_restart_replays_identical_answers(server_factory, tmp_path) -> None:
     np.testing.assert_allclose(after.weights, before.weights, atol=1e-7)
     np.testing.assert_allclose(after.keys, before.keys)
     assert (stats_after.size, stats_after.oldest_id, stats_after.newest_id, stats_after.evicted_total) == (
-        stats_before.size, stats_before.oldest_id, stats_before.newest_id, stats_before.evicted_total)
+        stats_before.size,
+        stats_before.oldest_id,
+        stats_before.newest_id,
+        stats_before.evicted_total,
+    )
 
 
 def test_second_server_on_the_same_data_dir_exits(server, tmp_path) -> None:

@@ -30,8 +30,9 @@ def engine(tmp_path: Path):
 
 
 def make(engine: MemoryEngine, name: str = "m", capacity: int = 16, **kw):
-    buffer, created = engine.create_buffer(BufferConfig(name=name, dim=DIM, num_actions=ACTIONS, capacity=capacity,
-                                                        **kw))
+    buffer, created = engine.create_buffer(
+        BufferConfig(name=name, dim=DIM, num_actions=ACTIONS, capacity=capacity, **kw)
+    )
     return buffer
 
 
@@ -88,8 +89,9 @@ def test_one_bad_entry_rejects_the_whole_batch(engine: MemoryEngine, tmp_path: P
 def test_everything_survives_reopen(engine: MemoryEngine, tmp_path: Path) -> None:
     buffer = make(engine, capacity=6, state_dim=3)
     states = np.arange(12, dtype=np.float32).reshape(4, 3)
-    buffer.store_batch(batch(4, agent_ids="r1", sources="online", states=states,
-                             metas=[{"room": "a"}, None, None, None]))
+    buffer.store_batch(
+        batch(4, agent_ids="r1", sources="online", states=states, metas=[{"room": "a"}, None, None, None])
+    )
     buffer.store_batch(batch(4, seed=9, agent_ids=["r2", "r2", None, "r3"]), idempotency_key="k1")
     buffer.relabel(3, -1.0, "collided", "alice")
     query = np.random.default_rng(7).normal(size=(3, DIM))

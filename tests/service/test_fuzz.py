@@ -22,12 +22,15 @@ entries = st.fixed_dictionaries({"key": vectors | json_values, "action": json_va
 bodies = st.one_of(
     json_values,
     st.fixed_dictionaries({"entries": st.lists(entries, max_size=4)}, optional={"idempotency_key": json_values}),
-    st.fixed_dictionaries({"queries": st.lists(vectors, max_size=3) | json_values},
-                          optional={"k": json_values, "tau": json_values, "include_keys": json_values}),
+    st.fixed_dictionaries(
+        {"queries": st.lists(vectors, max_size=3) | json_values},
+        optional={"k": json_values, "tau": json_values, "include_keys": json_values},
+    ),
     st.fixed_dictionaries({"ids": json_values, "keys": st.lists(vectors, max_size=3)}),
     st.fixed_dictionaries({"q": json_values}, optional={"reason": json_values}),
-    st.fixed_dictionaries({"name": json_values, "dim": json_values, "num_actions": json_values},
-                          optional={"capacity": json_values}),
+    st.fixed_dictionaries(
+        {"name": json_values, "dim": json_values, "num_actions": json_values}, optional={"capacity": json_values}
+    ),
 )
 routes = st.sampled_from([
     ("POST", "/v1/buffers"), ("POST", "/v1/buffers/fz/entries"), ("POST", "/v1/buffers/fz/query"),

@@ -47,8 +47,15 @@ def reference(keys: np.ndarray, ids: list[int], actions: np.ndarray, q: np.ndarr
     for wi, i in zip(w, order):
         hist[actions[i]] += wi
     pooled_key = (w[:, None] * keys[order]).sum(0) if order else np.zeros(keys.shape[1])
-    return {"ids": [ids[i] for i in order], "sims": top, "weights": w, "hist": hist, "pooled_key": pooled_key,
-            "pooled_q": float((w * q[order]).sum()) if order else 0.0, "rows": order}
+    return {
+        "ids": [ids[i] for i in order],
+        "sims": top,
+        "weights": w,
+        "hist": hist,
+        "pooled_key": pooled_key,
+        "pooled_q": float((w * q[order]).sum()) if order else 0.0,
+        "rows": order,
+    }
 
 
 def scattered(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
@@ -123,8 +130,12 @@ def test_the_radius_is_inclusive_and_unpositioned_entries_are_never_found(mem: M
     np.testing.assert_allclose(r.weights, [[0.5, 0.5]], atol=1e-6)
     assert mem.query(name, key, k=5, near=[[0.0, 0.0]], radius=1e9).found.tolist() == [3]  # never the None one
     entries = {e.id: e.position for e in mem.iter_entries(name)}
-    assert entries == {out.ids[0]: [3.0, 4.0], out.ids[1]: [3.0, 4.000001], out.ids[2]: None,
-                       out.ids[3]: [-5.0, 0.0]}  # float64 on every wire: 4.000001 comes back exact
+    assert entries == {
+        out.ids[0]: [3.0, 4.0],
+        out.ids[1]: [3.0, 4.000001],
+        out.ids[2]: None,
+        out.ids[3]: [-5.0, 0.0],
+    }  # float64 on every wire: 4.000001 comes back exact
     assert mem.get_entry(name, out.ids[1]).position == [3.0, 4.000001]
 
 
@@ -142,11 +153,19 @@ def test_the_wire_lists_hold_only_what_each_row_found(shared_server) -> None:
     with httpx.Client(base_url=shared_server.url, timeout=10) as http:
         name = f"near{next(_names)}"
         http.post("/v1/buffers", json={"name": name, "dim": 2, "num_actions": 3})
-        columns = {"key": [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], "action": [0, 1, 2], "q": [0.5, -0.5, 1.0],
-                   "position": [[0.0, 0.0], [0.5, 0.0], None]}
+        columns = {
+            "key": [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]],
+            "action": [0, 1, 2],
+            "q": [0.5, -0.5, 1.0],
+            "position": [[0.0, 0.0], [0.5, 0.0], None],
+        }
         assert http.post(f"/v1/buffers/{name}/entries", json={"columns": columns}).status_code == 200
-        body = {"queries": [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]], "k": 3, "include_keys": True,
-                "near": {"positions": [[0.0, 0.0], [0.0, -0.5], [9.0, 9.0]], "radius": 0.6}}
+        body = {
+            "queries": [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]],
+            "k": 3,
+            "include_keys": True,
+            "near": {"positions": [[0.0, 0.0], [0.0, -0.5], [9.0, 9.0]], "radius": 0.6},
+        }
         r = http.post(f"/v1/buffers/{name}/query", json=body)
         assert r.status_code == 200, r.text
         results, pooled = r.json()["results"], r.json()["pooled"]
@@ -173,13 +192,13 @@ def test_the_async_client_sends_near_too(shared_server) -> None:
 # -- bad input ------------------------------------------------------------------------------------
 
 BAD_NEAR = [
-    ({"positions": [[0.0, 0.0]] * 3, "radius": 1.0}, "near.positions"),       # 3 rows for 2 queries
+    ({"positions": [[0.0, 0.0]] * 3, "radius": 1.0}, "near.positions"),  # 3 rows for 2 queries
     ({"positions": [[0.0, 0.0, 0.0]] * 2, "radius": 1.0}, "near.positions"),  # not 2 columns
     ({"positions": [[0.0], [1.0]], "radius": 1.0}, "near.positions"),
-    ({"positions": [[0.0, 0.0], [1.0]], "radius": 1.0}, "near.positions"),    # ragged
+    ({"positions": [[0.0, 0.0], [1.0]], "radius": 1.0}, "near.positions"),  # ragged
     ({"positions": [[0.0, "x"], [0.0, 0.0]], "radius": 1.0}, "near.positions"),
     ({"positions": [[True, 0.0], [0.0, 0.0]], "radius": 1.0}, "near.positions"),
-    ({"positions": [0.0, 0.0], "radius": 1.0}, "near.positions"),             # a flat list on the wire
+    ({"positions": [0.0, 0.0], "radius": 1.0}, "near.positions"),  # a flat list on the wire
     ({"positions": [], "radius": 1.0}, "near.positions"),
     ({"positions": [[0.0, 0.0]] * 2, "radius": 0.0}, "near.radius"),
     ({"positions": [[0.0, 0.0]] * 2, "radius": -1.0}, "near.radius"),
@@ -219,19 +238,21 @@ def test_the_embedded_engine_refuses_the_same_near_filters() -> None:
         mem.store(name, np.ones((1, DIM)), [0], [0.5], positions=[[0.0, 0.0]])
         before = mem.get_buffer(name)
         two = np.ones((2, DIM))
-        cases = [(dict(near=np.zeros((3, 2)), radius=1.0), "near.positions"),
-                 (dict(near=np.zeros((2, 3)), radius=1.0), "near.positions"),
-                 (dict(near=[[np.nan, 0.0], [0.0, 0.0]], radius=1.0), "near.positions"),
-                 (dict(near=[[np.inf, 0.0], [0.0, 0.0]], radius=1.0), "near.positions"),
-                 (dict(near=[["a", "b"], [0.0, 0.0]], radius=1.0), "near.positions"),
-                 (dict(near=np.zeros((2, 2)), radius=0.0), "near.radius"),
-                 (dict(near=np.zeros((2, 2)), radius=-2), "near.radius"),
-                 (dict(near=np.zeros((2, 2)), radius=float("inf")), "near.radius"),
-                 (dict(near=np.zeros((2, 2)), radius=float("nan")), "near.radius"),
-                 (dict(near=np.zeros((2, 2)), radius="1"), "near.radius"),
-                 (dict(near=np.zeros((2, 2)), radius=True), "near.radius"),
-                 (dict(near=np.zeros((2, 2))), "near.radius"),
-                 (dict(radius=1.0), "near.positions")]
+        cases = [
+            (dict(near=np.zeros((3, 2)), radius=1.0), "near.positions"),
+            (dict(near=np.zeros((2, 3)), radius=1.0), "near.positions"),
+            (dict(near=[[np.nan, 0.0], [0.0, 0.0]], radius=1.0), "near.positions"),
+            (dict(near=[[np.inf, 0.0], [0.0, 0.0]], radius=1.0), "near.positions"),
+            (dict(near=[["a", "b"], [0.0, 0.0]], radius=1.0), "near.positions"),
+            (dict(near=np.zeros((2, 2)), radius=0.0), "near.radius"),
+            (dict(near=np.zeros((2, 2)), radius=-2), "near.radius"),
+            (dict(near=np.zeros((2, 2)), radius=float("inf")), "near.radius"),
+            (dict(near=np.zeros((2, 2)), radius=float("nan")), "near.radius"),
+            (dict(near=np.zeros((2, 2)), radius="1"), "near.radius"),
+            (dict(near=np.zeros((2, 2)), radius=True), "near.radius"),
+            (dict(near=np.zeros((2, 2))), "near.radius"),
+            (dict(radius=1.0), "near.positions"),
+        ]
         for kwargs, field in cases:
             with pytest.raises(InvalidInputError) as info:
                 mem.query(name, two, **kwargs)
@@ -244,17 +265,30 @@ def test_bad_positions_in_a_store_are_refused_naming_the_entry(shared_server, fo
     with httpx.Client(base_url=shared_server.url, timeout=10) as http:
         name = f"near{next(_names)}"
         http.post("/v1/buffers", json={"name": name, "dim": 2, "num_actions": 2})
-        bad = [([1.0], "entries[1].position"), ([1.0, 2.0, 3.0], "entries[1].position"),
-               (["1", 2.0], "entries[1].position"), ([True, 2.0], "entries[1].position"),
-               ("here", "entries[1].position"), ({"x": 1.0, "y": 2.0}, "entries[1].position")]
+        bad = [
+            ([1.0], "entries[1].position"),
+            ([1.0, 2.0, 3.0], "entries[1].position"),
+            (["1", 2.0], "entries[1].position"),
+            ([True, 2.0], "entries[1].position"),
+            ("here", "entries[1].position"),
+            ({"x": 1.0, "y": 2.0}, "entries[1].position"),
+        ]
         for position, field in bad:
-            rows = [{"key": [1.0, 0.0], "action": 0, "q": 0.5, "position": [0.0, 0.0]},
-                    {"key": [0.0, 1.0], "action": 1, "q": 0.5, "position": position}]
+            rows = [
+                {"key": [1.0, 0.0], "action": 0, "q": 0.5, "position": [0.0, 0.0]},
+                {"key": [0.0, 1.0], "action": 1, "q": 0.5, "position": position},
+            ]
             if form == "entries":
                 body: dict = {"entries": rows}
             else:
-                body = {"columns": {"key": [r["key"] for r in rows], "action": [0, 1], "q": [0.5, 0.5],
-                                    "position": [r["position"] for r in rows]}}
+                body = {
+                    "columns": {
+                        "key": [r["key"] for r in rows],
+                        "action": [0, 1],
+                        "q": [0.5, 0.5],
+                        "position": [r["position"] for r in rows],
+                    }
+                }
             r = http.post(f"/v1/buffers/{name}/entries", json=body)
             assert r.status_code == 422 and r.json()["error"]["field"] == field, (position, r.text)
         infinite = '{"entries": [{"key": [1.0, 0.0], "action": 0, "q": 0.5, "position": [Infinity, 0.0]}]}'
@@ -371,14 +405,14 @@ def test_numpy_and_kernel_paths_agree_on_near_queries(n: int, k: int, rows: int,
     rng = np.random.default_rng(seed)
     index = VectorIndex(DIM, ACTIONS, n)
     keys = rng.normal(size=(n, DIM)).astype(np.float32)
-    keys[rng.random(n) < 0.2] = keys[0]                            # exact duplicates: ties by id
-    ids = rng.permutation(np.arange(10, 10 + n))                    # slot order is not id order
-    grid = rng.integers(-3, 4, (n, 2)).astype(np.float64)           # whole metres: distances on the radius
-    grid[rng.random(n) < 0.2] = np.nan                              # no position
+    keys[rng.random(n) < 0.2] = keys[0]  # exact duplicates: ties by id
+    ids = rng.permutation(np.arange(10, 10 + n))  # slot order is not id order
+    grid = rng.integers(-3, 4, (n, 2)).astype(np.float64)  # whole metres: distances on the radius
+    grid[rng.random(n) < 0.2] = np.nan  # no position
     actions, q = rng.integers(0, ACTIONS, n), rng.uniform(-1, 1, n).astype(np.float32)
     index.add(ids, keys, actions, q, grid)
     gone = [int(i) for i in rng.choice(ids, size=n // 4, replace=False)]
-    index.remove(gone)                                              # holes: free slots
+    index.remove(gone)  # holes: free slots
     queries = rng.normal(size=(rows, DIM)).astype(np.float32)
     queries[0] = keys[0]
     places = rng.integers(-3, 4, (rows, 2)).astype(np.float64)

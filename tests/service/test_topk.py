@@ -32,8 +32,7 @@ def _assert_same(ref, got) -> None:
     np.testing.assert_allclose(got.similarities, ref.similarities, rtol=0, atol=2e-6)
     assert got.similarities.dtype == ref.similarities.dtype
     for name in ("weights", "q", "pooled_key", "pooled_action_hist", "pooled_q"):
-        np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=2e-6, atol=1e-7,
-                                   err_msg=name)
+        np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=2e-6, atol=1e-7, err_msg=name)
         assert getattr(got, name).dtype == getattr(ref, name).dtype, name
 
 
@@ -43,13 +42,13 @@ def test_kernel_equals_numpy_path_with_holes_and_ties(seed: int) -> None:
     dim, actions, n = 6, 7, int(rng.integers(3, 300))
     index = VectorIndex(dim, actions, n)
     keys = rng.normal(size=(n, dim)).astype(np.float32)
-    keys[rng.random(n) < 0.2] = keys[0]               # exact duplicates: tied similarities
-    ids = rng.permutation(np.arange(10, 10 + n))       # slot order is not id order
+    keys[rng.random(n) < 0.2] = keys[0]  # exact duplicates: tied similarities
+    ids = rng.permutation(np.arange(10, 10 + n))  # slot order is not id order
     index.add(ids, keys, rng.integers(0, actions, n), rng.uniform(-1, 1, n).astype(np.float32))
     gone = list(rng.choice(ids, size=n // 4, replace=False))
-    index.remove([int(i) for i in gone])               # holes: free slots
+    index.remove([int(i) for i in gone])  # holes: free slots
     queries = rng.normal(size=(int(rng.integers(1, 9)), dim)).astype(np.float32)
-    queries[0] = keys[0]                               # hits the tie group head-on
+    queries[0] = keys[0]  # hits the tie group head-on
     for k in (1, 3, 5, n):
         for tau in (0.1, 1.0):
             _assert_same(*_both(index, queries, k, tau))
@@ -60,7 +59,7 @@ def test_small_batch_similarities_match_float64(dim: int) -> None:
     rng = np.random.default_rng(dim)
     keys = rng.normal(size=(300, dim)).astype(np.float32)
     queries = rng.normal(size=(topk.SMALL_BATCH, dim)).astype(np.float32)
-    queries[-1] = 0.0                                  # a zero query: similarity 0 to everything
+    queries[-1] = 0.0  # a zero query: similarity 0 to everything
     unit = keys / np.linalg.norm(keys, axis=1, keepdims=True)
     sims = topk.similarities_kernel(queries, np.ascontiguousarray(unit.T), 250)  # first 250 slots only
     qn = np.maximum(np.linalg.norm(queries.astype(np.float64), axis=1, keepdims=True), 1e-12)
@@ -73,11 +72,15 @@ def test_small_batch_similarities_match_float64(dim: int) -> None:
 def test_small_and_large_batches_pick_the_same_entries() -> None:
     rng = np.random.default_rng(3)
     index = VectorIndex(128, 29, 4096)
-    index.add(np.arange(4096), rng.normal(size=(4096, 128)).astype(np.float32), rng.integers(0, 29, 4096),
-              rng.uniform(-1, 1, 4096).astype(np.float32))
+    index.add(
+        np.arange(4096),
+        rng.normal(size=(4096, 128)).astype(np.float32),
+        rng.integers(0, 29, 4096),
+        rng.uniform(-1, 1, 4096).astype(np.float32),
+    )
     queries = rng.normal(size=(64, 128)).astype(np.float32)
-    large = index.search(queries, 5, 1.0)                 # one BLAS product
+    large = index.search(queries, 5, 1.0)  # one BLAS product
     for r in range(0, 64, 16):
-        small = index.search(queries[r:r + 1], 5, 1.0)    # the compiled product
+        small = index.search(queries[r : r + 1], 5, 1.0)  # the compiled product
         np.testing.assert_array_equal(small.ids[0], large.ids[r])
         np.testing.assert_allclose(small.pooled_key[0], large.pooled_key[r], rtol=1e-5, atol=1e-6)

@@ -27,8 +27,7 @@ def _digest(obs: dict[str, np.ndarray]) -> dict[str, list[float]]:
 def _play(env: sim.CrowdNavVectorEnv, steps: int, seed: int) -> dict:
     obs, _ = env.reset()
     rng = np.random.default_rng(seed)
-    out: dict = {"obs": [_digest(obs)], "reward": [], "terminated": [], "truncated": [], "pos": [],
-                 "people": []}
+    out: dict = {"obs": [_digest(obs)], "reward": [], "terminated": [], "truncated": [], "pos": [], "people": []}
     for _ in range(steps):
         if env.all_done:
             break
@@ -50,9 +49,10 @@ def record_traces(prefetch: bool = False) -> dict:
     kernels.set_threads(1)  # the crowd kernel's sums depend on the thread count
     try:
         train_cfg = sim.SimConfig(crowd={"rho_max": 0.2}, map_pool_size=4)
-        envs = [sim.make_vector_env(4, train_cfg, seed=7, prefetch=prefetch),
-                sim.make_vector_env(2, sim.SimConfig(), episodes=sim.get_episode_set("ood", 3),
-                                    prefetch=prefetch)]
+        envs = [
+            sim.make_vector_env(4, train_cfg, seed=7, prefetch=prefetch),
+            sim.make_vector_env(2, sim.SimConfig(), episodes=sim.get_episode_set("ood", 3), prefetch=prefetch),
+        ]
         train, fixed = _play(envs[0], 90, seed=1), _play(envs[1], 400, seed=2)
         for env in envs:
             env.close()

@@ -11,11 +11,13 @@ from scorecard.simulator.episodes import episode_map, goal_cells, sample_episode
 
 
 def test_goals_per_map_draws_goals_from_fixed_cells_and_computes_each_field_once(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     computed = []
     real = episodes_module.distance_field
-    monkeypatch.setattr(episodes_module, "distance_field",
-                        lambda nav, goal, res: computed.append(tuple(goal)) or real(nav, goal, res))
+    monkeypatch.setattr(
+        episodes_module, "distance_field", lambda nav, goal, res: computed.append(tuple(goal)) or real(nav, goal, res)
+    )
     cfg = sim.SimConfig(map_pool_size=1, goals_per_map=3, map_size=(10.0, 12.0))
     rng = np.random.default_rng(0)
     eps = [sample_episode(cfg, rng, f"e{k}") for k in range(30)]

@@ -45,8 +45,20 @@ def test_map_rounds_puts_each_maps_episodes_in_rounds() -> None:
     episodes = sim.get_episode_set("ood", 12, 0)  # 5 per map: maps of 5, 5 and 2 episodes
     rounds = sim.by_map_rounds(episodes)
     assert sorted(e.episode_id for e in rounds) == sorted(e.episode_id for e in episodes)
-    assert [e.episode_id[-2:] for e in rounds] == ["00", "05", "10", "01", "06", "11",
-                                                   "02", "07", "03", "08", "04", "09"]
+    assert [e.episode_id[-2:] for e in rounds] == [
+        "00",
+        "05",
+        "10",
+        "01",
+        "06",
+        "11",
+        "02",
+        "07",
+        "03",
+        "08",
+        "04",
+        "09",
+    ]
     maps = [e.map_seed for e in rounds]
     assert maps[:3] == [EVAL_SEED_BASE, EVAL_SEED_BASE + 1, EVAL_SEED_BASE + 2]
     assert sim.by_map_rounds([]) == []

@@ -28,8 +28,9 @@ def _play(env: sim.CrowdNavVectorEnv, steps: int) -> list[dict]:
     return [r.to_dict() for r in env.records]
 
 
-def _played_from_the_helper(env: sim.CrowdNavVectorEnv, steps: int,
-                            monkeypatch: pytest.MonkeyPatch) -> tuple[list[dict], int]:
+def _played_from_the_helper(
+    env: sim.CrowdNavVectorEnv, steps: int, monkeypatch: pytest.MonkeyPatch
+) -> tuple[list[dict], int]:
     """Records of `steps` steps after the helper has answered its first requests, and how
     many goal fields this process computed meanwhile."""
     env._prefetch.settle()

@@ -38,8 +38,17 @@ from scorecard.simulator.world import BatchedWorld, wrap_angle
 
 
 def _ep(start, goal, geo, density=0.0, family="open", seed=0, size=(10.0, 12.0)) -> Episode:
-    return Episode(episode_id="t", map_family=family, map_seed=seed, map_size=size, start=start, goal=goal,
-                   geodesic_distance=geo, crowd_density=density, crowd_seed=1)
+    return Episode(
+        episode_id="t",
+        map_family=family,
+        map_seed=seed,
+        map_size=size,
+        start=start,
+        goal=goal,
+        geodesic_distance=geo,
+        crowd_density=density,
+        crowd_seed=1,
+    )
 
 
 # --- maps -------------------------------------------------------------------------------------
@@ -235,8 +244,9 @@ def test_spl_sct_hand_computed() -> None:
 def test_aggregate_wilson() -> None:
     lo, hi = wilson(8, 10)
     assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
-    recs = [EpisodeRecord("e", i % 2 == 0, 0.5, 0.25, 1, 2, 3.0, 4.0, 5, 0.5, 3.0, 2.0, 0.1, True, False)
-            for i in range(10)]
+    recs = [
+        EpisodeRecord("e", i % 2 == 0, 0.5, 0.25, 1, 2, 3.0, 4.0, 5, 0.5, 3.0, 2.0, 0.1, True, False) for i in range(10)
+    ]
     a = aggregate(recs)
     assert a["n"] == 10 and a["success"]["mean"] == 0.5 and a["spl"]["mean"] == 0.5
     assert a["spl"]["ci95"][0] == pytest.approx(0.5)
@@ -281,8 +291,12 @@ def test_paired_difference_matches_episodes_by_id() -> None:
 
     # Split by who succeeded: e2 (only a fails) holds -1 of the total -6; the three shared successes the rest.
     split = {row["group"]: row for row in paired_by_outcome(a, b, "human_collisions")}
-    assert [split[g]["n"] for g in ("both succeed", "only the first fails", "only the second fails",
-                                    "both fail")] == [3, 1, 0, 0]
+    assert [split[g]["n"] for g in ("both succeed", "only the first fails", "only the second fails", "both fail")] == [
+        3,
+        1,
+        0,
+        0,
+    ]
     assert split["both succeed"]["diff_sum"] == -5.0 and split["only the first fails"]["diff_sum"] == -1.0
     assert split["only the first fails"]["share"] == pytest.approx(1 / 6)
     table = format_by_outcome(list(split.values()), "human_collisions", "a", "b")
@@ -290,22 +304,25 @@ def test_paired_difference_matches_episodes_by_id() -> None:
     assert paired_difference(a, b, "steps")["diff_mean"] == 0.0  # any numeric field pairs
     with pytest.raises(ValueError, match="no episode records"):
         paired_difference([], [], "success")
-    far = [EpisodeRecord(r.episode_id, r.success, 0.5, 0.25, 0, 0, 3.0, 4.0, 5, math.inf, 3.0, 2.0, 0.1, True,
-                         False) for r in a]
+    far = [
+        EpisodeRecord(r.episode_id, r.success, 0.5, 0.25, 0, 0, 3.0, 4.0, 5, math.inf, 3.0, 2.0, 0.1, True, False)
+        for r in a
+    ]
     with pytest.raises(ValueError, match="not finite"):
         paired_by_outcome(far, b, "min_person_distance")
 
 
 def test_outcomes_tell_giving_up_from_getting_lost() -> None:
-    def rec(success: bool, stopped: bool, truncated: bool, start: float, final: float,
-            steps: int) -> EpisodeRecord:
-        return EpisodeRecord("e", success, 0.0, 0.0, 0, 0, 12.0, 1.0, steps, 1.0, start, 1.0, final,
-                             stopped, truncated)
+    def rec(success: bool, stopped: bool, truncated: bool, start: float, final: float, steps: int) -> EpisodeRecord:
+        return EpisodeRecord("e", success, 0.0, 0.0, 0, 0, 12.0, 1.0, steps, 1.0, start, 1.0, final, stopped, truncated)
 
-    recs = [rec(True, True, False, 5.0, 0.1, 30),
-            rec(False, True, False, 8.0, 6.0, 20), rec(False, True, False, 9.0, 4.0, 40),
-            rec(False, False, True, 10.0, 9.0, 500),
-            rec(False, False, False, 4.0, 3.0, 7)]  # ended by a collision
+    recs = [
+        rec(True, True, False, 5.0, 0.1, 30),
+        rec(False, True, False, 8.0, 6.0, 20),
+        rec(False, True, False, 9.0, 4.0, 40),
+        rec(False, False, True, 10.0, 9.0, 500),
+        rec(False, False, False, 4.0, 3.0, 7),
+    ]  # ended by a collision
     o = outcomes(recs)
     assert (o["n"], o["success"], o["failed_stop"], o["timed_out"], o["other_failures"]) == (5, 1, 2, 1, 1)
     assert o["failed_stop_median_distance_m"] == 5.0 and o["failed_stop_median_steps"] == 30
@@ -431,6 +448,7 @@ def test_behaviours_run(behaviour: str) -> None:
     assert np.isfinite(cr.pos).all()
     # People never end up inside walls.
     from scorecard.simulator.maps import signed_distance
+
     act = cr.active[0]
     d = signed_distance(cr.pos[0, act], env.world.boxes[0], env.world.circles[0][env.world.circles[0, :, 2] > 0])
     assert (d > 0.05).all()
@@ -458,8 +476,10 @@ def test_kernels_match_numpy() -> None:
     w = env.world
     cr = w.crowd
     cr._refresh_neighbours()
-    state = {k: getattr(cr, k).copy()
-             for k in ("pos", "vel", "v_pref", "v_max", "mode", "waypoint", "err_angle", "idle_timer")}
+    state = {
+        k: getattr(cr, k).copy()
+        for k in ("pos", "vel", "v_pref", "v_max", "mode", "waypoint", "err_angle", "idle_timer")
+    }
     res = {}
     for use in (True, False):
         for k, v in state.items():
@@ -506,8 +526,7 @@ def test_step_period_paces_wall_time_only() -> None:
     import time
 
     def roll(period: float) -> tuple[np.ndarray, float]:
-        v = sim.make_vector_env(2, SimConfig(map_size=(8.0, 10.0), crowd={"density": 0.1}), seed=5,
-                                step_period=period)
+        v = sim.make_vector_env(2, SimConfig(map_size=(8.0, 10.0), crowd={"density": 0.1}), seed=5, step_period=period)
         v.reset()
         rng = np.random.default_rng(1)
         took = []
@@ -546,16 +565,44 @@ def test_cli_episodes_and_baselines(tmp_path) -> None:
     eps, _ = load_episodes(tmp_path / "nocrowd_3_s0.json")
     assert len(eps) == 3
 
-    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "nocrowd", "--n", "2",
-                                 "--policies", "field_follower", "--out", str(tmp_path / "b.json")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "sim",
+            "baselines",
+            "--set-name",
+            "nocrowd",
+            "--n",
+            "2",
+            "--policies",
+            "field_follower",
+            "--out",
+            str(tmp_path / "b.json"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert list(json.loads((tmp_path / "b.json").read_text())) == ["field_follower@nocrowd"]
     r = CliRunner().invoke(app, ["sim", "baselines", "--n", "2", "--policies", "follower,teleport"])
     assert r.exit_code != 0 and "teleport" in r.output
 
     # Per-episode records for `scorecard compare` (tests/trainer/test_evaluate.py pairs them).
-    r = CliRunner().invoke(app, ["sim", "baselines", "--set-name", "id", "--n", "3", "--num-envs", "3", "--policies",
-                                 "follower,field_follower", "--records-dir", str(tmp_path / "rec")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "sim",
+            "baselines",
+            "--set-name",
+            "id",
+            "--n",
+            "3",
+            "--num-envs",
+            "3",
+            "--policies",
+            "follower,field_follower",
+            "--records-dir",
+            str(tmp_path / "rec"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     follower = json.loads((tmp_path / "rec" / "follower.json").read_text())
     assert follower["policy"] == "follower" and len(follower["records"]) == 3
@@ -596,8 +643,9 @@ def test_grouping_and_idling_semantics() -> None:
     gap = np.hypot(*(cr.pos[0, f] - cr.pos[0, cr.leader[0, f]]).T)
     assert np.median(gap) < 2.0  # members stay with their leader
 
-    env = sim.make_env(crowd={"behaviour": "idling", "density": 0.1, "params": {"idle_range": [100.0, 200.0]}},
-                       map_size=(10.0, 12.0))
+    env = sim.make_env(
+        crowd={"behaviour": "idling", "density": 0.1, "params": {"idle_range": [100.0, 200.0]}}, map_size=(10.0, 12.0)
+    )
     env.reset(seed=2)
     cr = env.world.crowd
     idle = np.nonzero(cr.active[0] & (cr.mode[0] == IDLE))[0]

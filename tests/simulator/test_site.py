@@ -42,11 +42,25 @@ def _map_with_glass(episodes: list[Episode]) -> tuple[Episode, object]:
     raise AssertionError("no map with glass and doors in the set")
 
 
-def _episode_at(template: Episode, start: tuple[float, float, float], goal: tuple[float, float],
-                site: SiteConfig | None = None, density: float = 0.0, eid: str = "t") -> Episode:
-    return template.model_copy(update={"episode_id": eid, "start": start, "goal": goal, "crowd_density": density,
-                                       "crowd_behaviour": "random_waypoints", "crowd_params": {},
-                                       **({"site": site} if site is not None else {})})
+def _episode_at(
+    template: Episode,
+    start: tuple[float, float, float],
+    goal: tuple[float, float],
+    site: SiteConfig | None = None,
+    density: float = 0.0,
+    eid: str = "t",
+) -> Episode:
+    return template.model_copy(
+        update={
+            "episode_id": eid,
+            "start": start,
+            "goal": goal,
+            "crowd_density": density,
+            "crowd_behaviour": "random_waypoints",
+            "crowd_params": {},
+            **({"site": site} if site is not None else {}),
+        }
+    )
 
 
 def _facing_pane(m) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: ANN001
@@ -74,10 +88,16 @@ def test_lidar_sees_through_glass_the_body_does_not(site_set: list[Episode]) -> 
     obs, _ = env.reset()
     # Beam 0 points at the pane; it reads what lies behind: the same range as a scan of the
     # walls alone, and farther than the pane.
-    walls_only, _ = scan(start[None], np.array([heading]), 72, 8.0, m.boxes[None], m.circles[None],
-                         np.zeros((1, 0, 3)))
-    with_glass, _ = scan(start[None], np.array([heading]), 72, 8.0, np.vstack([m.boxes, m.glass])[None],
-                         m.circles[None], np.zeros((1, 0, 3)))
+    walls_only, _ = scan(start[None], np.array([heading]), 72, 8.0, m.boxes[None], m.circles[None], np.zeros((1, 0, 3)))
+    with_glass, _ = scan(
+        start[None],
+        np.array([heading]),
+        72,
+        8.0,
+        np.vstack([m.boxes, m.glass])[None],
+        m.circles[None],
+        np.zeros((1, 0, 3)),
+    )
     assert with_glass[0, 0] == pytest.approx(gap, abs=1e-6)  # a glass-blind cast would be hit here
     assert obs["scan"][0, 0] == pytest.approx(walls_only[0, 0], abs=1e-4)
     assert obs["scan"][0, 0] > gap + 0.2
@@ -208,8 +228,11 @@ def test_site_facts_last_per_map(site_set: list[Episode]) -> None:
     np.testing.assert_array_equal(again.active, fa.active)
     # Another site seed: another building on the same plan.
     moved = cached_site_map(*key[:-1], SiteConfig(seed=5).facts_key()).site
-    assert moved.doors.shape != fa.doors.shape or not np.allclose(moved.doors, fa.doors) \
+    assert (
+        moved.doors.shape != fa.doors.shape
+        or not np.allclose(moved.doors, fa.doors)
         or not np.array_equal(moved.active, fa.active)
+    )
 
 
 def test_site_sets_are_deployments(site_set: list[Episode]) -> None:

@@ -35,8 +35,16 @@ def test_relabelling_changes_the_probe_agents_choices_and_restoring_restores_the
         before_return, _ = measure(recorder, envs, 2)
         states = recorder.states()
         ids = retrieved_ids(states, np.ones(len(states), bool))
-        effect = relabel_effect(agent, client, "probe", states, ids, -1.0, "test: avoid",
-                                while_relabelled=lambda: measure(MemoryPolicy(agent, client, "probe"), envs, 2))
+        effect = relabel_effect(
+            agent,
+            client,
+            "probe",
+            states,
+            ids,
+            -1.0,
+            "test: avoid",
+            while_relabelled=lambda: measure(MemoryPolicy(agent, client, "probe"), envs, 2),
+        )
         histories = [client.get_entry("probe", i).history for i in ids[:5]]
     assert np.array_equal(effect.before, states.actions)  # replaying the states gives the choices taken
     # "Avoid" on the scorecards it retrieved moves the probe agent: some choices at the very
@@ -61,8 +69,13 @@ def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_
     with MemoryClient("memory://") as client:  # a small "trained" buffer beside the checkpoint
         ensure_buffer(client, "t", agent)
         states = torch.randn(24, agent.memory.query_dim)
-        client.store("t", agent.memory.project(states).detach().numpy(), np.arange(24) % 29,
-                     np.linspace(-1, 1, 24), states=states.numpy())
+        client.store(
+            "t",
+            agent.memory.project(states).detach().numpy(),
+            np.arange(24) % 29,
+            np.linspace(-1, 1, 24),
+            states=states.numpy(),
+        )
         client.export_buffer("t", RunDir.of(ckpt).buffer)
     res = curate_effect(str(ckpt), "id", episodes=2, envs=2, memory=shared_server.url, near=50.0)
     d = res["decisions"]
@@ -71,8 +84,13 @@ def test_curate_effect_runs_end_to_end_on_a_navigation_agent(shared_server, tmp_
     assert 0 < res["entries"]["relabelled"] <= 24 and res["entries"]["old_q_negative"] < res["entries"]["relabelled"]
     close = res["action_changed"]["close_to_people"]
     assert close["n"] == d["close_to_people"] and 0 <= close["ci95"][0] <= close["rate"] <= close["ci95"][1]
-    assert res["restore"] == {"actions_equal": True, "differing": 0, "logits_equal": True,
-                              "labels_equal": True, "episodes_equal": True}
+    assert res["restore"] == {
+        "actions_equal": True,
+        "differing": 0,
+        "logits_equal": True,
+        "labels_equal": True,
+        "episodes_equal": True,
+    }
     assert [row["n"] for row in res["downstream"]["paired_relabelled_minus_before"]] == [2, 2, 2, 2]
     assert "close to people |" in curate_markdown(res)
 

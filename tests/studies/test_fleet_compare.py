@@ -18,9 +18,17 @@ def test_three_arms_play_the_same_episodes_and_only_the_shared_buffer_mixes_robo
 
     ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 30})
     ended = []
-    res = run_fleet_compare(str(ckpt), robots=2, episodes=4, episode_set="ood", memory=server.url,
-                            envs=1, block=2, processes=False,  # robots: threads, own clients
-                            on_arm=ended.append)
+    res = run_fleet_compare(
+        str(ckpt),
+        robots=2,
+        episodes=4,
+        episode_set="ood",
+        memory=server.url,
+        envs=1,
+        block=2,
+        processes=False,  # robots: threads, own clients
+        on_arm=ended.append,
+    )
     assert ended == ["shared", "own", "none"]
     expected = [e.episode_id for e in get_episode_set("ood", 4, 0, sim_config({"max_steps": 30}))]
     assert res["episode_ids"] == expected
@@ -66,8 +74,9 @@ def _pool_with_a_second_run(saved, tmp_path):
         rec["success"] = False
     (tmp_path / "second.json.gz").write_bytes(gzip.compress(json.dumps(second).encode()))
     runner = CliRunner()
-    res = runner.invoke(app, ["fleet", "pool", str(saved), str(tmp_path / "second.json.gz"),
-                              "--out", str(tmp_path / "pooled")])
+    res = runner.invoke(
+        app, ["fleet", "pool", str(saved), str(tmp_path / "second.json.gz"), "--out", str(tmp_path / "pooled")]
+    )
     assert res.exit_code == 0, res.output
     pooled = json.loads((tmp_path / "pooled" / "fleet_compare_pooled.json").read_text())
     row = next(r for r in pooled["paired"]["shared-none"] if r["metric"] == "success")

@@ -16,8 +16,24 @@ SCRIPT = ROOT / "studies" / "map_revisits.py"
 
 
 def rebuild(source: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), "--seeds", "1,2", "--neighbours", "--from-json", str(source),
-                           "--out", str(out), *extra], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    return subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--seeds",
+            "1,2",
+            "--neighbours",
+            "--from-json",
+            str(source),
+            "--out",
+            str(out),
+            *extra,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
 
 
 def test_the_committed_tables_are_the_committed_results(tmp_path: Path) -> None:

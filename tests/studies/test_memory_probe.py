@@ -94,9 +94,10 @@ def test_probe_training_still_moves_the_memory_path(shipped, tmp_path):
     agent, cfg, _ = shipped
     steps = 4 * cfg.ppo.num_envs * cfg.ppo.num_steps  # four updates of the shipped recipe
     run = tmp_path / "run"
-    tuned = probe_config([f"run.init_from={SHIPPED}", f"run.run_dir={run}",
-                          f"ppo.total_steps={steps}"],
-                         path=SHIPPED.parent / "config.yaml")
+    tuned = probe_config(
+        [f"run.init_from={SHIPPED}", f"run.run_dir={run}", f"ppo.total_steps={steps}"],
+        path=SHIPPED.parent / "config.yaml",
+    )
     train_probe(tuned)
     moved, _, _ = load_agent(run / "model.pt")
     before = dict(agent.memory.named_parameters())

@@ -38,8 +38,9 @@ def memory_agent(**memory: Any) -> Agent:
     return Agent(AgentConfig(**TINY_AGENT, extra_features=6), memory=mem)
 
 
-def tiny_memory_checkpoint(tmp_path: Path, agent: dict[str, Any] | None = None,
-                           sim: dict[str, Any] | None = None) -> Path:
+def tiny_memory_checkpoint(
+    tmp_path: Path, agent: dict[str, Any] | None = None, sim: dict[str, Any] | None = None
+) -> Path:
     """Save an untrained memory agent (`agent` sizes, `sim` overrides) under tmp_path/mem/.
 
     Its STOP logit is pushed down so that episodes run long enough to score and store online
@@ -51,8 +52,13 @@ def tiny_memory_checkpoint(tmp_path: Path, agent: dict[str, Any] | None = None,
     from scorecard.trainer.envs import obs_dims, sim_config
 
     sim = sim or {}
-    cfg = TrainConfig.model_validate({"agent": agent or TINY_AGENT, "env": {"sim": sim},
-                                      "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": agent or TINY_AGENT,
+            "env": {"sim": sim},
+            "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6},
+        }
+    )
     dims = obs_dims(make_vector_env(1, sim_config(sim)))
     torch.manual_seed(0)
     model = Agent(cfg.agent, **dims, memory=cfg.memory)
@@ -69,5 +75,4 @@ def store_random_entries(memory, n: int, seed: int) -> None:
         keys = memory.heads.project(states)
     actions = torch.randint(0, memory.heads.num_actions, (n,), generator=gen)
     q = torch.rand(n, generator=gen) * 2 - 1
-    memory.client.store(memory.buffer, keys.numpy(), actions.numpy(), q.double().numpy(),
-                        states=states.numpy())
+    memory.client.store(memory.buffer, keys.numpy(), actions.numpy(), q.double().numpy(), states=states.numpy())

@@ -23,17 +23,22 @@ WORLDS = 4
 
 
 def _cfg(tmp_path, compile_acting: bool) -> TrainConfig:
-    return TrainConfig.model_validate({
-        "agent": SMALL_AGENT, "ppo": {"num_envs": WORLDS, "num_steps": 16},
-        "run": {"run_dir": str(tmp_path / "run"), "compile_acting": compile_acting}})
+    return TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {"num_envs": WORLDS, "num_steps": 16},
+            "run": {"run_dir": str(tmp_path / "run"), "compile_acting": compile_acting},
+        }
+    )
 
 
 def _rollout(cfg: TrainConfig) -> RolloutStorage:
     collector = InlineCollector(cfg, FakeFactory(8), PLAN)
     torch.manual_seed(0)
     agent = Agent(cfg.agent, **collector.obs_dims)
-    storage = RolloutStorage(cfg.ppo.num_steps, cfg.ppo.num_envs, collector.obs_layout,
-                             cfg.agent.hidden_size, 0, cfg.ppo.hidden_history)
+    storage = RolloutStorage(
+        cfg.ppo.num_steps, cfg.ppo.num_envs, collector.obs_layout, cfg.agent.hidden_size, 0, cfg.ppo.hidden_history
+    )
     torch.manual_seed(11)  # the same sampling noise for both
     collector.collect(agent, storage, PLAN)
     collector.close()
@@ -45,8 +50,7 @@ def _inputs():
     obs, _ = envs.reset(seed=0)
     envs.close()
     torch.manual_seed(0)
-    agent = Agent(TrainConfig.model_validate({"agent": SMALL_AGENT}).agent,
-                  trace_len=obs["humans"].shape[-2])
+    agent = Agent(TrainConfig.model_validate({"agent": SMALL_AGENT}).agent, trace_len=obs["humans"].shape[-2])
     h = torch.randn(WORLDS, agent.hidden_size)
     return agent, obs_to_torch(obs), h, torch.tensor([True, False, False, True])
 
@@ -56,13 +60,11 @@ def test_compiled_rollout_takes_the_eager_rollouts_decisions(tmp_path):
     eager, compiled = _rollout(_cfg(tmp_path, False)), _rollout(_cfg(tmp_path, True))
     torch.testing.assert_close(compiled.actions, eager.actions, rtol=0, atol=0)
     for name in ("logprobs", "values", "hiddens", "next_value"):
-        torch.testing.assert_close(getattr(compiled, name), getattr(eager, name),
-                                   rtol=1e-4, atol=1e-5, msg=name)
+        torch.testing.assert_close(getattr(compiled, name), getattr(eager, name), rtol=1e-4, atol=1e-5, msg=name)
     assert not torch.equal(eager.values, torch.zeros_like(eager.values))
     again = _rollout(_cfg(tmp_path, True))  # a compiled run repeats itself bit for bit
     for name in ("actions", "logprobs", "values", "hiddens", "next_value"):
-        torch.testing.assert_close(getattr(again, name), getattr(compiled, name), rtol=0, atol=0,
-                                   msg=name)
+        torch.testing.assert_close(getattr(again, name), getattr(compiled, name), rtol=0, atol=0, msg=name)
 
 
 @pytest.mark.slow
@@ -74,8 +76,7 @@ def test_compiled_forward_follows_the_weights_changed_in_place():
         for _ in range(2):  # the second pass: after the weights changed in place
             got, want = act(o, h, start), agent.step(o, h, start)
             for name in ("logits", "value", "hidden"):
-                torch.testing.assert_close(getattr(got, name), getattr(want, name),
-                                           rtol=1e-4, atol=1e-5, msg=name)
+                torch.testing.assert_close(getattr(got, name), getattr(want, name), rtol=1e-4, atol=1e-5, msg=name)
             graphs.append(counters["stats"]["unique_graphs"])
             for p in agent.parameters():
                 p.mul_(0.5)

@@ -22,11 +22,11 @@ def test_unroll_matches_step_loop_with_resets_inside_sequence():
     T, B = 12, 4
     obs = fake_obs(T, B)
     starts = torch.zeros(T, B, dtype=torch.bool)
-    starts[0, 1] = True          # column 1 begins with a new episode: h0 ignored
-    starts[4, 0] = True          # resets inside the sequence
+    starts[0, 1] = True  # column 1 begins with a new episode: h0 ignored
+    starts[4, 0] = True  # resets inside the sequence
     starts[5, 2] = True
-    starts[6, 2] = True          # a one-step episode
-    starts[11, 3] = True         # reset on the last step
+    starts[6, 2] = True  # a one-step episode
+    starts[11, 3] = True  # reset on the last step
     h0 = torch.randn(B, 32)
     extra = torch.randn(T, B, 5)
     hs_ref, v_ref = _step_loop(agent, obs, h0, starts, extra)
@@ -114,7 +114,12 @@ def test_route_hint_is_an_extra_input_that_starts_silent_when_fine_tuned(tmp_pat
     obs["route"] = torch.randn(3, 3)
     torch.testing.assert_close(hinted.step(obs, h, start).logits, base.step(obs, h, start).logits)
     # The checkpoint remembers that the agent reads the hint.
-    path = save_checkpoint(tmp_path / "model.pt", hinted, TrainConfig(agent=cfg), global_step=0,
-                           extra={"obs_dims": {"num_beams": 72, "trace_len": 4, "route_hint": True}})
+    path = save_checkpoint(
+        tmp_path / "model.pt",
+        hinted,
+        TrainConfig(agent=cfg),
+        global_step=0,
+        extra={"obs_dims": {"num_beams": 72, "trace_len": 4, "route_hint": True}},
+    )
     loaded, _, _ = load_agent(path)
     torch.testing.assert_close(loaded.step(obs, h, start).logits, hinted.step(obs, h, start).logits)

@@ -53,12 +53,24 @@ def _ray_start(args: list[str]) -> subprocess.Popen:
     to ~/.ray, and this driver reads Ray's auth mode once, at import)."""
     exe = Path(sys.executable).with_name("ray")
     env = os.environ | {"RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "disabled"}
-    return subprocess.Popen([str(exe), "start", *args, "--node-ip-address=127.0.0.1",
-                             "--num-cpus=1", "--object-store-memory=100000000",
-                             f"--dashboard-agent-listen-port={free_port()}",
-                             "--include-log-monitor=false", "--disable-usage-stats"],
-                            env=env, start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [
+            str(exe),
+            "start",
+            *args,
+            "--node-ip-address=127.0.0.1",
+            "--num-cpus=1",
+            "--object-store-memory=100000000",
+            f"--dashboard-agent-listen-port={free_port()}",
+            "--include-log-monitor=false",
+            "--disable-usage-stats",
+        ],
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _started(proc: subprocess.Popen) -> None:
@@ -94,8 +106,7 @@ def cluster() -> Iterator[str]:
     procs: list[subprocess.Popen] = []
     try:
         # The second node retries until the head's GCS answers: both start side by side.
-        procs.append(_ray_start(["--head", f"--port={port}", "--include-dashboard=false",
-                                 f"--temp-dir={temp}"]))
+        procs.append(_ray_start(["--head", f"--port={port}", "--include-dashboard=false", f"--temp-dir={temp}"]))
         procs.append(_ray_start([f"--address={address}"]))
         for proc in procs:
             _started(proc)
@@ -120,12 +131,14 @@ def service() -> Iterator[str]:
 
 
 def _fake_cfg(tmp_path: Path, workers: int, total: int, **extra) -> TrainConfig:
-    return TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3,
-                "update_epochs": 1},
-        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "collector": "ray",
-                "ray": {"workers": workers}}, **extra})
+    return TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3, "update_epochs": 1},
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "collector": "ray", "ray": {"workers": workers}},
+            **extra,
+        }
+    )
 
 
 @pytest.mark.parametrize("memory", [False, True], ids=["plain", "memory"])
@@ -145,19 +158,35 @@ def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path, 
         if memory:
             learner = training_memory(agent, cfg, MemoryClient("memory://"))
             store_random_entries(learner, 20, seed=1)
-        got, ref = (RolloutStorage(16, 4, c.obs_layout, 32, cfg.agent.extra_features,
-                                   cfg.ppo.hidden_history) for c in (ray_col, pipe))
+        got, ref = (
+            RolloutStorage(16, 4, c.obs_layout, 32, cfg.agent.extra_features, cfg.ppo.hidden_history)
+            for c in (ray_col, pipe)
+        )
         if learner is not None:
             learner.attach(got)
             learner.attach(ref)
         finished = ray_col.collect(agent, got, PLAN, None, extension=learner)
         assert finished == pipe.collect(agent, ref, PLAN, None, extension=learner)
-        for name in ("actions", "logprobs", "rewards", "terminated", "truncated", "dones",
-                     "successes", "values", "final_values", "hiddens_in", "hiddens", "extras",
-                     "episode_starts", "episode_step", "next_value", "hidden_history",
-                     "action_history"):
-            torch.testing.assert_close(getattr(got, name), getattr(ref, name), rtol=0, atol=0,
-                                       msg=name)
+        for name in (
+            "actions",
+            "logprobs",
+            "rewards",
+            "terminated",
+            "truncated",
+            "dones",
+            "successes",
+            "values",
+            "final_values",
+            "hiddens_in",
+            "hiddens",
+            "extras",
+            "episode_starts",
+            "episode_step",
+            "next_value",
+            "hidden_history",
+            "action_history",
+        ):
+            torch.testing.assert_close(getattr(got, name), getattr(ref, name), rtol=0, atol=0, msg=name)
         for k in ref.obs:
             torch.testing.assert_close(got.obs[k], ref.obs[k], rtol=0, atol=0, msg=k)
         if memory:
@@ -171,17 +200,19 @@ def test_one_ray_worker_collects_the_pipelined_first_rollout(cluster, tmp_path, 
 
 
 def _named_rollout_actors() -> list:
-    names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
-             if a["name"].startswith("rollout-")]
+    names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True) if a["name"].startswith("rollout-")]
     return [ray.get_actor(n) for n in sorted(names)]
 
 
 def test_training_survives_a_killed_actor_and_stores_each_entry_once(cluster, service, tmp_path):
     # Memory run over the service: two actors (one per node) query it, the learner fills it.
     updates = 6
-    cfg = _fake_cfg(tmp_path, workers=2, total=4 * 16 * updates, memory={
-        "enabled": True, "address": service, "capacity": 512, "top_p": 0.1, "proj_dim": 8,
-        "feature_dim": 6})
+    cfg = _fake_cfg(
+        tmp_path,
+        workers=2,
+        total=4 * 16 * updates,
+        memory={"enabled": True, "address": service, "capacity": 512, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
+    )
     outcome: dict = {}
 
     def run() -> None:
@@ -238,9 +269,23 @@ def test_eval_sharded_over_both_nodes_gives_the_records_of_one_process(cluster, 
     # next one it plays (at the 1e-3 level), so reused worlds would compare schedules too.
     ckpt = _plain_checkpoint(tmp_path)
     evaluate_checkpoint(ckpt, "id", num_episodes=6, num_envs=6, out_dir=tmp_path / "one")
-    res = CliRunner().invoke(app, ["eval", str(ckpt), "--episodes", "6", "--envs", "3",
-                                   "--out", str(tmp_path / "ray"), "--ray", cluster,
-                                   "--workers", "2"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "eval",
+            str(ckpt),
+            "--episodes",
+            "6",
+            "--envs",
+            "3",
+            "--out",
+            str(tmp_path / "ray"),
+            "--ray",
+            cluster,
+            "--workers",
+            "2",
+        ],
+    )
     assert res.exit_code == 0, res.output
     one = json.loads((tmp_path / "one" / "id.json").read_text())
     sharded = json.loads((tmp_path / "ray" / "id.json").read_text())
@@ -261,8 +306,10 @@ def test_reproduce_jobs_on_actors_give_the_records_of_local_runs(cluster, tmp_pa
     from scorecard.trainer.memory.evaluate import EvalJob, run_job
 
     mem = str(tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM))
-    jobs = [EvalJob(checkpoint=mem, setting=setting, episode_set=episode_set, episodes=2, envs=2)
-            for setting, episode_set in (("context0", "id"), ("online", "ood"), ("context0", "ood"))]
+    jobs = [
+        EvalJob(checkpoint=mem, setting=setting, episode_set=episode_set, episodes=2, envs=2)
+        for setting, episode_set in (("context0", "id"), ("online", "ood"), ("context0", "ood"))
+    ]
     on_ray = _run_all(jobs, workers=2, progress=False, on_ray=True)
     assert len({r["node"] for r in on_ray}) == 2  # the pool's two actors, one per node
     for job, res in zip(jobs, on_ray):
@@ -274,8 +321,7 @@ def test_fleet_of_two_actors_shares_one_buffer_on_the_service(cluster, service, 
     from scorecard.trainer.memory.fleet import run_fleet
 
     ckpt = tiny_memory_checkpoint(tmp_path, SMALL_AGENT, SMALL_SIM)
-    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=service,
-                    envs=2, ray_actors=True)
+    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=service, envs=2, ray_actors=True)
     assert len(set(res["nodes"].values())) == 2  # one robot per node
     by_agent = res["buffer"]["by_agent"]
     assert set(by_agent) == {"robot-0", "robot-1"}
@@ -294,10 +340,18 @@ def test_a_robot_killed_mid_episode_replays_without_storing_twice(cluster, servi
 
     def run() -> None:
         try:
-            outcome["result"] = run_fleet(str(ckpt), agents=2, episodes=6, episode_set="ood",
-                                          memory=service, envs=1, ray_actors=True,
-                                          step_period=0.02, cpus_per_robot=0.5,
-                                          actor_prefix="killable")
+            outcome["result"] = run_fleet(
+                str(ckpt),
+                agents=2,
+                episodes=6,
+                episode_set="ood",
+                memory=service,
+                envs=1,
+                ray_actors=True,
+                step_period=0.02,
+                cpus_per_robot=0.5,
+                actor_prefix="killable",
+            )
         except BaseException as exc:  # noqa: BLE001 - reported by the test thread
             outcome["error"] = exc
 
@@ -319,8 +373,12 @@ def test_a_robot_killed_mid_episode_replays_without_storing_twice(cluster, servi
     res = outcome["result"]
     check, load = res["check"], res["load"]
     assert check["episodes_stored"] == load["store_requests"] > 0
-    assert (check["entries_missing"], check["entries_unexpected"],
-            check["episodes_mismatched"], check["entries_evicted"]) == (0, 0, 0, 0)
+    assert (
+        check["entries_missing"],
+        check["entries_unexpected"],
+        check["episodes_mismatched"],
+        check["entries_evicted"],
+    ) == (0, 0, 0, 0)
     assert check["stores_replayed"] > 0  # the restarted robot's first stores were its replays
     # One world per robot: one query row per request of the final runs, so the service
     # having seen more rows means the killed run's queries happened, and were replayed.

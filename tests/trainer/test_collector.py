@@ -18,22 +18,42 @@ from scorecard.trainer.train import train
 
 PLAN = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
 NEXT = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5 + 4 * 16)
-FIELDS = ("actions", "logprobs", "rewards", "terminated", "truncated", "values", "final_values",
-          "hiddens_in", "hiddens", "episode_starts", "episode_step", "next_value",
-          "hidden_history")
+FIELDS = (
+    "actions",
+    "logprobs",
+    "rewards",
+    "terminated",
+    "truncated",
+    "values",
+    "final_values",
+    "hiddens_in",
+    "hiddens",
+    "episode_starts",
+    "episode_step",
+    "next_value",
+    "hidden_history",
+)
 
 
 def _cfg(tmp_path, total=4 * 16 * 6, **run):
-    return TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3},
-        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, **run},
-    })
+    return TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": total, "learning_rate": 1e-3},
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 3, **run},
+        }
+    )
 
 
 def _storage(cfg, collector):
-    return RolloutStorage(cfg.ppo.num_steps, cfg.ppo.num_envs, collector.obs_layout,
-                          cfg.agent.hidden_size, cfg.agent.extra_features, cfg.ppo.hidden_history)
+    return RolloutStorage(
+        cfg.ppo.num_steps,
+        cfg.ppo.num_envs,
+        collector.obs_layout,
+        cfg.agent.hidden_size,
+        cfg.agent.extra_features,
+        cfg.ppo.hidden_history,
+    )
 
 
 def _same(a: RolloutStorage, b: RolloutStorage):
@@ -77,12 +97,14 @@ def test_worker_collects_what_inline_collects_one_update_behind(tmp_path):
 
 
 def _memory_cfg(tmp_path):
-    return TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 6, "learning_rate": 1e-3},
-        "memory": {"enabled": True, "capacity": 64, "top_k": 3},
-        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
-    })
+    return TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 6, "learning_rate": 1e-3},
+            "memory": {"enabled": True, "capacity": 64, "top_k": 3},
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
+        }
+    )
 
 
 def test_memory_worker_retrieves_what_the_learner_stored_before_its_update(tmp_path):
@@ -163,8 +185,7 @@ def test_pipeline_refuses_what_it_cannot_do(tmp_path):
         PipelinedCollector(cfg, lambda n, r, s: None, PLAN, torch_seed=0)
     pipe = PipelinedCollector(cfg, FakeFactory(8), PLAN, torch_seed=0)  # built without memory
     try:
-        agent = Agent(_memory_cfg(tmp_path).agent, **pipe.obs_dims,
-                      memory=_memory_cfg(tmp_path).memory)
+        agent = Agent(_memory_cfg(tmp_path).agent, **pipe.obs_dims, memory=_memory_cfg(tmp_path).memory)
         memory = training_memory(agent, _memory_cfg(tmp_path), MemoryClient("memory://"))
         with pytest.raises(ValueError, match="memory.enabled=False"):
             pipe.collect(agent, _storage(cfg, pipe), PLAN, None, extension=memory)
@@ -181,12 +202,20 @@ def test_worker_failure_reaches_the_trainer(tmp_path):
 def test_pipelined_training_improves_the_trivial_task(tmp_path):
     # The PPO smoke task of test_train.py (20 updates of 256 steps) with rollouts one update
     # behind: reward per step must still rise well above chance (1/29 ~ 0.034).
-    cfg = TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 8, "num_steps": 32, "total_steps": 8 * 32 * 20, "learning_rate": 1e-3,
-                "update_epochs": 4, "num_minibatches": 2},
-        "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
-    })
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {
+                "num_envs": 8,
+                "num_steps": 32,
+                "total_steps": 8 * 32 * 20,
+                "learning_rate": 1e-3,
+                "update_epochs": 4,
+                "num_minibatches": 2,
+            },
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 3, "pipeline": True},
+        }
+    )
     res = train(cfg, FakeFactory(16), show_progress=False)
     assert res.global_step == 8 * 32 * 20
     per_step = [e["return"] / e["length"] for e in res.episodes]
@@ -200,14 +229,14 @@ def test_run_section_names_the_collector():
     run = TrainConfig.model_validate({}).run
     assert run.collector_kind == "inline" and run.ray.address is None and run.ray.workers == 1
     assert TrainConfig.model_validate({"run": {"pipeline": True}}).run.collector_kind == "pipeline"
-    ray = TrainConfig.model_validate({"ppo": {"num_envs": 8}, "run": {
-        "collector": "ray", "ray": {"address": "10.0.0.1:6379", "workers": 4}}}).run
+    ray = TrainConfig.model_validate(
+        {"ppo": {"num_envs": 8}, "run": {"collector": "ray", "ray": {"address": "10.0.0.1:6379", "workers": 4}}}
+    ).run
     assert ray.collector_kind == "ray" and ray.ray.address == "10.0.0.1:6379"
     with pytest.raises(ValueError, match="run.pipeline is true but run.collector is 'ray'"):
         TrainConfig.model_validate({"run": {"pipeline": True, "collector": "ray"}})
     with pytest.raises(ValueError, match="does not split evenly"):
-        TrainConfig.model_validate({"ppo": {"num_envs": 16}, "run": {
-            "collector": "ray", "ray": {"workers": 3}}})
+        TrainConfig.model_validate({"ppo": {"num_envs": 16}, "run": {"collector": "ray", "ray": {"workers": 3}}})
     with pytest.raises(ValueError, match="collector"):
         TrainConfig.model_validate({"run": {"collector": "threads"}})
 
@@ -217,12 +246,12 @@ def test_memory_runs_take_any_collector_and_address():
     # an embedded buffer serves a pipelined or a Ray run as well as a service does.
     for collector in ("inline", "pipeline", "ray"):
         for address in ("memory://", "http://10.0.0.2:8750"):
-            cfg = TrainConfig.model_validate({"memory": {"enabled": True, "address": address},
-                                              "run": {"collector": collector}})
+            cfg = TrainConfig.model_validate(
+                {"memory": {"enabled": True, "address": address}, "run": {"collector": collector}}
+            )
             assert cfg.run.collector_kind == collector
     with pytest.raises(ValueError, match="site memory .* not ray"):
-        TrainConfig.model_validate({"memory": {"enabled": True, "site_radius": 2.0},
-                                    "run": {"collector": "ray"}})
+        TrainConfig.model_validate({"memory": {"enabled": True, "site_radius": 2.0}, "run": {"collector": "ray"}})
 
 
 def test_sim_prefetch_and_pacing_reach_the_worlds_of_every_collector(tmp_path):

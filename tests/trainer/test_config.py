@@ -34,10 +34,17 @@ def test_shipped_configs_validate():
 
 
 def test_curriculum_stages_and_ramp():
-    cfg = TrainConfig.model_validate({"env": {"curriculum": [
-        {"name": "nocrowd", "steps": 100, "rho_max": 0.0},
-        {"name": "ramp", "steps": 400, "rho_max": 0.05, "rho_max_end": 0.2},
-        {"name": "final", "steps": 100, "rho_max": 0.2}]}})
+    cfg = TrainConfig.model_validate(
+        {
+            "env": {
+                "curriculum": [
+                    {"name": "nocrowd", "steps": 100, "rho_max": 0.0},
+                    {"name": "ramp", "steps": 400, "rho_max": 0.05, "rho_max_end": 0.2},
+                    {"name": "final", "steps": 100, "rho_max": 0.2},
+                ]
+            }
+        }
+    )
     c = Curriculum(cfg.env.curriculum)
     assert c.total_steps == 600
     assert c.rho_max_at(0) == 0.0 and c.rho_max_at(99) == 0.0
@@ -50,9 +57,16 @@ def test_curriculum_stages_and_ramp():
 
 
 def test_curriculum_stop_stage():
-    cfg = TrainConfig.model_validate({"env": {"curriculum": [
-        {"name": "nav", "steps": 10, "rho_max": 0.0, "allow_stop": False},
-        {"name": "nocrowd", "steps": 10, "rho_max": 0.0}]}})
+    cfg = TrainConfig.model_validate(
+        {
+            "env": {
+                "curriculum": [
+                    {"name": "nav", "steps": 10, "rho_max": 0.0, "allow_stop": False},
+                    {"name": "nocrowd", "steps": 10, "rho_max": 0.0},
+                ]
+            }
+        }
+    )
     c = Curriculum(cfg.env.curriculum)
     assert not c.allow_stop_at(0) and not c.allow_stop_at(9)
     assert c.allow_stop_at(10) and c.allow_stop_at(1000)

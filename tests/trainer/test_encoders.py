@@ -58,6 +58,6 @@ def test_circular_conv_matches_torch_circular_padding_on_both_paths():
 def test_encoder_outputs_are_finite_for_edge_inputs():
     enc = ObservationEncoder(AgentConfig())
     obs = fake_obs(4, people=0)
-    obs["scan"][:] = 0.0      # touching a wall everywhere
-    obs["goal"][:, 0] = 0.0   # at the goal
+    obs["scan"][:] = 0.0  # touching a wall everywhere
+    obs["goal"][:, 0] = 0.0  # at the goal
     assert torch.isfinite(enc(obs)).all()

@@ -110,18 +110,26 @@ class _Recorder(Extension):
 
 
 def _cfg(tmp_path, name, **extra):
-    return TrainConfig.model_validate({
-        "agent": TINY_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 2,
-                "num_minibatches": 2},
-        "run": {"run_dir": str(tmp_path / name), "checkpoint_every": 128, "seed": 5}, **extra})
+    return TrainConfig.model_validate(
+        {
+            "agent": TINY_AGENT,
+            "ppo": {
+                "num_envs": 4,
+                "num_steps": 16,
+                "total_steps": 4 * 16 * 3,
+                "update_epochs": 2,
+                "num_minibatches": 2,
+            },
+            "run": {"run_dir": str(tmp_path / name), "checkpoint_every": 128, "seed": 5},
+            **extra,
+        }
+    )
 
 
 def _digest(run_dir, skip=("perf/", "recorder/")):
     """(scalars without wall times, perf/ and the recorder's; a hash of model.pt's weights)."""
     with (run_dir / "scalars.csv").open() as f:
-        rows = [(r["step"], r["tag"], r["value"]) for r in csv.DictReader(f)
-                if not r["tag"].startswith(skip)]
+        rows = [(r["step"], r["tag"], r["value"]) for r in csv.DictReader(f) if not r["tag"].startswith(skip)]
     state = torch.load(run_dir / "model.pt", weights_only=False)["agent"]
     h = hashlib.sha256()
     for k in sorted(state):
@@ -130,8 +138,17 @@ def _digest(run_dir, skip=("perf/", "recorder/")):
     return rows, h.hexdigest()
 
 
-MEMORY = {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6,
-          "top_k": 3, "max_grad_norm": 1.0, "learn_tau": True, "rekey": True}
+MEMORY = {
+    "enabled": True,
+    "capacity": 32,
+    "top_p": 0.1,
+    "proj_dim": 8,
+    "feature_dim": 6,
+    "top_k": 3,
+    "max_grad_norm": 1.0,
+    "learn_tau": True,
+    "rekey": True,
+}
 
 
 def test_the_loop_calls_every_hook_in_order_and_a_plugin_that_changes_nothing_changes_nothing(tmp_path):
@@ -140,13 +157,15 @@ def test_the_loop_calls_every_hook_in_order_and_a_plugin_that_changes_nothing_ch
     train(cfg, FakeFactory(8), show_progress=False, extensions=[recorder])
     iteration = ["extra", "observe", "extra"]  # decisions and steps, then the bootstrap value
     assert recorder.calls[0] == "attach" and recorder.calls[-1] == "finish"
-    rollout = recorder.calls[1:recorder.calls.index("after_rollout 0")]
+    rollout = recorder.calls[1 : recorder.calls.index("after_rollout 0")]
     assert set(rollout) == set(iteration) and rollout[0] == "extra" and rollout[-1] == "extra"
     assert [c for c in recorder.calls if c.startswith("after_rollout")] == [
-        "after_rollout 0", "after_rollout 64", "after_rollout 128"]
+        "after_rollout 0",
+        "after_rollout 64",
+        "after_rollout 128",
+    ]
     first = recorder.calls.index("after_rollout 0")
-    assert recorder.calls[first:first + 5] == ["after_rollout 0", "after_gae", "update", "scalars",
-                                                 "after_update"]
+    assert recorder.calls[first : first + 5] == ["after_rollout 0", "after_gae", "update", "scalars", "after_update"]
     assert recorder.calls.count("save") == 2  # at step 128 and at the end (192)
 
     # The same run without it: the same numbers, the memory's own included.
@@ -159,8 +178,11 @@ def test_the_loop_calls_every_hook_in_order_and_a_plugin_that_changes_nothing_ch
 
 def test_a_seeded_memory_run_gives_the_same_numbers_every_time(tmp_path):
     for name in ("a", "b"):
-        train(_cfg(tmp_path, name, memory=MEMORY | {"rekey": False, "orth_samples": 16}),
-              FakeFactory(8), show_progress=False)
+        train(
+            _cfg(tmp_path, name, memory=MEMORY | {"rekey": False, "orth_samples": 16}),
+            FakeFactory(8),
+            show_progress=False,
+        )
     rows_a, model_a = _digest(tmp_path / "a")
     rows_b, model_b = _digest(tmp_path / "b")
     assert rows_a == rows_b and model_a == model_b
@@ -173,15 +195,21 @@ def _entries(run_dir):
 
     with MemoryClient("memory://") as client:
         client.import_buffer(run_dir / "buffer.scorecard", name="shipped")
-        out = [(tuple(e.key), tuple(e.state), e.action, e.q, e.advantage, e.step)
-               for e in client.iter_entries("shipped")]
+        out = [
+            (tuple(e.key), tuple(e.state), e.action, e.q, e.advantage, e.step) for e in client.iter_entries("shipped")
+        ]
     assert out
     return out
 
 
 def test_the_pipelined_collector_refuses_rollout_hooks_it_cannot_run(tmp_path):
-    cfg = TrainConfig.model_validate({"agent": SMALL_AGENT, "ppo": {"num_envs": 4, "num_steps": 16},
-                                      "run": {"run_dir": str(tmp_path / "run"), "seed": 3}})
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16},
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 3},
+        }
+    )
     plan = RolloutPlan(rho=None, allow_stop=True, teacher_weight=0.0, seed=5)
     pipe = PipelinedCollector(cfg, FakeFactory(8), plan, torch_seed=1)
     try:

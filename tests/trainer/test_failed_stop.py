@@ -42,11 +42,11 @@ def _rollout(cfg: TrainConfig, overrides: dict, seed: int) -> tuple[RolloutStora
     return storage, finished
 
 
-@pytest.mark.parametrize("sim", [SMALL_SIM, {**SMALL_SIM, "end_on_collision": True}],
-                         ids=["stop", "end_on_collision"])
+@pytest.mark.parametrize("sim", [SMALL_SIM, {**SMALL_SIM, "end_on_collision": True}], ids=["stop", "end_on_collision"])
 def test_the_simulator_penalty_gives_the_rewards_the_trainer_gave(sim: dict) -> None:
-    cfg = TrainConfig.model_validate({"agent": STOPPING_AGENT, "env": {
-        "sim": sim, "failed_stop_penalty": 2.0, "failed_stop_penalty_per_m": 1.0}})
+    cfg = TrainConfig.model_validate(
+        {"agent": STOPPING_AGENT, "env": {"sim": sim, "failed_stop_penalty": 2.0, "failed_stop_penalty_per_m": 1.0}}
+    )
     for seed in (1, 2):
         old, old_episodes = _rollout(cfg, cfg.env.sim, seed)
         new, new_episodes = _rollout(cfg, training_sim_overrides(cfg.env), seed)
@@ -62,8 +62,9 @@ def test_the_simulator_penalty_gives_the_rewards_the_trainer_gave(sim: dict) -> 
         assert torch.equal(new.rewards[~failed], rewards_before[~failed])
         # Logged returns stay the task's, as when the trainer added the penalty after logging.
         assert [e["episode_id"] for e in new_episodes] == [e["episode_id"] for e in old_episodes]
-        np.testing.assert_allclose([e["return"] for e in new_episodes], [e["return"] for e in old_episodes],
-                                   rtol=0, atol=1e-4)
+        np.testing.assert_allclose(
+            [e["return"] for e in new_episodes], [e["return"] for e in old_episodes], rtol=0, atol=1e-4
+        )
 
 
 def test_the_penalty_shapes_training_worlds_only() -> None:
@@ -87,8 +88,9 @@ def test_shipped_configs_with_the_penalty_still_load() -> None:
 
 
 def test_a_factory_from_outside_must_carry_the_penalty(tmp_path: Path) -> None:
-    cfg = TrainConfig.model_validate({"agent": STOPPING_AGENT, "env": {"failed_stop_penalty": 2.0},
-                                      "run": {"run_dir": str(tmp_path / "run")}})
+    cfg = TrainConfig.model_validate(
+        {"agent": STOPPING_AGENT, "env": {"failed_stop_penalty": 2.0}, "run": {"run_dir": str(tmp_path / "run")}}
+    )
     with pytest.raises(ValueError, match="simulator's reward terms"):
         train(cfg, lambda n, rho, seed: make_fake_vector_env(n, 16, seed), show_progress=False)
     with pytest.raises(ValueError, match="simulator's reward terms"):

@@ -16,8 +16,9 @@ def test_gae_hand_computed_termination_and_truncation():
     final_values = torch.zeros(4, 2)
     final_values[3, 0] = 100.0
     final_values[2, 1] = 555.0  # not truncated there: must be ignored
-    adv, ret = compute_gae(rewards, values, term, trunc, final_values,
-                           next_value=torch.tensor([999.0, 8.0]), gamma=0.5, gae_lambda=0.5)
+    adv, ret = compute_gae(
+        rewards, values, term, trunc, final_values, next_value=torch.tensor([999.0, 8.0]), gamma=0.5, gae_lambda=0.5
+    )
     # t=3: 4 + .5*100 - 40 = 14 | t=2: 3 + .5*40 - 30 + .25*14 = -3.5
     # t=1: 2 + 0 - 20 = -18 (terminated: no bootstrap, no carry) | t=0: 1 + 10 - 10 + .25*-18
     expected0 = torch.tensor([-3.5, -18.0, -3.5, 14.0])

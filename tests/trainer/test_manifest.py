@@ -23,8 +23,9 @@ FOLDERS = [(run, seed) for run in MANIFEST.runs for seed in run.seeds]
 
 
 def test_every_shipped_run_folder_is_listed_and_every_listed_one_is_there():
-    weights = {str(p.parent.relative_to(ROOT)) for top in ("checkpoints", "models")
-               for p in (ROOT / top).rglob(RunDir.MODEL)}
+    weights = {
+        str(p.parent.relative_to(ROOT)) for top in ("checkpoints", "models") for p in (ROOT / top).rglob(RunDir.MODEL)
+    }
     releases = {f"models/{d.name}" for d in (ROOT / "models").iterdir() if d.is_dir()}
     listed = {run.path.format(seed=seed) for run, seed in FOLDERS}
     assert listed == weights | releases
@@ -88,8 +89,11 @@ def test_release_cards_agree_with_the_manifest():
 def test_the_reproduce_tables_compare_each_memory_agent_with_its_control():
     from scorecard.studies import reproduce
 
-    for memory, control in ((reproduce.SIGNAL, reproduce.CONTROL), (reproduce.MEM, reproduce.BASE),
-                            (reproduce.SIGNAL_NO_NORM, reproduce.CONTROL)):
+    for memory, control in (
+        (reproduce.SIGNAL, reproduce.CONTROL),
+        (reproduce.MEM, reproduce.BASE),
+        (reproduce.SIGNAL_NO_NORM, reproduce.CONTROL),
+    ):
         run = MANIFEST.run(f"checkpoints/{memory}")
         assert run.role in ("memory agent", "ablation") and run.control == f"checkpoints/{control}"
         assert MANIFEST.run(f"checkpoints/{control}").role == "control"
@@ -123,8 +127,17 @@ def test_checkpoints_readme_shows_the_manifest():
 
 
 def test_the_manifest_refuses_names_it_cannot_resolve():
-    runs = [{"path": "checkpoints/a", "role": "control", "what": "a", "recipe": "configs/x.yaml",
-             "seeds": [1], "base": "checkpoints/gone", "read_by": "-"}]
+    runs = [
+        {
+            "path": "checkpoints/a",
+            "role": "control",
+            "what": "a",
+            "recipe": "configs/x.yaml",
+            "seeds": [1],
+            "base": "checkpoints/gone",
+            "read_by": "-",
+        }
+    ]
     with pytest.raises(ValidationError, match=r"runs\[checkpoints/a\]\.base: 'checkpoints/gone'"):
         Manifest.model_validate({"runs": runs})
     with pytest.raises(ValidationError, match=r"moved\[old\]"):

@@ -44,6 +44,7 @@ def _rollout(mem: TrainingMemory, agent: Agent, steps: int, envs: int, seed: int
 
 # --- selection ---------------------------------------------------------------------------------
 
+
 def test_saturated_q_is_tanh_of_value_plus_advantage():
     v, a = torch.tensor([0.0, 2.0, -3.0]), torch.tensor([0.5, 10.0, 1.0])
     torch.testing.assert_close(saturated_q(v, a), torch.tanh(torch.tensor([0.5, 12.0, -2.0])))
@@ -64,7 +65,7 @@ def test_fill_selects_top_p_by_abs_advantage_with_k_step_offset():
     agent = memory_agent(lookahead=2, top_p=0.25)
     storage = RolloutStorage(4, 2, {"goal": ((3,), torch.float32)}, 16, 6, history=8)
     storage.hiddens = torch.arange(8.0)[:, None].repeat(1, 16).reshape(4, 2, 16)  # h = 2t + b
-    storage.actions = torch.arange(8).reshape(4, 2)                                # a = 2t + b
+    storage.actions = torch.arange(8).reshape(4, 2)  # a = 2t + b
     storage.episode_step = torch.tensor([[0, 5], [1, 6], [2, 0], [3, 1]])  # world 1 restarts at t=2
     storage.advantages = torch.tensor([[0.0, 0.1], [0.2, -0.3], [0.0, 0.0], [-4.0, 3.0]])
     storage.values = torch.full((4, 2), 0.5)
@@ -86,6 +87,7 @@ def test_fill_selects_top_p_by_abs_advantage_with_k_step_offset():
 
 
 # --- retrieval and gradients --------------------------------------------------------------------
+
 
 def test_alpha_recomputed_in_update_equals_service_alpha_at_rollout():
     agent = memory_agent(top_k=3)
@@ -119,9 +121,13 @@ def test_gradients_reach_f_c_f_m_f_v_and_action_embedding():
         loss = out.value.sum() + out.logits[..., 1].sum() + mem.aux_loss(mb, out)
         loss.backward()
     heads = agent.memory
-    for name, param in (("f_c", heads.f_c[0].weight), ("f_c out", heads.f_c[2].weight),
-                        ("f_m", heads.f_m.weight), ("f_v", heads.f_v.weight),
-                        ("E", heads.action_embedding.weight)):
+    for name, param in (
+        ("f_c", heads.f_c[0].weight),
+        ("f_c out", heads.f_c[2].weight),
+        ("f_m", heads.f_m.weight),
+        ("f_v", heads.f_v.weight),
+        ("E", heads.action_embedding.weight),
+    ):
         assert param.grad is not None and param.grad.abs().sum() > 0, name
 
 
@@ -137,7 +143,7 @@ def test_empty_buffer_gives_zero_context():
 
 def test_orthogonality_loss_on_known_vectors():
     eye = torch.eye(4)
-    assert orthogonality_loss(eye * 3.0).item() == pytest.approx(0.0)          # orthogonal
+    assert orthogonality_loss(eye * 3.0).item() == pytest.approx(0.0)  # orthogonal
     assert orthogonality_loss(torch.ones(5, 3)).item() == pytest.approx(1.0)  # all the same
     v = torch.tensor([[1.0, 0.0], [1.0, 1.0]])  # cos 45 deg: off-diagonal entries 1/sqrt(2)
     assert orthogonality_loss(v).item() == pytest.approx(0.5)
@@ -150,8 +156,7 @@ def test_memory_config_sets_the_gru_extra_input():
     cfg = TrainConfig.model_validate({"memory": {"enabled": True, "feature_dim": 24}})
     assert cfg.agent.extra_features == 24
     with pytest.raises(ValueError, match="extra_features"):
-        TrainConfig.model_validate({"agent": {"extra_features": 5},
-                                    "memory": {"enabled": True, "feature_dim": 24}})
+        TrainConfig.model_validate({"agent": {"extra_features": 5}, "memory": {"enabled": True, "feature_dim": 24}})
     with pytest.raises(ValueError, match="lookahead"):
         TrainConfig.model_validate({"memory": {"enabled": True, "lookahead": 9}})
     assert TrainConfig().agent.extra_features == 0
@@ -172,6 +177,7 @@ def test_observation_query_ablations(query, dim):
 
 
 # --- deployment: online labelling ----------------------------------------------------------------
+
 
 def _trace(n=10, collide_at=()):
     tr = EpisodeTrace()
@@ -197,11 +203,11 @@ def test_online_labelling_strategies_on_scripted_episodes():
     # so the top 2 are step 9 then step 0 (stable order).
     rule = select_online(_trace(collide_at=(0,)), True, True, cfg)
     assert rule.steps.tolist() == [9, 0]
-    assert rule.actions.tolist() == [6, 0]          # t_n - 3, clamped at the episode start
+    assert rule.actions.tolist() == [6, 0]  # t_n - 3, clamped at the episode start
     assert rule.states[:, 0].tolist() == [6.0, 0.0]
-    assert rule.q.tolist() == [1.0, -1.0]            # success, but a human collision at step 0
+    assert rule.q.tolist() == [1.0, -1.0]  # success, but a human collision at step 0
     failed = select_online(_trace(), False, True, cfg)
-    assert failed.q.tolist() == [-1.0, -1.0]        # a failed episode: all -1
+    assert failed.q.tolist() == [-1.0, -1.0]  # a failed episode: all -1
     value = select_online(_trace(), True, True, cfg.model_copy(update={"labels": "value"}))
     assert value.q.tolist() == pytest.approx([math.tanh(2.25), math.tanh(0.0)])
     # sgn(R) of the deployment reward r': the terminal outcome alone, blind to the collision
@@ -247,8 +253,9 @@ def test_event_labels_follow_the_contacts_after_each_stored_decision():
     people = _labels_by_step(select_online(_trace(n=12, collide_at=(7,)), True, True, cfg))
     assert [t for t, q in sorted(people.items()) if q < 0] == [7, 8, 9, 10]
     # The default window: the decision's step and the 2 after it.
-    default = _labels_by_step(select_online(trace, True, True, OnlineConfig(
-        top_p=1.0, lookahead=3, scoring="value_td", labels="event")))
+    default = _labels_by_step(
+        select_online(trace, True, True, OnlineConfig(top_p=1.0, lookahead=3, scoring="value_td", labels="event"))
+    )
     assert [t for t, q in sorted(default.items()) if q < 0] == [0, 1, 2, 3, 4, 8, 9, 10]
 
 
@@ -269,6 +276,7 @@ def test_context_zero_policy_matches_agent_without_memory_feature():
 
 # --- the real service ---------------------------------------------------------------------------
 
+
 def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
     agent = memory_agent(top_k=3)
     with torch.no_grad():  # give f_v a visible effect on m_hat
@@ -285,12 +293,12 @@ def test_curator_relabel_changes_the_retrieved_pooled_feature(server):
     assert not torch.allclose(before, after)
     # Only the label moved: the change is f_m's response to alpha_top * delta q through f_v.
     delta_q = float(r2.pooled_q[0] - r.pooled_q[0])
-    w_v = agent.memory.f_m.weight[:, -agent.memory.cfg.value_embed:] @ agent.memory.f_v.weight
-    torch.testing.assert_close(after - before, (w_v[:, 0] * delta_q)[None].detach(),
-                               rtol=1e-4, atol=1e-5)
+    w_v = agent.memory.f_m.weight[:, -agent.memory.cfg.value_embed :] @ agent.memory.f_v.weight
+    torch.testing.assert_close(after - before, (w_v[:, 0] * delta_q)[None].detach(), rtol=1e-4, atol=1e-5)
 
 
 # --- end to end ----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("collector", ["inline", "pipeline"])
 def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path, collector):
@@ -299,13 +307,14 @@ def test_memory_training_run_ships_a_buffer_keyed_by_the_final_heads(tmp_path, c
     from scorecard.trainer.rundir import RunDir
     from scorecard.trainer.train import train
 
-    cfg = TrainConfig.model_validate({
-        "agent": TINY_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
-        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5,
-                "collector": collector},
-        "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
-    })
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": TINY_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
+            "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 64, "seed": 5, "collector": collector},
+            "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6},
+        }
+    )
     res = train(cfg, FakeFactory(8), show_progress=False)
     run = RunDir(res.run_dir)  # the memory runtime writes both buffers where RunDir names them
     # The first rollout queried an empty buffer; the last one (the third) found entries, also
@@ -331,8 +340,7 @@ def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_p
     from scorecard.trainer.memory.fleet import run_fleet
 
     ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
-    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url,
-                    envs=2)
+    res = run_fleet(str(ckpt), agents=2, episodes=4, episode_set="ood", memory=server.url, envs=2)
     assert res["address"] == server.url
     by_agent = res["buffer"]["by_agent"]
     assert set(by_agent) == {"robot-0", "robot-1"}
@@ -345,10 +353,15 @@ def test_two_agent_fleet_shares_one_online_buffer_on_a_real_server(server, tmp_p
     # One query request per decision of a robot's 2 worlds, each a row of queries_total.
     assert load["robots"] == 2 and 2 * load["query_requests"] == res["buffer"]["queries_total"]
     assert 0 < load["query_ms_p50"] <= load["query_ms_p99"] and load["store_requests"] > 0
-    assert res["check"] == {"entries": res["buffer"]["size"],
-                            "episodes_stored": load["store_requests"], "stores_replayed": 0,
-                            "entries_missing": 0, "entries_unexpected": 0,
-                            "episodes_mismatched": 0, "entries_evicted": 0}
+    assert res["check"] == {
+        "entries": res["buffer"]["size"],
+        "episodes_stored": load["store_requests"],
+        "stores_replayed": 0,
+        "entries_missing": 0,
+        "entries_unexpected": 0,
+        "episodes_mismatched": 0,
+        "entries_evicted": 0,
+    }
 
 
 def test_fleet_split_over_site_buffers_keeps_each_robot_on_its_own(server, tmp_path):
@@ -356,12 +369,9 @@ def test_fleet_split_over_site_buffers_keeps_each_robot_on_its_own(server, tmp_p
     from scorecard.trainer.memory.fleet import run_fleet
 
     ckpt = tiny_memory_checkpoint(tmp_path, TINY_AGENT, SHORT)
-    res = run_fleet(str(ckpt), agents=4, episodes=4, episode_set="ood", memory=server.url,
-                    envs=1, buffers=2)
-    assert [set(b["by_agent"]) for b in res["buffers"]] == [{"robot-0", "robot-2"},
-                                                            {"robot-1", "robot-3"}]
+    res = run_fleet(str(ckpt), agents=4, episodes=4, episode_set="ood", memory=server.url, envs=1, buffers=2)
+    assert [set(b["by_agent"]) for b in res["buffers"]] == [{"robot-0", "robot-2"}, {"robot-1", "robot-3"}]
     assert res["check"]["entries_missing"] == res["check"]["entries_unexpected"] == 0
     assert res["check"]["entries"] == sum(b["size"] for b in res["buffers"])
     with pytest.raises(ValueError, match="buffers"):
         run_fleet(str(ckpt), agents=2, episodes=2, memory=server.url, buffers=3)
-

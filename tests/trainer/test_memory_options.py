@@ -22,14 +22,24 @@ from scorecard.trainer.train import param_groups
 def _store(agent: Agent, client: MemoryClient, actions, q, name: str = "buf") -> None:
     client.create_buffer(name, dim=8, num_actions=29, capacity=64, state_dim=16)
     states = torch.randn(len(actions), 16, generator=torch.Generator().manual_seed(1))
-    client.store(name, agent.memory.project(states).detach().numpy(), np.asarray(actions),
-                 np.asarray(q, np.float64), states=states.numpy())
+    client.store(
+        name,
+        agent.memory.project(states).detach().numpy(),
+        np.asarray(actions),
+        np.asarray(q, np.float64),
+        states=states.numpy(),
+    )
 
 
 def test_options_are_off_by_default_and_validated():
     cfg = MemoryConfig()
     assert (cfg.input_norm, cfg.max_grad_norm, cfg.adam_eps, cfg.learn_tau, cfg.signed_action) == (
-        False, None, None, False, False)
+        False,
+        None,
+        None,
+        False,
+        False,
+    )
     agent = memory_agent()
     names = {n for n, _ in agent.named_parameters()}
     assert not any(n.startswith(("memory.log_tau", "memory.input_norm")) for n in names)
@@ -51,8 +61,7 @@ def test_input_norm_scales_m_hat_to_unit_rms_and_keeps_zero():
     obs, h = fake_obs(3), torch.zeros(3, 16)
     agent.step(obs, h, torch.zeros(3, dtype=torch.bool), torch.randn(3, 6)).logits.sum().backward()
     assert agent.memory.input_norm.weight.grad.abs().sum() > 0
-    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "input_norm": True,
-                                                 "feature_dim": 6}})
+    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "input_norm": True, "feature_dim": 6}})
     groups = param_groups(agent, cfg)
     assert any(p is agent.memory.input_norm.weight for p in groups[1]["params"])
 
@@ -74,10 +83,8 @@ def test_signed_action_tells_which_retrieved_action_went_well():
                 out[name], r = retrieve_pooled(client, name, agent, h, {})
                 np.testing.assert_allclose(r.weights, [[0.5, 0.5]], rtol=1e-5)
                 # Exact: the service path equals the differentiable recompute over the entries.
-                rs = client.query(name, agent.memory.project(h).detach().numpy(), k=2,
-                                  include_states=True)
-                recomputed, _ = agent.memory.pooled_from_entries(
-                    h, *entries_from_retrieval(rs, 2, 16))
+                rs = client.query(name, agent.memory.project(h).detach().numpy(), k=2, include_states=True)
+                recomputed, _ = agent.memory.pooled_from_entries(h, *entries_from_retrieval(rs, 2, 16))
                 torch.testing.assert_close(out[name], recomputed, rtol=1e-5, atol=1e-6)
         differ = not torch.allclose(out["good_first"], out["good_second"])
         assert differ == should_differ, signed
@@ -111,8 +118,9 @@ def _gradients(agent: Agent) -> None:
     obs, h = fake_obs(4), torch.zeros(4, 16)
     with torch.no_grad():
         agent.gru.weight_ih_l0[:, -6:] = 0.3
-    m = agent.memory.scorecards(agent.memory.project(torch.randn(4, 16)),
-                                torch.tensor([1, 2, 3, 4]), torch.tensor([1.0, -1.0, 0.5, 0.0]))
+    m = agent.memory.scorecards(
+        agent.memory.project(torch.randn(4, 16)), torch.tensor([1, 2, 3, 4]), torch.tensor([1.0, -1.0, 0.5, 0.0])
+    )
     out = agent.step(obs, h, torch.zeros(4, dtype=torch.bool), m)
     (out.value.sum() + out.logits[:, 1].sum() + 1000.0 * agent.critic.bias.sum()).backward()
 
@@ -131,24 +139,34 @@ def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
 
     agent = memory_agent()
     _gradients(agent)
-    rest_norm = math.sqrt(sum(float(p.grad.pow(2).sum()) for n, p in agent.named_parameters()
-                              if not n.startswith("memory.") and p.grad is not None
-                              and n != "gru.weight_ih_l0")
-                          + float(agent.gru.weight_ih_l0.grad[:, :-6].pow(2).sum()))
+    rest_norm = math.sqrt(
+        sum(
+            float(p.grad.pow(2).sum())
+            for n, p in agent.named_parameters()
+            if not n.startswith("memory.") and p.grad is not None and n != "gru.weight_ih_l0"
+        )
+        + float(agent.gru.weight_ih_l0.grad[:, :-6].pow(2).sum())
+    )
     stats = MemoryGradClip(10.0)(agent, 0.5)
     assert stats["memory/clip_scale"] == 1.0  # below its own norm: untouched
     torch.testing.assert_close(agent.memory.f_m.weight.grad, before)
     torch.testing.assert_close(agent.gru.weight_ih_l0.grad[:, -6:], columns_before)
     # Everything else is clipped to the global norm without the memory's part.
-    clipped = math.sqrt(sum(float(p.grad.pow(2).sum()) for n, p in agent.named_parameters()
-                            if not n.startswith("memory.") and n != "gru.weight_ih_l0")
-                        + float(agent.gru.weight_ih_l0.grad[:, :-6].pow(2).sum()))
+    clipped = math.sqrt(
+        sum(
+            float(p.grad.pow(2).sum())
+            for n, p in agent.named_parameters()
+            if not n.startswith("memory.") and n != "gru.weight_ih_l0"
+        )
+        + float(agent.gru.weight_ih_l0.grad[:, :-6].pow(2).sum())
+    )
     assert rest_norm > 0.5 and clipped == pytest.approx(0.5, rel=1e-4)
     # And the memory's own clip bites when its norm is exceeded.
     agent = memory_agent()
     _gradients(agent)
-    memory_norm = math.sqrt(sum(v ** 2 for k, v in MemoryGradClip(None)(agent, 1e9).items()
-                                if k.startswith("memory/grad_norm/")))
+    memory_norm = math.sqrt(
+        sum(v**2 for k, v in MemoryGradClip(None)(agent, 1e9).items() if k.startswith("memory/grad_norm/"))
+    )
     _gradients(agent)
     stats = MemoryGradClip(memory_norm / 4)(agent, 0.5)
     assert stats["memory/clip_scale"] == pytest.approx(0.25, rel=1e-3)
@@ -159,8 +177,7 @@ def test_separate_clip_keeps_the_heads_gradient_out_of_the_global_clip():
 
 def test_adam_eps_of_the_memory_group():
     agent = memory_agent()
-    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "feature_dim": 6,
-                                                 "adam_eps": 1e-10}})
+    cfg = TrainConfig.model_validate({"memory": {"enabled": True, "feature_dim": 6, "adam_eps": 1e-10}})
     groups = param_groups(agent, cfg)
     assert groups[1]["eps"] == 1e-10 and "eps" not in groups[0]
     opt = torch.optim.Adam(groups, lr=1e-3, eps=1e-5)
@@ -207,13 +224,23 @@ def test_training_logs_the_memory_usage_scalars(tmp_path):
     from scorecard.trainer.scalars import read_scalars
     from scorecard.trainer.train import train
 
-    cfg = TrainConfig.model_validate({
-        "agent": TINY_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
-        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 5},
-        "memory": {"enabled": True, "capacity": 32, "top_p": 0.1, "proj_dim": 8, "feature_dim": 6,
-                   "top_k": 3, "max_grad_norm": 1.0, "learn_tau": True},
-    })
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": TINY_AGENT,
+            "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
+            "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 5},
+            "memory": {
+                "enabled": True,
+                "capacity": 32,
+                "top_p": 0.1,
+                "proj_dim": 8,
+                "feature_dim": 6,
+                "top_k": 3,
+                "max_grad_norm": 1.0,
+                "learn_tau": True,
+            },
+        }
+    )
     train(cfg, lambda n, r, s: make_fake_vector_env(n, 8, s), show_progress=False)
     scalars = read_scalars(tmp_path / "run" / "scalars.csv")
     last = {tag: values[-1] for tag, (_, values) in scalars.items()}

@@ -17,8 +17,9 @@ SMALL_SIM = {"max_steps": 30, "map_size": [8.0, 10.0], "geodesic_range": [2.0, 5
 
 
 def test_a_replayed_shard_stores_nothing_twice(tmp_path):
-    cfg = TrainConfig.model_validate({"agent": TINY_AGENT, "env": {"sim": SMALL_SIM},
-                                      "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
+    cfg = TrainConfig.model_validate(
+        {"agent": TINY_AGENT, "env": {"sim": SMALL_SIM}, "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}}
+    )
     dims = obs_dims(make_vector_env(1, sim_config(SMALL_SIM)))
     torch.manual_seed(0)
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
@@ -27,8 +28,15 @@ def test_a_replayed_shard_stores_nothing_twice(tmp_path):
     ckpt = save_checkpoint(tmp_path / "model.pt", agent, cfg, 0, extra={"obs_dims": dims})
     with MemoryClient("memory://") as mem:
         buffer = open_eval_buffer(mem, agent, "online", None, name="shared")
-        job = EvalJob(checkpoint=str(ckpt), setting="online", episode_set="ood", episodes=3,
-                      envs=3, buffer=buffer, agent_id="robot-0")
+        job = EvalJob(
+            checkpoint=str(ckpt),
+            setting="online",
+            episode_set="ood",
+            episodes=3,
+            envs=3,
+            buffer=buffer,
+            agent_id="robot-0",
+        )
         first = run_job(job, mem)
         stored = mem.get_buffer(buffer).inserted_total
         assert stored == first["memory"]["online_stored"] > 0

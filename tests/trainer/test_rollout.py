@@ -55,16 +55,20 @@ def test_action_mask_forbids_stop_in_rollout_and_update():
     storage = RolloutStorage(8, 4, obs_layout(envs), 16)
     mask = torch.ones(29, dtype=torch.bool)
     mask[0] = False
-    state, _ = collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent),
-                               action_mask=mask)
+    state, _ = collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), action_mask=mask)
     assert (storage.actions != 0).all() and not storage.terminated.any()
     storage.advantages, storage.returns = compute_gae(
-        storage.rewards, storage.values, storage.terminated, storage.truncated,
-        storage.final_values, storage.next_value)
+        storage.rewards, storage.values, storage.terminated, storage.truncated, storage.final_values, storage.next_value
+    )
     # First epoch, first minibatch: the policy is unchanged, so the ratio is exactly 1 only if
     # the update applies the same mask as the rollout (approx_kl ~ 0, no clipping).
-    stats = ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=0.0), storage,
-                       PPOConfig(num_envs=4, num_steps=8, update_epochs=1), action_mask=mask)
+    stats = ppo_update(
+        agent,
+        torch.optim.SGD(agent.parameters(), lr=0.0),
+        storage,
+        PPOConfig(num_envs=4, num_steps=8, update_epochs=1),
+        action_mask=mask,
+    )
     assert abs(stats["approx_kl"]) < 1e-6 and stats["clipfrac"] == 0.0
 
 

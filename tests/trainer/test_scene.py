@@ -37,7 +37,8 @@ def test_scene_of_a_simulator_observation_matches_the_world():
     # Robot: the command in force is the previous action's; the action shown is the entry's.
     assert (scene["robot"]["v"], scene["robot"]["omega"]) == pytest.approx(tuple(ACTIONS[15]), abs=1e-3)
     assert (scene["action"]["index"], scene["action"]["v"], scene["action"]["omega"]) == pytest.approx(
-        (4, *ACTIONS[4]), abs=1e-3)
+        (4, *ACTIONS[4]), abs=1e-3
+    )
     goal = _robot_frame(w.goal[0], w.pos[0], w.theta[0])
     assert (scene["goal"]["x"], scene["goal"]["y"]) == pytest.approx(tuple(goal), abs=2e-3)
     # People: each observed person is a real one, where the world has them, at the world's speed.
@@ -85,8 +86,13 @@ def test_training_scenes_show_step_t_minus_k_even_across_rollouts():
     second.advantages[1, 0] = -2.0
     second.successes[3, 0] = second.dones[3, 0] = True
     second.aux["scene_collision_human"][1, 0] = True
-    scenes.build(first, torch.tensor([], dtype=torch.long), torch.tensor([], dtype=torch.long),
-                 torch.tensor([], dtype=torch.long), torch.tensor([]))
+    scenes.build(
+        first,
+        torch.tensor([], dtype=torch.long),
+        torch.tensor([], dtype=torch.long),
+        torch.tensor([], dtype=torch.long),
+        torch.tensor([]),
+    )
     t_idx, b_idx = torch.tensor([1, 3, 3]), torch.tensor([0, 0, 1])
     metas = scenes.build(second, t_idx, b_idx, torch.tensor([7, 8, 9]), torch.tensor([-0.9, 0.1, 0.2]))
     got = [m["scene"] for m in metas]
@@ -94,8 +100,15 @@ def test_training_scenes_show_step_t_minus_k_even_across_rollouts():
         Scene.model_validate(scene)
     # (t=1, b=0) at episode step 5: step 3, the previous rollout's last step but zero.
     assert got[0]["step"] == 3 and got[0]["goal"]["x"] == pytest.approx(30.0)
-    assert got[0]["outcome"] == {"event": "human_collision", "success": True, "label_step": 5, "q": -0.9,
-                                 "value": 0.5, "advantage": -2.0, "reward": 0.0}
+    assert got[0]["outcome"] == {
+        "event": "human_collision",
+        "success": True,
+        "label_step": 5,
+        "q": -0.9,
+        "value": 0.5,
+        "advantage": -2.0,
+        "reward": 0.0,
+    }
     assert got[0]["action"]["index"] == 7 and got[0]["agent"] == "seed1"
     # (t=3, b=0): the step two before, in this rollout; the goal was reached there.
     assert got[1]["step"] == 5 and got[1]["goal"]["x"] == pytest.approx(50.0)
@@ -131,8 +144,13 @@ def _short_episode_checkpoint(tmp_path, max_steps: int):
     from scorecard.trainer.config import TrainConfig
     from scorecard.trainer.envs import obs_dims
 
-    cfg = TrainConfig.model_validate({"agent": TINY_AGENT, "env": {"sim": {"max_steps": max_steps}},
-                                      "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6}})
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": TINY_AGENT,
+            "env": {"sim": {"max_steps": max_steps}},
+            "memory": {"enabled": True, "proj_dim": 8, "feature_dim": 6},
+        }
+    )
     dims = obs_dims(make_vector_env(1))
     torch.manual_seed(0)
     agent = Agent(cfg.agent, **dims, memory=cfg.memory)
@@ -150,8 +168,16 @@ def test_online_entries_carry_the_scene_of_their_episode(tmp_path):
     ckpt = _short_episode_checkpoint(tmp_path, max_steps=30)
     with MemoryClient("memory://") as mem:
         open_eval_buffer(mem, load_agent(str(ckpt))[0], "online", None, name="online")
-        job = EvalJob(checkpoint=str(ckpt), setting="online", episode_set="ood", episodes=2, envs=2,
-                      buffer="online", agent_id="robot-7", online=OnlineConfig(top_p=0.2, lookahead=3))
+        job = EvalJob(
+            checkpoint=str(ckpt),
+            setting="online",
+            episode_set="ood",
+            episodes=2,
+            envs=2,
+            buffer="online",
+            agent_id="robot-7",
+            online=OnlineConfig(top_p=0.2, lookahead=3),
+        )
         run_job(job, mem)
         entries = list(mem.iter_entries("online"))
     assert entries
@@ -162,5 +188,6 @@ def test_online_entries_carry_the_scene_of_their_episode(tmp_path):
         assert scene.outcome.q == pytest.approx(e.q) and scene.outcome.value is not None
         assert scene.lidar is not None and len(scene.lidar.ranges) == 72
     ends = [e for e in entries if e.step == 29]  # time-outs at max_steps = 30
-    assert ends and all(e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision")
-                        for e in ends)
+    assert ends and all(
+        e.meta["scene"]["outcome"]["event"] in ("timeout", "human_collision", "env_collision") for e in ends
+    )

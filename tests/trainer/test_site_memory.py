@@ -64,8 +64,14 @@ def test_short_rows_of_a_near_query_are_masked():
     with MemoryClient("memory://") as client:
         client.create_buffer("b", dim=heads.cfg.proj_dim, num_actions=29, state_dim=heads.query_dim)
         states = torch.randn(6, heads.query_dim)
-        client.store("b", heads.project(states).detach().numpy(), np.arange(6), np.zeros(6),
-                     states=states.numpy(), positions=[[0, 0], [0, 1], [0, 2], [10, 0], [10, 1], [50, 50]])
+        client.store(
+            "b",
+            heads.project(states).detach().numpy(),
+            np.arange(6),
+            np.zeros(6),
+            states=states.numpy(),
+            positions=[[0, 0], [0, 1], [0, 2], [10, 0], [10, 1], [50, 50]],
+        )
         q = heads.project(torch.randn(3, heads.query_dim)).detach().numpy()
         r = client.query("b", q, k=5, include_states=True, near=[[0, 0], [10, 0], [90, 90]], radius=1.5)
     assert r.found.tolist() == [2, 2, 0]
@@ -82,8 +88,9 @@ def test_a_deployment_plays_rounds_and_fills_site_buffers(tmp_path):
     ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 25}))
     out = {}
     for arm in ("shared", "own", "context0"):
-        out[arm] = run_site_job(SiteJob(checkpoint=ckpt, arm=arm, episode_set="site-ood", deployments=1,
-                                        site_radius=2.0, keep_entries=True))
+        out[arm] = run_site_job(
+            SiteJob(checkpoint=ckpt, arm=arm, episode_set="site-ood", deployments=1, site_radius=2.0, keep_entries=True)
+        )
     ids = [r["episode_id"] for r in out["shared"]["records"]]
     assert len(ids) == 24 and len(set(ids)) == 24
     for arm in ("own", "context0"):  # same episodes, same order
@@ -114,8 +121,9 @@ def test_the_site_demo_prints_rounds_writes_the_figure_and_keeps_the_buffer(tmp_
 
     ckpt = tiny_memory_checkpoint(tmp_path, sim={"max_steps": 20})
     printed = io.StringIO()
-    address = run_site_demo("memory://", ckpt, rounds=2, out=tmp_path / "demo", wait=False,
-                            console=Console(file=printed, width=120))
+    address = run_site_demo(
+        "memory://", ckpt, rounds=2, out=tmp_path / "demo", wait=False, console=Console(file=printed, width=120)
+    )
     text = printed.getvalue()
     assert address is None and "played 16 episodes" in text
     assert "shared buffer" in text and "context = 0" in text
@@ -128,8 +136,12 @@ def test_the_site_demo_prints_rounds_writes_the_figure_and_keeps_the_buffer(tmp_
 def test_scenes_of_a_site_carry_its_doors_and_glass_in_the_robot_frame():
     from scorecard.trainer.memory.scene import SiteGeometry, site_in_robot_frame
 
-    site = SiteGeometry(doors=np.array([[3.0, 1.0]]), normals=np.array([[0.0, 1.0]]), active=np.array([True]),
-                        glass=np.array([[2.0, 2.0, 2.0, 4.0]]))
+    site = SiteGeometry(
+        doors=np.array([[3.0, 1.0]]),
+        normals=np.array([[0.0, 1.0]]),
+        active=np.array([True]),
+        glass=np.array([[2.0, 2.0, 2.0, 4.0]]),
+    )
     # robot at (2, 1) facing +y: the door 1 m to its right, the pane from 1 m to 3 m ahead
     got = site_in_robot_frame(site, (2.0, 1.0), (0.0, 1.0))
     door = got["doors"][0]
@@ -147,14 +159,22 @@ def test_site_memory_trains_pipelined_with_each_worlds_maps_in_their_own_regions
     from scorecard.trainer.rundir import RunDir
     from scorecard.trainer.train import train
 
-    cfg = TrainConfig.model_validate({
-        "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
-        "ppo": {"num_envs": 2, "num_steps": 16, "total_steps": 2 * 16 * 3, "update_epochs": 1},
-        "env": {"sim": {"max_steps": 20, "map_repeat": 2, "site": {"enabled": True}}},
-        "memory": {"enabled": True, "capacity": 64, "top_p": 0.25, "proj_dim": 8, "feature_dim": 6,
-                   "site_radius": 2.0},
-        "run": {"run_dir": str(tmp_path / "run"), "seed": 2, "collector": "pipeline"},
-    })
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
+            "ppo": {"num_envs": 2, "num_steps": 16, "total_steps": 2 * 16 * 3, "update_epochs": 1},
+            "env": {"sim": {"max_steps": 20, "map_repeat": 2, "site": {"enabled": True}}},
+            "memory": {
+                "enabled": True,
+                "capacity": 64,
+                "top_p": 0.25,
+                "proj_dim": 8,
+                "feature_dim": 6,
+                "site_radius": 2.0,
+            },
+            "run": {"run_dir": str(tmp_path / "run"), "seed": 2, "collector": "pipeline"},
+        }
+    )
     train(cfg, show_progress=False)
     with MemoryClient("memory://") as client:
         client.import_buffer(RunDir(tmp_path / "run").buffer, name="b")

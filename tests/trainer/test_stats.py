@@ -36,13 +36,16 @@ def test_success_counts_as_zero_one():
     assert difference_matrix(a, b, "success")[2].tolist() == [[1.0]]
 
 
-@pytest.mark.parametrize("a, b, message", [
-    (runs({1: [1.0]}), runs({2: [1.0]}), "no seed in both"),
-    (runs({1: [1.0, 2.0]}), runs({1: [1.0]}), "different episodes"),
-    (runs({1: [1.0], 2: [1.0, 2.0]}), runs({1: [1.0], 2: [1.0, 2.0]}), "other episodes than seed 1"),
-    ({1: [Rec("e", True), Rec("e", True)]}, {1: [Rec("e", True)]}, "appears twice in seed 1 of the first"),
-    (runs({1: [float("nan")]}), runs({1: [1.0]}), "not finite"),
-])
+@pytest.mark.parametrize(
+    "a, b, message",
+    [
+        (runs({1: [1.0]}), runs({2: [1.0]}), "no seed in both"),
+        (runs({1: [1.0, 2.0]}), runs({1: [1.0]}), "different episodes"),
+        (runs({1: [1.0], 2: [1.0, 2.0]}), runs({1: [1.0], 2: [1.0, 2.0]}), "other episodes than seed 1"),
+        ({1: [Rec("e", True), Rec("e", True)]}, {1: [Rec("e", True)]}, "appears twice in seed 1 of the first"),
+        (runs({1: [float("nan")]}), runs({1: [1.0]}), "not finite"),
+    ],
+)
 def test_bad_records_are_refused(a, b, message):
     with pytest.raises(ValueError, match=message):
         difference_matrix(a, b, "human_collisions")

@@ -67,8 +67,12 @@ def test_loss_is_the_weighted_nll_of_the_teacher_action_and_skips_forbidden_ones
     # As extensions: each term at its schedule's weight for the rollout's step, summed; a
     # teacher annealed out adds nothing, and nothing at all gives no term.
     storage = RolloutStorage(3, 4, {}, 8)
-    both = Extensions([Distillation(TeacherConfig(kind="follower", coef=1.0)),
-                       Distillation(TeacherConfig(kind="follower", coef=2.0, anneal_steps=100))])
+    both = Extensions(
+        [
+            Distillation(TeacherConfig(kind="follower", coef=1.0)),
+            Distillation(TeacherConfig(kind="follower", coef=2.0, anneal_steps=100)),
+        ]
+    )
     both.after_rollout(storage, 0, None)
     torch.testing.assert_close(both.aux_loss(_Batch(target), _Out(logits)), 3 * expected)
     both.after_rollout(storage, 100, None)
@@ -92,9 +96,9 @@ def test_unlabelled_steps_carry_no_loss():
 
 def test_clear_of_people_labels_only_states_with_nobody_close():
     humans = np.zeros((3, 2, 4, 2), np.float32)
-    humans[0, 0, -1] = (0.6, 0.0)   # world 0: a person 0.6 m ahead -> no label
-    humans[1, 0, -1] = (3.0, 1.0)   # world 1: nearest 3.2 m away -> labelled
-    humans[2, 0, -1] = (0.3, 0.3)   # world 2: close, but the slot is empty -> labelled
+    humans[0, 0, -1] = (0.6, 0.0)  # world 0: a person 0.6 m ahead -> no label
+    humans[1, 0, -1] = (3.0, 1.0)  # world 1: nearest 3.2 m away -> labelled
+    humans[2, 0, -1] = (0.3, 0.3)  # world 2: close, but the slot is empty -> labelled
     humans[0, 1, :-1] = (0.1, 0.0)  # older trace points do not count
     mask = np.array([[1, 0], [1, 0], [0, 0]], np.float32)
     teacher = ClearOfPeople(lambda obs, envs: np.array([7, 8, 9]), radius=1.0)
@@ -104,9 +108,18 @@ def test_clear_of_people_labels_only_states_with_nobody_close():
 
 def test_when_lost_labels_only_after_the_patience_without_progress():
     # Two worlds: world 0 keeps closing in; world 1 stalls at 5 m, then a new episode starts.
-    trace = iter([([9.0, 5.0], [0, 0]), ([8.0, 5.05], [1, 1]), ([7.0, 4.95], [2, 2]),
-                  ([6.0, 5.0], [3, 3]), ([5.0, 4.8], [4, 4]), ([4.0, 4.7], [5, 5]),
-                  ([3.0, 6.0], [6, 0]), ([2.0, 6.0], [7, 1])])
+    trace = iter(
+        [
+            ([9.0, 5.0], [0, 0]),
+            ([8.0, 5.05], [1, 1]),
+            ([7.0, 4.95], [2, 2]),
+            ([6.0, 5.0], [3, 3]),
+            ([5.0, 4.8], [4, 4]),
+            ([4.0, 4.7], [5, 5]),
+            ([3.0, 6.0], [6, 0]),
+            ([2.0, 6.0], [7, 1]),
+        ]
+    )
     calls = []
 
     def inner(obs, envs):
@@ -117,8 +130,13 @@ def test_when_lost_labels_only_after_the_patience_without_progress():
     got = [teacher({}, None).tolist() for _ in range(8)]
     # World 1: 4.95 and 5.0 are within the 0.1 m margin of 5.0, so decision 3 is the third without
     # progress; 4.8 is progress; the reset at the 7th call starts the count again.
-    assert got == [[NO_LABEL, NO_LABEL]] * 3 + [[NO_LABEL, 8], [NO_LABEL, NO_LABEL], [NO_LABEL, NO_LABEL],
-                                                 [NO_LABEL, NO_LABEL], [NO_LABEL, NO_LABEL]]
+    assert got == [[NO_LABEL, NO_LABEL]] * 3 + [
+        [NO_LABEL, 8],
+        [NO_LABEL, NO_LABEL],
+        [NO_LABEL, NO_LABEL],
+        [NO_LABEL, NO_LABEL],
+        [NO_LABEL, NO_LABEL],
+    ]
     assert len(calls) == 1  # the teacher is asked only when some world is lost
     cfg = TrainConfig.model_validate({"teacher": {"kind": "field_follower", "lost_after": 20}})
     assert cfg.teacher.lost_after == 20
@@ -209,14 +227,23 @@ def test_training_with_the_teacher_raises_agreement(tmp_path):
     # 12 updates of 4 x 64 steps on small empty maps with the teacher loss alone driving most of
     # the change: agreement of its sampled actions with the follower must climb well above chance
     # (1/29 ~ 3%). Seeds 2-4 measured 0.04-0.06 at first, ~0.2 after 12 updates.
-    cfg = TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 4, "num_steps": 64, "total_steps": 4 * 64 * 12, "learning_rate": 2e-3,
-                "update_epochs": 4, "num_minibatches": 2, "anneal_lr": False},
-        "env": {"sim": SMALL_SIM},
-        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 2},
-        "teacher": {"kind": "field_follower", "coef": 2.0},
-    })
+    cfg = TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {
+                "num_envs": 4,
+                "num_steps": 64,
+                "total_steps": 4 * 64 * 12,
+                "learning_rate": 2e-3,
+                "update_epochs": 4,
+                "num_minibatches": 2,
+                "anneal_lr": False,
+            },
+            "env": {"sim": SMALL_SIM},
+            "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 2},
+            "teacher": {"kind": "field_follower", "coef": 2.0},
+        }
+    )
     train(cfg, show_progress=False)
     from scorecard.trainer.scalars import read_scalars
 

@@ -17,12 +17,21 @@ train_module = importlib.import_module("scorecard.trainer.train")  # the module,
 
 
 def _cfg(tmp_path, total, **ppo):
-    return TrainConfig.model_validate({
-        "agent": SMALL_AGENT,
-        "ppo": {"num_envs": 8, "num_steps": 32, "total_steps": total, "learning_rate": 1e-3,
-                "update_epochs": 4, "num_minibatches": 2, **ppo},
-        "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 8 * 32 * 4, "seed": 3},
-    })
+    return TrainConfig.model_validate(
+        {
+            "agent": SMALL_AGENT,
+            "ppo": {
+                "num_envs": 8,
+                "num_steps": 32,
+                "total_steps": total,
+                "learning_rate": 1e-3,
+                "update_epochs": 4,
+                "num_minibatches": 2,
+                **ppo,
+            },
+            "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 8 * 32 * 4, "seed": 3},
+        }
+    )
 
 
 def _factory(n, rho, seed):
@@ -41,9 +50,15 @@ def test_ppo_smoke_improves_trivial_task(tmp_path):
     # shipped runs use.
     run = RunDir(tmp_path / "run")
     assert sorted(p.name for p in run.path.iterdir()) == sorted(
-        p.name for p in (run.config, run.meta, run.scalars, run.last, run.model))
+        p.name for p in (run.config, run.meta, run.scalars, run.last, run.model)
+    )
     assert sorted(p.name for p in run.path.iterdir()) == [
-        "config.yaml", "last.pt", "meta.json", "model.pt", "scalars.csv"]
+        "config.yaml",
+        "last.pt",
+        "meta.json",
+        "model.pt",
+        "scalars.csv",
+    ]
 
 
 def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
@@ -69,9 +84,14 @@ def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
 
     def first_iteration(loop, global_step):
         if not seen:
-            seen.append({"step": global_step, "agent": copy.deepcopy(loop.agent.state_dict()),
-                         "optimizer": copy.deepcopy(loop.optimizer.state_dict()),
-                         "rng": torch.get_rng_state()})
+            seen.append(
+                {
+                    "step": global_step,
+                    "agent": copy.deepcopy(loop.agent.state_dict()),
+                    "optimizer": copy.deepcopy(loop.optimizer.state_dict()),
+                    "rng": torch.get_rng_state(),
+                }
+            )
         return iteration(loop, global_step)
 
     iteration = train_module._iteration
@@ -86,8 +106,9 @@ def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):
     assert saved_opt and resumed["optimizer"]["state"].keys() == saved_opt.keys()
     for i, moments in saved_opt.items():
         for name in ("step", "exp_avg", "exp_avg_sq"):
-            torch.testing.assert_close(resumed["optimizer"]["state"][i][name], moments[name],
-                                       rtol=0, atol=0, msg=f"{i} {name}")
+            torch.testing.assert_close(
+                resumed["optimizer"]["state"][i][name], moments[name], rtol=0, atol=0, msg=f"{i} {name}"
+            )
     torch.testing.assert_close(resumed["rng"], last["rng"], rtol=0, atol=0)
     # One rollout ran (its 4 epochs x 2 minibatches of Adam steps on top of the 16 restored).
     last2 = load_checkpoint(res2.run_dir / "last.pt")
@@ -121,5 +142,5 @@ def test_fine_tune_with_grown_gru_input_starts_identical(tmp_path):
     load_pretrained(fresh, ckpt["agent"], column_gain=0.5)
     w, old = fresh.gru.weight_ih_l0.detach(), ckpt["agent"]["gru.weight_ih_l0"]
     torch.testing.assert_close(w[:, : old.shape[1]], old)
-    torch.testing.assert_close(w[:, old.shape[1]:], 0.5 * init[:, old.shape[1]:])
-    assert w[:, old.shape[1]:].abs().sum() > 0
+    torch.testing.assert_close(w[:, old.shape[1] :], 0.5 * init[:, old.shape[1] :])
+    assert w[:, old.shape[1] :].abs().sum() > 0

@@ -11,28 +11,35 @@ import typer
 from scorecard.cli.models import DEFAULT_MEMORY_AGENT
 from scorecard.cli.options import CurateSelect, EpisodeSet, ServeMemory
 
-app = typer.Typer(help="A curator's relabels and the agent's behaviour.",
-                  no_args_is_help=True, pretty_exceptions_show_locals=False)
+app = typer.Typer(
+    help="A curator's relabels and the agent's behaviour.", no_args_is_help=True, pretty_exceptions_show_locals=False
+)
 
 
 @app.command("curate-effect")
 def curate_effect(
-    checkpoint: Path = typer.Argument(DEFAULT_MEMORY_AGENT, exists=True,
-                                      help="A memory agent's checkpoint, with its trained buffer."),
+    checkpoint: Path = typer.Argument(
+        DEFAULT_MEMORY_AGENT, exists=True, help="A memory agent's checkpoint, with its trained buffer."
+    ),
     episode_set: EpisodeSet = typer.Option("id", "--episode-set", "-e", help="Episode set."),
     episodes: int = typer.Option(16, min=1, help="episodes recorded, and played again relabelled"),
     envs: int = typer.Option(8, min=1, help="parallel worlds"),
     memory: str = ServeMemory,
-    near: float = typer.Option(1.0, help="the situation: nearest observed person within this "
-                               "distance (m, centre to centre)"),
-    select: CurateSelect = typer.Option("retrieved", help="retrieved: the entries the situation's "
-                                        "queries retrieved; scene: the entries whose own scene has "
-                                        "a person that near"),
+    near: float = typer.Option(
+        1.0, help="the situation: nearest observed person within this distance (m, centre to centre)"
+    ),
+    select: CurateSelect = typer.Option(
+        "retrieved",
+        help="retrieved: the entries the situation's "
+        "queries retrieved; scene: the entries whose own scene has "
+        "a person that near",
+    ),
     q: float = typer.Option(-1.0, help="the curator's label for them, in [-1, 1]"),
     replay_restored: bool = typer.Option(True, help="play the episodes once more after restoring"),
     out: Path = typer.Option(Path("results/curate_effect"), help="where curate_effect.json and .md go"),
-    json_: bool = typer.Option(False, "--json", help="print the JSON payload (without the "
-                               "per-episode records) instead of markdown"),
+    json_: bool = typer.Option(
+        False, "--json", help="print the JSON payload (without the per-episode records) instead of markdown"
+    ),
 ) -> None:
     """A curator relabels (q = -1 by default) the entries retrieved passing close to people, through
     the service's relabel call; the agent's greedy choices at the same states before and after

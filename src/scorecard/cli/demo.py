@@ -32,19 +32,29 @@ app = typer.Typer(help="The memory demo.")
 
 @app.command("demo")
 def demo(
-    memory: Annotated[str, typer.Option(help="Memory address: 'serve' starts a local server; or http://host:port, "
-                                        "embedded:PATH, memory://.")] = "serve",  # fmt: skip
+    memory: Annotated[
+        str,
+        typer.Option(
+            help="Memory address: 'serve' starts a local server; or http://host:port, embedded:PATH, memory://."
+        ),
+    ] = "serve",
     episodes: Annotated[int, typer.Option(min=1, help="Episodes the memory agent plays to fill the buffer.")] = 8,
     checkpoint: Annotated[Path, typer.Option(help="A memory agent's checkpoint.")] = DEFAULT_MEMORY_AGENT,
     wait: Annotated[bool, typer.Option(help="Keep the local service up for the console until Ctrl-C.")] = True,
-    site: Annotated[bool, typer.Option(help="The site-memory demo instead: a fleet of 4 on a building with blind "
-                                       "doors and glass, round by round, with its shared buffer and without "
-                                       "memory; the per-round table, a PNG, and the console on the site's "
-                                       "buffer.")] = False,  # fmt: skip
+    site: Annotated[
+        bool,
+        typer.Option(
+            help="The site-memory demo instead: a fleet of 4 on a building with blind "
+            "doors and glass, round by round, with its shared buffer and without "
+            "memory; the per-round table, a PNG, and the console on the site's "
+            "buffer."
+        ),
+    ] = False,
     site_checkpoint: Annotated[Path, typer.Option(help="The site-memory agent (with --site).")] = SITE_MEMORY_AGENT,
     rounds: Annotated[int, typer.Option(min=1, max=6, help="Rounds of the site demo's deployment.")] = 4,
     out: Annotated[Path, typer.Option(help="Where the site demo writes its PNG and table.")] = Path(
-        "results/site_demo"),
+        "results/site_demo"
+    ),
 ) -> None:
     """The main demo: start the memory service, fill a buffer with the scorecards of a memory agent's
     episodes (each with its scene), query it, relabel an entry, print stats, open the console."""
@@ -58,8 +68,13 @@ def demo(
         raise typer.Exit(2) from None
 
 
-def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path = DEFAULT_MEMORY_AGENT,
-                    wait: bool = True, console: Console | None = None) -> str | None:
+def run_memory_demo(
+    memory: str = "serve",
+    episodes: int = 8,
+    checkpoint: Path = DEFAULT_MEMORY_AGENT,
+    wait: bool = True,
+    console: Console | None = None,
+) -> str | None:
     """Fill, query, relabel, print stats; with `memory="serve"` end on the console's address and
     (with `wait`) keep the service up until Ctrl-C. Returns that address (None without a server)."""
     from rich.console import Console
@@ -68,16 +83,20 @@ def run_memory_demo(memory: str = "serve", episodes: int = 8, checkpoint: Path =
 
     console = console or Console()
     if not Path(checkpoint).exists():
-        raise FileNotFoundError(f"the demo plays a memory agent's checkpoint, not found: {checkpoint} "
-                                "(run from the repository root, or pass --checkpoint)")
+        raise FileNotFoundError(
+            f"the demo plays a memory agent's checkpoint, not found: {checkpoint} "
+            "(run from the repository root, or pass --checkpoint)"
+        )
     if memory != "serve":
         _exercise(MemoryClient(memory), episodes, checkpoint, console)
         return None
     with demo_service(console, "scorecard-demo-") as (url, admin, curator):
         _exercise(MemoryClient(url, api_key=admin), episodes, checkpoint, console)
         address = f"{url}/ui/"
-        console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key "
-                      f"[bold]{curator}[/] (it lasts as long as this demo)")
+        console.print(
+            f"\n[bold]curator console[/]: {address}\n  sign in with the curator key "
+            f"[bold]{curator}[/] (it lasts as long as this demo)"
+        )
         hold_open(console, wait)
         return address
 
@@ -107,9 +126,15 @@ def hold_open(console: Console, wait: bool) -> None:
         console.print("stopped")
 
 
-def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_MEMORY_AGENT, rounds: int = 4,
-                  out: Path = Path("results/site_demo"), wait: bool = True, console: Console | None = None,
-                  sites: int = 1) -> str | None:
+def run_site_demo(
+    memory: str = "serve",
+    checkpoint: Path = SITE_MEMORY_AGENT,
+    rounds: int = 4,
+    out: Path = Path("results/site_demo"),
+    wait: bool = True,
+    console: Console | None = None,
+    sites: int = 1,
+) -> str | None:
     """A fleet of 4 on a site it has never seen, round by round: the shared buffer against
     context = 0 on the same episodes; prints the per-round table, writes a PNG, and (with
     `memory="serve"`) leaves the site's buffer on the service for the console. Returns the
@@ -120,8 +145,10 @@ def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_MEMORY_AGENT, r
 
     console = console or Console()
     if not Path(checkpoint).exists():
-        raise FileNotFoundError(f"the site demo plays a site-memory agent, not found: {checkpoint} "
-                                "(run from the repository root, or pass --site-checkpoint)")
+        raise FileNotFoundError(
+            f"the site demo plays a site-memory agent, not found: {checkpoint} "
+            "(run from the repository root, or pass --site-checkpoint)"
+        )
     if memory != "serve":
         with MemoryClient(memory) as mem:
             _site_round_trip(mem, checkpoint, rounds, out, console, sites)
@@ -130,34 +157,48 @@ def run_site_demo(memory: str = "serve", checkpoint: Path = SITE_MEMORY_AGENT, r
         with MemoryClient(url, api_key=admin) as mem:
             buffers = _site_round_trip(mem, checkpoint, rounds, out, console, sites)
         address = f"{url}/ui/"
-        console.print(f"\n[bold]curator console[/]: {address}\n  sign in with the curator key [bold]{curator}[/] "
-                      f"and open buffer [bold]{buffers[0]}[/]: entries labelled -1 near the red (active) "
-                      "doors are the hazards the fleet learnt")
+        console.print(
+            f"\n[bold]curator console[/]: {address}\n  sign in with the curator key [bold]{curator}[/] "
+            f"and open buffer [bold]{buffers[0]}[/]: entries labelled -1 near the red (active) "
+            "doors are the hazards the fleet learnt"
+        )
         hold_open(console, wait)
         return address
 
 
-def _site_round_trip(mem: MemoryClient, checkpoint: Path, rounds: int, out: Path, console: Console,
-                     sites: int) -> list[str]:
+def _site_round_trip(
+    mem: MemoryClient, checkpoint: Path, rounds: int, out: Path, console: Console, sites: int
+) -> list[str]:
     from rich.table import Table
 
     from scorecard.studies.site_report import markdown_rounds, per_round, plot_rounds
     from scorecard.trainer.memory.site_deploy import SiteJob, run_site_job
 
     start = time.perf_counter()
-    runs = {arm: run_site_job(SiteJob(checkpoint=str(checkpoint), arm=arm, deployments=sites, rounds=rounds,
-                                      keep_buffers=arm == "shared"), client=mem)
-            for arm in ("shared", "context0")}
+    runs = {
+        arm: run_site_job(
+            SiteJob(
+                checkpoint=str(checkpoint), arm=arm, deployments=sites, rounds=rounds, keep_buffers=arm == "shared"
+            ),
+            client=mem,
+        )
+        for arm in ("shared", "context0")
+    }
     curves = {arm: per_round(r["records"]) for arm, r in runs.items()}
-    console.print(f"played {sum(len(r['records']) for r in runs.values())} episodes ({sites} site of `site-ood`, "
-                  f"4 robots, {rounds} rounds, 2 arms) in {time.perf_counter() - start:.0f} s")
+    console.print(
+        f"played {sum(len(r['records']) for r in runs.values())} episodes ({sites} site of `site-ood`, "
+        f"4 robots, {rounds} rounds, 2 arms) in {time.perf_counter() - start:.0f} s"
+    )
     table = Table(title="per round: SR % / human collisions / glass collisions (mean over the fleet's episodes)")
     table.add_column("round", justify="right")
     for arm in curves:
         table.add_column("shared buffer" if arm == "shared" else "context = 0", justify="right")
     for i, point in enumerate(curves["shared"]):
-        cells = [f"{c[i]['success']['mean'] * 100:.0f} / {c[i]['human_collisions']['mean']:.1f} / "
-                 f"{c[i]['glass_collisions']['mean']:.1f}" for c in curves.values()]
+        cells = [
+            f"{c[i]['success']['mean'] * 100:.0f} / {c[i]['human_collisions']['mean']:.1f} / "
+            f"{c[i]['glass_collisions']['mean']:.1f}"
+            for c in curves.values()
+        ]
         table.add_row(str(point["round"]), *cells)
     console.print(table)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,13 +207,16 @@ def _site_round_trip(mem: MemoryClient, checkpoint: Path, rounds: int, out: Path
     console.print(f"wrote {png} and {out / 'site_demo.md'}")
     buffers = runs["shared"]["buffers"]
     hazards = sum(1 for e in mem.iter_entries(buffers[0]) if e.q < 0 and e.position is not None)
-    console.print(f"the site's shared buffer {buffers[0]!r} holds {mem.get_buffer(buffers[0]).size} scorecards, "
-                  f"{hazards} of them labelled bad")
+    console.print(
+        f"the site's shared buffer {buffers[0]!r} holds {mem.get_buffer(buffers[0]).size} scorecards, "
+        f"{hazards} of them labelled bad"
+    )
     return buffers
 
 
-def fill_from_episodes(mem: MemoryClient, buffer: str, checkpoint: Path, episodes: int,
-                       agents: int = DEMO_AGENTS, top_p: float = 0.2) -> dict[str, int]:
+def fill_from_episodes(
+    mem: MemoryClient, buffer: str, checkpoint: Path, episodes: int, agents: int = DEMO_AGENTS, top_p: float = 0.2
+) -> dict[str, int]:
     """Play `episodes` out-of-distribution episodes with the memory agent, shared among `agents`
     robots, each storing its episodes' scorecards (with scene snapshots) as online entries."""
     from scorecard.trainer.checkpoint import load_agent
@@ -184,9 +228,17 @@ def fill_from_episodes(mem: MemoryClient, buffer: str, checkpoint: Path, episode
     open_eval_buffer(mem, agent, "online", None, name=buffer)
     stored = {}
     for i in range(agents):
-        job = EvalJob(checkpoint=str(checkpoint), setting="online", episode_set="ood", episodes=episodes,
-                      envs=max(1, min(8, episodes // agents)), buffer=buffer, agent_id=f"robot-{i}",
-                      online=OnlineConfig(top_p=top_p), shard=(i, agents))
+        job = EvalJob(
+            checkpoint=str(checkpoint),
+            setting="online",
+            episode_set="ood",
+            episodes=episodes,
+            envs=max(1, min(8, episodes // agents)),
+            buffer=buffer,
+            agent_id=f"robot-{i}",
+            online=OnlineConfig(top_p=top_p),
+            shard=(i, agents),
+        )
         stored[job.agent_id] = run_job(job, mem)["memory"].get("online_stored", 0)
     return stored
 
@@ -198,9 +250,11 @@ def _exercise(mem: MemoryClient, episodes: int, checkpoint: Path, console: Conso
     with mem:
         start = time.perf_counter()
         stored = fill_from_episodes(mem, DEMO_BUFFER, checkpoint, episodes)
-        console.print(f"played {episodes} episodes of {checkpoint.parent} (ood set, {len(stored)} robots) in "
-                      f"{time.perf_counter() - start:.1f} s; stored {sum(stored.values())} scorecards with their "
-                      "scenes")
+        console.print(
+            f"played {episodes} episodes of {checkpoint.parent} (ood set, {len(stored)} robots) in "
+            f"{time.perf_counter() - start:.1f} s; stored {sum(stored.values())} scorecards with their "
+            "scenes"
+        )
         sample = mem.list_entries(DEMO_BUFFER, limit=8).entries
         if not sample:
             console.print("no scorecards were stored")

@@ -17,33 +17,46 @@ from scorecard.cli.models import DEFAULT_CHECKPOINT
 from scorecard.cli.options import EpisodeSet, Labels, RayAddress, SetSampling, Setting
 from scorecard.cli.progress import ProgressFlag, episode_bar
 
-app = typer.Typer(help="Evaluation of checkpoints and comparison of results.",
-                  no_args_is_help=True, pretty_exceptions_show_locals=False)
+app = typer.Typer(
+    help="Evaluation of checkpoints and comparison of results.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
 
 
 @app.command("eval")
 def eval_(
-    checkpoint: Path = typer.Argument(DEFAULT_CHECKPOINT, exists=True,
-                                      help="A checkpoint (model.pt); default: the paper-faithful release model."),
+    checkpoint: Path = typer.Argument(
+        DEFAULT_CHECKPOINT, exists=True, help="A checkpoint (model.pt); default: the paper-faithful release model."
+    ),
     episode_set: EpisodeSet = typer.Option("id", "--episode-set", "-e", help="Episode set."),
     episodes: int | None = typer.Option(None, help="First N episodes of the set (default: 200)."),
     envs: int = typer.Option(8, help="Parallel worlds."),
     deterministic: bool = typer.Option(True, "--deterministic/--sample", help="Greedy or sampled actions."),
     seed: int = typer.Option(0, help="Seed of the sampled actions (--sample)."),
-    set_seed: int = typer.Option(0, min=0, help="Seed of the episode set: 0 is the standard "
-                                 "list of episodes, another seed draws another list of the set."),
+    set_seed: int = typer.Option(
+        0,
+        min=0,
+        help="Seed of the episode set: 0 is the standard list of episodes, another seed draws another list of the set.",
+    ),
     out: Path = typer.Option(Path("results/eval"), help="Output directory."),
     gifs: int = typer.Option(0, help="Render the first N episodes to GIF."),
-    setting: Setting | None = typer.Option(None, help="Memory agents: the memory setting "
-                                           "(default: trained); a plain checkpoint plays baseline."),
-    memory: str = typer.Option("memory://", "--memory", "-m", envvar="SCORECARD_MEMORY",
-                               help="Memory address for the memory settings."),
+    setting: Setting | None = typer.Option(
+        None, help="Memory agents: the memory setting (default: trained); a plain checkpoint plays baseline."
+    ),
+    memory: str = typer.Option(
+        "memory://", "--memory", "-m", envvar="SCORECARD_MEMORY", help="Memory address for the memory settings."
+    ),
     labels: Labels = typer.Option("rule", help="Online labels."),
-    set_sampling: SetSampling = typer.Option("standard", help="standard: the benchmark's maps and "
-                                             "start/goal pairs; config: the checkpoint's own sampling "
-                                             "(e.g. its long-pairs curriculum)."),
-    sim_threads: int = typer.Option(1, min=1, help="Simulator kernel threads; more than 1 "
-                                    "only pays on an otherwise idle machine."),
+    set_sampling: SetSampling = typer.Option(
+        "standard",
+        help="standard: the benchmark's maps and "
+        "start/goal pairs; config: the checkpoint's own sampling "
+        "(e.g. its long-pairs curriculum).",
+    ),
+    sim_threads: int = typer.Option(
+        1, min=1, help="Simulator kernel threads; more than 1 only pays on an otherwise idle machine."
+    ),
     ray: str | None = RayAddress,
     workers: int = typer.Option(2, min=1, help="With --ray: actors the episodes are split over."),
     progress: bool = ProgressFlag,
@@ -54,9 +67,25 @@ def eval_(
     try:
         # Ray actors hand their records back at the end: a bar only for episodes played here.
         with episode_bar(f"eval@{episode_set}", episodes or 200, progress and ray is None) as on_episode:
-            table = evaluate(checkpoint, episode_set, episodes, envs, deterministic, seed, set_seed, out,
-                             gifs, setting, memory, labels, standard_set=set_sampling == "standard",
-                             sim_threads=sim_threads, ray=ray, workers=workers, on_episode=on_episode)
+            table = evaluate(
+                checkpoint,
+                episode_set,
+                episodes,
+                envs,
+                deterministic,
+                seed,
+                set_seed,
+                out,
+                gifs,
+                setting,
+                memory,
+                labels,
+                standard_set=set_sampling == "standard",
+                sim_threads=sim_threads,
+                ray=ray,
+                workers=workers,
+                on_episode=on_episode,
+            )
     except EvalOptionError as exc:
         raise typer.BadParameter(str(exc), param_hint="--" + exc.option.replace("_", "-")) from exc
     typer.echo(table)
@@ -64,8 +93,9 @@ def eval_(
 
 @app.command()
 def outcomes(
-    results: list[Path] = typer.Argument(..., exists=True, dir_okay=False,
-                                         help="JSON files written by `scorecard eval`."),
+    results: list[Path] = typer.Argument(
+        ..., exists=True, dir_okay=False, help="JSON files written by `scorecard eval`."
+    ),
 ) -> None:
     """How the episodes of evaluation results ended: success, STOP away from the goal, time-out."""
     from scorecard.simulator.metrics import format_outcomes
@@ -79,17 +109,26 @@ def outcomes(
 def compare(
     first: Path = typer.Argument(..., exists=True, dir_okay=False, help="Results JSON with per-episode records."),
     second: Path = typer.Argument(..., exists=True, dir_okay=False, help="Results JSON on the same episodes."),
-    metric: list[str] = typer.Option([], "--metric", help="Metrics to compare: any numeric field of the "
-                                     "records, e.g. steps (default: success, spl, sct, human_collisions, "
-                                     "env_collisions, time_s)."),
+    metric: list[str] = typer.Option(
+        [],
+        "--metric",
+        help="Metrics to compare: any numeric field of the "
+        "records, e.g. steps (default: success, spl, sct, human_collisions, "
+        "env_collisions, time_s).",
+    ),
     resamples: int = typer.Option(2000, min=100, help="Bootstrap resamples for the ratio's interval."),
-    names: str = typer.Option("", help="Column names FIRST,SECOND (default: the baseline's name or the "
-                              "checkpoint's folder)."),
-    by_outcome: bool = typer.Option(False, help="Also split each metric's difference by which of the two "
-                                    "succeeded."),
-    also: list[Path] = typer.Option([], "--also", exists=True, dir_okay=False,
-                                    help="More runs of FIRST's recipe (other seeds) on the same episodes: "
-                                    "FIRST's value per episode becomes the mean over all its files."),
+    names: str = typer.Option(
+        "", help="Column names FIRST,SECOND (default: the baseline's name or the checkpoint's folder)."
+    ),
+    by_outcome: bool = typer.Option(False, help="Also split each metric's difference by which of the two succeeded."),
+    also: list[Path] = typer.Option(
+        [],
+        "--also",
+        exists=True,
+        dir_okay=False,
+        help="More runs of FIRST's recipe (other seeds) on the same episodes: "
+        "FIRST's value per episode becomes the mean over all its files.",
+    ),
 ) -> None:
     """Two policies on the same episodes, paired: FIRST - SECOND per episode with a 95% t interval,
     and FIRST / SECOND of the means with a bootstrap 95% interval. Takes `scorecard eval` output or
@@ -104,9 +143,11 @@ def compare(
     from scorecard.trainer.evaluate import episode_records
 
     if also and by_outcome:
-        raise typer.BadParameter("--by-outcome splits by which policy succeeded, and a mean over runs "
-                                 "has no single outcome per episode: compare one run at a time",
-                                 param_hint="--by-outcome")
+        raise typer.BadParameter(
+            "--by-outcome splits by which policy succeeded, and a mean over runs "
+            "has no single outcome per episode: compare one run at a time",
+            param_hint="--by-outcome",
+        )
     pa, pb = _read_results(first, "FIRST"), _read_results(second, "SECOND")
     labels = [n.strip() for n in names.split(",")] if names else [_label(pa, first), _label(pb, second)]
     if len(labels) != 2 or not all(labels):
@@ -150,15 +191,19 @@ def _read_results(path: Path, hint: str) -> dict[str, Any]:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise typer.BadParameter(f"{path} is not JSON: {exc}", param_hint=hint) from exc
     if not isinstance(payload, dict) or not isinstance(payload.get("records"), list):
-        raise typer.BadParameter(f"{path} has no per-episode records (not `scorecard eval` or "
-                                 "`scorecard sim baselines --records-dir` output)", param_hint=hint)
+        raise typer.BadParameter(
+            f"{path} has no per-episode records (not `scorecard eval` or "
+            "`scorecard sim baselines --records-dir` output)",
+            param_hint=hint,
+        )
     return payload
 
 
 @app.command()
 def table1(
-    checkpoint: Path = typer.Argument(DEFAULT_CHECKPOINT, exists=True,
-                                      help="A checkpoint (model.pt); default: the paper-faithful release model."),
+    checkpoint: Path = typer.Argument(
+        DEFAULT_CHECKPOINT, exists=True, help="A checkpoint (model.pt); default: the paper-faithful release model."
+    ),
     episodes: int | None = typer.Option(None, help="First N episodes of each set (default: 200)."),
     envs: int = typer.Option(8, help="Parallel worlds."),
     seed: int = typer.Option(0, help="Seed of the agent's action sampling."),

@@ -27,19 +27,23 @@ from scorecard.cli.shards import app as shards_app
 from scorecard.cli.sim import app as sim_app
 from scorecard.cli.train import app as train_app
 
-app = typer.Typer(help="Scorecard: advantage-driven explicit memory for social navigation.",
-                  no_args_is_help=True, pretty_exceptions_show_locals=False)
-app.add_typer(serve_app)      # serve
-app.add_typer(demo_app)       # demo
-app.add_typer(train_app)      # train, plot
-app.add_typer(evaluate_app)   # eval, compare, outcomes, table1
+app = typer.Typer(
+    help="Scorecard: advantage-driven explicit memory for social navigation.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
+app.add_typer(serve_app)  # serve
+app.add_typer(demo_app)  # demo
+app.add_typer(train_app)  # train, plot
+app.add_typer(evaluate_app)  # eval, compare, outcomes, table1
 app.add_typer(reproduce_app)  # reproduce
-app.add_typer(curate_app)     # curate-effect
+app.add_typer(curate_app)  # curate-effect
 app.add_typer(fleet_app, name="fleet")
 app.add_typer(sim_app, name="sim")
 app.add_typer(memory_app, name="memory")
 app.add_typer(models_app, name="models")
 app.add_typer(shards_app, name="shards")
+
 
 def main() -> None:
     app()

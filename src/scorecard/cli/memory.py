@@ -17,8 +17,15 @@ if TYPE_CHECKING:
     from scorecard.client import MemoryClient
 
 app = typer.Typer(help="Inspect and curate scorecard buffers (service or embedded).", no_args_is_help=True)
-Address = Annotated[str, typer.Option("--memory", "-m", envvar="SCORECARD_MEMORY",
-                                      help="Memory address: http://host:port, embedded:PATH or memory://.")]
+Address = Annotated[
+    str,
+    typer.Option(
+        "--memory",
+        "-m",
+        envvar="SCORECARD_MEMORY",
+        help="Memory address: http://host:port, embedded:PATH or memory://.",
+    ),
+]
 ApiKey = Annotated[str | None, typer.Option(envvar="SCORECARD_API_KEY", help="API key.")]
 BufferName = Annotated[str, typer.Argument(help="Name of the buffer.")]
 
@@ -59,8 +66,12 @@ def stats(memory: Address = "http://127.0.0.1:8750", api_key: ApiKey = None) -> 
 
 
 @app.command()
-def export(buffer: BufferName, out: Annotated[Path, typer.Argument(help="Snapshot file to write.")],
-           memory: Address = "http://127.0.0.1:8750", api_key: ApiKey = None) -> None:
+def export(
+    buffer: BufferName,
+    out: Annotated[Path, typer.Argument(help="Snapshot file to write.")],
+    memory: Address = "http://127.0.0.1:8750",
+    api_key: ApiKey = None,
+) -> None:
     """Export BUFFER to the snapshot file OUT."""
     with _client(memory, api_key) as mem:
         data = mem.export_buffer(buffer, out)

@@ -36,14 +36,21 @@ DEFAULT_MEMORY_AGENT = Path("checkpoints/memory_signal/seed1/model.pt")
 # The site-memory agent (site-pose observation), for `scorecard demo --site`: the release model
 # site-memory, whose weights are seed 1 of the site-memory runs.
 SITE_MEMORY_AGENT = Path("checkpoints/site_memory/seed1/model.pt")
-DEFAULTS = ((DEFAULT_CHECKPOINT, "eval, table1"),
-            (DEFAULT_MEMORY_AGENT, "demo, fleet run, fleet compare, curate-effect"),
-            (SITE_MEMORY_AGENT, "demo --site"))
+DEFAULTS = (
+    (DEFAULT_CHECKPOINT, "eval, table1"),
+    (DEFAULT_MEMORY_AGENT, "demo, fleet run, fleet compare, curate-effect"),
+    (SITE_MEMORY_AGENT, "demo --site"),
+)
 # site-pose: the paper-faithful observation, plus the robot's pose on the site's map for its memory
 OBSERVATIONS = ("paper-faithful", "route-hint", "site-pose")
 # Result metrics in the order of the paper's tables: (card key, summary key, scale).
-CARD_METRICS = (("SR", "success", 100.0), ("SPL", "spl", 100.0), ("SCT", "sct", 100.0),
-                ("HC", "human_collisions", 1.0), ("EC", "env_collisions", 1.0))
+CARD_METRICS = (
+    ("SR", "success", 100.0),
+    ("SPL", "spl", 100.0),
+    ("SCT", "sct", 100.0),
+    ("HC", "human_collisions", 1.0),
+    ("EC", "env_collisions", 1.0),
+)
 
 
 class CardError(ValueError):
@@ -96,16 +103,14 @@ def read_card(folder: Path) -> ReleaseModel:
 
 def release_models(root: Path = MODELS_DIR) -> list[ReleaseModel]:
     if not root.is_dir():
-        raise CardError(f"no release models folder at {root} (run from the repository root, "
-                        "or pass --root)")
+        raise CardError(f"no release models folder at {root} (run from the repository root, or pass --root)")
     return [read_card(d) for d in sorted(root.iterdir()) if d.is_dir()]
 
 
 def find_model(name: str, root: Path = MODELS_DIR) -> ReleaseModel:
     models = {m.name: m for m in release_models(root)}
     if name not in models:
-        raise CardError(f"no release model {name!r}; the release models are: "
-                        + ", ".join(sorted(models)))
+        raise CardError(f"no release model {name!r}; the release models are: " + ", ".join(sorted(models)))
     return models[name]
 
 
@@ -120,8 +125,7 @@ def card_metrics(results: Path) -> dict[str, dict[str, dict[str, Any]]]:
     `scorecard eval ... --set-seed K --out results/seedK` writes) -> set_seed_K -> set -> cells."""
     out: dict[str, dict[str, dict[str, Any]]] = {}
     order = {"id": 0, "ood": 1, "nocrowd": 2}  # the paper's order, then any other file
-    for path in sorted(results.glob("seed*/*.json"),
-                       key=lambda p: (p.parent.name, order.get(p.stem, 3), p.stem)):
+    for path in sorted(results.glob("seed*/*.json"), key=lambda p: (p.parent.name, order.get(p.stem, 3), p.stem)):
         cells = summary_cells(json.loads(path.read_text())["summary"], path.stem)
         out.setdefault(f"set_seed_{path.parent.name.removeprefix('seed')}", {})[path.stem] = cells
     return out
@@ -141,8 +145,9 @@ def summary_cells(summary: dict[str, Any], episode_set: str) -> dict[str, Any]:
 RECORD_ARMS = {"memory": "trained", "context0": "context0", "control": "baseline"}
 
 
-def record_metrics(records: dict[str, dict[str, dict[str, str]]], repo: Path = Path(".")
-                   ) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
+def record_metrics(
+    records: dict[str, dict[str, dict[str, str]]], repo: Path = Path(".")
+) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
     """The card's `metrics` block from the committed evaluation records its `records` names
     (`scorecard reproduce`'s records/<table>/<column>-seedS.json, relative to `repo`): arm ->
     set_seed_K -> set -> cells. A file whose job is not that arm's setting, set seed or set is
@@ -165,32 +170,45 @@ def record_metrics(records: dict[str, dict[str, dict[str, str]]], repo: Path = P
 def results_table(block: dict[str, dict[str, dict[str, Any]]]) -> str:
     """The card's results table: one row per set seed and set, the metrics' cells."""
     keys = [key for key, *_ in CARD_METRICS]
-    lines = ["| set seed | set | episodes | " + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}"
-                                                       for k in keys) + " |",
-             "|---|---|---:|" + "---|" * len(keys)]
+    lines = [
+        "| set seed | set | episodes | " + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}" for k in keys) + " |",
+        "|---|---|---:|" + "---|" * len(keys),
+    ]
     for seed, sets in block.items():
         for name, cells in sets.items():
-            lines.append(f"| {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
-                         + " | ".join(str(cells[k]) for k in keys) + " |")
+            lines.append(
+                f"| {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
+                + " | ".join(str(cells[k]) for k in keys)
+                + " |"
+            )
     return "\n".join(lines) + "\n"
 
 
 def records_table(block: dict[str, dict[str, dict[str, dict[str, Any]]]]) -> str:
     """A memory agent's results table: one row per arm, set seed and set."""
     keys = [key for key, *_ in CARD_METRICS]
-    lines = ["| arm | set seed | set | episodes | "
-             + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}" for k in keys) + " |",
-             "|---|---|---|---:|" + "---|" * len(keys)]
+    lines = [
+        "| arm | set seed | set | episodes | "
+        + " | ".join(f"{k} {'↓' if k in ('HC', 'EC') else '↑'}" for k in keys)
+        + " |",
+        "|---|---|---|---:|" + "---|" * len(keys),
+    ]
     for arm, seeds in block.items():
         for seed, sets in seeds.items():
             for name, cells in sets.items():
-                lines.append(f"| {arm} | {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
-                             + " | ".join(str(cells[k]) for k in keys) + " |")
+                lines.append(
+                    f"| {arm} | {seed.removeprefix('set_seed_')} | `{name}` | {cells['episodes']} | "
+                    + " | ".join(str(cells[k]) for k in keys)
+                    + " |"
+                )
     return "\n".join(lines) + "\n"
 
 
-app = typer.Typer(help="The release models: which to use, their cards and results.",
-                  invoke_without_command=True, no_args_is_help=False)
+app = typer.Typer(
+    help="The release models: which to use, their cards and results.",
+    invoke_without_command=True,
+    no_args_is_help=False,
+)
 
 Root = Annotated[Path, typer.Option(help="The release models folder.")]
 
@@ -212,8 +230,13 @@ def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
         models = release_models(root)
     except CardError as exc:
         _fail(exc)
-    table = Table("name", "observation", "headline", "weights",
-                  title=f"release models ({root}/NAME, the card's weights where it names them)")
+    table = Table(
+        "name",
+        "observation",
+        "headline",
+        "weights",
+        title=f"release models ({root}/NAME, the card's weights where it names them)",
+    )
     for m in models:
         name = m.name + (" (default)" if m.name == DEFAULT_MODEL else "")
         table.add_row(name, m.card["observation"], str(m.card.get("headline", "")), str(m.checkpoint))
@@ -223,8 +246,7 @@ def list_models(ctx: typer.Context, root: Root = MODELS_DIR) -> None:
 
 
 @app.command()
-def show(name: Annotated[str, typer.Argument(help="A release model's name.")],
-         root: Root = MODELS_DIR) -> None:
+def show(name: Annotated[str, typer.Argument(help="A release model's name.")], root: Root = MODELS_DIR) -> None:
     """Print a release model's card (its README.md)."""
     try:
         model = find_model(name, root)
@@ -234,9 +256,14 @@ def show(name: Annotated[str, typer.Argument(help="A release model's name.")],
 
 
 @app.command()
-def metrics(results: Annotated[Path, typer.Argument(exists=True, help="A release model's results "
-                                                    "folder, or its card (README.md) that names records.")]
-            ) -> None:
+def metrics(
+    results: Annotated[
+        Path,
+        typer.Argument(
+            exists=True, help="A release model's results folder, or its card (README.md) that names records."
+        ),
+    ],
+) -> None:
     """Print the card's `metrics:` block (YAML, for the front matter) and its results table
     (markdown), from a folder of `scorecard eval` output (results/seedK/<set>.json), or from the
     evaluation records a memory agent's card names (`records:`, paths from the repository root)."""
@@ -262,9 +289,14 @@ def metrics(results: Annotated[Path, typer.Argument(exists=True, help="A release
 
 
 @app.command()
-def runs(manifest: Annotated[Path | None, typer.Option(
-        exists=True, dir_okay=False, help="The manifest of the shipped runs (default: checkpoints/manifest.yaml).")]
-         = None) -> None:
+def runs(
+    manifest: Annotated[
+        Path | None,
+        typer.Option(
+            exists=True, dir_okay=False, help="The manifest of the shipped runs (default: checkpoints/manifest.yaml)."
+        ),
+    ] = None,
+) -> None:
     """Print the shipped runs (checkpoints/manifest.yaml: each run's role, recipe, base, control
     and seeds) and what a recorded init_from names when it is not a shipped folder, as markdown
     tables (checkpoints/README.md shows them)."""

@@ -33,9 +33,17 @@ Baseline = Literal["follower", "field_follower", "lookahead", "lookahead_cv", "a
 # The memory service's log levels (scorecard.service.config.Settings.log_level).
 LogLevel = Literal["critical", "error", "warning", "info", "debug"]
 
-RayAddress = typer.Option(None, "--ray", help="Run on Ray: the cluster's head host:port, "
-                          "auto (RAY_ADDRESS or a cluster on this machine), or local (start "
-                          "one here); see docs/cluster.md.")
-ServeMemory = typer.Option("serve", "--memory", "-m", envvar="SCORECARD_MEMORY",
-                           help="Memory address: serve (start a local memory service), "
-                           "http://host:port, embedded:PATH or memory://.")
+RayAddress = typer.Option(
+    None,
+    "--ray",
+    help="Run on Ray: the cluster's head host:port, "
+    "auto (RAY_ADDRESS or a cluster on this machine), or local (start "
+    "one here); see docs/cluster.md.",
+)
+ServeMemory = typer.Option(
+    "serve",
+    "--memory",
+    "-m",
+    envvar="SCORECARD_MEMORY",
+    help="Memory address: serve (start a local memory service), http://host:port, embedded:PATH or memory://.",
+)

@@ -29,8 +29,15 @@ def episode_bar(label: str, total: int, enabled: bool = True) -> Iterator[Callab
     )
 
     console = Console(stderr=True)
-    with Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TimeRemainingColumn(), console=console, transient=True,
-                  disable=not (enabled and console.is_terminal)) as bar:
+    with Progress(
+        TextColumn(f"[bold]{label}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+        disable=not (enabled and console.is_terminal),
+    ) as bar:
         task = bar.add_task(label, total=total)
         yield lambda _record: bar.advance(task)

@@ -13,8 +13,7 @@ import typer
 app = typer.Typer(help="The memory service.")
 
 
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
-             add_help_option=False)
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, add_help_option=False)
 def serve(ctx: typer.Context) -> None:
     """Run the memory service (FastAPI under uvicorn) with the flags of `python -m
     scorecard.service`: `scorecard serve --help` lists them. Each flag falls back to its

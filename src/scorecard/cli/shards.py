@@ -35,8 +35,15 @@ def _load(path: Path) -> ShardMap:
 @app.command("nginx-config")
 def nginx_config(
     shard_map: MapPath,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Write nginx.conf and shards.js into this "
-                                             "folder (else print nginx.conf).", file_okay=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Write nginx.conf and shards.js into this folder (else print nginx.conf).",
+            file_okay=False,
+        ),
+    ] = None,
 ) -> None:
     """Write the proxy's nginx config from a shard map."""
     from scorecard.service.sharding import nginx_config as render, write_proxy_dir
@@ -53,8 +60,9 @@ def nginx_config(
 def compose(
     shard_map: MapPath,
     nginx_conf: Annotated[str, typer.Option(help="nginx.conf, relative to the compose file.")] = "./nginx.sharded.conf",
-    js_module: Annotated[str, typer.Option(help="shards.js, relative to the compose file.")] =
-        "../src/scorecard/service/sharding/shards.js",  # fmt: skip
+    js_module: Annotated[
+        str, typer.Option(help="shards.js, relative to the compose file.")
+    ] = "../src/scorecard/service/sharding/shards.js",
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Write here (else print).", dir_okay=False)] = None,
 ) -> None:
     """Write a docker compose file: nginx's image and one memory service per shard."""
@@ -90,8 +98,10 @@ def _interrupt(signum: int, frame: object) -> None:
 @app.command("run")
 def run(
     shard_map: MapPath,
-    run_dir: Annotated[Path | None, typer.Option(help="Folder for nginx's config, pid and temp files "
-                                                 "(default: a temporary one).", file_okay=False)] = None,
+    run_dir: Annotated[
+        Path | None,
+        typer.Option(help="Folder for nginx's config, pid and temp files (default: a temporary one).", file_okay=False),
+    ] = None,
     nginx: Annotated[str | None, typer.Option(help="nginx binary.", show_default="nginx on PATH")] = None,
     log_level: Annotated[LogLevel, typer.Option(help="The shards' log level.")] = "warning",
 ) -> None:

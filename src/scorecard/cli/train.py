@@ -11,8 +11,11 @@ from pathlib import Path
 
 import typer
 
-app = typer.Typer(help="PPO-GRU navigation agent: training and learning curves.",
-                  no_args_is_help=True, pretty_exceptions_show_locals=False)
+app = typer.Typer(
+    help="PPO-GRU navigation agent: training and learning curves.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
 
 
 @app.command()

@@ -1,10 +1,10 @@
 """Client SDK of the Scorecard memory: HTTP (sync/async) or embedded, one interface.
 
-    from scorecard.client import MemoryClient
-    with MemoryClient("memory://") as mem:          # or "http://127.0.0.1:8750", "embedded:./mem"
-        mem.create_buffer("train", dim=128, num_actions=29)
-        mem.store("train", keys, actions, q)
-        hits = mem.query("train", queries, k=5)    # hits.weights is the paper's alpha
+from scorecard.client import MemoryClient
+with MemoryClient("memory://") as mem:          # or "http://127.0.0.1:8750", "embedded:./mem"
+    mem.create_buffer("train", dim=128, num_actions=29)
+    mem.store("train", keys, actions, q)
+    hits = mem.query("train", queries, k=5)    # hits.weights is the paper's alpha
 """
 
 from ._exceptions import (

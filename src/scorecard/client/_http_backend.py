@@ -43,8 +43,9 @@ def _columns_payload(cols: Columns | dict[str, Any]) -> dict[str, Any]:
                        ("episode_id", "episode_ids"), ("step", "steps"), ("meta", "metas")):  # fmt: skip
         value: Any = cols.get(name)
         if value is not None:
-            payload[wire] = value if isinstance(value, str) else [
-                v.item() if isinstance(v, np.generic) else v for v in value]
+            payload[wire] = (
+                value if isinstance(value, str) else [v.item() if isinstance(v, np.generic) else v for v in value]
+            )
     return payload
 
 
@@ -115,8 +116,7 @@ class HTTPOps:
             payload["include_states"] = True
         if near is not None:
             payload["near"] = {"positions": _position_rows(np.asarray(near[0], np.float64)), "radius": near[1]}
-        return Call("POST", f"/v1/buffers/{name}/query", payload=payload, safe=True,
-                    parse=Retrieval.from_payload)
+        return Call("POST", f"/v1/buffers/{name}/query", payload=payload, safe=True, parse=Retrieval.from_payload)
 
     @staticmethod
     def list_entries(name: str, filters: EntryFilters) -> Call:
@@ -240,8 +240,7 @@ class AsyncHTTPBackend:
 
     async def query(self, name: str, queries: np.ndarray, k: int, tau: float, include_keys: bool,
                     include_states: bool, near: Near | None = None) -> Retrieval:  # fmt: skip
-        return await self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states,
-                                                        near))
+        return await self._transport.send(HTTPOps.query(name, queries, k, tau, include_keys, include_states, near))
 
     async def list_entries(self, name: str, filters: EntryFilters) -> EntryPage:
         return await self._transport.send(HTTPOps.list_entries(name, filters))

@@ -88,17 +88,21 @@ class Retrieval:
                 out: np.ndarray = np.array([r[name] for r in rows], dtype)
                 ndim = 3 if tail is None else 2 + len(tail)
                 if out.ndim != ndim or out.shape[:2] != (b, k) or (tail and out.shape[2:] != tail):
-                    raise ValueError(f"`{name}` has shape {out.shape}, expected (B, k) = {(b, k)} "
-                                     f"and {ndim} axes")
+                    raise ValueError(f"`{name}` has shape {out.shape}, expected (B, k) = {(b, k)} and {ndim} axes")
                 return out
 
             has_keys = b > 0 and rows[0].get("keys") is not None
             has_states = b > 0 and rows[0].get("states") is not None
             return cls(
-                ids=ids, similarities=column("similarities", np.float32),
-                weights=column("weights", np.float32), actions=column("actions", np.int64),
-                q=column("q", np.float32), pooled_key=pooled_key, pooled_action_hist=hist,
-                pooled_q=pooled_q, keys=column("keys", np.float32, (dim,)) if has_keys else None,
+                ids=ids,
+                similarities=column("similarities", np.float32),
+                weights=column("weights", np.float32),
+                actions=column("actions", np.int64),
+                q=column("q", np.float32),
+                pooled_key=pooled_key,
+                pooled_action_hist=hist,
+                pooled_q=pooled_q,
+                keys=column("keys", np.float32, (dim,)) if has_keys else None,
                 states=column("states", np.float32, None) if has_states else None,
             )
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:

@@ -95,8 +95,10 @@ def _as_float_array(ndim: int, dtype: type = np.float32, columns: int | None = N
             shape = "a list of numbers" if ndim == 1 else "a list of equal-length lists of numbers"
             raise ValueError(f"expected {shape}, got an array of shape {array.shape}")
         if columns is not None and array.shape[-1] != columns:
-            raise ValueError(f"expected {columns} numbers (x, y) per {'row' if ndim == 2 else 'position'}, "
-                             f"got an array of shape {array.shape}")
+            raise ValueError(
+                f"expected {columns} numbers (x, y) per {'row' if ndim == 2 else 'position'}, "
+                f"got an array of shape {array.shape}"
+            )
         if array.size and not np.isfinite(array).all():
             raise ValueError(f"contains NaN or infinite values (after {precision} conversion)")
         return array
@@ -242,8 +244,9 @@ class EntryIn(_Model):
     step: Step | None = None
     state: StateVector | None = Field(default=None, description="Raw hidden state h, for re-keying.")
     position: Position | None = Field(
-        default=None, description="[x, y]: where the robot was, metres in the site map's frame; a `near` query "
-        "finds only entries that have one."
+        default=None,
+        description="[x, y]: where the robot was, metres in the site map's frame; a `near` query "
+        "finds only entries that have one.",
     )
     meta: dict[str, Any] | None = Field(default=None, description=f"Free-form JSON, at most {MAX_META_BYTES} bytes.")
 
@@ -290,8 +293,9 @@ class EntryColumns(_Model):
     )
     # Checked by the engine (entries[i].position), like the ranges above.
     position: Annotated[Any, _column({"anyOf": [_POSITION, {"type": "null"}]})] = Field(
-        default=None, description="(B, 2) positions [x, y] in the site map's frame, metres; a row may be null "
-        "(that entry has no position)."
+        default=None,
+        description="(B, 2) positions [x, y] in the site map's frame, metres; a row may be null "
+        "(that entry has no position).",
     )
     meta: list[dict[str, Any] | None] | None = Field(
         default=None, description=f"Free-form JSON objects, at most {MAX_META_BYTES} bytes each."
@@ -390,9 +394,10 @@ class QueryRequest(_Model):
     include_keys: bool = False
     include_states: bool = False
     near: NearFilter | None = Field(
-        default=None, description="Take each row's top-K only among the entries with a position within `radius` "
+        default=None,
+        description="Take each row's top-K only among the entries with a position within `radius` "
         "of the row's position; entries without a position are never found. A row may then find fewer than k "
-        "entries, or none (all-zero pooled features, as for an empty buffer)."
+        "entries, or none (all-zero pooled features, as for an empty buffer).",
     )
 
 

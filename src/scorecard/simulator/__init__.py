@@ -22,7 +22,23 @@ if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="scorecard.simulator.env:CrowdNavEnv", max_episode_steps=None)
 
 __all__ = [
-    "ENV_ID", "CrowdConfig", "CrowdNavEnv", "CrowdNavVectorEnv", "Deployment", "Episode", "EpisodeRecord",
-    "SimConfig", "SiteConfig", "aggregate", "by_map_rounds", "deployments", "generate_set", "get_episode_set",
-    "load_episodes", "make_env", "make_vector_env", "run_episodes", "save_episodes",
+    "ENV_ID",
+    "CrowdConfig",
+    "CrowdNavEnv",
+    "CrowdNavVectorEnv",
+    "Deployment",
+    "Episode",
+    "EpisodeRecord",
+    "SimConfig",
+    "SiteConfig",
+    "aggregate",
+    "by_map_rounds",
+    "deployments",
+    "generate_set",
+    "get_episode_set",
+    "load_episodes",
+    "make_env",
+    "make_vector_env",
+    "run_episodes",
+    "save_episodes",
 ]

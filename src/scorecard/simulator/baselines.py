@@ -123,9 +123,20 @@ class FieldFollower(GeodesicFollower):
 
 
 class LookaheadAvoider(FieldFollower):
-    def __init__(self, horizon: int = 6, margin: float = 0.1, hit_gap: float = 0.02, hit_cost: float = 10.0,
-                 discount: float = 0.85, people: int = 8, sample_every: int = 5, lookahead: float = 0.35,
-                 stick: float = 0.5, swerve: int = 1, future: str = "true") -> None:
+    def __init__(
+        self,
+        horizon: int = 6,
+        margin: float = 0.1,
+        hit_gap: float = 0.02,
+        hit_cost: float = 10.0,
+        discount: float = 0.85,
+        people: int = 8,
+        sample_every: int = 5,
+        lookahead: float = 0.35,
+        stick: float = 0.5,
+        swerve: int = 1,
+        future: str = "true",
+    ) -> None:
         super().__init__(lookahead)
         if future not in ("true", "constant_velocity"):
             raise ValueError(f"future must be 'true' or 'constant_velocity', got {future!r}")
@@ -154,8 +165,16 @@ class LookaheadAvoider(FieldFollower):
         w, cfg = env.world, env.world.cfg
         W, A = acts.shape
         S, dt = cfg.decision_substeps * self.horizon, cfg.physics_dt
-        prof, _, _ = velocity_profile(ACTIONS[acts].reshape(-1, 2), np.repeat(w.vel, A, 0), np.repeat(w.acc, A, 0),
-                                      S, dt, cfg.v_max, cfg.w_max, instant=cfg.dynamics == "instant")
+        prof, _, _ = velocity_profile(
+            ACTIONS[acts].reshape(-1, 2),
+            np.repeat(w.vel, A, 0),
+            np.repeat(w.acc, A, 0),
+            S,
+            dt,
+            cfg.v_max,
+            cfg.w_max,
+            instant=cfg.dynamics == "instant",
+        )
         _, vxy = heading_profile(np.repeat(w.theta, A), prof, dt)
         xy = np.repeat(w.pos, A, 0)[None] + dt * np.cumsum(vxy, 0)
         ks = np.arange(self.sample_every - 1, S, self.sample_every)
@@ -198,8 +217,12 @@ class LookaheadAvoider(FieldFollower):
         wall = w._geodesic(xy.reshape(-1, 2), idx, grid=w.clear).reshape(T, W, A).min(0) < cfg.robot_radius + 0.03
         cmd = ACTIONS[acts] / np.array([cfg.v_max, cfg.w_max])
         change = np.abs(cmd - cmd[:, :1]).sum(-1)  # (W, A) how far each command is from the follower's
-        cost = (w._geodesic(xy[-1].reshape(-1, 2), idx[: W * A]).reshape(W, A) + self.hit_cost * hit
-                + self.stick * change + 100.0 * wall)
+        cost = (
+            w._geodesic(xy[-1].reshape(-1, 2), idx[: W * A]).reshape(W, A)
+            + self.hit_cost * hit
+            + self.stick * change
+            + 100.0 * wall
+        )
         best = acts[np.arange(W), cost.argmin(1)]
         keep = (gap[:, :, 0].min(0) >= self.margin) | (base == STOP)
         return np.where(keep, base, best)
@@ -234,5 +257,9 @@ def ConstantVelocityLookahead() -> LookaheadAvoider:  # noqa: N802 (a baseline c
 
 
 BASELINES: dict[str, Callable[[], GeodesicFollower]] = {
-    "follower": GeodesicFollower, "field_follower": FieldFollower, "lookahead": LookaheadAvoider,
-    "lookahead_cv": ConstantVelocityLookahead, "avoider": ReactiveAvoider}
+    "follower": GeodesicFollower,
+    "field_follower": FieldFollower,
+    "lookahead": LookaheadAvoider,
+    "lookahead_cv": ConstantVelocityLookahead,
+    "avoider": ReactiveAvoider,
+}

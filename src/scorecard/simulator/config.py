@@ -33,17 +33,24 @@ class SiteConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    enabled: bool = Field(False, description="training episodes carry site facts, and the "
-                          "observation gains 'site_pose' (the robot's pose in the map frame)")
+    enabled: bool = Field(
+        False,
+        description="training episodes carry site facts, and the "
+        "observation gains 'site_pose' (the robot's pose in the map frame)",
+    )
     seed: int = Field(0, ge=0, description="mixed with each map's seed: another building on the same plan")
     # Blind doors: alcoves of identical geometry in walls; people step out of the active ones.
     n_doors: int = Field(4, ge=0, description="door sites per map (all look the same)")
     n_active: int = Field(1, ge=0, description="doors people step out of (a lasting fact of the map)")
     door_rate: float = Field(3.0, ge=0.0, description="people per minute per active door (Poisson)")
-    door_stay: float = Field(30.0, gt=0.0, description="s an emerged person walks the map (mean, "
-                             "exponential) before leaving through another door")
-    max_emerged: int = Field(8, ge=1, description="emerged people present at once per world; "
-                             "arrivals beyond it wait behind their door")
+    door_stay: float = Field(
+        30.0,
+        gt=0.0,
+        description="s an emerged person walks the map (mean, exponential) before leaving through another door",
+    )
+    max_emerged: int = Field(
+        8, ge=1, description="emerged people present at once per world; arrivals beyond it wait behind their door"
+    )
     # Glass: thin panes across main routes; the robot collides with them, LiDAR rays pass through.
     glass_panes: int = Field(2, ge=0, description="panes per map (fewer where no place fits)")
 
@@ -68,20 +75,26 @@ class SimConfig(BaseModel):
     map_size: tuple[float, float] = (10.0, 20.0)  # side length range in metres (8..30 supported)
     map_pool_size: int = Field(256, ge=1, description="training maps are drawn from this many seeds")
     map_repeat: int | None = Field(
-        None, ge=1, description="training: each world plays this many consecutive episodes on one "
+        None,
+        ge=1,
+        description="training: each world plays this many consecutive episodes on one "
         "map, then moves to a fresh one no other block uses (not from the pool): a map's earlier "
         "episodes tell about its later ones, but no map comes back in another block. None: every "
-        "episode draws its map from the pool")
+        "episode draws its map from the pool",
+    )
     grid_resolution: float = Field(0.1, gt=0.0, description="navigable grid / geodesic cell, m")
     geodesic_range: tuple[float, float] = (2.0, 12.0)
     min_geodesic_ratio: float = 1.1  # geodesic / Euclidean below this is "trivially straight"
     straight_keep_prob: float = 0.1  # ...and such pairs are kept with this probability only
     start_goal_margin: float = 0.1  # start/goal keep this much clearance beyond the robot radius
     goals_per_map: int | None = Field(
-        None, ge=1, description="draw goals from this many fixed cells per map, whose fast-marching "
+        None,
+        ge=1,
+        description="draw goals from this many fixed cells per map, whose fast-marching "
         "fields are computed once per map and kept (about 0.1 MB each): an episode start then "
         "costs no field. None: any free cell, a new field per episode. The named evaluation sets "
-        "always draw from any free cell")
+        "always draw from any free cell",
+    )
 
     # --- robot ------------------------------------------------------------------------------
     robot_radius: float = 0.3
@@ -129,10 +142,13 @@ class SimConfig(BaseModel):
     human_fov_deg: float = Field(360.0, gt=0.0, le=360.0)
     human_max_range: float = 8.0
     route_hint: float | None = Field(
-        None, gt=0.0, description="privileged, off in the paper's setting: add an observation "
+        None,
+        gt=0.0,
+        description="privileged, off in the paper's setting: add an observation "
         "'route' [geodesic distance to the goal, cos, sin of the bearing (robot frame) to the "
         "point of least geodesic distance on a ring of this many metres], what a global planner "
-        "on the map would hand a local policy. None: no such observation")
+        "on the map would hand a local policy. None: no such observation",
+    )
 
     # --- crowd ------------------------------------------------------------------------------
     crowd: CrowdConfig = Field(default_factory=CrowdConfig)

@@ -102,8 +102,16 @@ def crowd_context(m: Map, person_radius: float = 0.25, n_waypoints: int = 8) -> 
     cval = clear[rows, cols]
     passages = spawn[(cval < person_radius + 0.6)]
     ctx = CrowdMapContext(
-        waypoints, direction, clear, clear_grad, spawn, passages if len(passages) else spawn,
-        float((clear >= 0).sum()) * res * res, res, exits, exit_direction,
+        waypoints,
+        direction,
+        clear,
+        clear_grad,
+        spawn,
+        passages if len(passages) else spawn,
+        float((clear >= 0).sum()) * res * res,
+        res,
+        exits,
+        exit_direction,
     )
     cache[key] = ctx
     return ctx
@@ -183,7 +191,11 @@ def _normal(rng: np.random.Generator, n: int, mean: float, std: float, lo: float
 
 
 def spawn_positions(
-    rng: np.random.Generator, cells: np.ndarray, n: int, radius: np.ndarray, avoid: np.ndarray | None = None,
+    rng: np.random.Generator,
+    cells: np.ndarray,
+    n: int,
+    radius: np.ndarray,
+    avoid: np.ndarray | None = None,
     avoid_dist: float = 1.0,
 ) -> np.ndarray:
     """Non-overlapping positions among candidate cells, away from `avoid` points (robot start)."""
@@ -312,9 +324,16 @@ def replay(rng: np.random.Generator, ctx: CrowdMapContext, n: int, p: dict[str, 
     traj: Trajectories = p["trajectories"]
     m = traj.positions.shape[1]
     init = PeopleInit(
-        pos=np.zeros((m, 2)), radius=np.full(m, 0.25), v_pref=np.ones(m), a_max=np.ones(m),
-        mode=np.full(m, REPLAY, np.int64), waypoint=np.zeros(m, np.int64), idle_timer=np.zeros(m),
-        idle_prob=np.zeros(m), replay=traj, replay_t0=float(p.get("t0", 0.0)),
+        pos=np.zeros((m, 2)),
+        radius=np.full(m, 0.25),
+        v_pref=np.ones(m),
+        a_max=np.ones(m),
+        mode=np.full(m, REPLAY, np.int64),
+        waypoint=np.zeros(m, np.int64),
+        idle_timer=np.zeros(m),
+        idle_prob=np.zeros(m),
+        replay=traj,
+        replay_t0=float(p.get("t0", 0.0)),
     )
     init.pos, _ = traj.at(init.replay_t0)
     return init
@@ -348,8 +367,18 @@ class CrowdBatch:
     waypoint: npt.NDArray[np.int64]
     leader: npt.NDArray[np.int64]
 
-    _FLOAT = ("radius", "v_pref", "v_max", "a_max", "idle_timer", "idle_prob", "erratic_rate", "err_timer", "err_angle",
-              "stuck")
+    _FLOAT = (
+        "radius",
+        "v_pref",
+        "v_max",
+        "a_max",
+        "idle_timer",
+        "idle_prob",
+        "erratic_rate",
+        "err_timer",
+        "err_angle",
+        "stuck",
+    )
     _INT = ("mode", "waypoint", "leader")
 
     def __init__(self, num_worlds: int) -> None:
@@ -391,11 +420,13 @@ class CrowdBatch:
     # -- storage ---------------------------------------------------------------------------
     def _alloc(self, P: int) -> None:
         W, old = self.W, self.P
+
         def grow(a: np.ndarray | None, fill: float, shape: tuple, dtype: Any) -> np.ndarray:
             out = np.full(shape, fill, dtype)
             if a is not None and old:
                 out[:, :old] = a
             return out
+
         g = getattr
         self.pos = grow(g(self, "pos", None), 0.0, (W, P, 2), np.float64)
         if old == 0:
@@ -488,8 +519,17 @@ class CrowdBatch:
             self.replays[i] = (init.replay, init.replay_t0)
             self._apply_replay(i, 0.0)
 
-    def spawn(self, i: int, j: int, pos: np.ndarray, vel: np.ndarray, radius: float, v_pref: float,
-              a_max: float, waypoint: int) -> None:
+    def spawn(
+        self,
+        i: int,
+        j: int,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        radius: float,
+        v_pref: float,
+        a_max: float,
+        waypoint: int,
+    ) -> None:
         """Bring inactive slot j of world i in as a walker (a person stepping out of a door)."""
         for name in self._FLOAT:
             getattr(self, name)[i, j] = 0.0
@@ -518,8 +558,9 @@ class CrowdBatch:
         p, present = traj.at(t0 + self.time[i])
         old = self.pos[i, :n].copy()
         self.pos[i, :n] = np.where(present[:, None], p, PARK)
-        self.vel[i, :n] = (np.where(present[:, None] & self.active[i, :n, None], (self.pos[i, :n] - old) / dt, 0)
-                           if dt else 0)
+        self.vel[i, :n] = (
+            np.where(present[:, None] & self.active[i, :n, None], (self.pos[i, :n] - old) / dt, 0) if dt else 0
+        )
         self.active[i, :n] = present
 
     # -- dynamics --------------------------------------------------------------------------
@@ -532,8 +573,9 @@ class CrowdBatch:
             ok = np.empty((self.W, P, n), np.bool_)
             kernels.neighbours_kernel(self.pos, self.active, n, nbr, ok)
         else:
-            d = ((self.pos[:, :, None, 0] - self.pos[:, None, :, 0]) ** 2
-                 + (self.pos[:, :, None, 1] - self.pos[:, None, :, 1]) ** 2)
+            d = (self.pos[:, :, None, 0] - self.pos[:, None, :, 0]) ** 2 + (
+                self.pos[:, :, None, 1] - self.pos[:, None, :, 1]
+            ) ** 2
             valid = self.active[:, :, None] & self.active[:, None, :]
             valid &= ~np.eye(P, dtype=bool)[None]
             d = np.where(valid, d, np.inf)
@@ -600,9 +642,30 @@ class CrowdBatch:
                 self._refresh_neighbours()
             self._nbr_age += n
             kernels.advance_kernel(
-                n, self.pos, self.vel, vdes, self.v_pref, self.radius, self.a_max, self.v_max, act, still, self.mode,
-                self.waypoint, self.leader, self.offset, self.err_angle, self.direction, self._nbr, self._nbr_w,
-                self.clearance, self.clear_grad, self.res, dt, _CONSTS, out,
+                n,
+                self.pos,
+                self.vel,
+                vdes,
+                self.v_pref,
+                self.radius,
+                self.a_max,
+                self.v_max,
+                act,
+                still,
+                self.mode,
+                self.waypoint,
+                self.leader,
+                self.offset,
+                self.err_angle,
+                self.direction,
+                self._nbr,
+                self._nbr_w,
+                self.clearance,
+                self.clear_grad,
+                self.res,
+                dt,
+                _CONSTS,
+                out,
             )
             self.time += n * dt
             self._switch_modes(n * dt)
@@ -613,13 +676,43 @@ class CrowdBatch:
             self._nbr_age += 1
             if self.use_numba:
                 kernels.desired_kernel(
-                    self.pos, self.vel, self.v_pref, act, self.mode, self.waypoint, self.leader, self.offset,
-                    self.err_angle, self.direction, self.res, vdes,
+                    self.pos,
+                    self.vel,
+                    self.v_pref,
+                    act,
+                    self.mode,
+                    self.waypoint,
+                    self.leader,
+                    self.offset,
+                    self.err_angle,
+                    self.direction,
+                    self.res,
+                    vdes,
                 )
                 kernels.crowd_kernel(
-                    self.pos, self.vel, vdes, self.radius, self.a_max, self.v_max, act, still, self._nbr, self._nbr_w,
-                    self.clearance, self.clear_grad, self.res, dt, TAU, A_PEOPLE, B_PEOPLE, LAMBDA, A_WALL, B_WALL,
-                    ACC_CAP, PAIR_CUTOFF, KEEP_RIGHT,
+                    self.pos,
+                    self.vel,
+                    vdes,
+                    self.radius,
+                    self.a_max,
+                    self.v_max,
+                    act,
+                    still,
+                    self._nbr,
+                    self._nbr_w,
+                    self.clearance,
+                    self.clear_grad,
+                    self.res,
+                    dt,
+                    TAU,
+                    A_PEOPLE,
+                    B_PEOPLE,
+                    LAMBDA,
+                    A_WALL,
+                    B_WALL,
+                    ACC_CAP,
+                    PAIR_CUTOFF,
+                    KEEP_RIGHT,
                 )
             else:
                 self._integrate_numpy(self._desired_numpy(), still, dt)

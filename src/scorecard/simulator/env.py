@@ -23,14 +23,22 @@ def observation_space(cfg: SimConfig) -> spaces.Dict:
     polar = spaces.Box(np.array([0, -1, -1], np.float32), np.array([big, 1, 1], np.float32), dtype=np.float32)
     route = {} if cfg.route_hint is None else {"route": polar}
     # [x, y, cos, sin] of the robot in the map frame: a fleet localises on its site's map.
-    pose = {} if not cfg.site.enabled else {"site_pose": spaces.Box(
-        np.array([-big, -big, -1, -1], np.float32), np.array([big, big, 1, 1], np.float32), dtype=np.float32)}
+    pose = (
+        {}
+        if not cfg.site.enabled
+        else {
+            "site_pose": spaces.Box(
+                np.array([-big, -big, -1, -1], np.float32), np.array([big, big, 1, 1], np.float32), dtype=np.float32
+            )
+        }
+    )
     return spaces.Dict(
         {
             "scan": spaces.Box(0.0, cfg.lidar_max_range, (cfg.lidar_beams,), np.float32),
             "goal": spaces.Box(np.array([0, -1, -1], np.float32), np.array([big, 1, 1], np.float32), dtype=np.float32),
-            "odom": spaces.Box(np.array([-big, -big, -1, -1], np.float32), np.array([big, big, 1, 1], np.float32),
-                               dtype=np.float32),
+            "odom": spaces.Box(
+                np.array([-big, -big, -1, -1], np.float32), np.array([big, big, 1, 1], np.float32), dtype=np.float32
+            ),
             "prev_action": spaces.Discrete(NUM_ACTIONS),
             "humans": spaces.Box(-big, big, (M, T, 2), np.float32),
             "humans_mask": spaces.Box(0.0, 1.0, (M,), np.float32),
@@ -84,8 +92,11 @@ class CrowdNavEnv(gym.Env):
         r = self.world.step(np.array([int(action)]))
         obs = split_obs(self.world.observe(), 0)
         self._trail.append(self.world.pos[0].copy())
-        info = {k: (v[0].item() if isinstance(v[0], np.generic) else v[0]) for k, v in r.items()
-                if k not in ("reward", "terminated", "truncated")}
+        info = {
+            k: (v[0].item() if isinstance(v[0], np.generic) else v[0])
+            for k, v in r.items()
+            if k not in ("reward", "terminated", "truncated")
+        }
         term, trunc = bool(r["terminated"][0]), bool(r["truncated"][0])
         if term or trunc:
             info["episode"] = self.world.record(0, bool(r["success"][0]), bool(r["stopped"][0]), trunc).to_dict()

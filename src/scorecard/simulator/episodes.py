@@ -41,8 +41,7 @@ SITE_SETS = ("site-id", "site-ood")
 SITE_SEED_BASE = 2_000_000  # the site sets' maps, apart from the other sets'
 SITE_ROBOTS, SITE_ROUNDS = 4, 6  # a site set's deployment: robots per map, rounds each
 # The site sets' site facts: the defaults, and for site-ood more doors active and busier.
-SITE_SET_FACTS = {"site-id": SiteConfig(enabled=True),
-                  "site-ood": SiteConfig(enabled=True, n_active=2, door_rate=6.0)}
+SITE_SET_FACTS = {"site-id": SiteConfig(enabled=True), "site-ood": SiteConfig(enabled=True, n_active=2, door_rate=6.0)}
 
 
 class Episode(BaseModel):
@@ -147,8 +146,7 @@ def _cache_field(key: tuple, f: GeodesicField) -> None:
         _FIELDS.popitem(last=False)
 
 
-def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float,
-                       distance: np.ndarray) -> None:
+def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float, distance: np.ndarray) -> None:
     """Put a goal field computed elsewhere (the prefetch helper's, the same numbers
     `distance_field` gives) in the cache that `goal_field` reads."""
     key = _field_key(m, goal, robot_radius)
@@ -156,8 +154,9 @@ def install_goal_field(m: Map, goal: tuple[float, float], robot_radius: float,
         return
     nav = m.navigable(robot_radius)
     if distance.shape != nav.shape or distance.dtype != np.float32:
-        raise ValueError(f"goal field of shape {distance.shape} / {distance.dtype} for a map grid "
-                         f"of {nav.shape} / float32")
+        raise ValueError(
+            f"goal field of shape {distance.shape} / {distance.dtype} for a map grid of {nav.shape} / float32"
+        )
     _cache_field(key, GeodesicField(distance, nav, m.resolution, np.asarray(goal, float)))
 
 
@@ -293,21 +292,42 @@ def sample_episode(
         traj = m.__dict__["_trajectories"]
         params["t0"] = float(rng.uniform(0, max(traj.duration - 30.0, 0.0)))
         return Episode(
-            episode_id=episode_id, scenario=scenario, map_family="replay", map_seed=-1,
-            map_size=(m.width, m.height), start=start, goal=goal, geodesic_distance=geo,
-            crowd_behaviour="replay", crowd_seed=int(rng.integers(2**31)), crowd_params=params,
-            replay_file=path, replay_fps=fps,
+            episode_id=episode_id,
+            scenario=scenario,
+            map_family="replay",
+            map_seed=-1,
+            map_size=(m.width, m.height),
+            start=start,
+            goal=goal,
+            geodesic_distance=geo,
+            crowd_behaviour="replay",
+            crowd_seed=int(rng.integers(2**31)),
+            crowd_params=params,
+            replay_file=path,
+            replay_fps=fps,
         )
     m = _map(family, map_seed, _size(cfg.map_size), cfg, site)
     start, goal, geo = sample_start_goal(m, cfg, rng)
     if density is None:
-        density = (cc.density if cc.density is not None
-                   else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min))))
+        density = (
+            cc.density
+            if cc.density is not None
+            else float(rng.uniform(cc.density_min, max(cc.rho_max, cc.density_min)))
+        )
     return Episode(
-        episode_id=episode_id, scenario=scenario, map_family=family, map_seed=map_seed,
-        map_size=tuple(cfg.map_size), start=start, goal=goal, geodesic_distance=geo,
-        crowd_behaviour=behaviour, crowd_density=float(density), crowd_seed=int(rng.integers(2**31)),
-        crowd_params=params, site=site,
+        episode_id=episode_id,
+        scenario=scenario,
+        map_family=family,
+        map_seed=map_seed,
+        map_size=tuple(cfg.map_size),
+        start=start,
+        goal=goal,
+        geodesic_distance=geo,
+        crowd_behaviour=behaviour,
+        crowd_density=float(density),
+        crowd_seed=int(rng.integers(2**31)),
+        crowd_params=params,
+        site=site,
     )
 
 
@@ -328,7 +348,11 @@ def repeat_map_seed(seed: int, world: int, block: int) -> int:
 
 
 def generate_set(
-    name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, episodes_per_map: int = 5,
+    name: str,
+    n: int = 200,
+    seed: int = 0,
+    cfg: SimConfig | None = None,
+    episodes_per_map: int = 5,
     on_episode: Callable[[Episode], None] | None = None,
 ) -> list[Episode]:
     """Fixed evaluation set `id`, `ood`, `nocrowd`, `site-id` or `site-ood` (deterministic in
@@ -396,8 +420,10 @@ def deployments(episodes: list[Episode], robots: int = SITE_ROBOTS) -> list[Depl
     groups: dict[tuple[str, int], list[Episode]] = {}
     for ep in episodes:
         groups.setdefault((ep.map_family, ep.map_seed), []).append(ep)
-    return [Deployment(family, seed, [g[r : r + robots] for r in range(0, len(g), robots)])
-            for (family, seed), g in groups.items()]
+    return [
+        Deployment(family, seed, [g[r : r + robots] for r in range(0, len(g), robots)])
+        for (family, seed), g in groups.items()
+    ]
 
 
 _SETS: dict[tuple, list[Episode]] = {}
@@ -406,8 +432,15 @@ _SETS: dict[tuple, list[Episode]] = {}
 # them (long pairs only, one map family), but the named sets are a fixed benchmark: they take these
 # from the defaults, so agents trained on different distributions meet the same episodes. The
 # robot's radius and the grid stay the caller's: they decide which starts are free.
-SET_SAMPLING_FIELDS = ("map_family", "map_size", "geodesic_range", "min_geodesic_ratio",
-                       "straight_keep_prob", "start_goal_margin", "goals_per_map")
+SET_SAMPLING_FIELDS = (
+    "map_family",
+    "map_size",
+    "geodesic_range",
+    "min_geodesic_ratio",
+    "straight_keep_prob",
+    "start_goal_margin",
+    "goals_per_map",
+)
 
 
 def standard_set_config(cfg: SimConfig | None = None) -> SimConfig:
@@ -417,8 +450,9 @@ def standard_set_config(cfg: SimConfig | None = None) -> SimConfig:
     return cfg.model_copy(update={f: getattr(defaults, f) for f in SET_SAMPLING_FIELDS})
 
 
-def get_episode_set(name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None,
-                    standard: bool = True) -> list[Episode]:
+def get_episode_set(
+    name: str, n: int = 200, seed: int = 0, cfg: SimConfig | None = None, standard: bool = True
+) -> list[Episode]:
     """The named set by size and seed (memoised in-process; save it to share across runs).
 
     `standard` draws it from the default maps and start/goal pairs whatever `cfg` says

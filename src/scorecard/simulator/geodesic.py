@@ -69,8 +69,7 @@ _KEPT_EXTENSIONS = 64
 _EXTENSIONS_PER_MASK = 2
 
 
-def _extension(navigable: np.ndarray, valid: np.ndarray, resolution: float
-               ) -> _Extension:
+def _extension(navigable: np.ndarray, valid: np.ndarray, resolution: float) -> _Extension:
     """Flat indices of the cells outside `valid`, of their nearest valid cells, and the metric
     distance between them (what `ndimage.distance_transform_edt` gives for those cells)."""
     if navigable.flags.writeable:  # a mask its owner may still change: nothing to key on
@@ -141,8 +140,9 @@ def geodesic_path(field: GeodesicField, start: np.ndarray, max_cells: int = 2000
         cells = np.stack([rows[1:n], cols[1:n]], 1)
     else:
         cells = np.asarray(_descent(d, r, c, 1.5 * res, max_cells)[1:], np.int64).reshape(-1, 2)
-    pts_a = np.concatenate([np.asarray(start, float)[None], (cells[:, ::-1] + 0.5) * res,
-                            field.goal.astype(float)[None]])
+    pts_a = np.concatenate(
+        [np.asarray(start, float)[None], (cells[:, ::-1] + 0.5) * res, field.goal.astype(float)[None]]
+    )
     # String pulling: from each anchor, jump to the last point still in straight line of sight.
     # Line of sight is tested on the free space grown by one cell, so a segment may graze an
     # obstacle corner by < 1 cell: vertices are cell centres, and without this every corner would

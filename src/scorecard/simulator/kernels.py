@@ -148,8 +148,29 @@ def neighbours_kernel(pos, active, n, nbr, ok):  # noqa: ANN001
 
 @njit(cache=True, parallel=True)
 def crowd_kernel(  # noqa: ANN001, PLR0913
-    pos, vel, vdes, radius, a_max, v_max, active, still, nbr, nbr_w, clearance, clear_grad, res, dt,
-    tau, a_people, b_people, lam, a_wall, b_wall, acc_cap, cutoff, keep_right,
+    pos,
+    vel,
+    vdes,
+    radius,
+    a_max,
+    v_max,
+    active,
+    still,
+    nbr,
+    nbr_w,
+    clearance,
+    clear_grad,
+    res,
+    dt,
+    tau,
+    a_people,
+    b_people,
+    lam,
+    a_wall,
+    b_wall,
+    acc_cap,
+    cutoff,
+    keep_right,
 ):
     """Social-force step in place (same maths as CrowdBatch._forces_numpy + integration)."""
     W, P = active.shape
@@ -273,8 +294,30 @@ def desired_kernel(pos, vel, v_pref, active, mode, waypoint, leader, offset, err
 
 @njit(cache=True)
 def advance_kernel(  # noqa: ANN001, PLR0913
-    n, pos, vel, vdes, v_pref, radius, a_max, v_max, active, still, mode, waypoint, leader, offset, err_angle,
-    direction, nbr, nbr_w, clearance, clear_grad, res, dt, consts, out,
+    n,
+    pos,
+    vel,
+    vdes,
+    v_pref,
+    radius,
+    a_max,
+    v_max,
+    active,
+    still,
+    mode,
+    waypoint,
+    leader,
+    offset,
+    err_angle,
+    direction,
+    nbr,
+    nbr_w,
+    clearance,
+    clear_grad,
+    res,
+    dt,
+    consts,
+    out,
 ):
     """n crowd steps in one call (one dispatch instead of 2n); out[j + 1] = positions after step j.
 
@@ -283,8 +326,29 @@ def advance_kernel(  # noqa: ANN001, PLR0913
     for j in range(n):
         desired_kernel(pos, vel, v_pref, active, mode, waypoint, leader, offset, err_angle, direction, res, vdes)
         crowd_kernel(
-            pos, vel, vdes, radius, a_max, v_max, active, still, nbr, nbr_w, clearance, clear_grad, res, dt,
-            consts[0], consts[1], consts[2], consts[3], consts[4], consts[5], consts[6], consts[7], consts[8],
+            pos,
+            vel,
+            vdes,
+            radius,
+            a_max,
+            v_max,
+            active,
+            still,
+            nbr,
+            nbr_w,
+            clearance,
+            clear_grad,
+            res,
+            dt,
+            consts[0],
+            consts[1],
+            consts[2],
+            consts[3],
+            consts[4],
+            consts[5],
+            consts[6],
+            consts[7],
+            consts[8],
         )
         out[j + 1] = pos
 
@@ -343,8 +407,7 @@ def last_visible_kernel(nav, pts, i, res, t):  # noqa: ANN001
 
 
 @njit(cache=True)
-def drive_profile_kernel(cmd, vel, acc, substeps, dt, v_max, w_max, zeta, t_acc, t_brk, sat_acc, sat_brk,
-                         out):  # noqa: ANN001, PLR0913
+def drive_profile_kernel(cmd, vel, acc, substeps, dt, v_max, w_max, zeta, t_acc, t_brk, sat_acc, sat_brk, out):  # noqa: ANN001, PLR0913
     """The second-order drive model over one decision, in place on vel/acc (N, 2); out
     (substeps, N, 2) receives the velocity after each model step. Twin: robot.second_order_step
     looped in robot.velocity_profile."""

@@ -85,9 +85,15 @@ def scan(
         full = np.empty((W, n_beams))
         walls = np.empty((W, n_beams))
         kernels.lidar_kernel(
-            np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(heading, np.float64), n_beams,
-            float(max_range), np.ascontiguousarray(boxes, np.float64), np.ascontiguousarray(static_circles, np.float64),
-            np.ascontiguousarray(people, np.float64), full, walls,
+            np.ascontiguousarray(origin, np.float64),
+            np.ascontiguousarray(heading, np.float64),
+            n_beams,
+            float(max_range),
+            np.ascontiguousarray(boxes, np.float64),
+            np.ascontiguousarray(static_circles, np.float64),
+            np.ascontiguousarray(people, np.float64),
+            full,
+            walls,
         )
         return full, walls
     ang = heading[:, None] + beam_angles(n_beams)[None, :]

@@ -60,9 +60,11 @@ class Map:
             xs, ys = self.cell_centers()
             gx, gy = np.meshgrid(xs, ys)
             solid = self.boxes if not len(self.glass) else np.vstack([self.boxes, self.glass])
-            self._clearance = signed_distance(np.stack([gx.ravel(), gy.ravel()], 1), solid, self.circles).reshape(
-                gx.shape
-            ).astype(np.float32)
+            self._clearance = (
+                signed_distance(np.stack([gx.ravel(), gy.ravel()], 1), solid, self.circles)
+                .reshape(gx.shape)
+                .astype(np.float32)
+            )
         return self._clearance
 
     def navigable(self, radius: float) -> np.ndarray:
@@ -105,8 +107,9 @@ def signed_distance(points: np.ndarray, boxes: np.ndarray, circles: np.ndarray, 
             outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
             d = np.minimum(d, (outside + np.minimum(np.maximum(qx, qy), 0.0)).min(1))
         if len(circles):
-            dc = (np.hypot(p[:, None, 0] - circles[None, :, 0], p[:, None, 1] - circles[None, :, 1])
-                  - circles[None, :, 2])
+            dc = (
+                np.hypot(p[:, None, 0] - circles[None, :, 0], p[:, None, 1] - circles[None, :, 1]) - circles[None, :, 2]
+            )
             d = np.minimum(d, dc.min(1))
         out[s : s + chunk] = d
     return out
@@ -262,9 +265,7 @@ def _open(rng: np.random.Generator, w: float, h: float) -> tuple[list, list]:
     return boxes, circles
 
 
-def _add_clutter(
-    rng: np.random.Generator, m: Map, n: int, robot_radius: float
-) -> None:
+def _add_clutter(rng: np.random.Generator, m: Map, n: int, robot_radius: float) -> None:
     """Tables/cabinets/bins; each kept only if the robot's free space stays one component."""
     base = m.navigable(robot_radius).sum()
     for _ in range(n):
@@ -276,8 +277,9 @@ def _add_clutter(
         else:
             r = rng.uniform(0.12, 0.3)
             cand_b = m.boxes
-            cand_c = np.vstack([m.circles.reshape(-1, 3),
-                                [[rng.uniform(1, m.width - 1), rng.uniform(1, m.height - 1), r]]])
+            cand_c = np.vstack(
+                [m.circles.reshape(-1, 3), [[rng.uniform(1, m.width - 1), rng.uniform(1, m.height - 1), r]]]
+            )
         trial = Map(m.width, m.height, cand_b, cand_c, m.family, m.seed, m.resolution)
         free = trial.clearance >= robot_radius
         labels, k = ndimage.label(free, structure=np.ones((3, 3)))
@@ -318,8 +320,15 @@ def generate_map(
         clutter = int(rng.integers(2, 4 + int(w * h / 50)))
     else:
         raise ValueError(f"unknown map family {family!r}; choose from {FAMILIES + ('mixed',)}")
-    m = Map(w, h, np.asarray(boxes, float).reshape(-1, 4), np.asarray(circles, float).reshape(-1, 3), family, seed,
-            resolution)
+    m = Map(
+        w,
+        h,
+        np.asarray(boxes, float).reshape(-1, 4),
+        np.asarray(circles, float).reshape(-1, 3),
+        family,
+        seed,
+        resolution,
+    )
     _add_clutter(rng, m, clutter, robot_radius)
     return m
 

@@ -110,7 +110,13 @@ def t_interval(values: np.ndarray) -> tuple[float, float]:
 
 
 AGGREGATED = (
-    "spl", "sct", "human_collisions", "env_collisions", "path_length", "time_s", "min_person_distance",
+    "spl",
+    "sct",
+    "human_collisions",
+    "env_collisions",
+    "path_length",
+    "time_s",
+    "min_person_distance",
     "geodesic_start_distance",
 )
 
@@ -142,8 +148,9 @@ PAIRED = ("success", "spl", "sct", "human_collisions", "env_collisions", "time_s
 PAIRABLE = tuple(f.name for f in fields(EpisodeRecord) if f.type in ("bool", "int", "float"))
 
 
-def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], key: str,
-                      resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+def paired_difference(
+    a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], key: str, resamples: int = 2000, seed: int = 0
+) -> dict[str, Any]:
     """A metric of two policies on the *same* episodes: the mean of the per-episode differences
     a - b with a paired Student-t 95% interval, and the ratio of the means a / b with a paired
     bootstrap 95% interval (percentiles over `resamples` resamplings of the episodes, seeded).
@@ -155,8 +162,9 @@ def paired_difference(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     return paired_difference_of_runs([a], b, key, resamples, seed)
 
 
-def paired_difference_of_runs(runs: Sequence[Iterable[EpisodeRecord]], b: Iterable[EpisodeRecord],
-                              key: str, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+def paired_difference_of_runs(
+    runs: Sequence[Iterable[EpisodeRecord]], b: Iterable[EpisodeRecord], key: str, resamples: int = 2000, seed: int = 0
+) -> dict[str, Any]:
     """`paired_difference` with the first policy's value per episode averaged over several runs
     of it (seeds of one recipe) on the same episodes: a recipe against a fixed policy. The
     interval is over episodes; it shrinks the runs' own noise by averaging, it does not model
@@ -175,13 +183,22 @@ def paired_difference_of_runs(runs: Sequence[Iterable[EpisodeRecord]], b: Iterab
         den = vb[idx].mean(1)
         r = va[idx].mean(1)[den > 0] / den[den > 0]
         ratio_ci = (float(np.percentile(r, 2.5)), float(np.percentile(r, 97.5)))
-    return {"metric": key, "n": len(va), "runs": len(runs), "a_mean": float(va.mean()),
-            "b_mean": float(vb.mean()), "diff_mean": float(diff.mean()),
-            "diff_ci95": t_interval(diff), "ratio": ratio, "ratio_ci95": ratio_ci}
+    return {
+        "metric": key,
+        "n": len(va),
+        "runs": len(runs),
+        "a_mean": float(va.mean()),
+        "b_mean": float(vb.mean()),
+        "diff_mean": float(diff.mean()),
+        "diff_ci95": t_interval(diff),
+        "ratio": ratio,
+        "ratio_ci95": ratio_ci,
+    }
 
 
-def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
-          key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _pair(
+    a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], key: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The metric of a and of b, and their success flags, in one episode order; checked: a known
     metric, the same episodes, each once, finite values."""
     if key not in PAIRABLE:
@@ -190,8 +207,10 @@ def _pair(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord],
     by_b = records_by_episode(b, "the second set of records")
     if by_a.keys() != by_b.keys():
         only_a, only_b = sorted(by_a.keys() - by_b.keys()), sorted(by_b.keys() - by_a.keys())
-        raise ValueError(f"the two sets of records cover different episodes: {len(only_a)} only in the "
-                         f"first (e.g. {only_a[:3]}), {len(only_b)} only in the second (e.g. {only_b[:3]})")
+        raise ValueError(
+            f"the two sets of records cover different episodes: {len(only_a)} only in the "
+            f"first (e.g. {only_a[:3]}), {len(only_b)} only in the second (e.g. {only_b[:3]})"
+        )
     if not by_a:
         raise ValueError("no episode records to compare")
     ids = sorted(by_a)
@@ -234,9 +253,16 @@ def paired_by_outcome(a: Iterable[EpisodeRecord], b: Iterable[EpisodeRecord], ke
     for name, mask in groups.items():
         n = int(mask.sum())
         diff = float((va[mask] - vb[mask]).sum())
-        rows.append({"group": name, "n": n, "a_mean": float(va[mask].mean()) if n else float("nan"),
-                     "b_mean": float(vb[mask].mean()) if n else float("nan"), "diff_sum": diff,
-                     "share": diff / total if total else float("nan")})
+        rows.append(
+            {
+                "group": name,
+                "n": n,
+                "a_mean": float(va[mask].mean()) if n else float("nan"),
+                "b_mean": float(vb[mask].mean()) if n else float("nan"),
+                "diff_sum": diff,
+                "share": diff / total if total else float("nan"),
+            }
+        )
     return rows
 
 
@@ -249,28 +275,36 @@ def _percent(share: float) -> str:
 
 def format_by_outcome(rows: list[dict[str, Any]], key: str, a_name: str, b_name: str) -> str:
     """Markdown table of `paired_by_outcome` rows."""
-    lines = [f"| {key}: episodes where | n | {a_name} | {b_name} | sum of differences | share |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"| {key}: episodes where | n | {a_name} | {b_name} | sum of differences | share |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in rows:
         if not row["n"]:
             lines.append(f"| {row['group']} | 0 | - | - | - | - |")
             continue
-        lines.append(f"| {row['group']} | {row['n']} | {row['a_mean']:.2f} | {row['b_mean']:.2f} | "
-                     f"{row['diff_sum']:+.1f} | {_percent(row['share'])} |")
+        lines.append(
+            f"| {row['group']} | {row['n']} | {row['a_mean']:.2f} | {row['b_mean']:.2f} | "
+            f"{row['diff_sum']:+.1f} | {_percent(row['share'])} |"
+        )
     return "\n".join(lines)
 
 
 def format_paired(rows: list[dict[str, Any]], a_name: str, b_name: str) -> str:
     """Markdown table of `paired_difference` rows (rates and ratios as %, counts as they are)."""
-    lines = [f"| metric | n | {a_name} | {b_name} | difference [95% CI] | ratio [95% CI] |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"| metric | n | {a_name} | {b_name} | difference [95% CI] | ratio [95% CI] |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in rows:
         scale = 100.0 if row["metric"] in ("success", "spl", "sct") else 1.0
         lo, hi = row["diff_ci95"]
         rlo, rhi = row["ratio_ci95"]
-        lines.append(f"| {row['metric']} | {row['n']} | {row['a_mean'] * scale:.2f} | {row['b_mean'] * scale:.2f} | "
-                     f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}] | "
-                     f"{row['ratio']:.3f} [{rlo:.3f}, {rhi:.3f}] |")
+        lines.append(
+            f"| {row['metric']} | {row['n']} | {row['a_mean'] * scale:.2f} | {row['b_mean'] * scale:.2f} | "
+            f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}] | "
+            f"{row['ratio']:.3f} [{rlo:.3f}, {rhi:.3f}] |"
+        )
     return "\n".join(lines)
 
 
@@ -278,25 +312,38 @@ def format_paired(rows: list[dict[str, Any]], a_name: str, b_name: str) -> str:
 # row per run (`scorecard sim baselines`), and `format_columns`, a row per metric and a column
 # per run (the paper's tables: `scorecard eval`, `table1`, `reproduce`, `fleet`).
 
+
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     """Markdown table: rows = runs, columns = SR/SPL/SCT (%), HC, EC (mean [CI])."""
-    cols = [("success", "SR %", 100), ("spl", "SPL %", 100), ("sct", "SCT %", 100),
-            ("human_collisions", "HC", 1), ("env_collisions", "EC", 1)]
+    cols = [
+        ("success", "SR %", 100),
+        ("spl", "SPL %", 100),
+        ("sct", "SCT %", 100),
+        ("human_collisions", "HC", 1),
+        ("env_collisions", "EC", 1),
+    ]
     lines = ["| run | n | " + " | ".join(c[1] for c in cols) + " |", "|---|---|" + "---|" * len(cols)]
     for name, agg in results.items():
         cells = []
         for key, _, scale in cols:
             m, (lo, hi) = agg[key]["mean"], agg[key]["ci95"]
-            cells.append(f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]" if scale == 100
-                         else f"{m:.2f} [{lo:.2f}, {hi:.2f}]")
+            cells.append(
+                f"{m * scale:.1f} [{lo * scale:.1f}, {hi * scale:.1f}]"
+                if scale == 100
+                else f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
+            )
         lines.append(f"| {name} | {agg['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 # Rows of the paper's tables: (record key, label, scale, "higher is better").
-COLUMN_METRICS = (("success", "SR (%)", 100.0, True), ("spl", "SPL (%)", 100.0, True),
-                  ("sct", "SCT (%)", 100.0, True), ("human_collisions", "#HC", 1.0, False),
-                  ("env_collisions", "#EC", 1.0, False))
+COLUMN_METRICS = (
+    ("success", "SR (%)", 100.0, True),
+    ("spl", "SPL (%)", 100.0, True),
+    ("sct", "SCT (%)", 100.0, True),
+    ("human_collisions", "#HC", 1.0, False),
+    ("env_collisions", "#EC", 1.0, False),
+)
 
 
 def format_columns(columns: dict[str, dict[str, Any]], blank: dict[str, set[str]] | None = None) -> str:
@@ -361,7 +408,8 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
         "failed_stop_median_steps": median([r.steps for r in failed_stop]),
         "timed_out": len(timed_out),
         "timed_out_median_progress_m": median(
-            [r.geodesic_start_distance - r.final_geodesic_distance for r in timed_out]),
+            [r.geodesic_start_distance - r.final_geodesic_distance for r in timed_out]
+        ),
         "timed_out_median_start_distance_m": median([r.geodesic_start_distance for r in timed_out]),
         "timed_out_median_path_m": median([r.path_length for r in timed_out]),
         "other_failures": len(recs) - successes - len(failed_stop) - len(timed_out),
@@ -369,8 +417,9 @@ def outcomes(records: Iterable[EpisodeRecord]) -> dict[str, Any]:
         # them; a lost episode runs the whole budget. These split the two.
         "human_contacts_per_100_decisions": contact_rate(recs),
         "human_contacts_per_100_decisions_success": contact_rate([r for r in recs if r.success]),
-        "human_contacts_share_timed_out": (sum(r.human_collisions for r in timed_out) / contacts
-                                           if contacts else float("nan")),
+        "human_contacts_share_timed_out": (
+            sum(r.human_collisions for r in timed_out) / contacts if contacts else float("nan")
+        ),
     }
 
 
@@ -379,18 +428,26 @@ def format_outcomes(o: dict[str, Any]) -> str:
     n = max(o["n"], 1)
     stops = f"{o['failed_stop']} STOP away from the goal"
     if o["failed_stop"]:
-        stops += (f" (median {o['failed_stop_median_distance_m']:.1f} m left, after "
-                  f"{o['failed_stop_median_steps']:.0f} decisions)")
+        stops += (
+            f" (median {o['failed_stop_median_distance_m']:.1f} m left, after "
+            f"{o['failed_stop_median_steps']:.0f} decisions)"
+        )
     timeouts = f"{o['timed_out']} out of decisions"
     if o["timed_out"]:
-        timeouts += (f" (median progress {o['timed_out_median_progress_m']:.1f} m of "
-                     f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
-                     "of path)")
-    text = (f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
-            f"{timeouts}; {o['other_failures']} ended otherwise (a collision, with `end_on_collision`).")
+        timeouts += (
+            f" (median progress {o['timed_out_median_progress_m']:.1f} m of "
+            f"{o['timed_out_median_start_distance_m']:.1f} m, along {o['timed_out_median_path_m']:.1f} m "
+            "of path)"
+        )
+    text = (
+        f"How the {o['n']} episodes ended: {o['success']} success ({o['success'] / n:.1%}); {stops}; "
+        f"{timeouts}; {o['other_failures']} ended otherwise (a collision, with `end_on_collision`)."
+    )
     share = o.get("human_contacts_share_timed_out", float("nan"))
     if not math.isnan(share):  # there were contacts with people
-        text += (f" Human contacts per 100 decisions: {o['human_contacts_per_100_decisions']:.1f} overall, "
-                 f"{o['human_contacts_per_100_decisions_success']:.1f} in successes; "
-                 f"{share:.0%} of them in time-outs.")
+        text += (
+            f" Human contacts per 100 decisions: {o['human_contacts_per_100_decisions']:.1f} overall, "
+            f"{o['human_contacts_per_100_decisions_success']:.1f} in successes; "
+            f"{share:.0%} of them in time-outs."
+        )
     return text

@@ -144,8 +144,9 @@ class PhysicsSpace:
         sb = self.space.static_body
         shapes: list[pymunk.Shape] = []
         for x0, y0, x1, y1 in boxes:
-            shapes.append(pymunk.Poly(sb, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1),
-                                           (ox + x0, oy + y1)]))
+            shapes.append(
+                pymunk.Poly(sb, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1), (ox + x0, oy + y1)])
+            )
         for cx, cy, r in circles:
             shapes.append(pymunk.Circle(sb, float(r), (ox + cx, oy + cy)))
         for s in shapes:

@@ -76,8 +76,8 @@ class EpisodePrefetcher:
         child_reads, parent_writes = os.pipe()
         parent_reads, child_writes = os.pipe()
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", _HELPER, str(child_reads), str(child_writes)],
-            pass_fds=(child_reads, child_writes))
+            [sys.executable, "-c", _HELPER, str(child_reads), str(child_writes)], pass_fds=(child_reads, child_writes)
+        )
         os.close(child_reads)
         os.close(child_writes)
         _widen(parent_reads)
@@ -91,15 +91,14 @@ class EpisodePrefetcher:
         self._warm_token: int | None = None  # the map-pool request, kept across forget()
         self._warm_done = False
         self._working_on: int | None = None  # the token the helper said it has started
-        self.hits = 0    # takes the helper had answered
-        self.waits = 0   # of those, takes that waited for the helper to finish it
+        self.hits = 0  # takes the helper had answered
+        self.waits = 0  # of those, takes that waited for the helper to finish it
         self.misses = 0  # takes it had not (computed by the env)
 
     def __contains__(self, key: Hashable) -> bool:
         return key in self._tokens
 
-    def submit_draw(self, key: Hashable, seed: int | None, world: int, count: int,
-                    rank: int = 0) -> None:
+    def submit_draw(self, key: Hashable, seed: int | None, world: int, count: int, rank: int = 0) -> None:
         self._submit(key, rank, ("draw", seed, world, count))
 
     def submit_field(self, key: Hashable, episode: Episode, rank: int = 0) -> None:
@@ -181,8 +180,9 @@ class EpisodePrefetcher:
     def settle(self, timeout: float = 300.0) -> None:
         """Wait until every request in flight is answered (tests; warm-ups before timing)."""
         deadline = time.monotonic() + timeout
-        while (any(t not in self._answers for t in self._tokens.values())
-               or (self._warm_token is not None and not self._warm_done)):
+        while any(t not in self._answers for t in self._tokens.values()) or (
+            self._warm_token is not None and not self._warm_done
+        ):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"prefetch helper did not answer in {timeout:.0f} s")
@@ -220,8 +220,9 @@ def _answer(cfg: SimConfig, request: tuple) -> tuple[Episode | None, np.ndarray 
 
 
 # The helper's entry: the package's copy of this module, so that Episode pickles by one name.
-_HELPER = ("import sys; from scorecard.simulator.prefetch import helper_main; "
-           "helper_main(int(sys.argv[1]), int(sys.argv[2]))")
+_HELPER = (
+    "import sys; from scorecard.simulator.prefetch import helper_main; helper_main(int(sys.argv[1]), int(sys.argv[2]))"
+)
 
 
 def helper_main(read_fd: int, write_fd: int) -> None:

@@ -59,8 +59,12 @@ def render_world(world: BatchedWorld, i: int = 0, trail: np.ndarray | None = Non
     p, th = world.pos[i], world.theta[i]
     ang = th + np.arange(world.cfg.lidar_beams) * 2 * np.pi / world.cfg.lidar_beams
     hits = world.last_scan[i] < world.cfg.lidar_max_range
-    ax.scatter(p[0] + world.last_scan[i] * np.cos(ang), p[1] + world.last_scan[i] * np.sin(ang), s=3,
-               c=np.where(hits, "red", "none"))
+    ax.scatter(
+        p[0] + world.last_scan[i] * np.cos(ang),
+        p[1] + world.last_scan[i] * np.sin(ang),
+        s=3,
+        c=np.where(hits, "red", "none"),
+    )
     ax.add_patch(Circle(tuple(p), world.cfg.robot_radius, color="tab:blue"))
     ax.plot([p[0], p[0] + 0.5 * np.cos(th)], [p[1], p[1] + 0.5 * np.sin(th)], color="white", lw=2)
     canvas.draw()

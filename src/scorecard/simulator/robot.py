@@ -13,9 +13,7 @@ STOP = 0  # (0, 0): "I am at the goal", ends the episode
 WAIT = 28  # duplicate (0, 0): "let people pass"
 
 # (29, 2) table of (v, w) commands; index = 7 * i_v + i_w, plus the WAIT duplicate at 28.
-ACTIONS = np.concatenate(
-    [np.stack(np.meshgrid(LINEAR, ANGULAR, indexing="ij"), -1).reshape(-1, 2), [[0.0, 0.0]]]
-)
+ACTIONS = np.concatenate([np.stack(np.meshgrid(LINEAR, ANGULAR, indexing="ij"), -1).reshape(-1, 2), [[0.0, 0.0]]])
 
 # Janny et al. (2025) identified model, per channel [v, w]: accelerating / braking constants.
 ZETA = 0.7
@@ -51,7 +49,13 @@ def second_order_step(
 
 
 def velocity_profile(
-    cmd: np.ndarray, vel: np.ndarray, acc: np.ndarray, substeps: int, dt: float, v_max: float, w_max: float,
+    cmd: np.ndarray,
+    vel: np.ndarray,
+    acc: np.ndarray,
+    substeps: int,
+    dt: float,
+    v_max: float,
+    w_max: float,
     instant: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Velocities for every model step of one decision: (substeps, N, 2), plus final (vel, acc).
@@ -65,8 +69,9 @@ def velocity_profile(
         return out, cmd.copy(), np.zeros_like(acc)
     if kernels.HAVE_NUMBA:
         vel, acc = np.array(vel, np.float64), np.array(acc, np.float64)
-        kernels.drive_profile_kernel(np.asarray(cmd, np.float64), vel, acc, substeps, dt, v_max, w_max, ZETA,
-                                     T_ACC, T_BRK, SAT_ACC, SAT_BRK, out)
+        kernels.drive_profile_kernel(
+            np.asarray(cmd, np.float64), vel, acc, substeps, dt, v_max, w_max, ZETA, T_ACC, T_BRK, SAT_ACC, SAT_BRK, out
+        )
         return out, vel, acc
     for k in range(substeps):
         vel, acc = second_order_step(cmd, vel, acc, dt, v_max, w_max)

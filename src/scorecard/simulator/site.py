@@ -58,8 +58,9 @@ class SiteFacts:
 
 
 @lru_cache(maxsize=512)
-def cached_site_map(family: str, seed: int, size: tuple[float, float], resolution: float, robot_radius: float,
-                    facts_key: tuple) -> Map:
+def cached_site_map(
+    family: str, seed: int, size: tuple[float, float], resolution: float, robot_radius: float, facts_key: tuple
+) -> Map:
     """The map with its site facts: the plain map's walls plus door jambs (`boxes`), glass
     (`glass`), and `site` (SiteFacts). A pure function of its key, cached like `cached_map`."""
     base = cached_map(family, seed, size, resolution, robot_radius)
@@ -73,8 +74,17 @@ def cached_site_map(family: str, seed: int, size: tuple[float, float], resolutio
     active = np.zeros(len(doors), bool)
     active[pick] = True
     facts = SiteFacts(("site",) + tuple(facts_key), doors, normals, active, frames.reshape(-1, 4), glass)
-    return Map(base.width, base.height, plan.boxes, base.circles, base.family, base.seed, base.resolution,
-               glass=glass, site=facts)
+    return Map(
+        base.width,
+        base.height,
+        plan.boxes,
+        base.circles,
+        base.family,
+        base.seed,
+        base.resolution,
+        glass=glass,
+        site=facts,
+    )
 
 
 def site_map(base: Map, site: SiteConfig, robot_radius: float, size: tuple[float, float]) -> Map:
@@ -292,8 +302,17 @@ class SiteState:
         self.doors: list[_WorldDoors | None] = [None] * num_worlds
         self.facts: list[SiteFacts | None] = [None] * num_worlds
 
-    def reset_world(self, i: int, m: Map, site: SiteConfig | None, crowd: CrowdBatch, n_people: int,
-                    rng: np.random.Generator, speed: tuple[float, float], radius: tuple[float, float]) -> None:
+    def reset_world(
+        self,
+        i: int,
+        m: Map,
+        site: SiteConfig | None,
+        crowd: CrowdBatch,
+        n_people: int,
+        rng: np.random.Generator,
+        speed: tuple[float, float],
+        radius: tuple[float, float],
+    ) -> None:
         """World i starts an episode on map `m`; `n_people` crowd slots are taken already."""
         self.contact[i] = False
         self.collisions[i] = 0
@@ -311,8 +330,17 @@ class SiteState:
         slots = np.arange(n_people, n_people + site.max_emerged)
         k = site.max_emerged
         self.doors[i] = _WorldDoors(
-            facts, site, rng, slots, int(crowd.n_waypoints_i[i]), speed, radius,
-            np.zeros(len(facts.doors), np.int64), np.full(k, np.inf), np.zeros(k), np.zeros(k, np.int64),
+            facts,
+            site,
+            rng,
+            slots,
+            int(crowd.n_waypoints_i[i]),
+            speed,
+            radius,
+            np.zeros(len(facts.doors), np.int64),
+            np.full(k, np.inf),
+            np.zeros(k),
+            np.zeros(k, np.int64),
             np.zeros(len(facts.doors), np.int64),
         )
 
@@ -343,8 +371,9 @@ class SiteState:
             crowd.waypoint[i, s[k]] = wd.first_exit + wd.exit_door[k]
             wd.since[k] = now
 
-    def _arrive(self, i: int, wd: _WorldDoors, crowd: CrowdBatch, dt: float,
-                on_spawn: Callable[[int, int], None]) -> None:
+    def _arrive(
+        self, i: int, wd: _WorldDoors, crowd: CrowdBatch, dt: float, on_spawn: Callable[[int, int], None]
+    ) -> None:
         f, cfg, rng = wd.facts, wd.config, wd.rng
         lam = cfg.door_rate / 60.0 * dt
         wd.pending[f.active] += rng.poisson(lam, int(f.active.sum()))
@@ -362,8 +391,16 @@ class SiteState:
             wd.exit_door[k] = int(rng.choice(others)) if len(others) else d
             wd.leave_at[k] = crowd.time[i] + rng.exponential(cfg.door_stay)
             waypoint = int(rng.integers(crowd.n_waypoints_i[i]))
-            crowd.spawn(i, int(wd.slots[k]), f.doors[d], f.normals[d] * v, r, v,
-                        float(np.clip(rng.normal(1.0, 0.3), 0.3, 3.0)), waypoint)
+            crowd.spawn(
+                i,
+                int(wd.slots[k]),
+                f.doors[d],
+                f.normals[d] * v,
+                r,
+                v,
+                float(np.clip(rng.normal(1.0, 0.3), 0.3, 3.0)),
+                waypoint,
+            )
             wd.pending[d] -= 1
             wd.emerged[d] += 1
             on_spawn(i, int(wd.slots[k]))

@@ -76,8 +76,10 @@ def write_synthetic_example(path: str | Path = EXAMPLE_FILE, seed: int = 0, n_pe
     not real human motion.
     """
     rng = np.random.default_rng(seed)
-    lines = ["# frame person_id x y  (synthetic example; frame numbers at 25 fps, one row every 10 frames; "
-             "not recorded data)"]
+    lines = [
+        "# frame person_id x y  (synthetic example; frame numbers at 25 fps, one row every 10 frames; "
+        "not recorded data)"
+    ]
     for pid in range(n_people):
         t0 = int(rng.integers(0, 150))
         if rng.random() < 0.5:

@@ -38,8 +38,15 @@ from .world import BatchedWorld
 PREFETCH_AHEAD = 2
 # training_shaping: the part of each reward that shapes training only (SimConfig's failed-STOP
 # terms; 0 in the paper's reward), so that a trainer can log the task's return beside it.
-_INFO_KEYS = ("success", "collision_env", "collision_human", "geodesic_distance", "env_collisions", "human_collisions",
-              "training_shaping")
+_INFO_KEYS = (
+    "success",
+    "collision_env",
+    "collision_human",
+    "geodesic_distance",
+    "env_collisions",
+    "human_collisions",
+    "training_shaping",
+)
 # Only once some world has played a map with site facts (glass contacts, among env_collisions).
 _SITE_INFO_KEYS = ("glass_collisions",)
 
@@ -239,8 +246,12 @@ class CrowdNavVectorEnv(VectorEnv):
 
 
 def make_vector_env(
-    num_envs: int, config: SimConfig | None = None, seed: int | None = None, episodes: list[Episode] | None = None,
-    prefetch: bool = False, step_period: float = 0.0,
+    num_envs: int,
+    config: SimConfig | None = None,
+    seed: int | None = None,
+    episodes: list[Episode] | None = None,
+    prefetch: bool = False,
+    step_period: float = 0.0,
 ) -> CrowdNavVectorEnv:
     """`prefetch`: prepare each world's next episode (its draw and goal field) in a helper
     process, on another core; the same episodes and numbers (src/scorecard/simulator/prefetch.py).
@@ -257,10 +268,14 @@ Policy = Callable[[dict[str, np.ndarray], CrowdNavVectorEnv], np.ndarray]
 
 
 def run_episodes(
-    policy: Policy, episodes: list[Episode], num_envs: int = 16, config: SimConfig | None = None,
+    policy: Policy,
+    episodes: list[Episode],
+    num_envs: int = 16,
+    config: SimConfig | None = None,
     reset_fn: Callable[[np.ndarray], None] | None = None,
     on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict, np.ndarray], None] | None = None,
-    on_episode: Callable[[EpisodeRecord], None] | None = None, step_period: float = 0.0,
+    on_episode: Callable[[EpisodeRecord], None] | None = None,
+    step_period: float = 0.0,
 ) -> list[EpisodeRecord]:
     """Play a fixed set over `num_envs` worlds; returns exactly len(episodes) records (set order).
 

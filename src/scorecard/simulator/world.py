@@ -184,8 +184,9 @@ class BatchedWorld:
         if m.site is not None and ep.site is not None:
             cr.ensure(n_people + ep.site.max_emerged, cr.K, cr.H, cr.Wd)
         speed = (ep.crowd_params.get("speed_mean", 1.2), ep.crowd_params.get("speed_std", 0.2))
-        self.site.reset_world(i, m, ep.site, cr, n_people, np.random.default_rng([ep.crowd_seed, 3]), speed,
-                              self.cfg.person_radius)
+        self.site.reset_world(
+            i, m, ep.site, cr, n_people, np.random.default_rng([ep.crowd_seed, 3]), speed, self.cfg.person_radius
+        )
 
     def _emerged(self, i: int, j: int) -> None:
         """Person j of world i has just stepped out of a door: no history before it, no contact."""
@@ -217,8 +218,10 @@ class BatchedWorld:
         g = self.geo if grid is None else grid
         ix1, iy1 = np.minimum(ix + 1, Wd - 1), np.minimum(iy + 1, H - 1)
         return (
-            g[idx, iy, ix] * (1 - tx) * (1 - ty) + g[idx, iy, ix1] * tx * (1 - ty)
-            + g[idx, iy1, ix] * (1 - tx) * ty + g[idx, iy1, ix1] * tx * ty
+            g[idx, iy, ix] * (1 - tx) * (1 - ty)
+            + g[idx, iy, ix1] * tx * (1 - ty)
+            + g[idx, iy1, ix] * (1 - tx) * ty
+            + g[idx, iy1, ix1] * tx * ty
         ).astype(np.float64)
 
     @staticmethod
@@ -276,7 +279,13 @@ class BatchedWorld:
         cfg = self.cfg
         cmd = ACTIONS[actions].copy()
         prof, self.vel, self.acc = velocity_profile(
-            cmd, self.vel, self.acc, cfg.decision_substeps, cfg.physics_dt, cfg.v_max, cfg.w_max,
+            cmd,
+            self.vel,
+            self.acc,
+            cfg.decision_substeps,
+            cfg.physics_dt,
+            cfg.v_max,
+            cfg.w_max,
             instant=cfg.dynamics == "instant",
         )
         prof[:, stop] = 0.0
@@ -346,8 +355,9 @@ class BatchedWorld:
             bidx = np.broadcast_to(np.arange(nb), (self.W, nb))
         return np.take_along_axis(self.boxes, bidx[..., None], 1)
 
-    def _contacts(self, traj: np.ndarray, ppos: np.ndarray, pact: np.ndarray, prad: np.ndarray,
-                  pidx: np.ndarray) -> dict[str, np.ndarray]:
+    def _contacts(
+        self, traj: np.ndarray, ppos: np.ndarray, pact: np.ndarray, prad: np.ndarray, pidx: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """Contacts with walls and people at every model step (hysteresis), and the squeeze
         guard; updates the contact state and counters. Per-world flags of the decision."""
         cfg, W = self.cfg, self.W
@@ -356,13 +366,17 @@ class BatchedWorld:
         r_robot = cfg.robot_radius
         nb = min(8, self.boxes.shape[1])
         nboxes = self._near_boxes(nb)
-        sd = self._static_distance(traj[1:].reshape(-1, 2), np.repeat(nboxes[None], S, 0).reshape(S * W, nb, 4),
-                                   np.repeat(self.circles[None], S, 0).reshape(S * W, -1, 3)).reshape(S, W)
+        sd = self._static_distance(
+            traj[1:].reshape(-1, 2),
+            np.repeat(nboxes[None], S, 0).reshape(S * W, nb, 4),
+            np.repeat(self.circles[None], S, 0).reshape(S * W, -1, 3),
+        ).reshape(S, W)
         site = self.site
         if site is not None:  # glass is a wall for the body: an environment contact of its own kind
             G = site.glass.shape[1]
-            sg = box_distance(traj[1:].reshape(-1, 2),
-                              np.repeat(site.glass[None], S, 0).reshape(S * W, G, 4)).reshape(S, W)
+            sg = box_distance(traj[1:].reshape(-1, 2), np.repeat(site.glass[None], S, 0).reshape(S * W, G, 4)).reshape(
+                S, W
+            )
             sd = np.minimum(sd, sg)
         squeezed = sd[-1] < r_robot - SQUEEZE
         if squeezed.any():  # pushed into a wall by a person: put the robot back where it started
@@ -377,8 +391,13 @@ class BatchedWorld:
             cg = self._hysteresis(sg - r_robot, site.contact)
             site.collisions += (cg & ~np.concatenate([site.contact[None], cg[:-1]], 0)).sum(0)
             site.contact = cg[-1]
-        hits = {"env_started": env_start_k.any(0), "env_any": ce.any(0), "hum_started": np.zeros(W, bool),
-                "hum_any": np.zeros(W, bool), "nearest": np.full(W, np.inf)}  # nearest: smallest gap to a person
+        hits = {
+            "env_started": env_start_k.any(0),
+            "env_any": ce.any(0),
+            "hum_started": np.zeros(W, bool),
+            "hum_any": np.zeros(W, bool),
+            "nearest": np.full(W, np.inf),
+        }  # nearest: smallest gap to a person
         if K:
             rows = np.arange(W)[:, None]
             gap = np.hypot(*(ppos[1:] - traj[1:, :, None]).transpose(3, 0, 1, 2)) - prad - r_robot  # (S, W, K)
@@ -395,8 +414,9 @@ class BatchedWorld:
             self.contact_people[rows, pidx] = now[-1]
         return hits
 
-    def _reward(self, stop: np.ndarray, d_now: np.ndarray, hits: dict[str, np.ndarray],
-                terminated: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _reward(
+        self, stop: np.ndarray, d_now: np.ndarray, hits: dict[str, np.ndarray], terminated: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The paper's dense reward (plus the optional separate human-contact and proximity
         costs, and the training-only failed-STOP cost), success (STOP within the success radius
         of the goal), and the training-only part of the reward (0 in the paper's reward)."""
@@ -425,8 +445,9 @@ class BatchedWorld:
             reward = reward + shaping
         return reward, success, shaping
 
-    def _advance(self, actions: np.ndarray, stop: np.ndarray, traj: np.ndarray, th: np.ndarray,
-                 hits: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def _advance(
+        self, actions: np.ndarray, stop: np.ndarray, traj: np.ndarray, th: np.ndarray, hits: dict[str, np.ndarray]
+    ) -> dict[str, np.ndarray]:
         """Progress, reward and termination; then the robot's state, odometry and the people's
         history move on to the end of the decision."""
         cfg = self.cfg
@@ -513,8 +534,14 @@ class BatchedWorld:
         rel = self.goal[w] - pos
         gx, gy = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
         gd = np.hypot(gx, gy)
-        goal = np.stack([gd, np.where(gd > 1e-9, gx / np.maximum(gd, 1e-9), 1.0),
-                         np.where(gd > 1e-9, gy / np.maximum(gd, 1e-9), 0.0)], 1)
+        goal = np.stack(
+            [
+                gd,
+                np.where(gd > 1e-9, gx / np.maximum(gd, 1e-9), 1.0),
+                np.where(gd > 1e-9, gy / np.maximum(gd, 1e-9), 0.0),
+            ],
+            1,
+        )
         if cfg.odom_noise_std == (0.0, 0.0):
             start = self.start[w]
             c0, s0 = np.cos(start[:, 2]), np.sin(start[:, 2])
@@ -560,8 +587,9 @@ class BatchedWorld:
         active = np.array([self.episodes[i] is not None for i in idx])
         return np.where(active[:, None], out, 0.0).astype(np.float32)
 
-    def _humans(self, w: slice | np.ndarray, pos: np.ndarray, walls: np.ndarray, c: np.ndarray,
-                s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _humans(
+        self, w: slice | np.ndarray, pos: np.ndarray, walls: np.ndarray, c: np.ndarray, s: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Trace of the visible people nearest to each robot of the worlds `w`, robot frame."""
         cfg = self.cfg
         n = len(pos)

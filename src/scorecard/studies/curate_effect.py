@@ -48,9 +48,9 @@ class RelabelEffect:
     before: np.ndarray
     after: np.ndarray
     restored: np.ndarray
-    logits_restored: bool   # bit for bit
-    labels_restored: bool   # every relabelled entry's q back to its old value
-    during: Any = None      # what `while_relabelled` returned
+    logits_restored: bool  # bit for bit
+    labels_restored: bool  # every relabelled entry's q back to its old value
+    during: Any = None  # what `while_relabelled` returned
 
 
 def retrieved_ids(states: DecisionStates, mask: np.ndarray) -> list[int]:
@@ -59,9 +59,16 @@ def retrieved_ids(states: DecisionStates, mask: np.ndarray) -> list[int]:
     return sorted(set(ids[ids >= 0].tolist()))
 
 
-def relabel_effect(agent: Agent, client: MemoryClient, buffer: str, states: DecisionStates,
-                   ids: list[int], q: float, reason: str,
-                   while_relabelled: Callable[[], Any] | None = None) -> RelabelEffect:
+def relabel_effect(
+    agent: Agent,
+    client: MemoryClient,
+    buffer: str,
+    states: DecisionStates,
+    ids: list[int],
+    q: float,
+    reason: str,
+    while_relabelled: Callable[[], Any] | None = None,
+) -> RelabelEffect:
     """Greedy actions at `states` before, after relabelling `ids` to `q`, and after restoring."""
     before, logits_before = greedy_decisions(agent, client, buffer, states)
     before_q = relabel_entries(client, buffer, ids, q, reason)
@@ -71,17 +78,24 @@ def relabel_effect(agent: Agent, client: MemoryClient, buffer: str, states: Deci
     finally:
         restore_labels(client, buffer, before_q, reason=f"restore after: {reason}")
     restored, logits_restored = greedy_decisions(agent, client, buffer, states)
-    return RelabelEffect(before_q, before, after, restored,
-                         bool(torch.equal(logits_before, logits_restored)),
-                         current_labels(client, buffer, before_q) == before_q, during)
+    return RelabelEffect(
+        before_q,
+        before,
+        after,
+        restored,
+        bool(torch.equal(logits_before, logits_restored)),
+        current_labels(client, buffer, before_q) == before_q,
+        during,
+    )
 
 
 # --- the navigation situation: passing close to people ---------------------------------------------
 
+
 def nearest_person(obs: dict[str, torch.Tensor]) -> tuple[np.ndarray, np.ndarray]:
     """(distance (N,), bearing (N,)) of the nearest observed person at each decision, robot
     frame, from the last position of the tracks; inf and 0 where nobody is observed."""
-    last = obs["humans"][:, :, -1].numpy().astype(np.float64)     # (N, M, 2)
+    last = obs["humans"][:, :, -1].numpy().astype(np.float64)  # (N, M, 2)
     seen = obs["humans_mask"].numpy() > 0.5
     dist = np.where(seen, np.hypot(last[..., 0], last[..., 1]), np.inf)
     nearest = dist.argmin(-1)
@@ -94,12 +108,17 @@ def nearest_person(obs: dict[str, torch.Tensor]) -> tuple[np.ndarray, np.ndarray
 def rate(count: int, n: int) -> dict[str, Any]:
     from scorecard.trainer.envs import wilson
 
-    return {"count": int(count), "n": int(n), "rate": count / n if n else float("nan"),
-            "ci95": wilson(int(count), int(n))}
+    return {
+        "count": int(count),
+        "n": int(n),
+        "rate": count / n if n else float("nan"),
+        "ci95": wilson(int(count), int(n)),
+    }
 
 
-def directions(before: np.ndarray, after: np.ndarray, bearing: np.ndarray,
-               commands: np.ndarray, stop: int) -> dict[str, Any]:
+def directions(
+    before: np.ndarray, after: np.ndarray, bearing: np.ndarray, commands: np.ndarray, stop: int
+) -> dict[str, Any]:
     """How the choices at the same states moved: counts among the changed ones (Wilson 95%
     intervals) and the mean change of speed and of the turn towards the nearest person over all
     of them (Student-t 95%). Turning towards: omega with the sign of the person's bearing."""
@@ -112,21 +131,29 @@ def directions(before: np.ndarray, after: np.ndarray, bearing: np.ndarray,
     c = changed
     out: dict[str, Any] = {
         "changed": n,
-        "slower": rate(int((dv[c] < 0).sum()), n), "faster": rate(int((dv[c] > 0).sum()), n),
+        "slower": rate(int((dv[c] < 0).sum()), n),
+        "faster": rate(int((dv[c] > 0).sum()), n),
         "turn_towards_person": rate(int((toward[c] > 0).sum()), n),
         "turn_away_from_person": rate(int((toward[c] < 0).sum()), n),
         "to_stop": rate(int((after[c] == stop).sum()), n),
         "from_stop": rate(int((before[c] == stop).sum()), n),
     }
     for key, values in (("speed_change_mps", dv), ("turn_towards_change_radps", toward)):
-        out[key] = {"mean": float(values.mean()) if len(values) else float("nan"),
-                    "ci95": t_interval(values)}
+        out[key] = {"mean": float(values.mean()) if len(values) else float("nan"), "ci95": t_interval(values)}
     return out
 
 
-def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, envs: int = 8,
-                  memory: str = "serve", near: float = 1.0, select: Select = "retrieved",
-                  q: float = -1.0, replay_restored: bool = True) -> dict[str, Any]:
+def curate_effect(
+    checkpoint: str,
+    episode_set: str = "id",
+    episodes: int = 16,
+    envs: int = 8,
+    memory: str = "serve",
+    near: float = 1.0,
+    select: Select = "retrieved",
+    q: float = -1.0,
+    replay_restored: bool = True,
+) -> dict[str, Any]:
     """The whole study on a navigation memory agent (see the module); a JSON-ready payload."""
     from contextlib import nullcontext
 
@@ -159,6 +186,7 @@ def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, 
     with server as address, MemoryClient(address, actor="curator") as client:
         buffer = open_eval_buffer(client, agent, "trained", trained_buffer_of(checkpoint))
         try:
+
             def play() -> list[dict[str, Any]]:
                 policy = MemoryPolicy(agent, client, buffer)
                 return [r.to_dict() for r in play_episodes(policy, episode_list, envs, sim_cfg)]
@@ -168,11 +196,17 @@ def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, 
             states = recorder.states()
             dist, bearing = nearest_person(states.obs)
             close = dist <= near
-            ids = (retrieved_ids(states, close) if select == "retrieved"
-                   else entries_near_people(client, buffer, near))
-            effect = relabel_effect(agent, client, buffer, states, ids, q,
-                                    reason=f"curator: q={q:g} for entries {select} near people "
-                                    f"(<= {near:g} m)", while_relabelled=play)
+            ids = retrieved_ids(states, close) if select == "retrieved" else entries_near_people(client, buffer, near)
+            effect = relabel_effect(
+                agent,
+                client,
+                buffer,
+                states,
+                ids,
+                q,
+                reason=f"curator: q={q:g} for entries {select} near people (<= {near:g} m)",
+                while_relabelled=play,
+            )
             records_restored = play() if replay_restored else None
             buffer_size = client.get_buffer(buffer).size
         finally:
@@ -182,27 +216,50 @@ def curate_effect(checkpoint: str, episode_set: str = "id", episodes: int = 16, 
     old_q = np.array(list(effect.before_q.values()), np.float64)
     ra, rb = episode_records(records_after), episode_records(records_before)
     return {
-        "setup": {"checkpoint": checkpoint, "episode_set": episode_set, "episodes": episodes,
-                  "envs": envs, "near_m": near, "select": select, "q": q,
-                  "memory_kind": address.split(":", 1)[0], "buffer_size": buffer_size,
-                  "revision": git_revision()},
-        "decisions": {"recorded": len(states), "close_to_people": int(close.sum()),
-                      "recorded_actions_replayed": float((effect.before == states.actions).mean())},
-        "entries": {"relabelled": len(effect.before_q),
-                    "label_changed": int((old_q != q).sum()),
-                    "old_q_mean": float(old_q.mean()) if len(old_q) else float("nan"),
-                    "old_q_negative": int((old_q < 0).sum())},
-        "action_changed": {"close_to_people": rate(int(changed[close].sum()), int(close.sum())),
-                           "elsewhere": rate(int(changed[~close].sum()), int((~close).sum()))},
-        "direction_close_to_people": directions(effect.before[close], effect.after[close],
-                                                bearing[close], commands, STOP),
-        "restore": {"actions_equal": bool(np.array_equal(effect.before, effect.restored)),
-                    "differing": int((effect.before != effect.restored).sum()),
-                    "logits_equal": effect.logits_restored, "labels_equal": effect.labels_restored,
-                    "episodes_equal": None if records_restored is None
-                    else json.dumps(records_restored) == json.dumps(records_before)},
-        "downstream": {"before": summarize(records_before), "relabelled": summarize(records_after),
-                       "paired_relabelled_minus_before": [paired_difference(ra, rb, key) for key in DOWNSTREAM]},
+        "setup": {
+            "checkpoint": checkpoint,
+            "episode_set": episode_set,
+            "episodes": episodes,
+            "envs": envs,
+            "near_m": near,
+            "select": select,
+            "q": q,
+            "memory_kind": address.split(":", 1)[0],
+            "buffer_size": buffer_size,
+            "revision": git_revision(),
+        },
+        "decisions": {
+            "recorded": len(states),
+            "close_to_people": int(close.sum()),
+            "recorded_actions_replayed": float((effect.before == states.actions).mean()),
+        },
+        "entries": {
+            "relabelled": len(effect.before_q),
+            "label_changed": int((old_q != q).sum()),
+            "old_q_mean": float(old_q.mean()) if len(old_q) else float("nan"),
+            "old_q_negative": int((old_q < 0).sum()),
+        },
+        "action_changed": {
+            "close_to_people": rate(int(changed[close].sum()), int(close.sum())),
+            "elsewhere": rate(int(changed[~close].sum()), int((~close).sum())),
+        },
+        "direction_close_to_people": directions(
+            effect.before[close], effect.after[close], bearing[close], commands, STOP
+        ),
+        "restore": {
+            "actions_equal": bool(np.array_equal(effect.before, effect.restored)),
+            "differing": int((effect.before != effect.restored).sum()),
+            "logits_equal": effect.logits_restored,
+            "labels_equal": effect.labels_restored,
+            "episodes_equal": None
+            if records_restored is None
+            else json.dumps(records_restored) == json.dumps(records_before),
+        },
+        "downstream": {
+            "before": summarize(records_before),
+            "relabelled": summarize(records_after),
+            "paired_relabelled_minus_before": [paired_difference(ra, rb, key) for key in DOWNSTREAM],
+        },
         "records": {"before": records_before, "relabelled": records_after},
         "wall_s": time.time() - start,
     }
@@ -218,27 +275,45 @@ def curate_markdown(p: dict[str, Any]) -> str:
     from scorecard.trainer.envs import format_paired
 
     s, d, e, r = p["setup"], p["decisions"], p["entries"], p["restore"]
-    lines = [f"Curator relabelling, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` episodes, "
-             f"trained buffer ({s['buffer_size']} entries) on the memory service ({s['memory_kind']}).", "",
-             f"Situation: nearest observed person within {s['near_m']:g} m: {d['close_to_people']} of "
-             f"{d['recorded']} recorded decisions. Curator: q = {s['q']:g} for the {e['relabelled']} entries "
-             f"{s['select']} there (their old labels: mean {e['old_q_mean']:.3f}, {e['old_q_negative']} negative, "
-             f"{e['label_changed']} other than {s['q']:g}).", "",
-             "| greedy action changed, same states | count / n [95% CI] |", "|---|---|",
-             f"| close to people | {_pct(p['action_changed']['close_to_people'])} |",
-             f"| elsewhere | {_pct(p['action_changed']['elsewhere'])} |", ""]
+    lines = [
+        f"Curator relabelling, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` episodes, "
+        f"trained buffer ({s['buffer_size']} entries) on the memory service ({s['memory_kind']}).",
+        "",
+        f"Situation: nearest observed person within {s['near_m']:g} m: {d['close_to_people']} of "
+        f"{d['recorded']} recorded decisions. Curator: q = {s['q']:g} for the {e['relabelled']} entries "
+        f"{s['select']} there (their old labels: mean {e['old_q_mean']:.3f}, {e['old_q_negative']} negative, "
+        f"{e['label_changed']} other than {s['q']:g}).",
+        "",
+        "| greedy action changed, same states | count / n [95% CI] |",
+        "|---|---|",
+        f"| close to people | {_pct(p['action_changed']['close_to_people'])} |",
+        f"| elsewhere | {_pct(p['action_changed']['elsewhere'])} |",
+        "",
+    ]
     dr = p["direction_close_to_people"]
-    lines += [f"Direction of the {dr['changed']} changed choices close to people (share of them, 95% CI):", "",
-              "| direction | count / n [95% CI] |", "|---|---|"]
+    lines += [
+        f"Direction of the {dr['changed']} changed choices close to people (share of them, 95% CI):",
+        "",
+        "| direction | count / n [95% CI] |",
+        "|---|---|",
+    ]
     for key in ("slower", "faster", "turn_towards_person", "turn_away_from_person", "to_stop", "from_stop"):
         lines.append(f"| {key.replace('_', ' ')} | {_pct(dr[key])} |")
     for key, unit in (("speed_change_mps", "m/s"), ("turn_towards_change_radps", "rad/s")):
         lo, hi = dr[key]["ci95"]
-        lines.append(f"| mean {key.rsplit('_', 1)[0].replace('_', ' ')} over all close decisions | "
-                     f"{dr[key]['mean']:+.4f} {unit} [{lo:+.4f}, {hi:+.4f}] |")
-    lines += ["", "Same episodes with the relabelled buffer, paired (relabelled - before):", "",
-              format_paired(p["downstream"]["paired_relabelled_minus_before"], "relabelled", "before"), "",
-              f"Restored labels: greedy actions equal at every state: {r['actions_equal']} ({r['differing']} "
-              f"differ); logits bit-equal: {r['logits_equal']}; labels back: {r['labels_equal']}; episodes "
-              f"played again equal: {r['episodes_equal']}.", ""]
+        lines.append(
+            f"| mean {key.rsplit('_', 1)[0].replace('_', ' ')} over all close decisions | "
+            f"{dr[key]['mean']:+.4f} {unit} [{lo:+.4f}, {hi:+.4f}] |"
+        )
+    lines += [
+        "",
+        "Same episodes with the relabelled buffer, paired (relabelled - before):",
+        "",
+        format_paired(p["downstream"]["paired_relabelled_minus_before"], "relabelled", "before"),
+        "",
+        f"Restored labels: greedy actions equal at every state: {r['actions_equal']} ({r['differing']} "
+        f"differ); logits bit-equal: {r['logits_equal']}; labels back: {r['labels_equal']}; episodes "
+        f"played again equal: {r['episodes_equal']}.",
+        "",
+    ]
     return "\n".join(lines)

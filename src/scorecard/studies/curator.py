@@ -12,8 +12,7 @@ from typing import Any
 from scorecard.client import MemoryClient
 
 
-def relabel_entries(client: MemoryClient, buffer: str, ids: Iterable[int], q: float,
-                    reason: str) -> dict[int, float]:
+def relabel_entries(client: MemoryClient, buffer: str, ids: Iterable[int], q: float, reason: str) -> dict[int, float]:
     """Set q of every entry in `ids`; returns each entry's label before, as the service kept it
     (its audit history's old_q), for `restore_labels`."""
     if not (math.isfinite(q) and -1.0 <= q <= 1.0):
@@ -25,8 +24,7 @@ def relabel_entries(client: MemoryClient, buffer: str, ids: Iterable[int], q: fl
     return before
 
 
-def restore_labels(client: MemoryClient, buffer: str, before: dict[int, float],
-                   reason: str = "restore") -> int:
+def restore_labels(client: MemoryClient, buffer: str, before: dict[int, float], reason: str = "restore") -> int:
     """Put back the labels `relabel_entries` replaced; returns how many entries it touched."""
     for entry_id, q in before.items():
         client.relabel(buffer, entry_id, q, reason=reason)

@@ -44,12 +44,23 @@ def default_control(mode: BufferMode) -> Control:
     return "context0" if mode == "online" else "trained"
 
 
-def fleet_jobs(arm: str, checkpoint: str, robots: int, episodes: int, episode_set: str,
-               address: str, mode: BufferMode, online: OnlineConfig, envs: int,
-               control: Control, shared_buffer: str | None = None) -> list[EvalJob]:
+def fleet_jobs(
+    arm: str,
+    checkpoint: str,
+    robots: int,
+    episodes: int,
+    episode_set: str,
+    address: str,
+    mode: BufferMode,
+    online: OnlineConfig,
+    envs: int,
+    control: Control,
+    shared_buffer: str | None = None,
+) -> list[EvalJob]:
     """One job per robot for an arm; every arm gives robot i the same shard (i, robots)."""
-    common: dict[str, Any] = dict(checkpoint=checkpoint, episode_set=episode_set, episodes=episodes,
-                                  envs=envs, memory=address, online=online)
+    common: dict[str, Any] = dict(
+        checkpoint=checkpoint, episode_set=episode_set, episodes=episodes, envs=envs, memory=address, online=online
+    )
     if arm == "shared":
         extra: dict[str, Any] = {"setting": mode, "buffer": shared_buffer}
     elif arm == "own":
@@ -58,8 +69,7 @@ def fleet_jobs(arm: str, checkpoint: str, robots: int, episodes: int, episode_se
         extra = {"setting": control, "buffer": None}
     else:
         raise ValueError(f"unknown arm {arm!r}; expected one of {ARMS}")
-    return [EvalJob(**common, **extra, agent_id=f"robot-{i}", shard=(i, robots), label=arm)
-            for i in range(robots)]
+    return [EvalJob(**common, **extra, agent_id=f"robot-{i}", shard=(i, robots), label=arm) for i in range(robots)]
 
 
 def merge_shards(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -69,12 +79,22 @@ def merge_shards(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return interleave([r["records"] for r in results])
 
 
-def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, episode_set: str = "ood",
-                      memory: str = "serve", mode: BufferMode = "online", labels: str = "rule",
-                      envs: int = 8, block: int | None = None, control: Control | None = None,
-                      arms: tuple[str, ...] = ARMS, ray_actors: bool = False,
-                      processes: bool = True,
-                      on_arm: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_fleet_compare(
+    checkpoint: str,
+    robots: int = 2,
+    episodes: int = 40,
+    episode_set: str = "ood",
+    memory: str = "serve",
+    mode: BufferMode = "online",
+    labels: str = "rule",
+    envs: int = 8,
+    block: int | None = None,
+    control: Control | None = None,
+    arms: tuple[str, ...] = ARMS,
+    ray_actors: bool = False,
+    processes: bool = True,
+    on_arm: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Play every arm in turn on one memory service; the payload holds the set-up, per-arm
     summaries and records, the learning curve (blocks of `block` episodes, default
     robots * envs: one round of every robot's worlds), the paired differences, buffer stats.
@@ -109,10 +129,12 @@ def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, epis
             t0 = time.time()
             shared = None
             if arm == "shared":
-                shared = open_eval_buffer(mem, agent, mode, trained_buffer_of(checkpoint),
-                                          name=f"fleet-{mode}-{uuid.uuid4().hex[:8]}")
-            jobs = fleet_jobs(arm, checkpoint, robots, episodes, episode_set, address, mode, online,
-                              envs, control, shared)
+                shared = open_eval_buffer(
+                    mem, agent, mode, trained_buffer_of(checkpoint), name=f"fleet-{mode}-{uuid.uuid4().hex[:8]}"
+                )
+            jobs = fleet_jobs(
+                arm, checkpoint, robots, episodes, episode_set, address, mode, online, envs, control, shared
+            )
             try:
                 results = run_robots(jobs, address, mem, ray_actors, pool, processes)
                 if shared is not None:
@@ -121,8 +143,7 @@ def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, epis
                 if shared is not None:
                     mem.delete_buffer(shared)
             records[arm] = merge_shards(results)
-            memory_stats.setdefault(arm, {})["robots"] = {j.agent_id: r["memory"]
-                                                          for j, r in zip(jobs, results)}
+            memory_stats.setdefault(arm, {})["robots"] = {j.agent_id: r["memory"] for j, r in zip(jobs, results)}
             wall[arm] = time.time() - t0
             if on_arm is not None:
                 on_arm(arm)
@@ -132,13 +153,28 @@ def run_fleet_compare(checkpoint: str, robots: int = 2, episodes: int = 40, epis
         raise RuntimeError("the arms played different episode lists")
     summaries = {ARM_LABELS[a]: summarize(r) for a, r in records.items()}
     return {
-        "setup": {"checkpoint": checkpoint, "robots": robots, "episodes": episodes,
-                  "episode_set": episode_set, "envs": envs, "buffer_mode": mode, "labels": labels,
-                  "control": control, "block": block, "memory_kind": kind, "arms": list(arms),
-                  "ray_actors": ray_actors, "processes": processes, "revision": git_revision()},
+        "setup": {
+            "checkpoint": checkpoint,
+            "robots": robots,
+            "episodes": episodes,
+            "episode_set": episode_set,
+            "envs": envs,
+            "buffer_mode": mode,
+            "labels": labels,
+            "control": control,
+            "block": block,
+            "memory_kind": kind,
+            "arms": list(arms),
+            "ray_actors": ray_actors,
+            "processes": processes,
+            "revision": git_revision(),
+        },
         "episode_ids": first,
-        "summary": summaries, "table": markdown_table(summaries),
+        "summary": summaries,
+        "table": markdown_table(summaries),
         "curve": {a: learning_curve(r, block) for a, r in records.items()},
-        "paired": paired_rows(records), "memory": memory_stats, "records": records,
+        "paired": paired_rows(records),
+        "memory": memory_stats,
+        "records": records,
         "wall_s": {"arms": wall, "total": time.time() - start},
     }

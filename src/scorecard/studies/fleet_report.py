@@ -28,12 +28,18 @@ def learning_curve(records: list[dict[str, Any]], block: int) -> list[dict[str, 
         raise ValueError(f"block must be at least 1 episode, got {block}")
     points = []
     for first in range(0, len(records), block):
-        part = records[first:first + block]
+        part = records[first : first + block]
         wins = sum(bool(r["success"]) for r in part)
         hc = np.array([float(r["human_collisions"]) for r in part])
-        points.append({"first": first, "last": first + len(part) - 1, "n": len(part),
-                       "success": {"mean": wins / len(part), "ci95": wilson(wins, len(part))},
-                       "human_collisions": {"mean": float(hc.mean()), "ci95": t_interval(hc)}})
+        points.append(
+            {
+                "first": first,
+                "last": first + len(part) - 1,
+                "n": len(part),
+                "success": {"mean": wins / len(part), "ci95": wilson(wins, len(part))},
+                "human_collisions": {"mean": float(hc.mean()), "ci95": t_interval(hc)},
+            }
+        )
     return points
 
 
@@ -64,8 +70,7 @@ def load_payload(path: str | Path) -> dict[str, Any]:
 
 
 # Set-up fields that runs must share to be pooled: the same episodes, robots and arms.
-_POOLED_ALIKE = ("robots", "episodes", "episode_set", "envs", "buffer_mode", "labels", "control",
-                 "block", "arms")
+_POOLED_ALIKE = ("robots", "episodes", "episode_set", "envs", "buffer_mode", "labels", "control", "block", "arms")
 
 
 def pool_payloads(payloads: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]:
@@ -87,8 +92,14 @@ def pool_payloads(payloads: list[dict[str, Any]], sources: list[str]) -> dict[st
     n = len(first["episode_ids"])
     # Ids prefixed with the run keep each pair within its run; ordered by set position, then
     # run, a block of the curve holds the same positions of every run.
-    records = {arm: [dict(p["records"][arm][i], episode_id=f"{r}:{p['records'][arm][i]['episode_id']}")
-                     for i in range(n) for r, p in enumerate(payloads)] for arm in arms}
+    records = {
+        arm: [
+            dict(p["records"][arm][i], episode_id=f"{r}:{p['records'][arm][i]['episode_id']}")
+            for i in range(n)
+            for r, p in enumerate(payloads)
+        ]
+        for arm in arms
+    }
     block = first["setup"]["block"]
     curve = {}
     for arm, recs in records.items():
@@ -97,11 +108,18 @@ def pool_payloads(payloads: list[dict[str, Any]], sources: list[str]) -> dict[st
             point["first"], point["last"] = point["first"] // runs, point["last"] // runs
         curve[arm] = points
     summaries = {ARM_LABELS[a]: summarize(r) for a, r in records.items()}
-    setup = dict(first["setup"], checkpoint=", ".join(p["setup"]["checkpoint"] for p in payloads),
-                 runs=runs, sources=sources)
-    return {"setup": setup, "episode_ids": first["episode_ids"], "summary": summaries,
-            "table": markdown_table(summaries), "curve": curve, "paired": paired_rows(records),
-            "records": records}
+    setup = dict(
+        first["setup"], checkpoint=", ".join(p["setup"]["checkpoint"] for p in payloads), runs=runs, sources=sources
+    )
+    return {
+        "setup": setup,
+        "episode_ids": first["episode_ids"],
+        "summary": summaries,
+        "table": markdown_table(summaries),
+        "curve": curve,
+        "paired": paired_rows(records),
+        "records": records,
+    }
 
 
 def _cell(point: dict[str, Any], key: str) -> str:
@@ -113,8 +131,9 @@ def _cell(point: dict[str, Any], key: str) -> str:
 def curve_markdown(curves: dict[str, list[dict[str, Any]]]) -> str:
     """One row per block, one column per arm and metric: "mean [95% CI]" (SR in %)."""
     arms = list(curves)
-    head = " | ".join(f"{'SR (%)' if k == 'success' else '#HC'} {ARM_LABELS.get(a, a)}"
-                      for k in CURVE_METRICS for a in arms)
+    head = " | ".join(
+        f"{'SR (%)' if k == 'success' else '#HC'} {ARM_LABELS.get(a, a)}" for k in CURVE_METRICS for a in arms
+    )
     lines = [f"| episodes | n | {head} |", "|---|---|" + "---|" * (len(arms) * len(CURVE_METRICS))]
     for i, point in enumerate(curves[arms[0]]):
         cells = [_cell(curves[a][i], k) for k in CURVE_METRICS for a in arms]
@@ -127,18 +146,26 @@ def report_markdown(payload: dict[str, Any]) -> str:
     from scorecard.trainer.envs import format_paired
 
     s = payload["setup"]
-    pooled = (f" Pooled over {s['runs']} runs (every run's episodes of a block together; pairs "
-              f"within a run): {', '.join(s['sources'])}." if "runs" in s else "")
-    text = [f"Fleet of {s['robots']} robots, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` "
-            f"episodes (the same list in every arm), {s['envs']} worlds per robot, buffer mode "
-            f"`{s['buffer_mode']}`, labels `{s['labels']}`, control `{s['control']}`; "
-            f"memory over {s['memory_kind']}. Blocks of {s['block']} episodes.{pooled}", "",
-            payload["table"], "Learning curve (no gradient step; episode index = position in the set):", "",
-            curve_markdown(payload["curve"])]
+    pooled = (
+        f" Pooled over {s['runs']} runs (every run's episodes of a block together; pairs "
+        f"within a run): {', '.join(s['sources'])}."
+        if "runs" in s
+        else ""
+    )
+    text = [
+        f"Fleet of {s['robots']} robots, `{s['checkpoint']}`, {s['episodes']} `{s['episode_set']}` "
+        f"episodes (the same list in every arm), {s['envs']} worlds per robot, buffer mode "
+        f"`{s['buffer_mode']}`, labels `{s['labels']}`, control `{s['control']}`; "
+        f"memory over {s['memory_kind']}. Blocks of {s['block']} episodes.{pooled}",
+        "",
+        payload["table"],
+        "Learning curve (no gradient step; episode index = position in the set):",
+        "",
+        curve_markdown(payload["curve"]),
+    ]
     for pair, rows in payload["paired"].items():
         a, b = pair.split("-")
-        text += [f"Paired, {ARM_LABELS[a]} - {ARM_LABELS[b]}, over all episodes:", "",
-                 format_paired(rows, a, b), ""]
+        text += [f"Paired, {ARM_LABELS[a]} - {ARM_LABELS[b]}, over all episodes:", "", format_paired(rows, a, b), ""]
     return "\n".join(text)
 
 
@@ -167,8 +194,7 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, title:
     return save_figure(fig, out, dpi=110)
 
 
-def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "fleet_compare"
-                 ) -> dict[str, Path]:
+def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "fleet_compare") -> dict[str, Path]:
     """NAME.json (everything, per-episode records included), NAME.md and NAME.png."""
     from scorecard.trainer.evaluate import write_results
 
@@ -176,7 +202,9 @@ def write_report(payload: dict[str, Any], out_dir: str | Path, name: str = "flee
     paths = {"json": out / f"{name}.json", "md": out / f"{name}.md", "png": out / f"{name}.png"}
     write_results(out, name, payload, report_markdown(payload))
     s = payload["setup"]
-    plot_curves(payload["curve"], paths["png"],
-                title=f"{s['robots']} robots, {s['episodes']} {s['episode_set']} episodes, no gradient step")
+    plot_curves(
+        payload["curve"],
+        paths["png"],
+        title=f"{s['robots']} robots, {s['episodes']} {s['episode_set']} episodes, no gradient step",
+    )
     return paths
-

@@ -43,8 +43,7 @@ class InfluencePolicy(MemoryPolicy):
         self._weights = torch.zeros(0, 0)
         self.hooks = MemoryFeature(self._retrieve_keeping_weights)  # as MemoryPolicy's, keeping the service's alpha too
 
-    def _retrieve_keeping_weights(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None
-                                  ) -> torch.Tensor:
+    def _retrieve_keeping_weights(self, h: torch.Tensor, obs: dict[str, torch.Tensor], t: int | None) -> torch.Tensor:
         assert self.client is not None and self.buffer is not None
         m_hat, r = retrieve_pooled(self.client, self.buffer, self.agent, h, obs)
         self._weights = torch.as_tensor(r.weights)
@@ -55,13 +54,23 @@ class InfluencePolicy(MemoryPolicy):
         actions = super().act(obs, episode_start)
         assert self.last is not None and self.last_extra is not None
         d = decision_usage(self.agent, obs_to_torch(obs), self.last_h_in, self.last_extra)
-        self._step = (d["kl"].numpy(), d["action_changed"].numpy(),
-                      self.last_extra.norm(dim=-1).numpy(), d["input_share"].numpy(),
-                      self._weights.numpy())
+        self._step = (
+            d["kl"].numpy(),
+            d["action_changed"].numpy(),
+            self.last_extra.norm(dim=-1).numpy(),
+            d["input_share"].numpy(),
+            self._weights.numpy(),
+        )
         return actions
 
-    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                infos: dict[str, Any], active: np.ndarray) -> None:
+    def observe(
+        self,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        active: np.ndarray,
+    ) -> None:
         super().observe(reward, terminated, truncated, infos, active)
         if self._step is not None:  # count the decisions of worlds still playing an episode
             for out, values in zip((self.kl, self.flips, self.m_norm, self.share), self._step):
@@ -73,15 +82,16 @@ class InfluencePolicy(MemoryPolicy):
     def summary(self) -> dict[str, float]:
         """Means over the recorded decisions."""
         kl, flips = np.concatenate(self.kl), np.concatenate(self.flips)
-        return {"decisions": float(len(kl)), "mean_kl": float(kl.mean()),
-                "p90_kl": float(np.percentile(kl, 90)),
-                "greedy_action_changed": float(flips.mean()),
-                "input_share": float(np.concatenate(self.share).mean()),
-                "alpha_entropy": float(np.mean([a["alpha_entropy"] for a in self.alpha]))
-                if self.alpha else 0.0,
-                "top_alpha": float(np.mean([a["top_alpha"] for a in self.alpha]))
-                if self.alpha else 0.0,
-                "mean_m_hat_norm": float(np.concatenate(self.m_norm).mean())}
+        return {
+            "decisions": float(len(kl)),
+            "mean_kl": float(kl.mean()),
+            "p90_kl": float(np.percentile(kl, 90)),
+            "greedy_action_changed": float(flips.mean()),
+            "input_share": float(np.concatenate(self.share).mean()),
+            "alpha_entropy": float(np.mean([a["alpha_entropy"] for a in self.alpha])) if self.alpha else 0.0,
+            "top_alpha": float(np.mean([a["top_alpha"] for a in self.alpha])) if self.alpha else 0.0,
+            "mean_m_hat_norm": float(np.concatenate(self.m_norm).mean()),
+        }
 
 
 def last_grad_norms(run_dir: str | Path) -> dict[str, float]:
@@ -89,13 +99,14 @@ def last_grad_norms(run_dir: str | Path) -> dict[str, float]:
     path = RunDir(run_dir).scalars
     if not path.exists():
         return {}
-    return {tag.removeprefix("memory/grad_norm/"): values[-1]
-            for tag, (_, values) in read_scalars(path).items()
-            if tag.startswith("memory/grad_norm/")}
+    return {
+        tag.removeprefix("memory/grad_norm/"): values[-1]
+        for tag, (_, values) in read_scalars(path).items()
+        if tag.startswith("memory/grad_norm/")
+    }
 
 
-def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 50,
-                     envs: int = 16) -> dict[str, float]:
+def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 50, envs: int = 16) -> dict[str, float]:
     from scorecard.trainer.envs import get_episode_set, set_sim_threads, sim_config
 
     torch.set_num_threads(1)
@@ -109,8 +120,12 @@ def memory_influence(checkpoint: str, episode_set: str = "id", episodes: int = 5
         policy = InfluencePolicy(agent, client, buffer)
         play_episodes(policy, get_episode_set(episode_set, episodes, 0, sim_cfg), envs, sim_cfg)
     out = policy.summary()
-    out.update({"gru_memory_column_norm": float(w[:, -extra:].norm(dim=0).mean()),
-                "gru_observation_column_norm": float(w[:, :-extra].norm(dim=0).mean()),
-                "input_scale": float(cfg.memory.input_scale)})
+    out.update(
+        {
+            "gru_memory_column_norm": float(w[:, -extra:].norm(dim=0).mean()),
+            "gru_observation_column_norm": float(w[:, :-extra].norm(dim=0).mean()),
+            "input_scale": float(cfg.memory.input_scale),
+        }
+    )
     out.update({f"grad_norm/{k}": v for k, v in last_grad_norms(Path(checkpoint).parent).items()})
     return out

@@ -48,14 +48,12 @@ EVAL_PROBE = ProbeConfig(num_maps=8, block_steps=None)
 Mode = Literal["memory", "context0", "shuffled"]
 
 
-def probe_config(overrides: list[str] | None = None, path: str | Path | None = None
-                 ) -> TrainConfig:
+def probe_config(overrides: list[str] | None = None, path: str | Path | None = None) -> TrainConfig:
     """The probe agent's recipe, with `section.key=value` overrides (the departures)."""
     return load_config(path or RECIPE, overrides)
 
 
-def train_probe(cfg: TrainConfig, probe: ProbeConfig | None = None, progress: bool = False
-                ) -> Any:
+def train_probe(cfg: TrainConfig, probe: ProbeConfig | None = None, progress: bool = False) -> Any:
     """Train a probe agent with the project's trainer (`scorecard.trainer.train.train`)."""
     from scorecard.trainer.train import train
 
@@ -65,28 +63,35 @@ def train_probe(cfg: TrainConfig, probe: ProbeConfig | None = None, progress: bo
 @dataclass
 class InstanceScore:
     instance: int
-    return_fraction: dict[str, float]   # per mode: mean return / optimal return
-    hit_rate: dict[str, float]          # per mode
-    usage: dict[str, float]             # memory mode: input share, action change, alpha
-    stored: int                         # entries in the buffer after the fill
+    return_fraction: dict[str, float]  # per mode: mean return / optimal return
+    hit_rate: dict[str, float]  # per mode
+    usage: dict[str, float]  # memory mode: input share, action change, alpha
+    stored: int  # entries in the buffer after the fill
 
 
-def fill_buffer(agent: Agent, cfg: TrainConfig, client: MemoryClient, buffer: str,
-                envs: Any, rollouts: int) -> int:
+def fill_buffer(agent: Agent, cfg: TrainConfig, client: MemoryClient, buffer: str, envs: Any, rollouts: int) -> int:
     """Earlier episodes: `rollouts` rollouts through the training path, each followed by the
     trainer's fill (GAE, top p% by |A|), no update. Returns the buffer size."""
     memory = TrainingMemory(agent, client, buffer, agent_id="probe")
     p = cfg.ppo
-    storage = RolloutStorage(p.num_steps, envs.num_envs, obs_layout(envs), cfg.agent.hidden_size,
-                             cfg.agent.extra_features, p.hidden_history)
+    storage = RolloutStorage(
+        p.num_steps, envs.num_envs, obs_layout(envs), cfg.agent.hidden_size, cfg.agent.extra_features, p.hidden_history
+    )
     memory.attach(storage)
     obs, _ = envs.reset(seed=envs.instance)
     state = RolloutState.initial(obs, agent)
     for _ in range(rollouts):
         state, _ = collect_rollout(envs, agent, storage, state, extension=memory)
         storage.advantages, storage.returns = compute_gae(
-            storage.rewards, storage.values, storage.terminated, storage.truncated,
-            storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
+            storage.rewards,
+            storage.values,
+            storage.terminated,
+            storage.truncated,
+            storage.final_values,
+            storage.next_value,
+            p.gamma,
+            p.gae_lambda,
+        )
         memory.fill_from_rollout(storage)
     return client.get_buffer(buffer).size
 
@@ -119,9 +124,17 @@ def measure(policy: MemoryPolicy, envs: Any, episodes: int) -> tuple[float, floa
     return float(np.mean(returns)) / envs.cfg.optimal_return, float(np.mean(hits))
 
 
-def score_instance(agent: Agent, cfg: TrainConfig, probe: ProbeConfig, instance: int,
-                   client: MemoryClient, modes: tuple[Mode, ...] = ("memory", "context0"),
-                   fill_rollouts: int = 1, episodes: int = 4, num_envs: int = 16) -> InstanceScore:
+def score_instance(
+    agent: Agent,
+    cfg: TrainConfig,
+    probe: ProbeConfig,
+    instance: int,
+    client: MemoryClient,
+    modes: tuple[Mode, ...] = ("memory", "context0"),
+    fill_rollouts: int = 1,
+    episodes: int = 4,
+    num_envs: int = 16,
+) -> InstanceScore:
     """Fill a fresh buffer on one instance, then measure each mode on the same instance."""
     fixed = probe.model_copy(update={"block_steps": None})
     envs = make_probe_vector_env(num_envs, fixed, instance, seed=instance)
@@ -147,28 +160,46 @@ def score_instance(agent: Agent, cfg: TrainConfig, probe: ProbeConfig, instance:
     return InstanceScore(instance, fraction, hit_rate, usage, stored)
 
 
-def evaluate_probe(agent: Agent, cfg: TrainConfig, probe: ProbeConfig | None = None,
-                   address: str = "memory://", instances: int = 16,
-                   modes: tuple[Mode, ...] = ("memory", "context0"), fill_rollouts: int = 1,
-                   episodes: int = 4, num_envs: int = 16, first: int = EVAL_INSTANCES
-                   ) -> dict[str, Any]:
+def evaluate_probe(
+    agent: Agent,
+    cfg: TrainConfig,
+    probe: ProbeConfig | None = None,
+    address: str = "memory://",
+    instances: int = 16,
+    modes: tuple[Mode, ...] = ("memory", "context0"),
+    fill_rollouts: int = 1,
+    episodes: int = 4,
+    num_envs: int = 16,
+    first: int = EVAL_INSTANCES,
+) -> dict[str, Any]:
     """Score a probe agent on `instances` fresh instances through the client at `address`."""
     probe = probe or EVAL_PROBE
     agent.eval()
     with MemoryClient(address, actor="probe") as client:
-        scores = [score_instance(agent, cfg, probe, first + i, client, modes, fill_rollouts,
-                                 episodes, num_envs) for i in range(instances)]
-    out: dict[str, Any] = {"address_kind": address.split(":", 1)[0], "instances": instances,
-                           "chance": probe.chance_return / probe.optimal_return,
-                           "chance_hit_rate": 1.0 / probe.num_choices}
+        scores = [
+            score_instance(agent, cfg, probe, first + i, client, modes, fill_rollouts, episodes, num_envs)
+            for i in range(instances)
+        ]
+    out: dict[str, Any] = {
+        "address_kind": address.split(":", 1)[0],
+        "instances": instances,
+        "chance": probe.chance_return / probe.optimal_return,
+        "chance_hit_rate": 1.0 / probe.num_choices,
+    }
     for mode in modes:
         fractions = np.array([s.return_fraction[mode] for s in scores])
         # Student's t over the instances: with a handful of them, 1.96 would be too narrow.
-        half = (float(stats.t.ppf(0.975, len(fractions) - 1)) * fractions.std(ddof=1)
-                / np.sqrt(len(fractions))) if len(fractions) > 1 else float("nan")
-        out[mode] = {"mean": float(fractions.mean()), "ci95": float(half),
-                     "hit_rate": float(np.mean([s.hit_rate[mode] for s in scores])),
-                     "per_instance": fractions.round(4).tolist()}
+        half = (
+            (float(stats.t.ppf(0.975, len(fractions) - 1)) * fractions.std(ddof=1) / np.sqrt(len(fractions)))
+            if len(fractions) > 1
+            else float("nan")
+        )
+        out[mode] = {
+            "mean": float(fractions.mean()),
+            "ci95": float(half),
+            "hit_rate": float(np.mean([s.hit_rate[mode] for s in scores])),
+            "per_instance": fractions.round(4).tolist(),
+        }
     if "memory" in modes:
         keys = scores[0].usage.keys()
         out["usage"] = {k: float(np.mean([s.usage[k] for s in scores])) for k in keys}

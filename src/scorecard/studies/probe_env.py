@@ -45,17 +45,21 @@ class ProbeConfig(BaseModel):
     num_actions: int = Field(2, ge=2, description="the action space (at least num_choices)")
     episode_len: int = Field(8, ge=2, description="decisions per episode; the first one looks")
     block_steps: int | None = Field(
-        64, ge=1, description="steps between fresh draws of the maps and answers (training); "
-        "None keeps one set for the whole instance (evaluation)")
+        64,
+        ge=1,
+        description="steps between fresh draws of the maps and answers (training); "
+        "None keeps one set for the whole instance (evaluation)",
+    )
 
     @model_validator(mode="after")
     def _enough_actions(self) -> ProbeConfig:
         if self.num_actions < self.num_choices:
-            raise ValueError(f"num_actions ({self.num_actions}) must be at least num_choices "
-                             f"({self.num_choices})")
+            raise ValueError(f"num_actions ({self.num_actions}) must be at least num_choices ({self.num_choices})")
         if self.block_steps is not None and self.block_steps % self.episode_len:
-            raise ValueError(f"block_steps ({self.block_steps}) must be a multiple of "
-                             f"episode_len ({self.episode_len}): maps change between episodes")
+            raise ValueError(
+                f"block_steps ({self.block_steps}) must be a multiple of "
+                f"episode_len ({self.episode_len}): maps change between episodes"
+            )
         return self
 
     @property
@@ -74,9 +78,9 @@ SECTORS = 8  # a map's scan: this many wall segments at random ranges
 class ProbeMaps:
     """One instance's maps for one block: what each looks like, and which action pays there."""
 
-    scans: np.ndarray     # (maps, beams) ranges
+    scans: np.ndarray  # (maps, beams) ranges
     bearings: np.ndarray  # (maps,) goal bearing
-    answers: np.ndarray   # (maps,) the paying action
+    answers: np.ndarray  # (maps,) the paying action
 
 
 def draw_maps(instance: int, block: int, cfg: ProbeConfig) -> ProbeMaps:
@@ -96,14 +100,16 @@ class MemoryProbeVectorEnv(VectorEnv):
         self.cfg = cfg
         self.num_envs = num_envs
         self.instance = instance
-        self.single_observation_space = spaces.Dict({
-            "scan": spaces.Box(0, 10, (NUM_BEAMS,), np.float32),
-            "goal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
-            "odom": spaces.Box(-np.inf, np.inf, (4,), np.float32),
-            "prev_action": spaces.Discrete(cfg.num_actions),
-            "humans": spaces.Box(-np.inf, np.inf, (8, 4, 2), np.float32),
-            "humans_mask": spaces.Box(0, 1, (8,), np.float32),
-        })
+        self.single_observation_space = spaces.Dict(
+            {
+                "scan": spaces.Box(0, 10, (NUM_BEAMS,), np.float32),
+                "goal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+                "odom": spaces.Box(-np.inf, np.inf, (4,), np.float32),
+                "prev_action": spaces.Discrete(cfg.num_actions),
+                "humans": spaces.Box(-np.inf, np.inf, (8, 4, 2), np.float32),
+                "humans_mask": spaces.Box(0, 1, (8,), np.float32),
+            }
+        )
         self.single_action_space = spaces.Discrete(cfg.num_actions)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -137,10 +143,14 @@ class MemoryProbeVectorEnv(VectorEnv):
         goal = np.stack([np.full(n, 2.0), np.cos(bearing), np.sin(bearing)], 1).astype(np.float32)
         odom = np.zeros((n, 4), np.float32)
         odom[:, 2] = 1.0
-        return {"scan": maps.scans[self.maps], "goal": goal, "odom": odom,
-                "prev_action": np.zeros(n, np.int64),
-                "humans": np.zeros((n, 8, 4, 2), np.float32),
-                "humans_mask": np.zeros((n, 8), np.float32)}
+        return {
+            "scan": maps.scans[self.maps],
+            "goal": goal,
+            "odom": odom,
+            "prev_action": np.zeros(n, np.int64),
+            "humans": np.zeros((n, 8, 4, 2), np.float32),
+            "humans_mask": np.zeros((n, 8), np.float32),
+        }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
@@ -162,24 +172,33 @@ class MemoryProbeVectorEnv(VectorEnv):
         n = self.num_envs
         decisions = self.cfg.episode_len - 1
         success = self.hits * 2 > decisions  # most decisions paid
-        infos: dict[str, Any] = {"success": success, "_success": np.ones(n, bool),
-                                 "map": self.maps.copy(), "_map": np.ones(n, bool)}
+        infos: dict[str, Any] = {
+            "success": success,
+            "_success": np.ones(n, bool),
+            "map": self.maps.copy(),
+            "_map": np.ones(n, bool),
+        }
         done = self.t >= self.cfg.episode_len
         terminated = np.full(n, done)
         if done:
-            episode = {"success": success.astype(np.float64), "spl": np.zeros(n),
-                       "sct": np.zeros(n), "human_collisions": np.zeros(n),
-                       "env_collisions": np.zeros(n), "return": self.ret.copy(),
-                       "hit_rate": self.hits / decisions, "map": self.maps.astype(np.float64),
-                       "length": np.full(n, float(self.cfg.episode_len))}
+            episode = {
+                "success": success.astype(np.float64),
+                "spl": np.zeros(n),
+                "sct": np.zeros(n),
+                "human_collisions": np.zeros(n),
+                "env_collisions": np.zeros(n),
+                "return": self.ret.copy(),
+                "hit_rate": self.hits / decisions,
+                "map": self.maps.astype(np.float64),
+                "length": np.full(n, float(self.cfg.episode_len)),
+            }
             infos["final_info"] = {"episode": episode, "_episode": np.ones(n, bool)}
             infos["_final_info"] = np.ones(n, bool)
             self._new_episodes()
         return self._obs(), reward, terminated, np.zeros(n, bool), infos
 
 
-def make_probe_vector_env(num_envs: int, cfg: ProbeConfig, instance: int, seed: int = 0
-                          ) -> MemoryProbeVectorEnv:
+def make_probe_vector_env(num_envs: int, cfg: ProbeConfig, instance: int, seed: int = 0) -> MemoryProbeVectorEnv:
     envs = MemoryProbeVectorEnv(num_envs, cfg, instance, seed)
     envs.reset(seed=seed)
     return envs

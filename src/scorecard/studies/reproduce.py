@@ -35,7 +35,7 @@ CHECKPOINTS = Path("checkpoints")
 @dataclass(frozen=True)
 class Column:
     label: str
-    run: str                  # checkpoint folder under checkpoints/, "{seed}" filled in
+    run: str  # checkpoint folder under checkpoints/, "{seed}" filled in
     setting: Setting
     labels: Labeling = "rule"  # online labelling strategy
 
@@ -46,7 +46,7 @@ class TableSpec:
     title: str
     episode_set: str
     columns: tuple[Column, ...]
-    paper: str                # the paper's numbers, for the caption
+    paper: str  # the paper's numbers, for the caption
     full_only: bool = False
     seeds: tuple[int, ...] | None = None  # None: every seed of the mode
     # Paired comparisons (column label, column label), seed-matched on the same episodes.
@@ -66,86 +66,172 @@ BASE = "continue_baseline/seed{seed}"
 
 def id_columns(base: str, memory: str) -> tuple[Column, ...]:
     """Table II's columns: a control, and a memory agent without and with its trained buffer."""
-    return (Column("baseline", base, "baseline"), Column("context = 0", memory, "context0"),
-            Column("context = m_hat (trained buffer)", memory, "trained"))
+    return (
+        Column("baseline", base, "baseline"),
+        Column("context = 0", memory, "context0"),
+        Column("context = m_hat (trained buffer)", memory, "trained"),
+    )
 
 
 def ood_columns(base: str, memory: str) -> tuple[Column, ...]:
     """Table III's columns: a control, and a memory agent with its trained or an online buffer."""
-    return (Column("baseline", base, "baseline"), Column("trained buffer", memory, "trained"),
-            Column("online buffer", memory, "online"))
+    return (
+        Column("baseline", base, "baseline"),
+        Column("trained buffer", memory, "trained"),
+        Column("online buffer", memory, "online"),
+    )
 
 
 def table4_columns(root: str, memory: str) -> tuple[Column, ...]:
     """Table IV's columns: the query feature ablations (seed 1), all with their trained buffer."""
-    return (Column("hidden state + L_orth", memory, "trained"),
-            Column("hidden state", root + "ablations/no_orth/seed{seed}", "trained"),
-            Column("all obs", root + "ablations/query_obs/seed{seed}", "trained"),
-            Column("human feats", root + "ablations/query_human/seed{seed}", "trained"),
-            Column("hidden + L_orth + rekey (ours)", root + "ablations/rekey/seed{seed}", "trained"))
+    return (
+        Column("hidden state + L_orth", memory, "trained"),
+        Column("hidden state", root + "ablations/no_orth/seed{seed}", "trained"),
+        Column("all obs", root + "ablations/query_obs/seed{seed}", "trained"),
+        Column("human feats", root + "ablations/query_human/seed{seed}", "trained"),
+        Column("hidden + L_orth + rekey (ours)", root + "ablations/rekey/seed{seed}", "trained"),
+    )
 
 
 def table5_columns(memory: str) -> tuple[Column, ...]:
     """Table V's columns: one memory agent, its trained buffer against three online labellings."""
-    return (Column("trained buffer", memory, "trained"),
-            Column("online: rule-based", memory, "online", "rule"),
-            Column("online: predicted value", memory, "online", "value"),
-            Column("online: sgn(R)", memory, "online", "sign_return"))
+    return (
+        Column("trained buffer", memory, "trained"),
+        Column("online: rule-based", memory, "online", "rule"),
+        Column("online: predicted value", memory, "online", "value"),
+        Column("online: sgn(R)", memory, "online", "sign_return"),
+    )
 
 
-TABLE4_PAPER = ("paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
-                "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61")
-TABLE5_PAPER = ("paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
-                "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70")
-TABLE2_PAPER = ("paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
-                "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21")
-TABLE3_PAPER = ("paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
-                "SCT 20.41 / 20.72 / 23.12; #HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84")
-TABLE5_PAIRS = (("online: rule-based", "trained buffer"),
-                ("online: predicted value", "online: rule-based"),
-                ("online: sgn(R)", "online: rule-based"))
+TABLE4_PAPER = (
+    "paper: SR 81.28 / 77.00 / 73.84 / 73.72; SPL 70.33 / 66.49 / 64.68 / 64.30; "
+    "#HC 3.33 / 2.73 / 2.51 / 2.24; #EC 5.21 / 5.15 / 4.38 / 4.61"
+)
+TABLE5_PAPER = (
+    "paper: SR 56.40 / 60.00 / 59.60 / 56.40; SPL 48.39 / 52.16 / 51.45 / 49.12; "
+    "#HC 3.64 / 3.24 / 4.00 / 3.23; #EC 3.78 / 3.84 / 4.10 / 3.70"
+)
+TABLE2_PAPER = (
+    "paper: SR 76.16 / 79.60 / 81.28; SPL 65.65 / 69.48 / 70.33; "
+    "SCT 28.50 / 29.56 / 30.45; #HC 2.67 / 3.12 / 3.33; #EC 5.35 / 5.18 / 5.21"
+)
+TABLE3_PAPER = (
+    "paper: SR 54.00 / 56.40 / 60.00; SPL 46.92 / 48.39 / 52.16; "
+    "SCT 20.41 / 20.72 / 23.12; #HC 3.32 / 3.64 / 3.24; #EC 4.26 / 3.78 / 3.84"
+)
+TABLE5_PAIRS = (
+    ("online: rule-based", "trained buffer"),
+    ("online: predicted value", "online: rule-based"),
+    ("online: sgn(R)", "online: rule-based"),
+)
 
 # The memory agents of the headline tables: configs/memory_signal.yaml, fine-tuned from the
 # paper-faithful teacher model; their control is the same fine-tune without memory.
 SIGNAL = "memory_signal/seed{seed}"
 CONTROL = "continue_teacher/seed{seed}"
-SIGNAL_AGENTS = ("Memory agents: configs/memory_signal.yaml fine-tuned from the paper-faithful "
-                 "teacher model; baseline: the same fine-tune without memory "
-                 "(configs/continue_baseline.yaml)")
+SIGNAL_AGENTS = (
+    "Memory agents: configs/memory_signal.yaml fine-tuned from the paper-faithful "
+    "teacher model; baseline: the same fine-tune without memory "
+    "(configs/continue_baseline.yaml)"
+)
 SIGNAL_NO_NORM = "memory_signal_no_norm/seed{seed}"
 NO_NORM = "configs/memory_signal.yaml without the RMS norm of m_hat (memory.input_norm false)"
 NO_NORM_NOTE = "the paper has no such row: input_norm is our departure from its recipe"
-PAPER_AGENTS = ("the paper's memory recipe (configs/memory.yaml) fine-tuned from the "
-                "memory-free baseline (checkpoints/baseline), and its control")
+PAPER_AGENTS = (
+    "the paper's memory recipe (configs/memory.yaml) fine-tuned from the "
+    "memory-free baseline (checkpoints/baseline), and its control"
+)
 
 TABLES = (
-    TableSpec("table2", "Table II (in-distribution): explicit memory. " + SIGNAL_AGENTS, "id",
-              id_columns(CONTROL, SIGNAL), TABLE2_PAPER,
-              pairs=(("context = m_hat (trained buffer)", "baseline"), ("context = 0", "baseline"),
-                     ("context = m_hat (trained buffer)", "context = 0"))),
-    TableSpec("table3", "Table III (OOD: density 0.2, grouping, idling, wild): online "
-              "adaptation, and the memory agent with context = 0 (not in the paper). "
-              + SIGNAL_AGENTS, "ood",
-              ood_columns(CONTROL, SIGNAL) + (Column("context = 0", SIGNAL, "context0"),),
-              TABLE3_PAPER,
-              pairs=(("trained buffer", "baseline"), ("online buffer", "baseline"),
-                     ("online buffer", "trained buffer"), ("online buffer", "context = 0"))),
-    TableSpec("table5", "Table V (OOD): online labelling strategies. " + SIGNAL_AGENTS, "ood",
-              table5_columns(SIGNAL), TABLE5_PAPER, full_only=True, pairs=TABLE5_PAIRS),
-    TableSpec("table2_no_norm", "Ablation, Table II with " + NO_NORM, "id",
-              id_columns(CONTROL, SIGNAL_NO_NORM), NO_NORM_NOTE, full_only=True, seeds=(1,)),
-    TableSpec("table3_no_norm", "Ablation, Table III with " + NO_NORM, "ood",
-              ood_columns(CONTROL, SIGNAL_NO_NORM), NO_NORM_NOTE, full_only=True, seeds=(1,)),
-    TableSpec("table2_paper_recipe", "Table II with " + PAPER_AGENTS, "id", id_columns(BASE, MEM),
-              TABLE2_PAPER, full_only=True),
-    TableSpec("table3_paper_recipe", "Table III with " + PAPER_AGENTS, "ood",
-              ood_columns(BASE, MEM), TABLE3_PAPER, full_only=True),
-    TableSpec("table4", "Table IV (in-distribution): memory query features", "id",
-              table4_columns("", MEM), TABLE4_PAPER, full_only=True, seeds=(1,)),
-    TableSpec("table5_paper_recipe", "Table V (OOD): online labelling strategies, with "
-              + PAPER_AGENTS, "ood", table5_columns(MEM), TABLE5_PAPER, full_only=True,
-              pairs=TABLE5_PAIRS),
+    TableSpec(
+        "table2",
+        "Table II (in-distribution): explicit memory. " + SIGNAL_AGENTS,
+        "id",
+        id_columns(CONTROL, SIGNAL),
+        TABLE2_PAPER,
+        pairs=(
+            ("context = m_hat (trained buffer)", "baseline"),
+            ("context = 0", "baseline"),
+            ("context = m_hat (trained buffer)", "context = 0"),
+        ),
+    ),
+    TableSpec(
+        "table3",
+        "Table III (OOD: density 0.2, grouping, idling, wild): online "
+        "adaptation, and the memory agent with context = 0 (not in the paper). " + SIGNAL_AGENTS,
+        "ood",
+        ood_columns(CONTROL, SIGNAL) + (Column("context = 0", SIGNAL, "context0"),),
+        TABLE3_PAPER,
+        pairs=(
+            ("trained buffer", "baseline"),
+            ("online buffer", "baseline"),
+            ("online buffer", "trained buffer"),
+            ("online buffer", "context = 0"),
+        ),
+    ),
+    TableSpec(
+        "table5",
+        "Table V (OOD): online labelling strategies. " + SIGNAL_AGENTS,
+        "ood",
+        table5_columns(SIGNAL),
+        TABLE5_PAPER,
+        full_only=True,
+        pairs=TABLE5_PAIRS,
+    ),
+    TableSpec(
+        "table2_no_norm",
+        "Ablation, Table II with " + NO_NORM,
+        "id",
+        id_columns(CONTROL, SIGNAL_NO_NORM),
+        NO_NORM_NOTE,
+        full_only=True,
+        seeds=(1,),
+    ),
+    TableSpec(
+        "table3_no_norm",
+        "Ablation, Table III with " + NO_NORM,
+        "ood",
+        ood_columns(CONTROL, SIGNAL_NO_NORM),
+        NO_NORM_NOTE,
+        full_only=True,
+        seeds=(1,),
+    ),
+    TableSpec(
+        "table2_paper_recipe",
+        "Table II with " + PAPER_AGENTS,
+        "id",
+        id_columns(BASE, MEM),
+        TABLE2_PAPER,
+        full_only=True,
+    ),
+    TableSpec(
+        "table3_paper_recipe",
+        "Table III with " + PAPER_AGENTS,
+        "ood",
+        ood_columns(BASE, MEM),
+        TABLE3_PAPER,
+        full_only=True,
+    ),
+    TableSpec(
+        "table4",
+        "Table IV (in-distribution): memory query features",
+        "id",
+        table4_columns("", MEM),
+        TABLE4_PAPER,
+        full_only=True,
+        seeds=(1,),
+    ),
+    TableSpec(
+        "table5_paper_recipe",
+        "Table V (OOD): online labelling strategies, with " + PAPER_AGENTS,
+        "ood",
+        table5_columns(MEM),
+        TABLE5_PAPER,
+        full_only=True,
+        pairs=TABLE5_PAIRS,
+    ),
 )
+
 
 class Mode(TypedDict):
     seeds: tuple[int, ...]  # training seeds whose checkpoints are evaluated
@@ -163,9 +249,15 @@ def check_table_names(names: tuple[str, ...]) -> None:
         raise ValueError(f"unknown tables {unknown}; known: {[t.name for t in TABLES]}")
 
 
-def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory: str,
-         checkpoints: Path = CHECKPOINTS, tables: tuple[str, ...] | None = None, set_seed: int = 0,
-         ) -> list[tuple[TableSpec, Column, int, EvalJob]]:
+def plan(
+    mode: str,
+    episodes: int | None,
+    seeds: tuple[int, ...] | None,
+    memory: str,
+    checkpoints: Path = CHECKPOINTS,
+    tables: tuple[str, ...] | None = None,
+    set_seed: int = 0,
+) -> list[tuple[TableSpec, Column, int, EvalJob]]:
     """Every evaluation the mode's tables need (`tables`: only these, by name; `set_seed`: which
     list of the named sets' episodes, 0 the standard one)."""
     m = MODES[mode]
@@ -180,10 +272,17 @@ def plan(mode: str, episodes: int | None, seeds: tuple[int, ...] | None, memory:
         for col in table.columns:
             for seed in table.seeds or seeds or m["seeds"]:
                 ckpt = RunDir(checkpoints / col.run.format(seed=seed)).model
-                job = EvalJob(checkpoint=str(ckpt), setting=col.setting,
-                              episode_set=table.episode_set, episodes=n, memory=memory, set_seed=set_seed,
-                              online=OnlineConfig(labels=col.labels),
-                              agent_id=f"{table.name}-s{seed}", label=col.label)
+                job = EvalJob(
+                    checkpoint=str(ckpt),
+                    setting=col.setting,
+                    episode_set=table.episode_set,
+                    episodes=n,
+                    memory=memory,
+                    set_seed=set_seed,
+                    online=OnlineConfig(labels=col.labels),
+                    agent_id=f"{table.name}-s{seed}",
+                    label=col.label,
+                )
                 out.append((table, col, seed, job))
     return out
 
@@ -205,8 +304,7 @@ def kept_results(out: Path, unique: dict[str, EvalJob]) -> dict[str, dict[str, A
     return kept
 
 
-def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = False
-             ) -> list[dict[str, Any]]:
+def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = False) -> list[dict[str, Any]]:
     """Every job, `workers` at a time: in local processes, or on the connected Ray cluster's
     actors (`on_ray`). Results in job order."""
     from rich.progress import Progress
@@ -232,8 +330,9 @@ def _run_all(jobs: list[EvalJob], workers: int, progress: bool, on_ray: bool = F
     return [r for r in results if r is not None]
 
 
-def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
-                 results: list[dict[str, Any]]) -> tuple[dict[str, str], dict[str, Any]]:
+def build_tables(
+    planned: list[tuple[TableSpec, Column, int, EvalJob]], results: list[dict[str, Any]]
+) -> tuple[dict[str, str], dict[str, Any]]:
     """Pool each column's records over seeds: markdown per table, and the pooled summaries
     per table and column (what the plots draw)."""
     out: dict[str, str] = {}
@@ -250,20 +349,25 @@ def build_tables(planned: list[tuple[TableSpec, Column, int, EvalJob]],
             records = [rec for _, r in mine for rec in r["records"]]
             columns[col.label] = summarize(records)
             ends = count_outcomes(records)
-            failures.append(f"{col.label}: {ends['failed_stop']} STOP away from the goal, "
-                            f"{ends['timed_out']} out of decisions")
-            per_seed[col.label] = [f"seed {s}: {100 * r['summary']['success']['mean']:.1f}"
-                                   for s, r in mine]
+            failures.append(
+                f"{col.label}: {ends['failed_stop']} STOP away from the goal, {ends['timed_out']} out of decisions"
+            )
+            per_seed[col.label] = [f"seed {s}: {100 * r['summary']['success']['mean']:.1f}" for s, r in mine]
         seeds = sorted({s for _, s, _ in rows})
         n = rows[0][2]["job"]["episodes"]
         set_seed = rows[0][2]["job"].get("set_seed", 0)
         listed = "" if not set_seed else f" (set seed {set_seed})"
-        text = (f"{table.title}; set `{table.episode_set}`{listed}, first {n} episodes per seed, "
-                f"seeds {seeds}, deterministic actions; cells are mean [95% CI] over the pooled "
-                f"episodes.\n\n" + markdown_table(columns)
-                + "\nSR per seed: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
-                + "\n\nFailed episodes: " + "; ".join(failures)
-                + f"\n\n({table.paper})\n")
+        text = (
+            f"{table.title}; set `{table.episode_set}`{listed}, first {n} episodes per seed, "
+            f"seeds {seeds}, deterministic actions; cells are mean [95% CI] over the pooled "
+            f"episodes.\n\n"
+            + markdown_table(columns)
+            + "\nSR per seed: "
+            + "; ".join(f"{k}: {', '.join(v)}" for k, v in per_seed.items())
+            + "\n\nFailed episodes: "
+            + "; ".join(failures)
+            + f"\n\n({table.paper})\n"
+        )
         out[table.name] = text + paired_text(table, rows)
         summaries[table.name] = columns
     return out, summaries
@@ -290,15 +394,19 @@ def paired_text(table: TableSpec, rows: list[tuple[Column, int, dict[str, Any]]]
         ra = seed_matched_records({s: a[s] for s in seeds})
         rb = seed_matched_records({s: b[s] for s in seeds})
         diffs = [paired_difference(ra, rb, key) for key in PAIRED_METRICS]
-        parts.append(f"Paired, {first} minus {second} (seeds {seeds} matched, same episodes):\n\n"
-                     + format_paired(diffs, first, second) + "\n")
+        parts.append(
+            f"Paired, {first} minus {second} (seeds {seeds} matched, same episodes):\n\n"
+            + format_paired(diffs, first, second)
+            + "\n"
+        )
         if len(seeds) > 1:
             parts.append(seed_level_text(first, second, {s: a[s] for s in seeds}, {s: b[s] for s in seeds}))
     return ("\n" + "\n".join(parts)) if parts else ""
 
 
-def seed_level_text(first: str, second: str, a: dict[int, list[dict[str, Any]]],
-                    b: dict[int, list[dict[str, Any]]]) -> str:
+def seed_level_text(
+    first: str, second: str, a: dict[int, list[dict[str, Any]]], b: dict[int, list[dict[str, Any]]]
+) -> str:
     """The same comparison with an interval over training seeds as well as episodes (stratified
     bootstrap, src/scorecard/trainer/stats.py) and each seed's own difference."""
     from scorecard.trainer.evaluate import episode_records
@@ -307,20 +415,22 @@ def seed_level_text(first: str, second: str, a: dict[int, list[dict[str, Any]]],
     ra = {s: episode_records(r) for s, r in a.items()}
     rb = {s: episode_records(r) for s, r in b.items()}
     rows = [seed_level_difference(ra, rb, key) for key in PAIRED_METRICS]
-    return (f"Over seeds and episodes, {first} minus {second} (what another seed of each recipe would "
-            "give):\n\n" + format_seed_level(rows) + "\n")
+    return (
+        f"Over seeds and episodes, {first} minus {second} (what another seed of each recipe would "
+        "give):\n\n" + format_seed_level(rows) + "\n"
+    )
 
 
-def write_records(planned: list[tuple[TableSpec, Column, int, EvalJob]],
-                  results: list[dict[str, Any]], out: Path) -> None:
+def write_records(
+    planned: list[tuple[TableSpec, Column, int, EvalJob]], results: list[dict[str, Any]], out: Path
+) -> None:
     """Every cell's evaluation as `scorecard eval` writes it (job, summary, per-episode records),
     under records/<table>/, so `scorecard compare` can pair any two of them."""
     for (table, col, seed, _), res in zip(planned, results):
         slug = "".join(ch if ch.isalnum() else "_" for ch in col.label).strip("_")
         path = out / "records" / table.name / f"{slug}-seed{seed}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({k: res[k] for k in ("job", "summary", "records", "memory",
-                                                         "global_step")}))
+        path.write_text(json.dumps({k: res[k] for k in ("job", "summary", "records", "memory", "global_step")}))
 
 
 def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
@@ -329,8 +439,10 @@ def plot_table(name: str, columns: dict[str, Any], out: Path) -> Path:
     plt = headless_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
     labels = list(columns)
-    for ax, key, title, scale in ((axes[0], "success", "SR (%)", 100),
-                                  (axes[1], "human_collisions", "#HC per episode", 1)):
+    for ax, key, title, scale in (
+        (axes[0], "success", "SR (%)", 100),
+        (axes[1], "human_collisions", "#HC per episode", 1),
+    ):
         means = [columns[k][key]["mean"] * scale for k in labels]
         lo = [m - columns[k][key]["ci95"][0] * scale for m, k in zip(means, labels)]
         hi = [columns[k][key]["ci95"][1] * scale - m for m, k in zip(means, labels)]
@@ -345,30 +457,38 @@ def influence_table(checkpoints: list[str], episodes: int = 30) -> str:
     """`memory_influence` of every memory checkpoint evaluated (first 30 `id` episodes)."""
     from .influence import memory_influence
 
-    lines = ["| run | decisions | greedy action changed by m_hat | mean KL(with, without) | "
-             "input share | alpha entropy / top weight | GRU memory / observation column norm | "
-             "last grad norm f_c / f_m / GRU memory columns |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| run | decisions | greedy action changed by m_hat | mean KL(with, without) | "
+        "input share | alpha entropy / top weight | GRU memory / observation column norm | "
+        "last grad norm f_c / f_m / GRU memory columns |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for ckpt in checkpoints:
         d = memory_influence(ckpt, episodes=episodes)
         run = "/".join(Path(ckpt).parts[-3:-1])
-        grads = " / ".join(f"{d[k]:.2e}" if k in d else "n.a." for k in
-                           ("grad_norm/f_c", "grad_norm/f_m", "grad_norm/gru_memory_columns"))
-        lines.append(f"| {run} | {d['decisions']:.0f} | {100 * d['greedy_action_changed']:.2f}% | "
-                     f"{d['mean_kl']:.2e} | {100 * d['input_share']:.2f}% | "
-                     f"{d['alpha_entropy']:.3f} / {d['top_alpha']:.3f} | "
-                     f"{d['gru_memory_column_norm']:.3f} / "
-                     f"{d['gru_observation_column_norm']:.3f} | {grads} |")
-    return ("Each decision of the memory agent with its trained buffer against the same decision "
-            f"with m_hat zeroed (first {episodes} `id` episodes, same h and o). Input share: "
-            "||W_mem m_hat|| / ||W_obs x|| at the GRU input. Alpha: the service's weights over "
-            "the top K (uniform: entropy log K, top weight 1/K). Grad norms: the last update "
-            "the run logged, before clipping (n.a.: a run from before they were logged).\n\n"
-            + "\n".join(lines) + "\n")
+        grads = " / ".join(
+            f"{d[k]:.2e}" if k in d else "n.a."
+            for k in ("grad_norm/f_c", "grad_norm/f_m", "grad_norm/gru_memory_columns")
+        )
+        lines.append(
+            f"| {run} | {d['decisions']:.0f} | {100 * d['greedy_action_changed']:.2f}% | "
+            f"{d['mean_kl']:.2e} | {100 * d['input_share']:.2f}% | "
+            f"{d['alpha_entropy']:.3f} / {d['top_alpha']:.3f} | "
+            f"{d['gru_memory_column_norm']:.3f} / "
+            f"{d['gru_observation_column_norm']:.3f} | {grads} |"
+        )
+    return (
+        "Each decision of the memory agent with its trained buffer against the same decision "
+        f"with m_hat zeroed (first {episodes} `id` episodes, same h and o). Input share: "
+        "||W_mem m_hat|| / ||W_obs x|| at the GRU input. Alpha: the service's weights over "
+        "the top K (uniform: entropy log K, top weight 1/K). Grad norms: the last update "
+        "the run logged, before clipping (n.a.: a run from before they were logged).\n\n" + "\n".join(lines) + "\n"
+    )
 
 
-def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries: int = 300
-                    ) -> dict[int, tuple[float, float]]:
+def query_latencies(
+    address: str, sizes: tuple[int, ...], dim: int = 64, queries: int = 300
+) -> dict[int, tuple[float, float]]:
     """(median, p90) ms of single queries (batch 1, K = 5, the agent's key size) per size."""
     import numpy as np
 
@@ -382,8 +502,12 @@ def query_latencies(address: str, sizes: tuple[int, ...], dim: int = 64, queries
             mem.create_buffer(name, dim=dim, num_actions=29, capacity=n)
             try:
                 for chunk in np.array_split(np.arange(n), max(1, n // 1024)):
-                    mem.store(name, rng.normal(size=(len(chunk), dim)),
-                              rng.integers(0, 29, len(chunk)), np.tanh(rng.normal(size=len(chunk))))
+                    mem.store(
+                        name,
+                        rng.normal(size=(len(chunk), dim)),
+                        rng.integers(0, 29, len(chunk)),
+                        np.tanh(rng.normal(size=len(chunk))),
+                    )
                 q = rng.normal(size=(queries, dim)).astype(np.float32)
                 times = []
                 for i in range(queries):
@@ -411,21 +535,23 @@ def probe_table(checkpoint: Path, address: str, instances: int = 8) -> str:
 
     torch.set_num_threads(1)
     agent, cfg, _ = load_agent(checkpoint)
-    res = evaluate_probe(agent, cfg, address=address, instances=instances,
-                         modes=("memory", "context0", "shuffled"))
-    cells = " | ".join(f"{res[m]['mean']:.3f} ± {res[m]['ci95']:.3f} ({100 * res[m]['hit_rate']:.0f}%)"
-                       for m in ("memory", "context0", "shuffled"))
-    return (f"Return as a fraction of the optimal (0 = chance; hit rate in brackets, chance "
-            f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width (t) over {instances} fresh "
-            f"instances, `{checkpoint}` through the client at `{address}`\n\n"
-            "| memory | context = 0 | labels shuffled | input share | greedy actions changed by m_hat |\n"
-            "|---:|---:|---:|---:|---:|\n"
-            f"| {cells} | {100 * res['usage']['input_share']:.1f}% | "
-            f"{100 * res['usage']['greedy_action_changed']:.1f}% |\n")
+    res = evaluate_probe(agent, cfg, address=address, instances=instances, modes=("memory", "context0", "shuffled"))
+    cells = " | ".join(
+        f"{res[m]['mean']:.3f} ± {res[m]['ci95']:.3f} ({100 * res[m]['hit_rate']:.0f}%)"
+        for m in ("memory", "context0", "shuffled")
+    )
+    return (
+        f"Return as a fraction of the optimal (0 = chance; hit rate in brackets, chance "
+        f"{100 * res['chance_hit_rate']:.0f}%), mean ± 95% half-width (t) over {instances} fresh "
+        f"instances, `{checkpoint}` through the client at `{address}`\n\n"
+        "| memory | context = 0 | labels shuffled | input share | greedy actions changed by m_hat |\n"
+        "|---:|---:|---:|---:|---:|\n"
+        f"| {cells} | {100 * res['usage']['input_share']:.1f}% | "
+        f"{100 * res['usage']['greedy_action_changed']:.1f}% |\n"
+    )
 
 
-def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024, 2048, 4096)
-                  ) -> str:
+def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024, 2048, 4096)) -> str:
     """Query latency vs buffer size: embedded engine, and the service over HTTP if running."""
     backends = {"embedded": query_latencies("memory://", sizes)}
     if http_address:
@@ -438,13 +564,24 @@ def latency_table(http_address: str | None, sizes: tuple[int, ...] = (512, 1024,
     return "\n".join(lines) + "\n"
 
 
-def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: str = "serve",
-              episodes: int | None = None, seeds: tuple[int, ...] | None = None,
-              workers: int = 2, checkpoints: Path = CHECKPOINTS, progress: bool = True,
-              echo: Any = print, influence_episodes: int = 30,
-              tables: tuple[str, ...] | None = None, on_ray: bool = False,
-              probe_instances: int = 8, resume: bool = False,
-              probe: Path | None = PROBE_CHECKPOINT, set_seed: int = 0) -> dict[str, str]:
+def reproduce(
+    mode: str = "quick",
+    out_dir: str | Path | None = None,
+    memory: str = "serve",
+    episodes: int | None = None,
+    seeds: tuple[int, ...] | None = None,
+    workers: int = 2,
+    checkpoints: Path = CHECKPOINTS,
+    progress: bool = True,
+    echo: Any = print,
+    influence_episodes: int = 30,
+    tables: tuple[str, ...] | None = None,
+    on_ray: bool = False,
+    probe_instances: int = 8,
+    resume: bool = False,
+    probe: Path | None = PROBE_CHECKPOINT,
+    set_seed: int = 0,
+) -> dict[str, str]:
     """Evaluate every column of the tables and write them under `out_dir`. `on_ray`: the jobs
     run on actors of the connected Ray cluster, `workers` of them; their buffers must then be
     reachable from every node (`memory://`: in each actor; http://: a shared service).
@@ -453,9 +590,11 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
     from scorecard.client.local import local_service
 
     if on_ray and memory == "serve":
-        raise ValueError("memory 'serve' starts a service on this machine's loopback, which the "
-                         "cluster's other nodes cannot reach: use memory:// (each evaluation "
-                         "keeps its buffer in its actor) or a service's http:// address")
+        raise ValueError(
+            "memory 'serve' starts a service on this machine's loopback, which the "
+            "cluster's other nodes cannot reach: use memory:// (each evaluation "
+            "keeps its buffer in its actor) or a service's http:// address"
+        )
 
     out = Path(out_dir or f"results/{mode}")
     out.mkdir(parents=True, exist_ok=True)
@@ -475,8 +614,10 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         done = kept_results(out, unique) if resume else {}
         todo = [key for key in unique if key not in done]
         where = ("Ray actor" if on_ray else "worker") + ("s" if workers != 1 else "")
-        echo(f"{len(unique)} evaluations ({len(planned)} table cells), {len(done)} kept from "
-             f"an earlier run, {workers} {where}")
+        echo(
+            f"{len(unique)} evaluations ({len(planned)} table cells), {len(done)} kept from "
+            f"an earlier run, {workers} {where}"
+        )
         done.update(zip(todo, _run_all([unique[k] for k in todo], workers, progress, on_ray)))
         results = [done[_job_key(j)] for *_, j in planned]
         latency = latency_table(address if address.startswith("http") else None)
@@ -490,24 +631,43 @@ def reproduce(mode: str = "quick", out_dir: str | Path | None = None, memory: st
         texts["probe"] = probe_table(probe, "memory://", probe_instances)
     for name, text in texts.items():
         (out / f"{name}.md").write_text(text)
-    latency = ("Query latency through the client SDK (batch 1, K = 5, key size 64, "
-               "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency)
+    latency = (
+        "Query latency through the client SDK (batch 1, K = 5, key size 64, "
+        "300 queries per size; paper: 0.10-0.125 ms, flat)\n\n" + latency
+    )
     (out / "latency.md").write_text(latency)
-    (out / "results.json").write_text(json.dumps(
-        [{"table": t.name, "column": c.label, "seed": s, **{k: r[k] for k in
-          ("job", "summary", "memory", "global_step")}} for (t, c, s, _), r in zip(planned, results)],
-        indent=1))
+    (out / "results.json").write_text(
+        json.dumps(
+            [
+                {
+                    "table": t.name,
+                    "column": c.label,
+                    "seed": s,
+                    **{k: r[k] for k in ("job", "summary", "memory", "global_step")},
+                }
+                for (t, c, s, _), r in zip(planned, results)
+            ],
+            indent=1,
+        )
+    )
     minutes = (time.time() - start) / 60
     texts["latency"] = latency
-    command = (f"scorecard reproduce --mode {mode}" + (f" --tables {','.join(tables)}" if tables else "")
-               + (f" --episodes {episodes}" if episodes else "")
-               + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
-               + (f" --set-seed {set_seed}" if set_seed else "")
-               + (f" --out {out_dir}" if out_dir else "") + (" --resume" if resume else ""))
+    command = (
+        f"scorecard reproduce --mode {mode}"
+        + (f" --tables {','.join(tables)}" if tables else "")
+        + (f" --episodes {episodes}" if episodes else "")
+        + (f" --seeds {','.join(map(str, seeds))}" if seeds else "")
+        + (f" --set-seed {set_seed}" if set_seed else "")
+        + (f" --out {out_dir}" if out_dir else "")
+        + (" --resume" if resume else "")
+    )
     (out / "README.md").write_text(
         f"# `{command}`\n\nWall time {minutes:.1f} min, {workers} {where}.\n\n"
         + "\n".join(texts[k] for k in texts if k not in ("latency", "influence", "probe"))
-        + "\n## How much the memory moves the policy\n\n" + texts["influence"]
+        + "\n## How much the memory moves the policy\n\n"
+        + texts["influence"]
         + ("\n## The memory probe\n\n" + texts["probe"] if "probe" in texts else "")
-        + "\n## Query latency\n\n" + latency)
+        + "\n## Query latency\n\n"
+        + latency
+    )
     return texts

@@ -35,12 +35,21 @@ def site_neighbours(entries: list[dict[str, Any]], k: int = 5, radius: float = 2
         hit_site = (np.take_along_axis(same_site, top, axis=1) & found).sum(1)
         hit_near = (np.take_along_axis(same_site & near, top, axis=1) & found).sum(1)
         has = n > 0
-        return {"same_site": float(hit_site[has].sum() / max(n[has].sum(), 1)),
-                "same_site_within_radius": float(hit_near[has].sum() / max(n[has].sum(), 1)),
-                "mean_found": float(n.mean()), "found_any": float(has.mean()), "found_k": float((n == k).mean())}
+        return {
+            "same_site": float(hit_site[has].sum() / max(n[has].sum(), 1)),
+            "same_site_within_radius": float(hit_near[has].sum() / max(n[has].sum(), 1)),
+            "mean_found": float(n.mean()),
+            "found_any": float(has.mean()),
+            "found_k": float((n == k).mean()),
+        }
 
-    return {"entries": len(entries), "sites": int(len(set(site.tolist()))), "k": k, "radius": radius,
-            "pooled_keys": measure(other),
-            "site_buffer_keys": measure(other & same_site),
-            "site_buffer_near": measure(other & same_site & near),
-            "chance_within_radius": float((other & same_site & near).sum() / max((other & same_site).sum(), 1))}
+    return {
+        "entries": len(entries),
+        "sites": int(len(set(site.tolist()))),
+        "k": k,
+        "radius": radius,
+        "pooled_keys": measure(other),
+        "site_buffer_keys": measure(other & same_site),
+        "site_buffer_near": measure(other & same_site & near),
+        "chance_within_radius": float((other & same_site & near).sum() / max((other & same_site).sum(), 1)),
+    }

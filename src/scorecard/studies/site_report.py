@@ -14,8 +14,12 @@ from typing import Any
 
 import numpy as np
 
-ARM_LABELS = {"shared": "shared buffer", "own": "own buffer per robot", "context0": "context = 0",
-              "control": "control (no memory)"}
+ARM_LABELS = {
+    "shared": "shared buffer",
+    "own": "own buffer per robot",
+    "context0": "context = 0",
+    "control": "control (no memory)",
+}
 ROUND_METRICS = ("success", "human_collisions", "glass_collisions")
 
 
@@ -38,8 +42,11 @@ def per_round(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for rnd in rounds:
         part = [r for r in records if int(r["round"]) == rnd]
         wins = sum(bool(r["success"]) for r in part)
-        row: dict[str, Any] = {"round": rnd, "n": len(part),
-                               "success": {"mean": wins / len(part), "ci95": wilson(wins, len(part))}}
+        row: dict[str, Any] = {
+            "round": rnd,
+            "n": len(part),
+            "success": {"mean": wins / len(part), "ci95": wilson(wins, len(part))},
+        }
         for key in ("human_collisions", "glass_collisions"):
             v = np.array([_metric(r, key) for r in part])
             row[key] = {"mean": float(v.mean()), "ci95": t_interval(v)}
@@ -51,17 +58,29 @@ def _as_records(rows: list[dict[str, Any]]) -> list[Any]:
     """Episode records for pairing, with glass collisions as a field of their own."""
     from types import SimpleNamespace
 
-    return [SimpleNamespace(episode_id=r["episode_id"], success=bool(r["success"]),
-                            human_collisions=float(r["human_collisions"]), glass_collisions=glass_collisions(r),
-                            spl=float(r["spl"])) for r in rows]
+    return [
+        SimpleNamespace(
+            episode_id=r["episode_id"],
+            success=bool(r["success"]),
+            human_collisions=float(r["human_collisions"]),
+            glass_collisions=glass_collisions(r),
+            spl=float(r["spl"]),
+        )
+        for r in rows
+    ]
 
 
 def from_round(rows: list[dict[str, Any]], first: int) -> list[dict[str, Any]]:
     return [r for r in rows if int(r["round"]) >= first]
 
 
-def seed_level_pairs(by_arm: dict[str, dict[int, list[dict[str, Any]]]], a: str, b: str, first_round: int,
-                     metrics: tuple[str, ...] = ROUND_METRICS) -> list[dict[str, Any]]:
+def seed_level_pairs(
+    by_arm: dict[str, dict[int, list[dict[str, Any]]]],
+    a: str,
+    b: str,
+    first_round: int,
+    metrics: tuple[str, ...] = ROUND_METRICS,
+) -> list[dict[str, Any]]:
     """a - b from `first_round` on, memory seed s of a against seed s of b, on the same episodes:
     the stratified (seed, episode) interval and each seed's own difference; plus the ratio of
     the means a / b (pooled) for collisions."""
@@ -115,8 +134,10 @@ def markdown_rounds(curves: dict[str, list[dict[str, Any]]]) -> str:
                 cells.append("-")
                 continue
             s, h, g = p["success"], p["human_collisions"], p["glass_collisions"]
-            cells.append(f"{s['mean'] * 100:.1f} [{s['ci95'][0] * 100:.1f}, {s['ci95'][1] * 100:.1f}] / "
-                         f"{h['mean']:.2f} [{h['ci95'][0]:.2f}, {h['ci95'][1]:.2f}] / {g['mean']:.2f}")
+            cells.append(
+                f"{s['mean'] * 100:.1f} [{s['ci95'][0] * 100:.1f}, {s['ci95'][1] * 100:.1f}] / "
+                f"{h['mean']:.2f} [{h['ci95'][0]:.2f}, {h['ci95'][1]:.2f}] / {g['mean']:.2f}"
+            )
         lines.append(f"| {rnd} (n {p['n'] if p else '-'}) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -23,8 +23,7 @@ import torch
 from .agent import Agent, AgentOutput
 
 # (obs, h_prev, episode_start, extra) -> AgentOutput: Agent.step's signature
-StepFn = Callable[[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, "torch.Tensor | None"],
-                  AgentOutput]
+StepFn = Callable[[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, "torch.Tensor | None"], AgentOutput]
 
 
 class CompiledActing:
@@ -39,14 +38,23 @@ class CompiledActing:
         self.agent, self.batch = agent, batch
         self._compiled = torch.compile(self._forward, dynamic=False)
 
-    def _forward(self, obs: dict[str, torch.Tensor], h_prev: torch.Tensor,
-                 episode_start: torch.Tensor, extra: torch.Tensor | None
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _forward(
+        self,
+        obs: dict[str, torch.Tensor],
+        h_prev: torch.Tensor,
+        episode_start: torch.Tensor,
+        extra: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         out = self.agent.step(obs, h_prev, episode_start, extra)
         return out.logits, out.value, out.hidden
 
-    def __call__(self, obs: dict[str, torch.Tensor], h_prev: torch.Tensor,
-                 episode_start: torch.Tensor, extra: torch.Tensor | None = None) -> AgentOutput:
+    def __call__(
+        self,
+        obs: dict[str, torch.Tensor],
+        h_prev: torch.Tensor,
+        episode_start: torch.Tensor,
+        extra: torch.Tensor | None = None,
+    ) -> AgentOutput:
         if h_prev.shape[0] != self.batch:
             return self.agent.step(obs, h_prev, episode_start, extra)
         return AgentOutput(*self._compiled(obs, h_prev, episode_start, extra))

@@ -24,14 +24,20 @@ from .memory_heads import MemoryHeads
 
 @dataclass
 class AgentOutput:
-    logits: torch.Tensor   # (..., A)
-    value: torch.Tensor    # (...)
-    hidden: torch.Tensor   # h_t, (..., H)
+    logits: torch.Tensor  # (..., A)
+    value: torch.Tensor  # (...)
+    hidden: torch.Tensor  # h_t, (..., H)
 
 
 class Agent(nn.Module):
-    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4,
-                 memory: MemoryConfig | None = None, route_hint: bool = False):
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        num_beams: int = 72,
+        trace_len: int = 4,
+        memory: MemoryConfig | None = None,
+        route_hint: bool = False,
+    ):
         super().__init__()
         self.cfg = cfg
         self.encoder = ObservationEncoder(cfg, num_beams, trace_len, route_hint)
@@ -58,8 +64,9 @@ class Agent(nn.Module):
         return self.cfg.hidden_size
 
     def query_dim(self, query: str) -> int:
-        return {"hidden": self.cfg.hidden_size, "obs": self.encoder.out_features,
-                "human": self.cfg.human_features}[query]
+        return {"hidden": self.cfg.hidden_size, "obs": self.encoder.out_features, "human": self.cfg.human_features}[
+            query
+        ]
 
     @torch.no_grad()
     def query_features(self, h_prev: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -89,8 +96,13 @@ class Agent(nn.Module):
     def heads(self, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.actor(hidden), self.critic(hidden).squeeze(-1)
 
-    def step(self, obs: dict[str, torch.Tensor], h_prev: torch.Tensor,
-             episode_start: torch.Tensor, extra: torch.Tensor | None = None) -> AgentOutput:
+    def step(
+        self,
+        obs: dict[str, torch.Tensor],
+        h_prev: torch.Tensor,
+        episode_start: torch.Tensor,
+        extra: torch.Tensor | None = None,
+    ) -> AgentOutput:
         """One decision for B worlds. h_prev (B, H) is reset to 0 where episode_start (B,)."""
         h_in = h_prev * (1.0 - episode_start.float())[:, None]
         x = self.gru_input(obs, extra)
@@ -99,8 +111,13 @@ class Agent(nn.Module):
         logits, value = self.heads(h)
         return AgentOutput(logits, value, h)
 
-    def unroll(self, obs: dict[str, torch.Tensor], h0: torch.Tensor, episode_starts: torch.Tensor,
-               extra: torch.Tensor | None = None) -> AgentOutput:
+    def unroll(
+        self,
+        obs: dict[str, torch.Tensor],
+        h0: torch.Tensor,
+        episode_starts: torch.Tensor,
+        extra: torch.Tensor | None = None,
+    ) -> AgentOutput:
         """Replay (T, B) sequences from h0 (B, H), resetting h at every episode start.
 
         The columns are split at episode starts into segments; all segments go through one
@@ -116,8 +133,7 @@ class Agent(nn.Module):
         return Categorical(logits=logits)
 
 
-def gru_with_resets(gru: nn.GRU, x: torch.Tensor, h0: torch.Tensor,
-                    episode_starts: torch.Tensor) -> torch.Tensor:
+def gru_with_resets(gru: nn.GRU, x: torch.Tensor, h0: torch.Tensor, episode_starts: torch.Tensor) -> torch.Tensor:
     """h_t for every step of x (T, B, D), hidden reset to 0 where episode_starts (T, B) is set."""
     steps, batch, dim = x.shape
     starts = episode_starts.bool().clone()
@@ -125,10 +141,10 @@ def gru_with_resets(gru: nn.GRU, x: torch.Tensor, h0: torch.Tensor,
     starts[0] = True  # every column opens a segment at t = 0
     # Column-major flattening so each segment is contiguous: flat index = b * T + t.
     flat_starts = starts.t().reshape(-1)
-    seg = torch.cumsum(flat_starts.long(), 0) - 1                    # segment id per step
+    seg = torch.cumsum(flat_starts.long(), 0) - 1  # segment id per step
     num_seg = int(seg[-1]) + 1
-    seg_begin = torch.nonzero(flat_starts).squeeze(1)                 # flat index of each start
-    pos = torch.arange(steps * batch) - seg_begin[seg]                # position inside segment
+    seg_begin = torch.nonzero(flat_starts).squeeze(1)  # flat index of each start
+    pos = torch.arange(steps * batch) - seg_begin[seg]  # position inside segment
     lengths = torch.bincount(seg, minlength=num_seg)
     padded = x.new_zeros(int(lengths.max()), num_seg, dim)
     padded[pos, seg] = x.transpose(0, 1).reshape(-1, dim)

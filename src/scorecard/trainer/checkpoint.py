@@ -20,18 +20,19 @@ from .rundir import RunDir
 def git_revision(cwd: str | Path | None = None) -> str:
     """Commit hash (+ "-dirty" when the tree has changes), or "unknown" outside git."""
     try:
-        res = subprocess.run(["git", "rev-parse", "--verify", "HEAD"], cwd=cwd,
-                             capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
+        res = subprocess.run(
+            ["git", "rev-parse", "--verify", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd, capture_output=True, text=True, timeout=5
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     rev = res.stdout.strip() if res.returncode == 0 else ""  # no commit yet: unknown
     return (rev or "unknown") + ("-dirty" if rev and dirty else "")
 
 
-def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None
-                       ) -> None:
+def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None) -> None:
     run = RunDir(run_dir)
     run.path.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, run.config)
@@ -41,23 +42,38 @@ def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, A
             argv[0] = "scorecard"
         else:
             argv[0] = Path(argv[0]).name
-    meta = {"git_revision": git_revision(Path(__file__).parent), "seed": cfg.run.seed,
-            "command": " ".join(argv), "python": sys.version.split()[0],
-            "torch": torch.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    meta = {
+        "git_revision": git_revision(Path(__file__).parent),
+        "seed": cfg.run.seed,
+        "command": " ".join(argv),
+        "python": sys.version.split()[0],
+        "torch": torch.__version__,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
     meta.update(extra or {})
     run.meta.write_text(json.dumps(meta, indent=2))
 
 
-def save_checkpoint(path: str | Path, agent: Agent, cfg: TrainConfig, global_step: int,
-                    optimizer: torch.optim.Optimizer | None = None,
-                    extra: dict[str, Any] | None = None) -> Path:
+def save_checkpoint(
+    path: str | Path,
+    agent: Agent,
+    cfg: TrainConfig,
+    global_step: int,
+    optimizer: torch.optim.Optimizer | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
     """Save to `path`; without optimizer the file is weights-only (small, for shipping)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": "scorecard-ppo-gru-v1", "agent": agent.state_dict(),
-               "config": cfg.model_dump(mode="json"), "global_step": global_step,
-               "git_revision": git_revision(Path(__file__).parent), "seed": cfg.run.seed,
-               "extra": extra or {}}
+    payload = {
+        "format": "scorecard-ppo-gru-v1",
+        "agent": agent.state_dict(),
+        "config": cfg.model_dump(mode="json"),
+        "global_step": global_step,
+        "git_revision": git_revision(Path(__file__).parent),
+        "seed": cfg.run.seed,
+        "extra": extra or {},
+    }
     if optimizer is not None:
         payload["optimizer"] = optimizer.state_dict()
         payload["rng"] = torch.get_rng_state()

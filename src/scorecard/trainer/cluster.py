@@ -32,8 +32,11 @@ def connect(address: str | None) -> bool:
     # The actors' memory clients read the service's address and key from the job, not from
     # whatever environment their node was started with.
     env = {k: os.environ[k] for k in FORWARDED_ENV if k in os.environ}
-    options: dict[str, Any] = {"logging_level": "WARNING", "log_to_driver": False,
-                               "runtime_env": {"env_vars": env} if env else None}
+    options: dict[str, Any] = {
+        "logging_level": "WARNING",
+        "log_to_driver": False,
+        "runtime_env": {"env_vars": env} if env else None,
+    }
     if address is None:
         ray.init(include_dashboard=False, **options)
     else:

@@ -54,10 +54,10 @@ from .teacher import ClearOfPeople, TeacherLabels, WhenLost
 class RolloutPlan:
     """What one rollout is collected under, fixed at the step it starts."""
 
-    rho: float | None       # curriculum density; a change means new worlds
-    allow_stop: bool        # False in stages that forbid STOP (the update masks it too)
-    teacher_weight: float   # 0: the teacher is not asked (an annealed-out teacher costs nothing)
-    seed: int               # seeds the new worlds when rho changes
+    rho: float | None  # curriculum density; a change means new worlds
+    allow_stop: bool  # False in stages that forbid STOP (the update masks it too)
+    teacher_weight: float  # 0: the teacher is not asked (an annealed-out teacher costs nothing)
+    seed: int  # seeds the new worlds when rho changes
 
     def action_mask(self, num_actions: int, stop_action: int) -> torch.Tensor | None:
         if self.allow_stop:
@@ -68,8 +68,9 @@ class RolloutPlan:
 
 
 def plan_at(cfg: TrainConfig, curriculum: Any, step: int) -> RolloutPlan:
-    return RolloutPlan(curriculum.rho_max_at(step), curriculum.allow_stop_at(step),
-                       cfg.teacher.weight_at(step), cfg.run.seed + step)
+    return RolloutPlan(
+        curriculum.rho_max_at(step), curriculum.allow_stop_at(step), cfg.teacher.weight_at(step), cfg.run.seed + step
+    )
 
 
 def build_teacher(cfg: TrainConfig, envs: Any) -> Teacher | None:
@@ -104,8 +105,9 @@ class _Worlds:
         self.state: RolloutState | None = None  # set on first use: it needs the agent
         self.teacher = build_teacher(self.cfg, self.envs)  # it caches the old worlds' paths
 
-    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                extension: Extension | None = None) -> list[dict[str, Any]]:
+    def collect(
+        self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan, extension: Extension | None = None
+    ) -> list[dict[str, Any]]:
         """One rollout with `extension`'s rollout hooks and, while the plan gives the teacher
         a weight, the teacher's labels."""
         if plan.rho != self.rho:  # every episode restarts in the new worlds (h reset)
@@ -117,8 +119,14 @@ class _Worlds:
         if self.teacher is not None and plan.teacher_weight > 0:
             hooks = Extensions([hooks, TeacherLabels(self.teacher)])
         self.state, finished = collect_rollout(
-            self.envs, agent, storage, self.state, extension=hooks,
-            action_mask=plan.action_mask(a.num_actions, a.stop_action), act=self._acting(agent))
+            self.envs,
+            agent,
+            storage,
+            self.state,
+            extension=hooks,
+            action_mask=plan.action_mask(a.num_actions, a.stop_action),
+            act=self._acting(agent),
+        )
         return finished
 
     def _acting(self, agent: Agent) -> StepFn:
@@ -141,9 +149,14 @@ class Collector(Protocol):
     rollout_seconds: float
     policy_lag: int  # updates between the weights that collected the last rollout and now
 
-    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extension: Extension | None = None
-                ) -> list[dict[str, Any]]: ...
+    def collect(
+        self,
+        agent: Agent,
+        storage: RolloutStorage,
+        plan: RolloutPlan,
+        next_plan: RolloutPlan | None = None,
+        extension: Extension | None = None,
+    ) -> list[dict[str, Any]]: ...
 
     def start_next(self, agent: Agent) -> None:
         """Called once the learner has stored the rollout's entries (after GAE), before its
@@ -166,9 +179,14 @@ class InlineCollector:
         self.obs_layout = obs_layout(self.worlds.envs)
         self.rollout_seconds = 0.0  # of the last collect
 
-    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extension: Extension | None = None
-                ) -> list[dict[str, Any]]:
+    def collect(
+        self,
+        agent: Agent,
+        storage: RolloutStorage,
+        plan: RolloutPlan,
+        next_plan: RolloutPlan | None = None,
+        extension: Extension | None = None,
+    ) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
         finished = self.worlds.collect(agent, storage, plan, extension)
         self.rollout_seconds = time.perf_counter() - t0
@@ -185,10 +203,26 @@ class InlineCollector:
 
 
 # Storage fields a rollout writes; the worker sends them, the trainer takes them over.
-_STORAGE_FIELDS = ("actions", "logprobs", "rewards", "terminated", "truncated", "dones",
-                   "successes", "goal_distances", "episode_starts", "episode_step", "values",
-                   "final_values", "hiddens_in", "hiddens", "extras", "next_value",
-                   "hidden_history", "action_history")
+_STORAGE_FIELDS = (
+    "actions",
+    "logprobs",
+    "rewards",
+    "terminated",
+    "truncated",
+    "dones",
+    "successes",
+    "goal_distances",
+    "episode_starts",
+    "episode_step",
+    "values",
+    "final_values",
+    "hiddens_in",
+    "hiddens",
+    "extras",
+    "next_value",
+    "hidden_history",
+    "action_history",
+)
 
 
 def storage_payload(storage: RolloutStorage) -> dict[str, Any]:
@@ -203,8 +237,7 @@ def load_storage_payload(storage: RolloutStorage, payload: dict[str, Any]) -> No
     storage.obs, storage.aux = payload["obs"], payload["aux"]
 
 
-def rollout_memory(extension: Extension | None, memory_run: bool, collector: str
-                   ) -> TrainingMemory | None:
+def rollout_memory(extension: Extension | None, memory_run: bool, collector: str) -> TrainingMemory | None:
     """The learner's `TrainingMemory` among `extension`'s rollout parts, whose buffer a worker
     copies (None in a run without memory). `collector` (its config option) refuses any other
     rollout hook, which its worker could not build."""
@@ -213,8 +246,10 @@ def rollout_memory(extension: Extension | None, memory_run: bool, collector: str
     if others := [p for p in parts if not isinstance(p, TrainingMemory)]:
         raise ValueError(f"{collector} collects without the rollout hooks of {others}")
     if bool(memories) != memory_run or len(memories) > 1:
-        raise ValueError(f"{collector}: the workers were built with memory.enabled={memory_run}, "
-                         f"but the extensions hold {len(memories)} training memories")
+        raise ValueError(
+            f"{collector}: the workers were built with memory.enabled={memory_run}, "
+            f"but the extensions hold {len(memories)} training memories"
+        )
     return memories[0] if memories else None
 
 
@@ -228,8 +263,9 @@ def _get(conn: Connection) -> Any:
     return pickle.loads(conn.recv_bytes())
 
 
-def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: EnvFactory,
-                 first: RolloutPlan, torch_seed: int) -> None:
+def _worker_main(
+    recv: Connection, send: Connection, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan, torch_seed: int
+) -> None:
     """The worker's loop: (weights, plan) in, (storage, episodes, seconds) out."""
     try:
         torch.set_num_threads(cfg.run.torch_threads)
@@ -240,8 +276,9 @@ def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: 
         agent = Agent(cfg.agent, **dims, memory=cfg.memory)  # its weights come with each request
         torch.manual_seed(torch_seed)  # the sampling noise of the worker's rollouts
         p = cfg.ppo
-        storage = RolloutStorage(p.num_steps, p.num_envs, layout, cfg.agent.hidden_size,
-                                 cfg.agent.extra_features, p.hidden_history)
+        storage = RolloutStorage(
+            p.num_steps, p.num_envs, layout, cfg.agent.hidden_size, cfg.agent.extra_features, p.hidden_history
+        )
         replica = BufferReplica(agent, cfg, storage) if cfg.memory.enabled else None
         _put(send, ("ready", dims, layout))
         while True:
@@ -253,8 +290,7 @@ def _worker_main(recv: Connection, send: Connection, cfg: TrainConfig, factory: 
             t0 = time.perf_counter()
             if replica is not None:
                 replica.load(snapshot)
-            finished = worlds.collect(agent, storage, plan,
-                                      None if replica is None else replica.memory)
+            finished = worlds.collect(agent, storage, plan, None if replica is None else replica.memory)
             seconds = time.perf_counter() - t0
             _put(send, ("rollout", storage_payload(storage), finished, seconds))
         worlds.close()
@@ -282,21 +318,23 @@ class PipelinedCollector:
 
     start_timeout = 300.0  # s for the worker to import torch and the simulator and build worlds
 
-    def __init__(self, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan,
-                 torch_seed: int):
+    def __init__(self, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan, torch_seed: int):
         try:
             pickle.dumps(factory)
         except Exception as exc:
-            raise TypeError(f"run.pipeline needs an env factory that pickles (a module-level "
-                            f"class or function, not a lambda); {factory!r}: {exc}") from exc
+            raise TypeError(
+                f"run.pipeline needs an env factory that pickles (a module-level "
+                f"class or function, not a lambda); {factory!r}: {exc}"
+            ) from exc
         # A fresh interpreter (`python -m scorecard.trainer.collector`), not multiprocessing's
         # spawn: that re-imports the caller's __main__, which breaks scripts without a
         # `__main__` guard; and no fork of a process that holds torch and numba threads.
         child_reads, parent_writes = os.pipe()
         parent_reads, child_writes = os.pipe()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "scorecard.trainer.collector", str(child_reads),
-             str(child_writes)], pass_fds=(child_reads, child_writes))
+            [sys.executable, "-m", "scorecard.trainer.collector", str(child_reads), str(child_writes)],
+            pass_fds=(child_reads, child_writes),
+        )
         os.close(child_reads)
         os.close(child_writes)
         self._recv_conn = Connection(parent_reads, writable=False)
@@ -305,11 +343,11 @@ class PipelinedCollector:
         self._memory_run = cfg.memory.enabled
         self._pending: RolloutPlan | None = None
         self._memory: TrainingMemory | None = None  # the learner's, whose buffer the worker copies
-        self._deferred: RolloutPlan | None = None   # a memory run's next plan, for start_next
-        self._sent_before = False   # a rollout was already handed back: the next one lags
+        self._deferred: RolloutPlan | None = None  # a memory run's next plan, for start_next
+        self._sent_before = False  # a rollout was already handed back: the next one lags
         self.rollout_seconds = 0.0  # the worker's own time for the rollout last handed back
-        self.wait_seconds = 0.0     # how long the trainer waited for it
-        self.policy_lag = 0         # 1 from the second rollout on
+        self.wait_seconds = 0.0  # how long the trainer waited for it
+        self.policy_lag = 0  # 1 from the second rollout on
         try:
             _, self.obs_dims, self.obs_layout = self._receive("ready", self.start_timeout)
         except BaseException:
@@ -336,9 +374,14 @@ class PipelinedCollector:
         _put(self._send_conn, (agent.state_dict(), plan, snapshot))  # pickled by value
         self._pending = plan
 
-    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extension: Extension | None = None
-                ) -> list[dict[str, Any]]:
+    def collect(
+        self,
+        agent: Agent,
+        storage: RolloutStorage,
+        plan: RolloutPlan,
+        next_plan: RolloutPlan | None = None,
+        extension: Extension | None = None,
+    ) -> list[dict[str, Any]]:
         """`extension`'s rollout hooks are not run here: the worker builds the teacher's labels
         and the memory's queries itself (`TrainingMemory`, over a copy of its buffer), and
         refuses any other rollout hook."""

@@ -26,8 +26,7 @@ def layer_init(layer: nn.Module, gain: float = math.sqrt(2), bias: float = 0.0) 
 
 def mlp(inp: int, out: int, hidden: int | None = None) -> nn.Sequential:
     hidden = hidden or out
-    return nn.Sequential(layer_init(nn.Linear(inp, hidden)), nn.ReLU(),
-                         layer_init(nn.Linear(hidden, out)), nn.ReLU())
+    return nn.Sequential(layer_init(nn.Linear(inp, hidden)), nn.ReLU(), layer_init(nn.Linear(hidden, out)), nn.ReLU())
 
 
 class CircularConv1d(nn.Conv1d):
@@ -109,9 +108,7 @@ class _AttentionBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, key_valid: torch.Tensor | None = None) -> torch.Tensor:
         n, length, dim = x.shape
-        q, k, v = (self.qkv(self.norm1(x))
-                   .reshape(n, length, 3, self.heads, dim // self.heads)
-                   .permute(2, 0, 3, 1, 4))
+        q, k, v = self.qkv(self.norm1(x)).reshape(n, length, 3, self.heads, dim // self.heads).permute(2, 0, 3, 1, 4)
         # Explicit softmax attention: for sets of ~9 tokens it beats the fused CPU kernel.
         logits = (q @ k.transpose(-1, -2)) / math.sqrt(dim // self.heads)
         if key_valid is not None:
@@ -185,17 +182,16 @@ class HumanEncoder(nn.Module):
 class ObservationEncoder(nn.Module):
     """enc(o_t): all modality features concatenated (the GRU input, before any memory feature)."""
 
-    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4,
-                 route_hint: bool = False):
+    def __init__(self, cfg: AgentConfig, num_beams: int = 72, trace_len: int = 4, route_hint: bool = False):
         super().__init__()
-        self.scan = ScanEncoder(num_beams, tuple(cfg.scan_channels), cfg.scan_features,
-                                cfg.scan_max_range)
+        self.scan = ScanEncoder(num_beams, tuple(cfg.scan_channels), cfg.scan_features, cfg.scan_max_range)
         self.goal = GoalEncoder(cfg.goal_features)
         self.odom = OdomEncoder(cfg.odom_features)
         self.prev_action = nn.Embedding(cfg.num_actions, cfg.action_embed)
         self.humans = HumanEncoder(trace_len, cfg.human_dim, cfg.human_heads, cfg.human_features)
-        self.out_features = (cfg.scan_features + cfg.goal_features + cfg.odom_features
-                             + cfg.action_embed + cfg.human_features)
+        self.out_features = (
+            cfg.scan_features + cfg.goal_features + cfg.odom_features + cfg.action_embed + cfg.human_features
+        )
         # The simulator's optional privileged "route" observation (SimConfig.route_hint): polar,
         # like the goal, so it gets an encoder of the same kind. Built last, so that the other
         # encoders initialise as they do without it.
@@ -213,7 +209,9 @@ class ObservationEncoder(nn.Module):
         ]
         if self.route is not None:
             if "route" not in obs:
-                raise KeyError("this agent reads the simulator's 'route' observation: run it with "
-                               "the sim config it trained with (env.sim.route_hint)")
+                raise KeyError(
+                    "this agent reads the simulator's 'route' observation: run it with "
+                    "the sim config it trained with (env.sim.route_hint)"
+                )
             parts.append(self.route(obs["route"]))
         return torch.cat(parts, dim=-1)

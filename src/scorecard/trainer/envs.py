@@ -42,26 +42,71 @@ if TYPE_CHECKING:
 
 __all__ = [
     # built here
-    "EnvFactory", "SimulatorFactory", "Teacher", "goal_progress", "make_teacher", "obs_dims", "obs_layout",
-    "sensor_layout", "set_sim_threads", "sim_config", "training_factory", "training_sim_overrides",
+    "EnvFactory",
+    "SimulatorFactory",
+    "Teacher",
+    "goal_progress",
+    "make_teacher",
+    "obs_dims",
+    "obs_layout",
+    "sensor_layout",
+    "set_sim_threads",
+    "sim_config",
+    "training_factory",
+    "training_sim_overrides",
     # the simulator's own, re-exported
-    "EpisodeRecord", "GeodesicFollower", "aggregate", "by_map_rounds", "format_columns", "format_evaluation",
-    "get_episode_set", "deployments", "episode_map", "SITE_ROBOTS", "SITE_ROUNDS", "SITE_SETS",
-    "format_paired", "make_vector_env", "outcomes", "paired_difference", "records_by_episode", "records_from_dicts",
-    "render_world", "run_episodes", "t_interval", "wilson", "write_animation", "STOP",
+    "EpisodeRecord",
+    "GeodesicFollower",
+    "aggregate",
+    "by_map_rounds",
+    "format_columns",
+    "format_evaluation",
+    "get_episode_set",
+    "deployments",
+    "episode_map",
+    "SITE_ROBOTS",
+    "SITE_ROUNDS",
+    "SITE_SETS",
+    "format_paired",
+    "make_vector_env",
+    "outcomes",
+    "paired_difference",
+    "records_by_episode",
+    "records_from_dicts",
+    "render_world",
+    "run_episodes",
+    "t_interval",
+    "wilson",
+    "write_animation",
+    "STOP",
 ]
 
 # Re-exported name -> the simulator module that defines it (imported on first access).
 _FROM_SIMULATOR = {
-    "GeodesicFollower": "baselines", "get_episode_set": "episodes", "by_map_rounds": "episodes",
-    "deployments": "episodes", "episode_map": "episodes", "SITE_ROBOTS": "episodes", "SITE_ROUNDS": "episodes",
+    "GeodesicFollower": "baselines",
+    "get_episode_set": "episodes",
+    "by_map_rounds": "episodes",
+    "deployments": "episodes",
+    "episode_map": "episodes",
+    "SITE_ROBOTS": "episodes",
+    "SITE_ROUNDS": "episodes",
     "SITE_SETS": "episodes",
-    "EpisodeRecord": "metrics", "aggregate": "metrics", "format_columns": "metrics", "format_evaluation": "metrics",
-    "outcomes": "metrics", "records_by_episode": "metrics", "records_from_dicts": "metrics",
-    "format_paired": "metrics", "paired_difference": "metrics", "t_interval": "metrics", "wilson": "metrics",
+    "EpisodeRecord": "metrics",
+    "aggregate": "metrics",
+    "format_columns": "metrics",
+    "format_evaluation": "metrics",
+    "outcomes": "metrics",
+    "records_by_episode": "metrics",
+    "records_from_dicts": "metrics",
+    "format_paired": "metrics",
+    "paired_difference": "metrics",
+    "t_interval": "metrics",
+    "wilson": "metrics",
     "STOP": "robot",
-    "render_world": "render", "write_animation": "render",
-    "make_vector_env": "vector_env", "run_episodes": "vector_env",
+    "render_world": "render",
+    "write_animation": "render",
+    "make_vector_env": "vector_env",
+    "run_episodes": "vector_env",
 }
 
 
@@ -82,16 +127,14 @@ def training_sim_overrides(env: EnvConfig) -> dict[str, Any]:
     reward terms of the trainer's config (env.failed_stop_penalty, env.failed_stop_penalty_per_m),
     which the simulator's reward applies. Evaluation builds its worlds from `env.sim` alone, so
     it plays the paper's reward. Terms at 0 are left out (the simulator's default)."""
-    terms = {"failed_stop_penalty": env.failed_stop_penalty,
-             "failed_stop_penalty_per_m": env.failed_stop_penalty_per_m}
+    terms = {"failed_stop_penalty": env.failed_stop_penalty, "failed_stop_penalty_per_m": env.failed_stop_penalty_per_m}
     return {**env.sim, **{name: float(value) for name, value in terms.items() if value}}
 
 
 def training_factory(cfg: TrainConfig) -> SimulatorFactory:
     """The factory of the worlds a run trains in: its simulator overrides with the training-only
     terms, the prefetch helper (run.sim_prefetch) and the step pacing (env.step_period_s)."""
-    return SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch,
-                            cfg.env.step_period_s)
+    return SimulatorFactory(training_sim_overrides(cfg.env), cfg.run.sim_prefetch, cfg.env.step_period_s)
 
 
 def sim_config(overrides: dict[str, Any], rho_max: float | None = None) -> Any:
@@ -108,8 +151,7 @@ class SimulatorFactory:
     """Vector envs of the project's simulator (one process, batched worlds); `prefetch`: each
     world's next episode is prepared in a helper process (the simulator's prefetch option)."""
 
-    def __init__(self, overrides: dict[str, Any], prefetch: bool = False,
-                 step_period: float = 0.0):
+    def __init__(self, overrides: dict[str, Any], prefetch: bool = False, step_period: float = 0.0):
         self.overrides = overrides
         self.prefetch = prefetch
         self.step_period = step_period  # env.step_period_s: a floor on each step's wall time
@@ -117,9 +159,13 @@ class SimulatorFactory:
     def __call__(self, num_envs: int, rho_max: float | None, seed: int) -> Any:
         from scorecard.simulator import make_vector_env
 
-        return make_vector_env(num_envs, sim_config(self.overrides, rho_max), seed=seed,
-                               prefetch=self.prefetch,
-                               step_period=self.step_period)
+        return make_vector_env(
+            num_envs,
+            sim_config(self.overrides, rho_max),
+            seed=seed,
+            prefetch=self.prefetch,
+            step_period=self.step_period,
+        )
 
 
 def set_sim_threads(threads: int) -> None:
@@ -133,8 +179,7 @@ def obs_dims(envs: Any) -> dict[str, Any]:
     """Agent sizes that depend on the observation space (beams, human trace length, and whether
     the simulator hands out its privileged route hint)."""
     space = envs.single_observation_space
-    dims: dict[str, Any] = {"num_beams": int(space["scan"].shape[-1]),
-                            "trace_len": int(space["humans"].shape[-2])}
+    dims: dict[str, Any] = {"num_beams": int(space["scan"].shape[-1]), "trace_len": int(space["humans"].shape[-2])}
     if "route" in space.spaces:  # absent: checkpoints of before the hint load unchanged
         dims["route_hint"] = True
     return dims
@@ -162,8 +207,9 @@ def goal_progress(envs: Any) -> tuple[Any, Any]:
     """Privileged, per world: the geodesic distance to the goal in the current state and the
     decisions taken so far in the episode (0 right after a reset). For teachers only."""
     if not hasattr(envs, "world"):
-        raise TypeError(f"goal progress needs the simulator's vector env (it reads env.world); "
-                        f"got {type(envs).__name__}")
+        raise TypeError(
+            f"goal progress needs the simulator's vector env (it reads env.world); got {type(envs).__name__}"
+        )
     return envs.world.geo_prev.copy(), envs.world.steps.copy()
 
 
@@ -175,8 +221,9 @@ def make_teacher(kind: str, envs: Any) -> Teacher:
     if kind not in BASELINES:
         raise ValueError(f"unknown teacher {kind!r}; expected one of {sorted(BASELINES)}")
     if not hasattr(envs, "world"):
-        raise TypeError(f"teacher {kind!r} needs the simulator's vector env (it reads env.world); "
-                        f"got {type(envs).__name__}")
+        raise TypeError(
+            f"teacher {kind!r} needs the simulator's vector env (it reads env.world); got {type(envs).__name__}"
+        )
     return BASELINES[kind]()
 
 
@@ -190,6 +237,12 @@ def sensor_layout(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
 
     cfg = sim_config(overrides or {})
     angles = beam_angles(cfg.lidar_beams)
-    return {"decision_dt": cfg.decision_dt, "commands": ACTIONS.copy(), "lidar_angle_min": float(angles[0]),
-            "lidar_fov": float((angles[1] - angles[0]) * cfg.lidar_beams), "lidar_range": cfg.lidar_max_range,
-            "robot_radius": cfg.robot_radius, "person_radius": float(sum(cfg.person_radius) / 2)}
+    return {
+        "decision_dt": cfg.decision_dt,
+        "commands": ACTIONS.copy(),
+        "lidar_angle_min": float(angles[0]),
+        "lidar_fov": float((angles[1] - angles[0]) * cfg.lidar_beams),
+        "lidar_range": cfg.lidar_max_range,
+        "robot_radius": cfg.robot_radius,
+        "person_radius": float(sum(cfg.person_radius) / 2),
+    }

@@ -36,8 +36,7 @@ class AgentPolicy:
     records no rollout). The memory at deployment is one (`memory.deploy.MemoryFeature`); the
     plain agent has the empty `RolloutHooks()`, which gives none."""
 
-    def __init__(self, agent: Agent, deterministic: bool = True, hooks: RolloutHooks | None = None,
-                 seed: int = 0):
+    def __init__(self, agent: Agent, deterministic: bool = True, hooks: RolloutHooks | None = None, seed: int = 0):
         self.agent = agent.eval()
         self.deterministic = deterministic
         self.hooks = hooks if hooks is not None else RolloutHooks()
@@ -50,8 +49,14 @@ class AgentPolicy:
     def reset(self, num_envs: int) -> None:
         self.hidden = self.agent.initial_state(num_envs)
 
-    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                infos: dict[str, Any], active: np.ndarray) -> None:
+    def observe(
+        self,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        active: np.ndarray,
+    ) -> None:
         """Every step's outcome (see `play_episodes`); the plain agent needs none of it."""
 
     @torch.no_grad()
@@ -79,8 +84,9 @@ def seed_matched_records(by_seed: dict[int, list[dict[str, Any]]]) -> list[Any]:
     """Several seeds' JSON records on the same episodes as one list of EpisodeRecords, each id
     prefixed with its seed ("seed1/id-0-00000"): pairing two such lists matches seed s of one
     with seed s of the other, episode by episode."""
-    return episode_records([rec | {"episode_id": f"seed{s}/{rec['episode_id']}"}
-                            for s, recs in by_seed.items() for rec in recs])
+    return episode_records(
+        [rec | {"episode_id": f"seed{s}/{rec['episode_id']}"} for s, recs in by_seed.items() for rec in recs]
+    )
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -97,8 +103,7 @@ def count_outcomes(records: list[dict[str, Any]]) -> dict[str, Any]:
     return outcomes(episode_records(records))
 
 
-def markdown_table(columns: dict[str, dict[str, Any]],
-                   blank: dict[str, set[str]] | None = None) -> str:
+def markdown_table(columns: dict[str, dict[str, Any]], blank: dict[str, set[str]] | None = None) -> str:
     """The simulator's paper-style table (`format_columns`): a row per metric, a column per
     evaluated setting, "mean [95% CI]" cells; `blank` names metrics printed "n.a." per column."""
     from .envs import format_columns
@@ -114,6 +119,7 @@ def write_results(out_dir: str | Path, name: str, payload: dict[str, Any], table
 
 
 # --- on the project's simulator -----------------------------------------------------------------
+
 
 def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
     """Adapt AgentPolicy to the simulator's run_episodes(policy(obs, env), reset_fn(mask))."""
@@ -133,22 +139,42 @@ def _agent_runner(policy: AgentPolicy) -> tuple[Callable, Callable]:
     return act, reset
 
 
-def play_episodes(policy: AgentPolicy, episodes: list[Any], num_envs: int, sim_cfg: Any,
-                  on_episode: OnEpisode | None = None, step_period: float = 0.0) -> list[Any]:
+def play_episodes(
+    policy: AgentPolicy,
+    episodes: list[Any],
+    num_envs: int,
+    sim_cfg: Any,
+    on_episode: OnEpisode | None = None,
+    step_period: float = 0.0,
+) -> list[Any]:
     """EpisodeRecords of an AgentPolicy on the given episodes; the policy's `observe` sees
     every step's outcome (a memory policy fills its online buffer from it). `step_period`:
     every step takes at least this many seconds (robots at a control period)."""
     from .envs import run_episodes
 
     act, reset = _agent_runner(policy)
-    return run_episodes(act, episodes, num_envs, sim_cfg, reset_fn=reset, on_step=policy.observe,
-                        on_episode=on_episode, step_period=step_period)
+    return run_episodes(
+        act,
+        episodes,
+        num_envs,
+        sim_cfg,
+        reset_fn=reset,
+        on_step=policy.observe,
+        on_episode=on_episode,
+        step_period=step_period,
+    )
 
 
-def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num_envs: int,
-                           sim_overrides: dict[str, Any], set_seed: int = 0,
-                           standard_set: bool = True, on_episode: OnEpisode | None = None
-                           ) -> list[Any]:
+def evaluate_policy_on_set(
+    policy: Any,
+    episode_set: str,
+    num_episodes: int,
+    num_envs: int,
+    sim_overrides: dict[str, Any],
+    set_seed: int = 0,
+    standard_set: bool = True,
+    on_episode: OnEpisode | None = None,
+) -> list[Any]:
     """EpisodeRecords of `policy` (AgentPolicy or a scripted baseline) on a fixed set: the
     standard one, or (standard_set=False) one drawn from the agent's own start/goal sampling."""
     from .envs import get_episode_set, run_episodes, sim_config
@@ -160,9 +186,16 @@ def evaluate_policy_on_set(policy: Any, episode_set: str, num_episodes: int, num
     return run_episodes(policy, episodes, num_envs, cfg, on_episode=on_episode)
 
 
-def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides: dict[str, Any],
-                out_dir: Path, set_seed: int = 0, fps: int = 6,
-                standard_set: bool = True) -> list[Path]:
+def render_gifs(
+    policy: AgentPolicy,
+    episode_set: str,
+    count: int,
+    sim_overrides: dict[str, Any],
+    out_dir: Path,
+    set_seed: int = 0,
+    fps: int = 6,
+    standard_set: bool = True,
+) -> list[Path]:
     """GIFs of the first `count` episodes of the set, through the simulator's renderer."""
     from .envs import get_episode_set, make_vector_env, render_world, sim_config, write_animation
 
@@ -185,9 +218,16 @@ def render_gifs(policy: AgentPolicy, episode_set: str, count: int, sim_overrides
     return paths
 
 
-def shard_records(checkpoint: str, episode_set: str, episodes: int, num_envs: int,
-                  deterministic: bool, seed: int, standard_set: bool, shard: tuple[int, int]
-                  ) -> dict[str, Any]:
+def shard_records(
+    checkpoint: str,
+    episode_set: str,
+    episodes: int,
+    num_envs: int,
+    deterministic: bool,
+    seed: int,
+    standard_set: bool,
+    shard: tuple[int, int],
+) -> dict[str, Any]:
     """Episode records (dicts) of shard (i, n) of a plain checkpoint's evaluation on the
     standard episode list: what one Ray actor plays (`ray_jobs.run_calls`)."""
     from .checkpoint import load_agent
@@ -203,13 +243,21 @@ def shard_records(checkpoint: str, episode_set: str, episodes: int, num_envs: in
     return {"records": [r.to_dict() for r in play_episodes(policy, chosen, num_envs, sim_cfg)]}
 
 
-def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
-                        num_episodes: int | None = None, num_envs: int = 8,
-                        deterministic: bool = True, seed: int = 0,
-                        out_dir: str | Path = "results/eval", gifs: int = 0,
-                        standard_set: bool = True, sim_threads: int = 1,
-                        ray_workers: int | None = None, set_seed: int = 0,
-                        on_episode: OnEpisode | None = None) -> str:
+def evaluate_checkpoint(
+    checkpoint: str | Path,
+    episode_set: str = "id",
+    num_episodes: int | None = None,
+    num_envs: int = 8,
+    deterministic: bool = True,
+    seed: int = 0,
+    out_dir: str | Path = "results/eval",
+    gifs: int = 0,
+    standard_set: bool = True,
+    sim_threads: int = 1,
+    ray_workers: int | None = None,
+    set_seed: int = 0,
+    on_episode: OnEpisode | None = None,
+) -> str:
     """`scorecard eval`: write <set>.json (summary, how episodes ended, per-episode records)
     and <set>.md. `standard_set=False` draws the set from the checkpoint's own start/goal
     sampling instead of the standard one (SET_SAMPLING_FIELDS). `sim_threads` bounds the
@@ -233,36 +281,69 @@ def evaluate_checkpoint(checkpoint: str | Path, episode_set: str = "id",
     if ray_workers is not None:
         from .ray_jobs import interleave, run_calls
 
-        parts = run_calls(shard_records, [(str(checkpoint), episode_set, n, num_envs, deterministic,
-                                           seed, standard_set, (i, ray_workers)) for i in range(ray_workers)])
+        parts = run_calls(
+            shard_records,
+            [
+                (str(checkpoint), episode_set, n, num_envs, deterministic, seed, standard_set, (i, ray_workers))
+                for i in range(ray_workers)
+            ],
+        )
         rows, nodes = interleave([p["records"] for p in parts]), [p["node"] for p in parts]
         records = episode_records(rows)
     else:
-        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
-                                         set_seed=set_seed, standard_set=standard_set,
-                                         on_episode=on_episode)
+        records = evaluate_policy_on_set(
+            policy,
+            episode_set,
+            n,
+            num_envs,
+            cfg.env.sim,
+            set_seed=set_seed,
+            standard_set=standard_set,
+            on_episode=on_episode,
+        )
         rows = [r.to_dict() for r in records]
     summary = summarize(rows)
     ends = outcomes(records)
-    table = format_evaluation(f"{Path(checkpoint).stem}@{episode_set}", summary, ends,
-                              crowd=episode_set != "nocrowd")
-    payload = {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"),
-               "episode_set": episode_set, "set_sampling": "standard" if standard_set else "config",
-               "set_seed": set_seed, "episodes": n, "deterministic": deterministic,
-               "seed": seed, "summary": summary, "outcomes": ends, "records": rows}
+    table = format_evaluation(f"{Path(checkpoint).stem}@{episode_set}", summary, ends, crowd=episode_set != "nocrowd")
+    payload = {
+        "checkpoint": str(checkpoint),
+        "global_step": ckpt.get("global_step"),
+        "episode_set": episode_set,
+        "set_sampling": "standard" if standard_set else "config",
+        "set_seed": set_seed,
+        "episodes": n,
+        "deterministic": deterministic,
+        "seed": seed,
+        "summary": summary,
+        "outcomes": ends,
+        "records": rows,
+    }
     if nodes:
         payload["ray"] = {"workers": ray_workers, "nodes": nodes}
     out = Path(out_dir)
     write_results(out, episode_set, payload, table)
     if gifs:
-        render_gifs(AgentPolicy(agent, deterministic, seed=seed), episode_set, gifs, cfg.env.sim,
-                    out / "gifs", set_seed=set_seed, standard_set=standard_set)
+        render_gifs(
+            AgentPolicy(agent, deterministic, seed=seed),
+            episode_set,
+            gifs,
+            cfg.env.sim,
+            out / "gifs",
+            set_seed=set_seed,
+            standard_set=standard_set,
+        )
     return table
 
 
-def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs: int = 8,
-              seed: int = 0, out_dir: str | Path = "results/table1",
-              with_baseline: bool = True, on_episode: OnEpisode | None = None) -> str:
+def table_one(
+    checkpoint: str | Path,
+    num_episodes: int | None = None,
+    num_envs: int = 8,
+    seed: int = 0,
+    out_dir: str | Path = "results/table1",
+    with_baseline: bool = True,
+    on_episode: OnEpisode | None = None,
+) -> str:
     """Paper Table I: the crowd-trained agent without crowd (`nocrowd`) vs with crowd (`id`),
     beside the scripted geodesic follower on the same episodes for scale."""
     from .checkpoint import load_agent
@@ -277,15 +358,18 @@ def table_one(checkpoint: str | Path, num_episodes: int | None = None, num_envs:
     if with_baseline:
         runs += [("follower, w/o crowd", "nocrowd"), ("follower, w/ crowd", "id")]
     for label, episode_set in runs:
-        policy: Any = (AgentPolicy(agent, True, seed=seed) if label.startswith("agent")
-                       else GeodesicFollower())
-        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim,
-                                         on_episode=on_episode)
+        policy: Any = AgentPolicy(agent, True, seed=seed) if label.startswith("agent") else GeodesicFollower()
+        records = evaluate_policy_on_set(policy, episode_set, n, num_envs, cfg.env.sim, on_episode=on_episode)
         columns[label] = summarize([r.to_dict() for r in records])
     blank = {k: {"human_collisions"} for k in columns if "w/o" in k}
-    table = ("Table I (ours): PPO-GRU baseline trained with crowd, deterministic actions; "
-             "cells are mean [95% CI].\n\n" + markdown_table(columns, blank))
-    write_results(out_dir, "table1", {"checkpoint": str(checkpoint),
-                                      "global_step": ckpt.get("global_step"), "episodes": n,
-                                      "columns": columns}, table)
+    table = (
+        "Table I (ours): PPO-GRU baseline trained with crowd, deterministic actions; "
+        "cells are mean [95% CI].\n\n" + markdown_table(columns, blank)
+    )
+    write_results(
+        out_dir,
+        "table1",
+        {"checkpoint": str(checkpoint), "global_step": ckpt.get("global_step"), "episodes": n, "columns": columns},
+        table,
+    )
     return table

@@ -46,8 +46,7 @@ class Extension(RolloutHooks, UpdateHooks):
         """Once, before the first rollout: allocate the per-step tensors the plug-in keeps in
         `storage.aux` (PPO cuts them into sequences with everything else)."""
 
-    def after_rollout(self, storage: RolloutStorage, step: int,
-                      action_mask: torch.Tensor | None) -> None:
+    def after_rollout(self, storage: RolloutStorage, step: int, action_mask: torch.Tensor | None) -> None:
         """The rollout that starts at env step `step` is in; the agent still has the weights
         that collected it (in a pipelined run, those of one update later)."""
 
@@ -86,8 +85,11 @@ class Extensions(Extension):
     def rollout_parts(self) -> list[Extension]:
         """The parts with rollout hooks of their own (`extra` or `observe` overridden): what a
         collector whose worlds are in another process must build there, or refuse."""
-        return [p for p in self.parts
-                if type(p).extra is not RolloutHooks.extra or type(p).observe is not RolloutHooks.observe]
+        return [
+            p
+            for p in self.parts
+            if type(p).extra is not RolloutHooks.extra or type(p).observe is not RolloutHooks.observe
+        ]
 
     @staticmethod
     def _joined(extras: list[torch.Tensor | None]) -> torch.Tensor | None:
@@ -107,8 +109,7 @@ class Extensions(Extension):
         for p in self.parts:
             p.observe(t, obs, envs, storage)
 
-    def after_rollout(self, storage: RolloutStorage, step: int,
-                      action_mask: torch.Tensor | None) -> None:
+    def after_rollout(self, storage: RolloutStorage, step: int, action_mask: torch.Tensor | None) -> None:
         for p in self.parts:
             p.after_rollout(storage, step, action_mask)
 

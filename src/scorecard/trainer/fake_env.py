@@ -15,14 +15,16 @@ from gymnasium import spaces
 class FakeNavEnv(gym.Env):
     def __init__(self, budget: int = 16):
         self.budget = budget
-        self.observation_space = spaces.Dict({
-            "scan": spaces.Box(0, 10, (72,), np.float32),
-            "goal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
-            "odom": spaces.Box(-np.inf, np.inf, (4,), np.float32),
-            "prev_action": spaces.Discrete(29),
-            "humans": spaces.Box(-np.inf, np.inf, (8, 4, 2), np.float32),
-            "humans_mask": spaces.Box(0, 1, (8,), np.float32),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "scan": spaces.Box(0, 10, (72,), np.float32),
+                "goal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+                "odom": spaces.Box(-np.inf, np.inf, (4,), np.float32),
+                "prev_action": spaces.Discrete(29),
+                "humans": spaces.Box(-np.inf, np.inf, (8, 4, 2), np.float32),
+                "humans_mask": spaces.Box(0, 1, (8,), np.float32),
+            }
+        )
         self.action_space = spaces.Discrete(29)
 
     def _obs(self, prev: int) -> dict:
@@ -54,15 +56,21 @@ class FakeNavEnv(gym.Env):
         truncated = self._t >= self.budget and not terminated
         info = {"success": bool(self._hits > self._t / 2)}
         if terminated or truncated:
-            info["episode"] = {"success": float(info["success"]), "spl": 0.0, "sct": 0.0,
-                               "human_collisions": 0.0, "env_collisions": 0.0,
-                               "return": self._ret}
+            info["episode"] = {
+                "success": float(info["success"]),
+                "spl": 0.0,
+                "sct": 0.0,
+                "human_collisions": 0.0,
+                "env_collisions": 0.0,
+                "return": self._ret,
+            }
         return self._obs(action), reward, terminated, truncated, info
 
 
 def make_fake_vector_env(num_envs: int = 4, budget: int = 16, seed: int = 0):
-    envs = gym.vector.SyncVectorEnv([lambda: FakeNavEnv(budget) for _ in range(num_envs)],
-                                    autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    envs = gym.vector.SyncVectorEnv(
+        [lambda: FakeNavEnv(budget) for _ in range(num_envs)], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+    )
     envs.reset(seed=seed)
     return envs
 

@@ -15,12 +15,12 @@ import torch
 
 
 def compute_gae(
-    rewards: torch.Tensor,          # (T, B)
-    values: torch.Tensor,           # (T, B)  V(o_t)
-    terminated: torch.Tensor,       # (T, B)  episode ended by the agent (STOP): no future
-    truncated: torch.Tensor,        # (T, B)  episode cut by the step budget: bootstrap
-    final_values: torch.Tensor,     # (T, B)  V(final obs) where truncated, ignored elsewhere
-    next_value: torch.Tensor,       # (B,)    V(o_T), the obs after the rollout
+    rewards: torch.Tensor,  # (T, B)
+    values: torch.Tensor,  # (T, B)  V(o_t)
+    terminated: torch.Tensor,  # (T, B)  episode ended by the agent (STOP): no future
+    truncated: torch.Tensor,  # (T, B)  episode cut by the step budget: bootstrap
+    final_values: torch.Tensor,  # (T, B)  V(final obs) where truncated, ignored elsewhere
+    next_value: torch.Tensor,  # (B,)    V(o_T), the obs after the rollout
     gamma: float = 0.99,
     gae_lambda: float = 0.95,
 ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -35,8 +35,9 @@ class Run(BaseModel):
     seeds: list[int] = Field(min_length=1)
     base: str | None = Field(description="the run it was fine-tuned from; None: from scratch")
     control: str | None = Field(None, description="the run it is compared against")
-    weights: str | None = Field(None, description="a release card whose weights are another run's "
-                                "folder (kept once in the tree)")
+    weights: str | None = Field(
+        None, description="a release card whose weights are another run's folder (kept once in the tree)"
+    )
     read_by: str = Field(description="what reads it: tables, commands, studies")
 
     @model_validator(mode="after")
@@ -69,8 +70,9 @@ class Unshipped(BaseModel):
     overrides: list[str] = []
     seed: int
     base: str | None
-    history: str | None = Field(None, description="REV:FOLDER, where git history keeps its run "
-                                "folder (`git show REV:FOLDER/model.pt`)")
+    history: str | None = Field(
+        None, description="REV:FOLDER, where git history keeps its run folder (`git show REV:FOLDER/model.pt`)"
+    )
 
 
 class Manifest(BaseModel):
@@ -90,12 +92,14 @@ class Manifest(BaseModel):
             for field in ("base", "control", "weights"):
                 target = getattr(run, field)
                 if target is not None and target not in paths and target not in names:
-                    raise ValueError(f"runs[{run.path}].{field}: {target!r} is neither a run "
-                                     "of the manifest nor an unshipped base")
+                    raise ValueError(
+                        f"runs[{run.path}].{field}: {target!r} is neither a run of the manifest nor an unshipped base"
+                    )
         for base in self.unshipped:
             if base.base is not None and base.base not in paths and base.base not in names:
-                raise ValueError(f"unshipped[{base.name}].base: {base.base!r} is neither a run of "
-                                 "the manifest nor an unshipped base")
+                raise ValueError(
+                    f"unshipped[{base.name}].base: {base.base!r} is neither a run of the manifest nor an unshipped base"
+                )
         for old, new in self.moved.items():
             if new not in paths:
                 raise ValueError(f"moved[{old}]: {new!r} is not a run of the manifest")
@@ -139,16 +143,20 @@ def _name(manifest: Manifest, target: str | None, seeds: list[int] | None = None
 
 def runs_table(manifest: Manifest) -> str:
     """The markdown table of the shipped runs (checkpoints/README.md shows it)."""
-    lines = ["| folder | role | what | recipe | base | control | seeds | read by |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| folder | role | what | recipe | base | control | seeds | read by |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for run in manifest.runs:
         weights = run.weights
         if weights and len(run.seeds) == 1:
             weights = weights.format(seed=run.seeds[0])
         folder = f"`{run.path}`" + (f" (weights: `{weights}`)" if weights else "")
-        lines.append(f"| {folder} | {run.role} | {run.what} | {_recipe(run.recipe, run.overrides)} | "
-                     f"{_name(manifest, run.base, run.seeds)} | {_name(manifest, run.control, run.seeds)} | "
-                     f"{', '.join(map(str, run.seeds))} | {run.read_by} |")
+        lines.append(
+            f"| {folder} | {run.role} | {run.what} | {_recipe(run.recipe, run.overrides)} | "
+            f"{_name(manifest, run.base, run.seeds)} | {_name(manifest, run.control, run.seeds)} | "
+            f"{', '.join(map(str, run.seeds))} | {run.read_by} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -159,8 +167,11 @@ def bases_table(manifest: Manifest) -> str:
     for old, new in manifest.moved.items():
         lines.append(f"| `{old}` | `{new}` (renamed; the same model.pt) | | |")
     for base in manifest.unshipped:
-        lines.append(f"| `{base.recorded}` | {base.name} (not shipped): {base.what} | "
-                     f"{_recipe(base.recipe, base.overrides)}, seed {base.seed}, from "
-                     f"{_name(manifest, base.base) if base.base else 'scratch'} | "
-                     + (f"`{base.history}`" if base.history else "-") + " |")
+        lines.append(
+            f"| `{base.recorded}` | {base.name} (not shipped): {base.what} | "
+            f"{_recipe(base.recipe, base.overrides)}, seed {base.seed}, from "
+            f"{_name(manifest, base.base) if base.base else 'scratch'} | "
+            + (f"`{base.history}`" if base.history else "-")
+            + " |"
+        )
     return "\n".join(lines) + "\n"

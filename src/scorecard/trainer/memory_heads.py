@@ -39,13 +39,13 @@ class MemoryHeads(nn.Module):
         self.cfg = cfg
         self.query_dim = query_dim
         self.num_actions = num_actions
-        self.f_c = nn.Sequential(nn.Linear(query_dim, cfg.proj_hidden), nn.ReLU(),
-                                 nn.Linear(cfg.proj_hidden, cfg.proj_dim))
+        self.f_c = nn.Sequential(
+            nn.Linear(query_dim, cfg.proj_hidden), nn.ReLU(), nn.Linear(cfg.proj_hidden, cfg.proj_dim)
+        )
         self.action_embedding = nn.Embedding(num_actions, cfg.action_embed)  # E
         self.f_v = nn.Linear(1, cfg.value_embed)
         signed = cfg.action_embed if cfg.signed_action else 0
-        self.f_m = nn.Linear(cfg.proj_dim + cfg.action_embed + cfg.value_embed + signed,
-                             cfg.feature_dim)
+        self.f_m = nn.Linear(cfg.proj_dim + cfg.action_embed + cfg.value_embed + signed, cfg.feature_dim)
         self.log_tau = nn.Parameter(torch.tensor(math.log(cfg.tau))) if cfg.learn_tau else None
         # RMSNorm maps 0 to 0, so an empty buffer and context = 0 still give a zero input.
         self.input_norm = nn.RMSNorm(cfg.feature_dim, eps=1e-6) if cfg.input_norm else None
@@ -75,8 +75,7 @@ class MemoryHeads(nn.Module):
         """f_c: query features -> retrieval space (the stored keys)."""
         return self.f_c(x)
 
-    def scorecards(self, keys: torch.Tensor, actions: torch.Tensor, q: torch.Tensor
-                   ) -> torch.Tensor:
+    def scorecards(self, keys: torch.Tensor, actions: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """m_n from projected keys (..., Dc), actions (...) and labels (...)."""
         embedded = self.action_embedding(actions.long())
         parts = [keys, embedded, self.f_v(q[..., None].float())]
@@ -84,16 +83,20 @@ class MemoryHeads(nn.Module):
             parts.append(q[..., None].float() * embedded)
         return self.f_m(torch.cat(parts, dim=-1))
 
-    def similarities(self, query: torch.Tensor, states: torch.Tensor) -> tuple[torch.Tensor,
-                                                                                torch.Tensor]:
+    def similarities(self, query: torch.Tensor, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Cosine similarity of f_c(query) (..., Dq) to f_c(states) (..., K, Dq); also f_c(states)."""
         keys = self.project(states)
         q = F.normalize(self.project(query), dim=-1)
         return (F.normalize(keys, dim=-1) * q[..., None, :]).sum(-1), keys
 
-    def pooled_from_entries(self, query: torch.Tensor, states: torch.Tensor,
-                            actions: torch.Tensor, q: torch.Tensor, valid: torch.Tensor,
-                            ) -> tuple[torch.Tensor, torch.Tensor]:
+    def pooled_from_entries(
+        self,
+        query: torch.Tensor,
+        states: torch.Tensor,
+        actions: torch.Tensor,
+        q: torch.Tensor,
+        valid: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(m_hat (..., M), alpha (..., K)) over the K retrieved entries of every query.
 
         `valid` (..., K) masks padding (a buffer with fewer than K entries); a query with no
@@ -106,9 +109,14 @@ class MemoryHeads(nn.Module):
         m = self.scorecards(keys, actions, q)
         return (alpha[..., None] * m).sum(-2), alpha
 
-    def pooled_from_service(self, pooled_key: torch.Tensor, pooled_action_hist: torch.Tensor,
-                            pooled_q: torch.Tensor, nonempty: torch.Tensor,
-                            signed_hist: torch.Tensor | None = None) -> torch.Tensor:
+    def pooled_from_service(
+        self,
+        pooled_key: torch.Tensor,
+        pooled_action_hist: torch.Tensor,
+        pooled_q: torch.Tensor,
+        nonempty: torch.Tensor,
+        signed_hist: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """m_hat from the service's pooled features (B, Dc), (B, A), (B,): exact for linear
         f_m, f_v and E because the weights alpha sum to one. `signed_hist` (B, A), the
         label-weighted action histogram, is needed with `signed_action`."""
@@ -133,4 +141,4 @@ def orthogonality_loss(projected: torch.Tensor) -> torch.Tensor:
     u = F.normalize(projected, dim=-1)
     gram = u @ u.t()
     off = gram - torch.eye(n, dtype=gram.dtype)
-    return (off ** 2).sum() / (n * (n - 1))
+    return (off**2).sum() / (n * (n - 1))

@@ -10,9 +10,18 @@ import numpy as np
 from .rundir import RunDir
 from .scalars import read_scalars
 
-DEFAULT_TAGS = ("train/return", "train/success", "train/spl", "train/human_collisions",
-                "train/env_collisions", "curriculum/rho_max", "loss/entropy",
-                "loss/explained_variance", "loss/approx_kl", "perf/sps")
+DEFAULT_TAGS = (
+    "train/return",
+    "train/success",
+    "train/spl",
+    "train/human_collisions",
+    "train/env_collisions",
+    "curriculum/rho_max",
+    "loss/entropy",
+    "loss/explained_variance",
+    "loss/approx_kl",
+    "perf/sps",
+)
 
 
 def smooth(values: list[float], window: int) -> np.ndarray:
@@ -45,8 +54,9 @@ def save_figure(fig: Any, out: str | Path, dpi: int = 100) -> Path:
     return path
 
 
-def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...] = DEFAULT_TAGS,
-              window: int = 5) -> Path:
+def plot_runs(
+    run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...] = DEFAULT_TAGS, window: int = 5
+) -> Path:
     plt = headless_pyplot()
     data = {str(d): read_scalars(RunDir(d).scalars) for d in run_dirs}
     present = [t for t in tags if any(t in s for s in data.values())]
@@ -61,7 +71,7 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, tags: tuple[str, ...]
         ax.set_title(tag)
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(present):]:
+    for ax in list(axes.flat)[len(present) :]:
         ax.axis("off")
     if len(data) > 1:
         axes.flat[0].legend()

@@ -66,8 +66,7 @@ def _to_sequences(x: torch.Tensor, chunks: int) -> torch.Tensor:
     """(T, B, ...) -> (L, B * chunks, ...), sequence index s = b * chunks + c."""
     t, b, *rest = x.shape
     length = t // chunks
-    return x.reshape(chunks, length, b, *rest).transpose(0, 1).transpose(1, 2).reshape(
-        length, b * chunks, *rest)
+    return x.reshape(chunks, length, b, *rest).transpose(0, 1).transpose(1, 2).reshape(length, b * chunks, *rest)
 
 
 def make_sequences(storage: RolloutStorage, bptt_len: int | None) -> Minibatch:
@@ -77,20 +76,33 @@ def make_sequences(storage: RolloutStorage, bptt_len: int | None) -> Minibatch:
     hiddens_in = seq(storage.hiddens_in)
     return Minibatch(
         obs={k: seq(v) for k, v in storage.obs.items()},
-        actions=seq(storage.actions), logprobs=seq(storage.logprobs), values=seq(storage.values),
-        advantages=seq(storage.advantages), returns=seq(storage.returns),
-        episode_starts=seq(storage.episode_starts), extras=seq(storage.extras),
-        hiddens_in=hiddens_in, h0=hiddens_in[0], aux={k: seq(v) for k, v in storage.aux.items()},
+        actions=seq(storage.actions),
+        logprobs=seq(storage.logprobs),
+        values=seq(storage.values),
+        advantages=seq(storage.advantages),
+        returns=seq(storage.returns),
+        episode_starts=seq(storage.episode_starts),
+        extras=seq(storage.extras),
+        hiddens_in=hiddens_in,
+        h0=hiddens_in[0],
+        aux={k: seq(v) for k, v in storage.aux.items()},
     )
 
 
 def _select(mb: Minibatch, idx: torch.Tensor) -> Minibatch:
     pick = lambda x: x[:, idx]  # noqa: E731
     return Minibatch(
-        obs={k: pick(v) for k, v in mb.obs.items()}, actions=pick(mb.actions),
-        logprobs=pick(mb.logprobs), values=pick(mb.values), advantages=pick(mb.advantages),
-        returns=pick(mb.returns), episode_starts=pick(mb.episode_starts), extras=pick(mb.extras),
-        hiddens_in=pick(mb.hiddens_in), h0=mb.h0[idx], aux={k: pick(v) for k, v in mb.aux.items()},
+        obs={k: pick(v) for k, v in mb.obs.items()},
+        actions=pick(mb.actions),
+        logprobs=pick(mb.logprobs),
+        values=pick(mb.values),
+        advantages=pick(mb.advantages),
+        returns=pick(mb.returns),
+        episode_starts=pick(mb.episode_starts),
+        extras=pick(mb.extras),
+        hiddens_in=pick(mb.hiddens_in),
+        h0=mb.h0[idx],
+        aux={k: pick(v) for k, v in mb.aux.items()},
     )
 
 
@@ -99,9 +111,14 @@ def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
     return float("nan") if var == 0 else float(1 - (target - pred).var() / var)
 
 
-def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutStorage,
-               cfg: PPOConfig, extension: UpdateHooks | None = None,
-               action_mask: torch.Tensor | None = None) -> dict[str, float]:
+def ppo_update(
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    storage: RolloutStorage,
+    cfg: PPOConfig,
+    extension: UpdateHooks | None = None,
+    action_mask: torch.Tensor | None = None,
+) -> dict[str, float]:
     """Run `update_epochs` epochs over `num_minibatches` minibatches; return diagnostics.
 
     `extension`: what plug-ins add (`UpdateHooks`: the memory's recomputed extra input, aux
@@ -109,14 +126,14 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
     data = make_sequences(storage, cfg.bptt_len)
     num_seq = data.actions.shape[1]
     per_mb = max(1, num_seq // cfg.num_minibatches)
-    stats: dict[str, list[float]] = {k: [] for k in
-                                     ("policy_loss", "value_loss", "entropy", "approx_kl",
-                                      "clipfrac", "aux_loss")}
+    stats: dict[str, list[float]] = {
+        k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "aux_loss")
+    }
     hooks = extension or UpdateHooks()
     for _ in range(cfg.update_epochs):
         order = torch.randperm(num_seq)
         for start in range(0, num_seq, per_mb):
-            mb = _select(data, order[start:start + per_mb])
+            mb = _select(data, order[start : start + per_mb])
             extra = hooks.update_extra(mb)
             if extra is None and agent.cfg.extra_features:
                 extra = mb.extras
@@ -133,14 +150,11 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
             adv = mb.advantages
             if cfg.norm_adv:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            pg_loss = torch.max(-adv * ratio,
-                                -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+            pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
 
             if cfg.clip_vloss:
-                v_clipped = mb.values + (out.value - mb.values).clamp(-cfg.clip_coef,
-                                                                      cfg.clip_coef)
-                v_loss = 0.5 * torch.max((out.value - mb.returns) ** 2,
-                                         (v_clipped - mb.returns) ** 2).mean()
+                v_clipped = mb.values + (out.value - mb.values).clamp(-cfg.clip_coef, cfg.clip_coef)
+                v_loss = 0.5 * torch.max((out.value - mb.returns) ** 2, (v_clipped - mb.returns) ** 2).mean()
             else:
                 v_loss = 0.5 * ((out.value - mb.returns) ** 2).mean()
 
@@ -159,8 +173,14 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, storage: RolloutS
                 stats.setdefault(k, []).append(v)
             optimizer.step()
 
-            for k, v in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy),
-                         ("approx_kl", approx_kl), ("clipfrac", clipfrac), ("aux_loss", aux)):
+            for k, v in (
+                ("policy_loss", pg_loss),
+                ("value_loss", v_loss),
+                ("entropy", entropy),
+                ("approx_kl", approx_kl),
+                ("clipfrac", clipfrac),
+                ("aux_loss", aux),
+            ):
                 stats[k].append(float(v.detach()))
     out_stats = {k: float(np.mean(v)) for k, v in stats.items()}
     out_stats["explained_variance"] = explained_variance(storage.values, storage.returns)

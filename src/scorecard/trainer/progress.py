@@ -9,8 +9,14 @@ class TrainProgress:
     def __init__(self, total: int, start: int = 0, enabled: bool = True):
         self.enabled = enabled
         self._progress = Progress(
-            TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-            TimeRemainingColumn(), TextColumn("{task.fields[info]}"), disable=not enabled)
+            TextColumn("[bold]train"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[info]}"),
+            disable=not enabled,
+        )
         self._task = self._progress.add_task("train", total=total, completed=start, info="")
 
     def __enter__(self) -> TrainProgress:
@@ -24,8 +30,15 @@ class TrainProgress:
         def fmt(key: str, label: str, scale: float = 1.0, digits: int = 2) -> str:
             return f"{label} {scalars[key] * scale:.{digits}f}" if key in scalars else ""
 
-        info = "  ".join(x for x in (
-            fmt("train/return", "R"), fmt("train/success", "SR", 100, 1),
-            fmt("train/human_collisions", "HC"), fmt("curriculum/rho_max", "rho"),
-            fmt("perf/sps", "sps", digits=0)) if x)
+        info = "  ".join(
+            x
+            for x in (
+                fmt("train/return", "R"),
+                fmt("train/success", "SR", 100, 1),
+                fmt("train/human_collisions", "HC"),
+                fmt("curriculum/rho_max", "rho"),
+                fmt("perf/sps", "sps", digits=0),
+            )
+            if x
+        )
         self._progress.update(self._task, completed=step, info=info)

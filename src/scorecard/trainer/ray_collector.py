@@ -53,8 +53,15 @@ def shard_plan(plan: RolloutPlan, index: int, workers: int) -> RolloutPlan:
 class RolloutWorker:
     """One actor: its worlds, its copy of the agent, and (memory runs) a memory client."""
 
-    def __init__(self, cfg_data: dict[str, Any], factory: EnvFactory, first: RolloutPlan,
-                 torch_seed: int, index: int, workers: int):
+    def __init__(
+        self,
+        cfg_data: dict[str, Any],
+        factory: EnvFactory,
+        first: RolloutPlan,
+        torch_seed: int,
+        index: int,
+        workers: int,
+    ):
         cfg = TrainConfig.model_validate(cfg_data)
         torch.set_num_threads(cfg.run.torch_threads)
         if isinstance(factory, SimulatorFactory):  # as the trainer does for its own worlds
@@ -66,8 +73,9 @@ class RolloutWorker:
         self.agent = Agent(cfg.agent, **self.dims, memory=cfg.memory)
         torch.manual_seed(torch_seed + index)  # the sampling noise of this actor's rollouts
         p = cfg.ppo
-        self.storage = RolloutStorage(p.num_steps, p.num_envs, self.layout, cfg.agent.hidden_size,
-                                      cfg.agent.extra_features, p.hidden_history)
+        self.storage = RolloutStorage(
+            p.num_steps, p.num_envs, self.layout, cfg.agent.hidden_size, cfg.agent.extra_features, p.hidden_history
+        )
         # Queries only, from a copy of the learner's buffer: the learner fills its own.
         self.replica = BufferReplica(self.agent, cfg, self.storage) if cfg.memory.enabled else None
         # A restarted actor (the first died) rebuilds its worlds with the seed of the rollout it
@@ -78,12 +86,17 @@ class RolloutWorker:
         self.busy = False
 
     def describe(self) -> dict[str, Any]:
-        return {"obs_dims": self.dims, "obs_layout": self.layout, "pid": os.getpid(),
-                "node": node_id(), "busy": self.busy}
+        return {
+            "obs_dims": self.dims,
+            "obs_layout": self.layout,
+            "pid": os.getpid(),
+            "node": node_id(),
+            "busy": self.busy,
+        }
 
-    def collect(self, weights: dict[str, torch.Tensor], plan: RolloutPlan,
-                snapshot: bytes | None = None
-                ) -> tuple[dict[str, Any], list[dict[str, Any]], float, int]:
+    def collect(
+        self, weights: dict[str, torch.Tensor], plan: RolloutPlan, snapshot: bytes | None = None
+    ) -> tuple[dict[str, Any], list[dict[str, Any]], float, int]:
         self.busy = True
         try:
             self.agent.load_state_dict(weights)
@@ -128,8 +141,7 @@ class RayCollector:
 
     start_timeout = 300.0  # s for the actors to start, import torch and build their worlds
 
-    def __init__(self, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan,
-                 torch_seed: int):
+    def __init__(self, cfg: TrainConfig, factory: EnvFactory, first: RolloutPlan, torch_seed: int):
         ray = import_ray()
         rc = cfg.run.ray
         self._started_ray = connect(rc.address)
@@ -139,10 +151,17 @@ class RayCollector:
         remote = ray.remote(RolloutWorker)
         tag = uuid.uuid4().hex[:8]
         data = cfg.model_dump(mode="json")
-        self.actors = [remote.options(
-            name=f"rollout-{tag}-{i}", num_cpus=rc.cpus_per_worker, max_restarts=rc.max_restarts,
-            max_task_retries=rc.max_restarts, max_concurrency=2, **spread()
-        ).remote(data, factory, first, torch_seed, i, rc.workers) for i in range(rc.workers)]
+        self.actors = [
+            remote.options(
+                name=f"rollout-{tag}-{i}",
+                num_cpus=rc.cpus_per_worker,
+                max_restarts=rc.max_restarts,
+                max_task_retries=rc.max_restarts,
+                max_concurrency=2,
+                **spread(),
+            ).remote(data, factory, first, torch_seed, i, rc.workers)
+            for i in range(rc.workers)
+        ]
         try:
             info = ray.get([a.describe.remote() for a in self.actors], timeout=self.start_timeout)
         except BaseException:
@@ -153,13 +172,13 @@ class RayCollector:
         self.nodes = [i["node"] for i in info]
         self._pending: RolloutPlan | None = None
         self._memory: TrainingMemory | None = None  # the learner's, whose buffer the actors copy
-        self._deferred: RolloutPlan | None = None   # a memory run's next plan, for start_next
+        self._deferred: RolloutPlan | None = None  # a memory run's next plan, for start_next
         self._memory_run = cfg.memory.enabled
         self._refs: list[Any] = []
-        self._sent_at = 0         # updates the weights of the rollout in flight had seen
-        self._calls = 0           # collect() calls so far = updates the learner has made
+        self._sent_at = 0  # updates the weights of the rollout in flight had seen
+        self._calls = 0  # collect() calls so far = updates the learner has made
         self.rollout_seconds = 0.0  # the slowest actor's own time for the last rollout
-        self.wait_seconds = 0.0     # how long the learner waited for it
+        self.wait_seconds = 0.0  # how long the learner waited for it
         self.broadcast_seconds = 0.0
         self.policy_lag = 0
         self.restarts = 0
@@ -174,9 +193,14 @@ class RayCollector:
         self._refs = [a.collect.remote(weights, plan, snapshot) for a in self.actors]
         self._pending, self._sent_at = plan, self._calls if seen is None else seen
 
-    def collect(self, agent: Agent, storage: RolloutStorage, plan: RolloutPlan,
-                next_plan: RolloutPlan | None = None, extension: Extension | None = None
-                ) -> list[dict[str, Any]]:
+    def collect(
+        self,
+        agent: Agent,
+        storage: RolloutStorage,
+        plan: RolloutPlan,
+        next_plan: RolloutPlan | None = None,
+        extension: Extension | None = None,
+    ) -> list[dict[str, Any]]:
         """`extension`'s rollout hooks are run by the actors' own copies: the memory's queries
         (`TrainingMemory`, over a copy of its buffer) and the teacher's labels; any other
         rollout hook is refused."""
@@ -193,8 +217,9 @@ class RayCollector:
         try:
             results = ray.get(self._refs)
         except ray.exceptions.RayActorError as exc:
-            raise RuntimeError(f"a rollout actor died more often than run.ray.max_restarts="
-                               f"{self.max_restarts} allows: {exc}") from exc
+            raise RuntimeError(
+                f"a rollout actor died more often than run.ray.max_restarts={self.max_restarts} allows: {exc}"
+            ) from exc
         self.wait_seconds = time.perf_counter() - t0
         self._pending, self._refs = None, []
         payloads, finished = [r[0] for r in results], [e for r in results for e in r[1]]
@@ -221,8 +246,11 @@ class RayCollector:
             self._deferred = None
 
     def stats(self) -> dict[str, float]:
-        return {"perf/broadcast_s": self.broadcast_seconds, "perf/wait_s": self.wait_seconds,
-                "perf/actor_restarts": float(self.restarts)}
+        return {
+            "perf/broadcast_s": self.broadcast_seconds,
+            "perf/wait_s": self.wait_seconds,
+            "perf/actor_restarts": float(self.restarts),
+        }
 
     def close(self) -> None:
         ray = import_ray()

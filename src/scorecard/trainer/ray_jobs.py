@@ -38,19 +38,16 @@ class JobRunner:
         return index, self.call(fn, *args)
 
 
-def runners(count: int, max_restarts: int = 1, cpus: float = 1.0,
-            names: list[str] | None = None) -> list[Any]:
+def runners(count: int, max_restarts: int = 1, cpus: float = 1.0, names: list[str] | None = None) -> list[Any]:
     """`count` JobRunner actors, spread over the nodes; a dead one restarts and reruns.
     `cpus`: what Ray reserves for each (below 1 for robots that mostly wait); `names`: Ray
     actor names (`ray.get_actor` finds them)."""
     ray = import_ray()
     if names is not None and len(names) != count:
         raise ValueError(f"{len(names)} names for {count} actors")
-    options = {"num_cpus": cpus, "max_restarts": max_restarts, "max_task_retries": max_restarts,
-               **spread()}
+    options = {"num_cpus": cpus, "max_restarts": max_restarts, "max_task_retries": max_restarts, **spread()}
     runner = ray.remote(JobRunner)
-    return [runner.options(**options, **({"name": names[i]} if names else {})).remote()
-            for i in range(count)]
+    return [runner.options(**options, **({"name": names[i]} if names else {})).remote() for i in range(count)]
 
 
 def release(actors: list[Any]) -> None:
@@ -68,8 +65,9 @@ def interleave(shards: list[list[Any]]) -> list[Any]:
     return out
 
 
-def run_calls(fn: Call, calls: list[tuple[Any, ...]], cpus: float = 1.0,
-              names: list[str] | None = None) -> list[dict[str, Any]]:
+def run_calls(
+    fn: Call, calls: list[tuple[Any, ...]], cpus: float = 1.0, names: list[str] | None = None
+) -> list[dict[str, Any]]:
     """`fn(*args)` for every `args` in `calls`, one actor each (`cpus` and `names` as in
     `runners`), results in call order."""
     ray = import_ray()
@@ -80,8 +78,7 @@ def run_calls(fn: Call, calls: list[tuple[Any, ...]], cpus: float = 1.0,
         release(actors)
 
 
-def pooled_calls(fn: Call, calls: list[tuple[Any, ...]], workers: int
-                 ) -> Iterator[tuple[int, dict[str, Any]]]:
+def pooled_calls(fn: Call, calls: list[tuple[Any, ...]], workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
     """`fn(*args)` for every `args` in `calls` on a pool of `workers` actors (`scorecard
     reproduce --ray`): (index, result) pairs as calls finish, so a caller can show progress;
     the actors are released at the end."""
@@ -91,7 +88,8 @@ def pooled_calls(fn: Call, calls: list[tuple[Any, ...]], workers: int
     actors = runners(min(workers, len(calls)))
     try:
         pool = ActorPool(actors)
-        yield from pool.map_unordered(lambda actor, item: actor.call_indexed.remote(item[0], fn, *item[1]),
-                                      list(enumerate(calls)))
+        yield from pool.map_unordered(
+            lambda actor, item: actor.call_indexed.remote(item[0], fn, *item[1]), list(enumerate(calls))
+        )
     finally:
         release(actors)

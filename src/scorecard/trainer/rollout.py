@@ -47,8 +47,7 @@ class RolloutStorage:
 
     def __post_init__(self) -> None:
         t, b, h = self.num_steps, self.num_envs, self.hidden_size
-        self.obs: Obs = {k: torch.zeros((t, b, *shape), dtype=dt)
-                         for k, (shape, dt) in self.obs_space.items()}
+        self.obs: Obs = {k: torch.zeros((t, b, *shape), dtype=dt) for k, (shape, dt) in self.obs_space.items()}
         self.actions = torch.zeros(t, b, dtype=torch.long)
         self.logprobs = torch.zeros(t, b)
         self.rewards = torch.zeros(t, b)
@@ -75,8 +74,8 @@ class RolloutStorage:
     def roll_history(self) -> None:
         """Call after using a rollout: its tail becomes the next rollout's history."""
         k = min(self.history, self.num_steps)
-        self.hidden_history = torch.cat([self.hidden_history, self.hiddens[-k:]])[-self.history:]
-        self.action_history = torch.cat([self.action_history, self.actions[-k:]])[-self.history:]
+        self.hidden_history = torch.cat([self.hidden_history, self.hiddens[-k:]])[-self.history :]
+        self.action_history = torch.cat([self.action_history, self.actions[-k:]])[-self.history :]
 
     def lookback_steps(self, k: int) -> torch.Tensor:
         """(T, B) rollout index of step t - k, clamped to the episode start and to t = 0
@@ -118,17 +117,18 @@ class RolloutState:
     """What carries over from one rollout to the next."""
 
     obs: Obs
-    episode_start: torch.Tensor      # (B,) bool: obs is the first of an episode
-    hidden: torch.Tensor             # (B, H) h_{t-1} before the reset
-    episode_step: torch.Tensor       # (B,) long
+    episode_start: torch.Tensor  # (B,) bool: obs is the first of an episode
+    hidden: torch.Tensor  # (B, H) h_{t-1} before the reset
+    episode_step: torch.Tensor  # (B,) long
     episode_return: torch.Tensor = field(default_factory=lambda: torch.zeros(0))
 
     @classmethod
     def initial(cls, obs: dict[str, np.ndarray], agent: Agent) -> RolloutState:
         o = obs_to_torch(obs)
         b = next(iter(o.values())).shape[0]
-        return cls(o, torch.ones(b, dtype=torch.bool), agent.initial_state(b),
-                   torch.zeros(b, dtype=torch.long), torch.zeros(b))
+        return cls(
+            o, torch.ones(b, dtype=torch.bool), agent.initial_state(b), torch.zeros(b, dtype=torch.long), torch.zeros(b)
+        )
 
 
 def masked_logits(logits: torch.Tensor, action_mask: torch.Tensor | None) -> torch.Tensor:
@@ -145,8 +145,7 @@ def episode_records(infos: dict[str, Any], done: np.ndarray) -> list[dict[str, A
     ep = final.get("episode") or {}
     mask = np.asarray(final.get("_episode", np.ones(len(done), bool)), bool)
     # Numbers become floats, strings (episode id, scenario) stay; nested dicts are dropped.
-    cols = {k: np.asarray(v) for k, v in ep.items()
-            if not k.startswith("_") and not isinstance(v, dict)}
+    cols = {k: np.asarray(v) for k, v in ep.items() if not k.startswith("_") and not isinstance(v, dict)}
     out = []
     for i in np.nonzero(done)[0]:
         rec: dict[str, Any] = {}
@@ -167,10 +166,16 @@ def final_obs(infos: dict[str, Any], idx: np.ndarray) -> dict[str, np.ndarray]:
 
 
 @torch.inference_mode()
-def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: RolloutState,
-                    extension: RolloutHooks | None = None, deterministic: bool = False,
-                    action_mask: torch.Tensor | None = None, act: StepFn | None = None,
-                    ) -> tuple[RolloutState, list[dict[str, Any]]]:
+def collect_rollout(
+    envs: Any,
+    agent: Agent,
+    storage: RolloutStorage,
+    state: RolloutState,
+    extension: RolloutHooks | None = None,
+    deterministic: bool = False,
+    action_mask: torch.Tensor | None = None,
+    act: StepFn | None = None,
+) -> tuple[RolloutState, list[dict[str, Any]]]:
     """Fill `storage` with num_steps steps of every world; return new state and ended episodes.
 
     `extension` is what plug-ins add (`RolloutHooks`: the memory's extra GRU input, the
@@ -189,8 +194,13 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
     finished: list[dict[str, Any]] = []
     hooks = extension or RolloutHooks()
     step = act or agent.step
-    obs, start, h, ep_step, ep_ret = (state.obs, state.episode_start, state.hidden,
-                                      state.episode_step, state.episode_return)
+    obs, start, h, ep_step, ep_ret = (
+        state.obs,
+        state.episode_start,
+        state.hidden,
+        state.episode_step,
+        state.episode_return,
+    )
     for t in range(storage.num_steps):
         for k, v in obs.items():
             storage.obs[k][t] = v
@@ -222,8 +232,7 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         if "success" in infos:
             storage.successes[t] = torch.as_tensor(np.asarray(infos["success"], bool))
         if "geodesic_distance" in infos:
-            storage.goal_distances[t] = torch.as_tensor(
-                np.asarray(infos["geodesic_distance"], np.float32))
+            storage.goal_distances[t] = torch.as_tensor(np.asarray(infos["geodesic_distance"], np.float32))
         for info_key, aux_key in EVENT_FLAGS:  # only where a plug-in asked (memory scenes)
             if aux_key in storage.aux and info_key in infos:
                 storage.aux[aux_key][t] = torch.as_tensor(np.asarray(infos[info_key], bool))
@@ -239,8 +248,11 @@ def collect_rollout(envs: Any, agent: Agent, storage: RolloutStorage, state: Rol
         # Logged returns are the task's: the simulator's training-only shaping (its failed-STOP
         # cost) is in the reward learnt from, and left out of the return runs are compared by.
         shaping = infos.get("training_shaping")
-        ep_ret = ep_ret + (storage.rewards[t] if shaping is None else
-                           storage.rewards[t] - torch.as_tensor(np.asarray(shaping, np.float32)))
+        ep_ret = ep_ret + (
+            storage.rewards[t]
+            if shaping is None
+            else storage.rewards[t] - torch.as_tensor(np.asarray(shaping, np.float32))
+        )
         if done.any():
             for i, rec in zip(np.nonzero(done)[0], episode_records(infos, done)):
                 rec.setdefault("return", float(ep_ret[i]))

@@ -29,8 +29,9 @@ def _value(record: Any, key: str) -> float:
     return float(bool(value)) if isinstance(value, bool) else float(value)
 
 
-def difference_matrix(a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[Any]],
-                      key: str) -> tuple[list[int], list[str], np.ndarray]:
+def difference_matrix(
+    a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[Any]], key: str
+) -> tuple[list[int], list[str], np.ndarray]:
     """(seeds, episode ids, D) with D[s, e] = a's key minus b's key for seed s on episode e.
 
     Records are the simulator's `EpisodeRecord`s (anything with `episode_id` and the metric as an
@@ -52,8 +53,10 @@ def difference_matrix(a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[A
         if ids is None:
             ids = seed_ids
         elif seed_ids != ids:
-            raise ValueError(f"seed {s} was evaluated on other episodes than seed {seeds[0]}: a seed-level "
-                             "interval needs every seed on the same episodes")
+            raise ValueError(
+                f"seed {s} was evaluated on other episodes than seed {seeds[0]}: a seed-level "
+                "interval needs every seed on the same episodes"
+            )
         rows.append([_value(by_a[i], key) - _value(by_b[i], key) for i in ids])
     matrix = np.asarray(rows, np.float64)
     if not np.isfinite(matrix).all():
@@ -74,8 +77,7 @@ def _numpy_global_seed(seed: int) -> Iterator[None]:
         np.random.set_state(state)
 
 
-def stratified_interval(matrix: np.ndarray, resamples: int = DEFAULT_RESAMPLES,
-                        seed: int = 0) -> tuple[float, float]:
+def stratified_interval(matrix: np.ndarray, resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> tuple[float, float]:
     """95% percentile interval of the mean of a (seeds, episodes) matrix by rliable's stratified
     bootstrap over episodes and, within each episode, seeds."""
     from rliable import library as rly
@@ -84,7 +86,8 @@ def stratified_interval(matrix: np.ndarray, resamples: int = DEFAULT_RESAMPLES,
         raise ValueError(f"expected a non-empty (seeds, episodes) matrix, got shape {matrix.shape}")
     with _numpy_global_seed(seed):
         _, intervals = rly.get_interval_estimates(
-            {"d": matrix}, lambda scores: np.array([scores.mean()]), reps=resamples, task_bootstrap=True)
+            {"d": matrix}, lambda scores: np.array([scores.mean()]), reps=resamples, task_bootstrap=True
+        )
     lo, hi = intervals["d"][:, 0]
     return float(lo), float(hi)
 
@@ -100,26 +103,45 @@ def _t_interval(values: np.ndarray) -> tuple[float, float]:
     return (m - h, m + h)
 
 
-def seed_level_difference(a: Mapping[int, Sequence[Any]], b: Mapping[int, Sequence[Any]], key: str,
-                          resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> dict[str, Any]:
+def seed_level_difference(
+    a: Mapping[int, Sequence[Any]],
+    b: Mapping[int, Sequence[Any]],
+    key: str,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Mean of a - b over seeds and episodes with its stratified bootstrap 95% interval, and each
     seed's mean difference with its paired t interval over episodes."""
     seeds, ids, matrix = difference_matrix(a, b, key)
-    per_seed = [{"seed": s, "diff_mean": float(row.mean()), "diff_ci95": _t_interval(row)}
-                for s, row in zip(seeds, matrix)]
-    return {"metric": key, "seeds": seeds, "episodes": len(ids), "diff_mean": float(matrix.mean()),
-            "diff_ci95": stratified_interval(matrix, resamples, seed), "per_seed": per_seed}
+    per_seed = [
+        {"seed": s, "diff_mean": float(row.mean()), "diff_ci95": _t_interval(row)} for s, row in zip(seeds, matrix)
+    ]
+    return {
+        "metric": key,
+        "seeds": seeds,
+        "episodes": len(ids),
+        "diff_mean": float(matrix.mean()),
+        "diff_ci95": stratified_interval(matrix, resamples, seed),
+        "per_seed": per_seed,
+    }
 
 
 def format_seed_level(rows: list[dict[str, Any]]) -> str:
     """Markdown table of `seed_level_difference` rows (rates as %, counts as they are)."""
-    lines = ["| metric | seeds x episodes | difference [95% CI over seeds and episodes] | per seed [paired t 95% CI] |",
-             "|---|---|---|---|"]
+    lines = [
+        "| metric | seeds x episodes | difference [95% CI over seeds and episodes] | per seed [paired t 95% CI] |",
+        "|---|---|---|---|",
+    ]
     for row in rows:
         scale = 100.0 if row["metric"] in ("success", "spl", "sct") else 1.0
         lo, hi = row["diff_ci95"]
-        seeds = "; ".join(f"{p['seed']}: {p['diff_mean'] * scale:+.2f} [{p['diff_ci95'][0] * scale:+.2f}, "
-                          f"{p['diff_ci95'][1] * scale:+.2f}]" for p in row["per_seed"])
-        lines.append(f"| {row['metric']} | {len(row['seeds'])} x {row['episodes']} | "
-                     f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}] | {seeds} |")
+        seeds = "; ".join(
+            f"{p['seed']}: {p['diff_mean'] * scale:+.2f} [{p['diff_ci95'][0] * scale:+.2f}, "
+            f"{p['diff_ci95'][1] * scale:+.2f}]"
+            for p in row["per_seed"]
+        )
+        lines.append(
+            f"| {row['metric']} | {len(row['seeds'])} x {row['episodes']} | "
+            f"{row['diff_mean'] * scale:+.2f} [{lo * scale:+.2f}, {hi * scale:+.2f}] | {seeds} |"
+        )
     return "\n".join(lines)

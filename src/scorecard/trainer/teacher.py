@@ -53,8 +53,13 @@ class WhenLost:
     `progress(envs)` gives (geodesic distance, decisions so far) per world; a world whose
     decision count did not grow has started a new episode."""
 
-    def __init__(self, teacher: Callable[[dict[str, np.ndarray], Any], Any], patience: int,
-                 progress: Callable[[Any], tuple[np.ndarray, np.ndarray]], margin: float = 0.1) -> None:
+    def __init__(
+        self,
+        teacher: Callable[[dict[str, np.ndarray], Any], Any],
+        patience: int,
+        progress: Callable[[Any], tuple[np.ndarray, np.ndarray]],
+        margin: float = 0.1,
+    ) -> None:
         self.teacher, self.patience, self.progress, self.margin = teacher, patience, progress, margin
         self.best: np.ndarray | None = None  # closest geodesic distance so far, per world
         self.best_at = np.zeros(0, np.int64)  # the decision at which it was reached
@@ -130,8 +135,7 @@ class TeacherLabels(Extension):
     def observe(self, t: int, obs: Obs, envs: Any, storage: RolloutStorage) -> None:
         labels = storage.aux.get(TEACHER_ACTION)
         if labels is None:
-            labels = storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs,
-                                                                dtype=torch.long)
+            labels = storage.aux[TEACHER_ACTION] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.long)
         taught = self.teacher({k: v.numpy() for k, v in obs.items()}, envs)
         labels[t] = torch.as_tensor(np.asarray(taught, np.int64))
 
@@ -145,8 +149,7 @@ class Distillation(Extension):
         self.cfg = cfg
         self.loss: TeacherLoss | None = None  # this iteration's
 
-    def after_rollout(self, storage: RolloutStorage, step: int,
-                      action_mask: torch.Tensor | None) -> None:
+    def after_rollout(self, storage: RolloutStorage, step: int, action_mask: torch.Tensor | None) -> None:
         weight = self.cfg.weight_at(step)
         self.loss = TeacherLoss(weight, action_mask) if weight > 0 else None
 
@@ -156,5 +159,9 @@ class Distillation(Extension):
     def scalars(self, storage: RolloutStorage) -> dict[str, float]:
         if self.loss is None:
             return {}
-        return {"teacher/weight": self.loss.weight, "teacher/nll": float(np.mean(self.loss.nll)),
-                "teacher/agreement": agreement(storage), "teacher/labelled": labelled_share(storage)}
+        return {
+            "teacher/weight": self.loss.weight,
+            "teacher/nll": float(np.mean(self.loss.nll)),
+            "teacher/agreement": agreement(storage),
+            "teacher/labelled": labelled_share(storage),
+        }

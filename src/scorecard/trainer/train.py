@@ -82,8 +82,10 @@ def check_factory_rewards(factory: EnvFactory, cfg: TrainConfig) -> None:
         return
     has = factory.overrides if isinstance(factory, SimulatorFactory) else {}
     if any(has.get(k) != v for k, v in terms.items()):
-        raise ValueError(f"env.failed_stop_penalty* {terms} are the simulator's reward terms: build the "
-                         "factory as SimulatorFactory(training_sim_overrides(cfg.env)), or pass none")
+        raise ValueError(
+            f"env.failed_stop_penalty* {terms} are the simulator's reward terms: build the "
+            "factory as SimulatorFactory(training_sim_overrides(cfg.env)), or pass none"
+        )
 
 
 def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
@@ -102,8 +104,7 @@ def param_groups(agent: Agent, cfg: TrainConfig) -> list[dict]:
     return groups
 
 
-def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool
-                         ) -> TrainingMemory:
+def open_training_memory(agent: Agent, cfg: TrainConfig, run_dir: Path, resume: bool) -> TrainingMemory:
     """The run's buffer through the client SDK (`training_memory_buffer`). A resumed run gets
     its last exported buffer back."""
     client = MemoryClient(cfg.memory.address)
@@ -144,8 +145,13 @@ def _window_stats(window: deque) -> dict[str, float]:
     return {f"train/{k}": float(np.mean(v)) for k, v in values.items()}
 
 
-def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool = False,
-          show_progress: bool = True, extensions: Sequence[Extension] = ()) -> TrainResult:
+def train(
+    cfg: TrainConfig,
+    env_factory: EnvFactory | None = None,
+    resume: bool = False,
+    show_progress: bool = True,
+    extensions: Sequence[Extension] = (),
+) -> TrainResult:
     """Train as `cfg` says. `extensions`: plug-ins beyond those the config turns on
     (`open_extensions`), called after them (src/scorecard/trainer/extension.py)."""
     torch.set_num_threads(cfg.run.torch_threads)
@@ -182,10 +188,10 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     elif cfg.run.init_from:
         load_pretrained(agent, load_checkpoint(cfg.run.init_from)["agent"], cfg.memory.column_gain)
 
-    storage = RolloutStorage(p.num_steps, p.num_envs, collector.obs_layout, cfg.agent.hidden_size,
-                             cfg.agent.extra_features, p.hidden_history)
-    extension = Extensions([open_extensions(agent, cfg, run_dir, resume=ckpt is not None),
-                            *extensions])
+    storage = RolloutStorage(
+        p.num_steps, p.num_envs, collector.obs_layout, cfg.agent.hidden_size, cfg.agent.extra_features, p.hidden_history
+    )
+    extension = Extensions([open_extensions(agent, cfg, run_dir, resume=ckpt is not None), *extensions])
     extension.attach(storage)
     logger = ScalarLogger(run_dir, append=ckpt is not None)
     window: deque = deque(maxlen=100)
@@ -195,15 +201,13 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     ckpt_extra = {"obs_dims": dims}
 
     progress = TrainProgress(p.total_steps, global_step, enabled=show_progress)
-    loop = _Loop(cfg, curriculum, collector, agent, optimizer, storage, extension, logger,
-                 progress, window, episodes)
+    loop = _Loop(cfg, curriculum, collector, agent, optimizer, storage, extension, logger, progress, window, episodes)
     try:
         with progress:
             while global_step < p.total_steps:
                 global_step = _iteration(loop, global_step)
                 if global_step >= next_ckpt or global_step >= p.total_steps:
-                    save_checkpoint(run.last, agent, cfg, global_step, optimizer,
-                                    ckpt_extra)
+                    save_checkpoint(run.last, agent, cfg, global_step, optimizer, ckpt_extra)
                     extension.save(run_dir)
                     next_ckpt += cfg.run.checkpoint_every
     finally:
@@ -215,8 +219,7 @@ def train(cfg: TrainConfig, env_factory: EnvFactory | None = None, resume: bool 
     return TrainResult(run_dir, global_step, episodes, time.time() - start_time)
 
 
-def make_collector(cfg: TrainConfig, factory: EnvFactory, plan: RolloutPlan, torch_seed: int
-                   ) -> Collector:
+def make_collector(cfg: TrainConfig, factory: EnvFactory, plan: RolloutPlan, torch_seed: int) -> Collector:
     """The collector `run.collector` names (src/scorecard/trainer/collector.py,
     src/scorecard/trainer/ray_collector.py)."""
     kind = cfg.run.collector_kind
@@ -253,8 +256,14 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     [query f_c(h_{t-1}) -> top-K entries -> m_hat_t -> GRU input] -> GAE -> [top p% by |A| ->
     store] -> PPO update [m_hat recomputed over the same entries, with gradients; L_orth] -> log."""
     cfg, curriculum, collector, agent, optimizer, storage, extension = (
-        loop.cfg, loop.curriculum, loop.collector, loop.agent, loop.optimizer, loop.storage,
-        loop.extension)
+        loop.cfg,
+        loop.curriculum,
+        loop.collector,
+        loop.agent,
+        loop.optimizer,
+        loop.storage,
+        loop.extension,
+    )
     p = cfg.ppo
     steps_per_rollout = p.num_steps * p.num_envs
     if p.anneal_lr:
@@ -271,8 +280,15 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     extension.after_rollout(storage, global_step, mask)  # before the update: the acting policy
     t1 = time.perf_counter()
     storage.advantages, storage.returns = compute_gae(
-        storage.rewards, storage.values, storage.terminated, storage.truncated,
-        storage.final_values, storage.next_value, p.gamma, p.gae_lambda)
+        storage.rewards,
+        storage.values,
+        storage.terminated,
+        storage.truncated,
+        storage.final_values,
+        storage.next_value,
+        p.gamma,
+        p.gae_lambda,
+    )
     extension.after_gae(storage)  # the memory: select the top p% by |A| and store them
     collector.start_next(agent)  # a memory run's worker: off on the next rollout, with them
     stats = ppo_update(agent, optimizer, storage, p, extension=extension, action_mask=mask)
@@ -287,18 +303,20 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     scalars = {k if k.startswith("memory/") else f"loss/{k}": v for k, v in stats.items()}
     scalars.update(_window_stats(loop.window))
     scalars.update(extension_scalars)  # memory/..., teacher/...
-    scalars.update({
-        # In a pipelined run the rollout is the worker's own time; it overlaps the update, and
-        # perf/sps (wall time of the whole iteration) is what the run achieves.
-        "perf/sps_rollout": steps_per_rollout / max(collector.rollout_seconds, 1e-9),
-        "perf/sps_update": steps_per_rollout / (t2 - t1),
-        "perf/sps": steps_per_rollout / (t2 - t0),
-        "perf/policy_lag": float(collector.policy_lag),  # updates behind the weights updated
-        "curriculum/rho_max": -1.0 if plan.rho is None else plan.rho,
-        "curriculum/allow_stop": float(mask is None),
-        "charts/learning_rate": optimizer.param_groups[0]["lr"],
-        "charts/episodes": len(loop.episodes),
-    })
+    scalars.update(
+        {
+            # In a pipelined run the rollout is the worker's own time; it overlaps the update, and
+            # perf/sps (wall time of the whole iteration) is what the run achieves.
+            "perf/sps_rollout": steps_per_rollout / max(collector.rollout_seconds, 1e-9),
+            "perf/sps_update": steps_per_rollout / (t2 - t1),
+            "perf/sps": steps_per_rollout / (t2 - t0),
+            "perf/policy_lag": float(collector.policy_lag),  # updates behind the weights updated
+            "curriculum/rho_max": -1.0 if plan.rho is None else plan.rho,
+            "curriculum/allow_stop": float(mask is None),
+            "charts/learning_rate": optimizer.param_groups[0]["lr"],
+            "charts/episodes": len(loop.episodes),
+        }
+    )
     scalars.update(collector.stats())
     loop.logger.log(global_step, scalars)
     loop.progress.update(global_step, scalars)

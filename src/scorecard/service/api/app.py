@@ -102,8 +102,13 @@ def create_app(
     async def healthz() -> dict[str, str]:
         return {"status": "ok", "version": __version__}
 
-    @app.get("/readyz", response_model=Ready, tags=["health"], summary="Readiness: store open and loaded",
-             responses={503: {"model": Ready | ErrorResponse, "description": "Loading, or the store failed to load"}})
+    @app.get(
+        "/readyz",
+        response_model=Ready,
+        tags=["health"],
+        summary="Readiness: store open and loaded",
+        responses={503: {"model": Ready | ErrorResponse, "description": "Loading, or the store failed to load"}},
+    )
     async def readyz() -> Response:
         if app.state.load_error is not None:
             message = f"the store failed to load: {app.state.load_error}"

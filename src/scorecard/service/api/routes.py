@@ -83,8 +83,15 @@ async def query(request: Request, name: BufferName, ctx: Agent) -> Response:
     buffer = ctx.engine.buffer(name)
     body = await read_model(request, QueryRequest, ctx.settings.max_body_bytes)
     near = body.near
-    args = (body.queries, body.k, body.tau, body.include_keys, body.include_states,
-            None if near is None else near.positions, None if near is None else near.radius)
+    args = (
+        body.queries,
+        body.k,
+        body.tau,
+        body.include_keys,
+        body.include_states,
+        None if near is None else near.positions,
+        None if near is None else near.radius,
+    )
     # Small searches run inline (a thread hop costs more than they do); big ones must not stall the loop.
     if body.queries.shape[0] * buffer.index.size <= ctx.settings.inline_query_work:
         outcome = buffer.query(*args)
@@ -104,8 +111,13 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
         return _short_rows_payload(outcome, ids, sims, weights, actions, q)
     results = []
     for i in range(len(ids)):
-        item: dict[str, Any] = {"ids": ids[i], "similarities": sims[i], "weights": weights[i],
-                                "actions": actions[i], "q": q[i]}
+        item: dict[str, Any] = {
+            "ids": ids[i],
+            "similarities": sims[i],
+            "weights": weights[i],
+            "actions": actions[i],
+            "q": q[i],
+        }
         if outcome.keys is not None:
             item["keys"] = outcome.keys[i]
         if outcome.states is not None:
@@ -117,16 +129,27 @@ def query_payload(outcome: QueryOutcome) -> dict[str, Any]:
     }
 
 
-def _short_rows_payload(outcome: QueryOutcome, ids: list[list[int]], sims: list[list[float]],
-                        weights: list[list[float]], actions: list[list[int]], q: list[list[float]]) -> dict[str, Any]:
+def _short_rows_payload(
+    outcome: QueryOutcome,
+    ids: list[list[int]],
+    sims: list[list[float]],
+    weights: list[list[float]],
+    actions: list[list[int]],
+    q: list[list[float]],
+) -> dict[str, Any]:
     """A `near` answer whose rows found fewer entries than others: each row's lists hold only what
     it found (the padding stays in the engine)."""
     r = outcome.result
     assert r.found is not None  # a near answer counts each row's entries
     results = []
     for i, n in enumerate(r.found.tolist()):
-        item: dict[str, Any] = {"ids": ids[i][:n], "similarities": sims[i][:n], "weights": weights[i][:n],
-                                "actions": actions[i][:n], "q": q[i][:n]}
+        item: dict[str, Any] = {
+            "ids": ids[i][:n],
+            "similarities": sims[i][:n],
+            "weights": weights[i][:n],
+            "actions": actions[i][:n],
+            "q": q[i][:n],
+        }
         if outcome.keys is not None:
             item["keys"] = outcome.keys[i, :n]
         if outcome.states is not None:
@@ -177,8 +200,13 @@ async def list_buffers(request: Request, ctx: Agent) -> Response:
     return respond(request, {"buffers": [b.stats() for b in ctx.engine.buffers()]})
 
 
-@router.get("/buffers/{name}", response_model=BufferStats, responses={200: {"links": NEWEST_ENTRY_LINKS}},
-            tags=["buffers"], summary="Buffer config and statistics")
+@router.get(
+    "/buffers/{name}",
+    response_model=BufferStats,
+    responses={200: {"links": NEWEST_ENTRY_LINKS}},
+    tags=["buffers"],
+    summary="Buffer config and statistics",
+)
 async def buffer_stats(request: Request, name: BufferName, ctx: Agent) -> Response:
     return respond(request, ctx.engine.buffer(name).stats())
 
@@ -192,14 +220,20 @@ async def delete_buffer(name: BufferName, ctx: Admin) -> Response:
 # -- entries --------------------------------------------------------------------------------------
 
 
-@router.get("/buffers/{name}/entries", response_model=EntryPage, responses={200: {"links": PAGE_LINKS}},
-            tags=["entries"], summary="Page through entries")
+@router.get(
+    "/buffers/{name}/entries",
+    response_model=EntryPage,
+    responses={200: {"links": PAGE_LINKS}},
+    tags=["entries"],
+    summary="Page through entries",
+)
 async def list_entries(
     request: Request,
     name: BufferName,
     ctx: Curator,
-    after: Annotated[int | None, Query(ge=-INT64_MAX - 1, le=INT64_MAX,
-                                       description="Cursor: entries with a larger id")] = None,
+    after: Annotated[
+        int | None, Query(ge=-INT64_MAX - 1, le=INT64_MAX, description="Cursor: entries with a larger id")
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE_LIMIT)] = 100,
     source: str | None = None,
     agent_id: str | None = None,
@@ -213,8 +247,12 @@ async def list_entries(
     return respond(request, {"entries": entries, "next_cursor": cursor})
 
 
-@router.get("/buffers/{name}/entries/{entry_id}", response_model=Entry, responses={200: {"links": SAME_ENTRY_LINKS}},
-            tags=["entries"])
+@router.get(
+    "/buffers/{name}/entries/{entry_id}",
+    response_model=Entry,
+    responses={200: {"links": SAME_ENTRY_LINKS}},
+    tags=["entries"],
+)
 async def get_entry(request: Request, name: BufferName, entry_id: EntryId, ctx: Curator) -> Response:
     return respond(request, ctx.engine.buffer(name).entry(entry_id))
 

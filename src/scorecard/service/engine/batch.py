@@ -285,8 +285,13 @@ def _optional_positions(value: Any, n: int) -> np.ndarray:
                 raise InvalidInput(f"position must be two numbers [x, y], got dtype {item.dtype}", where)
             item = item.tolist()
         # As on the wire: numbers only, not booleans or numeric strings.
-        if not isinstance(item, (list, tuple)) or len(item) != 2 or not all(
-            isinstance(c, (int, float, np.integer, np.floating)) and not isinstance(c, (bool, np.bool_)) for c in item
+        if (
+            not isinstance(item, (list, tuple))
+            or len(item) != 2
+            or not all(
+                isinstance(c, (int, float, np.integer, np.floating)) and not isinstance(c, (bool, np.bool_))
+                for c in item
+            )
         ):
             raise InvalidInput(f"position must be two numbers [x, y], got {_short(item)}", where)
         try:

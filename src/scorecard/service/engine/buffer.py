@@ -168,8 +168,9 @@ class Buffer:
             with self._rw.write():
                 if evict_old:
                     self._apply_remove(evict_old)
-                self._apply_insert(rows, keys=batch.keys[skip:], states=batch.states[skip:],
-                                   positions=batch.positions[skip:])
+                self._apply_insert(
+                    rows, keys=batch.keys[skip:], states=batch.states[skip:], positions=batch.positions[skip:]
+                )
                 self.row = counters
             if idempotency_key is not None:
                 self._idempotency[idempotency_key] = replace(outcome, replayed=True)
@@ -178,7 +179,10 @@ class Buffer:
             return outcome
 
     def _apply_insert(
-        self, rows: list[EntryRow], keys: np.ndarray | None = None, states: list[np.ndarray | None] | None = None,
+        self,
+        rows: list[EntryRow],
+        keys: np.ndarray | None = None,
+        states: list[np.ndarray | None] | None = None,
         positions: np.ndarray | None = None,
     ) -> None:
         if keys is None:
@@ -214,8 +218,14 @@ class Buffer:
     # -- query ---------------------------------------------------------------------------------
 
     def query(
-        self, queries: Any, k: int = 5, tau: float = 1.0, include_keys: bool = False, include_states: bool = False,
-        near_positions: Any = None, near_radius: Any = None,
+        self,
+        queries: Any,
+        k: int = 5,
+        tau: float = 1.0,
+        include_keys: bool = False,
+        include_states: bool = False,
+        near_positions: Any = None,
+        near_radius: Any = None,
     ) -> QueryOutcome:
         """Top-k per query row; with `near_positions` ((B, 2)) and `near_radius`, each row only
         among the entries whose position lies within the radius of its own."""

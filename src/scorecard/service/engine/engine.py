@@ -179,5 +179,3 @@ def _config_of(row: BufferRow) -> BufferConfig:
     return BufferConfig(
         name=row.name, dim=row.dim, num_actions=row.num_actions, capacity=row.capacity, state_dim=row.state_dim
     )
-
-

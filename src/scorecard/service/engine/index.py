@@ -164,13 +164,25 @@ class VectorIndex:
         high = self._high
         compiled = topk.search_kernel is not None and self.use_kernel
         if compiled and b <= topk.SMALL_BATCH:  # the product compiled in too: no BLAS call for a few rows
-            found = topk.search_small_kernel(queries, self.unit_t, self.ids[:high], self.actions, self.q,
-                                             self.keys, k_eff, float(tau), self.num_actions)
+            found = topk.search_small_kernel(
+                queries,
+                self.unit_t,
+                self.ids[:high],
+                self.actions,
+                self.q,
+                self.keys,
+                k_eff,
+                float(tau),
+                self.num_actions,
+            )
             return SearchResult(*found)
         sims = unit_rows(queries) @ self.unit_t[:, :high]  # (B, high)
         if compiled:
-            return SearchResult(*topk.search_kernel(sims, self.ids[:high], self.actions, self.q, self.keys,
-                                                    k_eff, float(tau), self.num_actions))
+            return SearchResult(
+                *topk.search_kernel(
+                    sims, self.ids[:high], self.actions, self.q, self.keys, k_eff, float(tau), self.num_actions
+                )
+            )
         has_holes = high > size
         if has_holes:
             sims += self._penalty[:high]
@@ -236,14 +248,24 @@ class VectorIndex:
                 sims = unit_rows(queries) @ self.unit_t[:, :high]
             # The plain kernel, one row at a time, skipping (id -1) what that row may not see: it
             # pads a short row with id -1 and zeros itself.
-            rows = [topk.search_kernel(sims[r : r + 1], np.where(allowed[r], ids, -1), self.actions, self.q,
-                                       self.keys, k, float(tau), self.num_actions) for r in range(b)]
+            rows = [
+                topk.search_kernel(
+                    sims[r : r + 1],
+                    np.where(allowed[r], ids, -1),
+                    self.actions,
+                    self.q,
+                    self.keys,
+                    k,
+                    float(tau),
+                    self.num_actions,
+                )
+                for r in range(b)
+            ]
             picked = SearchResult(*(rows[0] if b == 1 else [np.concatenate(c) for c in zip(*rows)]))
             return _trimmed(picked, np.count_nonzero(picked.ids >= 0, axis=1))
         sims = np.where(allowed, unit_rows(queries) @ self.unit_t[:, :high], np.float32(-np.inf))
         rows_ = np.arange(b)[:, None]
-        part = np.argpartition(-sims, k - 1, axis=1)[:, :k] if k < high else \
-            np.broadcast_to(np.arange(high), (b, high))
+        part = np.argpartition(-sims, k - 1, axis=1)[:, :k] if k < high else np.broadcast_to(np.arange(high), (b, high))
         top, part_ids = sims[rows_, part], ids[part]
         order = np.lexsort((part_ids, -top), axis=1)
         slots, top, sel_ids = part[rows_, order], top[rows_, order], part_ids[rows_, order]
@@ -277,7 +299,12 @@ class VectorIndex:
         return _trimmed(result, count)
 
     def _settle_boundary_ties(
-        self, sims: np.ndarray, slots: np.ndarray, top: np.ndarray, ids: np.ndarray, k: int,
+        self,
+        sims: np.ndarray,
+        slots: np.ndarray,
+        top: np.ndarray,
+        ids: np.ndarray,
+        k: int,
         kth: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """argpartition picks arbitrarily among rows tied with the k-th value; pick by id instead."""
@@ -313,7 +340,9 @@ def _trimmed(result: SearchResult, found: np.ndarray) -> SearchResult:
     found = found.astype(np.int64)
     width = int(found.max())
     if width < result.ids.shape[1]:
-        cut = {name: np.ascontiguousarray(getattr(result, name)[:, :width])
-               for name in ("ids", "similarities", "weights", "actions", "q", "slots")}
+        cut = {
+            name: np.ascontiguousarray(getattr(result, name)[:, :width])
+            for name in ("ids", "similarities", "weights", "actions", "q", "slots")
+        }
         return replace(result, **cut, found=found)
     return replace(result, found=found)

@@ -263,7 +263,13 @@ class SqliteStore:
 
     @staticmethod
     def relabel(
-        conn: sqlite3.Connection, buffer: str, entry_id: int, old_q: float, new_q: float, who: str, at: float,
+        conn: sqlite3.Connection,
+        buffer: str,
+        entry_id: int,
+        old_q: float,
+        new_q: float,
+        who: str,
+        at: float,
         reason: str,
     ) -> None:
         conn.execute("UPDATE entries SET q=? WHERE buffer=? AND id=?", (new_q, buffer, entry_id))

@@ -56,8 +56,7 @@ def _search_kernel(sims, ids, actions, q, keys, k, tau, num_actions):  # noqa: A
             else:
                 pos = n
                 n += 1
-            while pos > 0 and (s > out_sims[r, pos - 1]
-                               or (s == out_sims[r, pos - 1] and entry < out_ids[r, pos - 1])):
+            while pos > 0 and (s > out_sims[r, pos - 1] or (s == out_sims[r, pos - 1] and entry < out_ids[r, pos - 1])):
                 out_sims[r, pos] = out_sims[r, pos - 1]
                 out_ids[r, pos] = out_ids[r, pos - 1]
                 out_slots[r, pos] = out_slots[r, pos - 1]
@@ -108,7 +107,8 @@ def _similarities(queries, unit_t, high):  # noqa: ANN001, ANN202
             u4, u5, u6, u7 = unit_t[d + 4], unit_t[d + 5], unit_t[d + 6], unit_t[d + 7]
             for j in range(high):
                 out[j] += ((a0 * u0[j] + a1 * u1[j]) + (a2 * u2[j] + a3 * u3[j])) + (
-                    (a4 * u4[j] + a5 * u5[j]) + (a6 * u6[j] + a7 * u7[j]))
+                    (a4 * u4[j] + a5 * u5[j]) + (a6 * u6[j] + a7 * u7[j])
+                )
             d += 8
         while d < dim:
             a = queries[r, d] * scale
@@ -126,8 +126,7 @@ if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
     def _search_small(queries, unit_t, ids, actions, q, keys, k, tau, num_actions):  # noqa: ANN001, ANN202
         high = ids.shape[0]
-        return search_kernel(similarities_kernel(queries, unit_t, high), ids, actions, q, keys, k, tau,
-                             num_actions)
+        return search_kernel(similarities_kernel(queries, unit_t, high), ids, actions, q, keys, k, tau, num_actions)
 
     search_small_kernel = _search_small
 else:  # pragma: no cover
@@ -143,7 +142,24 @@ def warm_up() -> None:
     if search_kernel is None:
         return
     sims = np.zeros((1, 2), np.float32)
-    search_kernel(sims, np.array([0, 1], np.int64), np.zeros(2, np.int64), np.zeros(2, np.float32),
-                  np.zeros((2, 1), np.float32), 1, 1.0, 1)
-    search_small_kernel(np.zeros((1, 1), np.float32), np.zeros((1, 2), np.float32), np.array([0, 1], np.int64),
-                        np.zeros(2, np.int64), np.zeros(2, np.float32), np.zeros((2, 1), np.float32), 1, 1.0, 1)
+    search_kernel(
+        sims,
+        np.array([0, 1], np.int64),
+        np.zeros(2, np.int64),
+        np.zeros(2, np.float32),
+        np.zeros((2, 1), np.float32),
+        1,
+        1.0,
+        1,
+    )
+    search_small_kernel(
+        np.zeros((1, 1), np.float32),
+        np.zeros((1, 2), np.float32),
+        np.array([0, 1], np.int64),
+        np.zeros(2, np.int64),
+        np.zeros(2, np.float32),
+        np.zeros((2, 1), np.float32),
+        1,
+        1.0,
+        1,
+    )

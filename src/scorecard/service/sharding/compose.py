@@ -32,7 +32,7 @@ def compose_file(shard_map: ShardMap, nginx_conf: str, js_module: str, source: s
     lines = [
         f"# Written by `scorecard shards compose` from {source}: change the shard map and write it again.",
         "# docker compose -f THIS_FILE up -d   (from its folder's parent: the build context is ..)",
-        "# Put API keys in docker/keys.yaml (see README, \"API keys\") before starting.",
+        '# Put API keys in docker/keys.yaml (see README, "API keys") before starting.',
         "services:",
         "  proxy:",
         f"    image: {NGINX_IMAGE}",

@@ -75,7 +75,8 @@ def nginx_config(shard_map: ShardMap, source: str = "the shard map", modules: Pa
     )
     names = "\n".join(f'        "{s.address}" {s.name};' for s in shards)
     headers = _proxy_headers(" " * 12)
-    direct = "\n".join(f"""\
+    direct = "\n".join(
+        f"""\
         location /shards/{s.name}/ {{
             proxy_pass http://scorecard_shard_{i}/;
 {headers}
@@ -87,7 +88,9 @@ def nginx_config(shard_map: ShardMap, source: str = "the shard map", modules: Pa
 {headers}
             proxy_set_header Accept application/json;
             subrequest_output_buffer_size 16m;
-        }}""" for i, s in enumerate(shards))
+        }}"""
+        for i, s in enumerate(shards)
+    )
     # Both ways in to a buffer (its path, or the header of a create or import) go to its shard.
     routed = f"""\
             if ($scorecard_buffer = "") {{

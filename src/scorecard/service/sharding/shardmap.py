@@ -70,8 +70,11 @@ class Proxy(_Model):
     listen: Address = "127.0.0.1:8750"
     workers: int = Field(default=1, ge=1, le=64, description="nginx worker processes.")
     access_log: bool = Field(default=False, description="Log every request to nginx's stdout.")
-    max_body: str = Field(default="64m", pattern=r"^[0-9]+[kKmMgG]?$",
-                          description="Largest request body (nginx size); at least the shards' max_body_bytes.")
+    max_body: str = Field(
+        default="64m",
+        pattern=r"^[0-9]+[kKmMgG]?$",
+        description="Largest request body (nginx size); at least the shards' max_body_bytes.",
+    )
 
     @field_validator("listen")
     @classmethod

@@ -78,14 +78,14 @@ class MemoryFeature(RolloutHooks):
         return m_hat
 
 
-def open_eval_buffer(client: MemoryClient, agent: Agent, mode: BufferMode,
-                     trained_buffer: str | Path | None, name: str | None = None) -> str:
+def open_eval_buffer(
+    client: MemoryClient, agent: Agent, mode: BufferMode, trained_buffer: str | Path | None, name: str | None = None
+) -> str:
     """Create the buffer an evaluation reads (and, online, writes); returns its name."""
     name = name or f"eval-{mode}-{uuid.uuid4().hex[:8]}"
     if mode in ("trained", "both"):
         if trained_buffer is None or not Path(trained_buffer).exists():
-            raise FileNotFoundError(f"buffer mode {mode!r} needs the trained buffer file, "
-                                    f"not found: {trained_buffer}")
+            raise FileNotFoundError(f"buffer mode {mode!r} needs the trained buffer file, not found: {trained_buffer}")
         client.import_buffer(trained_buffer, name=name, replace=True)
     else:
         existing = {b.name for b in client.list_buffers()}
@@ -100,9 +100,17 @@ class MemoryPolicy(AgentPolicy):
     With `online` set, each world keeps a trace of its episode and, when the episode ends,
     the top p% of its steps go into `buffer` (`observe` is called after every env step)."""
 
-    def __init__(self, agent: Agent, client: MemoryClient | None, buffer: str | None,
-                 deterministic: bool = True, seed: int = 0, online: OnlineConfig | None = None,
-                 agent_id: str = "agent-0", robots: list[tuple[str, str]] | None = None):
+    def __init__(
+        self,
+        agent: Agent,
+        client: MemoryClient | None,
+        buffer: str | None,
+        deterministic: bool = True,
+        seed: int = 0,
+        online: OnlineConfig | None = None,
+        agent_id: str = "agent-0",
+        robots: list[tuple[str, str]] | None = None,
+    ):
         """`robots`: (buffer, agent id) of each world, where the worlds are robots that read and
         fill buffers of their own (a fleet whose robots keep apart); None: every world reads and
         fills `buffer` as `agent_id`."""
@@ -115,8 +123,9 @@ class MemoryPolicy(AgentPolicy):
             query = self._retrieve_per_robot
         elif client is not None and buffer is not None:
             query = self._retrieve_shared
-        super().__init__(agent, deterministic, seed=seed,
-                         hooks=MemoryFeature(query, self.requests) if query is not None else None)
+        super().__init__(
+            agent, deterministic, seed=seed, hooks=MemoryFeature(query, self.requests) if query is not None else None
+        )
         self.traces: list[EpisodeTrace] = []
         self.stored = 0
         self.episodes_seen = 0
@@ -145,8 +154,9 @@ class MemoryPolicy(AgentPolicy):
         out: torch.Tensor | None = None
         for buffer, worlds in worlds_of.items():
             idx = torch.as_tensor(worlds)
-            m_hat = retrieve_pooled(self.client, buffer, self.agent, h_prev.index_select(-2, idx),
-                                    {k: v[idx] for k, v in obs.items()})[0]
+            m_hat = retrieve_pooled(
+                self.client, buffer, self.agent, h_prev.index_select(-2, idx), {k: v[idx] for k, v in obs.items()}
+            )[0]
             if out is None:
                 out = m_hat.new_zeros((len(self.robots), m_hat.shape[-1]))
             out[idx] = m_hat
@@ -176,8 +186,14 @@ class MemoryPolicy(AgentPolicy):
                 trace.observations.append(observation_row(obs, i))
         return actions
 
-    def observe(self, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                infos: dict[str, Any], active: np.ndarray) -> None:
+    def observe(
+        self,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        active: np.ndarray,
+    ) -> None:
         """After env.step: extend the traces; at an episode end, store its online entries."""
         if self.online is None:
             return
@@ -197,8 +213,15 @@ class MemoryPolicy(AgentPolicy):
                 self.traces[i] = EpisodeTrace()
                 self.episodes_seen += 1
 
-    def _store(self, trace: EpisodeTrace, success: bool, terminated: bool,
-               record: dict[str, Any] | None, buffer: str, agent_id: str) -> None:
+    def _store(
+        self,
+        trace: EpisodeTrace,
+        success: bool,
+        terminated: bool,
+        record: dict[str, Any] | None,
+        buffer: str,
+        agent_id: str,
+    ) -> None:
         assert self.online is not None and self.client is not None
         picked = select_online(trace, success, terminated, self.online)
         if picked is None:
@@ -210,20 +233,41 @@ class MemoryPolicy(AgentPolicy):
         # Named by the set's episode where there is one: a restarted robot that replays its
         # episodes may end them in another order, and must still store each of them once.
         episode = f"{agent_id}-{sim_episode}" if sim_episode else f"{agent_id}-ep{self.episodes_seen}"
-        scenes = online_scenes(trace, picked.back, picked.steps, picked.q, picked.advantages, success,
-                               terminated, episode=sim_episode, map_name=self.maps.get(sim_episode or ""),
-                               agent=agent_id, site=self.sites.get(self.maps.get(sim_episode or "", "")))
+        scenes = online_scenes(
+            trace,
+            picked.back,
+            picked.steps,
+            picked.q,
+            picked.advantages,
+            success,
+            terminated,
+            episode=sim_episode,
+            map_name=self.maps.get(sim_episode or ""),
+            agent=agent_id,
+            site=self.sites.get(self.maps.get(sim_episode or "", "")),
+        )
         positions = None
         if heads.cfg.site_radius is not None:  # where each entry's state was taken, step t_n - k
-            positions = site_positions({"site_pose": np.stack([trace.observations[t]["site_pose"]
-                                                               for t in picked.back.tolist()])})
+            positions = site_positions(
+                {"site_pose": np.stack([trace.observations[t]["site_pose"] for t in picked.back.tolist()])}
+            )
         started = time.perf_counter()
         ack = self.client.store(
-            buffer, keys, picked.actions, picked.q, sources="online", agent_ids=agent_id,
-            episode_ids=episode, steps=picked.steps, states=picked.states.numpy(), positions=positions,
-            metas=[{"success": success, "human_collision": bool(c), **scene}
-                   for c, scene in zip(picked.collided, scenes)],
-            idempotency_key=f"{episode}-online")  # a replayed episode (restarted robot) stores once
+            buffer,
+            keys,
+            picked.actions,
+            picked.q,
+            sources="online",
+            agent_ids=agent_id,
+            episode_ids=episode,
+            steps=picked.steps,
+            states=picked.states.numpy(),
+            positions=positions,
+            metas=[
+                {"success": success, "human_collision": bool(c), **scene} for c, scene in zip(picked.collided, scenes)
+            ],
+            idempotency_key=f"{episode}-online",
+        )  # a replayed episode (restarted robot) stores once
         self.requests.add("store", started, time.perf_counter())
         self.requests.stored[episode] = list(ack.ids)
         self.requests.replayed += int(ack.replayed)

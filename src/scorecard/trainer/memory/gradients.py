@@ -19,9 +19,14 @@ from torch import nn
 from ..agent import Agent
 
 # Logged name -> parameter-name prefix inside the agent.
-HEAD_PARTS = {"f_c": "memory.f_c.", "f_m": "memory.f_m.", "f_v": "memory.f_v.",
-              "E": "memory.action_embedding.", "tau": "memory.log_tau",
-              "input_gain": "memory.input_norm."}
+HEAD_PARTS = {
+    "f_c": "memory.f_c.",
+    "f_m": "memory.f_m.",
+    "f_v": "memory.f_v.",
+    "E": "memory.action_embedding.",
+    "tau": "memory.log_tau",
+    "input_gain": "memory.input_norm.",
+}
 MEMORY_COLUMNS = "gru_memory_columns"
 
 
@@ -78,6 +83,6 @@ class MemoryGradClip:
         memory = [g for v in parts.values() for g in v]
         total_rest, _ = _clip(rest, max_norm)
         total_memory, coef = _clip(memory, self.memory_max_norm)
-        stats["grad_norm"] = math.sqrt(total_rest ** 2 + total_memory ** 2)
+        stats["grad_norm"] = math.sqrt(total_rest**2 + total_memory**2)
         stats["memory/clip_scale"] = coef
         return stats

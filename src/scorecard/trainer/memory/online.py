@@ -38,18 +38,26 @@ Labeling = Literal["rule", "value", "sign_return", "event"]
 class OnlineConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    scoring: Scoring = Field("sparse_gae", description="sparse_gae: GAE with r' = +-1 at the "
-                             "end only; value_td: |V_{t+1} - V_t|")
-    labels: Labeling = Field("rule", description="rule: -1 for a human collision at t_n or a "
-                             "failed episode, +1 otherwise (the paper's choice); value: tanh(V_t); "
-                             "sign_return: sgn of the episode's return under the deployment "
-                             "reward r' (+1 on success, -1 otherwise): the terminal outcome alone; "
-                             "event: -1 if the robot hit a person or the environment at the "
-                             "stored decision t_n - k or within event_steps steps after it, +1 "
-                             "otherwise")
-    event_steps: int = Field(2, ge=0, description="event labels: how many steps after the stored "
-                             "decision (step t_n - k) a contact still marks its entry (k: the "
-                             "window up to t_n)")
+    scoring: Scoring = Field(
+        "sparse_gae", description="sparse_gae: GAE with r' = +-1 at the end only; value_td: |V_{t+1} - V_t|"
+    )
+    labels: Labeling = Field(
+        "rule",
+        description="rule: -1 for a human collision at t_n or a "
+        "failed episode, +1 otherwise (the paper's choice); value: tanh(V_t); "
+        "sign_return: sgn of the episode's return under the deployment "
+        "reward r' (+1 on success, -1 otherwise): the terminal outcome alone; "
+        "event: -1 if the robot hit a person or the environment at the "
+        "stored decision t_n - k or within event_steps steps after it, +1 "
+        "otherwise",
+    )
+    event_steps: int = Field(
+        2,
+        ge=0,
+        description="event labels: how many steps after the stored "
+        "decision (step t_n - k) a contact still marks its entry (k: the "
+        "window up to t_n)",
+    )
     top_p: float = Field(0.05, gt=0, le=1)
     lookahead: int = Field(6, ge=0, description="k, as in training")
     gamma: float = 0.99
@@ -76,12 +84,12 @@ class EpisodeTrace:
 
 @dataclass
 class OnlineEntries:
-    states: torch.Tensor   # (n, D): state of step t_n - k
-    actions: np.ndarray    # (n,): action of step t_n - k
-    q: np.ndarray          # (n,)
-    steps: np.ndarray      # (n,): t_n
-    collided: np.ndarray   # (n,): human collision at t_n
-    back: np.ndarray       # (n,): t_n - k, clamped to the episode's first step
+    states: torch.Tensor  # (n, D): state of step t_n - k
+    actions: np.ndarray  # (n,): action of step t_n - k
+    q: np.ndarray  # (n,)
+    steps: np.ndarray  # (n,): t_n
+    collided: np.ndarray  # (n,): human collision at t_n
+    back: np.ndarray  # (n,): t_n - k, clamped to the episode's first step
     advantages: np.ndarray  # (n,): the sparse-GAE advantage at t_n, or V_{t+1} - V_t (value_td)
 
 
@@ -116,8 +124,7 @@ def contact_within(trace: EpisodeTrace, starts: np.ndarray, window: int) -> np.n
     return upto[ends] > upto[starts]
 
 
-def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: OnlineConfig
-                  ) -> OnlineEntries | None:
+def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: OnlineConfig) -> OnlineEntries | None:
     """Score a finished episode, keep the top p% of its steps, build their entries."""
     n = len(trace)
     if n == 0:
@@ -133,7 +140,12 @@ def select_online(trace: EpisodeTrace, success: bool, terminated: bool, cfg: Onl
     picks = picks.numpy()
     back = stored_steps(picks, cfg.lookahead)
     states = torch.stack(trace.states)[torch.as_tensor(back)]
-    return OnlineEntries(states=states, actions=np.asarray(trace.actions)[back],
-                         q=label(trace, picks, success, cfg), steps=picks,
-                         collided=np.asarray(trace.human_collision)[picks], back=back,
-                         advantages=signed.numpy()[picks])
+    return OnlineEntries(
+        states=states,
+        actions=np.asarray(trace.actions)[back],
+        q=label(trace, picks, success, cfg),
+        steps=picks,
+        collided=np.asarray(trace.human_collision)[picks],
+        back=back,
+        advantages=signed.numpy()[picks],
+    )

@@ -54,8 +54,13 @@ def training_memory_buffer(cfg: TrainConfig) -> str:
 
 def training_memory(agent: Agent, cfg: TrainConfig, client: MemoryClient) -> TrainingMemory:
     """The run's `TrainingMemory` on `client`: the learner's, or a rollout process's own."""
-    return TrainingMemory(agent, client, training_memory_buffer(cfg), agent_id=f"seed{cfg.run.seed}",
-                          map_repeat=cfg.env.sim.get("map_repeat"))
+    return TrainingMemory(
+        agent,
+        client,
+        training_memory_buffer(cfg),
+        agent_id=f"seed{cfg.run.seed}",
+        map_repeat=cfg.env.sim.get("map_repeat"),
+    )
 
 
 def heads_of(agent: Agent) -> MemoryHeads:
@@ -67,15 +72,22 @@ def heads_of(agent: Agent) -> MemoryHeads:
 def ensure_buffer(client: MemoryClient, name: str, agent: Agent) -> None:
     """Create the buffer for this agent's heads (idempotent for an identical config)."""
     heads = heads_of(agent)
-    client.create_buffer(name, dim=heads.cfg.proj_dim, num_actions=heads.num_actions,
-                         capacity=heads.cfg.capacity, state_dim=heads.query_dim)
+    client.create_buffer(
+        name,
+        dim=heads.cfg.proj_dim,
+        num_actions=heads.num_actions,
+        capacity=heads.cfg.capacity,
+        state_dim=heads.query_dim,
+    )
 
 
 def site_positions(obs: Mapping[str, Any]) -> np.ndarray:
     """(B, 2) robot positions in the site map's frame, from the `site_pose` observation."""
     if "site_pose" not in obs:
-        raise KeyError("memory.site_radius needs the simulator's 'site_pose' observation: run the "
-                       "agent with the site facts on (env.sim.site.enabled)")
+        raise KeyError(
+            "memory.site_radius needs the simulator's 'site_pose' observation: run the "
+            "agent with the site facts on (env.sim.site.enabled)"
+        )
     pose = obs["site_pose"]
     pose = pose.numpy() if isinstance(pose, torch.Tensor) else np.asarray(pose)
     return np.asarray(pose[..., :2], np.float64)
@@ -88,19 +100,22 @@ def site_filter(cfg: MemoryConfig, obs: Mapping[str, Any]) -> dict[str, Any]:
     return {"near": site_positions(obs), "radius": cfg.site_radius}
 
 
-def retrieve_pooled(client: MemoryClient, buffer: str, agent: Agent, h_prev: torch.Tensor,
-                    obs: Obs) -> tuple[torch.Tensor, Retrieval]:
+def retrieve_pooled(
+    client: MemoryClient, buffer: str, agent: Agent, h_prev: torch.Tensor, obs: Obs
+) -> tuple[torch.Tensor, Retrieval]:
     """Deployment path: m_hat_t (B, M) from the service's pooled features."""
     heads = heads_of(agent)
     with torch.no_grad():
         query = heads.project(agent.query_features(h_prev, obs))
-        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.tau_value(),
-                         **site_filter(heads.cfg, obs))
+        r = client.query(buffer, query.numpy(), k=heads.cfg.top_k, tau=heads.tau_value(), **site_filter(heads.cfg, obs))
         nonempty = torch.as_tensor(r.found > 0)  # a near query may find nothing for some rows
-        m_hat = heads.pooled_from_service(torch.as_tensor(r.pooled_key),
-                                          torch.as_tensor(r.pooled_action_hist),
-                                          torch.as_tensor(r.pooled_q), nonempty,
-                                          signed_histogram(r, heads.num_actions))
+        m_hat = heads.pooled_from_service(
+            torch.as_tensor(r.pooled_key),
+            torch.as_tensor(r.pooled_action_hist),
+            torch.as_tensor(r.pooled_q),
+            nonempty,
+            signed_histogram(r, heads.num_actions),
+        )
     return m_hat, r
 
 
@@ -108,13 +123,13 @@ def signed_histogram(r: Retrieval, num_actions: int) -> torch.Tensor:
     """sum_n alpha_n q_n onehot(a_n) per query (B, A), from the retrieval's per-entry columns."""
     hist = torch.zeros(r.batch_size, num_actions)
     if r.k:
-        hist.scatter_add_(1, torch.as_tensor(r.actions).long(),
-                          torch.as_tensor(r.weights * r.q, dtype=torch.float32))
+        hist.scatter_add_(1, torch.as_tensor(r.actions).long(), torch.as_tensor(r.weights * r.q, dtype=torch.float32))
     return hist
 
 
-def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
-                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def entries_from_retrieval(
+    r: Retrieval, top_k: int, state_dim: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """(states (B, K, D), actions (B, K), q (B, K), valid (B, K)), padded to K."""
     b, k = r.batch_size, r.k
     states = torch.zeros(b, top_k, state_dim)
@@ -123,8 +138,9 @@ def entries_from_retrieval(r: Retrieval, top_k: int, state_dim: int
     valid = torch.zeros(b, top_k, dtype=torch.bool)
     if k:
         if r.states is None or r.states.shape[-1] != state_dim:
-            raise ValueError("the buffer's entries carry no raw states of the query size; "
-                             "training recomputes keys from them")
+            raise ValueError(
+                "the buffer's entries carry no raw states of the query size; training recomputes keys from them"
+            )
         states[:, :k] = torch.as_tensor(r.states)
         actions[:, :k] = torch.as_tensor(r.actions)
         q[:, :k] = torch.as_tensor(r.q)
@@ -137,8 +153,9 @@ class TrainingMemory(Extension):
     module docstring lists them in the order a training iteration calls them). A Ray rollout
     actor keeps one too, for the rollout's queries only."""
 
-    def __init__(self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer",
-                 map_repeat: int | None = None):
+    def __init__(
+        self, agent: Agent, client: MemoryClient, buffer: str, agent_id: str = "trainer", map_repeat: int | None = None
+    ):
         """`map_repeat`: the training worlds' episodes per map (env.sim.map_repeat), needed by
         site memory (memory.site_radius) to tell one world's maps apart."""
         self.agent = agent
@@ -150,11 +167,12 @@ class TrainingMemory(Extension):
         self.storage: RolloutStorage | None = None
         self.scenes = TrainingScenes(self.cfg.lookahead, agent_id, within_rollout=self.cfg.query != "hidden")
         if self.cfg.site_radius is not None and map_repeat is None:
-            raise ValueError("site memory (memory.site_radius) trains on repeated maps: set "
-                             "env.sim.map_repeat, so that a world's earlier episodes on a map can "
-                             "tell about its later ones")
-        self.regions = (SiteRegions(map_repeat) if self.cfg.site_radius is not None and map_repeat is not None
-                        else None)
+            raise ValueError(
+                "site memory (memory.site_radius) trains on repeated maps: set "
+                "env.sim.map_repeat, so that a world's earlier episodes on a map can "
+                "tell about its later ones"
+            )
+        self.regions = SiteRegions(map_repeat) if self.cfg.site_radius is not None and map_repeat is not None else None
         self.grad_clip = MemoryGradClip(self.cfg.max_grad_norm)
         self.usage: dict[str, float] = {}  # of the last rollout, by the policy that collected it
         ensure_buffer(client, buffer, agent)
@@ -164,11 +182,16 @@ class TrainingMemory(Extension):
     def attach(self, storage: RolloutStorage) -> None:
         """Allocate the per-step retrieval tensors in the rollout storage."""
         t, b, k, d = storage.num_steps, storage.num_envs, self.cfg.top_k, self.heads.query_dim
-        storage.aux.update({
-            "mem_query": torch.zeros(t, b, d), "mem_states": torch.zeros(t, b, k, d),
-            "mem_actions": torch.zeros(t, b, k, dtype=torch.long), "mem_q": torch.zeros(t, b, k),
-            "mem_valid": torch.zeros(t, b, k, dtype=torch.bool), "mem_alpha": torch.zeros(t, b, k),
-        })
+        storage.aux.update(
+            {
+                "mem_query": torch.zeros(t, b, d),
+                "mem_states": torch.zeros(t, b, k, d),
+                "mem_actions": torch.zeros(t, b, k, dtype=torch.long),
+                "mem_q": torch.zeros(t, b, k),
+                "mem_valid": torch.zeros(t, b, k, dtype=torch.bool),
+                "mem_alpha": torch.zeros(t, b, k),
+            }
+        )
         self.scenes.attach(storage)
         if self.regions is not None:
             self.regions.attach(storage)
@@ -191,8 +214,14 @@ class TrainingMemory(Extension):
     def extra(self, h_prev: torch.Tensor, obs: Obs, t: int | None) -> torch.Tensor:
         """m_hat_t for every world (the GRU's extra input); records step t's retrieval."""
         feats = self.agent.query_features(h_prev, obs)
-        r = self.client.query(self.buffer, self.heads.project(feats).numpy(), k=self.cfg.top_k,
-                              tau=self.heads.tau_value(), include_states=True, **self._near(obs, t))
+        r = self.client.query(
+            self.buffer,
+            self.heads.project(feats).numpy(),
+            k=self.cfg.top_k,
+            tau=self.heads.tau_value(),
+            include_states=True,
+            **self._near(obs, t),
+        )
         states, actions, q, valid = entries_from_retrieval(r, self.cfg.top_k, self.heads.query_dim)
         m_hat, alpha = self.heads.pooled_from_entries(feats, states, actions, q, valid)
         if t is not None and self.storage is not None:
@@ -204,8 +233,7 @@ class TrainingMemory(Extension):
 
     # -- update --------------------------------------------------------------------------------
 
-    def after_rollout(self, storage: RolloutStorage, step: int,
-                      action_mask: torch.Tensor | None) -> None:
+    def after_rollout(self, storage: RolloutStorage, step: int, action_mask: torch.Tensor | None) -> None:
         self.usage = rollout_usage(self.agent, storage, action_mask)
 
     def after_gae(self, storage: RolloutStorage) -> None:
@@ -216,8 +244,9 @@ class TrainingMemory(Extension):
         """m_hat recomputed with gradients over the entries retrieved at rollout time (the
         top-K choice itself is not differentiated): at the first epoch, the rollout's."""
         a = mb.aux
-        m_hat, _ = self.heads.pooled_from_entries(a["mem_query"], a["mem_states"],
-                                                  a["mem_actions"], a["mem_q"], a["mem_valid"])
+        m_hat, _ = self.heads.pooled_from_entries(
+            a["mem_query"], a["mem_states"], a["mem_actions"], a["mem_q"], a["mem_valid"]
+        )
         return m_hat
 
     def aux_loss(self, mb: Minibatch, out: AgentOutput) -> torch.Tensor:
@@ -237,8 +266,12 @@ class TrainingMemory(Extension):
         """The rollout's usage figures, the buffer's size, tau and the retrieved labels' mean."""
         valid = storage.aux["mem_valid"]
         stats = self.client.get_buffer(self.buffer)
-        out = {**self.usage, "size": float(stats.size), "tau": self.heads.tau_value(),
-               "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0}
+        out = {
+            **self.usage,
+            "size": float(stats.size),
+            "tau": self.heads.tau_value(),
+            "retrieved_q_mean": float(storage.aux["mem_q"][valid].mean()) if valid.any() else 0.0,
+        }
         return {f"memory/{k}": v for k, v in out.items()}
 
     def after_update(self, storage: RolloutStorage) -> None:
@@ -260,8 +293,7 @@ class TrainingMemory(Extension):
         cols = torch.arange(storage.num_envs)[None, :].expand_as(idx)
         return storage.aux["mem_query"][idx, cols], storage.actions[idx, cols]
 
-    def entry_positions(self, storage: RolloutStorage, t_idx: torch.Tensor,
-                        b_idx: torch.Tensor) -> np.ndarray | None:
+    def entry_positions(self, storage: RolloutStorage, t_idx: torch.Tensor, b_idx: torch.Tensor) -> np.ndarray | None:
         """Site memory: the map position of step t - k of every picked (t, b), where its state
         comes from (clamped to the rollout's first step: observations keep no history across
         rollouts, so an entry whose state is older gets the position of up to k steps later)."""
@@ -282,10 +314,18 @@ class TrainingMemory(Extension):
             return 0
         s = states[t_idx, b_idx]
         self.client.store(
-            self.buffer, self.heads.project(s).numpy(), actions[t_idx, b_idx].numpy(),
-            q.numpy().astype(np.float64), advantages=storage.advantages[t_idx, b_idx].numpy(),
-            sources="train", agent_ids=self.agent_id, steps=storage.episode_step[t_idx, b_idx].numpy(),
-            states=s.numpy(), metas=metas, positions=self.entry_positions(storage, t_idx, b_idx))
+            self.buffer,
+            self.heads.project(s).numpy(),
+            actions[t_idx, b_idx].numpy(),
+            q.numpy().astype(np.float64),
+            advantages=storage.advantages[t_idx, b_idx].numpy(),
+            sources="train",
+            agent_ids=self.agent_id,
+            steps=storage.episode_step[t_idx, b_idx].numpy(),
+            states=s.numpy(),
+            metas=metas,
+            positions=self.entry_positions(storage, t_idx, b_idx),
+        )
         return len(t_idx)
 
     # -- maintenance ---------------------------------------------------------------------------

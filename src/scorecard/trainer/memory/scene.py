@@ -44,16 +44,30 @@ def _r(x: float, digits: int = 3) -> float:
     return round(float(x), digits)
 
 
-def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mapping[str, Any] | None = None,
-                           step: int | None = None, outcome: dict[str, Any] | None = None,
-                           episode: str | None = None, map_name: str | None = None,
-                           agent: str | None = None, site: SiteGeometry | None = None) -> dict[str, Any]:
+def scene_from_observation(
+    obs: Mapping[str, Any],
+    action: int,
+    *,
+    layout: Mapping[str, Any] | None = None,
+    step: int | None = None,
+    outcome: dict[str, Any] | None = None,
+    episode: str | None = None,
+    map_name: str | None = None,
+    agent: str | None = None,
+    site: SiteGeometry | None = None,
+) -> dict[str, Any]:
     """One world's observation (arrays without the batch axis) -> a Scene as JSON; `site` (with
     a `site_pose` observation): the site's doors and glass, drawn in the robot's frame."""
     lay = layout or default_layout()
     commands = lay["commands"]
-    scene: dict[str, Any] = {"version": 1, "frame": "robot", "step": step, "agent": agent,
-                             "episode": episode, "map": map_name}
+    scene: dict[str, Any] = {
+        "version": 1,
+        "frame": "robot",
+        "step": step,
+        "agent": agent,
+        "episode": episode,
+        "map": map_name,
+    }
     robot: dict[str, Any] = {"radius": lay["robot_radius"]}
     if "prev_action" in obs:
         prev = int(np.asarray(obs["prev_action"]))
@@ -77,14 +91,20 @@ def scene_from_observation(obs: Mapping[str, Any], action: int, *, layout: Mappi
     if 0 <= a < len(commands):
         scene["action"].update(v=_r(commands[a][0]), omega=_r(commands[a][1]))
     if "humans" in obs:
-        scene["people"] = _people(np.asarray(obs["humans"], np.float64),
-                                  np.asarray(obs.get("humans_mask", np.ones(len(obs["humans"]))), bool),
-                                  lay["decision_dt"], lay["person_radius"])
+        scene["people"] = _people(
+            np.asarray(obs["humans"], np.float64),
+            np.asarray(obs.get("humans_mask", np.ones(len(obs["humans"]))), bool),
+            lay["decision_dt"],
+            lay["person_radius"],
+        )
     if "scan" in obs:
         ranges = np.asarray(obs["scan"], np.float64).tolist()
-        scene["lidar"] = {"angle_min": _r(lay["lidar_angle_min"], 6),
-                          "angle_increment": _r(lay["lidar_fov"] / max(len(ranges), 1), 6),
-                          "range_max": lay["lidar_range"], "ranges": [_r(v, 2) for v in ranges]}
+        scene["lidar"] = {
+            "angle_min": _r(lay["lidar_angle_min"], 6),
+            "angle_increment": _r(lay["lidar_fov"] / max(len(ranges), 1), 6),
+            "range_max": lay["lidar_range"],
+            "ranges": [_r(v, 2) for v in ranges],
+        }
     if outcome is not None:
         scene["outcome"] = outcome
     # Validated here, where a mistake is the trainer's, rather than as a 422 from the service.
@@ -162,8 +182,9 @@ class TrainingScenes:
     `within_rollout` clamps to the rollout's first step instead (the observation-query
     ablations, whose entries do the same)."""
 
-    def __init__(self, lookback: int, agent_id: str, within_rollout: bool = False,
-                 layout: Mapping[str, Any] | None = None):
+    def __init__(
+        self, lookback: int, agent_id: str, within_rollout: bool = False, layout: Mapping[str, Any] | None = None
+    ):
         self.k = lookback
         self.agent_id = agent_id
         self.within_rollout = within_rollout
@@ -175,8 +196,9 @@ class TrainingScenes:
         for _, key in EVENT_FLAGS:
             storage.aux[key] = torch.zeros(storage.num_steps, storage.num_envs, dtype=torch.bool)
 
-    def build(self, storage: RolloutStorage, t_idx: torch.Tensor, b_idx: torch.Tensor,
-              actions: torch.Tensor, q: torch.Tensor) -> list[dict[str, Any]]:
+    def build(
+        self, storage: RolloutStorage, t_idx: torch.Tensor, b_idx: torch.Tensor, actions: torch.Tensor, q: torch.Tensor
+    ) -> list[dict[str, Any]]:
         """One meta dict {"scene": ...} per selected (t_n, b); then keeps this rollout's tail."""
         keys = [k for k in SCENE_OBS if k in storage.obs]
         metas = []
@@ -187,20 +209,29 @@ class TrainingScenes:
             if self.within_rollout or not self._has_tail(keys, t - back):
                 back = min(back, t)
             src = t - back
-            obs = {key: (storage.obs[key][src, b] if src >= 0 else self._tail[key][src, b]).numpy()
-                   for key in keys}
+            obs = {key: (storage.obs[key][src, b] if src >= 0 else self._tail[key][src, b]).numpy() for key in keys}
             ends = torch.nonzero(done[t:, b]).flatten()
             success = bool(storage.successes[t + int(ends[0]), b]) if len(ends) else None
-            flag = {name: bool(storage.aux[key][t, b]) if key in storage.aux else False
-                    for name, key in EVENT_FLAGS}
-            event = event_at(bool(storage.successes[t, b]), flag["collision_human"], flag["collision_env"],
-                             bool(storage.terminated[t, b]), bool(storage.truncated[t, b]))
-            outcome = {"event": event, "success": success, "label_step": ep_step, "q": _maybe(float(q[j])),
-                       "value": _maybe(float(storage.values[t, b])),
-                       "advantage": _maybe(float(storage.advantages[t, b])),
-                       "reward": _maybe(float(storage.rewards[t, b]))}
-            scene = scene_from_observation(obs, int(actions[j]), layout=self.layout, step=ep_step - back,
-                                           outcome=outcome, agent=self.agent_id)
+            flag = {name: bool(storage.aux[key][t, b]) if key in storage.aux else False for name, key in EVENT_FLAGS}
+            event = event_at(
+                bool(storage.successes[t, b]),
+                flag["collision_human"],
+                flag["collision_env"],
+                bool(storage.terminated[t, b]),
+                bool(storage.truncated[t, b]),
+            )
+            outcome = {
+                "event": event,
+                "success": success,
+                "label_step": ep_step,
+                "q": _maybe(float(q[j])),
+                "value": _maybe(float(storage.values[t, b])),
+                "advantage": _maybe(float(storage.advantages[t, b])),
+                "reward": _maybe(float(storage.rewards[t, b])),
+            }
+            scene = scene_from_observation(
+                obs, int(actions[j]), layout=self.layout, step=ep_step - back, outcome=outcome, agent=self.agent_id
+            )
             metas.append({"scene": scene})
         self._keep_tail(storage, keys)
         return metas
@@ -210,31 +241,60 @@ class TrainingScenes:
 
     def _keep_tail(self, storage: RolloutStorage, keys: Sequence[str]) -> None:
         for key in keys:
-            current = storage.obs[key][-self.k:] if self.k else storage.obs[key][:0]
+            current = storage.obs[key][-self.k :] if self.k else storage.obs[key][:0]
             old = self._tail.get(key)
             joined = current if old is None or old.shape[1:] != current.shape[1:] else torch.cat([old, current])
-            self._tail[key] = joined[-self.k:].clone() if self.k else joined.clone()
+            self._tail[key] = joined[-self.k :].clone() if self.k else joined.clone()
 
 
-def online_scenes(trace: Any, back: np.ndarray, picks: np.ndarray, q: np.ndarray,
-                  advantages: np.ndarray | None, success: bool, terminated: bool, *,
-                  episode: str | None, map_name: str | None, agent: str,
-                  layout: Mapping[str, Any] | None = None, site: SiteGeometry | None = None) -> list[dict[str, Any]]:
+def online_scenes(
+    trace: Any,
+    back: np.ndarray,
+    picks: np.ndarray,
+    q: np.ndarray,
+    advantages: np.ndarray | None,
+    success: bool,
+    terminated: bool,
+    *,
+    episode: str | None,
+    map_name: str | None,
+    agent: str,
+    layout: Mapping[str, Any] | None = None,
+    site: SiteGeometry | None = None,
+) -> list[dict[str, Any]]:
     """Scenes of an online episode's stored entries: step `back[j]` shown, labelled at `picks[j]`."""
     last = len(trace) - 1
     metas = []
     for j, (src, t) in enumerate(zip(np.asarray(back).tolist(), np.asarray(picks).tolist())):
         end = t == last
         env_hit = bool(trace.env_collision[t]) if t < len(trace.env_collision) else False
-        event = event_at(end and success, bool(trace.human_collision[t]), env_hit,
-                         end and terminated and not success, end and not terminated)
-        outcome = {"event": event, "success": success, "label_step": int(t), "q": _maybe(float(q[j])),
-                   "value": _maybe(float(trace.values[t])),
-                   "advantage": None if advantages is None else _maybe(float(advantages[j])),
-                   "reward": _maybe(float(trace.rewards[t]))}
-        scene = scene_from_observation(trace.observations[src], trace.actions[src], layout=layout,
-                                       step=int(src), outcome=outcome, episode=episode, map_name=map_name,
-                                       agent=agent, site=site)
+        event = event_at(
+            end and success,
+            bool(trace.human_collision[t]),
+            env_hit,
+            end and terminated and not success,
+            end and not terminated,
+        )
+        outcome = {
+            "event": event,
+            "success": success,
+            "label_step": int(t),
+            "q": _maybe(float(q[j])),
+            "value": _maybe(float(trace.values[t])),
+            "advantage": None if advantages is None else _maybe(float(advantages[j])),
+            "reward": _maybe(float(trace.rewards[t])),
+        }
+        scene = scene_from_observation(
+            trace.observations[src],
+            trace.actions[src],
+            layout=layout,
+            step=int(src),
+            outcome=outcome,
+            episode=episode,
+            map_name=map_name,
+            agent=agent,
+            site=site,
+        )
         metas.append({"scene": scene})
     return metas
 

@@ -13,8 +13,7 @@ def saturated_q(values: torch.Tensor, advantages: torch.Tensor) -> torch.Tensor:
     return torch.tanh(values + advantages)
 
 
-def top_fraction(scores: torch.Tensor, p: float, valid: torch.Tensor | None = None
-                 ) -> tuple[torch.Tensor, ...]:
+def top_fraction(scores: torch.Tensor, p: float, valid: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
     """Indices (one tensor per dim of `scores`) of the ceil(p * n) largest scores, largest first.
 
     n counts the valid entries only; ties keep index order (stable), so the choice is
@@ -30,8 +29,9 @@ def top_fraction(scores: torch.Tensor, p: float, valid: torch.Tensor | None = No
     return torch.unravel_index(order, scores.shape)
 
 
-def sparse_gae(values: torch.Tensor, success: bool, terminated: bool, gamma: float = 0.99,
-               lam: float = 0.95) -> torch.Tensor:
+def sparse_gae(
+    values: torch.Tensor, success: bool, terminated: bool, gamma: float = 0.99, lam: float = 0.95
+) -> torch.Tensor:
     """GAE over one finished episode with the deployment reward r': 0 everywhere except the
     last step, +1 if the episode succeeded and -1 otherwise (paper, "Online Selection").
 

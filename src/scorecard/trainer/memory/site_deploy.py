@@ -52,11 +52,15 @@ class SiteJob(BaseModel):
     site_radius: float = Field(2.0, gt=0, description="retrieval radius, m")
     memory: str = Field("memory://", description="client address for the buffers")
     online: OnlineConfig = Field(default_factory=OnlineConfig)
-    keep_entries: bool = Field(False, description="return every buffer's entries as it ends "
-                               "(keys, positions, episodes) for the neighbour measurement")
+    keep_entries: bool = Field(
+        False,
+        description="return every buffer's entries as it ends "
+        "(keys, positions, episodes) for the neighbour measurement",
+    )
     rounds: int | None = Field(None, ge=1, description="play only each site's first rounds (None: all)")
-    keep_buffers: bool = Field(False, description="leave the sites' buffers on the service "
-                               "(for the curator console) instead of deleting them")
+    keep_buffers: bool = Field(
+        False, description="leave the sites' buffers on the service (for the curator console) instead of deleting them"
+    )
     label: str = ""
 
 
@@ -84,8 +88,9 @@ def with_site_radius(agent: Any, radius: float) -> None:
     agent.memory.cfg = agent.memory.cfg.model_copy(update={"site_radius": float(radius)})
 
 
-def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = None,
-                 client: MemoryClient | None = None) -> dict[str, Any]:
+def run_site_job(
+    job: SiteJob, on_round: Callable[[int, int], None] | None = None, client: MemoryClient | None = None
+) -> dict[str, Any]:
     """Play every deployment of the job, round by round; per-episode records tagged with their
     site, round and robot, and (keep_entries) each buffer's entries. `on_round(site, round)`
     is called after every round (a progress bar); `client`: an open client to use (its buffers
@@ -103,7 +108,7 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
     records: list[dict[str, Any]] = []
     entries: list[dict[str, Any]] = []
     kept: list[str] = []
-    with (nullcontext(client) if client is not None else MemoryClient(job.memory, actor=f"site-{job.arm}")) as mem:
+    with nullcontext(client) if client is not None else MemoryClient(job.memory, actor=f"site-{job.arm}") as mem:
         for d, dep in enumerate(site_episodes(job)):
             site = f"{dep.map_family}-{dep.map_seed}"
             robots = len(dep.rounds[0])
@@ -112,12 +117,11 @@ def run_site_job(job: SiteJob, on_round: Callable[[int, int], None] | None = Non
                 policy.maps = {e.episode_id: site for e in dep.episodes()}
                 policy.sites = {site: site_geometry(dep, sim_cfg)}
             try:
-                for r, round_episodes in enumerate(dep.rounds[:job.rounds]):
+                for r, round_episodes in enumerate(dep.rounds[: job.rounds]):
                     played = play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
                     by_id = {e.episode_id: j for j, e in enumerate(round_episodes)}
                     for rec in played:
-                        records.append({**rec.to_dict(), "site": site, "round": r + 1,
-                                        "robot": by_id[rec.episode_id]})
+                        records.append({**rec.to_dict(), "site": site, "round": r + 1, "robot": by_id[rec.episode_id]})
                     if on_round is not None:
                         on_round(d, r)
                 if job.keep_entries:
@@ -141,8 +145,7 @@ def site_geometry(dep: Any, sim_cfg: Any) -> SiteGeometry:
     return SiteGeometry(facts.doors, facts.normals, facts.active, facts.glass)
 
 
-def _policy(job: SiteJob, agent: Any, mem: MemoryClient, site: str,
-            robots: int) -> tuple[AgentPolicy, list[str]]:
+def _policy(job: SiteJob, agent: Any, mem: MemoryClient, site: str, robots: int) -> tuple[AgentPolicy, list[str]]:
     """The arm's policy for one site and the buffers it opened there."""
     if job.arm == "control":
         return AgentPolicy(agent, deterministic=True), []
@@ -162,7 +165,12 @@ def _policy(job: SiteJob, agent: Any, mem: MemoryClient, site: str,
 
 def _entry_row(entry: Any, site: str) -> dict[str, Any]:
     scene = (entry.meta or {}).get("scene") or {}
-    return {"site": site, "episode": entry.episode_id, "agent": entry.agent_id, "q": entry.q,
-            "key": np.asarray(entry.key, np.float32).tolist(),
-            "position": None if entry.position is None else [float(v) for v in entry.position],
-            "event": (scene.get("outcome") or {}).get("event")}
+    return {
+        "site": site,
+        "episode": entry.episode_id,
+        "agent": entry.agent_id,
+        "q": entry.q,
+        "key": np.asarray(entry.key, np.float32).tolist(),
+        "position": None if entry.position is None else [float(v) for v in entry.position],
+        "event": (scene.get("outcome") or {}).get("event"),
+    }

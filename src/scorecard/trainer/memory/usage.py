@@ -32,8 +32,9 @@ def alpha_stats(alpha: torch.Tensor, valid: torch.Tensor) -> dict[str, float]:
 
 
 @torch.no_grad()
-def decision_usage(agent: Agent, obs: Obs, h_in: torch.Tensor, m_hat: torch.Tensor,
-                   action_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def decision_usage(
+    agent: Agent, obs: Obs, h_in: torch.Tensor, m_hat: torch.Tensor, action_mask: torch.Tensor | None = None
+) -> dict[str, torch.Tensor]:
     """Per decision (N = the flattened leading dims): input share, greedy action changed, KL.
 
     `h_in` is h_{t-1} after any episode-start reset (what the GRU read), `m_hat` the memory
@@ -41,31 +42,33 @@ def decision_usage(agent: Agent, obs: Obs, h_in: torch.Tensor, m_hat: torch.Tens
     assert agent.memory is not None, "agent has no memory"
     lead = h_in.shape[:-1]
     n = int(math.prod(lead))
-    flat = {k: v.reshape(n, *v.shape[len(lead):]) for k, v in obs.items()}
+    flat = {k: v.reshape(n, *v.shape[len(lead) :]) for k, v in obs.items()}
     x = agent.encoder(flat)
     feature = agent.memory.gru_feature(m_hat.reshape(n, -1))
     w = agent.gru.weight_ih_l0
     extra = agent.cfg.extra_features
-    share = (feature @ w[:, -extra:].t()).norm(dim=-1) / (
-        (x @ w[:, :-extra].t()).norm(dim=-1).clamp_min(1e-12))
+    share = (feature @ w[:, -extra:].t()).norm(dim=-1) / ((x @ w[:, :-extra].t()).norm(dim=-1).clamp_min(1e-12))
     h0 = h_in.reshape(1, n, -1).contiguous()
     logits = []
     for feat in (feature, torch.zeros_like(feature)):
         _, h = agent.gru(torch.cat([x, feat], dim=-1)[None], h0)
         logits.append(masked_logits(agent.actor(h[0]), action_mask))
     p, q = torch.log_softmax(logits[0], -1), torch.log_softmax(logits[1], -1)
-    return {"input_share": share.reshape(lead),
-            "action_changed": (logits[0].argmax(-1) != logits[1].argmax(-1)).reshape(lead),
-            "kl": (p.exp() * (p - q)).sum(-1).reshape(lead)}
+    return {
+        "input_share": share.reshape(lead),
+        "action_changed": (logits[0].argmax(-1) != logits[1].argmax(-1)).reshape(lead),
+        "kl": (p.exp() * (p - q)).sum(-1).reshape(lead),
+    }
 
 
-def rollout_usage(agent: Agent, storage: RolloutStorage,
-                  action_mask: torch.Tensor | None = None) -> dict[str, float]:
+def rollout_usage(agent: Agent, storage: RolloutStorage, action_mask: torch.Tensor | None = None) -> dict[str, float]:
     """The training scalars of one rollout (with the policy that collected it)."""
     d = decision_usage(agent, storage.obs, storage.hiddens_in, storage.extras, action_mask)
-    out = {"input_share": float(d["input_share"].mean()),
-           "action_change_rate": float(d["action_changed"].float().mean()),
-           "kl": float(d["kl"].mean())}
+    out = {
+        "input_share": float(d["input_share"].mean()),
+        "action_change_rate": float(d["action_changed"].float().mean()),
+        "kl": float(d["kl"].mean()),
+    }
     if "mem_alpha" in storage.aux:
         out.update(alpha_stats(storage.aux["mem_alpha"], storage.aux["mem_valid"]))
     return out
