@@ -312,8 +312,9 @@ class PipelinedCollector:
     `collect(agent, storage, plan, next_plan)` hands back the rollout of `plan`, collected with
     the weights the agent had one call earlier (on the first call, its current weights), and
     sends the worker off on `next_plan` with the agent's current weights. `next_plan` None: the
-    last rollout of the run, nothing more is collected. In a memory run, a snapshot of the
-    learner's buffer travels with the weights (memory/replica.py).
+    last rollout of the run, nothing more is collected. In a memory run the request for
+    `next_plan` waits for `start_next` (the learner's stores) and carries a snapshot of the
+    learner's buffer (memory/replica.py).
     """
 
     start_timeout = 300.0  # s for the worker to import torch and the simulator and build worlds
