@@ -253,6 +253,42 @@ def rollout_memory(extension: Extension | None, memory_run: bool, collector: str
     return memories[0] if memories else None
 
 
+class CollectsAhead:
+    """The requests of a collector that collects one rollout ahead (the pipelined worker, the
+    Ray actors). Without memory, `collect` sends the next request as it hands a rollout back.
+    In a memory run it holds the request until `start_next`, once the learner has stored the
+    rollout's entries, so that the snapshot of the buffer the request carries holds them."""
+
+    _memory: TrainingMemory | None = None  # the learner's, whose buffer the workers copy
+    _held: RolloutPlan | None = None  # a memory run's next plan, for start_next
+
+    def _send(self, agent: Agent, plan: RolloutPlan, held: bool = False) -> None:
+        """Send the workers off on `plan` with the agent's weights (and the buffer's snapshot);
+        `held`: sent by start_next, after collect handed the rollout back."""
+        raise NotImplementedError
+
+    def _open(self, agent: Agent, extension: Extension | None, memory_run: bool, collector: str) -> None:
+        """At the start of `collect`: the learner's memory among `extension`'s parts, and a held
+        request that start_next never sent goes now, with the weights of now."""
+        self._memory = rollout_memory(extension, memory_run, collector)
+        if self._held is not None:
+            plan, self._held = self._held, None
+            self._send(agent, plan)
+
+    def _ahead(self, agent: Agent, next_plan: RolloutPlan | None) -> None:
+        """At the end of `collect`: the request for `next_plan`, sent or held (a memory run)."""
+        if next_plan is not None and self._memory is None:
+            self._send(agent, next_plan)
+        elif next_plan is not None:
+            self._held = next_plan
+
+    def start_next(self, agent: Agent) -> None:
+        """Send a memory run's held request (Collector.start_next)."""
+        if self._held is not None:
+            plan, self._held = self._held, None
+            self._send(agent, plan, held=True)
+
+
 def _put(conn: Connection, obj: Any) -> None:
     # Plain pickle, by value: Connection.send would use torch's shared-memory reductions,
     # which need a multiprocessing parent to hand out file descriptors.
@@ -306,7 +342,7 @@ def _worker_main(
         recv.close()
 
 
-class PipelinedCollector:
+class PipelinedCollector(CollectsAhead):
     """Rollouts from a worker process, collected one update ahead (module docstring).
 
     `collect(agent, storage, plan, next_plan)` hands back the rollout of `plan`, collected with
@@ -343,8 +379,6 @@ class PipelinedCollector:
         _put(self._send_conn, (cfg.model_dump(mode="json"), factory, first, torch_seed))
         self._memory_run = cfg.memory.enabled
         self._pending: RolloutPlan | None = None
-        self._memory: TrainingMemory | None = None  # the learner's, whose buffer the worker copies
-        self._deferred: RolloutPlan | None = None  # a memory run's next plan, for start_next
         self._sent_before = False  # a rollout was already handed back: the next one lags
         self.rollout_seconds = 0.0  # the worker's own time for the rollout last handed back
         self.wait_seconds = 0.0  # how long the trainer waited for it
@@ -370,7 +404,7 @@ class PipelinedCollector:
             raise RuntimeError(f"rollout worker sent {msg[0]!r}, expected {kind!r}")
         return msg
 
-    def _send(self, agent: Agent, plan: RolloutPlan) -> None:
+    def _send(self, agent: Agent, plan: RolloutPlan, held: bool = False) -> None:
         snapshot = None if self._memory is None else snapshot_of(self._memory)
         _put(self._send_conn, (agent.state_dict(), plan, snapshot))  # pickled by value
         self._pending = plan
@@ -386,10 +420,7 @@ class PipelinedCollector:
         """`extension`'s rollout hooks are not run here: the worker builds the teacher's labels
         and the memory's queries itself (`TrainingMemory`, over a copy of its buffer), and
         refuses any other rollout hook."""
-        self._memory = rollout_memory(extension, self._memory_run, "run.pipeline")
-        if self._deferred is not None:  # held back, and start_next was not called: send it
-            self._send(agent, self._deferred)  # now, with the weights of now
-            self._deferred = None
+        self._open(agent, extension, self._memory_run, "run.pipeline")
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:
@@ -400,18 +431,8 @@ class PipelinedCollector:
         self.policy_lag = int(self._sent_before)
         self._pending, self._sent_before = None, True
         load_storage_payload(storage, payload)
-        if next_plan is not None and self._memory is None:
-            self._send(agent, next_plan)
-        elif next_plan is not None:  # after the learner's stores, with its weights of now
-            self._deferred = next_plan
+        self._ahead(agent, next_plan)
         return finished
-
-    def start_next(self, agent: Agent) -> None:
-        """Send a memory run's next request, held back by `collect` until the learner stored
-        the rollout's entries (Collector.start_next)."""
-        if self._deferred is not None:
-            self._send(agent, self._deferred)
-            self._deferred = None
 
     def stats(self) -> dict[str, float]:
         return {"perf/wait_s": self.wait_seconds}

@@ -30,18 +30,11 @@ import torch
 
 from .agent import Agent
 from .cluster import connect, disconnect, import_ray, node_id, spread
-from .collector import (
-    RolloutPlan,
-    _Worlds,
-    load_storage_payload,
-    rollout_memory,
-    storage_payload,
-)
+from .collector import CollectsAhead, RolloutPlan, _Worlds, load_storage_payload, storage_payload
 from .config import TrainConfig
 from .envs import EnvFactory, SimulatorFactory, obs_dims, obs_layout, set_sim_threads
 from .extension import Extension
 from .memory.replica import BufferReplica, snapshot_of
-from .memory.runtime import TrainingMemory
 from .rollout import RolloutStorage
 
 
@@ -134,7 +127,7 @@ def merge_payloads(parts: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-class RayCollector:
+class RayCollector(CollectsAhead):
     """Rollouts from `run.ray.workers` Ray actors, one update ahead (module docstring).
 
     Same contract as `PipelinedCollector.collect(agent, storage, plan, next_plan)`."""
@@ -171,8 +164,6 @@ class RayCollector:
         self.pids = [i["pid"] for i in info]
         self.nodes = [i["node"] for i in info]
         self._pending: RolloutPlan | None = None
-        self._memory: TrainingMemory | None = None  # the learner's, whose buffer the actors copy
-        self._deferred: RolloutPlan | None = None  # a memory run's next plan, for start_next
         self._memory_run = cfg.memory.enabled
         self._refs: list[Any] = []
         self._sent_at = 0  # updates the weights of the rollout in flight had seen
@@ -183,15 +174,16 @@ class RayCollector:
         self.policy_lag = 0
         self.restarts = 0
 
-    def _send(self, agent: Agent, plan: RolloutPlan, seen: int | None = None) -> None:
-        """`seen`: the updates the weights have seen (default: every collect so far)."""
+    def _send(self, agent: Agent, plan: RolloutPlan, held: bool = False) -> None:
         ray = import_ray()
         t0 = time.perf_counter()
         weights = ray.put(agent.state_dict())  # once per update, shared by every actor
         snapshot = None if self._memory is None else ray.put(snapshot_of(self._memory))
         self.broadcast_seconds = time.perf_counter() - t0
         self._refs = [a.collect.remote(weights, plan, snapshot) for a in self.actors]
-        self._pending, self._sent_at = plan, self._calls if seen is None else seen
+        # The updates these weights have seen: every collect so far, but a held request goes
+        # after collect counted the update that follows it and before that update runs.
+        self._pending, self._sent_at = plan, self._calls - 1 if held else self._calls
 
     def collect(
         self,
@@ -204,11 +196,8 @@ class RayCollector:
         """`extension`'s rollout hooks are run by the actors' own copies: the memory's queries
         (`TrainingMemory`, over a copy of its buffer) and the teacher's labels; any other
         rollout hook is refused."""
-        self._memory = rollout_memory(extension, self._memory_run, "run.collector ray")
+        self._open(agent, extension, self._memory_run, "run.collector ray")
         ray = import_ray()
-        if self._deferred is not None:  # held back, and start_next was not called: send it
-            self._send(agent, self._deferred)  # now, with the weights of now
-            self._deferred = None
         if self._pending is None:
             self._send(agent, plan)
         if self._pending != plan:
@@ -230,20 +219,9 @@ class RayCollector:
                 self.pids[i] = r[3]
         self.policy_lag = self._calls - self._sent_at
         load_storage_payload(storage, merge_payloads(payloads))
-        if next_plan is not None and self._memory is None:
-            self._send(agent, next_plan)  # with the weights of before the update that follows
-        elif next_plan is not None:  # after the learner's stores: start_next
-            self._deferred = next_plan
+        self._ahead(agent, next_plan)  # with the weights of before the update that follows
         self._calls += 1
         return finished
-
-    def start_next(self, agent: Agent) -> None:
-        """Send a memory run's next request, held back by `collect` until the learner stored
-        the rollout's entries (Collector.start_next); its weights have not seen the update
-        that follows."""
-        if self._deferred is not None:
-            self._send(agent, self._deferred, seen=self._calls - 1)
-            self._deferred = None
 
     def stats(self) -> dict[str, float]:
         return {
