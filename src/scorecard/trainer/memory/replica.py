@@ -3,8 +3,8 @@
 A pipelined worker (src/scorecard/trainer/collector.py) or a Ray actor collects the next rollout
 while the learner updates. Its queries do not go to the learner's buffer: once the learner has
 stored the last rollout's entries (after GAE, before its update), it sends the next request with
-a snapshot of that buffer (the service's export format, ~1.3 MB for 512 entries, a few ms each
-way), and the worker answers its rollout's queries from an embedded copy of it. So the rollout
+a snapshot of that buffer (the service's export format, the size of a shipped buffer.scorecard),
+and the worker answers its rollout's queries from an embedded copy of it. So the rollout
 retrieves from the buffer the inline collector's next rollout would retrieve from; only its
 weights lag, one update. Nothing races: what the learner stores later reaches the worker with
 the next request, never half-way through a rollout.
