@@ -89,6 +89,9 @@ class _Recorder(Extension):
         assert storage.advantages.abs().sum() > 0
         self._note("after_gae")
 
+    def before_update(self, storage, action_mask):
+        self._note("before_update")
+
     def update_extra(self, mb):
         self._note("update")
 
@@ -165,7 +168,14 @@ def test_the_loop_calls_every_hook_in_order_and_a_plugin_that_changes_nothing_ch
         "after_rollout 128",
     ]
     first = recorder.calls.index("after_rollout 0")
-    assert recorder.calls[first : first + 5] == ["after_rollout 0", "after_gae", "update", "scalars", "after_update"]
+    assert recorder.calls[first : first + 6] == [
+        "after_rollout 0",
+        "after_gae",
+        "before_update",
+        "update",
+        "scalars",
+        "after_update",
+    ]
     assert recorder.calls.count("save") == 2  # at step 128 and at the end (192)
 
     # The same run without it: the same numbers, the memory's own included.

@@ -10,6 +10,8 @@ One iteration of `train.py`, with the hooks in the order they are called:
     after_rollout(storage, step, action_mask)        the acting policy is still the agent's
     compute_gae
     after_gae(storage)                               the advantages are there
+    (collector.start_next: a memory run's worker is sent off on the next rollout)
+    before_update(storage, action_mask)              the weights are still those of after_rollout
     ppo_update           update_extra(mb)             the extra input again, differentiably
                          aux_loss(mb, out)            added to the PPO loss
                          clip_gradients(agent, max_norm)  instead of the one global clip
@@ -51,7 +53,13 @@ class Extension(RolloutHooks, UpdateHooks):
         that collected it (in a pipelined run, those of one update later)."""
 
     def after_gae(self, storage: RolloutStorage) -> None:
-        """`storage.advantages` and `storage.returns` are set; the update comes next."""
+        """`storage.advantages` and `storage.returns` are set; the update comes next. What a
+        pipelined worker's next rollout needs (the memory's stores) goes here: it waits for it."""
+
+    def before_update(self, storage: RolloutStorage, action_mask: torch.Tensor | None) -> None:
+        """Last before the update, once a pipelined worker is off on the next rollout: work on
+        the rollout that nothing collected next depends on (the memory's usage figures) goes
+        here, where it overlaps that rollout. The weights are those of `after_rollout`."""
 
     def scalars(self, storage: RolloutStorage) -> dict[str, float]:
         """What to log for this iteration, full tag names (`memory/size`)."""
@@ -116,6 +124,10 @@ class Extensions(Extension):
     def after_gae(self, storage: RolloutStorage) -> None:
         for p in self.parts:
             p.after_gae(storage)
+
+    def before_update(self, storage: RolloutStorage, action_mask: torch.Tensor | None) -> None:
+        for p in self.parts:
+            p.before_update(storage, action_mask)
 
     def update_extra(self, mb: Minibatch) -> torch.Tensor | None:
         return self._joined([p.update_extra(mb) for p in self.parts])

@@ -291,6 +291,7 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     )
     extension.after_gae(storage)  # the memory: select the top p% by |A| and store them
     collector.start_next(agent)  # a memory run's worker: off on the next rollout, with them
+    extension.before_update(storage, mask)  # overlaps that rollout
     stats = ppo_update(agent, optimizer, storage, p, extension=extension, action_mask=mask)
     extension_scalars = extension.scalars(storage)
     extension.after_update(storage)

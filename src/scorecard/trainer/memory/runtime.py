@@ -5,9 +5,11 @@ Training (`TrainingMemory`, an extension of the training loop: src/scorecard/tra
   rollout  `extra`: query with f_c(h_{t-1}); the service picks the top-K; m_hat_t is computed
            from the retrieved raw states with the current heads (`pooled_from_entries`), and
            the retrieval is kept in the rollout storage.
-  usage    `after_rollout`: is the memory used, by the policy that collected the rollout.
   fill     `after_gae`: the top p% of the rollout's steps by |A| are stored: key f_c(h_{t_n-k}),
            action a_{t_n-k}, label Q_bar_{t_n} = tanh(V + A), raw state h_{t_n-k}.
+  usage    `before_update`: is the memory used, by the weights before the update (those that
+           collected the rollout inline; one update newer in a pipelined run, whose worker is
+           off on the next rollout by then: it waits for the fill, not for this).
   update   `update_extra`: alpha and m_n are recomputed differentiably over the same retrieved
            entries, so f_c, f_m, f_v and E learn; `aux_loss`: L_orth on the rollout's query
            features; `clip_gradients`: the memory's clip and per-part gradient norms.
@@ -233,7 +235,7 @@ class TrainingMemory(Extension):
 
     # -- update --------------------------------------------------------------------------------
 
-    def after_rollout(self, storage: RolloutStorage, step: int, action_mask: torch.Tensor | None) -> None:
+    def before_update(self, storage: RolloutStorage, action_mask: torch.Tensor | None) -> None:
         self.usage = rollout_usage(self.agent, storage, action_mask)
 
     def after_gae(self, storage: RolloutStorage) -> None:
