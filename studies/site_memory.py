@@ -19,6 +19,9 @@ Three questions, each a command writing its result files under results/site_memo
               maps, no site facts, every episode on a new map)? The memory agent with an online
               buffer and with context = 0 against the control, seed s against seed s, paired on
               the same episodes of `id` and `ood`, with intervals over seeds and episodes.
+  influence   Where on a site does the memory move the agent? The shared arm played again with
+              every decision recorded: how often m_hat changes the greedy action, and the label
+              of what the near query found, at the active doors and elsewhere, round by round.
 
     .venv/bin/python studies/site_memory.py neighbours --checkpoint checkpoints/memory_signal/seed1/model.pt
     .venv/bin/python studies/site_memory.py deploy --seeds 1,2,3 --deployments 6 --set site-ood
@@ -28,6 +31,7 @@ Three questions, each a command writing its result files under results/site_memo
     .venv/bin/python studies/site_memory.py curators --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py standard --seeds 1,2,3 --episodes 100
     .venv/bin/python studies/site_memory.py standard --from-json results/site_memory/standard.json.gz
+    .venv/bin/python studies/site_memory.py influence --seeds 1,2 --deployments 2 --set site-ood
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import platform
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -539,6 +544,88 @@ def curators_report(payload: dict[str, Any]) -> str:
         rows = seed_level_pairs(by_arm, a, b, 1)
         lines += [f"{a} minus {b}, the fleet's arrival round:", "", format_seed_level(rows), ""]
     return "\n".join(lines) + "\n"
+
+
+@app.command()
+def influence(
+    seeds: str = "1,2",
+    deployments: int = 2,
+    episode_set: str = typer.Option("site-ood", "--set"),
+    memory_run: str = MEMORY_RUN,
+    radius: float = 2.0,
+    door_radius: float = 2.0,
+    workers: int = 2,
+    from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
+    out: Path = OUT,
+) -> None:
+    """Where the memory moves the shared arm's decisions: at the active doors or elsewhere."""
+    if from_json is not None:
+        payload = json.loads(from_json.read_text())
+    else:
+        seed_list = [int(s) for s in seeds.split(",")]
+        jobs = [
+            {
+                "checkpoint": memory_run.format(seed=s),
+                "arm": "shared",
+                "episode_set": episode_set,
+                "deployments": deployments,
+                "site_radius": radius,
+                "label": str(s),
+            }
+            for s in seed_list
+        ]
+        start = time.time()
+        results = _play_all(partial(_influence, door_radius=door_radius), jobs, workers)
+        payload = {
+            "command": f"studies/site_memory.py influence --seeds {seeds} --deployments {deployments} "
+            f"--set {episode_set} --radius {radius} --door-radius {door_radius}",
+            "memory_run": memory_run,
+            "seeds": seed_list,
+            "wall_s": time.time() - start,
+            "machine": platform.platform(),
+            "runs": {label: results[label] for label in sorted(results)},
+        }
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"influence-{episode_set}.json").write_text(json.dumps(payload, indent=1))
+    text = influence_report(payload)
+    if from_json is None:
+        (out / f"influence-{episode_set}.md").write_text(text)
+    typer.echo(text)
+
+
+def _influence(job_dict: dict[str, Any], door_radius: float) -> dict[str, Any]:
+    from scorecard.studies.site_influence import run_site_influence
+    from scorecard.trainer.memory.site_deploy import SiteJob
+
+    start = time.time()
+    result = run_site_influence(SiteJob.model_validate(job_dict), door_radius)
+    result["wall_s"] = time.time() - start
+    return result
+
+
+def influence_report(payload: dict[str, Any]) -> str:
+    from scorecard.studies.site_influence import influence_table
+
+    rows = {int(s): run["rows"] for s, run in payload["runs"].items()}
+    last = max(r["round"] for rs in rows.values() for r in rs)
+    groups = [g for g in ([1], list(range(2, FROM_ROUND)), list(range(FROM_ROUND, last + 1))) if g and g[0] <= last]
+    run = next(iter(payload["runs"].values()))
+    sites = sorted({r["site"] for r in run["rows"]})
+    return "\n".join(
+        [
+            f"# `{payload['command']}`",
+            "",
+            f"Memory agents `{payload['memory_run']}`, seeds {payload['seeds']}; the shared arm on "
+            f"{len(sites)} sites of `{run['job']['episode_set']}` per seed (4 robots, a buffer per site, "
+            f"retrieval within {run['job']['site_radius']:g} m), every decision recorded. Zone `door`: within "
+            f"{run['door_radius']:g} m of an active blind door. Changed: the greedy action with m_hat "
+            "against the same step with m_hat = 0. The label columns are over the queries that found an "
+            f"entry. Wall time {payload['wall_s'] / 60:.1f} min.",
+            "",
+            influence_table(rows, groups),
+            "",
+        ]
+    )
 
 
 @app.command()
