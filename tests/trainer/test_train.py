@@ -47,18 +47,15 @@ def test_ppo_smoke_improves_trivial_task(tmp_path):
     assert first < 0.08
     assert last > 2 * first and last > 0.1, (first, last)
     # A plain run's folder holds exactly the files RunDir names, under the names that the
-    # shipped runs use.
+    # shipped runs use (and source.diff when the package's tree has uncommitted source changes).
     run = RunDir(tmp_path / "run")
+    dirty = "source_diff" in json.loads(run.meta.read_text())
     assert sorted(p.name for p in run.path.iterdir()) == sorted(
-        p.name for p in (run.config, run.meta, run.scalars, run.last, run.model)
+        p.name for p in (run.config, run.meta, run.scalars, run.last, run.model) + ((run.source_diff,) if dirty else ())
     )
-    assert sorted(p.name for p in run.path.iterdir()) == [
-        "config.yaml",
-        "last.pt",
-        "meta.json",
-        "model.pt",
-        "scalars.csv",
-    ]
+    assert sorted(p.name for p in run.path.iterdir()) == sorted(
+        ["config.yaml", "last.pt", "meta.json", "model.pt", "scalars.csv"] + (["source.diff"] if dirty else [])
+    )
 
 
 def test_checkpoint_round_trip_and_resume(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@ git revision, seed and command written beside them, so every file says how it wa
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -32,10 +33,38 @@ def git_revision(cwd: str | Path | None = None) -> str:
     return (rev or "unknown") + ("-dirty" if rev and dirty else "")
 
 
-def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None) -> None:
+# What a run's code is made of: the uncommitted changes to these are kept beside a run trained
+# from a dirty tree (results and docs do not change what a run computes).
+SOURCE_PATHS = ("src", "configs", "pyproject.toml")
+
+
+def uncommitted_changes(cwd: str | Path | None = None) -> str:
+    """`git diff HEAD` of the tree's SOURCE_PATHS ("" when they are clean or outside git)."""
+    try:
+        res = subprocess.run(
+            ["git", "diff", "HEAD", "--", *(f":(top){p}" for p in SOURCE_PATHS)],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return res.stdout if res.returncode == 0 else ""
+
+
+def write_run_metadata(
+    run_dir: str | Path, cfg: TrainConfig, extra: dict[str, Any] | None = None, source: str | Path | None = None
+) -> None:
+    """config.yaml and meta.json; from a dirty tree also source.diff, its uncommitted changes,
+    so that the run can be made again. `source`: the git tree the code runs from (default: the
+    package's own)."""
     run = RunDir(run_dir)
     run.path.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, run.config)
+    source = Path(__file__).parent if source is None else Path(source)
+    revision = git_revision(source)
+    diff = uncommitted_changes(source) if revision.endswith("-dirty") else ""
     argv = list(sys.argv)
     if argv:  # never record this machine's paths: name the entry point, not where it lives
         if argv[0].endswith(("cli/main.py", "scorecard")):
@@ -43,13 +72,19 @@ def write_run_metadata(run_dir: str | Path, cfg: TrainConfig, extra: dict[str, A
         else:
             argv[0] = Path(argv[0]).name
     meta = {
-        "git_revision": git_revision(Path(__file__).parent),
+        "git_revision": revision,
         "seed": cfg.run.seed,
         "command": " ".join(argv),
         "python": sys.version.split()[0],
         "torch": torch.__version__,
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    if diff:
+        run.source_diff.write_text(diff)
+        meta["source_diff"] = RunDir.SOURCE_DIFF
+        meta["source_diff_sha256"] = hashlib.sha256(diff.encode()).hexdigest()
+    else:  # a resume from a clean tree: no diff of an earlier start applies to it
+        run.source_diff.unlink(missing_ok=True)
     meta.update(extra or {})
     run.meta.write_text(json.dumps(meta, indent=2))
 

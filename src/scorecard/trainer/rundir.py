@@ -5,6 +5,8 @@ the names live here only.
     model.pt                weights and resolved config, final (what ships)
     last.pt                 weights, optimizer and RNG for --resume
     config.yaml, meta.json  the resolved config; git revision, seed, command
+    source.diff             the uncommitted changes to src/, configs/ and pyproject.toml when
+                            the run started from a tree that had some (revision "-dirty")
     scalars.csv             the training curves (step, wall_time, tag, value)
     buffer.scorecard        a memory run's trained buffer, keyed with the final f_c (ships)
     last_buffer.scorecard   a memory run's buffer beside last.pt, for --resume
@@ -30,6 +32,7 @@ class RunDir:
     LAST: ClassVar[str] = "last.pt"
     CONFIG: ClassVar[str] = "config.yaml"
     META: ClassVar[str] = "meta.json"
+    SOURCE_DIFF: ClassVar[str] = "source.diff"
     SCALARS: ClassVar[str] = "scalars.csv"
     BUFFER: ClassVar[str] = "buffer.scorecard"
     RESUME_BUFFER: ClassVar[str] = "last_buffer.scorecard"
@@ -63,6 +66,10 @@ class RunDir:
     @property
     def meta(self) -> Path:
         return self.path / self.META
+
+    @property
+    def source_diff(self) -> Path:
+        return self.path / self.SOURCE_DIFF
 
     @property
     def scalars(self) -> Path:
