@@ -555,6 +555,9 @@ def influence(
     radius: float = 2.0,
     door_radius: float = 2.0,
     workers: int = 2,
+    labels: Labels = typer.Option(
+        "rule", help="The shared buffer's online labels; other than rule, the files are named influence-<set>-<labels>."
+    ),
     from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
     out: Path = OUT,
 ) -> None:
@@ -570,6 +573,7 @@ def influence(
                 "episode_set": episode_set,
                 "deployments": deployments,
                 "site_radius": radius,
+                "online": {"labels": labels},
                 "label": str(s),
             }
             for s in seed_list
@@ -578,7 +582,8 @@ def influence(
         results = _play_all(partial(_influence, door_radius=door_radius), jobs, workers)
         payload = {
             "command": f"studies/site_memory.py influence --seeds {seeds} --deployments {deployments} "
-            f"--set {episode_set} --radius {radius} --door-radius {door_radius}",
+            f"--set {episode_set} --radius {radius} --door-radius {door_radius} --labels {labels}",
+            "labels": labels,
             "memory_run": memory_run,
             "seeds": seed_list,
             "wall_s": time.time() - start,
@@ -586,11 +591,18 @@ def influence(
             "runs": {label: results[label] for label in sorted(results)},
         }
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"influence-{episode_set}.json").write_text(json.dumps(payload, indent=1))
+        (out / f"{influence_stem(payload)}.json").write_text(json.dumps(payload, indent=1))
     text = influence_report(payload)
     if from_json is None:
-        (out / f"influence-{episode_set}.md").write_text(text)
+        (out / f"{influence_stem(payload)}.md").write_text(text)
     typer.echo(text)
+
+
+def influence_stem(payload: dict[str, Any]) -> str:
+    """influence-<set>, with -<labels> for online labels other than the rule."""
+    job = next(iter(payload["runs"].values()))["job"]
+    labels = job["online"]["labels"]
+    return f"influence-{job['episode_set']}" + ("" if labels == "rule" else f"-{labels}")
 
 
 def _influence(job_dict: dict[str, Any], door_radius: float) -> dict[str, Any]:
@@ -617,7 +629,8 @@ def influence_report(payload: dict[str, Any]) -> str:
             "",
             f"Memory agents `{payload['memory_run']}`, seeds {payload['seeds']}; the shared arm on "
             f"{len(sites)} sites of `{run['job']['episode_set']}` per seed (4 robots, a buffer per site, "
-            f"retrieval within {run['job']['site_radius']:g} m), every decision recorded. Zone `door`: within "
+            f"retrieval within {run['job']['site_radius']:g} m, online labels `{run['job']['online']['labels']}`), "
+            "every decision recorded. Zone `door`: within "
             f"{run['door_radius']:g} m of an active blind door. Changed: the greedy action with m_hat "
             "against the same step with m_hat = 0. The label columns are over the queries that found an "
             f"entry. Wall time {payload['wall_s'] / 60:.1f} min.",

@@ -166,24 +166,25 @@ def run_site_influence(job: SiteJob, door_radius: float = 2.0) -> dict[str, Any]
 
 def influence_table(rows_by_seed: dict[int, list[dict[str, Any]]], rounds: list[list[int]]) -> str:
     """Markdown: per group of rounds and zone, the means over every seed's decisions there, then
-    each seed's share of greedy actions changed."""
+    each seed's share of greedy actions changed and its retrieved label."""
     seeds = sorted(rows_by_seed)
     lines = [
         "| rounds | zone | decisions | greedy actions changed by m_hat | mean KL | input share | "
         "queries that found an entry | retrieved label (alpha-weighted) | alpha on labels < 0 | "
-        "changed, per seed |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
+        "changed, per seed | retrieved label, per seed |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for group in rounds:
         for zone in ZONES:
             per_seed = {s: _sum(_of(rows_by_seed[s], zone, group)) for s in seeds}
             tot = _sum(list(per_seed.values()))
             n, f = tot["decisions"], tot["found"]
-            seed_text = "; ".join(f"{s}: {_pct(v['action_changed'], v['decisions'])}" for s, v in per_seed.items())
+            changed = "; ".join(f"{s}: {_pct(v['action_changed'], v['decisions'])}" for s, v in per_seed.items())
+            label = "; ".join(f"{s}: {_ratio(v['retrieved_q'], v['found'], 3)}" for s, v in per_seed.items())
             lines.append(
                 f"| {_span(group)} | {zone} | {n:,.0f} | {_pct(tot['action_changed'], n)} | "
                 f"{_ratio(tot['kl'], n, 4)} | {_pct(tot['input_share'], n)} | {_pct(f, n)} | "
-                f"{_ratio(tot['retrieved_q'], f, 3)} | {_pct(tot['negative_weight'], f)} | {seed_text} |"
+                f"{_ratio(tot['retrieved_q'], f, 3)} | {_pct(tot['negative_weight'], f)} | {changed} | {label} |"
             )
     return "\n".join(lines)
 
