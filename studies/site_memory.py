@@ -558,6 +558,15 @@ def influence(
     labels: Labels = typer.Option(
         "rule", help="The shared buffer's online labels; other than rule, the files are named influence-<set>-<labels>."
     ),
+    curate_doors: bool = typer.Option(
+        False, help="A curator labels the entries at the active doors -1 after every round (files: ...-curated)."
+    ),
+    against: Path | None = typer.Option(
+        None,
+        exists=True,
+        dir_okay=False,
+        help="A saved `deploy` run of the same sites: this run against its context = 0 and shared arms, paired.",
+    ),
     from_json: Path | None = typer.Option(None, "--from-json", help="Report a saved run again."),
     out: Path = OUT,
 ) -> None:
@@ -579,11 +588,14 @@ def influence(
             for s in seed_list
         ]
         start = time.time()
-        results = _play_all(partial(_influence, door_radius=door_radius), jobs, workers)
+        results = _play_all(partial(_influence, door_radius=door_radius, curate_doors=curate_doors), jobs, workers)
         payload = {
             "command": f"studies/site_memory.py influence --seeds {seeds} --deployments {deployments} "
-            f"--set {episode_set} --radius {radius} --door-radius {door_radius} --labels {labels}",
+            f"--set {episode_set} --radius {radius} --door-radius {door_radius} --labels {labels}"
+            + (" --curate-doors" if curate_doors else "")
+            + (f" --against {_relative(against)}" if against else ""),
             "labels": labels,
+            "against": None if against is None else _relative(against),
             "memory_run": memory_run,
             "seeds": seed_list,
             "wall_s": time.time() - start,
@@ -602,15 +614,24 @@ def influence_stem(payload: dict[str, Any]) -> str:
     """influence-<set>, with -<labels> for online labels other than the rule."""
     job = next(iter(payload["runs"].values()))["job"]
     labels = job["online"]["labels"]
-    return f"influence-{job['episode_set']}" + ("" if labels == "rule" else f"-{labels}")
+    curated = next(iter(payload["runs"].values())).get("curate_doors", False)
+    return (
+        f"influence-{job['episode_set']}" + ("" if labels == "rule" else f"-{labels}") + ("-curated" if curated else "")
+    )
 
 
-def _influence(job_dict: dict[str, Any], door_radius: float) -> dict[str, Any]:
+def _relative(path: Path) -> str:
+    """A path as the repository names it (no machine's folders in a result file)."""
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+
+
+def _influence(job_dict: dict[str, Any], door_radius: float, curate_doors: bool) -> dict[str, Any]:
     from scorecard.studies.site_influence import run_site_influence
     from scorecard.trainer.memory.site_deploy import SiteJob
 
     start = time.time()
-    result = run_site_influence(SiteJob.model_validate(job_dict), door_radius)
+    result = run_site_influence(SiteJob.model_validate(job_dict), door_radius, curate_doors)
     result["wall_s"] = time.time() - start
     return result
 
@@ -637,8 +658,51 @@ def influence_report(payload: dict[str, Any]) -> str:
             "",
             influence_table(rows, groups),
             "",
+            *curated_text(payload),
+            *against_text(payload),
         ]
     )
+
+
+def curated_text(payload: dict[str, Any]) -> list[str]:
+    counts = {s: sum(run.get("curated", {}).values()) for s, run in payload["runs"].items()}
+    if not any(run.get("curate_doors") for run in payload["runs"].values()):
+        return []
+    per_seed = "; ".join(f"{s}: {n}" for s, n in sorted(counts.items()))
+    return [
+        "After every round a curator labelled -1 each entry stored within "
+        f"{next(iter(payload['runs'].values()))['door_radius']:g} m of an active door: {per_seed} entries "
+        "over the seed's sites.",
+        "",
+    ]
+
+
+def against_text(payload: dict[str, Any]) -> list[str]:
+    """This run against the context = 0 and shared arms of the saved deployment it names, from
+    round FROM_ROUND on, memory seed s against seed s on the same episodes."""
+    from scorecard.studies.site_report import seed_level_pairs
+    from scorecard.trainer.stats import format_seed_level
+
+    if not payload.get("against"):
+        return []
+    deployed = json.loads(gzip.decompress((ROOT / payload["against"]).read_bytes()))
+    deploy_runs, labels = deployed["runs"], deployed.get("labels", "rule")
+    seeds = [int(s) for s in payload["runs"]]
+    by_arm = {"this run": {int(s): run["records"] for s, run in payload["runs"].items()}}
+    for arm in ("context0", "shared"):
+        by_arm[arm] = {s: deploy_runs[f"{arm}/seed{s}"]["records"] for s in seeds if f"{arm}/seed{s}" in deploy_runs}
+    out = []
+    for arm, name in (("context0", "context = 0"), ("shared", f"the shared buffer (labels `{labels}`)")):
+        if by_arm[arm]:
+            pairs = seed_level_pairs(by_arm, "this run", arm, FROM_ROUND)
+            out += [
+                f"This run minus {name} of `{payload['against']}`, rounds {FROM_ROUND} on "
+                "(seed s against seed s, same episodes):",
+                "",
+                format_seed_level(pairs),
+                "",
+            ]
+    return out
 
 
 @app.command()

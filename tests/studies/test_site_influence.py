@@ -15,6 +15,7 @@ def test_it_plays_the_shared_arms_episodes_and_counts_every_decision_once(tmp_pa
     job = SiteJob(checkpoint=ckpt, arm="shared", episode_set="site-ood", deployments=1, site_radius=2.0)
     res = run_site_influence(job, door_radius=2.0)
     played = run_site_job(job)["records"]
+    assert res["records"] == played  # recording changes no decision
     rows = res["rows"]
     assert [(r["round"], r["zone"]) for r in rows] == [(k, z) for k in range(1, 7) for z in ZONES]
     for k in range(1, 7):  # the same episodes as the deployment's shared arm, decision for decision
@@ -31,6 +32,32 @@ def test_it_plays_the_shared_arms_episodes_and_counts_every_decision_once(tmp_pa
         assert r["negative_weight"] <= r["found"] + 1e-6  # alpha sums to at most 1 per query
     table = influence_table({1: rows}, [[1], [2], [3, 4, 5, 6]])
     assert "| 3-6 | door |" in table and "| 1 | elsewhere |" in table
+
+
+def test_a_curator_labels_the_entries_at_the_doors_after_every_round(tmp_path):
+    ckpt = str(tiny_memory_checkpoint(tmp_path, sim={"max_steps": 25}))
+    # event labels: +1 wherever the robot made no contact (the rule would mark every entry of
+    # these short, timed-out episodes -1 already)
+    job = SiteJob(
+        checkpoint=ckpt,
+        arm="shared",
+        episode_set="site-ood",
+        deployments=1,
+        site_radius=2.0,
+        rounds=3,
+        online={"labels": "event"},
+    )
+    # a door radius that takes in the whole site: every entry is "at a door"
+    plain = run_site_influence(job, door_radius=100.0)
+    curated = run_site_influence(job, door_radius=100.0, curate_doors=True)
+    assert plain["curated"] == {} and list(curated["curated"].values())[0] > 0
+    assert all(r["decisions"] == 0 for r in curated["rows"] if r["zone"] == "elsewhere")
+    # round 3 retrieves the entries of rounds 1 and 2 (every episode ends at the last step):
+    # some +1 as stored, all -1 once the curator has been
+    before, after = ([r for r in res["rows"] if r["round"] == 3][0] for res in (plain, curated))
+    assert before["found"] > 0 and before["negative_weight"] < before["found"] - 0.5
+    assert after["found"] > 0 and after["retrieved_q"] == pytest.approx(-after["found"])
+    assert after["negative_weight"] == pytest.approx(after["found"])
 
 
 def test_zones_split_decisions_by_the_distance_to_an_active_door():

@@ -8,6 +8,10 @@ brought back: whether the near filter found any entry and the alpha-weighted lab
 found. Decisions are split by where the robot was: within `door_radius` of an active blind door
 (the hazard only earlier visits can tell) or elsewhere. If the memory knew the doors, the labels
 retrieved at them would be lower than elsewhere, and the decisions there would move more.
+
+`curate_doors` adds a curator who, after every round, labels -1 each entry stored within
+`door_radius` of an active door (the relabel call the console makes): the buffer then marks the
+doors as no online label does, which asks whether the agent acts on a marked door at all.
 """
 
 from __future__ import annotations
@@ -30,7 +34,9 @@ from scorecard.trainer.memory.site_deploy import (
     with_site_radius,
 )
 
+from .curator import relabel_entries
 from .influence import InfluencePolicy
+from .site_curators import door_entries
 
 ZONES = ("door", "elsewhere")
 # Per-decision columns summed per (round, zone); the means are taken over seeds and sites later.
@@ -128,8 +134,10 @@ def zone_sums(decisions: dict[str, np.ndarray], door_radius: float) -> dict[str,
     return out
 
 
-def run_site_influence(job: SiteJob, door_radius: float = 2.0) -> dict[str, Any]:
-    """The shared arm of `job` with every decision recorded: per site and round, the zone sums."""
+def run_site_influence(job: SiteJob, door_radius: float = 2.0, curate_doors: bool = False) -> dict[str, Any]:
+    """The shared arm of `job` with every decision recorded: per site and round, the zone sums;
+    the episodes' records as `run_site_job` gives them; with `curate_doors`, how many entries
+    the curator labelled on each site."""
     from scorecard.trainer.envs import set_sim_threads
 
     if job.arm != "shared":
@@ -142,26 +150,43 @@ def run_site_influence(job: SiteJob, door_radius: float = 2.0) -> dict[str, Any]
     sim_cfg = site_sim_config(cfg)
     with_site_radius(agent, job.site_radius)
     rows: list[dict[str, Any]] = []
+    records: list[dict[str, Any]] = []
+    curated: dict[str, int] = {}
     with MemoryClient(job.memory, actor="site-influence") as mem:
         for dep in site_episodes(job):
             site = f"{dep.map_family}-{dep.map_seed}"
             geometry = site_geometry(dep, sim_cfg)
+            active = geometry.doors[geometry.active]
             buffer = f"site-{site}-influence-{uuid.uuid4().hex[:8]}"
             ensure_buffer(mem, buffer, agent)
             robots = [(buffer, f"robot-{j}") for j in range(len(dep.rounds[0]))]
-            policy = SiteInfluencePolicy(
-                agent, mem, buffer, online=job.online, robots=robots, active_doors=geometry.doors[geometry.active]
-            )
+            policy = SiteInfluencePolicy(agent, mem, buffer, online=job.online, robots=robots, active_doors=active)
             policy.maps = {e.episode_id: site for e in dep.episodes()}
             policy.sites = {site: geometry}
+            labelled: set[int] = set()
             try:
                 for r, round_episodes in enumerate(dep.rounds[: job.rounds]):
-                    play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
+                    played = play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
+                    robot = {e.episode_id: j for j, e in enumerate(round_episodes)}
+                    for rec in played:
+                        records.append({**rec.to_dict(), "site": site, "round": r + 1, "robot": robot[rec.episode_id]})
                     zones = zone_sums(policy.take(), door_radius)
                     rows += [{"site": site, "round": r + 1, "zone": z, **s} for z, s in zones.items()]
+                    if curate_doors:  # this round's new entries at the doors; the earlier ones stay -1
+                        fresh = sorted(set(door_entries(mem, buffer, active, door_radius)) - labelled)
+                        relabel_entries(mem, buffer, fresh, -1.0, reason="people step out of this door")
+                        labelled.update(fresh)
+                curated[site] = len(labelled)
             finally:
                 mem.delete_buffer(buffer)
-    return {"job": job.model_dump(), "door_radius": door_radius, "rows": rows}
+    return {
+        "job": job.model_dump(),
+        "door_radius": door_radius,
+        "curate_doors": curate_doors,
+        "rows": rows,
+        "records": records,
+        "curated": curated if curate_doors else {},
+    }
 
 
 def influence_table(rows_by_seed: dict[int, list[dict[str, Any]]], rounds: list[list[int]]) -> str:
