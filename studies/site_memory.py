@@ -1,6 +1,6 @@
 """Site memory: does a fleet learn a building's hidden hazards through its shared buffer?
 
-Three questions, each a command writing its result files under results/site_memory/:
+The questions, each a command writing its result files under results/site_memory/:
 
   neighbours  Does retrieval find an entry's own place? A memory agent's fleet plays site
               deployments with a buffer per site; for every stored entry, its top-5 neighbours
@@ -31,7 +31,8 @@ Three questions, each a command writing its result files under results/site_memo
     .venv/bin/python studies/site_memory.py curators --seeds 1,2,3 --deployments 6 --set site-ood
     .venv/bin/python studies/site_memory.py standard --seeds 1,2,3 --episodes 100
     .venv/bin/python studies/site_memory.py standard --from-json results/site_memory/standard.json.gz
-    .venv/bin/python studies/site_memory.py influence --seeds 1,2 --deployments 2 --set site-ood
+    .venv/bin/python studies/site_memory.py influence --seeds 1,2,3 --deployments 6 --set site-ood --curate-doors \
+        --against results/site_memory/deploy-site-ood.json.gz
 """
 
 from __future__ import annotations
@@ -548,8 +549,8 @@ def curators_report(payload: dict[str, Any]) -> str:
 
 @app.command()
 def influence(
-    seeds: str = "1,2",
-    deployments: int = 2,
+    seeds: str = "1,2,3",
+    deployments: int = 6,
     episode_set: str = typer.Option("site-ood", "--set"),
     memory_run: str = MEMORY_RUN,
     radius: float = 2.0,
@@ -574,6 +575,10 @@ def influence(
     if from_json is not None:
         payload = json.loads(from_json.read_text())
     else:
+        if against is not None and not against.resolve().is_relative_to(ROOT):
+            raise typer.BadParameter(
+                "a saved deployment in this repository (results/site_memory/...)", param_hint="--against"
+            )
         seed_list = [int(s) for s in seeds.split(",")]
         jobs = [
             {
@@ -611,7 +616,8 @@ def influence(
 
 
 def influence_stem(payload: dict[str, Any]) -> str:
-    """influence-<set>, with -<labels> for online labels other than the rule."""
+    """influence-<set>, with -<labels> for online labels other than the rule and -curated with
+    the door curator."""
     job = next(iter(payload["runs"].values()))["job"]
     labels = job["online"]["labels"]
     curated = next(iter(payload["runs"].values())).get("curate_doors", False)
@@ -621,9 +627,8 @@ def influence_stem(payload: dict[str, Any]) -> str:
 
 
 def _relative(path: Path) -> str:
-    """A path as the repository names it (no machine's folders in a result file)."""
-    path = path.resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+    """A path in the repository as the repository names it (no machine's folders in a result file)."""
+    return str(path.resolve().relative_to(ROOT))
 
 
 def _influence(job_dict: dict[str, Any], door_radius: float, curate_doors: bool) -> dict[str, Any]:
