@@ -9,20 +9,12 @@ import uuid
 from typing import Any
 
 import numpy as np
-import torch
 
 from scorecard.client import MemoryClient
-from scorecard.trainer.checkpoint import load_agent
 from scorecard.trainer.evaluate import play_episodes
 from scorecard.trainer.memory.deploy import MemoryPolicy
 from scorecard.trainer.memory.runtime import ensure_buffer
-from scorecard.trainer.memory.site_deploy import (
-    SiteJob,
-    site_episodes,
-    site_geometry,
-    site_sim_config,
-    with_site_radius,
-)
+from scorecard.trainer.memory.site_deploy import SiteJob, site_agent, site_episodes, site_geometry
 
 from .curator import relabel_entries, restore_labels
 
@@ -47,15 +39,9 @@ def run_curator_job(job: SiteJob, door_radius: float = 2.0, survey_rounds: int =
     round is played three times on the same episodes, each from its own copy of the surveyed
     buffer: as surveyed, curated, and curated then restored (the labels put back). Records are
     tagged with that arm; only that round (the arrival) is recorded."""
-    from scorecard.trainer.envs import set_sim_threads
-
-    torch.set_num_threads(1)
-    set_sim_threads(1)
-    agent, cfg, _ = load_agent(job.checkpoint)
+    agent, sim_cfg = site_agent(job)
     if agent.memory is None:
         raise ValueError(f"curators label a memory agent's buffer; {job.checkpoint} has no memory")
-    sim_cfg = site_sim_config(cfg)
-    with_site_radius(agent, job.site_radius)
     records: list[dict[str, Any]] = []
     labelled: dict[str, int] = {}
     with MemoryClient(job.memory, actor="curator-study") as mem:

@@ -23,16 +23,9 @@ import numpy as np
 import torch
 
 from scorecard.client import MemoryClient
-from scorecard.trainer.checkpoint import load_agent
 from scorecard.trainer.evaluate import play_episodes
 from scorecard.trainer.memory.runtime import ensure_buffer, retrieve_pooled
-from scorecard.trainer.memory.site_deploy import (
-    SiteJob,
-    site_episodes,
-    site_geometry,
-    site_sim_config,
-    with_site_radius,
-)
+from scorecard.trainer.memory.site_deploy import SiteJob, round_records, site_agent, site_episodes, site_geometry
 
 from .curator import relabel_entries
 from .influence import InfluencePolicy
@@ -138,17 +131,11 @@ def run_site_influence(job: SiteJob, door_radius: float = 2.0, curate_doors: boo
     """The shared arm of `job` with every decision recorded: per site and round, the zone sums;
     the episodes' records as `run_site_job` gives them; with `curate_doors`, how many entries
     the curator labelled on each site."""
-    from scorecard.trainer.envs import set_sim_threads
-
     if job.arm != "shared":
         raise ValueError(f"the influence diagnostic plays the shared arm, not {job.arm!r}")
-    torch.set_num_threads(1)
-    set_sim_threads(1)
-    agent, cfg, _ = load_agent(job.checkpoint)
+    agent, sim_cfg = site_agent(job)
     if agent.memory is None:
         raise ValueError(f"the influence diagnostic needs a memory agent; {job.checkpoint} has no memory")
-    sim_cfg = site_sim_config(cfg)
-    with_site_radius(agent, job.site_radius)
     rows: list[dict[str, Any]] = []
     records: list[dict[str, Any]] = []
     curated: dict[str, int] = {}
@@ -167,9 +154,7 @@ def run_site_influence(job: SiteJob, door_radius: float = 2.0, curate_doors: boo
             try:
                 for r, round_episodes in enumerate(dep.rounds[: job.rounds]):
                     played = play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
-                    robot = {e.episode_id: j for j, e in enumerate(round_episodes)}
-                    for rec in played:
-                        records.append({**rec.to_dict(), "site": site, "round": r + 1, "robot": robot[rec.episode_id]})
+                    records += round_records(played, round_episodes, site, r + 1)
                     zones = zone_sums(policy.take(), door_radius)
                     rows += [{"site": site, "round": r + 1, "zone": z, **s} for z, s in zones.items()]
                     if curate_doors:  # this round's new entries at the doors; the earlier ones stay -1

@@ -88,6 +88,25 @@ def with_site_radius(agent: Any, radius: float) -> None:
     agent.memory.cfg = agent.memory.cfg.model_copy(update={"site_radius": float(radius)})
 
 
+def site_agent(job: SiteJob) -> tuple[Any, Any]:
+    """The job's agent (a memory agent retrieving within the job's radius) and its worlds' sim
+    config with the site facts on; one torch and one simulator thread, as a pool worker."""
+    from ..envs import set_sim_threads
+
+    torch.set_num_threads(1)
+    set_sim_threads(1)
+    agent, cfg, _ = load_agent(job.checkpoint)
+    if agent.memory is not None:
+        with_site_radius(agent, job.site_radius)
+    return agent, site_sim_config(cfg)
+
+
+def round_records(played: list[Any], round_episodes: list[Any], site: str, round_no: int) -> list[dict[str, Any]]:
+    """One round's episode records, tagged with their site, round and robot (its world)."""
+    robot = {e.episode_id: j for j, e in enumerate(round_episodes)}
+    return [{**rec.to_dict(), "site": site, "round": round_no, "robot": robot[rec.episode_id]} for rec in played]
+
+
 def run_site_job(
     job: SiteJob, on_round: Callable[[int, int], None] | None = None, client: MemoryClient | None = None
 ) -> dict[str, Any]:
@@ -95,16 +114,9 @@ def run_site_job(
     site, round and robot, and (keep_entries) each buffer's entries. `on_round(site, round)`
     is called after every round (a progress bar); `client`: an open client to use (its buffers
     then outlive the call with `keep_buffers`)."""
-    from ..envs import set_sim_threads
-
-    torch.set_num_threads(1)
-    set_sim_threads(1)
-    agent, cfg, _ = load_agent(job.checkpoint)
-    sim_cfg = site_sim_config(cfg)
+    agent, sim_cfg = site_agent(job)
     if job.arm in ("shared", "own", "context0") and agent.memory is None:
         raise ValueError(f"arm {job.arm!r} needs a memory agent; {job.checkpoint} has no memory")
-    if agent.memory is not None:
-        with_site_radius(agent, job.site_radius)
     records: list[dict[str, Any]] = []
     entries: list[dict[str, Any]] = []
     kept: list[str] = []
@@ -119,9 +131,7 @@ def run_site_job(
             try:
                 for r, round_episodes in enumerate(dep.rounds[: job.rounds]):
                     played = play_episodes(policy, round_episodes, len(round_episodes), sim_cfg)
-                    by_id = {e.episode_id: j for j, e in enumerate(round_episodes)}
-                    for rec in played:
-                        records.append({**rec.to_dict(), "site": site, "round": r + 1, "robot": by_id[rec.episode_id]})
+                    records += round_records(played, round_episodes, site, r + 1)
                     if on_round is not None:
                         on_round(d, r)
                 if job.keep_entries:
