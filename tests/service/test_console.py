@@ -74,7 +74,9 @@ def driver() -> Iterator[webdriver.Chrome]:
 
 
 def sign_in(driver: webdriver.Chrome, server: ServerProcess, role: str) -> None:
-    driver.get(f"{server.url}/ui/")
+    # The tab's key is cleared from a page of the same origin that runs no console: cleared under
+    # the console itself, a sign-in still in flight from the last test would store it again.
+    driver.get(f"{server.url}/healthz")
     driver.execute_script("sessionStorage.clear()")
     driver.get(f"{server.url}/ui/")
     key = wait_for(
