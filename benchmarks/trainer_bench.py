@@ -128,7 +128,6 @@ def bench_ours(
     reservation per actor (below 1 for workers that mostly wait)."""
     from scorecard.trainer.agent import Agent
     from scorecard.trainer.collector import RolloutPlan
-    from scorecard.trainer.gae import compute_gae
     from scorecard.trainer.ppo import ppo_update
     from scorecard.trainer.rollout import RolloutStorage
     from scorecard.trainer.train import make_collector
@@ -150,14 +149,7 @@ def bench_ours(
             t0 = time.perf_counter()
             source.collect(agent, storage, plan, plan if i < updates else None)
             t1 = time.perf_counter()
-            storage.advantages, storage.returns = compute_gae(
-                storage.rewards,
-                storage.values,
-                storage.terminated,
-                storage.truncated,
-                storage.final_values,
-                storage.next_value,
-            )
+            storage.set_advantages()
             ppo_update(agent, opt, storage, cfg.ppo)
             t2 = time.perf_counter()
             if i:

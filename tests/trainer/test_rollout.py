@@ -45,7 +45,6 @@ def test_rollout_keeps_hidden_states_and_bootstraps_truncation():
 
 def test_action_mask_forbids_stop_in_rollout_and_update():
     from scorecard.trainer.config import PPOConfig
-    from scorecard.trainer.gae import compute_gae
     from scorecard.trainer.ppo import ppo_update
 
     torch.manual_seed(0)
@@ -57,9 +56,7 @@ def test_action_mask_forbids_stop_in_rollout_and_update():
     mask[0] = False
     state, _ = collect_rollout(envs, agent, storage, RolloutState.initial(obs, agent), action_mask=mask)
     assert (storage.actions != 0).all() and not storage.terminated.any()
-    storage.advantages, storage.returns = compute_gae(
-        storage.rewards, storage.values, storage.terminated, storage.truncated, storage.final_values, storage.next_value
-    )
+    storage.set_advantages()
     # First epoch, first minibatch: the policy is unchanged, so the ratio is exactly 1 only if
     # the update applies the same mask as the rollout (approx_kl ~ 0, no clipping).
     stats = ppo_update(

@@ -34,7 +34,6 @@ from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.config import TrainConfig, load_config
 from scorecard.trainer.envs import obs_layout
-from scorecard.trainer.gae import compute_gae
 from scorecard.trainer.memory.deploy import MemoryPolicy
 from scorecard.trainer.memory.runtime import TrainingMemory
 from scorecard.trainer.rollout import RolloutState, RolloutStorage, collect_rollout
@@ -82,16 +81,7 @@ def fill_buffer(agent: Agent, cfg: TrainConfig, client: MemoryClient, buffer: st
     state = RolloutState.initial(obs, agent)
     for _ in range(rollouts):
         state, _ = collect_rollout(envs, agent, storage, state, extension=memory)
-        storage.advantages, storage.returns = compute_gae(
-            storage.rewards,
-            storage.values,
-            storage.terminated,
-            storage.truncated,
-            storage.final_values,
-            storage.next_value,
-            p.gamma,
-            p.gae_lambda,
-        )
+        storage.set_advantages(p.gamma, p.gae_lambda)
         memory.fill_from_rollout(storage)
     return client.get_buffer(buffer).size
 

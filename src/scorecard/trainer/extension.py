@@ -8,7 +8,7 @@ One iteration of `train.py`, with the hooks in the order they are called:
     collect_rollout      extra(h_{t-1}, o_t, t)       GRU extra input of every decision
                          observe(t, o_t, envs, storage)  per step, before the worlds step
     after_rollout(storage, step, action_mask)        the acting policy is still the agent's
-    compute_gae
+    storage.set_advantages(gamma, lambda)           GAE (gae.py)
     after_gae(storage)                               the advantages are there
     (collector.start_next: a memory run's worker is sent off on the next rollout)
     before_update(storage, action_mask)              the weights are still those of after_rollout

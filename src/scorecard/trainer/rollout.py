@@ -17,6 +17,7 @@ import torch
 
 from .acting import StepFn
 from .agent import Agent
+from .gae import compute_gae
 
 Obs = dict[str, torch.Tensor]
 
@@ -83,6 +84,19 @@ class RolloutStorage:
         t = torch.arange(self.num_steps)[:, None]
         back = torch.minimum(torch.clamp(self.episode_step, max=k), t.expand_as(self.episode_step))
         return t - back
+
+    def set_advantages(self, gamma: float = 0.99, gae_lambda: float = 0.95) -> None:
+        """`advantages` and `returns` of the rollout just collected, by GAE (gae.py)."""
+        self.advantages, self.returns = compute_gae(
+            self.rewards,
+            self.values,
+            self.terminated,
+            self.truncated,
+            self.final_values,
+            self.next_value,
+            gamma,
+            gae_lambda,
+        )
 
     def lookback(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(h_{t-k}, a_{t-k}) for every (t, b), clamped to the first step of the episode."""

@@ -31,7 +31,6 @@ from .config import TrainConfig
 from .curriculum import Curriculum
 from .envs import EnvFactory, SimulatorFactory, set_sim_threads, training_factory, training_sim_overrides
 from .extension import Extension, Extensions
-from .gae import compute_gae
 from .memory.runtime import (
     TrainingMemory,
     training_memory,
@@ -279,16 +278,7 @@ def _iteration(loop: _Loop, global_step: int) -> int:
     finished = collector.collect(agent, storage, plan, next_plan, extension=extension)
     extension.after_rollout(storage, global_step, mask)  # before the update: the acting policy
     t1 = time.perf_counter()
-    storage.advantages, storage.returns = compute_gae(
-        storage.rewards,
-        storage.values,
-        storage.terminated,
-        storage.truncated,
-        storage.final_values,
-        storage.next_value,
-        p.gamma,
-        p.gae_lambda,
-    )
+    storage.set_advantages(p.gamma, p.gae_lambda)
     extension.after_gae(storage)  # the memory: select the top p% by |A| and store them
     collector.start_next(agent)  # a memory run's worker: off on the next rollout, with them
     extension.before_update(storage, mask)  # overlaps that rollout
