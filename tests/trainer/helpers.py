@@ -14,6 +14,17 @@ from scorecard.trainer.config import AgentConfig, MemoryConfig
 # Agent sizes small enough for a test to train in seconds on one core.
 SMALL_AGENT = {"hidden_size": 32, "scan_features": 32, "human_dim": 16, "human_features": 16}
 TINY_AGENT = {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8}
+# A memory small enough for TINY_AGENT's short trainings, every head learning (tau too).
+TINY_MEMORY = {
+    "enabled": True,
+    "capacity": 32,
+    "top_p": 0.1,
+    "proj_dim": 8,
+    "feature_dim": 6,
+    "top_k": 3,
+    "max_grad_norm": 1.0,
+    "learn_tau": True,
+}
 
 
 def fake_obs(*lead: int, people: int = 8) -> dict[str, torch.Tensor]:

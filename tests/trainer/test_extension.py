@@ -7,7 +7,7 @@ import hashlib
 
 import pytest
 import torch
-from helpers import SMALL_AGENT, TINY_AGENT
+from helpers import SMALL_AGENT, TINY_AGENT, TINY_MEMORY
 
 from scorecard.trainer.agent import Agent
 from scorecard.trainer.collector import PipelinedCollector, RolloutPlan
@@ -141,17 +141,7 @@ def _digest(run_dir, skip=("perf/", "recorder/")):
     return rows, h.hexdigest()
 
 
-MEMORY = {
-    "enabled": True,
-    "capacity": 32,
-    "top_p": 0.1,
-    "proj_dim": 8,
-    "feature_dim": 6,
-    "top_k": 3,
-    "max_grad_norm": 1.0,
-    "learn_tau": True,
-    "rekey": True,
-}
+MEMORY = {**TINY_MEMORY, "rekey": True}
 
 
 def test_the_loop_calls_every_hook_in_order_and_a_plugin_that_changes_nothing_changes_nothing(tmp_path):

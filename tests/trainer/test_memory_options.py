@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from helpers import TINY_AGENT, fake_obs, memory_agent
+from helpers import TINY_AGENT, TINY_MEMORY, fake_obs, memory_agent
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.agent import Agent
@@ -229,16 +229,7 @@ def test_training_logs_the_memory_usage_scalars(tmp_path):
             "agent": TINY_AGENT,
             "ppo": {"num_envs": 4, "num_steps": 16, "total_steps": 4 * 16 * 3, "update_epochs": 1},
             "run": {"run_dir": str(tmp_path / "run"), "checkpoint_every": 10**6, "seed": 5},
-            "memory": {
-                "enabled": True,
-                "capacity": 32,
-                "top_p": 0.1,
-                "proj_dim": 8,
-                "feature_dim": 6,
-                "top_k": 3,
-                "max_grad_norm": 1.0,
-                "learn_tau": True,
-            },
+            "memory": TINY_MEMORY,
         }
     )
     train(cfg, lambda n, r, s: make_fake_vector_env(n, 8, s), show_progress=False)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from helpers import memory_agent, tiny_memory_checkpoint
+from helpers import TINY_AGENT, memory_agent, tiny_memory_checkpoint
 
 from scorecard.client import MemoryClient
 from scorecard.trainer.memory.runtime import SiteRegions, TrainingMemory, entries_from_retrieval
@@ -161,7 +161,7 @@ def test_site_memory_trains_pipelined_with_each_worlds_maps_in_their_own_regions
 
     cfg = TrainConfig.model_validate(
         {
-            "agent": {"hidden_size": 16, "scan_features": 16, "human_dim": 8, "human_features": 8},
+            "agent": TINY_AGENT,
             "ppo": {"num_envs": 2, "num_steps": 16, "total_steps": 2 * 16 * 3, "update_epochs": 1},
             "env": {"sim": {"max_steps": 20, "map_repeat": 2, "site": {"enabled": True}}},
             "memory": {
