@@ -14,7 +14,14 @@ from scorecard.client import MemoryClient
 from scorecard.trainer.evaluate import play_episodes
 from scorecard.trainer.memory.deploy import MemoryPolicy
 from scorecard.trainer.memory.runtime import ensure_buffer
-from scorecard.trainer.memory.site_deploy import SiteJob, site_agent, site_episodes, site_geometry
+from scorecard.trainer.memory.site_deploy import (
+    SiteJob,
+    fleet_policy,
+    site_agent,
+    site_episodes,
+    site_geometry,
+    site_name,
+)
 
 from .curator import relabel_entries, restore_labels
 
@@ -46,15 +53,12 @@ def run_curator_job(job: SiteJob, door_radius: float = 2.0, survey_rounds: int =
     labelled: dict[str, int] = {}
     with MemoryClient(job.memory, actor="curator-study") as mem:
         for dep in site_episodes(job):
-            site = f"{dep.map_family}-{dep.map_seed}"
+            site = site_name(dep)
             geometry = site_geometry(dep, sim_cfg)
             active_doors = geometry.doors[geometry.active]
             survey = f"site-{site}-survey-{uuid.uuid4().hex[:8]}"
             ensure_buffer(mem, survey, agent)
-            robots = [(survey, f"robot-{j}") for j in range(len(dep.rounds[0]))]
-            policy = MemoryPolicy(agent, mem, survey, online=job.online, robots=robots)
-            policy.maps = {e.episode_id: site for e in dep.episodes()}
-            policy.sites = {site: geometry}
+            policy = fleet_policy(MemoryPolicy, agent, mem, survey, dep, geometry, job.online)
             for survey_round in dep.rounds[:survey_rounds]:
                 play_episodes(policy, survey_round, len(survey_round), sim_cfg)
             arrival = dep.rounds[survey_rounds]
@@ -70,10 +74,7 @@ def run_curator_job(job: SiteJob, door_radius: float = 2.0, survey_rounds: int =
                         labelled[site] = len(ids)
                         if arm == "restored":
                             restore_labels(mem, buffer, before)
-                    robots = [(buffer, f"robot-{j}") for j in range(len(arrival))]
-                    policy = MemoryPolicy(agent, mem, buffer, online=job.online, robots=robots)
-                    policy.maps = {e.episode_id: site for e in dep.episodes()}
-                    policy.sites = {site: geometry}
+                    policy = fleet_policy(MemoryPolicy, agent, mem, buffer, dep, geometry, job.online)
                     for rec in play_episodes(policy, arrival, len(arrival), sim_cfg):
                         records.append({**rec.to_dict(), "site": site, "round": survey_rounds + 1, "arm": arm})
                 finally:

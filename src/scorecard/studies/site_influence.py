@@ -25,7 +25,15 @@ import torch
 from scorecard.client import MemoryClient
 from scorecard.trainer.evaluate import play_episodes
 from scorecard.trainer.memory.runtime import ensure_buffer, retrieve_pooled
-from scorecard.trainer.memory.site_deploy import SiteJob, round_records, site_agent, site_episodes, site_geometry
+from scorecard.trainer.memory.site_deploy import (
+    SiteJob,
+    fleet_policy,
+    round_records,
+    site_agent,
+    site_episodes,
+    site_geometry,
+    site_name,
+)
 
 from .curator import relabel_entries
 from .influence import InfluencePolicy
@@ -141,15 +149,14 @@ def run_site_influence(job: SiteJob, door_radius: float = 2.0, curate_doors: boo
     curated: dict[str, int] = {}
     with MemoryClient(job.memory, actor="site-influence") as mem:
         for dep in site_episodes(job):
-            site = f"{dep.map_family}-{dep.map_seed}"
+            site = site_name(dep)
             geometry = site_geometry(dep, sim_cfg)
             active = geometry.doors[geometry.active]
             buffer = f"site-{site}-influence-{uuid.uuid4().hex[:8]}"
             ensure_buffer(mem, buffer, agent)
-            robots = [(buffer, f"robot-{j}") for j in range(len(dep.rounds[0]))]
-            policy = SiteInfluencePolicy(agent, mem, buffer, online=job.online, robots=robots, active_doors=active)
-            policy.maps = {e.episode_id: site for e in dep.episodes()}
-            policy.sites = {site: geometry}
+            policy = fleet_policy(
+                SiteInfluencePolicy, agent, mem, buffer, dep, geometry, job.online, active_doors=active
+            )
             labelled: set[int] = set()
             try:
                 for r, round_episodes in enumerate(dep.rounds[: job.rounds]):

@@ -20,7 +20,7 @@ from __future__ import annotations
 import uuid
 from collections.abc import Callable
 from contextlib import nullcontext
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 import torch
@@ -35,6 +35,7 @@ from .online import OnlineConfig
 from .runtime import ensure_buffer
 from .scene import SiteGeometry
 
+P = TypeVar("P", bound=MemoryPolicy)
 SiteArm = Literal["shared", "own", "context0", "control"]
 SITE_ARMS: tuple[SiteArm, ...] = ("shared", "own", "context0", "control")
 
@@ -122,7 +123,7 @@ def run_site_job(
     kept: list[str] = []
     with nullcontext(client) if client is not None else MemoryClient(job.memory, actor=f"site-{job.arm}") as mem:
         for d, dep in enumerate(site_episodes(job)):
-            site = f"{dep.map_family}-{dep.map_seed}"
+            site = site_name(dep)
             robots = len(dep.rounds[0])
             policy, buffers = _policy(job, agent, mem, site, robots)
             if isinstance(policy, MemoryPolicy):  # the control's policy takes no scene snapshots
@@ -145,13 +146,39 @@ def run_site_job(
     return {"job": job.model_dump(), "records": records, "entries": entries, "buffers": kept}
 
 
+def site_name(dep: Any) -> str:
+    """A deployment's site: its map (family and seed)."""
+    return f"{dep.map_family}-{dep.map_seed}"
+
+
+def fleet_policy(
+    policy: type[P],
+    agent: Any,
+    mem: MemoryClient,
+    buffer: str,
+    dep: Any,
+    geometry: SiteGeometry,
+    online: OnlineConfig,
+    **kwargs: Any,
+) -> P:
+    """The fleet on one site sharing `buffer`: every robot (world) reads and fills it under its
+    own agent id, and its scene snapshots carry the site's doors and glass. `policy`: the
+    MemoryPolicy class to build (MemoryPolicy, or a study's recording one, with its `kwargs`)."""
+    site = site_name(dep)
+    robots = [(buffer, f"robot-{j}") for j in range(len(dep.rounds[0]))]
+    out = policy(agent, mem, buffer, online=online, robots=robots, **kwargs)
+    out.maps = {e.episode_id: site for e in dep.episodes()}
+    out.sites = {site: geometry}
+    return out
+
+
 def site_geometry(dep: Any, sim_cfg: Any) -> SiteGeometry:
     """A deployment's doors and glass (the simulator's site facts of its map)."""
     from ..envs import episode_map
 
     facts = episode_map(dep.rounds[0][0], sim_cfg).site
     if facts is None:
-        raise ValueError(f"deployment {dep.map_family}-{dep.map_seed} is on a map without site facts")
+        raise ValueError(f"deployment {site_name(dep)} is on a map without site facts")
     return SiteGeometry(facts.doors, facts.normals, facts.active, facts.glass)
 
 
